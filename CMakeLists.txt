@@ -1,0 +1,42 @@
+cmake_minimum_required(VERSION 3.18)
+project(toonsynth VERSION 0.1.0 LANGUAGES CXX)
+
+# Release by default: the hot stages are the product.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(TOONSYNTH_NATIVE_ARCH "Tune for this machine's CPU (-march=native); turn off for redistributable builds" ON)
+option(TOONSYNTH_BUILD_TESTS "Build GoogleTest unit tests" ON)
+option(TOONSYNTH_BUILD_BENCH "Build Google Benchmark targets" ON)
+
+# Debian's interpreter, the one Debian's Blender 3.4.1 embeds: never whatever python3 is first on PATH.
+set(Python_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python the module is built for")
+find_package(Python 3.11 EXACT REQUIRED COMPONENTS Interpreter Development.Module)
+find_package(pybind11 CONFIG REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc ximgproc optflow video)
+# Debian's OpenImageIO CMake config references tool binaries and Python bindings that other
+# packages ship; pkg-config names just the library.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
+find_package(OpenMP REQUIRED)
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter
+                    # no fused multiply-add contraction: frames stay byte-identical across builds
+                    -ffp-contract=off)
+if(TOONSYNTH_NATIVE_ARCH)
+  add_compile_options(-march=native)
+else()
+  add_compile_options(-march=x86-64-v2)
+endif()
+
+if(TOONSYNTH_BUILD_TESTS)
+  enable_testing()
+endif()
+add_subdirectory(native)

@@ -1,0 +1,9 @@
+"""bvh_import (filled in by the issues that need it)."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass

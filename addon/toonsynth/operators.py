@@ -1,0 +1,9 @@
+"""operators (filled in by the issues that need it)."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass

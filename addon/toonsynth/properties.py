@@ -1,0 +1,9 @@
+"""properties (filled in by the issues that need it)."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass

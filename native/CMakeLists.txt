@@ -1,0 +1,44 @@
+# One stage, one header, one source, one test, one bench: files are picked up by name.
+file(GLOB TOONSYNTH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+add_library(toonsynth_core STATIC ${TOONSYNTH_SOURCES})
+target_include_directories(toonsynth_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(toonsynth_core PUBLIC Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::OIIO OpenMP::OpenMP_CXX)
+target_include_directories(toonsynth_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+# Python module toonsynth._native, written straight into python/toonsynth so the checkout is importable.
+file(GLOB TOONSYNTH_BINDINGS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/*.cpp)
+pybind11_add_module(_native ${TOONSYNTH_BINDINGS})
+target_link_libraries(_native PRIVATE toonsynth_core)
+set_target_properties(_native PROPERTIES
+  LIBRARY_OUTPUT_DIRECTORY ${PROJECT_SOURCE_DIR}/python/toonsynth)
+target_compile_definitions(_native PRIVATE TOONSYNTH_VERSION="${PROJECT_VERSION}")
+
+# Command-line programs: native/tools/<name>.cpp -> build/bin/<name>
+file(GLOB TOONSYNTH_TOOLS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/*.cpp)
+foreach(tool_src ${TOONSYNTH_TOOLS})
+  get_filename_component(tool ${tool_src} NAME_WE)
+  add_executable(${tool} ${tool_src})
+  target_link_libraries(${tool} PRIVATE toonsynth_core)
+  set_target_properties(${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+endforeach()
+
+if(TOONSYNTH_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB TOONSYNTH_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*.cpp)
+  add_executable(toonsynth_tests ${TOONSYNTH_TESTS})
+  target_link_libraries(toonsynth_tests PRIVATE toonsynth_core GTest::gtest GTest::gtest_main)
+  set_target_properties(toonsynth_tests PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+  gtest_discover_tests(toonsynth_tests DISCOVERY_TIMEOUT 60)
+endif()
+
+if(TOONSYNTH_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  file(GLOB TOONSYNTH_BENCHES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
+  foreach(bench_src ${TOONSYNTH_BENCHES})
+    get_filename_component(bench ${bench_src} NAME_WE)
+    add_executable(${bench} ${bench_src})
+    target_link_libraries(${bench} PRIVATE toonsynth_core benchmark::benchmark benchmark::benchmark_main)
+    set_target_properties(${bench} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+  endforeach()
+endif()

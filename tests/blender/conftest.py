@@ -1,0 +1,31 @@
+"""Add-on tests run inside Blender (scripts/test starts blender -b --factory-startup)."""
+import os
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ADDON_DIR = os.path.join(ROOT, "addon")
+SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
+if ADDON_DIR not in sys.path:
+    sys.path.insert(0, ADDON_DIR)
+# The bpy-free test helpers (procedural BVH writer etc.) are importable as plain `toonsynth` too.
+if os.path.join(ROOT, "python") not in sys.path:
+    sys.path.append(os.path.join(ROOT, "python"))
+
+
+@pytest.fixture(scope="session")
+def addon():
+    import addon_utils
+    import bpy
+    mod = addon_utils.enable("toonsynth", default_set=True, handle_error=None)
+    assert mod is not None, "add-on failed to enable"
+    assert "toonsynth" in bpy.context.preferences.addons
+    yield mod
+
+
+@pytest.fixture
+def clean_scene():
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    yield bpy.context.scene
