@@ -7,7 +7,8 @@ target_include_directories(toonsynth_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 # Python module toonsynth._native, written straight into python/toonsynth so the checkout is importable.
 file(GLOB TOONSYNTH_BINDINGS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/*.cpp)
-pybind11_add_module(_native ${TOONSYNTH_BINDINGS})
+# NO_EXTRAS: no LTO (it tripled link time on 2 cores for no measured gain; hot loops live in toonsynth_core).
+pybind11_add_module(_native NO_EXTRAS ${TOONSYNTH_BINDINGS})
 target_link_libraries(_native PRIVATE toonsynth_core)
 set_target_properties(_native PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${PROJECT_SOURCE_DIR}/python/toonsynth)
