@@ -1,0 +1,224 @@
+"""A small bpy-free BVH reader and numpy forward kinematics.
+
+Two uses: the add-on validates a file with `read_bvh` before handing it to Blender's importer (clear
+one-line errors, and the `Frame Time` the scene's fps must not replace), and tests use
+`forward_kinematics` as a reference independent of Blender.
+
+BVH semantics (as Blender's importer reads them): a joint's local transform is T(p) R, where p is its
+position channels if it has any, else its OFFSET, and R = R_c1 R_c2 R_c3 in channel order (degrees).
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+class BVHError(ValueError):
+    """A BVH file that cannot be read; the message names the file."""
+
+
+@dataclass
+class BVH:
+    path: str
+    names: list            # joint names, in file order (parents before children)
+    parents: list          # parent index per joint, -1 for a root
+    offsets: np.ndarray    # (N, 3) OFFSET of each joint
+    channels: list         # per joint, channel names as written ("Xposition", "Zrotation", ...)
+    end_sites: dict = field(default_factory=dict)  # joint index -> End Site offset
+    frame_time: float = 0.0
+    motion: np.ndarray = None  # (F, total channels)
+
+    @property
+    def fps(self):
+        return fps_from_frame_time(self.frame_time)
+
+    @property
+    def frame_count(self):
+        return self.motion.shape[0]
+
+
+def fps_from_frame_time(frame_time):
+    """Frames per second of a `Frame Time`, snapped to a whole number within 1e-4 (files write 1/120 s
+    as .0083333, so output frames at 24 fps land exactly on every 5th source frame)."""
+    fps = 1.0 / frame_time
+    return float(round(fps)) if abs(fps - round(fps)) <= 1e-4 * fps else fps
+
+
+def _fail(path, msg):
+    raise BVHError("BVH '%s': %s" % (path, msg))
+
+
+def read_bvh(path):
+    """Parse a BVH file (any line endings and whitespace). Raises BVHError naming the file."""
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace") as f:
+            text = f.read()
+    except OSError as exc:
+        _fail(path, "cannot be read (%s)" % (exc.strerror or exc))
+    head, sep, motion_text = text.partition("MOTION")
+    if not sep:
+        head, sep, motion_text = text.partition("motion")
+    tokens = head.split()
+    if not tokens or tokens[0].upper() != "HIERARCHY":
+        _fail(path, "not a BVH file (no HIERARCHY at the start)")
+    if not sep:
+        _fail(path, "truncated: no MOTION section")
+
+    names, parents, offsets, channels, end_sites = [], [], [], [], {}
+    stack, i, in_end, depth = [], 1, False, 0
+    pending = None  # (name, parent) of a joint whose '{' comes next
+
+    def take(n):
+        nonlocal i
+        if i + n > len(tokens):
+            _fail(path, "truncated hierarchy")
+        out = tokens[i:i + n]
+        i += n
+        return out
+
+    while i < len(tokens):
+        t = tokens[i]
+        i += 1
+        u = t.upper()
+        if u in ("ROOT", "JOINT"):
+            if u == "JOINT" and not stack:
+                _fail(path, "JOINT outside any ROOT")
+            j = i
+            while j < len(tokens) and tokens[j] != "{":
+                j += 1
+            name = "_".join(tokens[i:j])  # Blender joins names with spaces by '_'
+            if not name:
+                _fail(path, "a %s without a name" % u)
+            if name in names:
+                _fail(path, "joint name '%s' appears twice: the hierarchy would be cyclic" % name)
+            i = j
+            pending = (name, stack[-1] if stack else -1)
+        elif u == "END":
+            take(1)  # "Site"
+            in_end = True
+        elif t == "{":
+            depth += 1
+            if pending is not None:
+                names.append(pending[0])
+                parents.append(pending[1])
+                offsets.append([0.0, 0.0, 0.0])
+                channels.append([])
+                stack.append(len(names) - 1)
+                pending = None
+            elif not in_end:
+                _fail(path, "'{' without a joint")
+        elif t == "}":
+            depth -= 1
+            if depth < 0:
+                _fail(path, "unbalanced braces in HIERARCHY")
+            if in_end:
+                in_end = False
+            else:
+                stack.pop()
+        elif u == "OFFSET":
+            try:
+                v = [float(x) for x in take(3)]
+            except ValueError:
+                _fail(path, "OFFSET with a non-number")
+            if in_end:
+                end_sites[stack[-1]] = v
+            elif stack:
+                offsets[stack[-1]] = v
+        elif u == "CHANNELS":
+            if not stack:
+                _fail(path, "CHANNELS outside a joint")
+            try:
+                n = int(take(1)[0])
+            except ValueError:
+                _fail(path, "CHANNELS count is not a number")
+            chans = take(n)
+            for c in chans:
+                if len(c) < 2 or c[0].lower() not in _AXES or c[1:].lower() not in ("position", "rotation"):
+                    _fail(path, "unknown channel '%s' on joint '%s'" % (c, names[stack[-1]]))
+            channels[stack[-1]] = chans
+        else:
+            _fail(path, "unexpected '%s' in HIERARCHY" % t)
+    if depth != 0 or pending is not None:
+        _fail(path, "unbalanced braces in HIERARCHY")
+    if not names:
+        _fail(path, "empty hierarchy: no joints")
+
+    lines = [ln.split() for ln in motion_text.replace("\r", "\n").split("\n")]
+    lines = [ln for ln in lines if ln]
+    if len(lines) < 2 or lines[0][0].lower() != "frames:" or len(lines[0]) != 2:
+        _fail(path, "truncated or malformed MOTION header (expected 'Frames: n')")
+    if [w.lower() for w in lines[1][:2]] != ["frame", "time:"] or len(lines[1]) != 3:
+        _fail(path, "malformed MOTION header (expected 'Frame Time: t')")
+    try:
+        frames = int(lines[0][1])
+        frame_time = float(lines[1][2])
+    except ValueError:
+        _fail(path, "MOTION header values are not numbers")
+    if frames <= 0:
+        _fail(path, "no frames (Frames: %d)" % frames)
+    if not frame_time > 0.0:
+        _fail(path, "Frame Time must be positive, got %g" % frame_time)
+    n_ch = sum(len(c) for c in channels)
+    data = lines[2:]
+    if len(data) < frames:
+        _fail(path, "truncated: 'Frames: %d' but %d frame lines" % (frames, len(data)))
+    if len(data) > frames:
+        _fail(path, "'Frames: %d' but %d frame lines" % (frames, len(data)))
+    for k, ln in enumerate(data):
+        if len(ln) != n_ch:
+            _fail(path, "truncated: frame %d has %d of %d values" % (k, len(ln), n_ch))
+    try:
+        motion = np.array(data, dtype=np.float64)
+    except ValueError:
+        _fail(path, "non-numeric value in MOTION data")
+    return BVH(path=path, names=names, parents=parents, offsets=np.array(offsets, dtype=np.float64),
+               channels=channels, end_sites=end_sites, frame_time=frame_time, motion=motion)
+
+
+def _axis_rotations(axis, deg):
+    """(F, 3, 3) rotations about one axis by per-frame angles in degrees."""
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros(a.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    k = axis
+    out[..., k, k] = 1.0
+    out[..., i, i] = c
+    out[..., j, j] = c
+    out[..., i, j] = -s
+    out[..., j, i] = s
+    return out
+
+
+def forward_kinematics(bvh, frames=None):
+    """World positions (F, N, 3) of every joint in BVH space, for frame indices `frames` (default: all)."""
+    motion = bvh.motion if frames is None else bvh.motion[np.asarray(frames)]
+    n_frames = motion.shape[0]
+    n = len(bvh.names)
+    rot = np.zeros((n_frames, n, 3, 3))
+    pos = np.zeros((n_frames, n, 3))
+    col = 0
+    for j in range(n):
+        r = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
+        t = np.broadcast_to(bvh.offsets[j], (n_frames, 3)).copy()
+        for c in bvh.channels[j]:
+            axis = _AXES[c[0].lower()]
+            if c[1:].lower() == "position":
+                t[:, axis] = motion[:, col]
+            else:
+                r = r @ _axis_rotations(axis, motion[:, col])
+            col += 1
+        p = bvh.parents[j]
+        if p < 0:
+            rot[:, j], pos[:, j] = r, t
+        else:
+            rot[:, j] = rot[:, p] @ r
+            pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", rot[:, p], t)
+    return pos
+
+
+def bvh_to_blender(points, scale=1.0):
+    """BVH space (Y up, -Z forward) -> Blender world as the stock importer makes it (Z up): (x, -z, y)."""
+    p = np.asarray(points, dtype=np.float64)
+    return scale * np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
