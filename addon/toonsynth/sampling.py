@@ -1,0 +1,154 @@
+"""World-space joint positions of an armature's action, read in bulk and resampled to the output fps.
+
+Per whole source frame: `scene.frame_set`, then one `pose.bones.foreach_get` each for heads and tails
+(armature space), then `matrix_world` applied in numpy. Output frames between source frames are
+interpolated linearly from the neighbouring source frames, so the result does not depend on how
+Blender interpolates Euler curves. The source frame rate comes from the imported file (see
+bvh_import), not from the scene.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh_import import SOURCE_FPS
+from .core.canonical import map_rig
+from .core.resample import interpolate, leading_reference_frames, needed_frames, source_positions
+
+_TPOSE_PROBE = 30  # leading frames examined for T-pose reference frames
+
+
+class SamplingError(ValueError):
+    """Bad sampling input; the message is one line naming the armature, action or range."""
+
+
+@dataclass
+class SampledMotion:
+    bone_names: list
+    heads: np.ndarray          # (K, N, 3) world-space pose bone heads
+    tails: np.ndarray          # (K, N, 3) world-space pose bone tails
+    source_frames: np.ndarray  # (K,) action frame of each output frame (float)
+    fps: float                 # output frame rate
+    source_fps: float
+    skipped: int               # leading reference frames skipped
+
+
+def source_fps(armature, action, scene=None):
+    """The motion's own frame rate: stored by the BVH import, else the scene's."""
+    for idb in (action, armature):
+        if idb is not None and SOURCE_FPS in idb:
+            return float(idb[SOURCE_FPS])
+    scene = scene or _scene()
+    return scene.render.fps / scene.render.fps_base
+
+
+def _scene():
+    import bpy
+    return bpy.context.scene
+
+
+def _action_of(armature, action):
+    if armature is None or armature.type != "ARMATURE":
+        raise SamplingError("armature: %r is not an armature object" % getattr(armature, "name", armature))
+    if action is None:
+        action = armature.animation_data.action if armature.animation_data else None
+    if action is None:
+        raise SamplingError("armature '%s' has no action to sample" % armature.name)
+    return action
+
+
+def _check_range(action, frame_range):
+    a0, a1 = (float(f) for f in action.frame_range)
+    if frame_range is None:
+        return a0, a1
+    first, last = (float(f) for f in frame_range)
+    if last < first:
+        raise SamplingError("frame range (%g, %g): last frame is before the first" % (first, last))
+    if first < a0 - 1e-6 or last > a1 + 1e-6:
+        raise SamplingError("frame range (%g, %g) is outside action '%s' (frames %g to %g)"
+                            % (first, last, action.name, a0, a1))
+    return first, last
+
+
+class _PoseReader:
+    """Reads pose bone heads/tails of whole frames in world space, with the action assigned temporarily."""
+
+    def __init__(self, armature, action, scene):
+        self.arm, self.action, self.scene = armature, action, scene
+        self.n = len(armature.pose.bones)
+
+    def __enter__(self):
+        arm = self.arm
+        if arm.animation_data is None:
+            arm.animation_data_create()
+        self.prev_action = arm.animation_data.action
+        self.prev_frame = (self.scene.frame_current, self.scene.frame_subframe)
+        arm.animation_data.action = self.action
+        return self
+
+    def __exit__(self, *exc):
+        self.arm.animation_data.action = self.prev_action
+        self.scene.frame_set(self.prev_frame[0], subframe=self.prev_frame[1])
+
+    def read(self, frames):
+        heads = np.empty((len(frames), self.n * 3), dtype=np.float64)
+        tails = np.empty_like(heads)
+        buf = np.empty(self.n * 3, dtype=np.float32)
+        for i, f in enumerate(frames):
+            self.scene.frame_set(int(f))
+            self.arm.pose.bones.foreach_get("head", buf)
+            heads[i] = buf
+            self.arm.pose.bones.foreach_get("tail", buf)
+            tails[i] = buf
+        m = np.array(self.arm.matrix_world, dtype=np.float64)
+        to_world = lambda p: p.reshape(len(frames), self.n, 3) @ m[:3, :3].T + m[:3, 3]
+        return to_world(heads), to_world(tails)
+
+
+def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=True, scene=None):
+    """Sample every pose bone of `armature` playing `action` (default: its current one).
+
+    frame_range: (first, last) action frames, inclusive (default: the action's range).
+    fps: output frame rate (default: the source's). skip_tpose: True = skip detected leading
+    reference frames (T-pose, all-zero frames), False = none, an int = exactly that many.
+    """
+    scene = scene or _scene()
+    action = _action_of(armature, action)
+    first, last = _check_range(action, frame_range)
+    src_fps = source_fps(armature, action, scene)
+    out_fps = src_fps if fps is None else float(fps)
+    if not out_fps > 0:
+        raise SamplingError("fps: must be positive, got %r" % fps)
+    names = [b.name for b in armature.pose.bones]
+    with _PoseReader(armature, action, scene) as reader:
+        if skip_tpose is True:
+            probe = np.arange(int(np.ceil(first)), min(int(np.floor(last)), int(np.ceil(first)) + _TPOSE_PROBE) + 1)
+            skipped = leading_reference_frames(reader.read(probe)[0])
+        else:
+            skipped = int(skip_tpose or 0)
+        if first + skipped > last:
+            raise SamplingError("skip_tpose: skipping %d frames leaves nothing of range (%g, %g)"
+                                % (skipped, first, last))
+        positions = source_positions(first + skipped, last, src_fps, out_fps)
+        frames = needed_frames(positions)
+        heads, tails = reader.read(frames)
+    return SampledMotion(bone_names=names, heads=interpolate(frames, heads, positions),
+                         tails=interpolate(frames, tails, positions), source_frames=positions,
+                         fps=out_fps, source_fps=src_fps, skipped=skipped)
+
+
+def rig_mapping(armature):
+    """Canonical joint mapping of an armature, from its rest bones in world space."""
+    bones = armature.data.bones
+    m = np.array(armature.matrix_world, dtype=np.float64)
+    heads = np.array([b.head_local for b in bones]).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    tails = np.array([b.tail_local for b in bones]).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    return map_rig([b.name for b in bones], [b.parent.name if b.parent else None for b in bones],
+                   heads, tails, rig_name="armature '%s'" % armature.name)
+
+
+def sample_joints(armature, action=None, frame_range=None, fps=None, skip_tpose=True, scene=None):
+    """Canonical joint positions (K, J, 3) in world space, the rig mapping and the sampled motion."""
+    _action_of(armature, action)
+    mapping = rig_mapping(armature)  # fails before any frame is evaluated
+    motion = sample_bones(armature, action, frame_range, fps, skip_tpose, scene)
+    return mapping.joint_positions(motion.bone_names, motion.heads, motion.tails), mapping, motion

@@ -1,0 +1,89 @@
+"""The 2D skeletal animation file (NPZ) the rest of the pipeline reads; see docs/skeleton-format.md."""
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FORMAT = "toonsynth.skeleton2d"
+VERSION = 1
+
+
+class SkeletonFileError(ValueError):
+    pass
+
+
+@dataclass
+class Skeleton2D:
+    """joints (F, J, 2) float64 output pixels (x right, y down); names (J); parents (J, -1 root); fps."""
+    joints: np.ndarray
+    names: list
+    parents: list
+    fps: float
+    width: int
+    height: int
+    source_file: str = ""
+    frame_range: tuple = (0.0, 0.0)        # first and last source (action) frame covered
+    source_frames: np.ndarray = None       # (F,) source frame of each output frame
+    source_fps: float = 0.0
+    projection: np.ndarray = field(default_factory=lambda: np.full((3, 4), np.nan))  # world -> pixels
+
+    def __post_init__(self):
+        self.joints = np.asarray(self.joints, dtype=np.float64)
+        self.names = [str(n) for n in self.names]
+        self.parents = [int(p) for p in self.parents]
+        if self.joints.ndim != 3 or self.joints.shape[2] != 2:
+            raise SkeletonFileError("joints: shape %s, expected (F, J, 2)" % (self.joints.shape,))
+        f, j = self.joints.shape[:2]
+        if len(self.names) != j or len(self.parents) != j:
+            raise SkeletonFileError("names/parents: %d/%d entries for %d joints" % (len(self.names), len(self.parents), j))
+        if any(not (-1 <= p < k) for k, p in enumerate(self.parents)):
+            raise SkeletonFileError("parents: each parent must come before its joint (or be -1)")
+        if not np.all(np.isfinite(self.joints)):
+            raise SkeletonFileError("joints: not all finite")
+        if not self.fps > 0 or int(self.width) < 1 or int(self.height) < 1:
+            raise SkeletonFileError("fps/width/height: must be positive")
+        self.width, self.height, self.fps = int(self.width), int(self.height), float(self.fps)
+        self.source_frames = (np.arange(f, dtype=np.float64) if self.source_frames is None
+                              else np.asarray(self.source_frames, dtype=np.float64).reshape(f))
+        self.frame_range = tuple(float(x) for x in self.frame_range)
+        self.projection = np.asarray(self.projection, dtype=np.float64).reshape(3, 4)
+
+
+def save_skeleton(path, skel):
+    """Write atomically (temporary file, then rename): a reader never sees half a file."""
+    path = os.fspath(path)
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(tmp, format=np.array(FORMAT), version=np.array(VERSION), joints=skel.joints,
+                        names=np.array(skel.names, dtype=str), parents=np.array(skel.parents, dtype=np.int32),
+                        fps=np.array(skel.fps), width=np.array(skel.width), height=np.array(skel.height),
+                        source_file=np.array(skel.source_file), frame_range=np.array(skel.frame_range),
+                        source_frames=skel.source_frames, source_fps=np.array(float(skel.source_fps)),
+                        projection=skel.projection)
+    os.replace(tmp, path)
+    return path
+
+
+def load_skeleton(path):
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise SkeletonFileError("skeleton file '%s': cannot be read (%s)" % (path, exc)) from None
+    missing = [k for k in ("format", "version", "joints", "names", "parents", "fps", "width", "height",
+                           "source_file", "frame_range", "source_frames", "source_fps", "projection") if k not in d]
+    if str(d.get("format", "")) != FORMAT:
+        raise SkeletonFileError("skeleton file '%s': not a %s file" % (path, FORMAT))
+    if int(d["version"]) > VERSION:
+        raise SkeletonFileError("skeleton file '%s': version %d is newer than this reader (%d)"
+                                % (path, int(d["version"]), VERSION))
+    if missing:
+        raise SkeletonFileError("skeleton file '%s': missing %s" % (path, ", ".join(missing)))
+    try:
+        return Skeleton2D(joints=d["joints"], names=list(d["names"]), parents=list(d["parents"]),
+                          fps=float(d["fps"]), width=int(d["width"]), height=int(d["height"]),
+                          source_file=str(d["source_file"]), frame_range=tuple(d["frame_range"]),
+                          source_frames=d["source_frames"], source_fps=float(d["source_fps"]),
+                          projection=d["projection"])
+    except SkeletonFileError as exc:
+        raise SkeletonFileError("skeleton file '%s': %s" % (path, exc)) from None

@@ -1,0 +1,226 @@
+"""Skeletal input inside Blender: BVH import, sampling, projection, export; checked against the
+bpy-free BVH reader + numpy forward kinematics and against Blender's own world_to_camera_view."""
+import json
+import math
+import os
+
+import bpy
+import numpy as np
+import pytest
+from bpy_extras.object_utils import world_to_camera_view
+
+from conftest import SHARED_DATA
+
+BVH_DIR = os.path.join(SHARED_DATA, "bvh")
+REFERENCE = os.path.join(BVH_DIR, "blender_reference.json")
+RES = 1024
+
+
+@pytest.fixture
+def ts(addon, clean_scene):
+    """The add-on's modules (imported after enabling) and the bpy-free core."""
+    from toonsynth import bvh_import, export, projection, sampling
+    from toonsynth.core import bvh_fk, bvh_writer, canonical
+    return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,
+                               bvh_fk=bvh_fk, bvh_writer=bvh_writer, canonical=canonical))
+
+
+def reference_joints(ts, path, bvh_frames):
+    """Independent reference: canonical joints in Blender world space from the file alone."""
+    b = ts.bvh_fk.read_bvh(path)
+    pos = ts.bvh_fk.forward_kinematics(b, bvh_frames)
+    rest = ts.bvh_fk.forward_kinematics(b, [0])[0]
+    mapping = ts.canonical.map_rig(b.names, b.parents, rest)
+    return ts.bvh_fk.bvh_to_blender(mapping.joint_positions(b.names, pos))
+
+
+def add_camera(scene, ortho):
+    data = bpy.data.cameras.new("cam")
+    data.type = "ORTHO" if ortho else "PERSP"
+    data.ortho_scale = 70.0
+    data.lens = 35.0
+    data.shift_x = 0.05  # lens shift and a non-square output exercise Blender's own sensor-fit rules
+    cam = bpy.data.objects.new("cam", data)
+    scene.collection.objects.link(cam)
+    cam.location = (110.0, -18.0, 12.0)
+    cam.rotation_euler = (math.radians(85), 0.0, math.radians(95))
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = RES, RES
+    scene.render.resolution_percentage = 100
+    return cam
+
+
+def blender_pixels(scene, cam, points):
+    out = np.empty(points.shape[:-1] + (2,))
+    for idx in np.ndindex(points.shape[:-1]):
+        v = world_to_camera_view(scene, cam, __import__("mathutils").Vector(points[idx]))
+        out[idx] = (v.x * RES, (1.0 - v.y) * RES)
+    return out
+
+
+@pytest.mark.parametrize("ortho", [False, True])
+def test_generated_bvh_projects_like_numpy_fk(ts, tmp_path, ortho):
+    path = ts.bvh_writer.write_bvh(str(tmp_path / "walk.bvh"), "walk", frames=240, fps=120, channel_order="ZYX",
+                                   tpose_first=True, heading_deg=30.0)
+    scene = bpy.context.scene
+    arm = ts.bvh_import.import_bvh(path)
+    assert arm["toonsynth_source_fps"] == 120.0 and scene.render.fps == 24  # the scene's fps is left alone
+    joints, mapping, motion = ts.sampling.sample_joints(arm, fps=24.0)
+    assert motion.skipped == 1  # the T-pose reference frame
+    assert joints.shape == (48, 18, 3)  # 240 frames at 120 fps = 2 s = 48 frames at 24 fps
+    # Action frame f holds BVH frame f - 1; output frame k is source frame 1 + 5k (after the T-pose).
+    np.testing.assert_allclose(motion.source_frames, 2 + 5 * np.arange(48))
+    ref = reference_joints(ts, path, 1 + 5 * np.arange(48))
+    np.testing.assert_allclose(joints, ref, atol=1e-3)
+    cam = add_camera(scene, ortho)
+    proj = ts.projection.camera_projection(cam, RES, RES, scene)
+    ours = proj.project(joints)
+    theirs = blender_pixels(scene, cam, ref)
+    assert np.abs(ours - theirs).max() < 0.5
+    assert ((ours > 0) & (ours < RES)).all()  # the test camera really sees the walk
+
+
+def test_non_square_output_matches_world_to_camera_view(ts):
+    scene = bpy.context.scene
+    cam = add_camera(scene, ortho=False)
+    scene.render.resolution_x, scene.render.resolution_y = 960, 540
+    pts = np.random.default_rng(1).uniform([-5, -30, 0], [25, 0, 25], size=(200, 3))
+    ours = ts.projection.camera_projection(cam, 960, 540, scene).project(pts)
+    for p, q in zip(pts, ours):
+        v = world_to_camera_view(scene, cam, __import__("mathutils").Vector(p))
+        assert abs(q[0] - v.x * 960) < 1e-3 and abs(q[1] - (1 - v.y) * 540) < 1e-3
+
+
+def test_resampling_between_source_frames(ts, tmp_path):
+    path = ts.bvh_writer.write_bvh(str(tmp_path / "run.bvh"), "run", frames=90, fps=30)
+    arm = ts.bvh_import.import_bvh(path)
+    joints, _, motion = ts.sampling.sample_joints(arm, fps=24.0, skip_tpose=False)
+    assert motion.source_fps == 30.0 and len(motion.source_frames) == 72  # 89 source steps * 24/30 + 1
+    ref = reference_joints(ts, path, np.arange(90))
+    s = motion.source_frames - 1.0
+    lo = np.floor(s).astype(int)
+    w = (s - lo)[:, None, None]
+    expect = (1 - w) * ref[lo] + w * ref[np.minimum(lo + 1, 89)]
+    np.testing.assert_allclose(joints, expect, atol=1e-3)
+
+
+def test_auto_side_camera_frames_source_and_target_together(ts, tmp_path):
+    src = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "walk.bvh"), "walk", frames=120))
+    tgt = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "jump.bvh"), "jump", frames=120))
+    proj = ts.export.shared_auto_projection([(src, None, None), (tgt, None, None)], 24.0, (800, 600), margin=0.1)
+    a = ts.export.skeleton_2d(src, fps=24.0, resolution=(800, 600), camera=proj)
+    b = ts.export.skeleton_2d(tgt, fps=24.0, resolution=(800, 600), camera=proj)
+    both = np.concatenate([a.joints.reshape(-1, 2), b.joints.reshape(-1, 2)])
+    lo, hi = both.min(axis=0), both.max(axis=0)
+    assert (lo >= [80 - 1e-6, 60 - 1e-6]).all() and (hi <= [720 + 1e-6, 540 + 1e-6]).all()
+    assert np.isclose(lo[0], 80) or np.isclose(lo[1], 60)  # touches the margin on the tighter axis
+    pelvis = a.joints[:, 0, 0]
+    assert pelvis[-1] > pelvis[0] + 100  # side view: the walk moves to the right of the image
+    head, pelvis_y = a.joints[:, 3, 1], a.joints[:, 0, 1]
+    assert (head < pelvis_y).all()  # y down: the head is above the pelvis
+    np.testing.assert_array_equal(a.projection, b.projection)
+
+
+def test_export_writes_npz_and_guides(ts, tmp_path):
+    from toonsynth.core.skeleton_file import load_skeleton
+    arm = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "w.bvh"), "walk", frames=60,
+                                                           tpose_first=True))
+    out = str(tmp_path / "out")
+    path, guides, skel = ts.export.export_skeleton(arm, fps=12.0, resolution=(256, 192), out_dir=out)
+    assert len(guides) == 6 and all(os.path.exists(g) for g in guides)
+    back = load_skeleton(path)
+    np.testing.assert_array_equal(back.joints, skel.joints)
+    assert back.fps == 12.0 and back.source_fps == 120.0 and (back.width, back.height) == (256, 192)
+    assert back.source_file.endswith("w.bvh") and back.frame_range == (2.0, 52.0)
+    from toonsynth.core import _native
+    img = _native.read_image(guides[0])
+    assert img.shape == (192, 256, 3) and (img < 128).any()
+
+
+def _snapshot():
+    return {k: len(getattr(bpy.data, k)) for k in ("objects", "armatures", "actions")}
+
+
+def test_bad_bvh_files_leave_nothing(ts, tmp_path):
+    good = ts.bvh_writer.bvh_text("walk", frames=20)
+    cases = {"truncated.bvh": (good[:-300], "truncated"),
+             "cyclic.bvh": (good.replace("JOINT LeftLeg", "JOINT LeftUpLeg", 1), "cyclic"),
+             "empty.bvh": ("HIERARCHY\nMOTION\nFrames: 1\nFrame Time: 0.1\n0\n", "empty hierarchy")}
+    before = _snapshot()
+    for name, (text, expect) in cases.items():
+        p = tmp_path / name
+        p.write_text(text)
+        with pytest.raises(ts.bvh_import.BVHImportError, match=expect) as err:
+            ts.bvh_import.import_bvh(str(p))
+        assert name in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(ts.bvh_import.BVHImportError, match="no such file"):
+        ts.bvh_import.import_bvh(str(tmp_path / "missing.bvh"))
+    assert _snapshot() == before
+
+
+def test_importer_failure_is_cleaned_up(ts, tmp_path, monkeypatch):
+    """An exception inside Blender's importer (after it created data) leaves nothing behind."""
+    module = ts.bvh_import._stock_importer()
+    real = module.bvh_node_dict2armature
+
+    def broken(*args, **kwargs):
+        real(*args, **kwargs)
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(module, "bvh_node_dict2armature", broken)
+    path = ts.bvh_writer.write_bvh(str(tmp_path / "w.bvh"), "walk", frames=10)
+    before = _snapshot()
+    with pytest.raises(ts.bvh_import.BVHImportError, match="w.bvh.*simulated failure"):
+        ts.bvh_import.import_bvh(path)
+    assert _snapshot() == before
+
+
+def test_open_mode_fix_only_where_needed(ts):
+    import sys
+    module = ts.bvh_import._stock_importer()
+    assert ts.bvh_import.needs_open_mode_fix(module) == (sys.version_info >= (3, 11) and
+                                                         "rU" in module.read_bvh.__code__.co_consts)
+    assert "open" not in vars(module)  # the shadowing is removed after each import
+
+
+def test_bad_sampling_input_writes_nothing(ts, tmp_path):
+    arm = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "w.bvh"), "walk", frames=30))
+    out = tmp_path / "out"
+    with pytest.raises(ts.sampling.SamplingError, match=r"frame range \(5, 99\) is outside action 'w' \(frames 1 to 30\)"):
+        ts.export.export_skeleton(arm, frame_range=(5, 99), out_dir=str(out))
+    bare = bpy.data.objects.new("bare", bpy.data.armatures.new("bare"))
+    bpy.context.scene.collection.objects.link(bare)
+    with pytest.raises(ts.sampling.SamplingError, match="armature 'bare' has no action"):
+        ts.export.export_skeleton(bare, out_dir=str(out))
+    # A rig without hands: the error names the joints it could not find.
+    mitts = ts.bvh_writer.bvh_text("walk", frames=30).replace("LeftHand", "LeftMitten").replace("RightHand", "RightMitten")
+    (tmp_path / "mitts.bvh").write_text(mitts)
+    arm2 = ts.bvh_import.import_bvh(str(tmp_path / "mitts.bvh"))
+    with pytest.raises(ts.canonical.RigMappingError, match="armature 'mitts': no bones found for canonical joints "
+                                                           "l_shoulder, l_elbow, l_wrist, r_shoulder, r_elbow, r_wrist"):
+        ts.export.export_skeleton(arm2, out_dir=str(out))
+    assert not out.exists()
+
+
+@pytest.mark.skipif(not os.path.exists(REFERENCE), reason="../shared/data/bvh absent")
+def test_every_shared_bvh_imports_maps_and_projects(ts):
+    scene = bpy.context.scene
+    for entry in json.load(open(REFERENCE)):
+        path = os.path.join(BVH_DIR, entry["file"])
+        arm = ts.bvh_import.import_bvh(path)
+        name = entry["file"]
+        assert len(arm.data.bones) == entry["bone_count"], name
+        assert list(arm.animation_data.action.frame_range) == entry["action_frame_range"], name
+        assert arm["toonsynth_source_fps"] == (30.0 if name.startswith("bandai") else 120.0), name
+        frames = sorted(int(f) for f in entry["world_heads"])
+        for f in frames:  # sample single frames at the source rate: exact action frames
+            motion = ts.sampling.sample_bones(arm, frame_range=(f, f), skip_tpose=False)
+            for bone, head in entry["world_heads"][str(f)].items():
+                got = motion.heads[0, motion.bone_names.index(bone)]
+                np.testing.assert_allclose(got, head, atol=2e-3, err_msg="%s %s frame %d" % (name, bone, f))
+        skel = ts.export.skeleton_2d(arm, fps=12.0, resolution=(512, 512))
+        assert skel.joints.shape[1] == 18 and np.isfinite(skel.joints).all(), name
+        assert (skel.joints >= 51.2 - 1e-6).all() and (skel.joints <= 460.8 + 1e-6).all(), name
+        expect_skip = 2 if "07_12" in name else 1 if name.startswith(("cmu_0",)) else 0
+        assert skel.frame_range[0] == 1 + expect_skip, name
+        bpy.data.objects.remove(arm)
