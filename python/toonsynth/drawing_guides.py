@@ -39,8 +39,9 @@ def side_of(name):
 def _blend(img, y0, x0, alpha, color):
     h, w = alpha.shape
     region = img[y0:y0 + h, x0:x0 + w]
-    region *= (1.0 - alpha)[..., None]
-    region += alpha[..., None] * np.asarray(color)
+    a = alpha.astype(np.float32)[..., None]
+    mixed = region * (1.0 - a) + a * (255.0 * np.asarray(color, dtype=np.float32))
+    region[:] = (mixed + 0.5).astype(np.uint8)  # convex combination: stays in [0, 255]
 
 
 def _segment(img, a, b, radius, color):
@@ -76,8 +77,8 @@ def _text(img, text, x, y, scale, color):
 def render_guide(joints, names, parents, width, height, label=""):
     """RGB uint8 image (height, width, 3) of one frame's 2D skeleton (J x 2 pixels)."""
     joints = np.asarray(joints, dtype=np.float64)
-    img = np.empty((height, width, 3))
-    img[:] = BACKGROUND
+    img = np.empty((height, width, 3), dtype=np.uint8)
+    img[:] = np.round(255.0 * np.asarray(BACKGROUND))
     scale = max(1.0, min(width, height) / 512.0)
     bone_r, joint_r = 2.0 * scale, 3.5 * scale
     order = sorted(range(len(names)), key=lambda j: side_of(names[j]) != "center")  # torso under the limbs
@@ -91,7 +92,7 @@ def render_guide(joints, names, parents, width, height, label=""):
     if label:
         s = max(1, int(round(2 * scale)))
         _text(img, label, 4 * s, 4 * s, s, (0.0, 0.0, 0.0))
-    return np.round(np.clip(img, 0, 1) * 255.0).astype(np.uint8)
+    return img
 
 
 def guide_path(out_dir, k):
