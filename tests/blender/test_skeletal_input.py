@@ -19,6 +19,9 @@ RES = 1024
 @pytest.fixture
 def ts(addon, clean_scene):
     """The add-on's modules (imported after enabling) and the bpy-free core."""
+    import addon_utils
+    if "toonsynth" not in bpy.context.preferences.addons:  # read_factory_settings disabled it
+        addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     from toonsynth import bvh_import, export, projection, sampling
     from toonsynth.core import bvh_fk, bvh_writer, canonical
     return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,
@@ -224,3 +227,14 @@ def test_every_shared_bvh_imports_maps_and_projects(ts):
         expect_skip = 2 if "07_12" in name else 1 if name.startswith(("cmu_0",)) else 0
         assert skel.frame_range[0] == 1 + expect_skip, name
         bpy.data.objects.remove(arm)
+
+
+def test_import_operator(ts, tmp_path):
+    path = ts.bvh_writer.write_bvh(str(tmp_path / "op.bvh"), "jump", frames=30, fps=60)
+    assert bpy.ops.toonsynth.import_bvh(filepath=path) == {"FINISHED"}
+    arm = bpy.data.objects["op"]
+    assert arm["toonsynth_source_fps"] == 60.0 and arm.animation_data.action["toonsynth_source_fps"] == 60.0
+    bad = tmp_path / "bad.bvh"
+    bad.write_text(ts.bvh_writer.bvh_text("walk", frames=10)[:-100])
+    with pytest.raises(RuntimeError, match="bad.bvh': truncated"):  # an ERROR report raises under bpy.ops
+        bpy.ops.toonsynth.import_bvh(filepath=str(bad))
