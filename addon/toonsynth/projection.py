@@ -54,6 +54,14 @@ def camera_projection(camera, width, height, scene=None):
     return Projection(to_pixels @ proj @ view, width, height, kind)
 
 
+def remove_travel(joints):
+    """Canonical joints (K, J, 3) with the pelvis' horizontal (world XY) travel since frame 0 removed."""
+    joints = np.asarray(joints, dtype=np.float64)
+    travel = joints[:, :1, :].copy() - joints[:1, :1, :]
+    travel[..., 2] = 0.0
+    return joints - travel
+
+
 def side_view_axis(joint_sets):
     """Unit horizontal axis from the body's right to its left, averaged over all frames of all motions."""
     li, ri = CANONICAL_JOINTS.index("l_hip"), CANONICAL_JOINTS.index("r_hip")

@@ -26,6 +26,7 @@ class Skeleton2D:
     source_frames: np.ndarray = None       # (F,) source frame of each output frame
     source_fps: float = 0.0
     projection: np.ndarray = field(default_factory=lambda: np.full((3, 4), np.nan))  # world -> pixels
+    in_place: bool = False                 # the pelvis' horizontal travel was removed before projecting
 
     def __post_init__(self):
         self.joints = np.asarray(self.joints, dtype=np.float64)
@@ -35,7 +36,8 @@ class Skeleton2D:
             raise SkeletonFileError("joints: shape %s, expected (F, J, 2)" % (self.joints.shape,))
         f, j = self.joints.shape[:2]
         if len(self.names) != j or len(self.parents) != j:
-            raise SkeletonFileError("names/parents: %d/%d entries for %d joints" % (len(self.names), len(self.parents), j))
+            raise SkeletonFileError("names/parents: %d/%d entries for %d joints"
+                                    % (len(self.names), len(self.parents), j))
         if any(not (-1 <= p < k) for k, p in enumerate(self.parents)):
             raise SkeletonFileError("parents: each parent must come before its joint (or be -1)")
         if not np.all(np.isfinite(self.joints)):
@@ -58,7 +60,7 @@ def save_skeleton(path, skel):
                         fps=np.array(skel.fps), width=np.array(skel.width), height=np.array(skel.height),
                         source_file=np.array(skel.source_file), frame_range=np.array(skel.frame_range),
                         source_frames=skel.source_frames, source_fps=np.array(float(skel.source_fps)),
-                        projection=skel.projection)
+                        projection=skel.projection, in_place=np.array(bool(skel.in_place)))
     os.replace(tmp, path)
     return path
 
@@ -70,8 +72,8 @@ def load_skeleton(path):
             d = {k: z[k] for k in z.files}
     except (OSError, ValueError) as exc:
         raise SkeletonFileError("skeleton file '%s': cannot be read (%s)" % (path, exc)) from None
-    missing = [k for k in ("format", "version", "joints", "names", "parents", "fps", "width", "height",
-                           "source_file", "frame_range", "source_frames", "source_fps", "projection") if k not in d]
+    missing = [k for k in ("format", "version", "joints", "names", "parents", "fps", "width", "height", "source_file",
+                           "frame_range", "source_frames", "source_fps", "projection", "in_place") if k not in d]
     if str(d.get("format", "")) != FORMAT:
         raise SkeletonFileError("skeleton file '%s': not a %s file" % (path, FORMAT))
     if int(d["version"]) > VERSION:
@@ -84,6 +86,6 @@ def load_skeleton(path):
                           fps=float(d["fps"]), width=int(d["width"]), height=int(d["height"]),
                           source_file=str(d["source_file"]), frame_range=tuple(d["frame_range"]),
                           source_frames=d["source_frames"], source_fps=float(d["source_fps"]),
-                          projection=d["projection"])
+                          projection=d["projection"], in_place=bool(d["in_place"]))
     except SkeletonFileError as exc:
         raise SkeletonFileError("skeleton file '%s': %s" % (path, exc)) from None

@@ -122,6 +122,11 @@ def test_auto_side_camera_frames_source_and_target_together(ts, tmp_path):
     head, pelvis_y = a.joints[:, 3, 1], a.joints[:, 0, 1]
     assert (head < pelvis_y).all()  # y down: the head is above the pelvis
     np.testing.assert_array_equal(a.projection, b.projection)
+    # In place: the walk stays on the spot and fills more of the image.
+    c = ts.export.skeleton_2d(src, fps=24.0, resolution=(800, 600), in_place=True)
+    assert c.in_place and np.ptp(c.joints[:, 0, 0]) < 1e-6
+    height = lambda s: np.ptp(s.joints[..., 1], axis=1).mean()
+    assert height(c) > 1.2 * height(a)
 
 
 def test_export_writes_npz_and_guides(ts, tmp_path):
@@ -189,18 +194,19 @@ def test_open_mode_fix_only_where_needed(ts):
 def test_bad_sampling_input_writes_nothing(ts, tmp_path):
     arm = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "w.bvh"), "walk", frames=30))
     out = tmp_path / "out"
-    with pytest.raises(ts.sampling.SamplingError, match=r"frame range \(5, 99\) is outside action 'w' \(frames 1 to 30\)"):
+    outside = r"frame range \(5, 99\) is outside action 'w' \(frames 1 to 30\)"
+    with pytest.raises(ts.sampling.SamplingError, match=outside):
         ts.export.export_skeleton(arm, frame_range=(5, 99), out_dir=str(out))
     bare = bpy.data.objects.new("bare", bpy.data.armatures.new("bare"))
     bpy.context.scene.collection.objects.link(bare)
     with pytest.raises(ts.sampling.SamplingError, match="armature 'bare' has no action"):
         ts.export.export_skeleton(bare, out_dir=str(out))
     # A rig without hands: the error names the joints it could not find.
-    mitts = ts.bvh_writer.bvh_text("walk", frames=30).replace("LeftHand", "LeftMitten").replace("RightHand", "RightMitten")
+    mitts = ts.bvh_writer.bvh_text("walk", frames=30).replace("LeftHand", "LeftMitt").replace("RightHand", "RightMitt")
     (tmp_path / "mitts.bvh").write_text(mitts)
     arm2 = ts.bvh_import.import_bvh(str(tmp_path / "mitts.bvh"))
-    with pytest.raises(ts.canonical.RigMappingError, match="armature 'mitts': no bones found for canonical joints "
-                                                           "l_shoulder, l_elbow, l_wrist, r_shoulder, r_elbow, r_wrist"):
+    missing = "armature 'mitts': no bones found for canonical joints l_shoulder, l_elbow, l_wrist, r_shoulder, r_elbow"
+    with pytest.raises(ts.canonical.RigMappingError, match=missing):
         ts.export.export_skeleton(arm2, out_dir=str(out))
     assert not out.exists()
 

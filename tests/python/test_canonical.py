@@ -84,8 +84,10 @@ def threedsmax():
             ("Neck", "Chest2", (0, 1, 0)), ("Head", "Neck", (0, 1.5, 0))]
     for word in ("Left", "Right"):
         sx = 1 if word == "Left" else -1
-        spec += [(word + "Collar", "Chest2", (1 * sx, 0.5, 0)), (word + "Shoulder", word + "Collar", (2.5 * sx, 0.4, 0)),
-                 (word + "Elbow", word + "Shoulder", (4.8 * sx, 0, 0)), (word + "Wrist", word + "Elbow", (3.3 * sx, 0, 0)),
+        spec += [(word + "Collar", "Chest2", (1 * sx, 0.5, 0)),
+                 (word + "Shoulder", word + "Collar", (2.5 * sx, 0.4, 0)),
+                 (word + "Elbow", word + "Shoulder", (4.8 * sx, 0, 0)),
+                 (word + "Wrist", word + "Elbow", (3.3 * sx, 0, 0)),
                  (word + "Hip", "Hips", (1.6 * sx, -1.8, 0)), (word + "Knee", word + "Hip", (0, -7, 0)),
                  (word + "Ankle", word + "Knee", (0, -7, 0)), (word + "Toe", word + "Ankle", (0, -0.5, 2))]
     return spec
