@@ -238,7 +238,7 @@ def map_rig(names, parents, heads, tails=None, preset=None, rig_name="rig"):
         raise RigMappingError("preset: %r is not one of %s" % (preset, sorted(PRESETS)))
     preset = preset or _choose_preset(rig)
     order = [preset] + [p for p in PRESETS if p != preset]
-    found, missing = {}, []
+    found = {}
 
     def by_name(joint):
         for p in order:

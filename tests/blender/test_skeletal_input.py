@@ -183,12 +183,22 @@ def test_importer_failure_is_cleaned_up(ts, tmp_path, monkeypatch):
     assert _snapshot() == before
 
 
-def test_open_mode_fix_only_where_needed(ts):
+def test_open_mode_fix_only_where_needed(ts, tmp_path):
     import sys
-    module = ts.bvh_import._stock_importer()
-    assert ts.bvh_import.needs_open_mode_fix(module) == (sys.version_info >= (3, 11) and
-                                                         "rU" in module.read_bvh.__code__.co_consts)
-    assert "open" not in vars(module)  # the shadowing is removed after each import
+    import types
+    fixed, old = types.ModuleType("fixed"), types.ModuleType("old")
+    exec("def read_bvh(p):\n    return open(p, 'r').read()", vars(fixed))
+    exec("def read_bvh(p):\n    return open(p, 'rU').read()", vars(old))
+    (tmp_path / "f.txt").write_text("ok")
+    assert not ts.bvh_import.needs_open_mode_fix(fixed)
+    assert ts.bvh_import.needs_open_mode_fix(old) == (sys.version_info >= (3, 11))
+    with ts.bvh_import._open_mode_fix(fixed):
+        assert "open" not in vars(fixed)  # an importer that works is left untouched
+    with ts.bvh_import._open_mode_fix(old):
+        assert old.read_bvh(str(tmp_path / "f.txt")) == "ok"
+    assert "open" not in vars(old)  # the shadowing ends with the call
+    stock = ts.bvh_import._stock_importer()
+    assert "open" not in vars(stock)
 
 
 def test_bad_sampling_input_writes_nothing(ts, tmp_path):
