@@ -99,16 +99,21 @@ def guide_path(out_dir, k):
     return os.path.join(out_dir, "guide_%04d.png" % (k + 1))
 
 
-def write_guides(skel, out_dir):
-    """One PNG per frame of a Skeleton2D: out_dir/guide_0001.png ...; the label is 'FRAME k/F'."""
+def write_guides(skel, out_dir, threads=None):
+    """One PNG per frame of a Skeleton2D: out_dir/guide_0001.png ...; the label is 'FRAME k/F'.
+    Frames are drawn and encoded on `threads` threads (default: all cores; PNG encoding releases the GIL)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from . import _native
     os.makedirs(out_dir, exist_ok=True)
-    paths = []
     n = skel.joints.shape[0]
-    for k in range(n):
+
+    def one(k):
         img = render_guide(skel.joints[k], skel.names, skel.parents, skel.width, skel.height,
                            "FRAME %d/%d" % (k + 1, n))
         path = guide_path(out_dir, k)
         _native.write_image(path, img)
-        paths.append(path)
-    return paths
+        return path
+
+    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
+        return list(pool.map(one, range(n)))

@@ -46,7 +46,7 @@ def _skeleton(frames=3, w=320, h=240):
     rng = np.random.default_rng(0)
     joints = rng.uniform([20, 20], [w - 20, h - 20], size=(frames, len(CANONICAL_JOINTS), 2))
     return Skeleton2D(joints=joints, names=CANONICAL_JOINTS, parents=CANONICAL_PARENTS, fps=24, width=w, height=h,
-                      source_file="x.bvh", frame_range=(2, 12), source_frames=[2, 7, 12], source_fps=120,
+                      source_file="x.bvh", frame_range=(2, 12), source_frames=2 + 5 * np.arange(frames), source_fps=120,
                       projection=np.arange(12.0).reshape(3, 4))
 
 
@@ -99,3 +99,11 @@ def test_write_guides(tmp_path):
     paths = write_guides(_skeleton(frames=3), str(tmp_path / "g"))
     assert [p.rsplit("/", 1)[1] for p in paths] == ["guide_0001.png", "guide_0002.png", "guide_0003.png"]
     assert _native.read_image(paths[2]).shape == (240, 320, 3)
+
+
+def test_guides_do_not_depend_on_threads(tmp_path):
+    skel = _skeleton(frames=4)
+    one = write_guides(skel, str(tmp_path / "a"), threads=1)
+    many = write_guides(skel, str(tmp_path / "b"), threads=3)
+    for p, q in zip(one, many):
+        assert open(p, "rb").read() == open(q, "rb").read()
