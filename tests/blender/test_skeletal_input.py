@@ -221,27 +221,31 @@ def test_bad_sampling_input_writes_nothing(ts, tmp_path):
     assert not out.exists()
 
 
-@pytest.mark.skipif(not os.path.exists(REFERENCE), reason="../shared/data/bvh absent")
+@pytest.mark.skipif(not os.path.isdir(BVH_DIR), reason="../shared/data/bvh absent")
 def test_every_shared_bvh_imports_maps_and_projects(ts):
-    scene = bpy.context.scene
-    for entry in json.load(open(REFERENCE)):
-        path = os.path.join(BVH_DIR, entry["file"])
-        arm = ts.bvh_import.import_bvh(path)
-        name = entry["file"]
+    reference = {e["file"]: e for e in json.load(open(REFERENCE))} if os.path.exists(REFERENCE) else {}
+    files = sorted(f for f in os.listdir(BVH_DIR) if f.endswith(".bvh"))
+    assert files
+    for name in files:
+        arm = ts.bvh_import.import_bvh(os.path.join(BVH_DIR, name))
+        skel = ts.export.skeleton_2d(arm, fps=12.0, resolution=(512, 512))
+        assert skel.joints.shape[1] == 18 and np.isfinite(skel.joints).all(), name
+        assert (skel.joints >= 51.2 - 1e-6).all() and (skel.joints <= 460.8 + 1e-6).all(), name
+        expect_skip = 2 if "07_12" in name else 1 if name.startswith("cmu_0") else 0
+        assert skel.frame_range[0] == 1 + expect_skip, name
+        assert arm["toonsynth_source_fps"] == (30.0 if name.startswith("bandai") else 120.0), name
+        entry = reference.get(name)
+        if entry is None:
+            bpy.data.objects.remove(arm)
+            continue
         assert len(arm.data.bones) == entry["bone_count"], name
         assert list(arm.animation_data.action.frame_range) == entry["action_frame_range"], name
-        assert arm["toonsynth_source_fps"] == (30.0 if name.startswith("bandai") else 120.0), name
         frames = sorted(int(f) for f in entry["world_heads"])
         for f in frames:  # sample single frames at the source rate: exact action frames
             motion = ts.sampling.sample_bones(arm, frame_range=(f, f), skip_tpose=False)
             for bone, head in entry["world_heads"][str(f)].items():
                 got = motion.heads[0, motion.bone_names.index(bone)]
                 np.testing.assert_allclose(got, head, atol=2e-3, err_msg="%s %s frame %d" % (name, bone, f))
-        skel = ts.export.skeleton_2d(arm, fps=12.0, resolution=(512, 512))
-        assert skel.joints.shape[1] == 18 and np.isfinite(skel.joints).all(), name
-        assert (skel.joints >= 51.2 - 1e-6).all() and (skel.joints <= 460.8 + 1e-6).all(), name
-        expect_skip = 2 if "07_12" in name else 1 if name.startswith(("cmu_0",)) else 0
-        assert skel.frame_range[0] == 1 + expect_skip, name
         bpy.data.objects.remove(arm)
 
 
