@@ -81,6 +81,8 @@ def test_generated_bvh_projects_like_numpy_fk(ts, tmp_path, ortho):
     theirs = blender_pixels(scene, cam, ref)
     assert np.abs(ours - theirs).max() < 0.5
     assert ((ours > 0) & (ours < RES)).all()  # the test camera really sees the walk
+    skel = ts.export.skeleton_2d(arm, fps=24.0, resolution=(RES, RES), camera="scene")
+    np.testing.assert_allclose(skel.joints, ours, atol=1e-9)
 
 
 def test_non_square_output_matches_world_to_camera_view(ts):
