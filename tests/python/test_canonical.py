@@ -229,19 +229,24 @@ def test_bad_structure():
 def test_reallusion_with_twist_bones_beside_the_chain():
     spec = [("CC_Base_BoneRoot", None, (0, 0, 0)), ("CC_Base_Hip", "CC_Base_BoneRoot", (0, 95, 0)),
             ("CC_Base_Waist", "CC_Base_Hip", (0, 8, 0)), ("CC_Base_Spine01", "CC_Base_Waist", (0, 12, 0)),
-            ("CC_Base_Spine02", "CC_Base_Spine01", (0, 15, 0)), ("CC_Base_NeckTwist01", "CC_Base_Spine02", (0, 20, 0)),
+            ("CC_Base_Spine02", "CC_Base_Spine01", (0, 15, 0)),
+            ("CC_Base_NeckTwist01", "CC_Base_Spine02", (0, 20, 0)),
             ("CC_Base_NeckTwist02", "CC_Base_NeckTwist01", (0, 4, 0)), ("CC_Base_Head", "CC_Base_NeckTwist02", (0, 4, 0))]
     for s in "LR":
         sx = 1 if s == "L" else -1
         b = "CC_Base_%s_" % s
-        spec += [(b + "Clavicle", "CC_Base_Spine02", (2 * sx, 18, 0)), (b + "Upperarm", b + "Clavicle", (15 * sx, 0, 0)),
-                 (b + "UpperarmTwist01", b + "Upperarm", (5 * sx, 0, 0)), (b + "Forearm", b + "Upperarm", (28 * sx, 0, 0)),
-                 (b + "ForearmTwist01", b + "Forearm", (5 * sx, 0, 0)), (b + "Hand", b + "Forearm", (25 * sx, 0, 0)),
+        spec += [(b + "Clavicle", "CC_Base_Spine02", (2 * sx, 18, 0)),
+                 (b + "Upperarm", b + "Clavicle", (15 * sx, 0, 0)),
+                 (b + "UpperarmTwist01", b + "Upperarm", (5 * sx, 0, 0)),
+                 (b + "Forearm", b + "Upperarm", (28 * sx, 0, 0)),
+                 (b + "ForearmTwist01", b + "Forearm", (5 * sx, 0, 0)),
+                 (b + "Hand", b + "Forearm", (25 * sx, 0, 0)),
                  (b + "Thigh", "CC_Base_Hip", (9 * sx, -5, 0)), (b + "Calf", b + "Thigh", (0, -42, 0)),
                  (b + "Foot", b + "Calf", (0, -42, 0)), (b + "ToeBase", b + "Foot", (0, -6, 12))]
     mapping = map_rig(*build(spec))
     m = as_dict(mapping)
     assert mapping.preset == "reallusion"
-    assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == ("CC_Base_L_Upperarm", "CC_Base_L_Forearm", "CC_Base_L_Hand")
+    arm = ("CC_Base_L_Upperarm", "CC_Base_L_Forearm", "CC_Base_L_Hand")
+    assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == arm
     assert (m["pelvis"], m["neck"], m["head"]) == ("CC_Base_Hip", "CC_Base_NeckTwist01", "CC_Base_Head")
     assert m["r_toe"] == "CC_Base_R_ToeBase"
