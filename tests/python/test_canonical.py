@@ -231,7 +231,8 @@ def test_reallusion_with_twist_bones_beside_the_chain():
             ("CC_Base_Waist", "CC_Base_Hip", (0, 8, 0)), ("CC_Base_Spine01", "CC_Base_Waist", (0, 12, 0)),
             ("CC_Base_Spine02", "CC_Base_Spine01", (0, 15, 0)),
             ("CC_Base_NeckTwist01", "CC_Base_Spine02", (0, 20, 0)),
-            ("CC_Base_NeckTwist02", "CC_Base_NeckTwist01", (0, 4, 0)), ("CC_Base_Head", "CC_Base_NeckTwist02", (0, 4, 0))]
+            ("CC_Base_NeckTwist02", "CC_Base_NeckTwist01", (0, 4, 0)),
+            ("CC_Base_Head", "CC_Base_NeckTwist02", (0, 4, 0))]
     for s in "LR":
         sx = 1 if s == "L" else -1
         b = "CC_Base_%s_" % s
