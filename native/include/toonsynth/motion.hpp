@@ -1,0 +1,131 @@
+// Motion style transfer (paper 3.2, Fig. 6-7; DESIGN.md 4.2): window search, vote, applying the
+// voted pose differences P_p to the target, plus two extensions the paper lists as limitations
+// (section 5): keeping planted feet planted, and separate upper/lower body matches.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <vector>
+
+#include "toonsynth/progress.hpp"
+#include "toonsynth/skeleton.hpp"
+
+namespace toonsynth {
+
+// Window distance of Kovar et al. 2002 with translation only. For target frame k, source frame i:
+//   D(k,i) = sum_{o=-N..N} sum_j w_o w_j |(T_{k+o,j} - c_T) - (S_{i+o,j} - c_S)|^2 / sum w_o w_j
+// with c the weighted centroid of each window's point cloud. Offsets that fall outside either
+// sequence are left out of every sum (truncated windows at the ends); a cyclic source wraps.
+struct SearchOptions {
+  int window_radius = 4;           // N [paper]; the source needs at least 2N+1 frames
+  bool cyclic_source = false;      // source frame indices wrap (a walk cycle)
+  Eigen::VectorXd joint_weights;   // w_j, J entries >= 0; empty = all 1
+  Eigen::VectorXd window_weights;  // w_o, 2N+1 entries >= 0 for o = -N..N; empty = all 1 [paper]
+};
+
+struct SearchResult {
+  Eigen::VectorXi best_source;  // i*(k) for each target frame; ties go to the smallest i
+  Eigen::VectorXd distance;     // D(k, i*(k)) in px^2 (clamped at 0 against rounding)
+};
+
+// Exhaustive search of i*(k) for every target frame: O(T S (2N+1) J), done as one matrix product
+// of centred frames per block of target frames plus per-frame norms (see motion.cpp).
+// Throws std::invalid_argument on bad input (topologies differ, non-finite positions, N too large).
+SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& source,
+                            const Skeleton2D& target_skeleton, const Frames& target,
+                            const SearchOptions& options = {}, const Progress& progress = {});
+
+enum class VoteWeights {
+  Uniform,  // every overlapping window counts the same [paper]
+  Taper,    // window k' counts (N + 1 - |k - k'|) / (N + 1): the nearer window's choice dominates
+};
+
+// Per target frame, the weighted source frames of the vote: frame k gathers i*(k') + (k - k') for
+// every target frame k' in [k-N, k+N]; duplicates are summed, candidates outside a non-cyclic
+// source dropped, weights normalised to sum 1. T x (2N+1), row sorted by weight (descending,
+// ties by source index), padded with source -1 / weight 0.
+struct Vote {
+  Eigen::Matrix<int32_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> source;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> weight;
+};
+
+Vote vote_windows(const Eigen::VectorXi& best_source, int source_frames, int window_radius,
+                  bool cyclic_source = false, VoteWeights weights = VoteWeights::Uniform);
+
+// P_p(i) = S_p(i) - S_o(i) for every source frame.
+std::vector<PoseDifference> source_pose_differences(const Skeleton2D& skeleton, const Frames& source,
+                                                    const Frames& source_stylized);
+// The blended difference of each target frame from its vote.
+std::vector<PoseDifference> blend_voted_differences(const Vote& vote,
+                                                    const std::vector<PoseDifference>& source_diffs);
+// Applies per-frame differences to the target frames (apply_pose_difference per frame).
+Frames apply_pose_differences(const Skeleton2D& skeleton, const Frames& target,
+                              const std::vector<PoseDifference>& diffs, const ApplyOptions& options = {});
+
+// ---- Foot contacts (beyond the paper) ----
+
+// A leg chain: parents[knee] = hip, parents[ankle] = knee, parents[toe] = ankle.
+struct Leg {
+  int hip = -1, knee = -1, ankle = -1, toe = -1;
+};
+
+struct FootContactOptions {
+  std::vector<Leg> legs;
+  // A foot is planted while both its ankle and toe move less than max_speed * leg length per frame
+  // (central difference) and its lower point is within max_height * leg length of the ground
+  // line (the lowest ankle/toe y of the whole sequence). Leg length = mean thigh + shin.
+  double max_speed = 0.03;
+  double max_height = 0.1;
+  int min_frames = 2;    // shorter planted runs are not contacts
+  int blend_frames = 2;  // frames before/after a phase eased towards the planted foot position
+};
+
+// One contact phase: frames [first, last] of leg `leg` (index into FootContactOptions::legs).
+struct ContactPhase {
+  int leg = 0, first = 0, last = 0;
+};
+
+// Contact phases of the target motion, ordered by leg, then frame.
+std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const Frames& frames,
+                                               const FootContactOptions& options);
+
+// Keeps each foot of `stylized` planted over each phase: the ankle is pinned at its mean stylized
+// position over the phase by two-bone IK (hip fixed, thigh and shin lengths kept, knee bending to
+// the side it bends in the stylized pose), the toe points at its mean stylized position; joints
+// below the knee follow rigidly. A pin out of the leg's reach leaves the leg stretched towards it.
+void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::vector<ContactPhase>& phases,
+                       const FootContactOptions& options);
+
+// Per phase: the largest distance of the ankle or toe from its position at the phase's first frame.
+Eigen::VectorXd foot_drift(const Frames& frames, const std::vector<ContactPhase>& phases,
+                           const std::vector<Leg>& legs);
+
+// ---- Everything together ----
+
+struct StyleTransferOptions {
+  SearchOptions search;
+  VoteWeights vote_weights = VoteWeights::Uniform;
+  ApplyOptions apply;
+  bool foot_contacts = true;
+  FootContactOptions feet;
+  // Sub-skeleton matching: separate searches with the joint weights restricted to each set; a joint
+  // in one set takes that match's blended difference, a joint in both (or neither) the circular
+  // mean of the two, so the halves join smoothly at the shared joints (the spine).
+  bool split_body = false;
+  std::vector<int> upper_joints, lower_joints;
+};
+
+struct StyleTransferResult {
+  Frames stylized;                    // stylized target, T x 2J
+  SearchResult match, match_lower;    // match_lower/vote_lower only with split_body (else empty)
+  Vote vote, vote_lower;
+  std::vector<ContactPhase> contacts;  // detected on the target (empty with foot_contacts off)
+};
+
+// S_o = source, S_p = source_stylized (same skeleton), T_o = target.
+StyleTransferResult transfer_motion_style(const Skeleton2D& source_skeleton, const Frames& source,
+                                          const Frames& source_stylized, const Skeleton2D& target_skeleton,
+                                          const Frames& target, const StyleTransferOptions& options = {},
+                                          const Progress& progress = {});
+
+}  // namespace toonsynth

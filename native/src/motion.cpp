@@ -1,0 +1,492 @@
+#include "toonsynth/motion.hpp"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <tuple>
+
+namespace toonsynth {
+namespace {
+
+[[noreturn]] void invalid(const std::string& what, const std::string& msg) {
+  throw std::invalid_argument(what + ": " + msg);
+}
+
+// Default (empty) -> ones; otherwise checks size, finiteness, >= 0 and a positive sum.
+Eigen::VectorXd checked_weights(const Eigen::VectorXd& w, Eigen::Index n, const char* what) {
+  if (w.size() == 0) return Eigen::VectorXd::Ones(n);
+  if (w.size() != n) invalid(what, "expected " + std::to_string(n) + " weights, got " + std::to_string(w.size()));
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (!std::isfinite(w[i]) || w[i] < 0) invalid(what, "weights must be finite and >= 0");
+  if (!(w.sum() > 0)) invalid(what, "weights must not all be 0");
+  return w;
+}
+
+int wrap_index(int i, int n) { return ((i % n) + n) % n; }
+
+// Frames minus the mean position of all their joints and frames. D is invariant to translating
+// either sequence, and centring keeps the expanded sums below well conditioned.
+Frames centred(const Frames& frames) {
+  Frames c = frames;
+  const Eigen::Index J = frames.cols() / 2;
+  for (int axis = 0; axis < 2; ++axis) {
+    double mean = 0;
+    for (Eigen::Index j = 0; j < J; ++j) mean += frames.col(2 * j + axis).sum();
+    mean /= static_cast<double>(J * frames.rows());
+    for (Eigen::Index j = 0; j < J; ++j) c.col(2 * j + axis).array() -= mean;
+  }
+  return c;
+}
+
+// Per frame f: n(f) = sum_j w_j |x_fj|^2 and m(f) = sum_j w_j x_fj.
+void frame_moments(const Frames& x, const Eigen::VectorXd& wj, Eigen::VectorXd& n, Eigen::MatrixX2d& m) {
+  n.resize(x.rows());
+  m.resize(x.rows(), 2);
+  for (Eigen::Index f = 0; f < x.rows(); ++f) {
+    double nf = 0, mx = 0, my = 0;
+    for (Eigen::Index j = 0; j < wj.size(); ++j) {
+      const double px = x(f, 2 * j), py = x(f, 2 * j + 1);
+      nf += wj[j] * (px * px + py * py);
+      mx += wj[j] * px;
+      my += wj[j] * py;
+    }
+    n[f] = nf;
+    m(f, 0) = mx;
+    m(f, 1) = my;
+  }
+}
+
+}  // namespace
+
+// The distance expands, with d = T - S over the valid offsets and W = sum w_o w_j, into
+//   D W = sum_o w_o [nT(k+o) + nS(i+o) - 2 G(k+o, i+o)] - |sum_o w_o (mT(k+o) - mS(i+o))|^2 / W,
+// where G(f, g) = sum_j w_j T_fj . S_gj is a matrix product of the (weighted) frames. Away from the
+// sequence ends the window sums of n and m are precomputed, so each (k, i) costs 2N+1 additions
+// along a diagonal of G; pairs with a truncated window use the same terms offset by offset.
+SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& source,
+                            const Skeleton2D& target_skeleton, const Frames& target,
+                            const SearchOptions& options, const Progress& progress) {
+  check_same_topology(source_skeleton, "source", target_skeleton, "target");
+  check_frames(source_skeleton, source, "source");
+  check_frames(target_skeleton, target, "target");
+  const int N = options.window_radius;
+  if (N < 0) invalid("window_radius", "must be >= 0, got " + std::to_string(N));
+  const int FS = static_cast<int>(source.rows()), FT = static_cast<int>(target.rows());
+  if (2 * N + 1 > FS)
+    invalid("window_radius", "N = " + std::to_string(N) + " needs a source of at least 2N+1 = " +
+                                 std::to_string(2 * N + 1) + " frames, the source has " + std::to_string(FS));
+  const int J = source_skeleton.joint_count();
+  const Eigen::VectorXd wj = checked_weights(options.joint_weights, J, "joint_weights");
+  const Eigen::VectorXd wo = checked_weights(options.window_weights, 2 * N + 1, "window_weights");
+  const double sum_wj = wj.sum(), sum_wo = wo.sum();
+  const bool cyclic = options.cyclic_source;
+
+  const Frames T = centred(target), S = centred(source);
+  Eigen::VectorXd nT, nS;
+  Eigen::MatrixX2d mT, mS;
+  frame_moments(T, wj, nT, mT);
+  frame_moments(S, wj, nS, mS);
+
+  // Weighted target frames, and source frames with a wrapped halo of N frames each side when cyclic,
+  // so G's column halo + g holds source frame g for g in [-halo, FS + halo).
+  Frames Tw = T;
+  for (int j = 0; j < J; ++j) Tw.middleCols(2 * j, 2) *= wj[j];
+  const int halo = cyclic ? N : 0;
+  const int cols = FS + 2 * halo;
+  Frames Sext(cols, 2 * J);
+  for (int g = -halo; g < FS + halo; ++g) Sext.row(g + halo) = S.row(wrap_index(g, FS));
+
+  // Window sums over full windows: target frames k in [N, FT-N), source frames i in [N, FS-N)
+  // (all i when cyclic).
+  auto window_sums = [&](const Eigen::VectorXd& n, const Eigen::MatrixX2d& m, int F, bool wrap,
+                         Eigen::VectorXd& nw, Eigen::MatrixX2d& mw) {
+    nw = Eigen::VectorXd::Zero(F);
+    mw = Eigen::MatrixX2d::Zero(F, 2);
+    for (int k = 0; k < F; ++k) {
+      if (!wrap && (k < N || k >= F - N)) continue;
+      for (int o = -N; o <= N; ++o) {
+        const int f = wrap ? wrap_index(k + o, F) : k + o;
+        nw[k] += wo[o + N] * n[f];
+        mw.row(k) += wo[o + N] * m.row(f);
+      }
+    }
+  };
+  Eigen::VectorXd NT, NS;
+  Eigen::MatrixX2d MT, MS;
+  window_sums(nT, mT, FT, false, NT, MT);
+  window_sums(nS, mS, FS, cyclic, NS, MS);
+  const int i_lo = cyclic ? 0 : N, i_hi = cyclic ? FS : FS - N;  // source frames with full windows
+
+  SearchResult result;
+  result.best_source.resize(FT);
+  result.distance.resize(FT);
+  constexpr int kBlock = 64;
+  const int blocks = (FT + kBlock - 1) / kBlock;
+  std::atomic<int> blocks_done{0};
+
+#pragma omp parallel
+  {
+    Frames G;
+    Eigen::VectorXd C(FS), D(FS);
+#pragma omp for schedule(dynamic)
+    for (int b = 0; b < blocks; ++b) {
+      if (progress.cancelled()) continue;  // finish quickly; thrown below
+      const int k0 = b * kBlock, k1 = std::min(FT, k0 + kBlock);
+      const int r0 = std::max(0, k0 - N), r1 = std::min(FT, k1 + N);
+      G.noalias() = Tw.middleRows(r0, r1 - r0) * Sext.transpose();
+
+      // Any (k, i), truncated windows included, offset by offset.
+      auto general = [&](int k, int i) {
+        double sw = 0, sa = 0, smx = 0, smy = 0;
+        for (int o = -N; o <= N; ++o) {
+          const int f = k + o, g = i + o;
+          if (f < 0 || f >= FT || (!cyclic && (g < 0 || g >= FS))) continue;
+          const int gs = cyclic ? wrap_index(g, FS) : g;
+          const double w = wo[o + N];
+          sw += w;
+          sa += w * (nT[f] + nS[gs] - 2 * G(f - r0, g + halo));
+          smx += w * (mT(f, 0) - mS(gs, 0));
+          smy += w * (mT(f, 1) - mS(gs, 1));
+        }
+        const double W = sw * sum_wj;
+        if (!(W > 0)) return std::numeric_limits<double>::infinity();  // all overlapping offsets weigh 0
+        return (sa - (smx * smx + smy * smy) / W) / W;
+      };
+
+      for (int k = k0; k < k1; ++k) {
+        if (k >= N && k < FT - N) {
+          C.setZero();
+          for (int o = -N; o <= N; ++o) {
+            const double w = wo[o + N];
+            const double* g = G.row(k + o - r0).data() + halo + o;
+            double* c = C.data();
+            for (int i = i_lo; i < i_hi; ++i) c[i] += w * g[i];
+          }
+          const double W = sum_wo * sum_wj, ntk = NT[k], mxk = MT(k, 0), myk = MT(k, 1);
+          const double* ns = NS.data();
+          const double* mx = MS.col(0).data();
+          const double* my = MS.col(1).data();
+          double* d = D.data();
+          for (int i = i_lo; i < i_hi; ++i) {
+            const double dx = mxk - mx[i], dy = myk - my[i];
+            d[i] = (ntk + ns[i] - 2 * C[i] - (dx * dx + dy * dy) / W) / W;
+          }
+          for (int i = 0; i < i_lo; ++i) D[i] = general(k, i);
+          for (int i = i_hi; i < FS; ++i) D[i] = general(k, i);
+        } else {
+          for (int i = 0; i < FS; ++i) D[i] = general(k, i);
+        }
+        int best = 0;
+        for (int i = 1; i < FS; ++i)
+          if (D[i] < D[best]) best = i;
+        result.best_source[k] = best;
+        result.distance[k] = std::max(0.0, D[best]);
+      }
+      const int done = ++blocks_done;
+      if (omp_get_thread_num() == 0) progress.report(static_cast<double>(done) / blocks);
+    }
+  }
+  progress.throw_if_cancelled();
+  progress.report(1.0);
+  return result;
+}
+
+Vote vote_windows(const Eigen::VectorXi& best_source, int source_frames, int window_radius, bool cyclic_source,
+                  VoteWeights weights) {
+  const int N = window_radius, FS = source_frames;
+  const int FT = static_cast<int>(best_source.size());
+  if (N < 0) invalid("window_radius", "must be >= 0, got " + std::to_string(N));
+  if (FS < 1) invalid("source_frames", "must be >= 1, got " + std::to_string(FS));
+  for (int k = 0; k < FT; ++k)
+    if (best_source[k] < 0 || best_source[k] >= FS)
+      invalid("best_source", "frame " + std::to_string(k) + " names source frame " + std::to_string(best_source[k]) +
+                                 ", outside [0, " + std::to_string(FS) + ")");
+  const int width = 2 * N + 1;
+  Vote vote;
+  vote.source.setConstant(FT, width, -1);
+  vote.weight.setZero(FT, width);
+  std::vector<std::pair<int, double>> entries;
+  for (int k = 0; k < FT; ++k) {
+    entries.clear();
+    for (int kp = std::max(0, k - N); kp <= std::min(FT - 1, k + N); ++kp) {
+      int i = best_source[kp] + (k - kp);
+      if (cyclic_source) i = wrap_index(i, FS);
+      if (i < 0 || i >= FS) continue;
+      const double w = weights == VoteWeights::Taper ? (N + 1.0 - std::abs(k - kp)) / (N + 1.0) : 1.0;
+      auto it = std::find_if(entries.begin(), entries.end(), [i](const auto& e) { return e.first == i; });
+      if (it == entries.end()) entries.emplace_back(i, w);
+      else it->second += w;
+    }
+    // k' = k always contributes i*(k), so entries is never empty.
+    double total = 0;
+    for (const auto& e : entries) total += e.second;
+    std::sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) {
+      return a.second != b.second ? a.second > b.second : a.first < b.first;
+    });
+    for (size_t e = 0; e < entries.size(); ++e) {
+      vote.source(k, e) = entries[e].first;
+      vote.weight(k, e) = entries[e].second / total;
+    }
+  }
+  return vote;
+}
+
+std::vector<PoseDifference> source_pose_differences(const Skeleton2D& skeleton, const Frames& source,
+                                                    const Frames& source_stylized) {
+  skeleton.validate("source_skeleton");
+  check_frames(skeleton, source, "source");
+  check_frames(skeleton, source_stylized, "source_stylized");
+  if (source_stylized.rows() != source.rows())
+    invalid("source_stylized", std::to_string(source_stylized.rows()) + " frames, source has " +
+                                   std::to_string(source.rows()));
+  std::vector<PoseDifference> diffs(source.rows());
+  for (int i = 0; i < source.rows(); ++i)
+    diffs[i] = pose_difference(skeleton, frame_positions(source_stylized, i), frame_positions(source, i));
+  return diffs;
+}
+
+std::vector<PoseDifference> blend_voted_differences(const Vote& vote, const std::vector<PoseDifference>& source_diffs) {
+  std::vector<PoseDifference> out(vote.source.rows());
+  std::vector<const PoseDifference*> diffs;
+  std::vector<double> weights;
+  for (Eigen::Index k = 0; k < vote.source.rows(); ++k) {
+    diffs.clear();
+    weights.clear();
+    for (Eigen::Index e = 0; e < vote.source.cols() && vote.source(k, e) >= 0; ++e) {
+      if (vote.source(k, e) >= static_cast<int>(source_diffs.size()))
+        invalid("vote", "names source frame " + std::to_string(vote.source(k, e)) + ", there are " +
+                            std::to_string(source_diffs.size()));
+      diffs.push_back(&source_diffs[vote.source(k, e)]);
+      weights.push_back(vote.weight(k, e));
+    }
+    if (diffs.empty()) invalid("vote", "target frame " + std::to_string(k) + " has no source frames");
+    out[k] = blend_pose_differences(diffs, weights);
+  }
+  return out;
+}
+
+Frames apply_pose_differences(const Skeleton2D& skeleton, const Frames& target,
+                              const std::vector<PoseDifference>& diffs, const ApplyOptions& options) {
+  if (static_cast<Eigen::Index>(diffs.size()) != target.rows())
+    invalid("diffs", std::to_string(diffs.size()) + " differences for " + std::to_string(target.rows()) + " frames");
+  Frames out(target.rows(), target.cols());
+  for (int k = 0; k < target.rows(); ++k)
+    set_frame_positions(out, k, apply_pose_difference(skeleton, frame_positions(target, k), diffs[k], options));
+  return out;
+}
+
+
+// ---- Foot contacts ----
+
+namespace {
+
+Eigen::Vector2d joint_at(const Frames& x, int f, int j) { return {x(f, 2 * j), x(f, 2 * j + 1)}; }
+
+void check_legs(const Skeleton2D& skeleton, const std::vector<Leg>& legs) {
+  const int J = skeleton.joint_count();
+  for (size_t l = 0; l < legs.size(); ++l) {
+    const Leg& g = legs[l];
+    const std::string name = "legs[" + std::to_string(l) + "]";
+    for (int j : {g.hip, g.knee, g.ankle, g.toe})
+      if (j < 0 || j >= J) invalid(name, "joint index " + std::to_string(j) + " outside [0, " + std::to_string(J) + ")");
+    if (skeleton.parents[g.knee] != g.hip || skeleton.parents[g.ankle] != g.knee || skeleton.parents[g.toe] != g.ankle)
+      invalid(name, "must be a chain hip -> knee -> ankle -> toe in the skeleton's parents");
+  }
+}
+
+double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
+
+// Two-bone IK in the plane: the knee for hip h reaching `goal` with thigh a and shin b, bending to
+// side `bend` (+1/-1: sign of cross(ankle - hip, knee - hip)). Returns {knee, ankle}; an
+// unreachable goal stretches (or folds) the leg along the hip-goal line.
+std::pair<Eigen::Vector2d, Eigen::Vector2d> two_bone_ik(const Eigen::Vector2d& h, const Eigen::Vector2d& goal,
+                                                       double a, double b, double bend,
+                                                       const Eigen::Vector2d& fallback_dir) {
+  Eigen::Vector2d to_goal = goal - h;
+  double d = to_goal.norm();
+  const Eigen::Vector2d u = d > 1e-12 ? Eigen::Vector2d(to_goal / d) : fallback_dir;
+  d = std::clamp(d, std::abs(a - b), a + b);
+  const double cos_hip = a > 0 && d > 0 ? std::clamp((a * a + d * d - b * b) / (2 * a * d), -1.0, 1.0) : 1.0;
+  const double sin_hip = bend * std::sqrt(std::max(0.0, 1 - cos_hip * cos_hip));
+  // Rotating u by +angle turns towards +cross (y down: clockwise on screen).
+  const Eigen::Vector2d thigh_dir(u.x() * cos_hip - u.y() * sin_hip, u.x() * sin_hip + u.y() * cos_hip);
+  return {h + a * thigh_dir, h + d * u};
+}
+
+}  // namespace
+
+std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const Frames& frames,
+                                               const FootContactOptions& options) {
+  skeleton.validate();
+  check_frames(skeleton, frames, "frames");
+  check_legs(skeleton, options.legs);
+  const int F = static_cast<int>(frames.rows());
+  std::vector<ContactPhase> phases;
+  if (F < 2) return phases;
+  double ground = -std::numeric_limits<double>::infinity();  // y down: the ground is the largest y
+  for (const Leg& g : options.legs)
+    for (int f = 0; f < F; ++f) ground = std::max({ground, frames(f, 2 * g.ankle + 1), frames(f, 2 * g.toe + 1)});
+  for (size_t l = 0; l < options.legs.size(); ++l) {
+    const Leg& g = options.legs[l];
+    double leg_length = 0;
+    for (int f = 0; f < F; ++f)
+      leg_length += (joint_at(frames, f, g.knee) - joint_at(frames, f, g.hip)).norm() +
+                    (joint_at(frames, f, g.ankle) - joint_at(frames, f, g.knee)).norm();
+    leg_length /= F;
+    auto planted = [&](int f) {
+      const int fa = std::max(0, f - 1), fb = std::min(F - 1, f + 1);
+      const double dt = fb - fa;
+      double speed = 0;
+      for (int j : {g.ankle, g.toe})
+        speed = std::max(speed, (joint_at(frames, fb, j) - joint_at(frames, fa, j)).norm() / dt);
+      const double height = ground - std::max(frames(f, 2 * g.ankle + 1), frames(f, 2 * g.toe + 1));
+      return speed <= options.max_speed * leg_length && height <= options.max_height * leg_length;
+    };
+    for (int f = 0; f < F;) {
+      if (!planted(f)) { ++f; continue; }
+      int last = f;
+      while (last + 1 < F && planted(last + 1)) ++last;
+      if (last - f + 1 >= std::max(1, options.min_frames)) phases.push_back({static_cast<int>(l), f, last});
+      f = last + 1;
+    }
+  }
+  return phases;
+}
+
+void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::vector<ContactPhase>& phases,
+                       const FootContactOptions& options) {
+  skeleton.validate();
+  check_frames(skeleton, stylized, "stylized");
+  check_legs(skeleton, options.legs);
+  const int F = static_cast<int>(stylized.rows());
+  const int L = static_cast<int>(options.legs.size());
+  const int m = std::max(0, options.blend_frames);
+  // Per leg and frame: how strongly the foot is pulled to which pin (the strongest phase wins).
+  std::vector<std::vector<double>> pull(L, std::vector<double>(F, 0.0));
+  std::vector<std::vector<Eigen::Vector2d>> pin_ankle(L, std::vector<Eigen::Vector2d>(F)), pin_toe = pin_ankle;
+  for (const ContactPhase& p : phases) {
+    if (p.leg < 0 || p.leg >= L || p.first < 0 || p.last >= F || p.first > p.last)
+      invalid("phases", "contact phase (leg " + std::to_string(p.leg) + ", frames " + std::to_string(p.first) +
+                            ".." + std::to_string(p.last) + ") does not fit " + std::to_string(L) + " legs and " +
+                            std::to_string(F) + " frames");
+    const Leg& g = options.legs[p.leg];
+    Eigen::Vector2d ankle = Eigen::Vector2d::Zero(), toe = Eigen::Vector2d::Zero();
+    for (int f = p.first; f <= p.last; ++f) {
+      ankle += joint_at(stylized, f, g.ankle);
+      toe += joint_at(stylized, f, g.toe);
+    }
+    ankle /= p.last - p.first + 1;
+    toe /= p.last - p.first + 1;
+    for (int f = std::max(0, p.first - m); f <= std::min(F - 1, p.last + m); ++f) {
+      const int outside = f < p.first ? p.first - f : (f > p.last ? f - p.last : 0);
+      const double s = 1.0 - outside / (m + 1.0);
+      if (s > pull[p.leg][f]) {
+        pull[p.leg][f] = s;
+        pin_ankle[p.leg][f] = ankle;
+        pin_toe[p.leg][f] = toe;
+      }
+    }
+  }
+  for (int f = 0; f < F; ++f) {
+    const JointPositions before = frame_positions(stylized, f);
+    JointPositions x = before;
+    std::vector<bool> moved(skeleton.joint_count(), false);
+    for (int l = 0; l < L; ++l) {
+      const double s = pull[l][f];
+      if (s <= 0) continue;
+      const Leg& g = options.legs[l];
+      const Eigen::Vector2d h = x.row(g.hip), k = x.row(g.knee), a = x.row(g.ankle), t = x.row(g.toe);
+      const Eigen::Vector2d goal = (1 - s) * a + s * pin_ankle[l][f];
+      const double bend = cross(a - h, k - h) < 0 ? -1.0 : 1.0;
+      const Eigen::Vector2d leg_dir = (a - h).norm() > 1e-12 ? Eigen::Vector2d((a - h).normalized()) : Eigen::Vector2d(0, 1);
+      const auto [knee, ankle] = two_bone_ik(h, goal, (k - h).norm(), (a - k).norm(), bend, leg_dir);
+      const double foot = (t - a).norm();
+      const Eigen::Vector2d toe_goal = (1 - s) * t + s * pin_toe[l][f] - ankle;
+      const Eigen::Vector2d toe_dir = toe_goal.norm() > 1e-12 ? Eigen::Vector2d(toe_goal.normalized()) : Eigen::Vector2d(1, 0);
+      x.row(g.knee) = knee;
+      x.row(g.ankle) = ankle;
+      x.row(g.toe) = ankle + foot * toe_dir;
+      moved[g.knee] = moved[g.ankle] = moved[g.toe] = true;
+    }
+    // Joints hanging off the moved chain joints keep their lengths and relative angles.
+    const Pose2D old_pose = pose_from_positions(skeleton, before);
+    Pose2D pose = pose_from_positions(skeleton, x);
+    for (int j = 1; j < skeleton.joint_count(); ++j)
+      if (!moved[j]) {
+        pose.angle[j] = old_pose.angle[j];
+        pose.length[j] = old_pose.length[j];
+      }
+    set_frame_positions(stylized, f, forward_kinematics(skeleton, pose));
+  }
+}
+
+Eigen::VectorXd foot_drift(const Frames& frames, const std::vector<ContactPhase>& phases, const std::vector<Leg>& legs) {
+  Eigen::VectorXd drift = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(phases.size()));
+  for (size_t p = 0; p < phases.size(); ++p) {
+    const ContactPhase& c = phases[p];
+    if (c.leg < 0 || c.leg >= static_cast<int>(legs.size()) || c.first < 0 || c.last >= frames.rows())
+      invalid("phases", "contact phase " + std::to_string(p) + " does not fit the legs and frames");
+    for (int j : {legs[c.leg].ankle, legs[c.leg].toe}) {
+      if (j < 0 || 2 * j + 1 >= frames.cols()) invalid("legs", "joint index " + std::to_string(j) + " out of range");
+      for (int f = c.first; f <= c.last; ++f)
+        drift[p] = std::max(drift[p], (joint_at(frames, f, j) - joint_at(frames, c.first, j)).norm());
+    }
+  }
+  return drift;
+}
+
+// ---- Everything together ----
+
+StyleTransferResult transfer_motion_style(const Skeleton2D& source_skeleton, const Frames& source,
+                                          const Frames& source_stylized, const Skeleton2D& target_skeleton,
+                                          const Frames& target, const StyleTransferOptions& options,
+                                          const Progress& progress) {
+  const std::vector<PoseDifference> source_diffs = source_pose_differences(source_skeleton, source, source_stylized);
+  const int J = source_skeleton.joint_count(), FS = static_cast<int>(source.rows());
+  const SearchOptions& so = options.search;
+  StyleTransferResult r;
+  std::vector<PoseDifference> diffs;
+  if (!options.split_body) {
+    r.match = search_windows(source_skeleton, source, target_skeleton, target, so, progress.sub(0, 0.9));
+    r.vote = vote_windows(r.match.best_source, FS, so.window_radius, so.cyclic_source, options.vote_weights);
+    diffs = blend_voted_differences(r.vote, source_diffs);
+  } else {
+    // Joint weights restricted to each half; share = 1 upper only, 0 lower only, 0.5 shared/neither.
+    const Eigen::VectorXd wj = checked_weights(so.joint_weights, J, "joint_weights");
+    Eigen::VectorXd in_upper = Eigen::VectorXd::Zero(J), in_lower = Eigen::VectorXd::Zero(J);
+    for (auto [set, mask, name] : {std::tuple{&options.upper_joints, &in_upper, "upper_joints"},
+                                   std::tuple{&options.lower_joints, &in_lower, "lower_joints"}}) {
+      if (set->empty()) invalid(name, "split_body needs a non-empty joint set");
+      for (int j : *set) {
+        if (j < 0 || j >= J) invalid(name, "joint index " + std::to_string(j) + " outside [0, " + std::to_string(J) + ")");
+        (*mask)[j] = 1;
+      }
+    }
+    SearchOptions upper = so, lower = so;
+    upper.joint_weights = (wj.array() * in_upper.array()).matrix();
+    lower.joint_weights = (wj.array() * in_lower.array()).matrix();
+    r.match = search_windows(source_skeleton, source, target_skeleton, target, upper, progress.sub(0, 0.45));
+    r.match_lower = search_windows(source_skeleton, source, target_skeleton, target, lower, progress.sub(0.45, 0.9));
+    r.vote = vote_windows(r.match.best_source, FS, so.window_radius, so.cyclic_source, options.vote_weights);
+    r.vote_lower = vote_windows(r.match_lower.best_source, FS, so.window_radius, so.cyclic_source, options.vote_weights);
+    const auto du = blend_voted_differences(r.vote, source_diffs), dl = blend_voted_differences(r.vote_lower, source_diffs);
+    const Eigen::VectorXd share = (0.5 * (1.0 + in_upper.array() - in_lower.array())).matrix();
+    diffs.resize(du.size());
+    for (size_t k = 0; k < du.size(); ++k) diffs[k] = mix_pose_differences(du[k], dl[k], share);
+  }
+  progress.throw_if_cancelled();
+  r.stylized = apply_pose_differences(target_skeleton, target, diffs, options.apply);
+  if (options.foot_contacts) {
+    r.contacts = detect_foot_contacts(target_skeleton, target, options.feet);
+    keep_feet_planted(target_skeleton, r.stylized, r.contacts, options.feet);
+  }
+  progress.report(1.0);
+  return r;
+}
+
+}  // namespace toonsynth

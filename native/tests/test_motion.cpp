@@ -1,0 +1,344 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include "procedural_motion.hpp"
+#include "toonsynth/motion.hpp"
+
+using namespace toonsynth;
+using test::canonical_skeleton;
+using test::gait_frames;
+using test::Gait;
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+
+// The distance straight from its definition: explicit window centroids, no expansion.
+double reference_distance(const Frames& T, const Frames& S, int k, int i, const SearchOptions& opt) {
+  const int N = opt.window_radius, J = static_cast<int>(T.cols() / 2);
+  const int FT = static_cast<int>(T.rows()), FS = static_cast<int>(S.rows());
+  std::vector<int> fs, gs;
+  std::vector<double> ws;
+  for (int o = -N; o <= N; ++o) {
+    int f = k + o, g = i + o;
+    if (opt.cyclic_source) g = ((g % FS) + FS) % FS;
+    if (f < 0 || f >= FT || g < 0 || g >= FS) continue;
+    fs.push_back(f);
+    gs.push_back(g);
+    ws.push_back(opt.window_weights.size() ? opt.window_weights[o + N] : 1.0);
+  }
+  double W = 0, cT[2] = {0, 0}, cS[2] = {0, 0};
+  for (size_t n = 0; n < fs.size(); ++n)
+    for (int j = 0; j < J; ++j) {
+      const double w = ws[n] * opt.joint_weights[j];
+      W += w;
+      for (int a = 0; a < 2; ++a) {
+        cT[a] += w * T(fs[n], 2 * j + a);
+        cS[a] += w * S(gs[n], 2 * j + a);
+      }
+    }
+  for (int a = 0; a < 2; ++a) {
+    cT[a] /= W;
+    cS[a] /= W;
+  }
+  double D = 0;
+  for (size_t n = 0; n < fs.size(); ++n)
+    for (int j = 0; j < J; ++j)
+      for (int a = 0; a < 2; ++a) {
+        const double d = (T(fs[n], 2 * j + a) - cT[a]) - (S(gs[n], 2 * j + a) - cS[a]);
+        D += ws[n] * opt.joint_weights[j] * d * d;
+      }
+  return D / W;
+}
+
+Frames random_frames(std::mt19937& rng, int F, int J, double spread) {
+  std::normal_distribution<double> n(0, spread);
+  Frames x(F, 2 * J);
+  for (int f = 0; f < F; ++f)
+    for (int c = 0; c < 2 * J; ++c) x(f, c) = 300 + n(rng);
+  return x;
+}
+
+Skeleton2D star(int J) {
+  Skeleton2D s;
+  for (int j = 0; j < J; ++j) {
+    s.names.push_back("j" + std::to_string(j));
+    s.parents.push_back(j == 0 ? -1 : 0);
+  }
+  return s;
+}
+
+// A source walk whose arm swing grows over time, so no two windows are alike (no ties).
+Gait ramped_walk(int frames, double ramp = 0.6) {
+  Gait g;
+  g.ramp = ramp;
+  g.ramp_frames = frames;
+  return g;
+}
+
+// An exaggerated stylization of `source`: legs and arms swing further, the body bounces.
+Frames stylize_procedurally(const Skeleton2D& s, const Frames& source, double legs, double arms) {
+  Frames out(source.rows(), source.cols());
+  for (int f = 0; f < source.rows(); ++f) {
+    Pose2D p = pose_from_positions(s, frame_positions(source, f));
+    const double ph = 2 * kPi * f / 32.0;
+    p.root.y() += 6 * std::sin(2 * ph);
+    for (int j : {10, 14}) p.angle[j] += legs * std::sin(ph + (j == 14 ? kPi : 0));
+    for (int j : {11, 15}) p.angle[j] += 0.6 * legs * std::cos(ph + (j == 15 ? kPi : 0));
+    for (int j : {5, 8}) p.angle[j] += arms * std::sin(ph + (j == 8 ? kPi : 0));
+    p.length[1] *= 1.1;
+    set_frame_positions(out, f, forward_kinematics(s, p));
+  }
+  return out;
+}
+
+FootContactOptions canonical_feet() {
+  FootContactOptions o;
+  o.legs = {{10, 11, 12, 13}, {14, 15, 16, 17}};
+  return o;
+}
+}  // namespace
+
+TEST(Motion, SearchEqualsBruteForceOnRandomData) {
+  std::mt19937 rng(11);
+  const int J = 5;
+  const Skeleton2D s = star(J);
+  for (bool cyclic : {false, true}) {
+    for (int N : {0, 2, 4}) {
+      // 150 target frames: several blocks of the blocked search.
+      const Frames T = random_frames(rng, 150, J, 20), S = random_frames(rng, 23, J, 20);
+      SearchOptions opt;
+      opt.window_radius = N;
+      opt.cyclic_source = cyclic;
+      std::uniform_real_distribution<double> u(0.2, 2);
+      opt.joint_weights.resize(J);
+      for (int j = 0; j < J; ++j) opt.joint_weights[j] = u(rng);
+      opt.window_weights.resize(2 * N + 1);
+      for (int o = 0; o <= 2 * N; ++o) opt.window_weights[o] = u(rng);
+      const SearchResult r = search_windows(s, S, s, T, opt);
+      for (int k = 0; k < T.rows(); ++k) {
+        int best = 0;
+        double best_d = std::numeric_limits<double>::infinity();
+        for (int i = 0; i < S.rows(); ++i) {
+          const double d = reference_distance(T, S, k, i, opt);
+          if (d < best_d) best_d = d, best = i;
+        }
+        const double found_d = reference_distance(T, S, k, r.best_source[k], opt);
+        // Ties aside: a different frame is only acceptable at the same distance.
+        if (r.best_source[k] != best) EXPECT_NEAR(found_d, best_d, 1e-9 * best_d) << "k=" << k;
+        EXPECT_NEAR(r.distance[k], best_d, 1e-8 * best_d + 1e-9) << "cyclic=" << cyclic << " N=" << N << " k=" << k;
+      }
+    }
+  }
+}
+
+TEST(Motion, IdentityMatchesEveryFrameToItselfAndReproducesTheStylizedSource) {
+  const Skeleton2D s = canonical_skeleton();
+  const int F = 120;
+  Frames source = gait_frames(ramped_walk(F), F);
+  std::mt19937 rng(2);
+  std::normal_distribution<double> noise(0, 0.5);
+  for (int f = 0; f < F; ++f)
+    for (int c = 0; c < source.cols(); ++c) source(f, c) += noise(rng);
+  const Frames stylized = stylize_procedurally(s, source, 0.3, 0.4);
+  StyleTransferOptions opt;
+  opt.foot_contacts = false;
+  const StyleTransferResult r = transfer_motion_style(s, source, stylized, s, source, opt);
+  for (int k = 0; k < F; ++k) {
+    ASSERT_EQ(r.match.best_source[k], k);
+    ASSERT_EQ(r.vote.source(k, 0), k);
+    ASSERT_EQ(r.vote.weight(k, 0), 1.0);
+    ASSERT_EQ(r.vote.source(k, 1), -1);
+  }
+  EXPECT_LT((r.stylized - stylized).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+TEST(Motion, SlowedDownCopyMapsMonotonically) {
+  const Skeleton2D s = canonical_skeleton();
+  const int F = 128;
+  // Windows told apart by the lean, not by limb speed (which the slowed copy does not share).
+  Gait g;
+  g.lean_ramp = 0.6;
+  g.ramp_frames = F;
+  const Frames source = gait_frames(g, F), slow = gait_frames(g, 2 * F - 1, 0, 0.5);
+  const SearchResult r = search_windows(s, source, s, slow);
+  int worst = 0;
+  for (int k = 1; k < slow.rows(); ++k) EXPECT_GE(r.best_source[k], r.best_source[k - 1]) << "k=" << k;
+  for (int k = 0; k < slow.rows(); ++k) worst = std::max(worst, std::abs(2 * r.best_source[k] - k));
+  EXPECT_LE(worst, 4) << "target frame k should map near source frame k/2";
+}
+
+TEST(Motion, ReversedRunMatchesAWalkWorseThanAWalk) {
+  const Skeleton2D s = canonical_skeleton();
+  const Frames source = gait_frames(Gait{}, 96);
+  Gait other_walk;
+  other_walk.period = 30;
+  other_walk.speed = 4.4;
+  other_walk.arm_swing = 0.45;
+  const Frames walk = gait_frames(other_walk, 80, 7);
+  const Frames run = gait_frames(test::run_gait(), 80);
+  const Frames reversed_run = run.colwise().reverse();
+  const double walk_d = search_windows(s, source, s, walk).distance.mean();
+  const double run_d = search_windows(s, source, s, reversed_run).distance.mean();
+  EXPECT_LT(walk_d * 3, run_d) << "walk " << walk_d << " reversed run " << run_d;
+}
+
+TEST(Motion, CyclicSourceWrapsAcrossTheLoop) {
+  // A one-cycle loop; the target straddles the loop point. Non-cyclic search has truncated windows
+  // there, cyclic search finds the exact frames.
+  const Skeleton2D s = canonical_skeleton();
+  Gait g;
+  g.speed = 0;  // in place, so the loop closes exactly
+  const Frames loop = gait_frames(g, 32);
+  const Frames target = gait_frames(g, 20, 22);
+  SearchOptions opt;
+  opt.cyclic_source = true;
+  const SearchResult r = search_windows(s, loop, s, target, opt);
+  for (int k = 0; k < target.rows(); ++k) {
+    EXPECT_EQ(r.best_source[k], (22 + k) % 32) << "k=" << k;
+    EXPECT_LT(r.distance[k], 1e-6);
+  }
+  const Vote v = vote_windows(r.best_source, 32, 4, true);
+  EXPECT_EQ(v.source(10, 0), 0);  // 22 + 10 wraps to source frame 0
+}
+
+TEST(Motion, VoteGathersShiftedNeighboursAndNormalises) {
+  // i* = 10, 10, 20, 12, 13 with N = 1: frame 2 gets 10+1 (from k'=1), 20 (k'=2), 12-1 (k'=3).
+  Eigen::VectorXi best(5);
+  best << 10, 10, 20, 12, 13;
+  const Vote v = vote_windows(best, 30, 1);
+  EXPECT_EQ(v.source(2, 0), 11);
+  EXPECT_NEAR(v.weight(2, 0), 2.0 / 3, 1e-15);
+  EXPECT_EQ(v.source(2, 1), 20);
+  EXPECT_NEAR(v.weight(2, 1), 1.0 / 3, 1e-15);
+  EXPECT_EQ(v.source(2, 2), -1);
+  EXPECT_EQ(v.weight(2, 2), 0);
+  // First frame: only k' in {0, 1}: 10 and 10-1.
+  EXPECT_NEAR(v.weight(0, 0) + v.weight(0, 1), 1, 1e-15);
+  // Taper: the window centred on k counts double with N = 1.
+  const Vote t = vote_windows(best, 30, 1, false, VoteWeights::Taper);
+  EXPECT_EQ(t.source(2, 0), 11);
+  EXPECT_NEAR(t.weight(2, 0), 0.5, 1e-15);
+  EXPECT_NEAR(t.weight(2, 1), 0.5, 1e-15);
+  // Candidates before the first source frame are dropped for a non-cyclic source.
+  best << 0, 0, 0, 0, 0;
+  const Vote e = vote_windows(best, 30, 1);
+  EXPECT_EQ(e.source(0, 0), 0);  // k' = 1 would vote for source frame -1
+  EXPECT_EQ(e.weight(0, 0), 1);
+  EXPECT_EQ(e.source(0, 1), -1);
+  EXPECT_EQ(e.source(1, 0), 0);  // {0 (k'=1), 1 (k'=0)}; k'=2 votes -1
+  EXPECT_EQ(e.source(1, 1), 1);
+  EXPECT_NEAR(e.weight(1, 0), 0.5, 1e-15);
+}
+
+TEST(Motion, FootContactsKeepStylizedFeetPlanted) {
+  const Skeleton2D s = canonical_skeleton();
+  const Frames source = gait_frames(Gait{}, 96);
+  const Frames stylized = stylize_procedurally(s, source, 0.35, 0.3);
+  Gait tg;
+  tg.period = 30;
+  tg.speed = 4.2;
+  const Frames target = gait_frames(tg, 150, 3);
+  StyleTransferOptions opt;
+  opt.feet = canonical_feet();
+  const StyleTransferResult on = transfer_motion_style(s, source, stylized, s, target, opt);
+  opt.foot_contacts = false;
+  const StyleTransferResult off = transfer_motion_style(s, source, stylized, s, target, opt);
+
+  const std::vector<ContactPhase> phases = detect_foot_contacts(s, target, opt.feet);
+  ASSERT_GE(phases.size(), 8u);  // 5 cycles, two feet
+  EXPECT_EQ(on.contacts.size(), phases.size());
+  for (const ContactPhase& p : phases)  // stance = 0.6 * 30 frames, shorter only at the sequence ends
+    if (p.first > 0 && p.last < target.rows() - 1) EXPECT_GE(p.last - p.first + 1, 17);
+  const Eigen::VectorXd target_drift = foot_drift(target, phases, opt.feet.legs);
+  const Eigen::VectorXd drift_on = foot_drift(on.stylized, phases, opt.feet.legs);
+  const Eigen::VectorXd drift_off = foot_drift(off.stylized, phases, opt.feet.legs);
+  std::cout << "planted-foot drift per contact phase (px), target / stylized with contacts on / off:\n";
+  for (Eigen::Index p = 0; p < drift_on.size(); ++p)
+    std::cout << "  phase " << p << " (leg " << phases[p].leg << ", frames " << phases[p].first << ".."
+              << phases[p].last << "): " << target_drift[p] << " / " << drift_on[p] << " / " << drift_off[p] << "\n";
+  EXPECT_LT(drift_on.maxCoeff(), 1.0);
+  EXPECT_GT(drift_off.maxCoeff(), 10.0);  // the stylization really does slide the feet
+  // Contacts change only the legs: the rest of the stylized pose stays as applied.
+  for (int j : {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14})
+    EXPECT_LT((on.stylized.middleCols(2 * j, 2) - off.stylized.middleCols(2 * j, 2)).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+TEST(Motion, SplitBodyMatchesUpperAndLowerBodySeparately) {
+  // Target frame k: legs (and pelvis) of source frame k+10, upper body of source frame k+40.
+  const Skeleton2D s = canonical_skeleton();
+  const int F = 160;
+  const Frames source = gait_frames(ramped_walk(F), F);
+  const int T = 100;
+  Frames target(T, 36);
+  for (int k = 0; k < T; ++k) {
+    JointPositions lower = frame_positions(source, k + 10), upper = frame_positions(source, k + 40);
+    for (int j = 1; j <= 9; ++j) lower.row(j) = upper.row(j) - upper.row(0) + lower.row(0);
+    set_frame_positions(target, k, lower);
+  }
+  const Frames stylized = stylize_procedurally(s, source, 0.3, 0.5);
+  StyleTransferOptions opt;
+  opt.foot_contacts = false;
+  opt.split_body = true;
+  opt.upper_joints = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9};
+  opt.lower_joints = {0, 1, 10, 11, 12, 13, 14, 15, 16, 17};
+  const StyleTransferResult r = transfer_motion_style(s, source, stylized, s, target, opt);
+  int upper_hits = 0;
+  for (int k = 0; k < T; ++k) {
+    EXPECT_EQ(r.match_lower.best_source[k], k + 10) << "k=" << k;
+    upper_hits += std::abs(r.match.best_source[k] - (k + 40)) <= 1;
+  }
+  EXPECT_GE(upper_hits, 90);
+  // Knee angles follow the lower-body match exactly: source frame k+10's difference.
+  for (int k = 5; k < T - 5; ++k) {
+    const Pose2D out = pose_from_positions(s, frame_positions(r.stylized, k));
+    const Pose2D in = pose_from_positions(s, frame_positions(target, k));
+    const PoseDifference d = pose_difference(s, frame_positions(stylized, k + 10), frame_positions(source, k + 10));
+    EXPECT_NEAR(wrap_angle(out.angle[11] - in.angle[11] - d.d_angle[11]), 0, 1e-9);
+  }
+}
+
+TEST(Motion, BadInputIsAClearErrorNotACrash) {
+  const Skeleton2D s = canonical_skeleton();
+  const Frames source = gait_frames(Gait{}, 20);
+  auto message = [&](auto&& call) {
+    try {
+      call();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  auto has = [](const std::string& m, const char* part) { return m.find(part) != std::string::npos; };
+  Skeleton2D fewer = s;
+  fewer.parents.pop_back();
+  fewer.names.pop_back();
+  const Frames fewer_frames = source.leftCols(34);
+  EXPECT_TRUE(has(message([&] { search_windows(s, source, fewer, fewer_frames); }), "17 joints")) ;
+  Skeleton2D rewired = s;
+  rewired.parents[13] = 11;
+  EXPECT_TRUE(has(message([&] { search_windows(s, source, rewired, source); }), "topology"));
+  Frames nan_frames = source;
+  nan_frames(3, 11) = std::nan("");
+  const std::string nan_msg = message([&] { search_windows(s, source, s, nan_frames); });
+  EXPECT_TRUE(has(nan_msg, "target") && has(nan_msg, "frame 3") && has(nan_msg, "not finite")) << nan_msg;
+  SearchOptions big;
+  big.window_radius = 10;
+  const std::string n_msg = message([&] { search_windows(s, source, s, source, big); });
+  EXPECT_TRUE(has(n_msg, "window_radius") && has(n_msg, "21 frames")) << n_msg;
+  big.window_radius = -1;
+  EXPECT_TRUE(has(message([&] { search_windows(s, source, s, source, big); }), "window_radius"));
+  SearchOptions w;
+  w.joint_weights = Eigen::VectorXd::Zero(18);
+  EXPECT_TRUE(has(message([&] { search_windows(s, source, s, source, w); }), "joint_weights"));
+  Eigen::VectorXi best(3);
+  best << 0, 25, 1;
+  EXPECT_TRUE(has(message([&] { vote_windows(best, 20, 4); }), "best_source"));
+  FootContactOptions legs;
+  legs.legs = {{10, 12, 11, 13}};
+  EXPECT_TRUE(has(message([&] { detect_foot_contacts(s, source, legs); }), "legs[0]"));
+  EXPECT_TRUE(has(message([&] { transfer_motion_style(s, source, source.topRows(5), s, source); }),
+                  "source_stylized"));
+}
