@@ -61,6 +61,23 @@ void frame_moments(const Frames& x, const Eigen::VectorXd& wj, Eigen::VectorXd& 
   }
 }
 
+// Index of the first smallest entry. The minimum is found lane-wise first (vectorised), then its
+// first occurrence; a plain compare-and-branch scan was a third of the search's own time.
+int first_argmin(const Eigen::VectorXd& d) {
+  constexpr int kLanes = 8;
+  const int n = static_cast<int>(d.size());
+  double lane[kLanes];
+  std::fill(lane, lane + kLanes, std::numeric_limits<double>::infinity());
+  int i = 0;
+  for (; i + kLanes <= n; i += kLanes)
+    for (int l = 0; l < kLanes; ++l) lane[l] = std::min(lane[l], d[i + l]);
+  double m = *std::min_element(lane, lane + kLanes);
+  for (; i < n; ++i) m = std::min(m, d[i]);
+  for (i = 0; i < n; ++i)
+    if (d[i] == m) return i;
+  return 0;  // only if every entry is NaN, which finite input rules out
+}
+
 }  // namespace
 
 // The distance expands, with d = T - S over the valid offsets and W = sum w_o w_j, into
@@ -121,6 +138,7 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
   window_sums(nT, mT, FT, false, NT, MT);
   window_sums(nS, mS, FS, cyclic, NS, MS);
   const int i_lo = cyclic ? 0 : N, i_hi = cyclic ? FS : FS - N;  // source frames with full windows
+  const bool uniform_window = (wo.array() == wo[0]).all();
 
   SearchResult result;
   result.best_source.resize(FT);
@@ -132,7 +150,7 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
 #pragma omp parallel
   {
     Frames G;
-    Eigen::VectorXd C(FS), D(FS);
+    Eigen::VectorXd C(FS + kBlock + 1), D(FS);
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < blocks; ++b) {
       if (progress.cancelled()) continue;  // finish quickly; thrown below
@@ -158,32 +176,45 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
         return (sa - (smx * smx + smy * smy) / W) / W;
       };
 
+      // C_k(i) = sum_o w_o G(k+o, i+o) for the full windows, stored along diagonals of G so that
+      // C_k(i) and C_{k-1}(i-1) share a slot: with uniform w_o [paper], C_k(i) = C_{k-1}(i-1) +
+      // w (G(k+N, i+N) - G(k-1-N, i-1-N)), two terms instead of 2N+1.
+      bool have_previous = false;
       for (int k = k0; k < k1; ++k) {
         if (k >= N && k < FT - N) {
-          C.setZero();
-          for (int o = -N; o <= N; ++o) {
-            const double w = wo[o + N];
-            const double* g = G.row(k + o - r0).data() + halo + o;
-            double* c = C.data();
-            for (int i = i_lo; i < i_hi; ++i) c[i] += w * g[i];
+          double* c = C.data() + (k1 - k);
+          if (uniform_window && have_previous) {
+            const double w = wo[0];
+            const double* plus = G.row(k + N - r0).data() + halo + N;
+            const double* minus = G.row(k - 1 - N - r0).data() + halo - 1 - N;
+            for (int i = i_lo + 1; i < i_hi; ++i) c[i] += w * (plus[i] - minus[i]);
+            c[i_lo] = 0;
+            for (int o = -N; o <= N; ++o) c[i_lo] += wo[o + N] * G(k + o - r0, halo + i_lo + o);
+          } else {
+            std::fill(c + i_lo, c + i_hi, 0.0);
+            for (int o = -N; o <= N; ++o) {
+              const double w = wo[o + N];
+              const double* g = G.row(k + o - r0).data() + halo + o;
+              for (int i = i_lo; i < i_hi; ++i) c[i] += w * g[i];
+            }
           }
-          const double W = sum_wo * sum_wj, ntk = NT[k], mxk = MT(k, 0), myk = MT(k, 1);
+          have_previous = true;
+          const double inv_W = 1.0 / (sum_wo * sum_wj), ntk = NT[k], mxk = MT(k, 0), myk = MT(k, 1);
           const double* ns = NS.data();
           const double* mx = MS.col(0).data();
           const double* my = MS.col(1).data();
           double* d = D.data();
           for (int i = i_lo; i < i_hi; ++i) {
             const double dx = mxk - mx[i], dy = myk - my[i];
-            d[i] = (ntk + ns[i] - 2 * C[i] - (dx * dx + dy * dy) / W) / W;
+            d[i] = (ntk + ns[i] - 2 * c[i] - (dx * dx + dy * dy) * inv_W) * inv_W;
           }
           for (int i = 0; i < i_lo; ++i) D[i] = general(k, i);
           for (int i = i_hi; i < FS; ++i) D[i] = general(k, i);
         } else {
+          have_previous = false;
           for (int i = 0; i < FS; ++i) D[i] = general(k, i);
         }
-        int best = 0;
-        for (int i = 1; i < FS; ++i)
-          if (D[i] < D[best]) best = i;
+        const int best = first_argmin(D);
         result.best_source[k] = best;
         result.distance[k] = std::max(0.0, D[best]);
       }

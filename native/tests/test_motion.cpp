@@ -101,37 +101,42 @@ FootContactOptions canonical_feet() {
 }
 }  // namespace
 
-TEST(Motion, SearchEqualsBruteForceOnRandomData) {
-  std::mt19937 rng(11);
+void expect_search_equals_brute_force(std::mt19937& rng, bool cyclic, int N, bool uniform_window) {
   const int J = 5;
   const Skeleton2D s = star(J);
-  for (bool cyclic : {false, true}) {
-    for (int N : {0, 2, 4}) {
-      // 150 target frames: several blocks of the blocked search.
-      const Frames T = random_frames(rng, 150, J, 20), S = random_frames(rng, 23, J, 20);
-      SearchOptions opt;
-      opt.window_radius = N;
-      opt.cyclic_source = cyclic;
-      std::uniform_real_distribution<double> u(0.2, 2);
-      opt.joint_weights.resize(J);
-      for (int j = 0; j < J; ++j) opt.joint_weights[j] = u(rng);
-      opt.window_weights.resize(2 * N + 1);
-      for (int o = 0; o <= 2 * N; ++o) opt.window_weights[o] = u(rng);
-      const SearchResult r = search_windows(s, S, s, T, opt);
-      for (int k = 0; k < T.rows(); ++k) {
-        int best = 0;
-        double best_d = std::numeric_limits<double>::infinity();
-        for (int i = 0; i < S.rows(); ++i) {
-          const double d = reference_distance(T, S, k, i, opt);
-          if (d < best_d) best_d = d, best = i;
-        }
-        const double found_d = reference_distance(T, S, k, r.best_source[k], opt);
-        // Ties aside: a different frame is only acceptable at the same distance.
-        if (r.best_source[k] != best) EXPECT_NEAR(found_d, best_d, 1e-9 * best_d) << "k=" << k;
-        EXPECT_NEAR(r.distance[k], best_d, 1e-8 * best_d + 1e-9) << "cyclic=" << cyclic << " N=" << N << " k=" << k;
-      }
+  // 150 target frames: several blocks of the blocked search.
+  const Frames T = random_frames(rng, 150, J, 20), S = random_frames(rng, 23, J, 20);
+  SearchOptions opt;
+  opt.window_radius = N;
+  opt.cyclic_source = cyclic;
+  std::uniform_real_distribution<double> u(0.2, 2);
+  opt.joint_weights.resize(J);
+  for (int j = 0; j < J; ++j) opt.joint_weights[j] = u(rng);
+  // Uniform window weights take the running-sum path, others the full window sum.
+  opt.window_weights = Eigen::VectorXd::Constant(2 * N + 1, 0.7);
+  if (!uniform_window)
+    for (int o = 0; o <= 2 * N; ++o) opt.window_weights[o] = u(rng);
+  const SearchResult r = search_windows(s, S, s, T, opt);
+  for (int k = 0; k < T.rows(); ++k) {
+    int best = 0;
+    double best_d = std::numeric_limits<double>::infinity();
+    for (int i = 0; i < S.rows(); ++i) {
+      const double d = reference_distance(T, S, k, i, opt);
+      if (d < best_d) best_d = d, best = i;
     }
+    const double found_d = reference_distance(T, S, k, r.best_source[k], opt);
+    // Ties aside: a different frame is only acceptable at the same distance.
+    if (r.best_source[k] != best) EXPECT_NEAR(found_d, best_d, 1e-9 * best_d) << "k=" << k;
+    EXPECT_NEAR(r.distance[k], best_d, 1e-8 * best_d + 1e-9)
+        << "cyclic=" << cyclic << " N=" << N << " uniform=" << uniform_window << " k=" << k;
   }
+}
+
+TEST(Motion, SearchEqualsBruteForceOnRandomData) {
+  std::mt19937 rng(11);
+  for (bool cyclic : {false, true})
+    for (int N : {0, 2, 4})
+      for (bool uniform : {false, true}) expect_search_equals_brute_force(rng, cyclic, N, uniform);
 }
 
 TEST(Motion, IdentityMatchesEveryFrameToItselfAndReproducesTheStylizedSource) {
