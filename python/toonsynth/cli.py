@@ -1,0 +1,81 @@
+"""The `toonsynth` command: analyze a style exemplar once, synthesize target motions from it.
+
+Exit status 0 on success, 1 on bad input (one line on stderr naming the file or field), 2 on bad
+usage, 130 when interrupted. Frames are announced on stdout as `Saved: '<path>'`.
+"""
+import argparse
+import os
+import signal
+import sys
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="toonsynth", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="verb", required=True)
+
+    def common(sp):
+        sp.add_argument("job", help="job file (JSON, docs/job-format.md)")
+        sp.add_argument("--workers", type=int, default=None, help="frames at once (default: the job's, 0 = all cores)")
+        sp.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+    a = sub.add_parser("analyze", help="build (or reuse) the style-aware puppet of the job's exemplar")
+    common(a)
+    a.add_argument("--force", action="store_true", help="re-analyse even when the cache is up to date")
+    a.add_argument("--frames", help="only these exemplar frames, e.g. 3,7 (re-run after fixing a frame)")
+    s = sub.add_parser("synthesize", help="render the job's target motions (analyses first if needed)")
+    common(s)
+    s.add_argument("--frames", help="target frames to render, e.g. 1-100,120 (overrides the job's frame_range)")
+    s.add_argument("--target", action="append", help="only this target (by name); repeatable")
+    r = sub.add_parser("run", help="analyze, then synthesize")
+    common(r)
+    r.add_argument("--frames", help="target frames to render")
+    r.add_argument("--target", action="append", help="only this target (by name); repeatable")
+    return p
+
+
+def _progress(quiet):
+    if quiet:
+        return None
+    last = [-1]
+
+    def report(fraction, text=""):
+        pct = int(fraction * 100)
+        if pct != last[0]:
+            last[0] = pct
+            print("progress: %3d%% %s" % (pct, text), file=sys.stderr, flush=True)
+    return report
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    from . import _native, pipeline
+    from .job import JobError, load_job
+
+    cancel = _native.CancelFlag()
+    # SIGTERM/SIGINT stop between frames and inside native loops; written frames stay complete.
+    def stop(signum, frame):
+        cancel.set()
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    try:
+        job = load_job(args.job)
+        if args.workers is not None:
+            job["workers"] = args.workers
+        progress = _progress(args.quiet)
+        if args.verb in ("analyze", "run"):
+            pipeline.analyze(job, force=getattr(args, "force", False),
+                             frames=args.frames if args.verb == "analyze" else None,
+                             progress=progress, cancel=cancel)
+        if args.verb in ("synthesize", "run"):
+            pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=progress, cancel=cancel)
+    except _native.Cancelled:
+        print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
+        return 130
+    except (JobError, pipeline.PipelineError, ValueError, RuntimeError, OSError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print("toonsynth: error: %s" % msg, file=sys.stderr)
+        return 1
+    if cancel.is_set():
+        print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
+        return 130
+    return 0
