@@ -1,0 +1,204 @@
+"""The built-in demo data: determinism, layer sanity, the two exemplar forms agreeing, the intended
+motion exaggeration, boiling with a stable palette, and the posing helper."""
+import json
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+from toonsynth.demo import build_puppet, render_skeleton_only, write_demo
+from toonsynth.demo import generate, rig
+from toonsynth.demo.__main__ import main as demo_main
+from toonsynth.demo.posing import BoneWarp, composite
+
+SIZE = 256
+FRAMES = 12
+PALETTE_TOLERANCE = 0.08  # max per-channel change of a layer's mean colour between paintings
+
+
+def _read(path):
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    assert img is not None, path
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA if img.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+    return img
+
+
+def _files(root):
+    return sorted(os.path.relpath(os.path.join(d, f), root) for d, _, fs in os.walk(root) for f in fs)
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    manifest = write_demo(str(out), SIZE, seed=3, frames=FRAMES)
+    return out, manifest
+
+
+def test_same_seed_gives_byte_identical_files(demo, tmp_path):
+    out, _ = demo
+    write_demo(str(tmp_path), SIZE, seed=3, frames=FRAMES)
+    files = _files(out)
+    assert files == _files(tmp_path)
+    assert len(files) > 13 * FRAMES
+    for rel in files:
+        assert (out / rel).read_bytes() == (tmp_path / rel).read_bytes(), rel
+
+
+def test_other_seed_paints_other_textures_in_the_same_colours(demo):
+    a, _ = build_puppet(SIZE, 3)
+    b, _ = build_puppet(SIZE, 4)
+    for la, lb in zip(a.layers, b.layers):
+        assert np.array_equal(la.coverage, lb.coverage)  # same character
+        inside = la.coverage > 0.99
+        diff = np.abs(la.rgba[..., :3] - lb.rgba[..., :3])[inside].mean()
+        assert diff > 0.02, la.spec.name
+        mean_a, mean_b = la.rgba[..., :3][inside].mean(0), lb.rgba[..., :3][inside].mean(0)
+        assert np.abs(mean_a - mean_b).max() < PALETTE_TOLERANCE, la.spec.name
+
+
+def test_manifest_lists_existing_files_and_template_rig(demo):
+    out, manifest = demo
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+    assert manifest["resolution"] == [SIZE, SIZE] and manifest["joints"] == rig.JOINTS
+    layers = manifest["template"]["layers"]
+    assert [l["depth"] for l in layers] == list(range(len(layers)))
+    names = [l["name"] for l in layers]
+    # far limbs behind the torso, near ones in front
+    assert names.index("r_upper_arm") < names.index("torso") < names.index("l_upper_arm")
+    assert names.index("r_thigh") < names.index("torso") < names.index("l_thigh")
+    pose = np.array(manifest["template"]["pose"])
+    for layer in layers:
+        assert (out / layer["image"]).is_file()
+        for joint, xy in layer["attachments"].items():
+            assert np.allclose(xy, pose[rig.J[joint]])
+    assert {"layers": ["l_upper_arm", "l_forearm"], "joint": "l_elbow",
+            "points": [pose[rig.J["l_elbow"]].tolist()] * 2} in manifest["template"]["junctions"]
+    for f in manifest["exemplar"]["frames"]:
+        assert (out / manifest["exemplar"]["color"].format(frame=f)).is_file()
+    for entry in [manifest["source"]] + manifest["targets"]:
+        motion = np.load(out / entry["path"])
+        assert motion["joints"].shape == (entry["frames"], 18, 2)
+        assert list(motion["parents"]) == rig.PARENTS and float(motion["fps"]) == 24.0
+
+
+def test_layers_are_painted_and_inside_the_frame(demo):
+    out, manifest = demo
+    images = [out / l["image"] for l in manifest["template"]["layers"]]
+    images += [out / manifest["exemplar"]["layers"].format(frame=f, layer=l["name"])
+               for f in (0, FRAMES // 2) for l in manifest["template"]["layers"]]
+    for path in images:
+        alpha = _read(path)[..., 3]
+        assert alpha.shape == (SIZE, SIZE)
+        assert (alpha > 200).sum() > 60, path
+        border = np.concatenate([alpha[0], alpha[-1], alpha[:, 0], alpha[:, -1]])
+        assert border.max() == 0, path  # nothing cut off at the frame edge
+
+
+def test_exemplar_layers_agree_with_composite_and_label_map(demo):
+    out, manifest = demo
+    ex = manifest["exemplar"]
+    table = {t["id"]: t for t in ex["label_table"]}
+    names = [l["name"] for l in manifest["template"]["layers"]]
+    for f in (0, 5):
+        layers = [_read(out / ex["layers"].format(frame=f, layer=n)).astype(np.float32) / 255 for n in names]
+        color = _read(out / ex["color"].format(frame=f)).astype(np.float32) / 255
+        labels = _read(out / ex["labels"].format(frame=f))
+        again = composite([(l, 0, 0) for l in layers], SIZE)
+        assert np.abs(again[..., 3] - color[..., 3]).max() <= 1 / 255 + 1e-6
+        visible = color[..., 3] > 0.05
+        assert np.abs(again[..., :3] - color[..., :3])[visible].max() <= 1.5 / 255
+        top = np.zeros((SIZE, SIZE), np.int32)
+        for i, l in enumerate(layers):
+            top[l[..., 3] >= 0.5] = i + 1
+        layer_of_label = np.array([0] + [names.index(table[i]["layer"]) + 1 for i in range(1, len(table) + 1)])
+        assert np.array_equal(layer_of_label[labels], top)
+        subs = {table[i]["sublabel"] for i in np.unique(labels) if i and table[i]["sublabel"]}
+        assert {"eye", "mouth", "stripe"} <= subs
+
+
+def test_stylized_walk_exaggerates_the_source_by_the_intended_amounts(demo):
+    out, manifest = demo
+    src = np.load(out / manifest["source"]["path"])["joints"] / SIZE
+    sty = np.load(out / manifest["source"]["stylized_path"])["joints"] / SIZE
+    style = manifest["source"]["style"]
+
+    def arm_angle(m):
+        d = m[:, rig.J["l_elbow"]] - m[:, rig.J["l_shoulder"]]
+        return np.arctan2(d[:, 0], d[:, 1])
+    ratio = np.ptp(arm_angle(sty)) / np.ptp(arm_angle(src))
+    assert ratio == pytest.approx(style["arm_swing_gain"], rel=0.02)
+
+    def knee_height(m):
+        return np.max(rig.GROUND - m[:, rig.J["l_knee"], 1])
+    assert knee_height(sty) > knee_height(src) + 0.02  # knee raise: 2 % of the frame or more
+
+    def torso(m):
+        return np.linalg.norm(m[:, rig.J["neck"]] - m[:, rig.J["spine"]], axis=1)
+    contact, passing = 0, FRAMES // 4
+    assert torso(sty)[contact] / torso(src)[contact] == pytest.approx(1 - style["squash"], abs=1e-9)
+    assert torso(sty)[passing] / torso(src)[passing] == pytest.approx(1 + style["stretch"], abs=1e-9)
+    # planted feet stay where the source plants them (the exaggeration lives in the swing)
+    stance = np.arange(FRAMES) / FRAMES < rig.SOURCE_WALK.duty
+    assert np.abs(sty[stance, rig.J["l_toe"]] - src[stance, rig.J["l_toe"]]).max() < 1e-9
+
+
+def test_targets_are_a_slow_crouched_sneak_and_a_run_with_flight(demo):
+    out, manifest = demo
+    src = np.load(out / manifest["source"]["path"])["joints"] / SIZE
+    t = {e["name"]: np.load(out / e["path"])["joints"] / SIZE for e in manifest["targets"]}
+    assert rig.SNEAK.cycle_frames > 1.5 * rig.SOURCE_WALK.cycle_frames
+    assert t["sneak"][:, 0, 1].mean() > src[:, 0, 1].mean() + 0.04  # pelvis lower (y down)
+    ground = rig.GROUND - rig.ANKLE_HEIGHT
+    airborne = np.all(t["run"][:, [rig.J["l_toe"], rig.J["r_toe"]], 1] < ground - 0.005, axis=1)
+    assert airborne.any() and not np.all(src[:, [rig.J["l_ankle"], rig.J["r_ankle"]], 1] < ground - 0.005, axis=1).any()
+    for m in (src, t["sneak"], t["run"]):  # same character, same camera: bone lengths agree
+        thigh = np.linalg.norm(m[:, rig.J["l_knee"]] - m[:, rig.J["l_hip"]], axis=1)
+        assert np.allclose(thigh, rig.THIGH)
+
+
+def test_boiling_changes_strokes_keeps_palette():
+    puppet, _ = build_puppet(SIZE, 0)
+    joints = rig.gait_frames(rig.SOURCE_WALK)[3] * SIZE
+    _, a = generate.paint_frame(puppet, joints, 0, 3)
+    _, b = generate.paint_frame(puppet, joints, 0, 4)
+    for (ra, _, xa, ya, i), (rb, _, xb, yb, _) in zip(a, b):
+        assert (xa, ya) == (xb, yb)
+        inside = (ra[..., 3] > 0.99) & (rb[..., 3] > 0.99)
+        assert np.abs(ra[..., :3] - rb[..., :3])[inside].mean() > 0.02, puppet.layers[i].spec.name
+        shift = np.abs(ra[..., :3][inside].mean(0) - rb[..., :3][inside].mean(0)).max()
+        assert shift < PALETTE_TOLERANCE, puppet.layers[i].spec.name
+
+
+def test_bone_warp_inverse_undoes_forward_and_keeps_joints():
+    tpl = rig.neutral_pose() * 512
+    posed = rig.gait_frames(rig.stylized(rig.SOURCE_WALK))[5] * 512
+    rng = np.random.default_rng(1)
+    for follows in (("pelvis", "spine", "neck"), ("l_elbow", "l_wrist"), ("neck", "head")):
+        w = BoneWarp(follows, tpl, posed, volume=True, bend=0.1, bulge=0.1)
+        x, y = rng.uniform(0, 512, 200), rng.uniform(0, 512, 200)
+        bx, by = w.inverse(*w.forward(x, y))
+        assert np.allclose(bx, x, atol=1e-9) and np.allclose(by, y, atol=1e-9)
+        for j in (follows[0], follows[-1]):
+            assert np.allclose(w.forward(*tpl[rig.J[j]]), posed[rig.J[j]], atol=1e-9)
+
+
+def test_skeleton_only_render_of_the_template_pose_is_the_template():
+    puppet, _ = build_puppet(SIZE, 0)
+    render = render_skeleton_only(puppet, puppet.joints, SIZE)
+    template = composite([(l.rgba, l.x0, l.y0) for l in puppet.layers], SIZE)
+    assert np.abs(render - template).max() < 1e-4
+    walking = render_skeleton_only(puppet, rig.gait_frames(rig.SOURCE_WALK)[6] * SIZE, SIZE)
+    assert walking[..., 3].sum() == pytest.approx(template[..., 3].sum(), rel=0.1)
+    assert np.abs(walking[..., 3] - template[..., 3]).mean() > 0.005
+
+
+def test_on_twos_and_bad_arguments(tmp_path, capsys):
+    assert demo_main([str(tmp_path / "twos"), "--size", "128", "--frames", "8", "--on-twos"]) == 0
+    manifest = json.loads((tmp_path / "twos" / "manifest.json").read_text())
+    assert manifest["exemplar"]["frames"] == [0, 2, 4, 6]
+    assert not (tmp_path / "twos" / "exemplar" / "color" / "0001.png").exists()
+    assert demo_main([str(tmp_path / "bad"), "--size", "16"]) == 2
+    assert "size" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
