@@ -202,3 +202,15 @@ def test_on_twos_and_bad_arguments(tmp_path, capsys):
     assert demo_main([str(tmp_path / "bad"), "--size", "16"]) == 2
     assert "size" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_png_writer_round_trips_crops_on_a_canvas(tmp_path):
+    rng = np.random.default_rng(0)
+    for shape, canvas, x0, y0 in [((5, 7), None, 0, 0), ((5, 7, 3), (9, 12), 2, 3), ((3, 4, 4), (10, 10), 6, 7)]:
+        img = rng.integers(0, 256, shape).astype(np.uint8)
+        path = tmp_path / "x.png"
+        generate._write_png(str(path), img, canvas, x0, y0)
+        full = img if canvas is None else np.zeros(canvas + shape[2:], np.uint8)
+        full[y0:y0 + shape[0], x0:x0 + shape[1]] = img
+        assert np.array_equal(_read(path), full)
+    assert [p.name for p in tmp_path.iterdir()] == ["x.png"]  # no temporary left behind

@@ -17,11 +17,12 @@ def main(argv=None):
     group.add_argument("--on-twos", action="store_const", const=2, dest="every",
                        help="paint only every second source frame, as animators do")
     group.add_argument("--every", type=int, help="paint only every K-th source frame")
+    ap.add_argument("--workers", type=int, default=2, help="processes painting frames (default 2)")
     ap.set_defaults(every=1)
     args = ap.parse_args(argv)
     start = time.perf_counter()
     try:
-        manifest = write_demo(args.out_dir, args.size, args.seed, args.frames, args.every)
+        manifest = write_demo(args.out_dir, args.size, args.seed, args.frames, args.every, args.workers)
     except (ValueError, OSError) as exc:
         print("toonsynth.demo: error: %s" % exc, file=sys.stderr)
         return 2

@@ -29,6 +29,7 @@ class LayerSpec:
     sub_colors: tuple = ()
     volume: bool = False          # keeps its area when squashed (widens when shortened)
     bend_gain: float = 0.0        # rubber-hose drag: bend per unit angular speed (stylized frames)
+    hangs_from: tuple = None      # (parent layer, joint where they join): a junction of the puppet
     shape: object = field(default=None, compare=False)  # fn(points N x 2, pose J x 2) -> sdf (units of S)
 
 
@@ -121,14 +122,15 @@ def _side_layers(side, far):
     s = side + "_"
     return {
         "upper_arm": LayerSpec(s + "upper_arm", (s + "shoulder", s + "elbow"), _shade(SHIRT, far), 0.35,
-                               bend_gain=0.5, shape=_limb(s + "shoulder", s + "elbow", 0.037, 0.031)),
+                               bend_gain=0.5, hangs_from=("torso", s + "shoulder"), shape=_limb(s + "shoulder", s + "elbow", 0.037, 0.031)),
         "forearm": LayerSpec(s + "forearm", (s + "elbow", s + "wrist"), _shade(SKIN, far), 0.12,
-                             bend_gain=0.6, shape=_forearm(side)),
+                             bend_gain=0.6, hangs_from=(s + "upper_arm", s + "elbow"), shape=_forearm(side)),
         "thigh": LayerSpec(s + "thigh", (s + "hip", s + "knee"), _shade(PANTS, far), 0.3,
-                           bend_gain=0.25, shape=_limb(s + "hip", s + "knee", 0.052, 0.039)),
+                           bend_gain=0.25, hangs_from=("torso", s + "hip"), shape=_limb(s + "hip", s + "knee", 0.052, 0.039)),
         "shin": LayerSpec(s + "shin", (s + "knee", s + "ankle"), _shade(PANTS, far), 0.3,
-                          bend_gain=0.25, shape=_limb(s + "knee", s + "ankle", 0.037, 0.029)),
-        "foot": LayerSpec(s + "foot", (s + "ankle", s + "toe"), _shade(SHOES, far), 0.2, shape=_shoe(side)),
+                          bend_gain=0.25, hangs_from=(s + "thigh", s + "knee"), shape=_limb(s + "knee", s + "ankle", 0.037, 0.029)),
+        "foot": LayerSpec(s + "foot", (s + "ankle", s + "toe"), _shade(SHOES, far), 0.2,
+                          hangs_from=(s + "shin", s + "ankle"), shape=_shoe(side)),
     }
 
 
@@ -138,8 +140,8 @@ def layer_specs():
     torso = LayerSpec("torso", ("pelvis", "spine", "neck"), SHIRT, 0.25, ("stripe",), (STRIPE,),
                       volume=True, shape=_torso)
     head = LayerSpec("head", ("neck", "head"), SKIN, 0.12, ("eye", "mouth"), (EYE, MOUTH),
-                     volume=True, shape=_head)
-    hat = LayerSpec("hat", ("neck", "head"), HAT, 0.25, volume=True, shape=_hat)
+                     volume=True, hangs_from=("torso", "neck"), shape=_head)
+    hat = LayerSpec("hat", ("neck", "head"), HAT, 0.25, volume=True, hangs_from=("head", "head"), shape=_hat)
     return [far["forearm"], far["upper_arm"], far["foot"], far["shin"], far["thigh"],
             torso, head, hat,
             near["foot"], near["shin"], near["thigh"], near["forearm"], near["upper_arm"]]

@@ -1,6 +1,7 @@
 """Writes the demo data set: template puppet, source walk, hand-colored exemplar frames, target
 motions and a manifest (format in docs/demo.md)."""
 import json
+import multiprocessing
 import os
 import struct
 import zlib
@@ -17,6 +18,7 @@ TEMPLATE_SHEET = 1 << 20  # random-stream id of the template's sheet of paper (f
 MAX_BEND = 0.14           # rubber-hose bend cap, in bone lengths
 WOBBLE = 0.004            # hand-drawn shape wobble amplitude, in units of S
 MANIFEST_VERSION = 1
+SHEET_TILE = 256          # contact sheet tile size, pixels
 
 
 @dataclass
@@ -115,30 +117,35 @@ def _to_u8(x):
     return np.clip(np.rint(np.asarray(x) * 255.0), 0, 255).astype(np.uint8)
 
 
-def _png_bytes(image):
-    """PNG of an H x W [x 2|3|4] uint8 image. Every row uses the 'Up' filter and zlib level 3: about
-    twice as fast as libpng's adaptive filtering on these mostly empty layer frames."""
+def _png_bytes(image, canvas=None, x0=0, y0=0):
+    """PNG of an H x W [x 2|3|4] uint8 image, or of a canvas (height, width) that is zero except for
+    `image` placed at (x0, y0): the filtered rows are built from the crop alone. Every row uses the
+    'Up' filter and zlib level 3, about twice as fast as libpng's adaptive filtering here."""
     h, w = image.shape[:2]
     channels = 1 if image.ndim == 2 else image.shape[2]
+    ch, cw = (h, w) if canvas is None else canvas
     rows = image.reshape(h, w * channels)
-    filtered = np.empty((h, w * channels + 1), np.uint8)
+    filtered = np.zeros((ch, cw * channels + 1), np.uint8)
     filtered[:, 0] = 2
-    filtered[0, 1:] = rows[0]
-    filtered[1:, 1:] = rows[1:] - rows[:-1]  # uint8 arithmetic wraps modulo 256, as PNG wants
+    cols = slice(1 + x0 * channels, 1 + (x0 + w) * channels)
+    filtered[y0, cols] = rows[0]
+    filtered[y0 + 1:y0 + h, cols] = rows[1:] - rows[:-1]  # uint8 arithmetic wraps modulo 256, as PNG wants
+    if y0 + h < ch:
+        filtered[y0 + h, cols] = 0 - rows[-1]
 
     def chunk(tag, data):
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
     color_type = {1: 0, 2: 4, 3: 2, 4: 6}[channels]
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, color_type, 0, 0, 0))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", cw, ch, 8, color_type, 0, 0, 0))
             + chunk(b"IDAT", zlib.compress(filtered.tobytes(), 3)) + chunk(b"IEND", b""))
 
 
-def _write_png(path, image):
-    """Atomic PNG write (temp file + rename); image H x W [x 3|4] uint8 RGB[A]."""
+def _write_png(path, image, canvas=None, x0=0, y0=0):
+    """Atomic PNG write (temp file + rename) of _png_bytes(image, canvas, x0, y0)."""
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".tmp"
     with open(tmp, "wb") as f:
-        f.write(_png_bytes(np.ascontiguousarray(image)))
+        f.write(_png_bytes(np.ascontiguousarray(image), canvas, x0, y0))
     os.replace(tmp, path)
 
 
@@ -152,31 +159,48 @@ def _write_motion(path, joints, extra=None):
     os.replace(tmp, path)
 
 
-def frame_layers_u8(frame_layers, size):
-    """Full-frame uint8 RGBA per layer index of one painted frame, and the composite made from
-    exactly those quantized layers (so the per-layer and the composited exemplar forms agree)."""
-    images, crops = {}, []
-    for rgba, _, x0, y0, index in frame_layers:
-        h, w = rgba.shape[:2]
-        q = _to_u8(rgba)
-        images[index] = np.zeros((size, size, 4), np.uint8)
-        images[index][y0:y0 + h, x0:x0 + w] = q
-        crops.append((q.astype(np.float32) / 255.0, x0, y0))
-    return images, composite(crops, size)
+_FRAME_JOB = None  # what the exemplar-frame workers share (set by write_demo, inherited by fork)
 
 
-def write_demo(out_dir, size=512, seed=0, frames=24, every=1):
-    """Generates the whole demo data set under out_dir; returns the manifest dict."""
+def _write_exemplar_frame(f):
+    """Paints source frame f on its own sheet and writes its layers, composite and label map.
+    Returns the frame over its paper, downscaled for the contact sheet."""
+    job = _FRAME_JOB
+    puppet, size, out_dir, patterns = job["puppet"], job["puppet"].size, job["out_dir"], job["patterns"]
+    paper, painted = paint_frame(puppet, job["joints"][f], job["seed"], f, job["bends"][f],
+                                 bulge=max(0.0, 1.0 - job["torso_scale"][f]))
+    # Quantize first and composite the quantized layers, so the two exemplar forms agree exactly.
+    quantized = [(_to_u8(rgba), sub, x0, y0, index) for rgba, sub, x0, y0, index in painted]
+    color = composite([(q.astype(np.float32) / 255.0, x0, y0) for q, _, x0, y0, _ in quantized], size)
+    labels = np.zeros((size, size), np.uint8)
+    for q, sub, x0, y0, index in quantized:
+        spec = puppet.layers[index].spec
+        _write_png(os.path.join(out_dir, patterns["layers"].format(frame=f, layer=spec.name)), q, (size, size), x0, y0)
+        h, w = q.shape[:2]
+        region = labels[y0:y0 + h, x0:x0 + w]
+        opaque = q[..., 3] >= 128
+        region[opaque] = index + 1
+        for k, sub_name in enumerate(spec.sublabels, start=1):
+            region[opaque & (sub == k)] = job["sub_ids"][(spec.name, sub_name)]
+    _write_png(os.path.join(out_dir, patterns["color"].format(frame=f)), _to_u8(color))
+    _write_png(os.path.join(out_dir, patterns["labels"].format(frame=f)), labels)
+    return cv2.resize(_to_u8(over_paper(color, paper)), (SHEET_TILE, SHEET_TILE), interpolation=cv2.INTER_AREA)
+
+
+def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
+    """Generates the whole demo data set under out_dir; returns the manifest dict. `workers`
+    processes paint the exemplar frames (the output does not depend on it)."""
     if size < 64:
         raise ValueError("size: %d is too small (at least 64 pixels)" % size)
     if frames < 8:
         raise ValueError("frames: %d is too short for a walk cycle (at least 8)" % frames)
     if every < 1:
         raise ValueError("every: %d must be >= 1" % every)
+    if workers < 1:
+        raise ValueError("workers: %d must be >= 1" % workers)
     os.makedirs(out_dir, exist_ok=True)
     puppet, template_paper = build_puppet(size, seed)
     table = label_table(puppet)
-    sub_ids = {(t["layer"], t["sublabel"]): t["id"] for t in table}
 
     walk = replace(rig.SOURCE_WALK, cycle_frames=frames)
     source = rig.gait_frames(walk) * size
@@ -196,58 +220,46 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1):
     layer_entries = []
     for depth, layer in enumerate(puppet.layers):
         spec = layer.spec
-        full = np.zeros((size, size, 4), np.uint8)
-        h, w = layer.coverage.shape
-        full[layer.y0:layer.y0 + h, layer.x0:layer.x0 + w] = _to_u8(layer.rgba)
         image_path = os.path.join("template", "layers", spec.name + ".png")
-        _write_png(os.path.join(out_dir, image_path), full)
+        _write_png(os.path.join(out_dir, image_path), _to_u8(layer.rgba), (size, size), layer.x0, layer.y0)
         entry = {"name": spec.name, "image": image_path, "depth": depth, "follows": list(spec.follows),
                  "attachments": {j: puppet.joints[rig.J[j]].tolist() for j in spec.follows},
                  "color": list(spec.color), "sublabels": None}
         if spec.sublabels:
-            sub_full = np.zeros((size, size), np.uint8)
-            sub_full[layer.y0:layer.y0 + h, layer.x0:layer.x0 + w] = layer.sublabels
             sub_path = os.path.join("template", "sublabels", spec.name + ".png")
-            _write_png(os.path.join(out_dir, sub_path), sub_full)
+            _write_png(os.path.join(out_dir, sub_path), layer.sublabels, (size, size), layer.x0, layer.y0)
             entry["sublabels"] = {"map": sub_path,
                                   "labels": {n: k for k, n in enumerate(spec.sublabels, start=1)}}
         layer_entries.append(entry)
     template_preview = composite([(l.rgba, l.x0, l.y0) for l in puppet.layers], size)
     _write_png(os.path.join(out_dir, "template", "preview.png"), _to_u8(over_paper(template_preview, template_paper)))
 
-    by_name = {l.spec.name: l for l in puppet.layers}
     junctions = []
     for layer in puppet.layers:
-        parent = _parent_layer(layer.spec, by_name)
-        if parent is not None:
-            joint = layer.spec.follows[0] if layer.spec.name != "hat" else "head"
+        if layer.spec.hangs_from is not None:
+            parent, joint = layer.spec.hangs_from
             point = puppet.joints[rig.J[joint]].tolist()
             junctions.append({"layers": [parent, layer.spec.name], "joint": joint, "points": [point, point]})
 
-    bends = bone_bends(styled, [l.spec.follows for l in puppet.layers])
+    patterns = {"layers": os.path.join("exemplar", "layers", "{frame:04d}", "{layer}.png"),
+                "color": os.path.join("exemplar", "color", "{frame:04d}.png"),
+                "labels": os.path.join("exemplar", "labels", "{frame:04d}.png")}
     exemplar_frames = list(range(0, frames, every))
-    sheet_tiles = []
-    layers_pattern = os.path.join("exemplar", "layers", "{frame:04d}", "{layer}.png")
-    color_pattern = os.path.join("exemplar", "color", "{frame:04d}.png")
-    labels_pattern = os.path.join("exemplar", "labels", "{frame:04d}.png")
-    for f in exemplar_frames:
-        paper, painted = paint_frame(puppet, styled[f], seed, f, bends[f], bulge=max(0.0, 1.0 - torso_scale[f]))
-        images, color = frame_layers_u8(painted, size)
-        labels = np.zeros((size, size), np.uint8)
-        for rgba, sub, x0, y0, index in painted:
-            img = images[index]
-            name = puppet.layers[index].spec.name
-            _write_png(os.path.join(out_dir, layers_pattern.format(frame=f, layer=name)), img)
-            h, w = rgba.shape[:2]
-            region = labels[y0:y0 + h, x0:x0 + w]
-            opaque = img[y0:y0 + h, x0:x0 + w, 3] >= 128
-            region[opaque] = index + 1
-            for k, sub_name in enumerate(puppet.layers[index].spec.sublabels, start=1):
-                region[opaque & (sub == k)] = sub_ids[(name, sub_name)]
-        _write_png(os.path.join(out_dir, color_pattern.format(frame=f)), _to_u8(color))
-        _write_png(os.path.join(out_dir, labels_pattern.format(frame=f)), labels)
-        sheet_tiles.append((f, _to_u8(over_paper(color, paper))))
-    _write_png(os.path.join(out_dir, "exemplar", "contact_sheet.png"), _contact_sheet(sheet_tiles, size))
+    global _FRAME_JOB
+    _FRAME_JOB = dict(puppet=puppet, joints=styled, bends=bone_bends(styled, [l.spec.follows for l in puppet.layers]),
+                      torso_scale=torso_scale, seed=seed, out_dir=out_dir, patterns=patterns,
+                      sub_ids={(t["layer"], t["sublabel"]): t["id"] for t in table})
+    try:
+        if workers > 1 and len(exemplar_frames) > 1:
+            # Frames are independent and seeded by their index: any split gives the same bytes.
+            # fork shares the puppet with the workers without pickling it.
+            with multiprocessing.get_context("fork").Pool(min(workers, len(exemplar_frames))) as pool:
+                tiles = pool.map(_write_exemplar_frame, exemplar_frames)
+        else:
+            tiles = [_write_exemplar_frame(f) for f in exemplar_frames]
+    finally:
+        _FRAME_JOB = None
+    _write_png(os.path.join(out_dir, "exemplar", "contact_sheet.png"), _contact_sheet(list(zip(exemplar_frames, tiles))))
 
     manifest = {
         "format": "toonsynth-demo", "version": MANIFEST_VERSION, "seed": seed,
@@ -258,8 +270,8 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1):
         "source": {"path": os.path.join("source", "walk.npz"), "frames": frames, "cyclic": True,
                    "stylized_path": os.path.join("source", "walk_stylized.npz"),
                    "style": dict(rig.STYLE)},
-        "exemplar": {"frames": exemplar_frames, "every": every, "layers": layers_pattern,
-                     "color": color_pattern, "labels": labels_pattern, "label_table": table,
+        "exemplar": {"frames": exemplar_frames, "every": every, "layers": patterns["layers"],
+                     "color": patterns["color"], "labels": patterns["labels"], "label_table": table,
                      "contact_sheet": os.path.join("exemplar", "contact_sheet.png")},
         "targets": targets,
     }
@@ -270,25 +282,13 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1):
     return manifest
 
 
-def _parent_layer(spec, by_name):
-    """The layer this one hangs from (its junction partner at its root joint)."""
-    name = spec.name
-    side = name[:2] if name[:2] in ("l_", "r_") else ""
-    parents = {"head": "torso", "hat": "head", "upper_arm": "torso", "forearm": "upper_arm",
-               "thigh": "torso", "shin": "thigh", "foot": "shin"}
-    part = name[len(side):]
-    if part not in parents:
-        return None
-    parent = parents[part]
-    return parent if parent in by_name else side + parent
-
-
-def _contact_sheet(tiles, size, tile=256, cols=6):
-    """Exemplar frames over their paper, downscaled into a grid with frame numbers."""
+def _contact_sheet(tiles, cols=6):
+    """Exemplar frames [(frame, tile)] in a grid with frame numbers."""
+    tile = SHEET_TILE
     rows = (len(tiles) + cols - 1) // cols
     sheet = np.full((rows * tile, min(cols, len(tiles)) * tile, 3), 255, np.uint8)
-    for i, (f, img) in enumerate(tiles):
-        small = cv2.resize(img, (tile, tile), interpolation=cv2.INTER_AREA)
+    for i, (f, small) in enumerate(tiles):
+        small = small.copy()
         cv2.putText(small, "%d" % f, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (90, 80, 70), 1, cv2.LINE_AA)
         r, c = divmod(i, cols)
         sheet[r * tile:(r + 1) * tile, c * tile:(c + 1) * tile] = small

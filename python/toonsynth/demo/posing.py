@@ -95,16 +95,25 @@ def warp_crop(image, x0, y0, warp, bbox, interpolation, displacement=None):
 def composite(layers, size):
     """Straight-alpha 'over' of RGBA crops [(rgba float32 h x w x 4, x0, y0)], back to front.
     Returns a size x size x 4 float32 image with straight alpha."""
-    premult = np.zeros((size, size, 3), np.float32)
-    alpha = np.zeros((size, size), np.float32)
+    out = np.zeros((size, size, 4), np.float32)
+    if not layers:
+        return out
+    # Work on the union of the crops only: the character covers a small part of the frame.
+    ux0 = min(x0 for _, x0, _ in layers)
+    uy0 = min(y0 for _, _, y0 in layers)
+    ux1 = max(x0 + rgba.shape[1] for rgba, x0, _ in layers)
+    uy1 = max(y0 + rgba.shape[0] for rgba, _, y0 in layers)
+    premult = np.zeros((uy1 - uy0, ux1 - ux0, 3), np.float32)
+    alpha = np.zeros((uy1 - uy0, ux1 - ux0), np.float32)
     for rgba, x0, y0 in layers:
         h, w = rgba.shape[:2]
         a = rgba[..., 3]
-        sl = (slice(y0, y0 + h), slice(x0, x0 + w))
+        sl = (slice(y0 - uy0, y0 - uy0 + h), slice(x0 - ux0, x0 - ux0 + w))
         premult[sl] = rgba[..., :3] * a[..., None] + premult[sl] * (1.0 - a[..., None])
         alpha[sl] = a + alpha[sl] * (1.0 - a)
-    rgb = premult / np.maximum(alpha, 1e-6)[..., None]
-    return np.dstack([rgb, alpha])
+    out[uy0:uy1, ux0:ux1, :3] = premult / np.maximum(alpha, 1e-6)[..., None]
+    out[uy0:uy1, ux0:ux1, 3] = alpha
+    return out
 
 
 def over_paper(rgba, paper_rgb):

@@ -18,7 +18,7 @@ def fbm(rng, shape, scale_px, octaves=3):
     amp = 1.0
     for _ in range(octaves):
         s = max(scale_px, 1.0)
-        grid = rng.standard_normal((max(2, int(h / s) + 2), max(2, int(w / s) + 2))).astype(np.float32)
+        grid = rng.standard_normal((max(2, int(h / s) + 2), max(2, int(w / s) + 2)), dtype=np.float32)
         total += amp * cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
         scale_px /= 2.0
         amp *= 0.5
@@ -41,23 +41,23 @@ def _signed_distance(inside):
     return (cv2.distanceTransform(m, cv2.DIST_L2, 5) - cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)).astype(np.float32)
 
 
-def _line_kernel(length, angle):
-    k = np.zeros((length, length), np.float32)
-    c = (length - 1) / 2.0
-    dx, dy = np.cos(angle) * c, np.sin(angle) * c
-    # cv2.line takes fixed-point coordinates with `shift` fractional bits: sub-pixel accurate ends.
-    shift = 4
-    p0 = (int(round((c - dx) * (1 << shift))), int(round((c - dy) * (1 << shift))))
-    p1 = (int(round((c + dx) * (1 << shift))), int(round((c + dy) * (1 << shift))))
-    cv2.line(k, p0, p1, 1.0, 1, cv2.LINE_AA, shift)
-    return k / k.sum()
+def _streaks(rng, shape, angle, length, width):
+    """Noise stretched along `angle`: feature size `length` along it and `width` across it, made by
+    sampling a small random grid through a rotated, scaled map (brush bristle marks)."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    c, s = np.float32(np.cos(angle)), np.float32(np.sin(angle))
+    u = (xs * c + ys * s) / np.float32(length)
+    v = (ys * c - xs * s) / np.float32(width)
+    u -= u.min() - 1.0
+    v -= v.min() - 1.0
+    grid = rng.standard_normal((int(v.max()) + 3, int(u.max()) + 3), dtype=np.float32)
+    return cv2.remap(grid, u, v, cv2.INTER_CUBIC)
 
 
 def _brush_streaks(rng, shape, unit, n_dirs=3):
     """Density added by the brush: streaky noise along a few stroke directions, each stroke
     direction owning a soft region of the shape (an artist lays a wash in several strokes)."""
-    h, w = shape
-    length = int(30 * unit) | 1
     base_angle = rng.uniform(0, np.pi)
     owners = np.stack([fbm(rng, shape, 40 * unit, 2) for _ in range(n_dirs)]) * 3.0
     owners = np.exp(owners - owners.max(axis=0, keepdims=True))
@@ -65,8 +65,7 @@ def _brush_streaks(rng, shape, unit, n_dirs=3):
     out = np.zeros(shape, np.float32)
     for i in range(n_dirs):
         angle = base_angle + i * np.pi / n_dirs + rng.uniform(-0.3, 0.3)
-        white = cv2.GaussianBlur(rng.standard_normal((h, w)).astype(np.float32), (0, 0), 1.2 * unit)
-        streak = cv2.filter2D(white, -1, _line_kernel(length, angle), borderType=cv2.BORDER_REFLECT)
+        streak = _streaks(rng, shape, angle, 18 * unit, 2.0 * unit)
         streak /= max(float(streak.std()), 1e-6)
         out += owners[i] * np.tanh(streak)
     return out
@@ -82,7 +81,7 @@ def _wash_density(rng, inner, unit, granulation, grain):
     # Pigment is carried to the drying edge: a dark rim, uneven along the edge, and a broader pool.
     rho = 0.8 + 1.1 * rim + 0.25 * pool
     noise = 0.3 * fbm(rng, shape, 45 * unit, 3) + 0.07 * fbm(rng, shape, 9 * unit, 2)
-    noise += 0.22 * _brush_streaks(rng, shape, unit)
+    noise += 0.17 * _brush_streaks(rng, shape, unit)
     noise += 0.45 * fbm(rng, shape, 18 * unit, 2) * rim + 0.15 * fbm(rng, shape, 25 * unit, 2) * pool
     # Backruns: water creeping back into a drying wash pushes pigment out into a hard, lighter-centred ring.
     bloom = fbm(rng, shape, 28 * unit, 2)
