@@ -1,7 +1,6 @@
 """Writes the demo data set: template puppet, source walk, hand-colored exemplar frames, target
 motions and a manifest (format in docs/demo.md)."""
 import json
-import multiprocessing
 import os
 import struct
 import zlib
@@ -252,7 +251,9 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
     try:
         if workers > 1 and len(exemplar_frames) > 1:
             # Frames are independent and seeded by their index: any split gives the same bytes.
-            # fork shares the puppet with the workers without pickling it.
+            # fork shares the puppet with the workers without pickling it. Imported here only:
+            # merely importing multiprocessing makes Blender 3.4 segfault at exit under pytest.
+            import multiprocessing
             with multiprocessing.get_context("fork").Pool(min(workers, len(exemplar_frames))) as pool:
                 tiles = pool.map(_write_exemplar_frame, exemplar_frames)
         else:
