@@ -214,3 +214,16 @@ def test_png_writer_round_trips_crops_on_a_canvas(tmp_path):
         full[y0:y0 + shape[0], x0:x0 + shape[1]] = img
         assert np.array_equal(_read(path), full)
     assert [p.name for p in tmp_path.iterdir()] == ["x.png"]  # no temporary left behind
+
+
+def test_painted_crops_hold_the_whole_layer():
+    puppet, _ = build_puppet(SIZE, 0)
+    styled = rig.gait_frames(rig.stylized(rig.SOURCE_WALK)) * SIZE
+    bends = generate.bone_bends(styled, [l.spec.follows for l in puppet.layers])
+    crops = [l.rgba for l in puppet.layers]
+    for f in (0, 4):
+        _, painted = generate.paint_frame(puppet, styled[f], 0, f, bends[f], bulge=0.12)
+        crops += [rgba for rgba, *_ in painted]
+    for rgba in crops:
+        a = rgba[..., 3]
+        assert max(a[0].max(), a[-1].max(), a[:, 0].max(), a[:, -1].max()) == 0.0

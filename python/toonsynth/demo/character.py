@@ -16,7 +16,7 @@ SHOES = (0.62, 0.25, 0.18)
 HAT = (0.88, 0.26, 0.22)
 EYE = (0.14, 0.11, 0.16)
 MOUTH = (0.72, 0.22, 0.24)
-FAR_SHADE = 0.80  # the far limbs are painted darker, as in classic side-view animation
+FAR_SHADE = 0.72  # the far limbs are painted darker, as in classic side-view animation
 
 
 @dataclass(frozen=True)
@@ -109,8 +109,8 @@ def _shoe(side):
         ankle, toe = q[J[side + "_ankle"]], q[J[side + "_toe"]]
         along = _unit(toe - ankle)
         heel = ankle - 0.022 * along + [0.0, 0.008]
-        tip = toe + 0.02 * along
-        return np.maximum(_round_cone(p, heel, tip, 0.029, 0.021), p[:, 1] - GROUND)  # flat sole
+        tip = toe + 0.008 * along - [0.0, 0.004]
+        return np.maximum(_round_cone(p, heel, tip, 0.028, 0.025), p[:, 1] - GROUND)  # flat sole
     return shape
 
 
@@ -160,7 +160,7 @@ def rasterize(shape_fn, pose, size, bbox=None):
         gx, gy = np.meshgrid(c, c)
         sd = shape_fn(np.stack([gx.ravel(), gy.ravel()], 1), pose).reshape(gx.shape)
         ys, xs = np.nonzero(sd < 2.0 * step / size)
-        pad = 2 * step
+        pad = step + int(np.ceil(6 * size / 512))  # the painted edge wobbles a few pixels outward
         bbox = (max(xs.min() * step - pad, 0), max(ys.min() * step - pad, 0),
                 min((xs.max() + 1) * step + pad, size), min((ys.max() + 1) * step + pad, size))
     x0, y0, x1, y1 = bbox

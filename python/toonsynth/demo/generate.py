@@ -87,8 +87,7 @@ def paint_frame(puppet, joints, seed, sheet, bends=None, bulge=0.0):
         bend = 0.0 if bends is None else float(np.clip(spec.bend_gain * bends[index], -MAX_BEND, MAX_BEND))
         warp = BoneWarp(spec.follows, puppet.joints, joints, volume=spec.volume, bend=bend,
                         bulge=bulge if spec.volume else 0.0)
-        h, w = layer.coverage.shape
-        bbox = posed_bbox(warp, layer.x0, layer.y0, h, w, size, 4 * unit + WOBBLE * size)
+        bbox = posed_bbox(warp, layer.coverage, layer.x0, layer.y0, size, 4 * unit + 3 * WOBBLE * size)
         bw, bh = bbox[2] - bbox[0], bbox[3] - bbox[1]
         if bw <= 0 or bh <= 0:
             continue

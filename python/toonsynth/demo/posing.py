@@ -70,10 +70,15 @@ class BoneWarp:
                 root_p[1] + u * len_p * e_p[1] + v_p * n_p[1])
 
 
-def posed_bbox(warp, x0, y0, h, w, size, margin):
-    """Integer (x0, y0, x1, y1) in the size x size frame covering the posed template crop."""
-    gx, gy = np.meshgrid(np.linspace(x0, x0 + w, 12), np.linspace(y0, y0 + h, 12))
-    px, py = warp.forward(gx, gy)
+def posed_bbox(warp, coverage, x0, y0, size, margin):
+    """Integer (x0, y0, x1, y1) in the size x size frame covering the posed shape of a template
+    coverage crop placed at (x0, y0), plus margin pixels (forward-maps a 4-pixel sampling of it)."""
+    step = 4
+    ys, xs = np.nonzero(coverage[::step, ::step] > 0)
+    if len(xs) == 0:
+        return (0, 0, 0, 0)
+    px, py = warp.forward(x0 + xs * step + step / 2.0, y0 + ys * step + step / 2.0)
+    margin = margin + step
     return (int(max(np.floor(px.min() - margin), 0)), int(max(np.floor(py.min() - margin), 0)),
             int(min(np.ceil(px.max() + margin), size)), int(min(np.ceil(py.max() + margin), size)))
 
@@ -127,8 +132,7 @@ def render_skeleton_only(puppet, joints, size):
     crops = []
     for layer in puppet.layers:
         warp = BoneWarp(layer.spec.follows, puppet.joints, joints)
-        h, w = layer.rgba.shape[:2]
-        bbox = posed_bbox(warp, layer.x0, layer.y0, h, w, size, 2)
+        bbox = posed_bbox(warp, layer.rgba[..., 3], layer.x0, layer.y0, size, 2)
         if bbox[2] <= bbox[0] or bbox[3] <= bbox[1]:
             continue
         crops.append((warp_crop(layer.rgba, layer.x0, layer.y0, warp, bbox, cv2.INTER_LINEAR), bbox[0], bbox[1]))
