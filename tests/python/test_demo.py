@@ -7,10 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
+from toonsynth.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from toonsynth.demo import build_puppet, render_skeleton_only, write_demo
 from toonsynth.demo import generate, rig
 from toonsynth.demo.__main__ import main as demo_main
 from toonsynth.demo.posing import BoneWarp, composite
+from toonsynth.skeleton_file import load_skeleton
 
 SIZE = 256
 FRAMES = 12
@@ -65,9 +67,9 @@ def test_manifest_lists_existing_files_and_template_rig(demo):
     layers = manifest["template"]["layers"]
     assert [l["depth"] for l in layers] == list(range(len(layers)))
     names = [l["name"] for l in layers]
-    # far limbs behind the torso, near ones in front
-    assert names.index("r_upper_arm") < names.index("torso") < names.index("l_upper_arm")
-    assert names.index("r_thigh") < names.index("torso") < names.index("l_thigh")
+    # facing +x the right side is near: far (left) limbs behind the torso, near (right) ones in front
+    assert names.index("l_upper_arm") < names.index("torso") < names.index("r_upper_arm")
+    assert names.index("l_thigh") < names.index("torso") < names.index("r_thigh")
     pose = np.array(manifest["template"]["pose"])
     for layer in layers:
         assert (out / layer["image"]).is_file()
@@ -78,9 +80,10 @@ def test_manifest_lists_existing_files_and_template_rig(demo):
     for f in manifest["exemplar"]["frames"]:
         assert (out / manifest["exemplar"]["color"].format(frame=f)).is_file()
     for entry in [manifest["source"]] + manifest["targets"]:
-        motion = np.load(out / entry["path"])
-        assert motion["joints"].shape == (entry["frames"], 18, 2)
-        assert list(motion["parents"]) == rig.PARENTS and float(motion["fps"]) == 24.0
+        motion = load_skeleton(out / entry["path"])
+        assert motion.joints.shape == (entry["frames"], 18, 2)
+        assert motion.names == CANONICAL_JOINTS and motion.parents == CANONICAL_PARENTS
+        assert (motion.fps, motion.width, motion.height, motion.in_place) == (24.0, SIZE, SIZE, True)
 
 
 def test_layers_are_painted_and_inside_the_frame(demo):
@@ -120,8 +123,8 @@ def test_exemplar_layers_agree_with_composite_and_label_map(demo):
 
 def test_stylized_walk_exaggerates_the_source_by_the_intended_amounts(demo):
     out, manifest = demo
-    src = np.load(out / manifest["source"]["path"])["joints"] / SIZE
-    sty = np.load(out / manifest["source"]["stylized_path"])["joints"] / SIZE
+    src = load_skeleton(out / manifest["source"]["path"]).joints / SIZE
+    sty = load_skeleton(out / manifest["source"]["stylized_path"]).joints / SIZE
     style = manifest["source"]["style"]
 
     def arm_angle(m):
@@ -146,8 +149,8 @@ def test_stylized_walk_exaggerates_the_source_by_the_intended_amounts(demo):
 
 def test_targets_are_a_slow_crouched_sneak_and_a_run_with_flight(demo):
     out, manifest = demo
-    src = np.load(out / manifest["source"]["path"])["joints"] / SIZE
-    t = {e["name"]: np.load(out / e["path"])["joints"] / SIZE for e in manifest["targets"]}
+    src = load_skeleton(out / manifest["source"]["path"]).joints / SIZE
+    t = {e["name"]: load_skeleton(out / e["path"]).joints / SIZE for e in manifest["targets"]}
     assert rig.SNEAK.cycle_frames > 1.5 * rig.SOURCE_WALK.cycle_frames
     assert t["sneak"][:, 0, 1].mean() > src[:, 0, 1].mean() + 0.04  # pelvis lower (y down)
     ground = rig.GROUND - rig.ANKLE_HEIGHT

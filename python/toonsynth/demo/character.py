@@ -136,7 +136,7 @@ def _side_layers(side, far):
 
 def layer_specs():
     """The layers, back to front (list index = depth, 0 farthest)."""
-    far, near = _side_layers("r", True), _side_layers("l", False)
+    far, near = _side_layers("l", True), _side_layers("r", False)  # facing +x shows the right side
     torso = LayerSpec("torso", ("pelvis", "spine", "neck"), SHIRT, 0.25, ("stripe",), (STRIPE,),
                       volume=True, shape=_torso)
     head = LayerSpec("head", ("neck", "head"), SKIN, 0.12, ("eye", "mouth"), (EYE, MOUTH),

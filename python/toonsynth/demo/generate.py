@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from . import character, rig, watercolor
+from ..skeleton_file import Skeleton2D, save_skeleton
 from .posing import BoneWarp, composite, over_paper, posed_bbox, warp_crop
 
 FPS = 24
@@ -147,14 +148,13 @@ def _write_png(path, image, canvas=None, x0=0, y0=0):
     os.replace(tmp, path)
 
 
-def _write_motion(path, joints, extra=None):
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    arrays = dict(joints=np.asarray(joints, np.float64), names=np.array(rig.JOINTS),
-                  parents=np.array(rig.PARENTS, np.int32), fps=np.float64(FPS))
-    arrays.update(extra or {})
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+def _write_motion(out_dir, rel_path, joints, size, name):
+    """A motion (F x J x 2 pixels) as a 2D skeleton file (docs/skeleton-format.md), on the spot."""
+    os.makedirs(os.path.dirname(os.path.join(out_dir, rel_path)), exist_ok=True)
+    save_skeleton(os.path.join(out_dir, rel_path),
+                  Skeleton2D(joints=joints, names=rig.JOINTS, parents=rig.PARENTS, fps=FPS, width=size,
+                             height=size, source_file="toonsynth.demo:" + name, in_place=True))
+    return rel_path
 
 
 _FRAME_JOB = None  # what the exemplar-frame workers share (set by write_demo, inherited by fork)
@@ -205,14 +205,12 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
     styled_gait = rig.stylized(walk)
     styled = rig.gait_frames(styled_gait) * size
     torso_scale = rig.torso_length_scale(styled_gait)
-    _write_motion(os.path.join(out_dir, "source", "walk.npz"), source)
-    _write_motion(os.path.join(out_dir, "source", "walk_stylized.npz"), styled,
-                  {"torso_scale": torso_scale})
+    source_path = _write_motion(out_dir, os.path.join("source", "walk.npz"), source, size, "walk")
+    styled_path = _write_motion(out_dir, os.path.join("source", "walk_stylized.npz"), styled, size, "walk_stylized")
     targets = []
     for name, gait, cycles in (("sneak", rig.SNEAK, 1), ("run", rig.RUN, 2)):
-        path = os.path.join("targets", name + ".npz")
         motion = rig.gait_frames(gait, gait.cycle_frames * cycles) * size
-        _write_motion(os.path.join(out_dir, path), motion)
+        path = _write_motion(out_dir, os.path.join("targets", name + ".npz"), motion, size, name)
         targets.append({"name": name, "path": path, "frames": len(motion), "cyclic": True})
 
     layer_entries = []
@@ -267,9 +265,8 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
         "joints": list(rig.JOINTS), "parents": list(rig.PARENTS),
         "template": {"pose": puppet.joints.tolist(), "preview": os.path.join("template", "preview.png"),
                      "layers": layer_entries, "junctions": junctions},
-        "source": {"path": os.path.join("source", "walk.npz"), "frames": frames, "cyclic": True,
-                   "stylized_path": os.path.join("source", "walk_stylized.npz"),
-                   "style": dict(rig.STYLE)},
+        "source": {"path": source_path, "frames": frames, "cyclic": True, "stylized_path": styled_path,
+                   "style": dict(rig.STYLE), "torso_scale": torso_scale.tolist()},
         "exemplar": {"frames": exemplar_frames, "every": every, "layers": patterns["layers"],
                      "color": patterns["color"], "labels": patterns["labels"], "label_table": table,
                      "contact_sheet": os.path.join("exemplar", "contact_sheet.png")},

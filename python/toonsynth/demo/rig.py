@@ -1,7 +1,8 @@
 """The demo character's 2D side-view rig and its procedural gaits (walk, sneak, run).
 
 Everything here is in units of the image size S (multiply by S for pixels), x right, y down. The
-character faces +x, so its left side faces the viewer: l_* limbs are the near ones, r_* the far ones.
+character faces +x, so its right side faces the viewer (as under the add-on's auto side camera,
+side="right"): r_* limbs are the near ones, l_* the far ones.
 Gaits are built the way an animator keys a walk on a treadmill: a planted foot slides back at constant
 speed, the swing foot travels forward on an arc, knees come from two-bone IK, the pelvis bobs, the
 arms swing against the legs. A stylized gait is the same gait with exaggerated parameters evaluated
@@ -11,15 +12,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-# Same table as toonsynth/canonical.py (CANONICAL_JOINTS / CANONICAL_PARENTS), the shared convention.
-JOINTS = [
-    "pelvis", "spine", "neck", "head",
-    "l_shoulder", "l_elbow", "l_wrist",
-    "r_shoulder", "r_elbow", "r_wrist",
-    "l_hip", "l_knee", "l_ankle", "l_toe",
-    "r_hip", "r_knee", "r_ankle", "r_toe",
-]
-PARENTS = [-1, 0, 1, 2, 2, 4, 5, 2, 7, 8, 0, 10, 11, 12, 0, 14, 15, 16]
+from ..canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
+
+JOINTS = CANONICAL_JOINTS
+PARENTS = CANONICAL_PARENTS
 J = {name: i for i, name in enumerate(JOINTS)}
 
 # Proportions (fractions of S): a cartoon of about 4.7 heads, feet on the ground line.
@@ -134,9 +130,9 @@ def neutral_pose() -> np.ndarray:
     pose = np.zeros((len(JOINTS), 2))
     pelvis = np.array([CENTER_X, GROUND - ANKLE_HEIGHT - HIP_DROP - (THIGH + SHIN) * 0.985])
     shoulder = _upper_body(pose, pelvis, 0.02, 0.0, 1.0)
-    _arm(pose, "l", shoulder, 0.16, 0.22)
-    _arm(pose, "r", shoulder, -0.14, 0.22)
-    for side, dx in (("l", 0.025), ("r", -0.025)):
+    _arm(pose, "r", shoulder, 0.16, 0.22)   # the near arm a little forward, the far one back
+    _arm(pose, "l", shoulder, -0.14, 0.22)
+    for side, dx in (("r", 0.025), ("l", -0.025)):
         hip = pelvis + np.array([0.0, HIP_DROP])
         _leg(pose, side, hip, np.array([CENTER_X + dx, GROUND - ANKLE_HEIGHT]), 0.0)
     return pose
