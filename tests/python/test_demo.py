@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from toonsynth import bvh_fk, canonical
 from toonsynth.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from toonsynth.demo import build_puppet, render_skeleton_only, write_demo
 from toonsynth.demo import generate, rig
@@ -157,8 +158,9 @@ def test_targets_are_a_slow_crouched_sneak_and_a_run_with_flight(demo):
     airborne = np.all(t["run"][:, [rig.J["l_toe"], rig.J["r_toe"]], 1] < ground - 0.005, axis=1)
     assert airborne.any() and not np.all(src[:, [rig.J["l_ankle"], rig.J["r_ankle"]], 1] < ground - 0.005, axis=1).any()
     for m in (src, t["sneak"], t["run"]):  # same character, same camera: bone lengths agree
-        thigh = np.linalg.norm(m[:, rig.J["l_knee"]] - m[:, rig.J["l_hip"]], axis=1)
-        assert np.allclose(thigh, rig.THIGH)
+        for a, b, length in (("l_hip", "l_knee", rig.THIGH), ("r_knee", "r_ankle", rig.SHIN),
+                             ("l_elbow", "l_wrist", rig.FOREARM), ("spine", "neck", rig.SPINE_NECK)):
+            assert np.allclose(np.linalg.norm(m[:, rig.J[b]] - m[:, rig.J[a]], axis=1), length)
 
 
 def test_boiling_changes_strokes_keeps_palette():
@@ -230,3 +232,22 @@ def test_painted_crops_hold_the_whole_layer():
     for rgba in crops:
         a = rgba[..., 3]
         assert max(a[0].max(), a[-1].max(), a[:, 0].max(), a[:, -1].max()) == 0.0
+
+
+def test_bvh_files_project_back_onto_the_2d_motions(demo):
+    out, manifest = demo
+    proj = np.array(manifest["projection"])
+    for entry in [manifest["source"]] + manifest["targets"]:
+        b = bvh_fk.read_bvh(str(out / entry["bvh"]))
+        rest = np.zeros((len(b.names), 3))
+        for j, p in enumerate(b.parents):
+            rest[j] = (rest[p] if p >= 0 else 0.0) + b.offsets[j]
+        mapping = canonical.map_rig(b.names, b.parents, rest)
+        assert mapping.preset == "cmu_cgspeed"
+        world = bvh_fk.bvh_to_blender(mapping.joint_positions(b.names, bvh_fk.forward_kinematics(b)))
+        px = np.einsum("ij,fkj->fki", proj, np.concatenate([world, np.ones(world.shape[:-1] + (1,))], -1))
+        skel = load_skeleton(out / entry["path"])
+        assert np.abs(px[..., :2] / px[..., 2:] - skel.joints).max() < 1e-3
+        assert b.fps == 24.0 and np.allclose(skel.projection, proj)
+        # the near (right) side faces the camera: the character's left lies farther away, at +X
+        assert rest[b.names.index("LeftUpLeg"), 0] > rest[b.names.index("RightUpLeg"), 0]

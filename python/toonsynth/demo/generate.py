@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from . import character, rig, watercolor
+from . import bvh, character, rig, watercolor
 from ..skeleton_file import Skeleton2D, save_skeleton
 from .posing import BoneWarp, composite, over_paper, posed_bbox, warp_crop
 
@@ -148,13 +148,20 @@ def _write_png(path, image, canvas=None, x0=0, y0=0):
     os.replace(tmp, path)
 
 
-def _write_motion(out_dir, rel_path, joints, size, name):
-    """A motion (F x J x 2 pixels) as a 2D skeleton file (docs/skeleton-format.md), on the spot."""
+def _write_motion(out_dir, rel_path, joints, size, name, rest=None):
+    """A motion (F x J x 2 pixels) as a 2D skeleton file (docs/skeleton-format.md), on the spot, and,
+    given the rest pose (J x 2), as a BVH next to it that projects back onto it (demo/bvh.py).
+    Returns the manifest entry's paths."""
     os.makedirs(os.path.dirname(os.path.join(out_dir, rel_path)), exist_ok=True)
+    entry = {"path": rel_path}
+    if rest is not None:
+        entry["bvh"] = os.path.splitext(rel_path)[0] + ".bvh"
+        bvh.write_bvh(os.path.join(out_dir, entry["bvh"]), joints, rest, size, FPS)
     save_skeleton(os.path.join(out_dir, rel_path),
-                  Skeleton2D(joints=joints, names=rig.JOINTS, parents=rig.PARENTS, fps=FPS, width=size,
-                             height=size, source_file="toonsynth.demo:" + name, in_place=True))
-    return rel_path
+                  Skeleton2D(joints=joints, names=rig.JOINTS, parents=rig.PARENTS, fps=FPS, width=size, height=size,
+                             source_file=entry.get("bvh", "toonsynth.demo:" + name), in_place=True,
+                             projection=bvh.projection(size)))
+    return entry
 
 
 _FRAME_JOB = None  # what the exemplar-frame workers share (set by write_demo, inherited by fork)
@@ -205,13 +212,13 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
     styled_gait = rig.stylized(walk)
     styled = rig.gait_frames(styled_gait) * size
     torso_scale = rig.torso_length_scale(styled_gait)
-    source_path = _write_motion(out_dir, os.path.join("source", "walk.npz"), source, size, "walk")
-    styled_path = _write_motion(out_dir, os.path.join("source", "walk_stylized.npz"), styled, size, "walk_stylized")
+    source_entry = _write_motion(out_dir, os.path.join("source", "walk.npz"), source, size, "walk", puppet.joints)
+    styled_entry = _write_motion(out_dir, os.path.join("source", "walk_stylized.npz"), styled, size, "walk_stylized")
     targets = []
     for name, gait, cycles in (("sneak", rig.SNEAK, 1), ("run", rig.RUN, 2)):
         motion = rig.gait_frames(gait, gait.cycle_frames * cycles) * size
-        path = _write_motion(out_dir, os.path.join("targets", name + ".npz"), motion, size, name)
-        targets.append({"name": name, "path": path, "frames": len(motion), "cyclic": True})
+        entry = _write_motion(out_dir, os.path.join("targets", name + ".npz"), motion, size, name, puppet.joints)
+        targets.append(dict(name=name, frames=len(motion), cyclic=True, **entry))
 
     layer_entries = []
     for depth, layer in enumerate(puppet.layers):
@@ -265,7 +272,9 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
         "joints": list(rig.JOINTS), "parents": list(rig.PARENTS),
         "template": {"pose": puppet.joints.tolist(), "preview": os.path.join("template", "preview.png"),
                      "layers": layer_entries, "junctions": junctions},
-        "source": {"path": source_path, "frames": frames, "cyclic": True, "stylized_path": styled_path,
+        "projection": bvh.projection(size).tolist(),
+        "source": {"path": source_entry["path"], "bvh": source_entry["bvh"], "frames": frames, "cyclic": True,
+                   "stylized_path": styled_entry["path"],
                    "style": dict(rig.STYLE), "torso_scale": torso_scale.tolist()},
         "exemplar": {"frames": exemplar_frames, "every": every, "layers": patterns["layers"],
                      "color": patterns["color"], "labels": patterns["labels"], "label_table": table,
