@@ -16,7 +16,8 @@ SHOES = (0.62, 0.25, 0.18)
 HAT = (0.88, 0.26, 0.22)
 EYE = (0.14, 0.11, 0.16)
 MOUTH = (0.72, 0.22, 0.24)
-FAR_SHADE = 0.72  # the far limbs are painted darker, as in classic side-view animation
+FAR_SHADE = (0.72, 0.74, 0.86)  # the far limbs are painted in a darker, cooler shade, as in side-view animation
+SLEEVE = (0.38, 0.60, 0.86)      # a little lighter than the shirt, so a sleeve reads over the torso
 
 
 @dataclass(frozen=True)
@@ -115,13 +116,13 @@ def _shoe(side):
 
 
 def _shade(color, far):
-    return tuple(c * FAR_SHADE for c in color) if far else color
+    return tuple(c * k for c, k in zip(color, FAR_SHADE)) if far else color
 
 
 def _side_layers(side, far):
     s = side + "_"
     return {
-        "upper_arm": LayerSpec(s + "upper_arm", (s + "shoulder", s + "elbow"), _shade(SHIRT, far), 0.35,
+        "upper_arm": LayerSpec(s + "upper_arm", (s + "shoulder", s + "elbow"), _shade(SLEEVE, far), 0.35,
                                bend_gain=0.5, hangs_from=("torso", s + "shoulder"), shape=_limb(s + "shoulder", s + "elbow", 0.037, 0.031)),
         "forearm": LayerSpec(s + "forearm", (s + "elbow", s + "wrist"), _shade(SKIN, far), 0.12,
                              bend_gain=0.6, hangs_from=(s + "upper_arm", s + "elbow"), shape=_forearm(side)),
