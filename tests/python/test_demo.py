@@ -163,6 +163,17 @@ def test_targets_are_a_slow_crouched_sneak_and_a_run_with_flight(demo):
             assert np.allclose(np.linalg.norm(m[:, rig.J[b]] - m[:, rig.J[a]], axis=1), length)
 
 
+def test_exemplar_frames_keep_each_layers_palette(demo):
+    out, manifest = demo
+    ex = manifest["exemplar"]
+    for layer in manifest["template"]["layers"]:
+        means = []
+        for f in range(4):
+            img = _read(out / ex["layers"].format(frame=f, layer=layer["name"])).astype(np.float32) / 255
+            means.append(img[..., :3][img[..., 3] > 0.99].mean(0))
+        assert np.ptp(np.array(means), axis=0).max() < PALETTE_TOLERANCE, layer["name"]
+
+
 def test_boiling_changes_strokes_keeps_palette():
     puppet, _ = build_puppet(SIZE, 0)
     joints = rig.gait_frames(rig.SOURCE_WALK)[3] * SIZE
@@ -207,6 +218,9 @@ def test_on_twos_and_bad_arguments(tmp_path, capsys):
     assert demo_main([str(tmp_path / "bad"), "--size", "16"]) == 2
     assert "size" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+    (tmp_path / "file").write_text("")
+    assert demo_main([str(tmp_path / "file" / "out"), "--size", "64"]) == 2
+    assert "out_dir" in capsys.readouterr().err
 
 
 def test_png_writer_round_trips_crops_on_a_canvas(tmp_path):

@@ -203,7 +203,10 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
         raise ValueError("every: %d must be >= 1" % every)
     if workers < 1:
         raise ValueError("workers: %d must be >= 1" % workers)
-    os.makedirs(out_dir, exist_ok=True)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise OSError("out_dir '%s': cannot create it (%s)" % (out_dir, exc.strerror or exc)) from None
     puppet, template_paper = build_puppet(size, seed)
     table = label_table(puppet)
 
