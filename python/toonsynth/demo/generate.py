@@ -75,9 +75,10 @@ def bone_bends(joints, follows_list):
 
 
 def paint_frame(puppet, joints, seed, sheet, bends=None, bulge=0.0):
-    """One hand-colored frame: every layer posed onto joints (J x 2 px) with its bend (radians per
-    frame of drag, scaled by the layer's bend_gain) and the shared squash bulge, wobbled and painted
-    afresh on this frame's sheet. Returns (paper, [(rgba float32 crop, painted sub-labels, x0, y0)])."""
+    """One hand-colored frame: every layer posed onto joints (J x 2 px), bent by its drag (bends: per
+    layer, from bone_bends, times the layer's bend_gain, capped at MAX_BEND), volume layers bulged by
+    `bulge`, wobbled, and painted afresh on this frame's sheet of paper `sheet`.
+    Returns (paper RGB, [(rgba float32 crop, painted sub-label crop, x0, y0, layer index)])."""
     size = puppet.size
     unit = size / 512.0
     paper, grain = watercolor.make_paper(_rng(seed, sheet, 0), (size, size), unit)
@@ -192,6 +193,36 @@ def _write_exemplar_frame(f):
     return cv2.resize(_to_u8(over_paper(color, paper)), (SHEET_TILE, SHEET_TILE), interpolation=cv2.INTER_AREA)
 
 
+def _write_template(out_dir, puppet, paper):
+    """Writes the template layers, sub-label maps and preview; returns the manifest's layer and
+    junction entries."""
+    size = puppet.size
+    layer_entries = []
+    for depth, layer in enumerate(puppet.layers):
+        spec = layer.spec
+        image_path = os.path.join("template", "layers", spec.name + ".png")
+        _write_png(os.path.join(out_dir, image_path), _to_u8(layer.rgba), (size, size), layer.x0, layer.y0)
+        entry = {"name": spec.name, "image": image_path, "depth": depth, "follows": list(spec.follows),
+                 "attachments": {j: puppet.joints[rig.J[j]].tolist() for j in spec.follows},
+                 "color": list(spec.color), "sublabels": None}
+        if spec.sublabels:
+            sub_path = os.path.join("template", "sublabels", spec.name + ".png")
+            _write_png(os.path.join(out_dir, sub_path), layer.sublabels, (size, size), layer.x0, layer.y0)
+            entry["sublabels"] = {"map": sub_path,
+                                  "labels": {n: k for k, n in enumerate(spec.sublabels, start=1)}}
+        layer_entries.append(entry)
+    template_preview = composite([(l.rgba, l.x0, l.y0) for l in puppet.layers], size)
+    _write_png(os.path.join(out_dir, "template", "preview.png"), _to_u8(over_paper(template_preview, paper)))
+
+    junctions = []
+    for layer in puppet.layers:
+        if layer.spec.hangs_from is not None:
+            parent, joint = layer.spec.hangs_from
+            point = puppet.joints[rig.J[joint]].tolist()
+            junctions.append({"layers": [parent, layer.spec.name], "joint": joint, "points": [point, point]})
+    return layer_entries, junctions
+
+
 def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
     """Generates the whole demo data set under out_dir; returns the manifest dict. `workers`
     processes paint the exemplar frames (the output does not depend on it)."""
@@ -223,29 +254,7 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
         entry = _write_motion(out_dir, os.path.join("targets", name + ".npz"), motion, size, name, puppet.joints)
         targets.append(dict(name=name, frames=len(motion), cyclic=True, **entry))
 
-    layer_entries = []
-    for depth, layer in enumerate(puppet.layers):
-        spec = layer.spec
-        image_path = os.path.join("template", "layers", spec.name + ".png")
-        _write_png(os.path.join(out_dir, image_path), _to_u8(layer.rgba), (size, size), layer.x0, layer.y0)
-        entry = {"name": spec.name, "image": image_path, "depth": depth, "follows": list(spec.follows),
-                 "attachments": {j: puppet.joints[rig.J[j]].tolist() for j in spec.follows},
-                 "color": list(spec.color), "sublabels": None}
-        if spec.sublabels:
-            sub_path = os.path.join("template", "sublabels", spec.name + ".png")
-            _write_png(os.path.join(out_dir, sub_path), layer.sublabels, (size, size), layer.x0, layer.y0)
-            entry["sublabels"] = {"map": sub_path,
-                                  "labels": {n: k for k, n in enumerate(spec.sublabels, start=1)}}
-        layer_entries.append(entry)
-    template_preview = composite([(l.rgba, l.x0, l.y0) for l in puppet.layers], size)
-    _write_png(os.path.join(out_dir, "template", "preview.png"), _to_u8(over_paper(template_preview, template_paper)))
-
-    junctions = []
-    for layer in puppet.layers:
-        if layer.spec.hangs_from is not None:
-            parent, joint = layer.spec.hangs_from
-            point = puppet.joints[rig.J[joint]].tolist()
-            junctions.append({"layers": [parent, layer.spec.name], "joint": joint, "points": [point, point]})
+    layer_entries, junctions = _write_template(out_dir, puppet, template_paper)
 
     patterns = {"layers": os.path.join("exemplar", "layers", "{frame:04d}", "{layer}.png"),
                 "color": os.path.join("exemplar", "color", "{frame:04d}.png"),
