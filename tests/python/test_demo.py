@@ -265,3 +265,20 @@ def test_bvh_files_project_back_onto_the_2d_motions(demo):
         assert b.fps == 24.0 and np.allclose(skel.projection, proj)
         # the near (right) side faces the camera: the character's left lies farther away, at +X
         assert rest[b.names.index("LeftUpLeg"), 0] > rest[b.names.index("RightUpLeg"), 0]
+
+
+def test_exemplar_frames_are_posed_on_the_stylized_skeleton(demo):
+    out, manifest = demo
+    src = load_skeleton(out / manifest["source"]["path"]).joints
+    sty = load_skeleton(out / manifest["source"]["stylized_path"]).joints
+    for side in "lr":
+        gain = []  # how much nearer the painted forearm lies to S_p's forearm than to S_o's, per frame
+        for f in manifest["exemplar"]["frames"]:
+            img = _read(out / manifest["exemplar"]["layers"].format(frame=f, layer=side + "_forearm"))
+            ys, xs = np.nonzero(img[..., 3] > 128)
+            centroid = np.array([xs.mean() + 0.5, ys.mean() + 0.5])
+            elbow, wrist = rig.J[side + "_elbow"], rig.J[side + "_wrist"]
+            d_sty = np.linalg.norm(centroid - (sty[f, elbow] + sty[f, wrist]) / 2)
+            d_src = np.linalg.norm(centroid - (src[f, elbow] + src[f, wrist]) / 2)
+            gain.append(d_src - d_sty)
+        assert np.mean(gain) > 2.0, side  # pixels at 256 x 256

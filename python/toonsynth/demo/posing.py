@@ -3,7 +3,8 @@
 Each layer follows a chain of joints (root, optional middle, tip). Its warp maps the template bone
 frame onto the posed one: along the bone it stretches with the bone length, across it keeps its
 width (or widens when shortened, for `volume` layers: squash and stretch), and it bends so that the
-middle joint lands where the pose puts it (plus an optional extra bend and bulge for stylized frames).
+middle joint gets the pose's offset across the bone (plus an optional extra bend and bulge for
+stylized frames).
 The warp is written in closed form both ways, so cv2.remap gets an exact inverse map. Joints are
 mapped exactly, which keeps neighbouring layers joined.
 """
