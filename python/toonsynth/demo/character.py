@@ -121,17 +121,19 @@ def _shade(color, far):
 
 def _side_layers(side, far):
     s = side + "_"
+
+    def limb(part, root, tip, color, granulation, bend_gain, hangs_from, shape):
+        return LayerSpec(s + part, (s + root, s + tip), _shade(color, far), granulation, bend_gain=bend_gain,
+                         hangs_from=hangs_from, shape=shape)
     return {
-        "upper_arm": LayerSpec(s + "upper_arm", (s + "shoulder", s + "elbow"), _shade(SLEEVE, far), 0.35,
-                               bend_gain=0.5, hangs_from=("torso", s + "shoulder"), shape=_limb(s + "shoulder", s + "elbow", 0.037, 0.031)),
-        "forearm": LayerSpec(s + "forearm", (s + "elbow", s + "wrist"), _shade(SKIN, far), 0.12,
-                             bend_gain=0.6, hangs_from=(s + "upper_arm", s + "elbow"), shape=_forearm(side)),
-        "thigh": LayerSpec(s + "thigh", (s + "hip", s + "knee"), _shade(PANTS, far), 0.3,
-                           bend_gain=0.25, hangs_from=("torso", s + "hip"), shape=_limb(s + "hip", s + "knee", 0.052, 0.039)),
-        "shin": LayerSpec(s + "shin", (s + "knee", s + "ankle"), _shade(PANTS, far), 0.3,
-                          bend_gain=0.25, hangs_from=(s + "thigh", s + "knee"), shape=_limb(s + "knee", s + "ankle", 0.037, 0.029)),
-        "foot": LayerSpec(s + "foot", (s + "ankle", s + "toe"), _shade(SHOES, far), 0.2,
-                          hangs_from=(s + "shin", s + "ankle"), shape=_shoe(side)),
+        "upper_arm": limb("upper_arm", "shoulder", "elbow", SLEEVE, 0.35, 0.5, ("torso", s + "shoulder"),
+                          _limb(s + "shoulder", s + "elbow", 0.037, 0.031)),
+        "forearm": limb("forearm", "elbow", "wrist", SKIN, 0.12, 0.6, (s + "upper_arm", s + "elbow"), _forearm(side)),
+        "thigh": limb("thigh", "hip", "knee", PANTS, 0.3, 0.25, ("torso", s + "hip"),
+                      _limb(s + "hip", s + "knee", 0.052, 0.039)),
+        "shin": limb("shin", "knee", "ankle", PANTS, 0.3, 0.25, (s + "thigh", s + "knee"),
+                     _limb(s + "knee", s + "ankle", 0.037, 0.029)),
+        "foot": limb("foot", "ankle", "toe", SHOES, 0.2, 0.0, (s + "shin", s + "ankle"), _shoe(side)),
     }
 
 

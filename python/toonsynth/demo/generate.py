@@ -276,7 +276,8 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
             tiles = [_write_exemplar_frame(f) for f in exemplar_frames]
     finally:
         _FRAME_JOB = None
-    _write_png(os.path.join(out_dir, "exemplar", "contact_sheet.png"), _contact_sheet(list(zip(exemplar_frames, tiles))))
+    sheet = _contact_sheet(list(zip(exemplar_frames, tiles)))
+    _write_png(os.path.join(out_dir, "exemplar", "contact_sheet.png"), sheet)
 
     manifest = {
         "format": "toonsynth-demo", "version": MANIFEST_VERSION, "seed": seed,
