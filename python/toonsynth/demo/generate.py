@@ -278,6 +278,10 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
         _FRAME_JOB = None
     sheet = _contact_sheet(list(zip(exemplar_frames, tiles)))
     _write_png(os.path.join(out_dir, "exemplar", "contact_sheet.png"), sheet)
+    # The same frames faded, with S_p (red) and S_o (dark grey) drawn over them: the motion stylization.
+    overlays = [(f, _draw_skeletons(255 - (255 - tile) // 3, [(styled[f], (210, 30, 30)), (source[f], (50, 50, 50))],
+                                    SHEET_TILE / size)) for f, tile in zip(exemplar_frames, tiles)]
+    _write_png(os.path.join(out_dir, "exemplar", "skeletons_sheet.png"), _contact_sheet(overlays))
 
     manifest = {
         "format": "toonsynth-demo", "version": MANIFEST_VERSION, "seed": seed,
@@ -291,7 +295,8 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
                    "style": dict(rig.STYLE), "torso_scale": torso_scale.tolist()},
         "exemplar": {"frames": exemplar_frames, "every": every, "layers": patterns["layers"],
                      "color": patterns["color"], "labels": patterns["labels"], "label_table": table,
-                     "contact_sheet": os.path.join("exemplar", "contact_sheet.png")},
+                     "contact_sheet": os.path.join("exemplar", "contact_sheet.png"),
+                     "skeletons_sheet": os.path.join("exemplar", "skeletons_sheet.png")},
         "targets": targets,
     }
     tmp = os.path.join(out_dir, "manifest.json.tmp")
@@ -299,6 +304,18 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
         json.dump(manifest, f, indent=1)
     os.replace(tmp, os.path.join(out_dir, "manifest.json"))
     return manifest
+
+
+def _draw_skeletons(image, skeletons, scale):
+    """image (RGB uint8) with each skeleton [(J x 2 pixels, RGB)] drawn as bones, anti-aliased."""
+    out = image.copy()
+    shift = 4
+    for joints, color in skeletons:
+        p = np.rint(joints * scale * (1 << shift)).astype(int)
+        for j, parent in enumerate(rig.PARENTS):
+            if parent >= 0:
+                cv2.line(out, tuple(p[parent]), tuple(p[j]), color, 1, cv2.LINE_AA, shift)
+    return out
 
 
 def _contact_sheet(tiles, cols=6):
