@@ -270,7 +270,10 @@ def write_demo(out_dir, size=512, seed=0, frames=24, every=1, workers=2):
             # fork shares the puppet with the workers without pickling it. Imported here only:
             # merely importing multiprocessing makes Blender 3.4 segfault at exit under pytest.
             import multiprocessing
-            with multiprocessing.get_context("fork").Pool(min(workers, len(exemplar_frames))) as pool:
+            # Each worker runs OpenCV on one thread: the processes are the parallelism, and no forked
+            # child relies on the parent's thread pool.
+            with multiprocessing.get_context("fork").Pool(min(workers, len(exemplar_frames)),
+                                                          cv2.setNumThreads, (1,)) as pool:
                 tiles = pool.map(_write_exemplar_frame, exemplar_frames)
         else:
             tiles = [_write_exemplar_frame(f) for f in exemplar_frames]
