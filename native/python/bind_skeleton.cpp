@@ -56,14 +56,15 @@ void bind_skeleton(py::module_& m) {
       "d_angle (F,J) (wrapped to (-pi, pi]).");
   m.def(
       "blend_voted_differences",
-      [](const py::dict& diffs, const py::array& vote_source, const py::array& vote_weight, int joints) {
-        const std::vector<PoseDifference> d = differences_from_dict(diffs, "diffs", joints);
+      [](const py::dict& diffs, const py::array& vote_source, const py::array& vote_weight) {
+        const std::vector<PoseDifference> d = differences_from_dict(diffs, "diffs", -1);
         Vote v;
         v.source = int_matrix_arg(vote_source, "vote_source", -1, -1);
         v.weight = matrix_arg(vote_weight, "vote_weight", v.source.rows(), v.source.cols());
-        return dict_from_differences(blend_voted_differences(v, d), joints);
+        const int J = d.empty() ? 0 : static_cast<int>(d[0].d_angle.size());
+        return dict_from_differences(blend_voted_differences(v, d), J);
       },
-      py::arg("diffs"), py::arg("vote_source"), py::arg("vote_weight"), py::arg("joints"),
+      py::arg("diffs"), py::arg("vote_source"), py::arg("vote_weight"),
       "Blend per-source-frame differences (dict as from pose_differences) by a vote: row t of\n"
       "vote_source (T,W) int, -1 padded, and vote_weight (T,W). Lengths linearly, angles circularly.");
   m.def(

@@ -108,6 +108,7 @@ inline py::dict dict_from_differences(const std::vector<PoseDifference>& diffs, 
   return d;
 }
 
+// J < 0: the joint count is taken from d_angle.
 inline std::vector<PoseDifference> differences_from_dict(const py::dict& d, const std::string& name, int J) {
   auto entry = [&](const char* key) {
     if (!d.contains(key)) fail(name, std::string("missing key '") + key + "'");
@@ -116,6 +117,7 @@ inline std::vector<PoseDifference> differences_from_dict(const py::dict& d, cons
     return a;
   };
   const auto root = matrix_arg(entry("d_root"), name + "['d_root']", -1, 2);
+  if (J < 0) J = entry("d_angle").ndim() == 2 ? static_cast<int>(entry("d_angle").shape(1)) : 0;
   const auto len = matrix_arg(entry("d_length"), name + "['d_length']", root.rows(), J);
   const auto ratio = matrix_arg(entry("length_ratio"), name + "['length_ratio']", root.rows(), J);
   const auto ang = matrix_arg(entry("d_angle"), name + "['d_angle']", root.rows(), J);

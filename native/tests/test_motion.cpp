@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
+#include <omp.h>
+
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <random>
 
@@ -139,6 +142,20 @@ TEST(Motion, SearchEqualsBruteForceOnRandomData) {
       for (bool uniform : {false, true}) expect_search_equals_brute_force(rng, cyclic, N, uniform);
 }
 
+TEST(Motion, SearchIsIdenticalOnOneAndTwoThreads) {
+  std::mt19937 rng(5);
+  const Skeleton2D s = star(7);
+  const Frames T = random_frames(rng, 300, 7, 30), S = random_frames(rng, 80, 7, 30);
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);
+  const SearchResult one = search_windows(s, S, s, T);
+  omp_set_num_threads(2);
+  const SearchResult two = search_windows(s, S, s, T);
+  omp_set_num_threads(threads);
+  EXPECT_EQ(one.best_source, two.best_source);
+  EXPECT_EQ(0, std::memcmp(one.distance.data(), two.distance.data(), sizeof(double) * one.distance.size()));
+}
+
 TEST(Motion, IdentityMatchesEveryFrameToItselfAndReproducesTheStylizedSource) {
   const Skeleton2D s = canonical_skeleton();
   const int F = 120;
@@ -266,6 +283,16 @@ TEST(Motion, FootContactsKeepStylizedFeetPlanted) {
               << phases[p].last << "): " << target_drift[p] << " / " << drift_on[p] << " / " << drift_off[p] << "\n";
   EXPECT_LT(drift_on.maxCoeff(), 1.0);
   EXPECT_GT(drift_off.maxCoeff(), 10.0);  // the stylization really does slide the feet
+  // The IK keeps each knee bending to the side it bends without contacts.
+  for (int f = 0; f < target.rows(); ++f)
+    for (const Leg& g : opt.feet.legs) {
+      auto side = [&](const Frames& x) {
+        const Eigen::Vector2d h = x.row(f).segment<2>(2 * g.hip), k = x.row(f).segment<2>(2 * g.knee),
+                              a = x.row(f).segment<2>(2 * g.ankle);
+        return (a - h).x() * (k - h).y() - (a - h).y() * (k - h).x() > 0;
+      };
+      EXPECT_EQ(side(on.stylized), side(off.stylized)) << "frame " << f;
+    }
   // Contacts change only the legs: the rest of the stylized pose stays as applied.
   for (int j : {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14})
     EXPECT_LT((on.stylized.middleCols(2 * j, 2) - off.stylized.middleCols(2 * j, 2)).cwiseAbs().maxCoeff(), 1e-9);

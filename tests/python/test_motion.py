@@ -48,7 +48,7 @@ def test_search_and_vote_wrappers_agree_with_transfer():
     np.testing.assert_array_equal(r["best_source"], best)
     np.testing.assert_array_equal(r["vote_source"], src)
     diffs = motion.pose_differences(wiggle(50, 6), source)
-    blended = _native.blend_voted_differences(diffs, src, w, 18)
+    blended = _native.blend_voted_differences(diffs, src, w)
     np.testing.assert_allclose(_native.apply_pose_differences(target, CANONICAL_PARENTS, blended), r["stylized"],
                                atol=1e-9)
 
@@ -97,3 +97,11 @@ def test_cancel_flag_stops_the_search():
     flag.set()
     with pytest.raises(_native.Cancelled):
         motion.search(source, source, cancel=flag)
+
+
+def test_progress_is_reported_up_to_one():
+    source = wiggle(40, 12)
+    seen = []
+    motion.search(source, wiggle(300, 13), progress=seen.append)
+    assert seen and seen[-1] == 1.0 and all(0 <= f <= 1 for f in seen)
+    assert seen == sorted(seen)
