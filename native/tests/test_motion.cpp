@@ -204,7 +204,8 @@ TEST(Motion, ReversedRunMatchesAWalkWorseThanAWalk) {
   const Frames reversed_run = run.colwise().reverse();
   const double walk_d = search_windows(s, source, s, walk).distance.mean();
   const double run_d = search_windows(s, source, s, reversed_run).distance.mean();
-  EXPECT_LT(walk_d * 3, run_d) << "walk " << walk_d << " reversed run " << run_d;
+  std::cout << "mean best distance: walk " << walk_d << " px^2, reversed run " << run_d << " px^2\n";
+  EXPECT_LT(walk_d * 3, run_d);
 }
 
 TEST(Motion, CyclicSourceWrapsAcrossTheLoop) {
