@@ -195,17 +195,19 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
           double* c = C.data() + (k1 - k);
           if (uniform_window && have_previous) {
             const double w = wo[0];
-            const double* plus = G.row(k + N - r0).data() + halo + N;
-            const double* minus = G.row(k - 1 - N - r0).data() + halo - 1 - N;
-            for (int i = i_lo + 1; i < i_hi; ++i) c[i] += w * (plus[i] - minus[i]);
+            const double* plus = G.row(k + N - r0).data();
+            const double* minus = G.row(k - 1 - N - r0).data();
+            const int shift_plus = halo + N, shift_minus = halo - 1 - N;  // >= 0 from i = i_lo + 1 on
+            for (int i = i_lo + 1; i < i_hi; ++i) c[i] += w * (plus[i + shift_plus] - minus[i + shift_minus]);
             c[i_lo] = 0;
             for (int o = -N; o <= N; ++o) c[i_lo] += wo[o + N] * G(k + o - r0, halo + i_lo + o);
           } else {
             std::fill(c + i_lo, c + i_hi, 0.0);
             for (int o = -N; o <= N; ++o) {
               const double w = wo[o + N];
-              const double* g = G.row(k + o - r0).data() + halo + o;
-              for (int i = i_lo; i < i_hi; ++i) c[i] += w * g[i];
+              const double* g = G.row(k + o - r0).data();
+              const int shift = halo + o;  // i + shift >= 0 for i >= i_lo
+              for (int i = i_lo; i < i_hi; ++i) c[i] += w * g[i + shift];
             }
           }
           have_previous = true;
