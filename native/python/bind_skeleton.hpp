@@ -53,7 +53,8 @@ using IntMatrix = Eigen::Matrix<int32_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::
 inline IntMatrix int_matrix_arg(const py::array& a, const std::string& name, py::ssize_t rows, py::ssize_t cols) {
   if (a.ndim() != 2) fail(name, "expected a 2-D integer array, got shape " + shape_str(a));
   if ((rows >= 0 && a.shape(0) != rows) || (cols >= 0 && a.shape(1) != cols))
-    fail(name, "expected shape (" + std::to_string(rows) + ", " + std::to_string(cols) + "), got " + shape_str(a));
+    fail(name, "expected shape (" + (rows >= 0 ? std::to_string(rows) : std::string("any")) + ", " +
+                   (cols >= 0 ? std::to_string(cols) : std::string("any")) + "), got " + shape_str(a));
   const char kind = a.dtype().kind();
   if (kind != 'i' && kind != 'u') fail(name, "expected an integer array, got dtype " + std::string(py::str(a.dtype())));
   auto c = py::array_t<int64_t, py::array::c_style | py::array::forcecast>::ensure(a);
