@@ -30,8 +30,10 @@ def _skeleton(parents, names):
 
 
 def _indices_by_name(names, wanted, what):
-    """Joint indices of `wanted` names in `names` (the canonical tables when names is None)."""
-    names = CANONICAL_JOINTS if names is None else list(names)
+    """Joint indices of `wanted` names in `names`."""
+    if names is None:
+        raise ValueError(f"{what}: the skeleton has no joint names to find them by; pass {what} explicitly")
+    names = list(names)
     missing = [n for n in wanted if n not in names]
     if missing:
         raise ValueError(f"{what}: the skeleton has no joints named {', '.join(missing)}; pass {what} explicitly")
@@ -78,7 +80,7 @@ def detect_foot_contacts(frames, *, parents=None, names=None, legs=None, max_spe
                                         min_frames=min_frames)
 
 
-def foot_drift(frames, contacts, *, legs=None, names=None):
+def foot_drift(frames, contacts, *, legs=None, names=CANONICAL_JOINTS):
     """Per contact phase: the largest distance (px) of ankle or toe from its position at the phase start."""
     return _native.foot_drift(frames, contacts, _legs(legs, names))
 

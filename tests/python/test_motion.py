@@ -89,6 +89,8 @@ def test_bad_input_raises_value_error_naming_the_argument():
         motion.transfer_style(source, source, source, legs=[[10, 12, 11, 13]])
     with pytest.raises(ValueError, match="parents"):
         motion.search(source, source, parents=[0] * 18)
+    with pytest.raises(ValueError, match="legs: the skeleton has no joint names"):
+        motion.transfer_style(source, source, source, parents=CANONICAL_PARENTS)
 
 
 def test_cancel_flag_stops_the_search():
