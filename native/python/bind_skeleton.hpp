@@ -53,7 +53,8 @@ using IntMatrix = Eigen::Matrix<int32_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::
 inline IntMatrix int_matrix_arg(const py::array& a, const std::string& name, py::ssize_t rows, py::ssize_t cols) {
   if (a.ndim() != 2) fail(name, "expected a 2-D integer array, got shape " + shape_str(a));
   if ((rows >= 0 && a.shape(0) != rows) || (cols >= 0 && a.shape(1) != cols))
-    fail(name, "expected shape (" + std::to_string(rows) + ", " + std::to_string(cols) + "), got " + shape_str(a));
+    fail(name, "expected shape (" + (rows >= 0 ? std::to_string(rows) : std::string("any")) + ", " +
+                   (cols >= 0 ? std::to_string(cols) : std::string("any")) + "), got " + shape_str(a));
   const char kind = a.dtype().kind();
   if (kind != 'i' && kind != 'u') fail(name, "expected an integer array, got dtype " + std::string(py::str(a.dtype())));
   auto c = py::array_t<int64_t, py::array::c_style | py::array::forcecast>::ensure(a);
@@ -108,6 +109,7 @@ inline py::dict dict_from_differences(const std::vector<PoseDifference>& diffs, 
   return d;
 }
 
+// J < 0: the joint count is taken from d_angle.
 inline std::vector<PoseDifference> differences_from_dict(const py::dict& d, const std::string& name, int J) {
   auto entry = [&](const char* key) {
     if (!d.contains(key)) fail(name, std::string("missing key '") + key + "'");
@@ -116,6 +118,7 @@ inline std::vector<PoseDifference> differences_from_dict(const py::dict& d, cons
     return a;
   };
   const auto root = matrix_arg(entry("d_root"), name + "['d_root']", -1, 2);
+  if (J < 0) J = entry("d_angle").ndim() == 2 ? static_cast<int>(entry("d_angle").shape(1)) : 0;
   const auto len = matrix_arg(entry("d_length"), name + "['d_length']", root.rows(), J);
   const auto ratio = matrix_arg(entry("length_ratio"), name + "['length_ratio']", root.rows(), J);
   const auto ang = matrix_arg(entry("d_angle"), name + "['d_angle']", root.rows(), J);
