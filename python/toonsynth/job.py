@@ -32,6 +32,7 @@ _SCHEMA = {
     "exemplar": (str, None, None),
     "puppet": (str, None, None),
     "camera": (str, "auto", lambda v: v in ("auto", "scene") or "must be 'auto' or 'scene'"),
+    "in_place": (bool, True, None),      # remove the pelvis' travel: the character walks on the spot
     "resolution": (list, [1024, 1024], lambda v: (len(v) == 2 and all(isinstance(x, int) and 16 <= x <= 16384 for x in v))
                    or "must be [width, height], integers 16..16384"),
     "fps": ((int, float), 24, lambda v: 0 < v <= 240 or "must be in (0, 240]"),

@@ -1,0 +1,114 @@
+"""Headless entry point: run a ToonSynth job inside Blender, for scripts and render farms.
+
+    blender --background --factory-startup --python addon/toonsynth/headless.py -- VERB JOB [options]
+
+VERB is analyze, synthesize or run (as `python3 -m toonsynth`), or export-motions (only turn the
+job's BVH files / armatures into skeleton files in its cache). BVH files are imported with the
+add-on's importer (which works on Debian's Blender 3.4.1 too), sampled at the job's frame rate,
+mapped to canonical joints and projected under one camera shared by source and targets.
+Prints `Saved: '<path>'` per frame; exits non-zero with one `toonsynth: error: ...` line on bad input.
+"""
+import os
+import sys
+
+
+def _bootstrap():
+    """Make the add-on importable as `toonsynth` when this file is run as a script."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    if os.path.dirname(here) not in sys.path:
+        sys.path.insert(0, os.path.dirname(here))
+    import addon_utils
+    name = os.path.basename(here)
+    if addon_utils.enable(name, default_set=False, handle_error=None) is None:
+        raise SystemExit("toonsynth: error: the ToonSynth add-on failed to load")
+    import importlib
+    return importlib.import_module(name + ".headless")
+
+
+def export_motions(job, scene=None):
+    """Import/sample/project every BVH or armature motion of the job into its cache (shared camera)."""
+    import bpy
+
+    from . import bvh_import, export
+    from .core import motions
+    scene = scene or bpy.context.scene
+    todo = []
+    for role, m in motions.motion_list(job):
+        if m["skeleton"]:
+            continue
+        if m["bvh"]:
+            arm = bvh_import.import_bvh(m["bvh"], context=bpy.context)
+        else:
+            arm = bpy.data.objects.get(m["armature"])
+            if arm is None or arm.type != "ARMATURE":
+                raise ValueError("%s: '%s' is not an armature in this .blend" % (role, m["armature"]))
+        action = bpy.data.actions.get(m["action"]) if m["action"] else None
+        if m["action"] and action is None:
+            raise ValueError("%s: no action named '%s'" % (role, m["action"]))
+        rng = None
+        if m["frames"]:
+            from .core.frames import parse_frame_range
+            fr = parse_frame_range(m["frames"])
+            rng = (fr[0], fr[-1])
+        todo.append((role, arm, action, rng, m["skip_tpose"]))
+    if not todo:
+        return []
+    res = tuple(job["resolution"])
+    if job["camera"] == "auto":
+        # One camera for all motions of the job (source and targets must share it), framing them all.
+        camera = export.shared_auto_projection([(a, act, r) for _, a, act, r, _ in todo], job["fps"], res,
+                                               skip_tpose=todo[0][4], in_place=job["in_place"])
+    else:
+        camera = "scene"
+    written = []
+    for role, arm, action, rng, skip in todo:
+        out = os.path.dirname(motions.exported_path(job, role))
+        os.makedirs(out, exist_ok=True)
+        skel = export.skeleton_2d(arm, action, rng, job["fps"], res, camera, skip, in_place=job["in_place"],
+                                  scene=scene)
+        from .core.skeleton_file import save_skeleton
+        written.append(save_skeleton(motions.exported_path(job, role), skel))
+    return written
+
+
+def main(argv):
+    import argparse
+    ap = argparse.ArgumentParser(prog="headless.py")
+    ap.add_argument("verb", choices=["analyze", "synthesize", "run", "export-motions"])
+    ap.add_argument("job")
+    ap.add_argument("--frames")
+    ap.add_argument("--target", action="append")
+    ap.add_argument("--workers", type=int)
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    from .core import _native, pipeline
+    from .core.job import JobError, load_job
+    try:
+        job = load_job(args.job)
+        if args.workers is not None:
+            job["workers"] = args.workers
+        export_motions(job)
+        if args.verb in ("analyze", "run"):
+            pipeline.analyze(job, force=args.force, progress=_progress)
+        if args.verb in ("synthesize", "run"):
+            pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=_progress)
+    except _native.Cancelled:
+        print("toonsynth: cancelled", file=sys.stderr)
+        return 130
+    except (JobError, ValueError, RuntimeError, OSError) as exc:
+        print("toonsynth: error: %s" % (str(exc).strip().splitlines() or [type(exc).__name__])[0],
+              file=sys.stderr, flush=True)
+        return 1
+    return 0
+
+
+def _progress(fraction, text=""):
+    print("progress: %3d%% %s" % (int(fraction * 100), text), file=sys.stderr, flush=True)
+
+
+if __name__ == "__main__":
+    mod = _bootstrap()
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    code = mod.main(argv)
+    if code:
+        sys.exit(code)
