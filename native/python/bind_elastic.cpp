@@ -1,9 +1,142 @@
+#include <pybind11/stl.h>
+
 #include "bind_common.hpp"
 #include "bind_stages.hpp"
+#include "toonsynth/elastic.hpp"
 
 namespace toonsynth::bind {
 
-// Not bound yet: the elastic stage is still being written.
-void bind_elastic(py::module_& m) {}
+namespace {
+cv::Mat optional_mat(const py::object& a, const std::string& name) {
+  if (a.is_none()) return cv::Mat();
+  return mat_from_array(py::array::ensure(a), name, 1, 1);
+}
+
+py::dict residual_dict(const elastic::LayerResidual& r) {
+  py::dict d;
+  d["crop"] = py::make_tuple(r.crop.x, r.crop.y, r.crop.width, r.crop.height);
+  d["field"] = array_from_mat(r.field);
+  d["map"] = array_from_mat(r.map);
+  d["texture"] = array_from_mat(r.texture);
+  return d;
+}
+}  // namespace
+
+void bind_elastic(py::module_& m) {
+  using elastic::ResidualParams;
+  py::class_<ResidualParams>(m, "ResidualParams",
+                             "Parameters of the residual elastic registration P_r (see docs/elastic.md)")
+      .def(py::init<>())
+      .def_readwrite("cells", &ResidualParams::cells)
+      .def_readwrite("min_spacing", &ResidualParams::min_spacing)
+      .def_readwrite("levels", &ResidualParams::levels)
+      .def_readwrite("iterations", &ResidualParams::iterations)
+      .def_readwrite("band", &ResidualParams::band)
+      .def_readwrite("bending", &ResidualParams::bending)
+      .def_readwrite("robust", &ResidualParams::robust)
+      .def_readwrite("sublabel_weight", &ResidualParams::sublabel_weight)
+      .def_readwrite("sample_stride", &ResidualParams::sample_stride)
+      .def_readwrite("field_margin", &ResidualParams::field_margin);
+
+  m.def(
+      "rectify",
+      [](const py::array& frame_layer, const py::array& map, bool nearest) {
+        cv::Mat frame = mat_from_array(frame_layer, "frame_layer");
+        cv::Mat d = mat_from_array(map, "map", 2, 2);
+        py::gil_scoped_release nogil;
+        cv::Mat out = elastic::rectify(frame, d, nearest ? elastic::Interp::Nearest : elastic::Interp::Linear);
+        py::gil_scoped_acquire gil;
+        return array_from_mat(out);
+      },
+      py::arg("frame_layer"), py::arg("map"), py::arg("nearest") = false,
+      "Pull a frame layer (H_f x W_f x C) back into template space through map (H x W x 2 float32 frame\n"
+      "positions, NaN invalid): bilinear with colour premultiplied by alpha, or nearest (labels).\n"
+      "Invalid or outside positions give 0.");
+  m.def(
+      "identity_map",
+      [](int rows, int cols, int left, int top) {
+        if (rows <= 0 || cols <= 0) fail("rows/cols", "must be positive");
+        return array_from_mat(elastic::identity_map(rows, cols, left, top));
+      },
+      py::arg("rows"), py::arg("cols"), py::arg("left") = 0,
+      py::arg("top") = 0, "The H x W x 2 map of template pixel centres of a crop at (left, top).");
+  m.def(
+      "residual_field",
+      [](const py::array& template_mask, const py::array& rectified_mask, const ResidualParams& params,
+         const py::object& template_labels, const py::object& rectified_labels) {
+        cv::Mat t = mat_from_array(template_mask, "template_mask", 1, 1);
+        cv::Mat r = mat_from_array(rectified_mask, "rectified_mask", 1, 1);
+        cv::Mat tl = optional_mat(template_labels, "template_labels");
+        cv::Mat rl = optional_mat(rectified_labels, "rectified_labels");
+        py::gil_scoped_release nogil;
+        cv::Mat u = elastic::residual_field(t, r, params, tl, rl);
+        py::gil_scoped_acquire gil;
+        return array_from_mat(u);
+      },
+      py::arg("template_mask"), py::arg("rectified_mask"), py::arg("params") = ResidualParams(),
+      py::arg("template_labels") = py::none(), py::arg("rectified_labels") = py::none(),
+      "Residual elastic field u (H x W x 2 float32) with template(x) ~ rectified(x + u(x)), from two\n"
+      "H x W masks (uint8 >= 128 or float32 >= 0.5 inside) and optional sub-label maps (0 = none).");
+  m.def(
+      "compose",
+      [](const py::array& map, const py::array& field) {
+        cv::Mat d = mat_from_array(map, "map", 2, 2);
+        cv::Mat u = mat_from_array(field, "field", 2, 2);
+        py::gil_scoped_release nogil;
+        cv::Mat out = elastic::compose(d, u);
+        py::gil_scoped_acquire gil;
+        return array_from_mat(out);
+      },
+      py::arg("map"), py::arg("field"), "The full map D(x + u(x)), H x W x 2 float32, NaN where D is invalid.");
+  m.def(
+      "layer_crop",
+      [](const py::array& template_mask, const py::array& map, int margin) {
+        cv::Rect r = elastic::layer_crop(mat_from_array(template_mask, "template_mask", 1, 1),
+                                         mat_from_array(map, "map", 2, 2), margin);
+        return py::make_tuple(r.x, r.y, r.width, r.height);
+      },
+      py::arg("template_mask"), py::arg("map"), py::arg("margin") = 16,
+      "(x, y, width, height) of the layer's crop: bounding box of the mask and the valid map + margin.");
+  m.def(
+      "residual_batch",
+      [](const py::list& layers, const ResidualParams& params, int crop_margin, const py::object& progress,
+         CancelFlag* cancel) {
+        std::vector<elastic::LayerInput> inputs;
+        for (size_t l = 0; l < layers.size(); ++l) {
+          const std::string name = "layers[" + std::to_string(l) + "]";
+          if (!py::isinstance<py::dict>(layers[l])) fail(name, "expected a dict");
+          py::dict d = layers[l].cast<py::dict>();
+          auto get = [&](const char* key, int lo, int hi, bool required) {
+            if (!d.contains(key)) {
+              if (required) fail(name, std::string("missing key '") + key + "'");
+              return cv::Mat();
+            }
+            return mat_from_array(py::array::ensure(d[key]), name + "." + key, lo, hi);
+          };
+          elastic::LayerInput in;
+          in.map = get("map", 2, 2, true);
+          in.template_mask = get("template_mask", 1, 1, true);
+          in.frame_layer = get("frame_layer", 1, 4, true);
+          in.template_labels = get("template_labels", 1, 1, false);
+          in.frame_labels = get("frame_labels", 1, 1, false);
+          inputs.push_back(std::move(in));
+        }
+        Progress p = make_progress(progress, cancel);
+        std::vector<elastic::LayerResidual> results;
+        {
+          py::gil_scoped_release nogil;
+          results = elastic::residual_batch(inputs, params, crop_margin, p);
+        }
+        py::list out;
+        for (const auto& r : results) out.append(residual_dict(r));
+        return out;
+      },
+      py::arg("layers"), py::arg("params") = ResidualParams(), py::arg("crop_margin") = 16,
+      py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
+      "Rectify, fit P_r and compose for every layer in parallel. layers: list of dicts with 'map' (D,\n"
+      "H x W x 2 float32, NaN outside the layer), 'template_mask' (H x W), 'frame_layer' (frame RGBA or\n"
+      "gray+alpha) and optional 'template_labels' / 'frame_labels'. Returns per layer a dict with 'crop'\n"
+      "(x, y, w, h in template space), 'field' (u), 'map' (D(x + u(x))) and 'texture' (rectified P_t).");
+}
 
 }  // namespace toonsynth::bind

@@ -1,0 +1,121 @@
+"""Elastic stage through the bindings: rectification, residual field P_r, composition, batch."""
+import numpy as np
+import pytest
+
+from toonsynth import _native
+
+
+def blob(size, shift=(0.0, 0.0)):
+    """A body with a limb and an eye; shift moves it by (dx, dy) px. Returns (mask uint8, labels uint8)."""
+    y, x = np.mgrid[0:size, 0:size] + 0.5
+    x = x - shift[0]
+    y = y - shift[1]
+    c = size / 2
+    body = ((x - c) / (0.3 * size)) ** 2 + ((y - c) / (0.22 * size)) ** 2 < 1
+    limb = (np.abs(y - c - 0.1 * size) < 0.05 * size) & (x > c) & (x < c + 0.42 * size)
+    eye = ((x - c + 0.1 * size) / (0.06 * size)) ** 2 + ((y - c + 0.05 * size) / (0.04 * size)) ** 2 < 1
+    return ((body | limb) * 255).astype(np.uint8), eye.astype(np.uint8)
+
+
+def test_rectify_identity_is_exact():
+    rng = np.random.default_rng(1)
+    frame = rng.integers(0, 256, (31, 45, 4), dtype=np.uint8)
+    out = _native.rectify(frame, _native.identity_map(31, 45))
+    assert out.dtype == np.uint8 and np.array_equal(out, frame)
+    crop = _native.rectify(frame, _native.identity_map(10, 12, 5, 7))
+    assert np.array_equal(crop, frame[7:17, 5:17])
+
+
+def test_rectify_nan_map_is_transparent():
+    frame = np.full((8, 8, 4), 200, np.uint8)
+    m = _native.identity_map(8, 8)
+    m[2] = np.nan
+    out = _native.rectify(frame, m)
+    assert not out[2].any() and (out[3] == 200).all()
+
+
+def test_residual_recovers_a_translation():
+    template, _ = blob(160)
+    inside = template > 0
+    # template(x) = rectified(x + shift); binary masks only resolve a fractional shift to ~the staircase
+    for shift, tolerance in [((-2.0, 1.0), 0.05), ((1.6, 2.2), 0.6)]:
+        rectified, _ = blob(160, shift)
+        u = _native.residual_field(template, rectified)
+        assert u.shape == (160, 160, 2) and u.dtype == np.float32
+        epe = np.linalg.norm(u[inside] - np.array(shift), axis=1).mean()
+        assert epe < tolerance, (shift, epe)
+        assert not u[:5].any()  # zero far outside the layer
+
+
+def test_residual_of_identical_masks_is_zero_and_sublabels_are_accepted():
+    template, eye = blob(120)
+    u = _native.residual_field(template, template, _native.ResidualParams(), eye, eye)
+    assert np.abs(u).max() < 0.1
+
+
+def test_compose_with_zero_field_is_the_map():
+    m = _native.identity_map(20, 30, 100, 50)
+    assert np.array_equal(_native.compose(m, np.zeros_like(m)), m)
+
+
+def test_bad_input_raises_value_error_naming_the_argument():
+    frame = np.zeros((8, 8, 4), np.uint8)
+    with pytest.raises(ValueError, match="map"):
+        _native.rectify(frame, np.zeros((8, 8, 2), np.float64))
+    with pytest.raises(ValueError, match="map"):
+        _native.rectify(frame, np.zeros((8, 8), np.float32))
+    mask = np.full((16, 16), 255, np.uint8)
+    with pytest.raises(ValueError, match="template_mask: is empty"):
+        _native.residual_field(np.zeros_like(mask), mask)
+    with pytest.raises(ValueError, match="rectified_mask: size"):
+        _native.residual_field(mask, np.full((16, 17), 255, np.uint8))
+    with pytest.raises(ValueError, match="field"):
+        _native.compose(_native.identity_map(16, 16), np.zeros((16, 15, 2), np.float32))
+
+
+def layer(size, shift, offset):
+    """A batch layer: template blob, frame layer = shifted blob placed at offset, D = pixel + offset."""
+    template, eye = blob(size)
+    rectified, r_eye = blob(size, shift)
+    frame = np.zeros((size + 40, size + 40, 4), np.uint8)
+    frame[offset[1]:offset[1] + size, offset[0]:offset[0] + size, :3] = (200, 120, 40)
+    frame[offset[1]:offset[1] + size, offset[0]:offset[0] + size, 3] = rectified
+    labels = np.zeros(frame.shape[:2], np.uint8)
+    labels[offset[1]:offset[1] + size, offset[0]:offset[0] + size] = r_eye
+    return {"map": _native.identity_map(size, size, *offset), "template_mask": template,
+            "frame_layer": frame, "template_labels": eye, "frame_labels": labels}
+
+
+def test_batch_returns_crops_and_reports_progress():
+    layers = [layer(128, (1.5, 2.0), (10, 20)), layer(96, (-2.0, 1.0), (30, 5))]
+    seen = []
+    out = _native.residual_batch(layers, progress=seen.append)
+    assert len(out) == 2 and seen and seen[-1] == 1.0
+    for r, shift in zip(out, [(1.5, 2.0), (-2.0, 1.0)]):
+        x, y, w, h = r["crop"]
+        assert r["field"].shape == (h, w, 2) and r["map"].shape == (h, w, 2) and r["texture"].shape == (h, w, 4)
+    x, y, w, h = out[0]["crop"]
+    inside = layers[0]["template_mask"][y:y + h, x:x + w] > 0
+    assert np.linalg.norm(out[0]["field"][inside] - np.array([1.5, 2.0]), axis=1).mean() < 0.3
+
+
+def test_batch_errors_name_the_layer():
+    layers = [layer(64, (1, 1), (0, 0)), layer(64, (1, 1), (0, 0))]
+    del layers[1]["frame_layer"]
+    with pytest.raises(ValueError, match=r"layers\[1\]: missing key 'frame_layer'"):
+        _native.residual_batch(layers)
+    layers[1] = layer(64, (1, 1), (0, 0))
+    layers[1]["frame_layer"] = layers[1]["frame_layer"][..., :3].copy()
+    with pytest.raises(ValueError, match=r"layers\[1\].frame_layer"):
+        _native.residual_batch(layers)
+    layers[1] = layer(64, (1, 1), (0, 0))
+    del layers[1]["frame_labels"]
+    with pytest.raises(ValueError, match=r"layers\[1\].frame_labels"):
+        _native.residual_batch(layers)
+
+
+def test_batch_cancel():
+    flag = _native.CancelFlag()
+    flag.set()
+    with pytest.raises(_native.Cancelled):
+        _native.residual_batch([layer(64, (1, 1), (0, 0))], cancel=flag)
