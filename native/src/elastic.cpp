@@ -109,8 +109,18 @@ void rectify_typed(const cv::Mat& src, const cv::Mat& map, Interp interp, cv::Ma
   }
 }
 
-// Signed distance (px) to the region boundary, negative inside; the boundary lies between pixels.
-cv::Mat signed_distance(const cv::Mat& inside8) {
+// Alpha as float32 coverage in [0, 1].
+cv::Mat coverage(const cv::Mat& alpha) {
+  cv::Mat c;
+  alpha.convertTo(c, CV_32F, alpha.depth() == CV_8U ? 1.0 / 255 : alpha.depth() == CV_16U ? 1.0 / 65535 : 1.0);
+  return c;
+}
+
+// Signed distance (px) to the region boundary, negative inside. From the binary region alone the
+// boundary lies half-way between pixels; with anti-aliased coverage it is moved to where alpha crosses
+// one half between neighbouring pixel centres (linear interpolation), as a correction spread from the
+// boundary pixels into the band by normalised Gaussian convolution.
+cv::Mat signed_distance(const cv::Mat& inside8, const cv::Mat& cover = cv::Mat()) {
   cv::Mat d_in, d_out, outside8;
   cv::bitwise_not(inside8, outside8);
   cv::distanceTransform(inside8, d_in, cv::DIST_L2, cv::DIST_MASK_PRECISE);
@@ -124,6 +134,43 @@ cv::Mat signed_distance(const cv::Mat& inside8) {
     for (int j = 0; j < sdf.cols; ++j)
       s[j] = in[j] ? -std::min(di[j] - 0.5f, cap) : std::min(dout[j] - 0.5f, cap);
   }
+  if (cover.empty()) return sdf;
+
+  cv::Mat shift = cv::Mat::zeros(sdf.size(), CV_32F), weight = cv::Mat::zeros(sdf.size(), CV_32F);
+  cv::Mat gx, gy;
+  cv::Sobel(sdf, gx, CV_32F, 1, 0, 3);
+  cv::Sobel(sdf, gy, CV_32F, 0, 1, 3);
+  // A crossing between centres p and q (one inside, one outside) at distance t from the inside one:
+  // the binary SDF put it at 0.5, so both pixels' distances move by 0.5 - t along the axis, i.e. by
+  // (0.5 - t) |n . axis| along the normal n.
+  auto crossing = [&](int i0, int j0, int i1, int j1, bool horizontal) {
+    const float a0 = cover.at<float>(i0, j0), a1 = cover.at<float>(i1, j1);
+    if ((a0 >= 0.5f) == (a1 >= 0.5f) || a0 == a1) return;
+    const float a_in = std::max(a0, a1), a_out = std::min(a0, a1);
+    if (a_in >= 1.f && a_out <= 0.f) return;  // a hard edge: the binary estimate is right
+    const float t = (a_in - 0.5f) / (a_in - a_out);
+    const float nx = gx.at<float>(i0, j0) + gx.at<float>(i1, j1), ny = gy.at<float>(i0, j0) + gy.at<float>(i1, j1);
+    const float len = std::sqrt(nx * nx + ny * ny);
+    if (len == 0) return;
+    const float w = std::abs(horizontal ? nx : ny) / len;
+    for (auto [i, j] : {std::pair{i0, j0}, std::pair{i1, j1}}) {
+      shift.at<float>(i, j) += w * w * (0.5f - t);
+      weight.at<float>(i, j) += w;
+    }
+  };
+  for (int i = 0; i < sdf.rows; ++i)
+    for (int j = 0; j < sdf.cols; ++j) {
+      if (j + 1 < sdf.cols) crossing(i, j, i, j + 1, true);
+      if (i + 1 < sdf.rows) crossing(i, j, i + 1, j, false);
+    }
+  cv::GaussianBlur(shift, shift, cv::Size(0, 0), 2.0);
+  cv::GaussianBlur(weight, weight, cv::Size(0, 0), 2.0);
+  for (int i = 0; i < sdf.rows; ++i) {
+    float* s = sdf.ptr<float>(i);
+    const float *sh = shift.ptr<float>(i), *w = weight.ptr<float>(i);
+    for (int j = 0; j < sdf.cols; ++j)
+      if (w[j] > 1e-4f) s[j] += sh[j] / w[j];
+  }
   return sdf;
 }
 
@@ -133,12 +180,14 @@ struct Channel {
   double weight;
 };
 
-Channel make_channel(const cv::Mat& template_inside, const cv::Mat& rectified_inside, double weight) {
+// Coverages are optional (sub-label regions are hard-edged).
+Channel make_channel(const cv::Mat& template_inside, const cv::Mat& rectified_inside, double weight,
+                     const cv::Mat& template_cover = cv::Mat(), const cv::Mat& rectified_cover = cv::Mat()) {
   Channel ch;
   ch.weight = weight;
-  ch.sdf_template = signed_distance(template_inside);
+  ch.sdf_template = signed_distance(template_inside, template_cover);
   // A light blur removes the staircase of distances to pixel sets, so gradients are smooth.
-  cv::GaussianBlur(signed_distance(rectified_inside), ch.sdf_rectified, cv::Size(5, 5), 1.0);
+  cv::GaussianBlur(signed_distance(rectified_inside, rectified_cover), ch.sdf_rectified, cv::Size(5, 5), 1.0);
   cv::GaussianBlur(ch.sdf_template, ch.sdf_template, cv::Size(5, 5), 1.0);
   cv::Sobel(ch.sdf_rectified, ch.grad_x, CV_32F, 1, 0, 1, 0.5);
   cv::Sobel(ch.sdf_rectified, ch.grad_y, CV_32F, 0, 1, 1, 0.5);
@@ -403,7 +452,7 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
                   "robust > 0 and field_margin >= 0 are required");
 
   std::vector<Channel> channels;
-  channels.push_back(make_channel(t_inside, r_inside, 1.0));
+  channels.push_back(make_channel(t_inside, r_inside, 1.0, coverage(template_mask), coverage(rectified_mask)));
   if (!template_labels.empty()) {
     check_same_size(template_mask, template_labels, "template_mask", "template_labels");
     check_same_size(template_mask, rectified_labels, "template_mask", "rectified_labels");

@@ -91,16 +91,34 @@ inline Warp random_warp(int size, double amplitude, double width, unsigned seed)
 }
 
 struct Case {
-  cv::Mat template_mask, rectified_mask;      // uint8 0/255
+  cv::Mat template_mask, rectified_mask;      // uint8 0/255, or anti-aliased coverage
   cv::Mat template_labels, rectified_labels;  // uint8 0/1 (eye = 1)
   cv::Mat truth;                              // CV_32FC2 u: template(x) = rectified(x + u(x))
 };
 
+// Coverage (0..255) of a region by 4 x 4 sub-samples where the pixel centre and its 4-neighbour
+// centres disagree (elsewhere the centre decides): what an anti-aliased painting gives.
+template <typename Inside>
+uchar coverage(Inside inside, double x, double y, bool antialias) {
+  const bool c = inside(x, y);
+  if (!antialias || (inside(x - 1, y) == c && inside(x + 1, y) == c && inside(x, y - 1) == c && inside(x, y + 1) == c))
+    return c ? 255 : 0;
+  int n = 0;
+  for (int a = 0; a < 4; ++a)
+    for (int b = 0; b < 4; ++b) n += inside(x - 0.375 + 0.25 * b, y - 0.375 + 0.25 * a);
+  return static_cast<uchar>((n * 255 + 8) / 16);
+}
+
 // The rectified layer is the template seen through y -> y + g(y); the truth u solves x + u = y with
 // y + g(y) = x, i.e. u(x) = -g(x + u(x)) (a contraction for smooth g, solved by fixed point).
-inline Case make_case(int size, double amplitude, unsigned seed, double width = 0.2) {
+inline Case make_case(int size, double amplitude, unsigned seed, double width = 0.2, bool antialias = false) {
   const Shape s = random_shape(size, seed);
   const Warp w = random_warp(size, amplitude, width, seed + 1000);
+  auto in_template = [&](double x, double y) { return label_at(s, x, y) != 0; };
+  auto in_rectified = [&](double x, double y) {
+    const cv::Vec2d g = w.at(x, y);
+    return label_at(s, x + g[0], y + g[1]) != 0;
+  };
   Case c;
   c.template_mask.create(size, size, CV_8U);
   c.rectified_mask.create(size, size, CV_8U);
@@ -110,13 +128,11 @@ inline Case make_case(int size, double amplitude, unsigned seed, double width = 
   for (int i = 0; i < size; ++i)
     for (int j = 0; j < size; ++j) {
       const double x = j + 0.5, y = i + 0.5;
-      const int lt = label_at(s, x, y);
       const cv::Vec2d g = w.at(x, y);
-      const int lr = label_at(s, x + g[0], y + g[1]);
-      c.template_mask.at<uchar>(i, j) = lt ? 255 : 0;
-      c.template_labels.at<uchar>(i, j) = lt == 2;
-      c.rectified_mask.at<uchar>(i, j) = lr ? 255 : 0;
-      c.rectified_labels.at<uchar>(i, j) = lr == 2;
+      c.template_mask.at<uchar>(i, j) = coverage(in_template, x, y, antialias);
+      c.rectified_mask.at<uchar>(i, j) = coverage(in_rectified, x, y, antialias);
+      c.template_labels.at<uchar>(i, j) = label_at(s, x, y) == 2;
+      c.rectified_labels.at<uchar>(i, j) = label_at(s, x + g[0], y + g[1]) == 2;
       cv::Vec2d u(0, 0);
       for (int it = 0; it < 12; ++it) u = -w.at(x + u[0], y + u[1]);
       c.truth.at<cv::Vec2f>(i, j) = cv::Vec2f(static_cast<float>(u[0]), static_cast<float>(u[1]));
@@ -124,13 +140,13 @@ inline Case make_case(int size, double amplitude, unsigned seed, double width = 
   return c;
 }
 
-// Mean endpoint error of a field against the truth over the template mask.
+// Mean endpoint error of a field against the truth over the template mask (alpha >= half).
 inline double mean_epe(const cv::Mat& field, const cv::Mat& truth, const cv::Mat& mask) {
   double sum = 0;
   int n = 0;
   for (int i = 0; i < mask.rows; ++i)
     for (int j = 0; j < mask.cols; ++j)
-      if (mask.at<uchar>(i, j)) {
+      if (mask.at<uchar>(i, j) >= 128) {
         sum += cv::norm(field.at<cv::Vec2f>(i, j) - truth.at<cv::Vec2f>(i, j));
         ++n;
       }

@@ -155,8 +155,19 @@ TEST(ElasticResidual, RecoversSmoothWarpAt320) {
   EXPECT_LT(total / 3, 0.6);
 }
 
+TEST(ElasticResidual, AntiAliasedMasksGiveSubPixelBoundaries) {
+  double binary = 0, antialiased = 0;
+  for (unsigned seed = 1; seed <= 2; ++seed) {
+    const syn::Case b = syn::make_case(320, 5, seed), a = syn::make_case(320, 5, seed, 0.2, true);
+    binary += syn::mean_epe(residual_field(b.template_mask, b.rectified_mask), b.truth, b.template_mask) / 2;
+    antialiased += syn::mean_epe(residual_field(a.template_mask, a.rectified_mask), a.truth, a.template_mask) / 2;
+  }
+  std::printf("320^2 seeds 1-2: mean EPE binary %.3f px, anti-aliased %.3f px\n", binary, antialiased);
+  EXPECT_LT(antialiased, binary);
+}
+
 TEST(ElasticResidual, RecoversSmoothWarpAt1024) {
-  const syn::Case c = syn::make_case(1024, 5, 2);
+  const syn::Case c = syn::make_case(1024, 5, 2, 0.2, true);
   const cv::Mat u = residual_field(c.template_mask, c.rectified_mask);
   const double epe = syn::mean_epe(u, c.truth, c.template_mask);
   std::printf("1024^2 seed 2: mean EPE %.3f px (no residual: %.3f px)\n", epe,

@@ -5,16 +5,24 @@ import pytest
 from toonsynth import _native
 
 
-def blob(size, shift=(0.0, 0.0)):
-    """A body with a limb and an eye; shift moves it by (dx, dy) px. Returns (mask uint8, labels uint8)."""
+def blob(size, shift=(0.0, 0.0), antialias=False):
+    """A body with a limb and an eye; shift moves it by (dx, dy) px. Returns (mask uint8, labels uint8);
+    antialias gives the mask as 4 x 4 supersampled coverage."""
+    def regions(x, y):
+        x = x - shift[0]
+        y = y - shift[1]
+        c = size / 2
+        body = ((x - c) / (0.3 * size)) ** 2 + ((y - c) / (0.22 * size)) ** 2 < 1
+        limb = (np.abs(y - c - 0.1 * size) < 0.05 * size) & (x > c) & (x < c + 0.42 * size)
+        eye = ((x - c + 0.1 * size) / (0.06 * size)) ** 2 + ((y - c + 0.05 * size) / (0.04 * size)) ** 2 < 1
+        return body | limb, eye
     y, x = np.mgrid[0:size, 0:size] + 0.5
-    x = x - shift[0]
-    y = y - shift[1]
-    c = size / 2
-    body = ((x - c) / (0.3 * size)) ** 2 + ((y - c) / (0.22 * size)) ** 2 < 1
-    limb = (np.abs(y - c - 0.1 * size) < 0.05 * size) & (x > c) & (x < c + 0.42 * size)
-    eye = ((x - c + 0.1 * size) / (0.06 * size)) ** 2 + ((y - c + 0.05 * size) / (0.04 * size)) ** 2 < 1
-    return ((body | limb) * 255).astype(np.uint8), eye.astype(np.uint8)
+    inside, eye = regions(x, y)
+    if antialias:
+        offsets = (np.arange(4) + 0.5) / 4 - 0.5
+        cover = sum(regions(x + dx, y + dy)[0].astype(np.float32) for dx in offsets for dy in offsets) / 16
+        return np.round(cover * 255).astype(np.uint8), eye.astype(np.uint8)
+    return (inside * 255).astype(np.uint8), eye.astype(np.uint8)
 
 
 def test_rectify_identity_is_exact():
@@ -34,12 +42,14 @@ def test_rectify_nan_map_is_transparent():
     assert not out[2].any() and (out[3] == 200).all()
 
 
-def test_residual_recovers_a_translation():
-    template, _ = blob(160)
-    inside = template > 0
-    # template(x) = rectified(x + shift); binary masks only resolve a fractional shift to ~the staircase
-    for shift, tolerance in [((-2.0, 1.0), 0.05), ((1.6, 2.2), 0.6)]:
-        rectified, _ = blob(160, shift)
+@pytest.mark.parametrize("antialias", [False, True])
+def test_residual_recovers_a_translation(antialias):
+    template, _ = blob(160, antialias=antialias)
+    inside = template >= 128
+    # template(x) = rectified(x + shift). Binary masks resolve a fractional shift only to about their
+    # staircase; anti-aliased coverage gives the boundary to a fraction of a pixel.
+    for shift, tolerance in [((-2.0, 1.0), 0.05), ((1.6, 2.2), 0.2 if antialias else 0.6)]:
+        rectified, _ = blob(160, shift, antialias)
         u = _native.residual_field(template, rectified)
         assert u.shape == (160, 160, 2) and u.dtype == np.float32
         epe = np.linalg.norm(u[inside] - np.array(shift), axis=1).mean()
