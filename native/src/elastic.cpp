@@ -32,19 +32,38 @@ void check_same_size(const cv::Mat& a, const cv::Mat& b, const std::string& name
                     " " + std::to_string(a.rows) + " x " + std::to_string(a.cols));
 }
 
-// A single-channel alpha/mask (uint8, uint16 or float32) as 0/255: inside where alpha >= half.
-cv::Mat binary_mask(const cv::Mat& alpha, const std::string& name) {
+// The alpha value at which a single-channel mask (uint8, uint16 or float32) counts as inside.
+double mask_half(const cv::Mat& alpha, const std::string& name) {
   if (alpha.empty()) bad(name, "is empty");
   if (alpha.channels() != 1) bad(name, "expected a single-channel mask, got " + size_str(alpha));
-  double half;
   switch (alpha.depth()) {
-    case CV_8U: half = 127.5; break;
-    case CV_16U: half = 32767.5; break;
-    case CV_32F: half = 0.5; break;
-    default: bad(name, "mask must be uint8, uint16 or float32");
+    case CV_8U: return 127.5;
+    case CV_16U: return 32767.5;
+    case CV_32F: return 0.5;
   }
+  bad(name, "mask must be uint8, uint16 or float32");
+}
+
+// A mask as 0/255: inside where alpha >= half.
+cv::Mat binary_mask(const cv::Mat& alpha, const std::string& name) {
+  const double half = mask_half(alpha, name);
   cv::Mat inside = alpha >= half;
   return inside;
+}
+
+// Grows box (x0, y0, x1, y1 inclusive) by the pixels where inside(row pointer, column) holds,
+// scanning each row from both ends.
+template <typename T, typename Inside>
+void grow_box(const cv::Mat& image, Inside inside, int box[4]) {
+  for (int i = 0; i < image.rows; ++i) {
+    const T* p = image.ptr<T>(i);
+    int first = 0, last = image.cols - 1;
+    while (first < image.cols && !inside(p[first])) ++first;
+    if (first == image.cols) continue;
+    while (!inside(p[last])) --last;
+    box[0] = std::min(box[0], first), box[1] = std::min(box[1], i);
+    box[2] = std::max(box[2], last), box[3] = std::max(box[3], i);
+  }
 }
 
 cv::Mat labels_s32(const cv::Mat& labels, const std::string& name) {
@@ -113,6 +132,7 @@ void rectify_typed(const cv::Mat& src, const cv::Mat& map, Interp interp, cv::Ma
 cv::Mat coverage(const cv::Mat& alpha) {
   cv::Mat c;
   alpha.convertTo(c, CV_32F, alpha.depth() == CV_8U ? 1.0 / 255 : alpha.depth() == CV_16U ? 1.0 / 65535 : 1.0);
+  cv::patchNaNs(c, 0);  // a NaN alpha counts as transparent
   return c;
 }
 
@@ -496,7 +516,7 @@ cv::Mat compose(const cv::Mat& map, const cv::Mat& field) {
     cv::Vec2f* o = out.ptr<cv::Vec2f>(i);
     for (int j = 0; j < map.cols; ++j) {
       const float x = j + f[j][0], y = i + f[j][1];  // array-index coordinates of x + u(x)
-      if (!(std::isfinite(x) && std::isfinite(y))) continue;
+      if (!(x > -1 && y > -1 && x < map.cols && y < map.rows)) continue;  // outside (or NaN)
       const float fx0 = std::floor(x), fy0 = std::floor(y);
       const int c0 = static_cast<int>(fx0), r0 = static_cast<int>(fy0);
       const float fx = x - fx0, fy = y - fy0;
@@ -520,16 +540,19 @@ cv::Mat compose(const cv::Mat& map, const cv::Mat& field) {
 
 cv::Rect layer_crop(const cv::Mat& template_mask, const cv::Mat& map, int margin) {
   check_map(map, "map");
-  const cv::Mat inside = binary_mask(template_mask, "template_mask");
+  const double half = mask_half(template_mask, "template_mask");
   check_same_size(map, template_mask, "map", "template_mask");
-  std::vector<cv::Mat> xy;
-  cv::split(map, xy);
-  cv::Mat valid = (xy[0] == xy[0]) & (xy[1] == xy[1]);  // NaN != NaN
-  cv::Rect box = cv::boundingRect(inside | valid);
-  if (box.empty()) return box;
-  box -= cv::Point(margin, margin);
-  box += cv::Size(2 * margin, 2 * margin);
-  return box & cv::Rect(0, 0, map.cols, map.rows);
+  // One pass, no full-size temporaries: the batch calls this on full-size layers.
+  int box[4] = {map.cols, map.rows, -1, -1};
+  switch (template_mask.depth()) {
+    case CV_8U: grow_box<uint8_t>(template_mask, [&](uint8_t a) { return a >= half; }, box); break;
+    case CV_16U: grow_box<uint16_t>(template_mask, [&](uint16_t a) { return a >= half; }, box); break;
+    default: grow_box<float>(template_mask, [&](float a) { return a >= half; }, box); break;
+  }
+  grow_box<cv::Vec2f>(map, [](const cv::Vec2f& d) { return std::isfinite(d[0]) && std::isfinite(d[1]); }, box);
+  if (box[2] < 0) return cv::Rect();
+  const cv::Rect r(box[0] - margin, box[1] - margin, box[2] - box[0] + 1 + 2 * margin, box[3] - box[1] + 1 + 2 * margin);
+  return r & cv::Rect(0, 0, map.cols, map.rows);
 }
 
 std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers, const ResidualParams& params,
@@ -545,7 +568,7 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
     try {
       const LayerInput& in = layers[l];
       check_map(in.map, name + "map");
-      binary_mask(in.template_mask, name + "template_mask");
+      mask_half(in.template_mask, name + "template_mask");
       check_same_size(in.map, in.template_mask, name + "map", name + "template_mask");
       if (in.frame_layer.empty() || (in.frame_layer.channels() != 2 && in.frame_layer.channels() != 4))
         bad(name + "frame_layer", "expected an image with alpha (2 or 4 channels), got " + size_str(in.frame_layer));
