@@ -1,5 +1,7 @@
 // Residual elastic registration: our B-spline FFD on SDFs against the DESIGN.md 4.5 baselines (DIS and
-// DeepFlow on signed-distance images), on the synthetic blobs of the tests. Each benchmark reports the
+// DeepFlow on signed-distance images), on the synthetic blobs of the tests. CPU is process CPU time (all
+// threads: OpenCV runs some filters on its own pool), the load-independent measure of work on this
+// shared machine; Time is wall time. Each benchmark reports the
 // mean endpoint error inside the mask (epe_px, averaged over seeds 1..3) next to the time.
 //   build/bench/bench_elastic --benchmark_min_time=0.5
 #include <benchmark/benchmark.h>
@@ -88,10 +90,10 @@ void BM_ResidualDIS(benchmark::State& s) { run(s, kDis); }
 void BM_ResidualDeepFlow(benchmark::State& s) { run(s, kDeepFlow); }
 
 // args: crop size, warp width (bump sigma as % of the size)
-BENCHMARK(BM_ResidualFFD)->Args({256, 20})->Args({320, 20})->Args({320, 10})->Args({1024, 20})->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_ResidualFFDSubLabels)->Args({320, 20})->Args({320, 10})->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_ResidualDIS)->Args({320, 20})->Args({320, 10})->Args({1024, 20})->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_ResidualDeepFlow)->Args({320, 20})->Args({320, 10})->Args({1024, 20})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ResidualFFD)->Args({256, 20})->Args({320, 20})->Args({320, 10})->Args({1024, 20})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime();
+BENCHMARK(BM_ResidualFFDSubLabels)->Args({320, 20})->Args({320, 10})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime();
+BENCHMARK(BM_ResidualDIS)->Args({320, 20})->Args({320, 10})->Args({1024, 20})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime();
+BENCHMARK(BM_ResidualDeepFlow)->Args({320, 20})->Args({320, 10})->Args({1024, 20})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime();
 
 // A 10-layer 1024x1024 puppet frame: layers of typical crop sizes, the whole P_r step (rectify, residual,
 // compose, rectified texture) through residual_batch on all cores.
@@ -119,6 +121,6 @@ void BM_ResidualBatch10Layers(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(residual_batch(layers));
   state.counters["threads"] = omp_get_max_threads();
 }
-BENCHMARK(BM_ResidualBatch10Layers)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ResidualBatch10Layers)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->UseRealTime();
 
 }  // namespace

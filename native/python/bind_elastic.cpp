@@ -90,13 +90,12 @@ void bind_elastic(py::module_& m) {
       py::arg("map"), py::arg("field"), "The full map D(x + u(x)), H x W x 2 float32, NaN where D is invalid.");
   m.def(
       "layer_crop",
-      [](const py::array& template_mask, const py::array& map, int margin) {
-        cv::Rect r = elastic::layer_crop(mat_from_array(template_mask, "template_mask", 1, 1),
-                                         mat_from_array(map, "map", 2, 2), margin);
+      [](const py::array& template_mask, int margin) {
+        cv::Rect r = elastic::layer_crop(mat_from_array(template_mask, "template_mask", 1, 1), margin);
         return py::make_tuple(r.x, r.y, r.width, r.height);
       },
-      py::arg("template_mask"), py::arg("map"), py::arg("margin") = 16,
-      "(x, y, width, height) of the layer's crop: bounding box of the mask and the valid map + margin.");
+      py::arg("template_mask"), py::arg("margin") = 16,
+      "(x, y, width, height) of the layer's crop: bounding box of the template mask + margin, clipped.");
   m.def(
       "residual_batch",
       [](const py::list& layers, const ResidualParams& params, int crop_margin, const py::object& progress,

@@ -51,7 +51,7 @@ cv::Mat binary_mask(const cv::Mat& alpha, const std::string& name) {
   return inside;
 }
 
-// Grows box (x0, y0, x1, y1 inclusive) by the pixels where inside(row pointer, column) holds,
+// Grows box (x0, y0, x1, y1 inclusive) by the pixels p where inside(p) holds,
 // scanning each row from both ends.
 template <typename T, typename Inside>
 void grow_box(const cv::Mat& image, Inside inside, int box[4]) {
@@ -538,21 +538,17 @@ cv::Mat compose(const cv::Mat& map, const cv::Mat& field) {
   return out;
 }
 
-cv::Rect layer_crop(const cv::Mat& template_mask, const cv::Mat& map, int margin) {
-  check_map(map, "map");
+cv::Rect layer_crop(const cv::Mat& template_mask, int margin) {
   const double half = mask_half(template_mask, "template_mask");
-  check_same_size(map, template_mask, "map", "template_mask");
-  // One pass, no full-size temporaries: the batch calls this on full-size layers.
-  int box[4] = {map.cols, map.rows, -1, -1};
+  int box[4] = {template_mask.cols, template_mask.rows, -1, -1};
   switch (template_mask.depth()) {
-    case CV_8U: grow_box<uint8_t>(template_mask, [&](uint8_t a) { return a >= half; }, box); break;
-    case CV_16U: grow_box<uint16_t>(template_mask, [&](uint16_t a) { return a >= half; }, box); break;
+    case CV_8U: grow_box<uint8_t>(template_mask, [](uint8_t a) { return a >= 128; }, box); break;
+    case CV_16U: grow_box<uint16_t>(template_mask, [](uint16_t a) { return a >= 32768; }, box); break;
     default: grow_box<float>(template_mask, [&](float a) { return a >= half; }, box); break;
   }
-  grow_box<cv::Vec2f>(map, [](const cv::Vec2f& d) { return std::isfinite(d[0]) && std::isfinite(d[1]); }, box);
   if (box[2] < 0) return cv::Rect();
   const cv::Rect r(box[0] - margin, box[1] - margin, box[2] - box[0] + 1 + 2 * margin, box[3] - box[1] + 1 + 2 * margin);
-  return r & cv::Rect(0, 0, map.cols, map.rows);
+  return r & cv::Rect(0, 0, template_mask.cols, template_mask.rows);
 }
 
 std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers, const ResidualParams& params,
@@ -579,7 +575,7 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
         bad(name + (in.template_labels.empty() ? "template_labels" : "frame_labels"),
             "sub-labels must be given for both the template and the frame layer");
       LayerResidual& out = results[l];
-      out.crop = layer_crop(in.template_mask, in.map, crop_margin);
+      out.crop = layer_crop(in.template_mask, crop_margin);
       if (out.crop.empty()) bad(name + "template_mask", "is empty (no pixel inside the layer)");
       const cv::Mat map = in.map(out.crop);
       const cv::Mat rectified = rectify(in.frame_layer, map, Interp::Linear);

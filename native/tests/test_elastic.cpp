@@ -296,12 +296,12 @@ TEST(ElasticBatch, ErrorsNameTheLayer) {
   EXPECT_NE(error_of([&] { residual_batch(layers); }).find("layers[1].template_mask: size"), std::string::npos);
 }
 
-TEST(ElasticBatch, LayerCropIsMaskAndValidMapPlusMargin) {
-  cv::Mat mask = cv::Mat::zeros(100, 120, CV_32F);
-  mask(cv::Rect(30, 40, 10, 5)).setTo(1.0f);
-  cv::Mat map(100, 120, CV_32FC2, cv::Scalar(std::nanf(""), std::nanf("")));
-  identity_map(3, 4).copyTo(map(cv::Rect(60, 20, 4, 3)));
-  EXPECT_EQ(layer_crop(mask, map, 5), cv::Rect(25, 15, 44, 35));
-  EXPECT_EQ(layer_crop(mask, map, 50), cv::Rect(0, 0, 114, 95));  // clipped to the image
-  EXPECT_TRUE(layer_crop(cv::Mat::zeros(100, 120, CV_8U), cv::Mat(100, 120, CV_32FC2, cv::Scalar(NAN, NAN)), 5).empty());
+TEST(ElasticBatch, LayerCropIsMaskBoxPlusMargin) {
+  for (int type : {CV_8U, CV_16U, CV_32F}) {
+    cv::Mat mask = cv::Mat::zeros(100, 120, type);
+    mask(cv::Rect(30, 40, 10, 5)).setTo(type == CV_32F ? 1.0 : type == CV_16U ? 65535 : 255);
+    EXPECT_EQ(layer_crop(mask, 5), cv::Rect(25, 35, 20, 15));
+    EXPECT_EQ(layer_crop(mask, 50), cv::Rect(0, 0, 90, 95));  // clipped to the image
+  }
+  EXPECT_TRUE(layer_crop(cv::Mat::zeros(100, 120, CV_8U), 5).empty());
 }

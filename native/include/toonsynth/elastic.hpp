@@ -76,8 +76,9 @@ struct LayerResidual {
   cv::Mat texture;   // P_t: frame layer rectified through the composed map
 };
 
-// The crop a layer is registered on: bounding box of the template mask and the valid map, + margin.
-cv::Rect layer_crop(const cv::Mat& template_mask, const cv::Mat& map, int margin);
+// The crop a layer is registered on: bounding box of the template mask + margin, clipped (the field
+// is only needed there; the map may be valid beyond it).
+cv::Rect layer_crop(const cv::Mat& template_mask, int margin);
 
 // Rectify, fit the residual and compose for every layer; layers run in parallel (OpenMP), each one
 // single-threaded, so results do not depend on the thread count.
