@@ -1,0 +1,557 @@
+#include "toonsynth/render.hpp"
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+#include <string>
+
+namespace toonsynth {
+namespace {
+
+std::invalid_argument bad(const std::string& name, const std::string& what) {
+  return std::invalid_argument(name + ": " + what);
+}
+
+std::string layer_name(int l) { return "layers[" + std::to_string(l) + "]"; }
+
+bool finite_row(const MeshVertices& m, int r) { return r >= 0 && r < m.rows() && m.row(r).allFinite(); }
+
+// Straight RGBA texel as premultiplied float, zero outside the image.
+inline cv::Vec4f premultiplied_texel(const cv::Mat& tex, int i, int j) {
+  if (i < 0 || j < 0 || i >= tex.rows || j >= tex.cols) return cv::Vec4f(0, 0, 0, 0);
+  cv::Vec4f p;
+  if (tex.depth() == CV_8U) {
+    const cv::Vec4b q = tex.ptr<cv::Vec4b>(i)[j];
+    p = cv::Vec4f(q[0], q[1], q[2], q[3]) * (1.0f / 255.0f);
+  } else {
+    p = tex.ptr<cv::Vec4f>(i)[j];
+  }
+  return cv::Vec4f(p[0] * p[3], p[1] * p[3], p[2] * p[3], p[3]);
+}
+
+inline float texel_alpha(const cv::Mat& tex, int i, int j) {
+  if (i < 0 || j < 0 || i >= tex.rows || j >= tex.cols) return 0.0f;
+  return tex.depth() == CV_8U ? tex.ptr<cv::Vec4b>(i)[j][3] * (1.0f / 255.0f) : tex.ptr<cv::Vec4f>(i)[j][3];
+}
+
+// Bilinear premultiplied sample at template point (x, y); pixel centres sit at +0.5.
+cv::Vec4f sample_texture(const cv::Mat& tex, cv::Point origin, double x, double y) {
+  const double fx = x - origin.x - 0.5, fy = y - origin.y - 0.5;
+  const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
+  const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
+  return (premultiplied_texel(tex, i, j) * (1 - ax) + premultiplied_texel(tex, i, j + 1) * ax) * (1 - ay) +
+         (premultiplied_texel(tex, i + 1, j) * (1 - ax) + premultiplied_texel(tex, i + 1, j + 1) * ax) * ay;
+}
+
+inline cv::Vec2f field_texel(const cv::Mat& f, int i, int j) {
+  if (i < 0 || j < 0 || i >= f.rows || j >= f.cols) return cv::Vec2f(0, 0);
+  const cv::Vec2f v = f.ptr<cv::Vec2f>(i)[j];
+  return (std::isfinite(v[0]) && std::isfinite(v[1])) ? v : cv::Vec2f(0, 0);
+}
+
+Eigen::Vector2d sample_field(const cv::Mat& f, cv::Point origin, const Eigen::Vector2d& p) {
+  const double fx = p.x() - origin.x - 0.5, fy = p.y() - origin.y - 0.5;
+  const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
+  const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
+  const cv::Vec2f v = (field_texel(f, i, j) * (1 - ax) + field_texel(f, i, j + 1) * ax) * (1 - ay) +
+                      (field_texel(f, i + 1, j) * (1 - ax) + field_texel(f, i + 1, j + 1) * ax) * ay;
+  return Eigen::Vector2d(v[0], v[1]);
+}
+
+void check_rgba(const cv::Mat& m, const std::string& name) {
+  if (m.type() != CV_8UC4 && m.type() != CV_32FC4) throw bad(name, "must be H x W x 4 RGBA, uint8 or float32");
+}
+
+cv::Rect mesh_roi(const MeshVertices& v, cv::Size canvas, int margin) {
+  const Eigen::RowVector2d lo = v.colwise().minCoeff(), hi = v.colwise().maxCoeff();
+  cv::Rect r(cv::Point(int(std::floor(lo.x())) - margin, int(std::floor(lo.y())) - margin),
+             cv::Point(int(std::ceil(hi.x())) + margin, int(std::ceil(hi.y())) + margin));
+  return r & cv::Rect(cv::Point(0, 0), canvas);
+}
+
+}  // namespace
+
+int label_id(int layer, int sublabel) {
+  if (layer < 0 || layer > 31) throw bad("layer", "index " + std::to_string(layer) + " outside 0..31 (label palette)");
+  if (sublabel < 0 || sublabel > 14)
+    throw bad("sublabels", "value " + std::to_string(sublabel) + " outside 0..14 (label palette)");
+  return 1 + 16 * layer + sublabel;
+}
+
+Similarity2 layer_frame(const std::vector<LayerAttachment>& attachments, const MeshVertices& template_joints,
+                        const MeshVertices& joints, const std::vector<int>& parents, bool allow_scale) {
+  if (attachments.empty()) throw bad("attachments", "a layer needs at least one attached joint");
+  const int nj = static_cast<int>(template_joints.rows());
+  if (joints.rows() != nj) throw bad("joints", "has " + std::to_string(joints.rows()) + " joints, the puppet has " + std::to_string(nj));
+  std::vector<Eigen::Vector2d> from, to;
+  for (const auto& a : attachments) {
+    if (a.joint < 0 || a.joint >= nj) throw bad("attachments", "joint " + std::to_string(a.joint) + " out of range");
+    if (!finite_row(joints, a.joint)) throw bad("joints", "attached joint " + std::to_string(a.joint) + " is NaN");
+    from.push_back(a.point);
+    to.push_back(joints.row(a.joint).transpose());
+  }
+  if (attachments.size() == 1) {
+    // One attachment gives no direction: borrow the bone to the parent (or to a child at the root).
+    const int j = attachments[0].joint;
+    int helper = (j < int(parents.size())) ? parents[j] : -1;
+    if (!(finite_row(template_joints, helper) && finite_row(joints, helper))) {
+      helper = -1;
+      for (int c = 0; c < nj && c < int(parents.size()); ++c)
+        if (parents[c] == j && finite_row(template_joints, c) && finite_row(joints, c)) {
+          helper = c;
+          break;
+        }
+    }
+    if (helper >= 0) {
+      from.push_back(template_joints.row(helper).transpose() - template_joints.row(j).transpose() + attachments[0].point);
+      to.push_back(joints.row(helper).transpose());
+    }
+  }
+  MeshVertices f(from.size(), 2), t(to.size(), 2);
+  for (size_t i = 0; i < from.size(); ++i) {
+    f.row(i) = from[i].transpose();
+    t.row(i) = to[i].transpose();
+  }
+  return fit_similarity(f, t, allow_scale);
+}
+
+PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunction> junctions,
+                         MeshVertices template_joints, std::vector<int> parents, PoseOptions options)
+    : layers_(std::move(layers)),
+      junctions_(std::move(junctions)),
+      template_joints_(std::move(template_joints)),
+      parents_(std::move(parents)),
+      options_(options) {
+  if (layers_.empty()) throw bad("layers", "the puppet has no layers");
+  if (layers_.size() > 32) throw bad("layers", "at most 32 layers (label palette), got " + std::to_string(layers_.size()));
+  if (int(parents_.size()) != template_joints_.rows())
+    throw bad("parents", "has " + std::to_string(parents_.size()) + " entries for " +
+                             std::to_string(template_joints_.rows()) + " template joints");
+  if (options_.iterations < 0) throw bad("iterations", "must be >= 0");
+  const int nl = num_layers();
+  layers_data_.reserve(nl);
+  for (int l = 0; l < nl; ++l) {
+    const PuppetLayer& layer = layers_[l];
+    if (layer.attachments.empty()) throw bad(layer_name(l), "has no attachments (pin it to at least one joint)");
+    for (const auto& a : layer.attachments)
+      if (a.joint < 0 || a.joint >= template_joints_.rows())
+        throw bad(layer_name(l), "attached to joint " + std::to_string(a.joint) + ", the skeleton has " +
+                                     std::to_string(template_joints_.rows()));
+    check_rgba(layer.texture, layer_name(l) + ".texture");
+    if (!layer.sublabels.empty() && (layer.sublabels.type() != CV_8UC1 || layer.sublabels.size() != layer.texture.size()))
+      throw bad(layer_name(l) + ".sublabels", "must be uint8 H x W, the size of the texture");
+    try {
+      layers_data_.push_back(LayerData{BlendSolver(layer.rest, layer.triangles), {}, {}, 0, 0, 0});
+    } catch (const std::invalid_argument& e) {
+      throw bad(layer_name(l), e.what());
+    }
+    LayerData& d = layers_data_.back();
+    for (const auto& a : layer.attachments) {
+      auto [t, w] = d.solver.locate(a.point);
+      d.attachment.push_back({t, w});
+    }
+  }
+  for (size_t j = 0; j < junctions_.size(); ++j) {
+    const LayerJunction& jn = junctions_[j];
+    if (jn.layer_a < 0 || jn.layer_a >= nl || jn.layer_b < 0 || jn.layer_b >= nl || jn.layer_a == jn.layer_b)
+      throw bad("junctions[" + std::to_string(j) + "]", "must join two different existing layers");
+    auto [ta, wa] = layers_data_[jn.layer_a].solver.locate(jn.point_a);
+    auto [tb, wb] = layers_data_[jn.layer_b].solver.locate(jn.point_b);
+    junction_constraints_.push_back({{ta, wa}, {tb, wb}});
+  }
+  // Pose system per layer: L + soft constraint rows (+ a tiny proximal term for unconstrained parts).
+  for (int l = 0; l < nl; ++l) {
+    LayerData& d = layers_data_[l];
+    const MeshTriangles& tri = layers_[l].triangles;
+    Eigen::SparseMatrix<double> system = d.solver.laplacian();
+    const int nv = static_cast<int>(system.rows());
+    const double mean_diag = system.diagonal().sum() / nv;
+    d.attachment_lambda = options_.attachment_weight * mean_diag;
+    d.junction_lambda = options_.junction_weight * mean_diag;
+    d.regularisation = 1e-9 * mean_diag;
+    auto add = [&](const Constraint& c, double lambda) {
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b)
+          system.coeffRef(tri(c.triangle, a), tri(c.triangle, b)) += lambda * c.weights[a] * c.weights[b];
+    };
+    for (const auto& c : d.attachment) add(c, d.attachment_lambda);
+    for (size_t j = 0; j < junctions_.size(); ++j) {
+      if (junctions_[j].layer_a == l) add(junction_constraints_[j].first, d.junction_lambda);
+      if (junctions_[j].layer_b == l) add(junction_constraints_[j].second, d.junction_lambda);
+    }
+    for (int v = 0; v < nv; ++v) system.coeffRef(v, v) += d.regularisation;
+    auto factor = std::make_shared<Eigen::SimplicialLLT<Eigen::SparseMatrix<double>>>(system);
+    d.factor = factor;
+    if (factor->info() != Eigen::Success) throw std::runtime_error(layer_name(l) + ": pose system factorisation failed");
+  }
+}
+
+Similarity2 PuppetPoser::to_local(int l, const MeshVertices& joints) const {
+  return layer_frame(layers_[l].attachments, template_joints_, joints, parents_, options_.allow_scale).inverse();
+}
+
+Eigen::Vector2d PuppetPoser::point_on(int l, const Constraint& c, const MeshVertices& v) const {
+  const MeshTriangles& tri = layers_[l].triangles;
+  Eigen::Vector2d p = Eigen::Vector2d::Zero();
+  for (int k = 0; k < 3; ++k) p += c.weights[k] * v.row(tri(c.triangle, k)).transpose();
+  return p;
+}
+
+std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& local,
+                                            const MeshVertices& target_joints) const {
+  const int nl = num_layers();
+  if (int(local.size()) != nl)
+    throw bad("local", "has " + std::to_string(local.size()) + " meshes for " + std::to_string(nl) + " layers");
+  for (int l = 0; l < nl; ++l)
+    if (local[l].rows() != layers_[l].rest.rows() || !local[l].allFinite())
+      throw bad("local[" + std::to_string(l) + "]", "must be a finite mesh with the layer's " +
+                                                        std::to_string(layers_[l].rest.rows()) + " vertices");
+  std::vector<MeshVertices> v(nl);
+  std::vector<std::vector<Eigen::Matrix2d>> shape(nl);
+  for (int l = 0; l < nl; ++l) {
+    v[l] = layer_frame(layers_[l].attachments, template_joints_, target_joints, parents_, options_.allow_scale)
+               .apply(local[l]);
+    shape[l] = layers_data_[l].solver.gradients(local[l]);
+  }
+  for (int it = 0; it < options_.iterations; ++it) {
+    // Junction targets from the previous iterate (Jacobi style: the result is independent of thread order).
+    std::vector<Eigen::Vector2d> mid(junctions_.size());
+    for (size_t j = 0; j < junctions_.size(); ++j)
+      mid[j] = 0.5 * (point_on(junctions_[j].layer_a, junction_constraints_[j].first, v[junctions_[j].layer_a]) +
+                      point_on(junctions_[j].layer_b, junction_constraints_[j].second, v[junctions_[j].layer_b]));
+#pragma omp parallel for schedule(dynamic)
+    for (int l = 0; l < nl; ++l) {
+      const LayerData& d = layers_data_[l];
+      const MeshTriangles& tri = layers_[l].triangles;
+      // Local step: per triangle the rotation that best maps the kept shape onto the current one.
+      std::vector<Eigen::Matrix2d> current = d.solver.gradients(v[l]);
+      for (size_t t = 0; t < current.size(); ++t) {
+        const Eigen::Matrix2d m = current[t] * shape[l][t].transpose();
+        const double angle = std::atan2(m(1, 0) - m(0, 1), m(0, 0) + m(1, 1));
+        Eigen::Matrix2d r;
+        r << std::cos(angle), -std::sin(angle), std::sin(angle), std::cos(angle);
+        current[t] = r * shape[l][t];
+      }
+      // Global step with the soft constraints on the right-hand side.
+      Eigen::MatrixXd rhs = d.solver.gradient_rhs(current) + d.regularisation * Eigen::MatrixXd(v[l]);
+      auto pull = [&](const Constraint& c, double lambda, const Eigen::Vector2d& target) {
+        for (int k = 0; k < 3; ++k) rhs.row(tri(c.triangle, k)) += lambda * c.weights[k] * target.transpose();
+      };
+      for (size_t a = 0; a < d.attachment.size(); ++a)
+        pull(d.attachment[a], d.attachment_lambda, target_joints.row(layers_[l].attachments[a].joint).transpose());
+      for (size_t j = 0; j < junctions_.size(); ++j) {
+        if (junctions_[j].layer_a == l) pull(junction_constraints_[j].first, d.junction_lambda, mid[j]);
+        if (junctions_[j].layer_b == l) pull(junction_constraints_[j].second, d.junction_lambda, mid[j]);
+      }
+      v[l] = MeshVertices(Eigen::MatrixXd(d.factor->solve(rhs)));
+    }
+  }
+  return v;
+}
+
+RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size) {
+  if (size.width <= 0 || size.height <= 0) throw bad("size", "output size must be positive");
+  RenderResult out;
+  out.rgba = cv::Mat(size, CV_32FC4, cv::Scalar::all(0));  // premultiplied while compositing
+  out.labels = cv::Mat(size, CV_32SC1, cv::Scalar(0));
+  const cv::Rect frame(cv::Point(0, 0), size);
+  for (size_t n = 0; n < layers.size(); ++n) {
+    const LayerDraw& L = layers[n];
+    const std::string name = "layers[" + std::to_string(n) + "]";
+    if (!L.rest || !L.triangles) throw bad(name, "has no mesh");
+    if (L.posed.rows() != L.rest->rows() || !L.posed.allFinite())
+      throw bad(name, "posed mesh must be finite with the rest mesh's " + std::to_string(L.rest->rows()) + " vertices");
+    check_rgba(L.texture, name + ".texture");
+    if (!L.residual.empty() && L.residual.type() != CV_32FC2) throw bad(name + ".residual", "must be H x W x 2 float32");
+    if (!L.sublabels.empty() && L.sublabels.type() != CV_8UC1) throw bad(name + ".sublabels", "must be uint8");
+    const MeshTriangles& tri = *L.triangles;
+    const int nv = static_cast<int>(L.rest->rows());
+    for (Eigen::Index t = 0; t < tri.rows(); ++t)
+      for (int k = 0; k < 3; ++k)
+        if (tri(t, k) < 0 || tri(t, k) >= nv) throw bad(name, "triangle index out of range");
+    const cv::Rect box = mesh_roi(L.posed, size, 1) & frame;
+    if (box.empty()) continue;
+
+    // Rasterise: each covered output pixel gets the template point y under it (serial, so
+    // overlapping triangles of a folded mesh resolve the same way every run).
+    cv::Mat cover(box.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
+    for (Eigen::Index t = 0; t < tri.rows(); ++t) {
+      const Eigen::Vector2d q0 = L.posed.row(tri(t, 0)).transpose(), q1 = L.posed.row(tri(t, 1)).transpose(),
+                            q2 = L.posed.row(tri(t, 2)).transpose();
+      Eigen::Matrix2d e;
+      e.col(0) = q1 - q0;
+      e.col(1) = q2 - q0;
+      if (std::abs(e.determinant()) < 1e-12) continue;
+      const Eigen::Matrix2d inv = e.inverse();
+      const int x0 = std::max(box.x, int(std::floor(std::min({q0.x(), q1.x(), q2.x()}) - 0.5)));
+      const int x1 = std::min(box.br().x - 1, int(std::ceil(std::max({q0.x(), q1.x(), q2.x()}) - 0.5)));
+      const int y0 = std::max(box.y, int(std::floor(std::min({q0.y(), q1.y(), q2.y()}) - 0.5)));
+      const int y1 = std::min(box.br().y - 1, int(std::ceil(std::max({q0.y(), q1.y(), q2.y()}) - 0.5)));
+      const Eigen::Vector2d p0 = L.rest->row(tri(t, 0)).transpose(), p1 = L.rest->row(tri(t, 1)).transpose(),
+                            p2 = L.rest->row(tri(t, 2)).transpose();
+      for (int py = y0; py <= y1; ++py) {
+        cv::Vec2f* row = cover.ptr<cv::Vec2f>(py - box.y);
+        for (int px = x0; px <= x1; ++px) {
+          const Eigen::Vector2d b = inv * (Eigen::Vector2d(px + 0.5, py + 0.5) - q0);
+          const double w0 = 1 - b.x() - b.y();
+          // Closed test with a small tolerance: shared edges are covered by both sides, no cracks.
+          if (w0 < -1e-9 || b.x() < -1e-9 || b.y() < -1e-9) continue;
+          const Eigen::Vector2d y = w0 * p0 + b.x() * p1 + b.y() * p2;
+          row[px - box.x] = cv::Vec2f(float(y.x()), float(y.y()));
+        }
+      }
+    }
+    // Sample and composite (premultiplied "over"), rows in parallel.
+#pragma omp parallel for schedule(static)
+    for (int r = 0; r < box.height; ++r) {
+      const cv::Vec2f* row = cover.ptr<cv::Vec2f>(r);
+      cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(box.y + r) + box.x;
+      int* lab = out.labels.ptr<int>(box.y + r) + box.x;
+      for (int c = 0; c < box.width; ++c) {
+        if (std::isnan(row[c][0])) continue;
+        const Eigen::Vector2d y(row[c][0], row[c][1]);
+        Eigen::Vector2d x = y;
+        if (!L.residual.empty())  // invert x + u(x) = y by fixed-point iteration (u is smooth and small)
+          for (int k = 0; k < 4; ++k) x = y - sample_field(L.residual, L.residual_origin, x);
+        const cv::Vec4f src = sample_texture(L.texture, L.texture_origin, x.x(), x.y());
+        dst[c] = src + dst[c] * (1 - src[3]);
+        const int ti = int(std::floor(x.y())) - L.texture_origin.y, tj = int(std::floor(x.x())) - L.texture_origin.x;
+        if (texel_alpha(L.texture, ti, tj) >= 0.5f) {
+          int sub = 0;
+          const int si = int(std::floor(x.y())), sj = int(std::floor(x.x()));
+          if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
+            sub = L.sublabels.ptr<uchar>(si)[sj];
+          lab[c] = 1 + 16 * L.layer_index + std::min(sub, 14);
+        }
+      }
+    }
+  }
+  // Back to straight alpha.
+  out.rgba.forEach<cv::Vec4f>([](cv::Vec4f& p, const int*) {
+    p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
+  });
+  return out;
+}
+
+cv::Mat segmentation_guide(const cv::Mat& labels) {
+  if (labels.type() != CV_32SC1) throw bad("labels", "must be an H x W int32 label image");
+  cv::Mat out(labels.size(), CV_8UC3);
+  bool ok = true;
+  for (int i = 0; i < labels.rows; ++i) {
+    const int* l = labels.ptr<int>(i);
+    cv::Vec3b* o = out.ptr<cv::Vec3b>(i);
+    for (int j = 0; j < labels.cols; ++j) {
+      const int n = l[j];
+      if (n < 0 || n > 511) ok = false;
+      if (n <= 0 || n > 511) {
+        o[j] = cv::Vec3b(0, 0, 0);
+        continue;
+      }
+      // Octal digits of n spread over the channels: bits (0,3,6) -> R, (1,4,7) -> G, (2,5,8) -> B.
+      for (int ch = 0; ch < 3; ++ch) {
+        const int digit = ((n >> ch) & 1) | (((n >> (ch + 3)) & 1) << 1) | (((n >> (ch + 6)) & 1) << 2);
+        o[j][ch] = static_cast<uchar>(31 + 32 * digit);
+      }
+    }
+  }
+  if (!ok) throw bad("labels", "values must lie in 0..511 (see label_id)");
+  return out;
+}
+
+cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space) {
+  if (rgba.type() != CV_32FC4) throw bad("rgba", "must be H x W x 4 float32 (straight alpha)");
+  if (labels.type() != CV_32SC1 || labels.size() != rgba.size())
+    throw bad("labels", "must be an int32 label image the size of rgba");
+  if (!std::isfinite(sigma_space)) throw bad("sigma_space", "must be finite");
+  cv::Mat out(rgba.size(), CV_32FC4, cv::Scalar::all(0));
+  // Bounding box of every label.
+  std::map<int, cv::Rect> boxes;
+  for (int i = 0; i < labels.rows; ++i) {
+    const int* l = labels.ptr<int>(i);
+    for (int j = 0; j < labels.cols; ++j) {
+      if (l[j] == 0) continue;
+      auto it = boxes.find(l[j]);
+      if (it == boxes.end()) boxes.emplace(l[j], cv::Rect(j, i, 1, 1));
+      else it->second |= cv::Rect(j, i, 1, 1);
+    }
+  }
+  if (sigma_space <= 0) {
+    rgba.copyTo(out, labels != 0);
+    return out;
+  }
+  const int radius = static_cast<int>(std::ceil(3 * sigma_space));
+  const cv::Mat kernel = cv::getGaussianKernel(2 * radius + 1, sigma_space, CV_32F);
+  const cv::Rect frame(cv::Point(0, 0), rgba.size());
+  std::vector<std::pair<int, cv::Rect>> todo(boxes.begin(), boxes.end());
+#pragma omp parallel for schedule(dynamic)
+  for (int n = 0; n < int(todo.size()); ++n) {
+    const int label = todo[n].first;
+    const cv::Rect crop = (todo[n].second + cv::Size(2 * radius, 2 * radius) - cv::Point(radius, radius)) & frame;
+    // Normalised convolution restricted to this label: blur(mask * premultiplied) / blur(mask).
+    cv::Mat masked(crop.size(), CV_32FC4), mask(crop.size(), CV_32FC1);
+    for (int i = 0; i < crop.height; ++i) {
+      const int* l = labels.ptr<int>(crop.y + i) + crop.x;
+      const cv::Vec4f* p = rgba.ptr<cv::Vec4f>(crop.y + i) + crop.x;
+      cv::Vec4f* m4 = masked.ptr<cv::Vec4f>(i);
+      float* m1 = mask.ptr<float>(i);
+      for (int j = 0; j < crop.width; ++j) {
+        const bool in = l[j] == label;
+        m1[j] = in ? 1.0f : 0.0f;
+        m4[j] = in ? cv::Vec4f(p[j][0] * p[j][3], p[j][1] * p[j][3], p[j][2] * p[j][3], p[j][3]) : cv::Vec4f(0, 0, 0, 0);
+      }
+    }
+    cv::Mat blurred, weight;
+    cv::sepFilter2D(masked, blurred, CV_32F, kernel, kernel, cv::Point(-1, -1), 0, cv::BORDER_CONSTANT);
+    cv::sepFilter2D(mask, weight, CV_32F, kernel, kernel, cv::Point(-1, -1), 0, cv::BORDER_CONSTANT);
+    for (int i = 0; i < crop.height; ++i) {
+      const int* l = labels.ptr<int>(crop.y + i) + crop.x;
+      const cv::Vec4f* b = blurred.ptr<cv::Vec4f>(i);
+      const float* w = weight.ptr<float>(i);
+      cv::Vec4f* o = out.ptr<cv::Vec4f>(crop.y + i) + crop.x;
+      for (int j = 0; j < crop.width; ++j) {
+        if (l[j] != label || w[j] <= 0) continue;
+        const float a = b[j][3] / w[j];
+        o[j] = a > 0 ? cv::Vec4f(b[j][0] / b[j][3], b[j][1] / b[j][3], b[j][2] / b[j][3], a) : cv::Vec4f(0, 0, 0, 0);
+      }
+    }
+  }
+  return out;
+}
+
+RenderResult composite_layers(const std::vector<cv::Mat>& layers, const std::vector<cv::Mat>& sublabels) {
+  if (layers.empty()) throw bad("layers", "no layers to composite");
+  if (!sublabels.empty() && sublabels.size() != layers.size())
+    throw bad("sublabels", "needs one entry (possibly empty) per layer");
+  if (layers.size() > 32) throw bad("layers", "at most 32 layers (label palette)");
+  for (size_t l = 0; l < layers.size(); ++l) {
+    check_rgba(layers[l], layer_name(int(l)));
+    if (layers[l].size() != layers[0].size()) throw bad(layer_name(int(l)), "size differs from layers[0]");
+    if (!sublabels.empty() && !sublabels[l].empty() &&
+        (sublabels[l].type() != CV_8UC1 || sublabels[l].size() != layers[0].size()))
+      throw bad("sublabels[" + std::to_string(l) + "]", "must be uint8 H x W, the size of the layers");
+  }
+  RenderResult out;
+  out.rgba = cv::Mat(layers[0].size(), CV_32FC4, cv::Scalar::all(0));
+  out.labels = cv::Mat(layers[0].size(), CV_32SC1, cv::Scalar(0));
+  for (size_t l = 0; l < layers.size(); ++l) {
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < out.rgba.rows; ++i) {
+      cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(i);
+      int* lab = out.labels.ptr<int>(i);
+      for (int j = 0; j < out.rgba.cols; ++j) {
+        const cv::Vec4f src = premultiplied_texel(layers[l], i, j);
+        dst[j] = src + dst[j] * (1 - src[3]);
+        if (src[3] >= 0.5f) {
+          const int sub = (sublabels.empty() || sublabels[l].empty()) ? 0 : sublabels[l].ptr<uchar>(i)[j];
+          lab[j] = 1 + 16 * int(l) + std::min(sub, 14);
+        }
+      }
+    }
+  }
+  out.rgba.forEach<cv::Vec4f>([](cv::Vec4f& p, const int*) {
+    p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
+  });
+  return out;
+}
+
+TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+                           const GuideOptions& options, const Progress& progress) {
+  const int nl = poser.num_layers();
+  const int ne = static_cast<int>(vote.weights.size());
+  if (ne == 0) throw bad("vote", "empty vote (no source frames for this target frame)");
+  check_blend_weights(vote.weights, "vote.weights");
+  if (options.size.width <= 0 || options.size.height <= 0) throw bad("size", "output size must be positive");
+  const bool blend_shape = options.mode != BlendMode::SkeletonOnly;
+  const bool blend_residual = options.mode == BlendMode::ArapBlendResidual || options.mode == BlendMode::Full;
+  const bool blend_texture = options.mode == BlendMode::Full;
+  auto check_per_layer = [&](size_t n, const char* name) {
+    if (int(n) != nl) throw bad(name, "has " + std::to_string(n) + " layers, the puppet has " + std::to_string(nl));
+  };
+  if (blend_shape) {
+    check_per_layer(vote.meshes.size(), "vote.meshes");
+    if (int(vote.source_joints.size()) != ne)
+      throw bad("vote.source_joints", "needs one skeleton per voted frame (" + std::to_string(ne) + ")");
+  }
+  if (blend_residual) check_per_layer(vote.residuals.size(), "vote.residuals");
+  if (blend_texture) check_per_layer(vote.textures.size(), "vote.textures");
+  std::vector<int> order = options.draw_order;
+  if (order.empty())
+    for (int l = 0; l < nl; ++l) order.push_back(l);
+  if (int(order.size()) != nl) throw bad("draw_order", "must list every layer once");
+  {
+    std::vector<char> seen(nl, 0);
+    for (int l : order) {
+      if (l < 0 || l >= nl || seen[l]) throw bad("draw_order", "must list every layer once");
+      seen[l] = 1;
+    }
+  }
+
+  std::vector<MeshVertices> local(nl);
+  std::vector<cv::Mat> residual(nl), texture(nl);
+  std::vector<cv::Point> origin(nl, cv::Point(0, 0));
+  std::vector<std::vector<Similarity2>> layer_to_local(nl);
+  for (int l = 0; l < nl; ++l) {
+    if (!blend_shape) continue;
+    if (int(vote.meshes[l].size()) != ne)
+      throw bad("vote.meshes[" + std::to_string(l) + "]", "needs one mesh per voted frame (" + std::to_string(ne) + ")");
+    for (int k = 0; k < ne; ++k) layer_to_local[l].push_back(poser.to_local(l, vote.source_joints[k]));
+  }
+  progress.throw_if_cancelled();
+  std::string error;
+#pragma omp parallel for schedule(dynamic)
+  for (int l = 0; l < nl; ++l) {
+    try {
+      const PuppetLayer& layer = poser.layer(l);
+      local[l] = blend_shape ? poser.solver(l).blend(vote.meshes[l], vote.weights, layer_to_local[l]) : layer.rest;
+      const cv::Rect roi = mesh_roi(layer.rest, layer.texture.size(), 2);
+      origin[l] = roi.tl();
+      if (blend_residual) residual[l] = blend_fields(vote.residuals[l], vote.weights, roi);
+      if (blend_texture) {
+        for (const cv::Mat& t : vote.textures[l])
+          if (t.size() != layer.texture.size())
+            throw bad("vote.textures[" + std::to_string(l) + "]", "textures must have the template texture's size");
+        texture[l] = blend_textures(vote.textures[l], vote.weights, roi);
+      } else {
+        texture[l] = layer.texture;
+      }
+    } catch (const std::exception& e) {
+#pragma omp critical
+      if (error.empty()) error = "layer " + std::to_string(l) + ": " + e.what();
+    }
+  }
+  if (!error.empty()) throw std::invalid_argument(error);
+  progress.report(0.4);
+  progress.throw_if_cancelled();
+
+  TargetGuides out;
+  out.posed = poser.pose(local, target_joints);
+  progress.report(0.5);
+  progress.throw_if_cancelled();
+
+  std::vector<LayerDraw> draws;
+  for (int l : order) {
+    LayerDraw d;
+    d.rest = &poser.layer(l).rest;
+    d.triangles = &poser.layer(l).triangles;
+    d.posed = out.posed[l];
+    d.texture = texture[l];
+    d.texture_origin = blend_texture ? origin[l] : cv::Point(0, 0);
+    d.residual = residual[l];
+    d.residual_origin = origin[l];
+    d.sublabels = poser.layer(l).sublabels;
+    d.layer_index = l;
+    draws.push_back(std::move(d));
+  }
+  out.render = render_layers(draws, options.size);
+  progress.report(0.7);
+  progress.throw_if_cancelled();
+  out.seg = segmentation_guide(out.render.labels);
+  out.app = appearance_guide(out.render.rgba, out.render.labels, options.sigma_space);
+  progress.report(1.0);
+  return out;
+}
+
+}  // namespace toonsynth
