@@ -1,0 +1,358 @@
+// Posing, rasterising and the guides G_seg, G_app (render.hpp).
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <iostream>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/ximgproc.hpp>
+#include <random>
+
+#include "toonsynth/render.hpp"
+
+namespace toonsynth {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+struct Lattice {
+  MeshVertices v;
+  MeshTriangles t;
+};
+Lattice lattice(double x0, double y0, double x1, double y1, double h) {
+  const int nx = int(std::round((x1 - x0) / h)), ny = int(std::round((y1 - y0) / h));
+  Lattice m;
+  m.v.resize((nx + 1) * (ny + 1), 2);
+  for (int j = 0; j <= ny; ++j)
+    for (int i = 0; i <= nx; ++i) m.v.row(j * (nx + 1) + i) << x0 + i * h, y0 + j * h;
+  m.t.resize(2 * nx * ny, 3);
+  int n = 0;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const int a = j * (nx + 1) + i, b = a + 1, c = a + nx + 1, d = c + 1;
+      m.t.row(n++) << a, b, d;
+      m.t.row(n++) << a, d, c;
+    }
+  return m;
+}
+
+cv::Mat flat_rgba(cv::Size size, cv::Rect box, cv::Vec4f colour) {
+  cv::Mat m(size, CV_32FC4, cv::Scalar::all(0));
+  m(box).setTo(cv::Scalar(colour[0], colour[1], colour[2], colour[3]));
+  return m;
+}
+
+MeshVertices transform(const MeshVertices& v, const Eigen::Matrix2d& a, const Eigen::Vector2d& t) {
+  MeshVertices out(v.rows(), 2);
+  for (Eigen::Index i = 0; i < v.rows(); ++i) out.row(i) = (a * v.row(i).transpose() + t).transpose();
+  return out;
+}
+
+Eigen::Matrix2d rotation(double angle) {
+  Eigen::Matrix2d r;
+  r << std::cos(angle), -std::sin(angle), std::sin(angle), std::cos(angle);
+  return r;
+}
+
+// An arm: shoulder (root) -> elbow -> wrist along y = 50, upper arm and forearm layers joined at the elbow.
+struct Arm {
+  MeshVertices template_joints{3, 2};
+  std::vector<int> parents{-1, 0, 1};
+  std::vector<PuppetLayer> layers;
+  std::vector<LayerJunction> junctions;
+  Arm() {
+    template_joints << 20, 50, 80, 50, 140, 50;
+    const cv::Size canvas(160, 100);
+    Lattice upper = lattice(10, 40, 90, 60, 5), fore = lattice(70, 40, 150, 60, 5);
+    layers.push_back({upper.v, upper.t, {{0, {20, 50}}, {1, {80, 50}}},
+                      flat_rgba(canvas, cv::Rect(12, 42, 76, 16), {1, 0, 0, 1}), cv::Mat()});
+    layers.push_back({fore.v, fore.t, {{1, {80, 50}}, {2, {140, 50}}},
+                      flat_rgba(canvas, cv::Rect(72, 42, 76, 16), {0, 0, 1, 1}), cv::Mat()});
+    junctions.push_back({0, 1, {80, 50}, {80, 50}});
+  }
+  PuppetPoser poser(PoseOptions options = {}) const { return PuppetPoser(layers, junctions, template_joints, parents, options); }
+};
+
+TEST(PuppetPoser, TemplateSkeletonGivesTheRestMeshes) {
+  const Arm arm;
+  const PuppetPoser poser = arm.poser();
+  const auto posed = poser.pose({arm.layers[0].rest, arm.layers[1].rest}, arm.template_joints);
+  for (int l = 0; l < 2; ++l) EXPECT_LE((posed[l] - arm.layers[l].rest).cwiseAbs().maxCoeff(), 1e-6);
+}
+
+TEST(PuppetPoser, RigidSkeletonMotionMovesTheLayersRigidly) {
+  const Arm arm;
+  const PuppetPoser poser = arm.poser();
+  const Eigen::Matrix2d r = rotation(2.2);
+  const Eigen::Vector2d t(300, -40);
+  const auto posed = poser.pose({arm.layers[0].rest, arm.layers[1].rest}, transform(arm.template_joints, r, t));
+  for (int l = 0; l < 2; ++l) EXPECT_LE((posed[l] - transform(arm.layers[l].rest, r, t)).cwiseAbs().maxCoeff(), 1e-4);
+}
+
+TEST(PuppetPoser, ArapIterationsCloseTheJunctionWhenABoneGrows) {
+  // Upper arm 10% longer and the elbow bent 90 degrees: bone frames alone leave a 3 px gap at the elbow.
+  const Arm arm;
+  MeshVertices target(3, 2);
+  target << 20, 50, 86, 50, 86, 110;
+  auto gap_and_attachment_error = [&](int iterations) {
+    PoseOptions options;
+    options.iterations = iterations;
+    const PuppetPoser poser = arm.poser(options);
+    const auto posed = poser.pose({arm.layers[0].rest, arm.layers[1].rest}, target);
+    auto at = [&](int l, Eigen::Vector2d p) {  // the template point p on posed layer l
+      auto [tri, w] = poser.solver(l).locate(p);
+      Eigen::Vector2d q = Eigen::Vector2d::Zero();
+      for (int k = 0; k < 3; ++k) q += w[k] * posed[l].row(arm.layers[l].triangles(tri, k)).transpose();
+      return q;
+    };
+    const double gap = (at(0, {80, 50}) - at(1, {80, 50})).norm();
+    const double attach = std::max({(at(0, {20, 50}) - target.row(0).transpose()).norm(),
+                                    (at(1, {140, 50}) - target.row(2).transpose()).norm(),
+                                    (at(0, {80, 50}) - target.row(1).transpose()).norm()});
+    return std::make_pair(gap, attach);
+  };
+  const auto [gap0, attach0] = gap_and_attachment_error(0);
+  const auto [gap, attach] = gap_and_attachment_error(6);
+  std::cout << "[ elbow gap ] bone frames only " << gap0 << " px, after ARAP " << gap << " px; attachment error "
+            << attach0 << " -> " << attach << " px\n";
+  EXPECT_NEAR(gap0, 3.0, 1e-6);
+  EXPECT_LT(gap, 0.5);
+  EXPECT_LT(attach, 1.0);
+}
+
+TEST(PuppetPoser, BadPuppetIsAClearError) {
+  Arm arm;
+  arm.layers[1].attachments.clear();
+  try {
+    arm.poser();
+    FAIL() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("layers[1]"), std::string::npos) << e.what();
+  }
+  Arm arm2;
+  arm2.junctions[0].layer_b = 5;
+  EXPECT_THROW(arm2.poser(), std::invalid_argument);
+}
+
+// Smooth texture of the known-deformation test, as a function of template coordinates.
+cv::Vec3f texture_at(double x, double y) {
+  return cv::Vec3f(float(0.5 + 0.4 * std::sin(x / 7) * std::cos(y / 9)), float(0.5 + 0.4 * std::cos(x / 11 + y / 13)),
+                   float(0.3 + 0.2 * std::sin((x - y) / 10)));
+}
+Eigen::Vector2d residual_at(const Eigen::Vector2d& p) {
+  return Eigen::Vector2d(2.5 * std::sin(p.y() / 20), 2.0 * std::cos(p.x() / 25));
+}
+
+TEST(RenderLayers, KnownDeformationReproducesTheWarpedImage) {
+  const cv::Size canvas(128, 128);
+  const Eigen::Vector2d centre(64, 64);
+  const double radius = 45;
+  cv::Mat texture(canvas, CV_32FC4), residual(canvas, CV_32FC2);
+  for (int i = 0; i < canvas.height; ++i)
+    for (int j = 0; j < canvas.width; ++j) {
+      const Eigen::Vector2d p(j + 0.5, i + 0.5);
+      const cv::Vec3f c = texture_at(p.x(), p.y());
+      texture.at<cv::Vec4f>(i, j) = cv::Vec4f(c[0], c[1], c[2], (p - centre).norm() < radius ? 1.0f : 0.0f);
+      const Eigen::Vector2d u = residual_at(p);
+      residual.at<cv::Vec2f>(i, j) = cv::Vec2f(float(u.x()), float(u.y()));
+    }
+  const Lattice mesh = lattice(4, 4, 124, 124, 8);
+  Eigen::Matrix2d shear;
+  shear << 1, 0.15, 0, 1;
+  const Eigen::Matrix2d a = 1.1 * rotation(25 * kPi / 180) * shear;
+  const Eigen::Vector2d t(40, 20);
+  LayerDraw draw;
+  draw.rest = &mesh.v;
+  draw.triangles = &mesh.t;
+  draw.posed = transform(mesh.v, a, t);
+  draw.texture = texture;
+  draw.residual = residual;
+  draw.layer_index = 2;
+  const cv::Size size(256, 256);
+  const RenderResult out = render_layers({draw}, size);
+
+  // Ground truth: z = A (x + u(x)) + t, inverted analytically per output pixel.
+  const Eigen::Matrix2d a_inv = a.inverse();
+  double sq = 0;
+  int n_inside = 0, agree = 0;
+  for (int r = 0; r < size.height; ++r)
+    for (int c = 0; c < size.width; ++c) {
+      const Eigen::Vector2d y = a_inv * (Eigen::Vector2d(c + 0.5, r + 0.5) - t);
+      Eigen::Vector2d x = y;
+      for (int k = 0; k < 50; ++k) x = y - residual_at(x);
+      const double d = (x - centre).norm();
+      const int expected_label = d < radius ? label_id(2, 0) : 0;
+      agree += out.labels.at<int>(r, c) == expected_label;
+      if (d < radius - 1.5) {
+        const cv::Vec3f g = texture_at(x.x(), x.y());
+        const cv::Vec4f o = out.rgba.at<cv::Vec4f>(r, c);
+        for (int ch = 0; ch < 3; ++ch) sq += (o[ch] - g[ch]) * (o[ch] - g[ch]);
+        ++n_inside;
+      }
+    }
+  const double psnr = 10 * std::log10(1.0 / (sq / (3.0 * n_inside)));
+  const double agreement = double(agree) / size.area();
+  std::cout << "[ known warp ] PSNR inside " << psnr << " dB over " << n_inside << " px, label agreement "
+            << 100 * agreement << " %\n";
+  EXPECT_GT(n_inside, 5000);
+  EXPECT_GE(psnr, 35.0);
+  EXPECT_GE(agreement, 0.99);
+}
+
+TEST(RenderLayers, LaterLayersAreDrawnOnTop) {
+  const Arm arm;
+  std::vector<LayerDraw> draws;
+  for (int l : {1, 0}) {
+    LayerDraw d;
+    d.rest = &arm.layers[l].rest;
+    d.triangles = &arm.layers[l].triangles;
+    d.posed = arm.layers[l].rest;
+    d.texture = arm.layers[l].texture;
+    d.layer_index = l;
+    draws.push_back(d);
+  }
+  const RenderResult out = render_layers(draws, cv::Size(160, 100));
+  EXPECT_EQ(out.labels.at<int>(50, 80), label_id(0, 0));  // the overlap shows the upper arm, drawn last
+  EXPECT_EQ(out.labels.at<int>(50, 120), label_id(1, 0));
+  EXPECT_EQ(out.labels.at<int>(10, 10), 0);
+  EXPECT_FLOAT_EQ(out.rgba.at<cv::Vec4f>(50, 80)[0], 1.0f);
+  EXPECT_FLOAT_EQ(out.rgba.at<cv::Vec4f>(50, 80)[2], 0.0f);
+}
+
+TEST(SegmentationGuide, PaletteColoursAreFarApart) {
+  cv::Mat labels(1, 512, CV_32SC1);
+  for (int n = 0; n < 512; ++n) labels.at<int>(0, n) = n;
+  const cv::Mat seg = segmentation_guide(labels);
+  int min_pair = 255, min_background = 255;
+  for (int a = 1; a < 512; ++a) {
+    const cv::Vec3b ca = seg.at<cv::Vec3b>(0, a);
+    for (int ch = 0; ch < 3; ++ch) min_background = std::min(min_background, int(ca[ch]));
+    for (int b = a + 1; b < 512; ++b) {
+      const cv::Vec3b cb = seg.at<cv::Vec3b>(0, b);
+      int largest = 0;
+      for (int ch = 0; ch < 3; ++ch) largest = std::max(largest, std::abs(int(ca[ch]) - int(cb[ch])));
+      min_pair = std::min(min_pair, largest);
+    }
+  }
+  EXPECT_EQ(seg.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 0));
+  EXPECT_GE(min_pair, 32);
+  EXPECT_GE(min_background, 31);
+  labels.at<int>(0, 3) = 512;
+  EXPECT_THROW(segmentation_guide(labels), std::invalid_argument);
+}
+
+TEST(AppearanceGuide, NeverMixesTwoLayers) {
+  // Two layers side by side, each textured in its own channel only: after filtering, no pixel of one
+  // layer may carry any of the other layer's channel.
+  const cv::Size size(80, 60);
+  cv::Mat rgba(size, CV_32FC4), labels(size, CV_32SC1);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> noise(0.2f, 0.8f);
+  for (int i = 0; i < size.height; ++i)
+    for (int j = 0; j < size.width; ++j) {
+      const bool left = j < 37 + (i % 7);  // a ragged border
+      labels.at<int>(i, j) = left ? label_id(0, 0) : label_id(1, 0);
+      rgba.at<cv::Vec4f>(i, j) = left ? cv::Vec4f(noise(rng), 0, 0, 1) : cv::Vec4f(0, 0, noise(rng), 1);
+    }
+  const cv::Mat app = appearance_guide(rgba, labels, 5.0);
+  for (int i = 0; i < size.height; ++i)
+    for (int j = 0; j < size.width; ++j) {
+      const cv::Vec4f p = app.at<cv::Vec4f>(i, j);
+      const bool left = labels.at<int>(i, j) == label_id(0, 0);
+      EXPECT_EQ(left ? p[2] : p[0], 0.0f) << i << "," << j;
+      EXPECT_GE(left ? p[0] : p[2], 0.2f);
+      EXPECT_LE(left ? p[0] : p[2], 0.8f);
+      EXPECT_FLOAT_EQ(p[3], 1.0f);
+    }
+  // Flat layers stay exactly flat, and it did smooth: the noise's spread dropped.
+  cv::Scalar mean_in, std_in, mean_out, std_out;
+  cv::Mat red_in, red_out;
+  cv::extractChannel(rgba(cv::Rect(0, 0, 30, 60)), red_in, 0);
+  cv::extractChannel(app(cv::Rect(0, 0, 30, 60)), red_out, 0);
+  cv::meanStdDev(red_in, mean_in, std_in);
+  cv::meanStdDev(red_out, mean_out, std_out);
+  EXPECT_LT(std_out[0], 0.25 * std_in[0]);
+}
+
+TEST(AppearanceGuide, MatchesOpenCvJointBilateralInsideOneLabel) {
+  // Inside one label the joint image is constant: OpenCV's joint bilateral filter is then a spatial
+  // Gaussian over a disk of diameter 6 sigma + 1, our filter one over the square window.
+  const cv::Size size(120, 120);
+  cv::Mat rgb(size, CV_32FC3);
+  cv::randu(rgb, 0.0f, 1.0f);
+  cv::GaussianBlur(rgb, rgb, cv::Size(0, 0), 2.0);
+  cv::Mat rgba;
+  cv::cvtColor(rgb, rgba, cv::COLOR_RGB2RGBA);
+  const cv::Mat labels(size, CV_32SC1, cv::Scalar(label_id(3, 0)));
+  const cv::Mat ours = appearance_guide(rgba, labels, 5.0);
+  cv::Mat seg;
+  segmentation_guide(labels).convertTo(seg, CV_32FC3);
+  cv::Mat theirs;
+  cv::ximgproc::jointBilateralFilter(seg, rgb, theirs, 31, 1.0, 5.0);
+  double worst = 0;
+  for (int i = 20; i < 100; ++i)
+    for (int j = 20; j < 100; ++j)
+      for (int ch = 0; ch < 3; ++ch)
+        worst = std::max(worst, double(std::abs(ours.at<cv::Vec4f>(i, j)[ch] - theirs.at<cv::Vec3f>(i, j)[ch])));
+  std::cout << "[ vs OpenCV jointBilateralFilter ] max difference " << worst << "\n";
+  EXPECT_LT(worst, 0.01);
+}
+
+TEST(TargetGuides, FullModeWithTheTemplateAsOnlyExampleEqualsSkeletonOnly) {
+  const Arm arm;
+  const PuppetPoser poser = arm.poser();
+  // Two voted frames showing the undeformed puppet in two different source poses.
+  VotedFrames vote;
+  vote.weights = {0.4, 0.6};
+  for (double angle : {0.3, -0.5}) {
+    const Eigen::Matrix2d r = rotation(angle);
+    const Eigen::Vector2d t(30, 10);
+    vote.source_joints.push_back(transform(arm.template_joints, r, t));
+  }
+  vote.meshes.resize(2);
+  vote.residuals.resize(2);
+  vote.textures.resize(2);
+  for (int l = 0; l < 2; ++l)
+    for (int k = 0; k < 2; ++k) {
+      vote.meshes[l].push_back(poser.to_local(l, vote.source_joints[k]).inverse().apply(arm.layers[l].rest));
+      vote.residuals[l].push_back(cv::Mat(arm.layers[l].texture.size(), CV_32FC2, cv::Scalar::all(0)));
+      vote.textures[l].push_back(arm.layers[l].texture);
+    }
+  MeshVertices target(3, 2);
+  target << 40, 60, 90, 90, 150, 70;
+  GuideOptions options;
+  options.size = cv::Size(200, 160);
+  options.mode = BlendMode::SkeletonOnly;
+  const TargetGuides base = target_guides(poser, vote, target, options);
+  options.mode = BlendMode::Full;
+  const TargetGuides full = target_guides(poser, vote, target, options);
+  for (int l = 0; l < 2; ++l) EXPECT_LE((full.posed[l] - base.posed[l]).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_EQ(cv::countNonZero(full.render.labels != base.render.labels), 0);
+  EXPECT_LE(cv::norm(full.app, base.app, cv::NORM_INF), 1e-4);
+  EXPECT_GT(cv::countNonZero(full.render.labels), 1500);
+  EXPECT_EQ(full.seg.type(), CV_8UC3);
+
+  VotedFrames empty;
+  try {
+    target_guides(poser, empty, target, options);
+    FAIL() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("empty vote"), std::string::npos);
+  }
+  vote.weights = {0.4, 0.4};
+  EXPECT_THROW(target_guides(poser, vote, target, options), std::invalid_argument);
+}
+
+TEST(CompositeLayers, TopLayerWithAlphaAtLeastHalfLabelsThePixel) {
+  cv::Mat back(4, 4, CV_8UC4, cv::Scalar(255, 0, 0, 255)), front(4, 4, CV_8UC4, cv::Scalar(0, 0, 255, 0));
+  front(cv::Rect(0, 0, 2, 4)).setTo(cv::Scalar(0, 0, 255, 128));
+  cv::Mat sub(4, 4, CV_8UC1, cv::Scalar(3));
+  const RenderResult out = composite_layers({back, front}, {cv::Mat(), sub});
+  EXPECT_EQ(out.labels.at<int>(0, 0), label_id(1, 3));
+  EXPECT_EQ(out.labels.at<int>(0, 3), label_id(0, 0));
+  EXPECT_NEAR(out.rgba.at<cv::Vec4f>(0, 0)[0], 127.0 / 255.0, 1e-3);  // half red under half blue
+  EXPECT_NEAR(out.rgba.at<cv::Vec4f>(0, 0)[3], 1.0, 1e-6);
+}
+
+}  // namespace
+}  // namespace toonsynth
