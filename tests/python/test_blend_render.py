@@ -1,0 +1,129 @@
+"""Bindings of the blend and render stages: shapes, dtypes, numbers and clear errors."""
+import numpy as np
+import pytest
+
+from toonsynth import _native
+
+
+def lattice(nx, ny, h, x0=10.0, y0=10.0):
+    xs, ys = np.meshgrid(x0 + h * np.arange(nx + 1), y0 + h * np.arange(ny + 1))
+    v = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
+    tris = []
+    for j in range(ny):
+        for i in range(nx):
+            a = j * (nx + 1) + i
+            tris += [(a, a + 1, a + nx + 2), (a, a + nx + 2, a + nx + 1)]
+    return v, np.array(tris, np.int32)
+
+
+def rotate(v, angle):
+    c = v.mean(axis=0)
+    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    return (v - c) @ r.T + c
+
+
+def test_arap_blend_of_rotations_keeps_the_shape():
+    v, t = lattice(8, 12, 6)
+    solver = _native.BlendSolver(v, t)
+    out = solver.blend([rotate(v, -np.pi / 3), rotate(v, np.pi / 3)], [0.5, 0.5])
+    assert out.shape == v.shape and out.dtype == np.float64
+    assert np.abs(out - v).max() < 1e-4
+    angles, stretch = solver.rotation_stretch(rotate(v, 0.4))
+    assert angles.shape == (len(t),) and stretch.shape == (len(t), 2, 2)
+    assert np.allclose(angles, 0.4) and np.allclose(stretch, np.eye(2))
+
+
+def test_blend_errors_name_the_argument():
+    v, t = lattice(3, 3, 10)
+    solver = _native.BlendSolver(v, t)
+    with pytest.raises(ValueError, match="sum to 1"):
+        solver.blend([v, v], [0.5, 0.6])
+    with pytest.raises(ValueError, match="empty vote"):
+        solver.blend([], [])
+    with pytest.raises(ValueError, match="different topology"):
+        solver.blend([v, v[:-1]], [0.5, 0.5])
+    with pytest.raises(ValueError, match="rest"):
+        _native.BlendSolver(np.zeros((4, 3)), t)
+    with pytest.raises(ValueError, match="triangles"):
+        _native.BlendSolver(v, t.astype(np.float32))
+
+
+def test_texture_and_field_blends():
+    a = np.zeros((2, 2, 4), np.float32)
+    a[..., 0] = 1
+    a[..., 3] = 1
+    b = np.zeros((2, 2, 4), np.float32)  # fully transparent: adds no colour
+    out = _native.blend_textures([a, b], [0.5, 0.5])
+    assert out.dtype == np.float32 and out.shape == (2, 2, 4)
+    assert np.allclose(out[..., 0], 1) and np.allclose(out[..., 3], 0.5)
+    f = _native.blend_fields([np.ones((3, 4, 2), np.float32), np.full((3, 4, 2), 3, np.float32)], [0.5, 0.5])
+    assert np.allclose(f, 2)
+    with pytest.raises(ValueError, match="fields"):
+        _native.blend_fields([np.ones((3, 4, 3), np.float32)], [1.0])
+
+
+def arm_puppet():
+    canvas = (100, 160)
+    tex0 = np.zeros(canvas + (4,), np.uint8)
+    tex0[42:58, 12:88] = (255, 0, 0, 255)
+    tex1 = np.zeros(canvas + (4,), np.uint8)
+    tex1[42:58, 72:148] = (0, 0, 255, 255)
+    v0, t0 = lattice(16, 4, 5, 10, 40)
+    v1, t1 = lattice(16, 4, 5, 70, 40)
+    layers = [
+        dict(rest=v0, triangles=t0, attachments=[(0, (20, 50)), (1, (80, 50))], texture=tex0),
+        dict(rest=v1, triangles=t1, attachments=[(1, (80, 50)), (2, (140, 50))], texture=tex1),
+    ]
+    joints = np.array([[20, 50], [80, 50], [140, 50]], np.float64)
+    poser = _native.PuppetPoser(layers, [(0, (80, 50), 1, (80, 50))], joints, [-1, 0, 1])
+    return poser, layers, joints
+
+
+def test_target_guides_end_to_end():
+    poser, layers, joints = arm_puppet()
+    target = joints + np.array([30.0, 20.0])
+    meshes = [[l["rest"], l["rest"]] for l in layers]
+    g = _native.target_guides(poser, [0.5, 0.5], [joints, joints], meshes, target_joints=target,
+                              size=(220, 140), mode=_native.BlendMode.ARAP_BLEND)
+    assert g["labels"].shape == (140, 220) and g["labels"].dtype == np.int32
+    assert g["seg"].shape == (140, 220, 3) and g["seg"].dtype == np.uint8
+    assert g["app"].shape == (140, 220, 4) and g["app"].dtype == np.float32
+    assert np.abs(g["posed"][0] - (layers[0]["rest"] + [30, 20])).max() < 1e-4
+    # The upper arm (layer 0) and the forearm (layer 1) keep their own colours after G_app.
+    upper = g["labels"] == _native.label_id(0)
+    fore = g["labels"] == _native.label_id(1)
+    assert upper.sum() > 500 and fore.sum() > 500
+    assert np.all(g["app"][upper][:, 2] == 0) and np.all(g["app"][fore][:, 0] == 0)
+    seen = []
+    _native.target_guides(poser, [1.0], [joints], [[l["rest"]] for l in layers], target_joints=target,
+                          size=(220, 140), mode=_native.BlendMode.ARAP_BLEND, progress=seen.append)
+    assert seen and seen[-1] == 1.0
+    with pytest.raises(ValueError, match="empty vote"):
+        _native.target_guides(poser, [], [], [[], []], target_joints=target, size=(220, 140))
+    with pytest.raises(ValueError, match="residuals"):
+        _native.target_guides(poser, [1.0], [joints], [[l["rest"]] for l in layers], target_joints=target,
+                              size=(220, 140), mode=_native.BlendMode.FULL)
+
+
+def test_poser_rejects_bad_layers():
+    poser, layers, joints = arm_puppet()
+    bad = dict(layers[1], attachments=[])
+    with pytest.raises(ValueError, match=r"layers\[1\]"):
+        _native.PuppetPoser([layers[0], bad], [], joints, [-1, 0, 1])
+    with pytest.raises(ValueError, match="texture"):
+        _native.PuppetPoser([dict(layers[0], texture=np.zeros((4, 4, 3), np.uint8))], [], joints, [-1, 0, 1])
+
+
+def test_guides_on_an_exemplar_frame():
+    back = np.zeros((20, 30, 4), np.uint8)
+    back[:, :15] = (200, 10, 10, 255)
+    front = np.zeros((20, 30, 4), np.uint8)
+    front[:, 15:] = (10, 10, 200, 255)
+    comp = _native.composite_layers([back, front])
+    seg = _native.segmentation_guide(comp["labels"])
+    assert len({tuple(c) for c in seg.reshape(-1, 3)}) == 2
+    app = _native.appearance_guide(comp["rgba"], comp["labels"], 5.0)
+    assert np.allclose(app[:, :15, :3], np.array([200, 10, 10]) / 255, atol=1e-6)
+    assert np.allclose(app[:, 15:, :3], np.array([10, 10, 200]) / 255, atol=1e-6)
+    with pytest.raises(ValueError, match="labels"):
+        _native.appearance_guide(comp["rgba"], comp["labels"][:5], 5.0)
