@@ -114,7 +114,8 @@ void BM_TargetGuides(benchmark::State& state) {
   GuideOptions options;
   options.size = s.size;
   options.mode = static_cast<BlendMode>(state.range(0));
-  for (auto _ : state) benchmark::DoNotOptimize(target_guides(*s.poser, s.vote, s.target, options));
+  TargetGuides out;  // reused frame to frame, as a render loop does
+  for (auto _ : state) target_guides(*s.poser, s.vote, s.target, options, out);
   state.SetLabel("1024x1024, 10 layers, 9 voted frames, mode " + std::to_string(state.range(0)));
 }
 BENCHMARK(BM_TargetGuides)->Arg(int(BlendMode::Full))->Arg(int(BlendMode::SkeletonOnly))->Unit(benchmark::kMillisecond)->UseRealTime();
@@ -143,7 +144,8 @@ void BM_AppearanceGuide(benchmark::State& state) {
   GuideOptions options;
   options.size = s.size;
   const TargetGuides g = target_guides(*s.poser, s.vote, s.target, options);
-  for (auto _ : state) benchmark::DoNotOptimize(appearance_guide(g.render.rgba, g.render.labels, 5.0));
+  cv::Mat app;
+  for (auto _ : state) appearance_guide(g.render.rgba, g.render.labels, 5.0, app);
 }
 BENCHMARK(BM_AppearanceGuide)->Unit(benchmark::kMillisecond)->UseRealTime();
 

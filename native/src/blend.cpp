@@ -315,6 +315,12 @@ MeshVertices BlendSolver::blend(const std::vector<MeshVertices>& examples, const
 }
 
 cv::Mat blend_fields(const std::vector<cv::Mat>& fields, const std::vector<double>& weights, cv::Rect roi) {
+  cv::Mat out;
+  blend_fields(fields, weights, roi, out);
+  return out;
+}
+
+void blend_fields(const std::vector<cv::Mat>& fields, const std::vector<double>& weights, cv::Rect roi, cv::Mat& out) {
   if (fields.empty()) throw bad("fields", "empty vote (no residual fields to blend)");
   if (weights.size() != fields.size())
     throw bad("weights", "has " + std::to_string(weights.size()) + " entries for " + std::to_string(fields.size()) + " fields");
@@ -328,27 +334,33 @@ cv::Mat blend_fields(const std::vector<cv::Mat>& fields, const std::vector<doubl
   const cv::Rect full(0, 0, fields[0].cols, fields[0].rows);
   if (roi.empty()) roi = full;
   if ((roi & full) != roi) throw bad("roi", "lies outside the fields");
-  cv::Mat out(roi.size(), CV_32FC2);
-  const int ne = static_cast<int>(fields.size());
-#pragma omp parallel for schedule(static)
-  for (int y = 0; y < out.rows; ++y) {
-    cv::Vec2f* o = out.ptr<cv::Vec2f>(y);
-    for (int x = 0; x < out.cols; ++x) {
-      double u = 0, v = 0;
+  out.create(roi.size(), CV_32FC2);
+  const int ne = static_cast<int>(fields.size()), n = 2 * roi.width;
+#pragma omp parallel
+  {
+    std::vector<double> acc(n);
+#pragma omp for schedule(static)
+    for (int y = 0; y < roi.height; ++y) {
+      std::fill(acc.begin(), acc.end(), 0.0);
       for (int k = 0; k < ne; ++k) {
-        const cv::Vec2f f = fields[k].ptr<cv::Vec2f>(roi.y + y)[roi.x + x];
-        if (std::isfinite(f[0]) && std::isfinite(f[1])) {
-          u += weights[k] * f[0];
-          v += weights[k] * f[1];
-        }
+        const float* f = fields[k].ptr<float>(roi.y + y) + 2 * roi.x;
+        const double w = weights[k];
+        for (int i = 0; i < n; ++i) acc[i] += std::isfinite(f[i]) ? w * f[i] : 0.0;
       }
-      o[x] = cv::Vec2f(static_cast<float>(u), static_cast<float>(v));
+      float* o = out.ptr<float>(y);
+      for (int i = 0; i < n; ++i) o[i] = static_cast<float>(acc[i]);
     }
   }
-  return out;
 }
 
 cv::Mat blend_textures(const std::vector<cv::Mat>& textures, const std::vector<double>& weights, cv::Rect roi) {
+  cv::Mat out;
+  blend_textures(textures, weights, roi, out);
+  return out;
+}
+
+void blend_textures(const std::vector<cv::Mat>& textures, const std::vector<double>& weights, cv::Rect roi,
+                    cv::Mat& out) {
   if (textures.empty()) throw bad("textures", "empty vote (no textures to blend)");
   if (weights.size() != textures.size())
     throw bad("weights", "has " + std::to_string(weights.size()) + " entries for " + std::to_string(textures.size()) + " textures");
@@ -362,31 +374,44 @@ cv::Mat blend_textures(const std::vector<cv::Mat>& textures, const std::vector<d
   const cv::Rect full(0, 0, textures[0].cols, textures[0].rows);
   if (roi.empty()) roi = full;
   if ((roi & full) != roi) throw bad("roi", "lies outside the textures");
-  cv::Mat out(roi.size(), CV_32FC4);
-  const int ne = static_cast<int>(textures.size());
-#pragma omp parallel for schedule(static)
-  for (int y = 0; y < roi.height; ++y) {
-    cv::Vec4f* o = out.ptr<cv::Vec4f>(y);
-    for (int x = 0; x < roi.width; ++x) {
-      double r = 0, g = 0, b = 0, a = 0;
+  out.create(roi.size(), CV_32FC4);
+  const int ne = static_cast<int>(textures.size()), w = roi.width;
+#pragma omp parallel
+  {
+    std::vector<float> acc(4 * w);  // premultiplied r, g, b and alpha, weighted
+#pragma omp for schedule(static)
+    for (int y = 0; y < roi.height; ++y) {
+      std::fill(acc.begin(), acc.end(), 0.0f);
       for (int k = 0; k < ne; ++k) {
-        cv::Vec4f p;
+        const float wk = static_cast<float>(weights[k]);
         if (textures[k].depth() == CV_8U) {
-          const cv::Vec4b q = textures[k].ptr<cv::Vec4b>(roi.y + y)[roi.x + x];
-          p = cv::Vec4f(q[0], q[1], q[2], q[3]) * (1.0f / 255.0f);
+          const uchar* p = textures[k].ptr<uchar>(roi.y + y) + 4 * roi.x;
+          const float s = wk / (255.0f * 255.0f);
+          for (int x = 0; x < w; ++x) {
+            const float a = p[4 * x + 3];
+            acc[4 * x + 0] += s * a * p[4 * x + 0];
+            acc[4 * x + 1] += s * a * p[4 * x + 1];
+            acc[4 * x + 2] += s * a * p[4 * x + 2];
+            acc[4 * x + 3] += wk * a * (1.0f / 255.0f);
+          }
         } else {
-          p = textures[k].ptr<cv::Vec4f>(roi.y + y)[roi.x + x];
+          const float* p = textures[k].ptr<float>(roi.y + y) + 4 * roi.x;
+          for (int x = 0; x < w; ++x) {
+            const float wa = wk * p[4 * x + 3];
+            acc[4 * x + 0] += wa * p[4 * x + 0];
+            acc[4 * x + 1] += wa * p[4 * x + 1];
+            acc[4 * x + 2] += wa * p[4 * x + 2];
+            acc[4 * x + 3] += wa;
+          }
         }
-        const double wa = weights[k] * p[3];
-        r += wa * p[0];
-        g += wa * p[1];
-        b += wa * p[2];
-        a += wa;
       }
-      o[x] = a > 0 ? cv::Vec4f(float(r / a), float(g / a), float(b / a), float(a)) : cv::Vec4f(0, 0, 0, 0);
+      cv::Vec4f* o = out.ptr<cv::Vec4f>(y);
+      for (int x = 0; x < w; ++x) {
+        const float a = acc[4 * x + 3];
+        o[x] = a > 0 ? cv::Vec4f(acc[4 * x] / a, acc[4 * x + 1] / a, acc[4 * x + 2] / a, a) : cv::Vec4f(0, 0, 0, 0);
+      }
     }
   }
-  return out;
 }
 
 }  // namespace toonsynth

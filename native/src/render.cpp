@@ -252,12 +252,8 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
   return v;
 }
 
-RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size) {
+void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderResult& out) {
   if (size.width <= 0 || size.height <= 0) throw bad("size", "output size must be positive");
-  RenderResult out;
-  out.rgba = cv::Mat(size, CV_32FC4, cv::Scalar::all(0));  // premultiplied while compositing
-  out.labels = cv::Mat(size, CV_32SC1, cv::Scalar(0));
-  const cv::Rect frame(cv::Point(0, 0), size);
   for (size_t n = 0; n < layers.size(); ++n) {
     const LayerDraw& L = layers[n];
     const std::string name = "layers[" + std::to_string(n) + "]";
@@ -267,64 +263,87 @@ RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size) 
     check_rgba(L.texture, name + ".texture");
     if (!L.residual.empty() && L.residual.type() != CV_32FC2) throw bad(name + ".residual", "must be H x W x 2 float32");
     if (!L.sublabels.empty() && L.sublabels.type() != CV_8UC1) throw bad(name + ".sublabels", "must be uint8");
-    const MeshTriangles& tri = *L.triangles;
+    if (L.layer_index < 0 || L.layer_index > 31) throw bad(name, "layer_index must be in 0..31 (label palette)");
     const int nv = static_cast<int>(L.rest->rows());
-    for (Eigen::Index t = 0; t < tri.rows(); ++t)
+    for (Eigen::Index t = 0; t < L.triangles->rows(); ++t)
       for (int k = 0; k < 3; ++k)
-        if (tri(t, k) < 0 || tri(t, k) >= nv) throw bad(name, "triangle index out of range");
+        if ((*L.triangles)(t, k) < 0 || (*L.triangles)(t, k) >= nv) throw bad(name, "triangle index out of range");
+  }
+  // create() keeps the caller's buffers when the size matches: no fresh pages to fault in per frame.
+  out.rgba.create(size, CV_32FC4);
+  out.rgba.setTo(cv::Scalar::all(0));  // premultiplied while compositing
+  out.labels.create(size, CV_32SC1);
+  out.labels.setTo(cv::Scalar(0));
+  const cv::Rect frame(cv::Point(0, 0), size);
+
+  // Per posed triangle: the inverse edge matrix and pixel-row span.
+  struct Raster {
+    Eigen::Matrix2d inverse;
+    Eigen::Vector2d q0, p0, p1, p2;
+    int x0, x1, y0, y1;
+  };
+  for (const LayerDraw& L : layers) {
+    const MeshTriangles& tri = *L.triangles;
     const cv::Rect box = mesh_roi(L.posed, size, 1) & frame;
     if (box.empty()) continue;
-
-    // Rasterise: each covered output pixel gets the template point y under it (serial, so
-    // overlapping triangles of a folded mesh resolve the same way every run).
-    cv::Mat cover(box.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
+    std::vector<Raster> raster;
+    raster.reserve(tri.rows());
     for (Eigen::Index t = 0; t < tri.rows(); ++t) {
-      const Eigen::Vector2d q0 = L.posed.row(tri(t, 0)).transpose(), q1 = L.posed.row(tri(t, 1)).transpose(),
-                            q2 = L.posed.row(tri(t, 2)).transpose();
+      Raster r;
+      r.q0 = L.posed.row(tri(t, 0)).transpose();
+      const Eigen::Vector2d q1 = L.posed.row(tri(t, 1)).transpose(), q2 = L.posed.row(tri(t, 2)).transpose();
       Eigen::Matrix2d e;
-      e.col(0) = q1 - q0;
-      e.col(1) = q2 - q0;
+      e.col(0) = q1 - r.q0;
+      e.col(1) = q2 - r.q0;
       if (std::abs(e.determinant()) < 1e-12) continue;
-      const Eigen::Matrix2d inv = e.inverse();
-      const int x0 = std::max(box.x, int(std::floor(std::min({q0.x(), q1.x(), q2.x()}) - 0.5)));
-      const int x1 = std::min(box.br().x - 1, int(std::ceil(std::max({q0.x(), q1.x(), q2.x()}) - 0.5)));
-      const int y0 = std::max(box.y, int(std::floor(std::min({q0.y(), q1.y(), q2.y()}) - 0.5)));
-      const int y1 = std::min(box.br().y - 1, int(std::ceil(std::max({q0.y(), q1.y(), q2.y()}) - 0.5)));
-      const Eigen::Vector2d p0 = L.rest->row(tri(t, 0)).transpose(), p1 = L.rest->row(tri(t, 1)).transpose(),
-                            p2 = L.rest->row(tri(t, 2)).transpose();
-      for (int py = y0; py <= y1; ++py) {
-        cv::Vec2f* row = cover.ptr<cv::Vec2f>(py - box.y);
-        for (int px = x0; px <= x1; ++px) {
-          const Eigen::Vector2d b = inv * (Eigen::Vector2d(px + 0.5, py + 0.5) - q0);
-          const double w0 = 1 - b.x() - b.y();
-          // Closed test with a small tolerance: shared edges are covered by both sides, no cracks.
-          if (w0 < -1e-9 || b.x() < -1e-9 || b.y() < -1e-9) continue;
-          const Eigen::Vector2d y = w0 * p0 + b.x() * p1 + b.y() * p2;
-          row[px - box.x] = cv::Vec2f(float(y.x()), float(y.y()));
-        }
-      }
+      r.inverse = e.inverse();
+      r.p0 = L.rest->row(tri(t, 0)).transpose();
+      r.p1 = L.rest->row(tri(t, 1)).transpose();
+      r.p2 = L.rest->row(tri(t, 2)).transpose();
+      r.x0 = std::max(box.x, int(std::floor(std::min({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
+      r.x1 = std::min(box.br().x - 1, int(std::ceil(std::max({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
+      r.y0 = std::max(box.y, int(std::floor(std::min({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
+      r.y1 = std::min(box.br().y - 1, int(std::ceil(std::max({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
+      raster.push_back(r);
     }
-    // Sample and composite (premultiplied "over"), rows in parallel.
-#pragma omp parallel for schedule(static)
-    for (int r = 0; r < box.height; ++r) {
-      const cv::Vec2f* row = cover.ptr<cv::Vec2f>(r);
-      cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(box.y + r) + box.x;
-      int* lab = out.labels.ptr<int>(box.y + r) + box.x;
-      for (int c = 0; c < box.width; ++c) {
-        if (std::isnan(row[c][0])) continue;
-        const Eigen::Vector2d y(row[c][0], row[c][1]);
-        Eigen::Vector2d x = y;
-        if (!L.residual.empty())  // invert x + u(x) = y by fixed-point iteration (u is smooth and small)
-          for (int k = 0; k < 4; ++k) x = y - sample_field(L.residual, L.residual_origin, x);
-        const cv::Vec4f src = sample_texture(L.texture, L.texture_origin, x.x(), x.y());
-        dst[c] = src + dst[c] * (1 - src[3]);
-        const int ti = int(std::floor(x.y())) - L.texture_origin.y, tj = int(std::floor(x.x())) - L.texture_origin.x;
-        if (texel_alpha(L.texture, ti, tj) >= 0.5f) {
-          int sub = 0;
+    // Rows in parallel; inside a row the triangles go in mesh order, so a folded mesh resolves the
+    // same way on any thread count. Each covered pixel gets the template point y under it.
+#pragma omp parallel
+    {
+      std::vector<Eigen::Vector2d> under(box.width);
+      std::vector<char> covered(box.width);
+#pragma omp for schedule(dynamic, 8)
+      for (int py = box.y; py < box.br().y; ++py) {
+        std::fill(covered.begin(), covered.end(), 0);
+        const double cy = py + 0.5;
+        for (const Raster& r : raster) {
+          if (py < r.y0 || py > r.y1) continue;
+          for (int px = r.x0; px <= r.x1; ++px) {
+            const Eigen::Vector2d b = r.inverse * (Eigen::Vector2d(px + 0.5, cy) - r.q0);
+            const double w0 = 1 - b.x() - b.y();
+            // Closed test with a small tolerance: shared edges are covered by both sides, no cracks.
+            if (w0 < -1e-9 || b.x() < -1e-9 || b.y() < -1e-9) continue;
+            under[px - box.x] = w0 * r.p0 + b.x() * r.p1 + b.y() * r.p2;
+            covered[px - box.x] = 1;
+          }
+        }
+        cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(py) + box.x;
+        int* lab = out.labels.ptr<int>(py) + box.x;
+        for (int c = 0; c < box.width; ++c) {
+          if (!covered[c]) continue;
+          const Eigen::Vector2d& y = under[c];
+          Eigen::Vector2d x = y;
+          if (!L.residual.empty())  // invert x + u(x) = y by fixed-point iteration (u is smooth and small)
+            for (int k = 0; k < 4; ++k) x = y - sample_field(L.residual, L.residual_origin, x);
+          const cv::Vec4f src = sample_texture(L.texture, L.texture_origin, x.x(), x.y());
+          dst[c] = src + dst[c] * (1 - src[3]);
           const int si = int(std::floor(x.y())), sj = int(std::floor(x.x()));
-          if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
-            sub = L.sublabels.ptr<uchar>(si)[sj];
-          lab[c] = 1 + 16 * L.layer_index + std::min(sub, 14);
+          if (texel_alpha(L.texture, si - L.texture_origin.y, sj - L.texture_origin.x) >= 0.5f) {
+            int sub = 0;
+            if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
+              sub = L.sublabels.ptr<uchar>(si)[sj];
+            lab[c] = 1 + 16 * L.layer_index + std::min(sub, 14);
+          }
         }
       }
     }
@@ -333,40 +352,61 @@ RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size) 
   out.rgba.forEach<cv::Vec4f>([](cv::Vec4f& p, const int*) {
     p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
   });
+}
+
+RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size) {
+  RenderResult out;
+  render_layers(layers, size, out);
   return out;
 }
 
-cv::Mat segmentation_guide(const cv::Mat& labels) {
+void segmentation_guide(const cv::Mat& labels, cv::Mat& out) {
   if (labels.type() != CV_32SC1) throw bad("labels", "must be an H x W int32 label image");
-  cv::Mat out(labels.size(), CV_8UC3);
-  bool ok = true;
+  // Octal digits of n spread over the channels: bits (0,3,6) -> R, (1,4,7) -> G, (2,5,8) -> B.
+  cv::Vec3b palette[512];
+  palette[0] = cv::Vec3b(0, 0, 0);
+  for (int n = 1; n < 512; ++n)
+    for (int ch = 0; ch < 3; ++ch) {
+      const int digit = ((n >> ch) & 1) | (((n >> (ch + 3)) & 1) << 1) | (((n >> (ch + 6)) & 1) << 2);
+      palette[n][ch] = static_cast<uchar>(31 + 32 * digit);
+    }
+  out.create(labels.size(), CV_8UC3);
+  int bad_rows = 0;
+#pragma omp parallel for schedule(static) reduction(+ : bad_rows)
   for (int i = 0; i < labels.rows; ++i) {
     const int* l = labels.ptr<int>(i);
     cv::Vec3b* o = out.ptr<cv::Vec3b>(i);
+    bool ok = true;
     for (int j = 0; j < labels.cols; ++j) {
-      const int n = l[j];
-      if (n < 0 || n > 511) ok = false;
-      if (n <= 0 || n > 511) {
-        o[j] = cv::Vec3b(0, 0, 0);
-        continue;
-      }
-      // Octal digits of n spread over the channels: bits (0,3,6) -> R, (1,4,7) -> G, (2,5,8) -> B.
-      for (int ch = 0; ch < 3; ++ch) {
-        const int digit = ((n >> ch) & 1) | (((n >> (ch + 3)) & 1) << 1) | (((n >> (ch + 6)) & 1) << 2);
-        o[j][ch] = static_cast<uchar>(31 + 32 * digit);
-      }
+      const unsigned n = static_cast<unsigned>(l[j]);
+      ok &= n < 512;
+      o[j] = palette[n < 512 ? n : 0];
     }
+    bad_rows += !ok;
   }
-  if (!ok) throw bad("labels", "values must lie in 0..511 (see label_id)");
+  if (bad_rows) throw bad("labels", "values must lie in 0..511 (see label_id)");
+}
+
+cv::Mat segmentation_guide(const cv::Mat& labels) {
+  cv::Mat out;
+  segmentation_guide(labels, out);
   return out;
 }
 
 cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space) {
+  cv::Mat out;
+  appearance_guide(rgba, labels, sigma_space, out);
+  return out;
+}
+
+void appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space, cv::Mat& out) {
   if (rgba.type() != CV_32FC4) throw bad("rgba", "must be H x W x 4 float32 (straight alpha)");
   if (labels.type() != CV_32SC1 || labels.size() != rgba.size())
     throw bad("labels", "must be an int32 label image the size of rgba");
   if (!std::isfinite(sigma_space)) throw bad("sigma_space", "must be finite");
-  cv::Mat out(rgba.size(), CV_32FC4, cv::Scalar::all(0));
+  if (out.data == rgba.data) throw bad("out", "must not be the input image");
+  out.create(rgba.size(), CV_32FC4);
+  out.setTo(cv::Scalar::all(0));
   // Bounding box of every label.
   std::map<int, cv::Rect> boxes;
   for (int i = 0; i < labels.rows; ++i) {
@@ -380,7 +420,7 @@ cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigm
   }
   if (sigma_space <= 0) {
     rgba.copyTo(out, labels != 0);
-    return out;
+    return;
   }
   const int radius = static_cast<int>(std::ceil(3 * sigma_space));
   const cv::Mat kernel = cv::getGaussianKernel(2 * radius + 1, sigma_space, CV_32F);
@@ -418,7 +458,6 @@ cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigm
       }
     }
   }
-  return out;
 }
 
 RenderResult composite_layers(const std::vector<cv::Mat>& layers, const std::vector<cv::Mat>& sublabels) {
@@ -459,6 +498,13 @@ RenderResult composite_layers(const std::vector<cv::Mat>& layers, const std::vec
 
 TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
                            const GuideOptions& options, const Progress& progress) {
+  TargetGuides out;
+  target_guides(poser, vote, target_joints, options, out, progress);
+  return out;
+}
+
+void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+                   const GuideOptions& options, TargetGuides& out, const Progress& progress) {
   const int nl = poser.num_layers();
   const int ne = static_cast<int>(vote.weights.size());
   if (ne == 0) throw bad("vote", "empty vote (no source frames for this target frame)");
@@ -490,10 +536,15 @@ TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, co
   }
 
   std::vector<MeshVertices> local(nl);
-  std::vector<cv::Mat> residual(nl), texture(nl);
-  std::vector<cv::Point> origin(nl, cv::Point(0, 0));
+  out.textures.resize(nl);
+  out.residuals.resize(nl);
+  out.rois.resize(nl);
   std::vector<std::vector<Similarity2>> layer_to_local(nl);
   for (int l = 0; l < nl; ++l) {
+    if (blend_texture)
+      for (const cv::Mat& t : vote.textures[l])
+        if (t.size() != poser.layer(l).texture.size())
+          throw bad("vote.textures[" + std::to_string(l) + "]", "textures must have the template texture's size");
     if (!blend_shape) continue;
     if (int(vote.meshes[l].size()) != ne)
       throw bad("vote.meshes[" + std::to_string(l) + "]", "needs one mesh per voted frame (" + std::to_string(ne) + ")");
@@ -506,17 +557,11 @@ TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, co
     try {
       const PuppetLayer& layer = poser.layer(l);
       local[l] = blend_shape ? poser.solver(l).blend(vote.meshes[l], vote.weights, layer_to_local[l]) : layer.rest;
-      const cv::Rect roi = mesh_roi(layer.rest, layer.texture.size(), 2);
-      origin[l] = roi.tl();
-      if (blend_residual) residual[l] = blend_fields(vote.residuals[l], vote.weights, roi);
-      if (blend_texture) {
-        for (const cv::Mat& t : vote.textures[l])
-          if (t.size() != layer.texture.size())
-            throw bad("vote.textures[" + std::to_string(l) + "]", "textures must have the template texture's size");
-        texture[l] = blend_textures(vote.textures[l], vote.weights, roi);
-      } else {
-        texture[l] = layer.texture;
-      }
+      out.rois[l] = mesh_roi(layer.rest, layer.texture.size(), 2);
+      if (blend_residual) blend_fields(vote.residuals[l], vote.weights, out.rois[l], out.residuals[l]);
+      else out.residuals[l].release();
+      if (blend_texture) blend_textures(vote.textures[l], vote.weights, out.rois[l], out.textures[l]);
+      else out.textures[l].release();
     } catch (const std::exception& e) {
 #pragma omp critical
       if (error.empty()) error = "layer " + std::to_string(l) + ": " + e.what();
@@ -526,7 +571,6 @@ TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, co
   progress.report(0.4);
   progress.throw_if_cancelled();
 
-  TargetGuides out;
   out.posed = poser.pose(local, target_joints);
   progress.report(0.5);
   progress.throw_if_cancelled();
@@ -537,21 +581,20 @@ TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, co
     d.rest = &poser.layer(l).rest;
     d.triangles = &poser.layer(l).triangles;
     d.posed = out.posed[l];
-    d.texture = texture[l];
-    d.texture_origin = blend_texture ? origin[l] : cv::Point(0, 0);
-    d.residual = residual[l];
-    d.residual_origin = origin[l];
+    d.texture = blend_texture ? out.textures[l] : poser.layer(l).texture;
+    d.texture_origin = blend_texture ? out.rois[l].tl() : cv::Point(0, 0);
+    d.residual = out.residuals[l];
+    d.residual_origin = out.rois[l].tl();
     d.sublabels = poser.layer(l).sublabels;
     d.layer_index = l;
     draws.push_back(std::move(d));
   }
-  out.render = render_layers(draws, options.size);
+  render_layers(draws, options.size, out.render);
   progress.report(0.7);
   progress.throw_if_cancelled();
-  out.seg = segmentation_guide(out.render.labels);
-  out.app = appearance_guide(out.render.rgba, out.render.labels, options.sigma_space);
+  segmentation_guide(out.render.labels, out.seg);
+  appearance_guide(out.render.rgba, out.render.labels, options.sigma_space, out.app);
   progress.report(1.0);
-  return out;
 }
 
 }  // namespace toonsynth

@@ -112,6 +112,8 @@ class BlendSolver {
 // output has the roi's size. Throws std::invalid_argument.
 cv::Mat blend_fields(const std::vector<cv::Mat>& fields, const std::vector<double>& weights,
                      cv::Rect roi = cv::Rect());
+void blend_fields(const std::vector<cv::Mat>& fields, const std::vector<double>& weights, cv::Rect roi,
+                  cv::Mat& out);  // reuses out's buffer when its size matches
 
 // Linear blend of rectified RGBA textures (CV_8UC4 or CV_32FC4, straight alpha, all one size) in
 // premultiplied alpha: rgb = sum w a rgb / sum w a, alpha = sum w a. Output: CV_32FC4 in [0,1],
@@ -119,5 +121,7 @@ cv::Mat blend_fields(const std::vector<cv::Mat>& fields, const std::vector<doubl
 // image); the output has the roi's size. Throws std::invalid_argument.
 cv::Mat blend_textures(const std::vector<cv::Mat>& textures, const std::vector<double>& weights,
                        cv::Rect roi = cv::Rect());
+void blend_textures(const std::vector<cv::Mat>& textures, const std::vector<double>& weights, cv::Rect roi,
+                    cv::Mat& out);  // reuses out's buffer when its size matches
 
 }  // namespace toonsynth

@@ -118,13 +118,16 @@ int label_id(int layer, int sublabel);
 // pixel covered by a posed triangle is mapped back through the triangle's barycentrics to a
 // template point y, then through the inverse residual (x with x + u(x) = y, fixed-point) to the
 // template pixel x whose texture (bilinear) and label (nearest; needs texture alpha >= 0.5) it shows.
+// The second form reuses out's buffers when their size matches (no fresh pages per frame).
 RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size);
+void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderResult& out);
 
 // G_seg: the label image in colour (CV_8UC3 RGB). Background is black; label n = 1..511 gets channel
 // values 31 + 32 * digit from the octal digits of n spread over R, G, B (bits 0,3,6 -> R, 1,4,7 -> G,
 // 2,5,8 -> B), so any two labels differ by >= 32 levels in some channel and from the background by
 // >= 31 in every channel. Throws std::invalid_argument on a label outside 0..511.
 cv::Mat segmentation_guide(const cv::Mat& labels);
+void segmentation_guide(const cv::Mat& labels, cv::Mat& out);  // reuses out's buffer
 
 // G_app: the joint bilateral filter of an RGBA image (CV_32FC4 straight) with the joint image G_seg,
 // evaluated per label so that two labels never mix. G_seg is constant inside a label, so with the
@@ -133,6 +136,7 @@ cv::Mat segmentation_guide(const cv::Mat& labels);
 // label -- for any sigma_intensity. Filtered in premultiplied alpha; output CV_32FC4 straight alpha,
 // zero on the background. sigma_space <= 0 returns the input unfiltered (background zeroed).
 cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space = 5.0);
+void appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space, cv::Mat& out);  // reuses out
 
 // Labels and composite of a segmented exemplar frame: layers (RGBA, straight, all one size) back to
 // front; a pixel's label is that of the top layer with alpha >= 0.5 (sub-labels optional, per layer).
@@ -164,6 +168,9 @@ struct GuideOptions {
 
 struct TargetGuides {
   std::vector<MeshVertices> posed;  // per layer, output pixels
+  std::vector<cv::Mat> textures;    // per layer blended rectified texture P^_t (Full mode), CV_32FC4 straight,
+  std::vector<cv::Mat> residuals;   // and residual P^_r (from ArapBlendResidual), CV_32FC2, both over
+  std::vector<cv::Rect> rois;       // this template-space rectangle (the layer's mesh box + 2 px)
   RenderResult render;              // blended texture rendered (rgba) and labels
   cv::Mat seg;                      // G_seg CV_8UC3
   cv::Mat app;                      // G_app CV_32FC4 straight alpha
@@ -172,5 +179,8 @@ struct TargetGuides {
 // Blend + pose + render + both guides for one target frame (stylized target skeleton given).
 TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
                            const GuideOptions& options, const Progress& progress = {});
+// The same, reusing the buffers of a previous frame's result (same size): the per-frame loop form.
+void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+                   const GuideOptions& options, TargetGuides& out, const Progress& progress = {});
 
 }  // namespace toonsynth
