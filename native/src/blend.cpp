@@ -1,7 +1,5 @@
 #include "toonsynth/blend.hpp"
 
-#include <omp.h>
-
 #include <Eigen/Dense>
 #include <cmath>
 #include <limits>
@@ -267,7 +265,6 @@ MeshVertices BlendSolver::blend(const std::vector<MeshVertices>& examples, const
   for (int k = 0; k < ne; ++k) local[k] = to_local.empty() ? examples[k] : to_local[k].apply(examples[k]);
 
   std::vector<std::vector<TriangleRotationStretch>> split(ne);
-#pragma omp parallel for schedule(static) if (ne > 2)
   for (int k = 0; k < ne; ++k) split[k] = rotation_stretch(local[k]);
 
   // Across examples: shift each example's angles per component by the 2*pi multiple that brings

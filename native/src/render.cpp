@@ -217,12 +217,12 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
     shape[l] = layers_data_[l].solver.gradients(local[l]);
   }
   for (int it = 0; it < options_.iterations; ++it) {
-    // Junction targets from the previous iterate (Jacobi style: the result is independent of thread order).
+    // Junction targets from the previous iterate (Jacobi style: independent of the layer order).
     std::vector<Eigen::Vector2d> mid(junctions_.size());
     for (size_t j = 0; j < junctions_.size(); ++j)
       mid[j] = 0.5 * (point_on(junctions_[j].layer_a, junction_constraints_[j].first, v[junctions_[j].layer_a]) +
                       point_on(junctions_[j].layer_b, junction_constraints_[j].second, v[junctions_[j].layer_b]));
-#pragma omp parallel for schedule(dynamic)
+    // Serial: a layer's solve takes ~0.1 ms, less than an OpenMP barrier on a busy machine.
     for (int l = 0; l < nl; ++l) {
       const LayerData& d = layers_data_[l];
       const MeshTriangles& tri = layers_[l].triangles;
@@ -276,18 +276,26 @@ void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderRe
   out.labels.setTo(cv::Scalar(0));
   const cv::Rect frame(cv::Point(0, 0), size);
 
-  // Per posed triangle: the inverse edge matrix and pixel-row span.
+  // Per posed triangle: the inverse edge matrix and pixel span; triangles binned by bands of rows.
   struct Raster {
     Eigen::Matrix2d inverse;
     Eigen::Vector2d q0, p0, p1, p2;
     int x0, x1, y0, y1;
   };
-  for (const LayerDraw& L : layers) {
+  constexpr int kBand = 8;
+  struct LayerRaster {
+    cv::Rect box;
+    std::vector<Raster> triangles;
+    std::vector<std::vector<int>> bands;  // band (py / kBand) -> triangles touching it, in mesh order
+  };
+  std::vector<LayerRaster> prepared(layers.size());
+  for (size_t n = 0; n < layers.size(); ++n) {
+    const LayerDraw& L = layers[n];
     const MeshTriangles& tri = *L.triangles;
-    const cv::Rect box = mesh_roi(L.posed, size, 1) & frame;
-    if (box.empty()) continue;
-    std::vector<Raster> raster;
-    raster.reserve(tri.rows());
+    LayerRaster& lr = prepared[n];
+    lr.box = mesh_roi(L.posed, size, 1) & frame;
+    if (lr.box.empty()) continue;
+    lr.bands.resize((size.height + kBand - 1) / kBand);
     for (Eigen::Index t = 0; t < tri.rows(); ++t) {
       Raster r;
       r.q0 = L.posed.row(tri(t, 0)).transpose();
@@ -300,36 +308,44 @@ void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderRe
       r.p0 = L.rest->row(tri(t, 0)).transpose();
       r.p1 = L.rest->row(tri(t, 1)).transpose();
       r.p2 = L.rest->row(tri(t, 2)).transpose();
-      r.x0 = std::max(box.x, int(std::floor(std::min({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
-      r.x1 = std::min(box.br().x - 1, int(std::ceil(std::max({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
-      r.y0 = std::max(box.y, int(std::floor(std::min({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
-      r.y1 = std::min(box.br().y - 1, int(std::ceil(std::max({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
-      raster.push_back(r);
+      r.x0 = std::max(lr.box.x, int(std::floor(std::min({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
+      r.x1 = std::min(lr.box.br().x - 1, int(std::ceil(std::max({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
+      r.y0 = std::max(lr.box.y, int(std::floor(std::min({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
+      r.y1 = std::min(lr.box.br().y - 1, int(std::ceil(std::max({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
+      if (r.x0 > r.x1 || r.y0 > r.y1) continue;
+      for (int band = r.y0 / kBand; band <= r.y1 / kBand; ++band) lr.bands[band].push_back(int(lr.triangles.size()));
+      lr.triangles.push_back(r);
     }
-    // Rows in parallel; inside a row the triangles go in mesh order, so a folded mesh resolves the
-    // same way on any thread count. Each covered pixel gets the template point y under it.
+  }
+  // One parallel pass over output rows; each row draws every layer back to front, and inside a
+  // layer the triangles go in mesh order, so a folded mesh resolves the same way on any thread count.
 #pragma omp parallel
-    {
-      std::vector<Eigen::Vector2d> under(box.width);
-      std::vector<char> covered(box.width);
-#pragma omp for schedule(dynamic, 8)
-      for (int py = box.y; py < box.br().y; ++py) {
-        std::fill(covered.begin(), covered.end(), 0);
-        const double cy = py + 0.5;
-        for (const Raster& r : raster) {
+  {
+    std::vector<Eigen::Vector2d> under(size.width);
+    std::vector<char> covered(size.width);
+#pragma omp for schedule(dynamic, kBand)
+    for (int py = 0; py < size.height; ++py) {
+      const double cy = py + 0.5;
+      cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(py);
+      int* lab = out.labels.ptr<int>(py);
+      for (size_t n = 0; n < layers.size(); ++n) {
+        const LayerDraw& L = layers[n];
+        const LayerRaster& lr = prepared[n];
+        if (py < lr.box.y || py >= lr.box.br().y) continue;
+        std::fill(covered.begin() + lr.box.x, covered.begin() + lr.box.br().x, 0);
+        for (int t : lr.bands[py / kBand]) {
+          const Raster& r = lr.triangles[t];
           if (py < r.y0 || py > r.y1) continue;
           for (int px = r.x0; px <= r.x1; ++px) {
             const Eigen::Vector2d b = r.inverse * (Eigen::Vector2d(px + 0.5, cy) - r.q0);
             const double w0 = 1 - b.x() - b.y();
             // Closed test with a small tolerance: shared edges are covered by both sides, no cracks.
             if (w0 < -1e-9 || b.x() < -1e-9 || b.y() < -1e-9) continue;
-            under[px - box.x] = w0 * r.p0 + b.x() * r.p1 + b.y() * r.p2;
-            covered[px - box.x] = 1;
+            under[px] = w0 * r.p0 + b.x() * r.p1 + b.y() * r.p2;
+            covered[px] = 1;
           }
         }
-        cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(py) + box.x;
-        int* lab = out.labels.ptr<int>(py) + box.x;
-        for (int c = 0; c < box.width; ++c) {
+        for (int c = lr.box.x; c < lr.box.br().x; ++c) {
           if (!covered[c]) continue;
           const Eigen::Vector2d& y = under[c];
           Eigen::Vector2d x = y;
@@ -346,12 +362,12 @@ void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderRe
           }
         }
       }
+      for (int c = 0; c < size.width; ++c) {  // back to straight alpha
+        cv::Vec4f& p = dst[c];
+        p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
+      }
     }
   }
-  // Back to straight alpha.
-  out.rgba.forEach<cv::Vec4f>([](cv::Vec4f& p, const int*) {
-    p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
-  });
 }
 
 RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size) {

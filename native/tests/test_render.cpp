@@ -6,6 +6,7 @@
 #include <iostream>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/ximgproc.hpp>
+#include <omp.h>
 #include <random>
 
 #include "toonsynth/render.hpp"
@@ -341,6 +342,42 @@ TEST(TargetGuides, FullModeWithTheTemplateAsOnlyExampleEqualsSkeletonOnly) {
   }
   vote.weights = {0.4, 0.4};
   EXPECT_THROW(target_guides(poser, vote, target, options), std::invalid_argument);
+}
+
+TEST(TargetGuides, ByteIdenticalOnOneAndTwoThreads) {
+  const Arm arm;
+  const PuppetPoser poser = arm.poser();
+  VotedFrames vote;
+  vote.weights = {0.3, 0.7};
+  vote.meshes.resize(2);
+  vote.residuals.resize(2);
+  vote.textures.resize(2);
+  for (int k = 0; k < 2; ++k) {
+    MeshVertices joints = arm.template_joints;
+    joints(2, 1) += 10 * k;
+    vote.source_joints.push_back(joints);
+    for (int l = 0; l < 2; ++l) {
+      MeshVertices bent = arm.layers[l].rest;
+      for (Eigen::Index v = 0; v < bent.rows(); ++v) bent(v, 1) += 3 * std::sin(bent(v, 0) / 9.0 + k);
+      vote.meshes[l].push_back(bent);
+      vote.residuals[l].push_back(cv::Mat(arm.layers[l].texture.size(), CV_32FC2, cv::Scalar(0.5 * k, -0.7)));
+      vote.textures[l].push_back(arm.layers[l].texture);
+    }
+  }
+  MeshVertices target(3, 2);
+  target << 30, 40, 95, 70, 120, 130;
+  GuideOptions options;
+  options.size = cv::Size(200, 160);
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);
+  const TargetGuides one = target_guides(poser, vote, target, options);
+  omp_set_num_threads(2);
+  const TargetGuides two = target_guides(poser, vote, target, options);
+  omp_set_num_threads(threads);
+  EXPECT_EQ(cv::norm(one.app, two.app, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(one.render.rgba, two.render.rgba, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::countNonZero(one.render.labels != two.render.labels), 0);
+  EXPECT_GT(cv::countNonZero(one.render.labels), 1500);
 }
 
 TEST(CompositeLayers, TopLayerWithAlphaAtLeastHalfLabelsThePixel) {
