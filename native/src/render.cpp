@@ -42,8 +42,11 @@ cv::Vec4f sample_texture(const cv::Mat& tex, cv::Point origin, double x, double 
   const double fx = x - origin.x - 0.5, fy = y - origin.y - 0.5;
   const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
   const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
-  return (premultiplied_texel(tex, i, j) * (1 - ax) + premultiplied_texel(tex, i, j + 1) * ax) * (1 - ay) +
-         (premultiplied_texel(tex, i + 1, j) * (1 - ax) + premultiplied_texel(tex, i + 1, j + 1) * ax) * ay;
+  const cv::Vec4f p = (premultiplied_texel(tex, i, j) * (1 - ax) + premultiplied_texel(tex, i, j + 1) * ax) * (1 - ay) +
+                      (premultiplied_texel(tex, i + 1, j) * (1 - ax) + premultiplied_texel(tex, i + 1, j + 1) * ax) * ay;
+  // Opaque stays exactly opaque (the weights sum to 1 only up to rounding), so nothing under an opaque
+  // layer leaks into its pixels.
+  return p[3] > 1 - 1e-5f ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], 1.0f) : p;
 }
 
 inline cv::Vec2f field_texel(const cv::Mat& f, int i, int j) {
