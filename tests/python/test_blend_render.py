@@ -89,11 +89,16 @@ def test_target_guides_end_to_end():
     assert g["seg"].shape == (140, 220, 3) and g["seg"].dtype == np.uint8
     assert g["app"].shape == (140, 220, 4) and g["app"].dtype == np.float32
     assert np.abs(g["posed"][0] - (layers[0]["rest"] + [30, 20])).max() < 1e-4
-    # The upper arm (layer 0) and the forearm (layer 1) keep their own colours after G_app.
     upper = g["labels"] == _native.label_id(0)
     fore = g["labels"] == _native.label_id(1)
     assert upper.sum() > 500 and fore.sum() > 500
-    assert np.all(g["app"][upper][:, 2] == 0) and np.all(g["app"][fore][:, 0] == 0)
+    assert g["app"][upper][:, 0].min() > 0.99 and g["app"][fore][:, 2].min() > 0.99
+    # G_app of the upper arm depends on upper-arm pixels only: repainting the forearm changes nothing there.
+    repainted = g["rgba"].copy()
+    repainted[fore] = (0.0, 1.0, 0.0, 1.0)
+    app2 = _native.appearance_guide(repainted, g["labels"], 5.0)
+    assert np.array_equal(app2[upper], g["app"][upper])
+    assert np.abs(app2[fore][:, 1] - 1).max() < 1e-6
     seen = []
     _native.target_guides(poser, [1.0], [joints], [[l["rest"]] for l in layers], target_joints=target,
                           size=(220, 140), mode=_native.BlendMode.ARAP_BLEND, progress=seen.append)
