@@ -135,69 +135,101 @@ TEST(PuppetPoser, BadPuppetIsAClearError) {
   EXPECT_THROW(arm2.poser(), std::invalid_argument);
 }
 
-// Smooth texture of the known-deformation test, as a function of template coordinates.
-cv::Vec3f texture_at(double x, double y) {
-  return cv::Vec3f(float(0.5 + 0.4 * std::sin(x / 7) * std::cos(y / 9)), float(0.5 + 0.4 * std::cos(x / 11 + y / 13)),
-                   float(0.3 + 0.2 * std::sin((x - y) / 10)));
-}
-Eigen::Vector2d residual_at(const Eigen::Vector2d& p) {
-  return Eigen::Vector2d(2.5 * std::sin(p.y() / 20), 2.0 * std::cos(p.x() / 25));
-}
+// A textured disk layer on a 128 x 128 template, warped by a known non-rigid map
+// z = A (x + u(x)) + t (a scaled, sheared rotation of the lattice plus a smooth residual u).
+struct WarpedDisk {
+  static cv::Vec3f texture_at(double x, double y) {
+    return cv::Vec3f(float(0.5 + 0.4 * std::sin(x / 7) * std::cos(y / 9)), float(0.5 + 0.4 * std::cos(x / 11 + y / 13)),
+                     float(0.3 + 0.2 * std::sin((x - y) / 10)));
+  }
+  static Eigen::Vector2d residual_at(const Eigen::Vector2d& p) {
+    return Eigen::Vector2d(2.5 * std::sin(p.y() / 20), 2.0 * std::cos(p.x() / 25));
+  }
+  const Eigen::Vector2d centre{64, 64};
+  const double radius = 45;
+  const cv::Size size{256, 256};  // output
+  cv::Mat texture, residual;
+  Lattice mesh = lattice(4, 4, 124, 124, 8);
+  Eigen::Matrix2d a;
+  Eigen::Vector2d t{40, 20};
+
+  WarpedDisk() : texture(128, 128, CV_32FC4), residual(128, 128, CV_32FC2) {
+    for (int i = 0; i < texture.rows; ++i)
+      for (int j = 0; j < texture.cols; ++j) {
+        const Eigen::Vector2d p(j + 0.5, i + 0.5);
+        const cv::Vec3f c = texture_at(p.x(), p.y());
+        texture.at<cv::Vec4f>(i, j) = cv::Vec4f(c[0], c[1], c[2], (p - centre).norm() < radius ? 1.0f : 0.0f);
+        const Eigen::Vector2d u = residual_at(p);
+        residual.at<cv::Vec2f>(i, j) = cv::Vec2f(float(u.x()), float(u.y()));
+      }
+    Eigen::Matrix2d shear;
+    shear << 1, 0.15, 0, 1;
+    a = 1.1 * rotation(25 * kPi / 180) * shear;
+  }
+  MeshVertices posed() const { return transform(mesh.v, a, t); }
+
+  // Compares a render with the analytic warp: PSNR over pixels 1.5 px inside the disk, and the
+  // fraction of all pixels whose label is right.
+  void expect_reproduced(const RenderResult& out, int layer, const char* what) const {
+    const Eigen::Matrix2d a_inv = a.inverse();
+    double sq = 0;
+    int n_inside = 0, agree = 0;
+    for (int r = 0; r < size.height; ++r)
+      for (int c = 0; c < size.width; ++c) {
+        const Eigen::Vector2d y = a_inv * (Eigen::Vector2d(c + 0.5, r + 0.5) - t);
+        Eigen::Vector2d x = y;
+        for (int k = 0; k < 50; ++k) x = y - residual_at(x);
+        const double d = (x - centre).norm();
+        agree += out.labels.at<int>(r, c) == (d < radius ? label_id(layer, 0) : 0);
+        if (d < radius - 1.5) {
+          const cv::Vec3f g = texture_at(x.x(), x.y());
+          const cv::Vec4f o = out.rgba.at<cv::Vec4f>(r, c);
+          for (int ch = 0; ch < 3; ++ch) sq += (o[ch] - g[ch]) * (o[ch] - g[ch]);
+          ++n_inside;
+        }
+      }
+    const double psnr = 10 * std::log10(1.0 / (sq / (3.0 * n_inside)));
+    const double agreement = double(agree) / size.area();
+    std::cout << "[ " << what << " ] PSNR inside " << psnr << " dB over " << n_inside << " px, label agreement "
+              << 100 * agreement << " %\n";
+    EXPECT_GT(n_inside, 5000);
+    EXPECT_GE(psnr, 35.0);
+    EXPECT_GE(agreement, 0.99);
+  }
+};
 
 TEST(RenderLayers, KnownDeformationReproducesTheWarpedImage) {
-  const cv::Size canvas(128, 128);
-  const Eigen::Vector2d centre(64, 64);
-  const double radius = 45;
-  cv::Mat texture(canvas, CV_32FC4), residual(canvas, CV_32FC2);
-  for (int i = 0; i < canvas.height; ++i)
-    for (int j = 0; j < canvas.width; ++j) {
-      const Eigen::Vector2d p(j + 0.5, i + 0.5);
-      const cv::Vec3f c = texture_at(p.x(), p.y());
-      texture.at<cv::Vec4f>(i, j) = cv::Vec4f(c[0], c[1], c[2], (p - centre).norm() < radius ? 1.0f : 0.0f);
-      const Eigen::Vector2d u = residual_at(p);
-      residual.at<cv::Vec2f>(i, j) = cv::Vec2f(float(u.x()), float(u.y()));
-    }
-  const Lattice mesh = lattice(4, 4, 124, 124, 8);
-  Eigen::Matrix2d shear;
-  shear << 1, 0.15, 0, 1;
-  const Eigen::Matrix2d a = 1.1 * rotation(25 * kPi / 180) * shear;
-  const Eigen::Vector2d t(40, 20);
+  const WarpedDisk disk;
   LayerDraw draw;
-  draw.rest = &mesh.v;
-  draw.triangles = &mesh.t;
-  draw.posed = transform(mesh.v, a, t);
-  draw.texture = texture;
-  draw.residual = residual;
+  draw.rest = &disk.mesh.v;
+  draw.triangles = &disk.mesh.t;
+  draw.posed = disk.posed();
+  draw.texture = disk.texture;
+  draw.residual = disk.residual;
   draw.layer_index = 2;
-  const cv::Size size(256, 256);
-  const RenderResult out = render_layers({draw}, size);
+  disk.expect_reproduced(render_layers({draw}, disk.size), 2, "known warp");
+}
 
-  // Ground truth: z = A (x + u(x)) + t, inverted analytically per output pixel.
-  const Eigen::Matrix2d a_inv = a.inverse();
-  double sq = 0;
-  int n_inside = 0, agree = 0;
-  for (int r = 0; r < size.height; ++r)
-    for (int c = 0; c < size.width; ++c) {
-      const Eigen::Vector2d y = a_inv * (Eigen::Vector2d(c + 0.5, r + 0.5) - t);
-      Eigen::Vector2d x = y;
-      for (int k = 0; k < 50; ++k) x = y - residual_at(x);
-      const double d = (x - centre).norm();
-      const int expected_label = d < radius ? label_id(2, 0) : 0;
-      agree += out.labels.at<int>(r, c) == expected_label;
-      if (d < radius - 1.5) {
-        const cv::Vec3f g = texture_at(x.x(), x.y());
-        const cv::Vec4f o = out.rgba.at<cv::Vec4f>(r, c);
-        for (int ch = 0; ch < 3; ++ch) sq += (o[ch] - g[ch]) * (o[ch] - g[ch]);
-        ++n_inside;
-      }
-    }
-  const double psnr = 10 * std::log10(1.0 / (sq / (3.0 * n_inside)));
-  const double agreement = double(agree) / size.area();
-  std::cout << "[ known warp ] PSNR inside " << psnr << " dB over " << n_inside << " px, label agreement "
-            << 100 * agreement << " %\n";
-  EXPECT_GT(n_inside, 5000);
-  EXPECT_GE(psnr, 35.0);
-  EXPECT_GE(agreement, 0.99);
+TEST(TargetGuides, ReproducesTheExemplarFrameAtItsOwnPose) {
+  // The exemplar: the template warped by a non-rigid P_d plus a residual P_r, its stylized skeleton
+  // S_p = the deformed attachment points. Voting that single frame and posing it on S_p itself must
+  // give back the exemplar frame.
+  const WarpedDisk disk;
+  MeshVertices template_joints(2, 2);
+  template_joints << 40, 64, 90, 64;
+  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
+  const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
+  VotedFrames vote;
+  vote.weights = {1.0};
+  vote.source_joints = {transform(template_joints, disk.a, disk.t)};
+  vote.meshes = {{disk.posed()}};
+  vote.residuals = {{disk.residual}};
+  vote.textures = {{disk.texture}};
+  GuideOptions options;
+  options.size = disk.size;
+  const TargetGuides out = target_guides(poser, vote, vote.source_joints[0], options);
+  EXPECT_LE((out.posed[0] - disk.posed()).cwiseAbs().maxCoeff(), 1e-4);
+  disk.expect_reproduced(out.render, 0, "exemplar round trip");
 }
 
 TEST(RenderLayers, LaterLayersAreDrawnOnTop) {
