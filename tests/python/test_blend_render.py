@@ -132,3 +132,12 @@ def test_guides_on_an_exemplar_frame():
     assert np.allclose(app[:, 15:, :3], np.array([10, 10, 200]) / 255, atol=1e-6)
     with pytest.raises(ValueError, match="labels"):
         _native.appearance_guide(comp["rgba"], comp["labels"][:5], 5.0)
+
+
+def test_target_guides_can_be_cancelled():
+    poser, layers, joints = arm_puppet()
+    flag = _native.CancelFlag()
+    flag.set()
+    with pytest.raises(_native.Cancelled):
+        _native.target_guides(poser, [1.0], [joints], [[l["rest"]] for l in layers], target_joints=joints,
+                              size=(160, 100), mode=_native.BlendMode.ARAP_BLEND, cancel=flag)
