@@ -180,6 +180,7 @@ struct TargetGuides {
 TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
                            const GuideOptions& options, const Progress& progress = {});
 // The same, reusing the buffers of a previous frame's result (same size): the per-frame loop form.
+// Its images are overwritten in place, so clone() whatever of the previous frame is still needed.
 void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
                    const GuideOptions& options, TargetGuides& out, const Progress& progress = {});
 
