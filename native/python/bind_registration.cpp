@@ -1,9 +1,140 @@
-#include "bind_common.hpp"
+#include <pybind11/eigen.h>
+#include <pybind11/stl.h>
+
+#include "bind_puppet.hpp"
 #include "bind_stages.hpp"
+#include "toonsynth/registration.hpp"
 
 namespace toonsynth::bind {
 
-// Not bound yet: the registration stage is still being written.
-void bind_registration(py::module_& m) {}
+namespace {
+
+Joints joints_from_array(const py::array& a, const std::string& name, int joint_count) {
+  auto arr = checked_f64(a, name, {joint_count, 2});
+  Joints j(joint_count, 2);
+  std::memcpy(j.data(), arr.data(), sizeof(double) * j.size());
+  return j;  // NaN rows are allowed: a joint the frame lacks
+}
+
+std::vector<Vertices> deformed_from_list(const PreparedPuppet& pp, const py::list& list, const std::string& name) {
+  if (list.size() != pp.meshes.size())
+    fail(name, "expected " + std::to_string(pp.meshes.size()) + " vertex arrays (one per layer), got " +
+                   std::to_string(list.size()));
+  std::vector<Vertices> out;
+  for (size_t l = 0; l < list.size(); ++l)
+    out.push_back(vertices_from_array(list[l].cast<py::array>(), name + "[" + std::to_string(l) + "]",
+                                      pp.meshes[l].rest.rows()));
+  return out;
+}
+
+}  // namespace
+
+void bind_registration(py::module_& m) {
+  py::class_<RegistrationParams>(m, "RegistrationParams", "Parameters of the layered ARAP registration")
+      .def(py::init<>())
+      .def_readwrite("levels", &RegistrationParams::levels)
+      .def_readwrite("search_radius", &RegistrationParams::search_radius)
+      .def_readwrite("regularize_passes", &RegistrationParams::regularize_passes)
+      .def_readwrite("max_iterations", &RegistrationParams::max_iterations)
+      .def_readwrite("stop_push", &RegistrationParams::stop_push)
+      .def_readwrite("stop_count", &RegistrationParams::stop_count)
+      .def_readwrite("displacement_penalty", &RegistrationParams::displacement_penalty)
+      .def_readwrite("color_weight", &RegistrationParams::color_weight)
+      .def_readwrite("label_weight", &RegistrationParams::label_weight)
+      .def_readwrite("edge_threshold", &RegistrationParams::edge_threshold);
+
+  py::class_<PreparedPuppet>(m, "PreparedPuppet",
+                             "A validated template puppet with its lattice meshes, ready to register frames.")
+      .def(py::init([](int height, int width, const py::list& layers, const py::list& junctions, int joint_count,
+                       int cell_size, int levels) {
+             Puppet p = puppet_from_python(height, width, layers, junctions, joint_count);
+             py::gil_scoped_release nogil;
+             return prepare_puppet(p, cell_size, levels);
+           }),
+           py::arg("height"), py::arg("width"), py::arg("layers"), py::arg("junctions") = py::list(),
+           py::arg("joint_count") = 18, py::arg("cell_size") = 0, py::arg("levels") = 3,
+           "layers: list of dicts {name, rgba (H,W,4) uint8, labels (H,W) int32 or None, depth,\n"
+           "attachments [(joint, x, y)]}; junctions: [(layer_a, layer_b, (xa, ya), (xb, yb))].")
+      .def_property_readonly("meshes", [](const PreparedPuppet& pp) { return pp.meshes; },
+                             "List of LatticeMesh, one per layer (copies)")
+      .def_property_readonly("layer_names",
+                             [](const PreparedPuppet& pp) {
+                               std::vector<std::string> names;
+                               for (const Layer& l : pp.puppet.layers) names.push_back(l.name);
+                               return names;
+                             })
+      .def_property_readonly("joint_count", [](const PreparedPuppet& pp) { return pp.puppet.joint_count; })
+      .def(
+          "initial_deformation",
+          [](const PreparedPuppet& pp, const py::array& source_joints) {
+            return initial_deformation(pp, joints_from_array(source_joints, "source_joints", pp.puppet.joint_count));
+          },
+          py::arg("source_joints"), "Per-layer similarity start from the attachments onto S_o(i)")
+      .def(
+          "stylized_joints",
+          [](const PreparedPuppet& pp, const py::list& deformed) {
+            return stylized_joints(pp, deformed_from_list(pp, deformed, "deformed"));
+          },
+          py::arg("deformed"), "S_p: (J, 2) mean deformed attachment point per joint, NaN where none")
+      .def(
+          "register_frame",
+          [](const PreparedPuppet& pp, const py::list& frame_layers, const py::array& source_joints,
+             const py::list& pins, const py::object& frame_labels, const py::object& init,
+             const RegistrationParams& params, const py::object& progress, CancelFlag* cancel) {
+            std::vector<cv::Mat> layers, labels;
+            if (frame_layers.size() != pp.puppet.layers.size())
+              fail("frame_layers", "the puppet has " + std::to_string(pp.puppet.layers.size()) +
+                                       " layers, got " + std::to_string(frame_layers.size()) + " images");
+            for (size_t l = 0; l < frame_layers.size(); ++l) {
+              const std::string name = "frame_layers[" + std::to_string(l) + "]";
+              py::array a = frame_layers[l].cast<py::array>();
+              if (!py::isinstance<py::array_t<uint8_t>>(a) || a.ndim() != 3 || a.shape(2) != 4)
+                fail(name, "must be an H x W x 4 uint8 array, got shape " + shape_str(a));
+              layers.push_back(mat_from_array(a, name, 4, 4));
+            }
+            if (!frame_labels.is_none()) {
+              py::list ll = frame_labels.cast<py::list>();
+              if (ll.size() != layers.size()) fail("frame_labels", "expected one entry (or None) per layer");
+              for (size_t l = 0; l < ll.size(); ++l) {
+                if (ll[l].is_none()) {
+                  labels.emplace_back();
+                  continue;
+                }
+                py::array a = ll[l].cast<py::array>();
+                if (!py::isinstance<py::array_t<int32_t>>(a) || a.ndim() != 2)
+                  fail("frame_labels[" + std::to_string(l) + "]", "must be an H x W int32 array");
+                labels.push_back(mat_from_array(a, "frame_labels", 1, 1));
+              }
+            }
+            std::vector<Pin> pin_list;
+            for (auto item : pins) {
+              auto t = item.cast<py::tuple>();
+              if (t.size() != 3) fail("pins", "each pin must be (layer, vertex, (x, y))");
+              auto pos = t[2].cast<std::pair<double, double>>();
+              pin_list.push_back({t[0].cast<int>(), t[1].cast<int>(), Eigen::Vector2d(pos.first, pos.second)});
+            }
+            const Joints so = joints_from_array(source_joints, "source_joints", pp.puppet.joint_count);
+            std::vector<Vertices> start;
+            if (!init.is_none()) start = deformed_from_list(pp, init.cast<py::list>(), "init");
+            Progress prog = make_progress(progress, cancel);
+            FrameRegistration r;
+            {
+              py::gil_scoped_release nogil;
+              r = register_frame(pp, layers, labels, so, pin_list, params, start, prog);
+            }
+            py::dict out;
+            out["deformed"] = r.deformed;
+            out["stylized_joints"] = r.stylized_joints;
+            out["iterations"] = r.iterations;
+            out["final_mean_push"] = r.final_mean_push;
+            return out;
+          },
+          py::arg("frame_layers"), py::arg("source_joints"), py::arg("pins") = py::list(),
+          py::arg("frame_labels") = py::none(), py::arg("init") = py::none(),
+          py::arg("params") = RegistrationParams(), py::arg("progress") = py::none(),
+          py::arg("cancel") = nullptr,
+          "Register the puppet to one frame -> {deformed: [(V,2)] per layer (P_d), stylized_joints (J,2)\n"
+          "(S_p), iterations, final_mean_push}. pins: [(layer, vertex, (x, y))] held fixed.");
+}
 
 }  // namespace toonsynth::bind

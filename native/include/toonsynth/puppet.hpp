@@ -1,0 +1,86 @@
+// Template puppet P (paper 3.1, DESIGN.md 4.3): layers in a shared template canvas, their
+// attachments to canonical joints, junctions between layers, and one lattice mesh per layer.
+#pragma once
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+namespace toonsynth {
+
+// V x 2 vertex positions (template-space pixels, x right, y down) and T x 3 / C x 4 index arrays.
+using Vertices = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;
+using Triangles = Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>;
+using Cells = Eigen::Matrix<int, Eigen::Dynamic, 4, Eigen::RowMajor>;
+
+// A layer is pinned to a canonical joint (index into the canonical joint table) at a template point.
+struct Attachment {
+  int joint = -1;
+  Eigen::Vector2d point = Eigen::Vector2d::Zero();
+};
+
+// Two layers that must stay joined: point_a of layer_a coincides with point_b of layer_b.
+struct Junction {
+  int layer_a = -1, layer_b = -1;
+  Eigen::Vector2d point_a = Eigen::Vector2d::Zero(), point_b = Eigen::Vector2d::Zero();
+};
+
+struct Layer {
+  std::string name;
+  cv::Mat rgba;    // H x W CV_8UC4, straight alpha, template canvas size
+  cv::Mat labels;  // empty, or H x W CV_32S semantic sub-labels (0 = none)
+  double depth = 0;  // larger = further back (drawn first)
+  std::vector<Attachment> attachments;
+};
+
+struct Puppet {
+  int height = 0, width = 0;  // template canvas
+  std::vector<Layer> layers;
+  std::vector<Junction> junctions;
+  int joint_count = 18;  // size of the joint table attachments index into
+};
+
+// Throws std::invalid_argument naming the layer and the problem: wrong image size or type, empty
+// layer, attachment to a joint outside [0, joint_count), junction to a missing layer.
+void validate_puppet(const Puppet& puppet);
+
+// Lattice mesh of one layer. Cells are axis-aligned squares of side cell_size in template space;
+// lattice expansion gives each connected piece of the mask inside a grid square its own cell, and
+// neighbouring cells share corner vertices only where their pixels touch, so strands never weld.
+struct LatticeMesh {
+  int cell_size = 0;
+  Vertices rest;            // V x 2 rest positions (grid corners)
+  Cells cells;              // C x 4 corner indices: top-left, top-right, bottom-right, bottom-left
+  Triangles triangles;      // T = 2C: (tl, tr, br), (tl, br, bl): positive signed area in y-down coords
+  cv::Mat cell_of_pixel;    // H x W CV_32S, cell index of each covered pixel, -1 outside
+  std::vector<int> cell_pixel_count;  // covered pixels per cell
+};
+
+// cell_size <= 0 picks clamp(min(bbox)/8, 6, 16). `dilate_px` grows the alpha mask (alpha > 0)
+// so the mesh covers the anti-aliased border. Throws std::invalid_argument on an empty mask.
+LatticeMesh build_lattice_mesh(const cv::Mat& rgba, int cell_size = 0, int dilate_px = 2,
+                               const std::string& name = "layer");
+
+// The cell a template point belongs to (its pixel's cell, else the cell with the nearest centre)
+// and its bilinear coordinates (u, v) in that cell (outside [0,1] when the point is off the mesh).
+struct CellPoint {
+  int cell = -1;
+  double u = 0, v = 0;
+};
+CellPoint locate(const LatticeMesh& mesh, const Eigen::Vector2d& point);
+
+// Position of a located point under deformed vertices (bilinear in the cell's four corners).
+Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Vertices& deformed, const CellPoint& at);
+
+// Dense map of a deformed layer: for every template pixel x (centre (j+0.5, i+0.5)) covered by the
+// mesh, its position D(x) in the frame, bilinear in its cell's four deformed corners; NaN elsewhere.
+// H x W CV_32FC2 (x, y), the layout cv::remap takes (after subtracting 0.5 for pixel centres).
+cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& deformed);
+
+// Forward render of a deformed layer into a frame_h x frame_w CV_32FC4 RGBA image (straight alpha,
+// [0,1]); each triangle maps affinely, the template is sampled bilinearly.
+cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Vertices& deformed,
+                     int frame_h, int frame_w);
+
+}  // namespace toonsynth

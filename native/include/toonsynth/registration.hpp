@@ -1,0 +1,79 @@
+// Layered ARAP registration of the template puppet to one segmented exemplar frame -> P_d(i), and the
+// stylized skeleton S_p(i) (paper 3.1 "Registration", Sýkora et al. 2009 with one mesh per layer;
+// DESIGN.md 4.4). Frames are independent: register_frame is a pure function of (prepared puppet,
+// frame layers, S_o(i), pins), so frames run in parallel and one frame can be re-run alone.
+#pragma once
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "toonsynth/progress.hpp"
+#include "toonsynth/puppet.hpp"
+
+namespace toonsynth {
+
+using Joints = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;  // J x 2
+
+struct RegistrationParams {
+  int levels = 3;                 // multi-resolution levels; level l samples every 2^l px
+  int search_radius = 2;          // push candidates t in [-r, r]^2 * 2^l
+  int regularize_passes = 2;      // shape-matching passes per push (stiffness), 1..3 in the paper's spirit
+  int max_iterations = 50;        // per level
+  double stop_push = 0.1;         // a level stops when the mean push (net motion of the pushed
+                                  // vertices over one push + regularisation) stays below this (px) ...
+  int stop_count = 3;             // ... for this many iterations in a row
+  double displacement_penalty = 0.002;  // cost per pixel of |t|, breaks ties toward no motion
+  double color_weight = 0.5;      // weight of the premultiplied-luminance SAD next to alpha SAD
+  double label_weight = 1.0;      // weight of the sub-label mismatch (used when both sides have labels)
+  double edge_threshold = 0.05;   // blocks whose features vary less than this are skipped
+};
+
+// A manual drag: vertex `vertex` of layer `layer` is held at `position` (frame pixels).
+struct Pin {
+  int layer = -1, vertex = -1;
+  Eigen::Vector2d position = Eigen::Vector2d::Zero();
+};
+
+// Everything registration needs from the template, computed once per puppet.
+struct PreparedPuppet {
+  Puppet puppet;
+  std::vector<LatticeMesh> meshes;
+  std::vector<std::vector<CellPoint>> attachment_at;        // per layer, per attachment
+  std::vector<std::pair<CellPoint, CellPoint>> junction_at;  // per junction (on layer_a, on layer_b)
+  // Per layer and level: template features (alpha, premultiplied luminance, label code) over a
+  // region of interest of the canvas starting at roi_origin.
+  std::vector<std::vector<cv::Mat>> features;
+  std::vector<cv::Point> roi_origin;
+  std::vector<std::vector<std::vector<std::pair<int, int>>>> vertex_cells;  // per layer, per vertex: (cell, corner)
+  int levels = 0;
+};
+
+// Validates the puppet (see validate_puppet) and builds its meshes; cell_size <= 0 = automatic.
+PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size = 0, int levels = 3);
+
+struct FrameRegistration {
+  std::vector<Vertices> deformed;  // P_d(i): per layer, deformed lattice vertices in frame pixels
+  Joints stylized_joints;          // S_p(i): J x 2, NaN for joints no layer is attached to
+  int iterations = 0;              // pushes over all levels
+  double final_mean_push = 0;      // px, at the last iteration
+};
+
+// Registers the puppet to one frame. frame_layers: one H' x W' CV_8UC4 image per puppet layer (same
+// order; an all-transparent layer is allowed and just follows its neighbours); frame_labels: empty or
+// one CV_32S map per layer (empty Mat = none). source_joints: S_o(i), J x 2 (NaN rows = missing).
+// init: empty for the skeleton-driven similarity start, else per-layer vertices (e.g. the previous
+// frame's result). Throws std::invalid_argument on mismatched inputs, Cancelled when cancelled.
+FrameRegistration register_frame(const PreparedPuppet& prepared, const std::vector<cv::Mat>& frame_layers,
+                                 const std::vector<cv::Mat>& frame_labels, const Joints& source_joints,
+                                 const std::vector<Pin>& pins, const RegistrationParams& params = {},
+                                 const std::vector<Vertices>& init = {}, const Progress& progress = {});
+
+// The start of register_frame: each layer placed by the least-squares similarity from its template
+// attachments onto source_joints (layers without usable attachments use the fit of all of them).
+std::vector<Vertices> initial_deformation(const PreparedPuppet& prepared, const Joints& source_joints);
+
+// S_p from deformed vertices: every joint is the mean of the deformed attachment points on it.
+Joints stylized_joints(const PreparedPuppet& prepared, const std::vector<Vertices>& deformed);
+
+}  // namespace toonsynth

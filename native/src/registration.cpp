@@ -1,0 +1,431 @@
+#include "toonsynth/registration.hpp"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+
+namespace toonsynth {
+
+namespace {
+
+[[noreturn]] void bad(const std::string& what) { throw std::invalid_argument(what); }
+
+constexpr int kTemplatePad = 24;  // template ROI margin: the widest block reaches 16 px past a vertex
+constexpr int kFramePad = 40;     // frame ROI margin: block reach + search range + blur support
+
+double level_sigma(int level) { return level == 0 ? 0.0 : 0.5 * (1 << level); }
+
+// Feature image of a layer: alpha, premultiplied luminance, sub-label code, all in [0, 1].
+cv::Mat layer_features(const cv::Mat& rgba, const cv::Mat& labels, double sigma) {
+  cv::Mat f(rgba.size(), CV_32FC4);
+  for (int y = 0; y < rgba.rows; ++y) {
+    const cv::Vec4b* src = rgba.ptr<cv::Vec4b>(y);
+    const int* lab = labels.empty() ? nullptr : labels.ptr<int>(y);
+    cv::Vec4f* dst = f.ptr<cv::Vec4f>(y);
+    for (int x = 0; x < rgba.cols; ++x) {
+      const float a = src[x][3] / 255.f;
+      const float lum = (0.299f * src[x][0] + 0.587f * src[x][1] + 0.114f * src[x][2]) / 255.f;
+      // Distinct codes so different labels disagree; 0 = no label.
+      const float code = lab && lab[x] > 0 ? 0.25f + 0.75f * static_cast<float>((lab[x] * 37) % 16) / 15.f : 0.f;
+      dst[x] = cv::Vec4f(a, lum * a, code, 0.f);
+    }
+  }
+  if (sigma > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), sigma, sigma, cv::BORDER_CONSTANT);
+  return f;
+}
+
+cv::Vec4f at_or_zero(const cv::Mat& img, int y, int x) {
+  return (x < 0 || y < 0 || x >= img.cols || y >= img.rows) ? cv::Vec4f(0, 0, 0, 0) : img.at<cv::Vec4f>(y, x);
+}
+
+// Bilinear sample at array coordinates (pixel centres at integers), zero outside.
+cv::Vec4f bilinear(const cv::Mat& img, double fx, double fy) {
+  const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
+  const float ax = static_cast<float>(fx - x), ay = static_cast<float>(fy - y);
+  return (at_or_zero(img, y, x) * (1 - ax) + at_or_zero(img, y, x + 1) * ax) * (1 - ay) +
+         (at_or_zero(img, y + 1, x) * (1 - ax) + at_or_zero(img, y + 1, x + 1) * ax) * ay;
+}
+
+// Bilinear Jacobian of a cell's map at one of its corners, per template pixel.
+Eigen::Matrix2d corner_jacobian(const LatticeMesh& mesh, const Vertices& d, int cell, int corner) {
+  const auto c = mesh.cells.row(cell);
+  const Eigen::Vector2d p0 = d.row(c(0)).transpose(), p1 = d.row(c(1)).transpose(), p2 = d.row(c(2)).transpose(),
+                        p3 = d.row(c(3)).transpose();
+  static const double cu[4] = {0, 1, 1, 0}, cv_[4] = {0, 0, 1, 1};
+  const double u = cu[corner], v = cv_[corner];
+  Eigen::Matrix2d j;
+  j.col(0) = ((1 - v) * (p1 - p0) + v * (p2 - p3)) / mesh.cell_size;
+  j.col(1) = ((1 - u) * (p3 - p0) + u * (p2 - p1)) / mesh.cell_size;
+  return j;
+}
+
+struct Similarity {
+  Eigen::Matrix2d a = Eigen::Matrix2d::Identity();
+  Eigen::Vector2d t = Eigen::Vector2d::Zero();
+};
+
+// Least-squares similarity (Umeyama) from template points onto joints; translation for one pair.
+bool fit_similarity(const std::vector<Eigen::Vector2d>& src, const std::vector<Eigen::Vector2d>& dst, Similarity& out) {
+  if (src.empty()) return false;
+  if (src.size() == 1) {
+    out.a.setIdentity();
+    out.t = dst[0] - src[0];
+    return true;
+  }
+  Eigen::Matrix2Xd s(2, src.size()), d(2, dst.size());
+  for (size_t i = 0; i < src.size(); ++i) s.col(i) = src[i], d.col(i) = dst[i];
+  const Eigen::Matrix3d m = Eigen::umeyama(s, d, true);
+  out.a = m.topLeftCorner<2, 2>();
+  out.t = m.topRightCorner<2, 1>();
+  return true;
+}
+
+struct Block {  // one vertex's template block at one level
+  int vertex;
+  std::vector<cv::Vec4f> values;
+};
+
+struct LevelGeometry {
+  int step;                                 // search step of the level (px)
+  std::vector<Eigen::Vector2d> offsets;     // template offsets of the block samples from the vertex
+};
+
+// A block is 8 x 8 samples over max(cell, 8 * step) px: about a cell at the fine level, wider and
+// smoother (blurred features) at the coarse ones; a fixed sample count keeps every level cheap.
+LevelGeometry level_geometry(int level, int cell_size) {
+  constexpr int n = 8;
+  LevelGeometry g;
+  g.step = 1 << level;
+  const double stride = std::max(cell_size, n * g.step) / static_cast<double>(n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) g.offsets.emplace_back((j + 0.5 - n / 2.0) * stride, (i + 0.5 - n / 2.0) * stride);
+  return g;
+}
+
+// Template blocks of the vertices whose block holds an edge (feature range above the threshold).
+std::vector<Block> edge_blocks(const PreparedPuppet& pp, int layer, int level, const LevelGeometry& g,
+                               const RegistrationParams& params) {
+  const LatticeMesh& mesh = pp.meshes[layer];
+  const cv::Mat& feat = pp.features[layer][level];
+  const cv::Point o = pp.roi_origin[layer];
+  std::vector<Block> blocks;
+  for (int v = 0; v < mesh.rest.rows(); ++v) {
+    Block b{v, {}};
+    b.values.reserve(g.offsets.size());
+    cv::Vec4f lo(1e9f, 1e9f, 1e9f, 0), hi(-1e9f, -1e9f, -1e9f, 0);
+    for (const Eigen::Vector2d& off : g.offsets) {
+      const Eigen::Vector2d x = mesh.rest.row(v).transpose() + off;
+      const cv::Vec4f f = bilinear(feat, x.x() - 0.5 - o.x, x.y() - 0.5 - o.y);
+      b.values.push_back(f);
+      for (int c = 0; c < 3; ++c) lo[c] = std::min(lo[c], f[c]), hi[c] = std::max(hi[c], f[c]);
+    }
+    const double range = std::max({static_cast<double>(hi[0] - lo[0]), params.color_weight * (hi[1] - lo[1]),
+                                   params.label_weight * (hi[2] - lo[2])});
+    if (range > params.edge_threshold) blocks.push_back(std::move(b));
+  }
+  return blocks;
+}
+
+struct FrameFeatures {
+  cv::Mat feat;     // CV_32FC4 over the ROI
+  cv::Point origin; // ROI top-left in frame pixels
+  bool empty = true;
+  bool labels = false;
+};
+
+// Best shift of one block: integer candidates on the level's grid, sub-pixel by a parabola fit.
+Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, const Eigen::Vector2d& pos, const Eigen::Matrix2d& jac,
+                            const FrameFeatures& ff, const cv::Vec4f& w, const RegistrationParams& params) {
+  const int n = static_cast<int>(g.offsets.size());
+  std::vector<int> ix(n), iy(n);
+  std::vector<float> ax(n), ay(n);
+  for (int k = 0; k < n; ++k) {
+    const Eigen::Vector2d q = pos + jac * g.offsets[k];
+    const double fx = q.x() - 0.5 - ff.origin.x, fy = q.y() - 0.5 - ff.origin.y;
+    ix[k] = static_cast<int>(std::floor(fx));
+    iy[k] = static_cast<int>(std::floor(fy));
+    ax[k] = static_cast<float>(fx - ix[k]);
+    ay[k] = static_cast<float>(fy - iy[k]);
+  }
+  const int r = params.search_radius, side = 2 * r + 1;
+  std::vector<double> cost(side * side);
+  for (int b_ = -r; b_ <= r; ++b_)
+    for (int a = -r; a <= r; ++a) {
+      const int dx = a * g.step, dy = b_ * g.step;
+      double sum = 0;
+      for (int k = 0; k < n; ++k) {
+        const int x = ix[k] + dx, y = iy[k] + dy;
+        const cv::Vec4f f = (at_or_zero(ff.feat, y, x) * (1 - ax[k]) + at_or_zero(ff.feat, y, x + 1) * ax[k]) * (1 - ay[k]) +
+                            (at_or_zero(ff.feat, y + 1, x) * (1 - ax[k]) + at_or_zero(ff.feat, y + 1, x + 1) * ax[k]) * ay[k];
+        const cv::Vec4f& t = b.values[k];
+        sum += w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2]);
+      }
+      cost[(b_ + r) * side + (a + r)] = sum / n + params.displacement_penalty * std::hypot(dx, dy);
+    }
+  const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
+  const int ba = best % side - r, bb = best / side - r;
+  auto parabola = [](double cm, double c0, double cp) {
+    const double den = cm - 2 * c0 + cp;
+    return den > 1e-12 ? std::clamp(0.5 * (cm - cp) / den, -0.5, 0.5) : 0.0;
+  };
+  double sx = 0, sy = 0;
+  if (ba > -r && ba < r) sx = parabola(cost[best - 1], cost[best], cost[best + 1]);
+  if (bb > -r && bb < r) sy = parabola(cost[best - side], cost[best], cost[best + side]);
+  return Eigen::Vector2d((ba + sx) * g.step, (bb + sy) * g.step);
+}
+
+void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
+  for (const Pin& p : pins) d[p.layer].row(p.vertex) = p.position.transpose();
+}
+
+// One shape-matching pass: every cell's rest square rotated onto its current corners; every vertex
+// to the pixel-count-weighted mean of its cells' goals.
+void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d) {
+  const int nc = static_cast<int>(mesh.cells.rows());
+  std::vector<Eigen::Vector2d> goal(4 * nc);
+#pragma omp parallel for schedule(static)
+  for (int c = 0; c < nc; ++c) {
+    Eigen::Vector2d p[4], q[4], pc = Eigen::Vector2d::Zero(), qc = Eigen::Vector2d::Zero();
+    for (int k = 0; k < 4; ++k) {
+      p[k] = d.row(mesh.cells(c, k)).transpose();
+      q[k] = mesh.rest.row(mesh.cells(c, k)).transpose();
+      pc += p[k] / 4;
+      qc += q[k] / 4;
+    }
+    double dot = 0, cross = 0;
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector2d a = q[k] - qc, b = p[k] - pc;
+      dot += a.dot(b);
+      cross += a.x() * b.y() - a.y() * b.x();
+    }
+    const double th = std::atan2(cross, dot), cs = std::cos(th), sn = std::sin(th);
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector2d a = q[k] - qc;
+      goal[4 * c + k] = pc + Eigen::Vector2d(cs * a.x() - sn * a.y(), sn * a.x() + cs * a.y());
+    }
+  }
+  const int nv = static_cast<int>(d.rows());
+#pragma omp parallel for schedule(static)
+  for (int v = 0; v < nv; ++v) {
+    Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+    double wsum = 0;
+    for (const auto& [cell, corner] : vertex_cells[v]) {
+      const double w = mesh.cell_pixel_count[cell];
+      sum += w * goal[4 * cell + corner];
+      wsum += w;
+    }
+    if (wsum > 0) d.row(v) = (sum / wsum).transpose();
+  }
+}
+
+// Moves a located point of a mesh by delta: the least-norm change of its cell's corners.
+void move_point(const LatticeMesh& mesh, Vertices& d, const CellPoint& at, const Eigen::Vector2d& delta) {
+  const double u = at.u, v = at.v;
+  const double w[4] = {(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v};
+  const double n2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3];
+  for (int k = 0; k < 4; ++k) d.row(mesh.cells(at.cell, k)) += (w[k] / n2 * delta).transpose();
+}
+
+void stitch(const PreparedPuppet& pp, std::vector<Vertices>& d) {
+  for (size_t i = 0; i < pp.puppet.junctions.size(); ++i) {
+    const Junction& j = pp.puppet.junctions[i];
+    const auto& [at_a, at_b] = pp.junction_at[i];
+    const Eigen::Vector2d qa = deform_point(pp.meshes[j.layer_a], d[j.layer_a], at_a);
+    const Eigen::Vector2d qb = deform_point(pp.meshes[j.layer_b], d[j.layer_b], at_b);
+    const Eigen::Vector2d mid = (qa + qb) / 2;
+    move_point(pp.meshes[j.layer_a], d[j.layer_a], at_a, mid - qa);
+    move_point(pp.meshes[j.layer_b], d[j.layer_b], at_b, mid - qb);
+  }
+}
+
+}  // namespace
+
+PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
+  validate_puppet(puppet);
+  if (levels < 1 || levels > 5) bad("prepare_puppet: levels must be in 1..5");
+  PreparedPuppet pp;
+  pp.puppet = puppet;
+  pp.levels = levels;
+  const size_t nl = puppet.layers.size();
+  pp.meshes.resize(nl);
+  pp.features.resize(nl);
+  pp.roi_origin.resize(nl);
+  pp.attachment_at.resize(nl);
+  pp.vertex_cells.resize(nl);
+#pragma omp parallel for schedule(dynamic)
+  for (int l = 0; l < static_cast<int>(nl); ++l) {
+    const Layer& layer = puppet.layers[l];
+    LatticeMesh& mesh = pp.meshes[l];
+    mesh = build_lattice_mesh(layer.rgba, cell_size, 2, layer.name);
+    const Eigen::Vector2d lo = mesh.rest.colwise().minCoeff(), hi = mesh.rest.colwise().maxCoeff();
+    const cv::Rect roi = cv::Rect(cv::Point(static_cast<int>(lo.x()) - kTemplatePad, static_cast<int>(lo.y()) - kTemplatePad),
+                                  cv::Point(static_cast<int>(hi.x()) + kTemplatePad, static_cast<int>(hi.y()) + kTemplatePad)) &
+                         cv::Rect(0, 0, puppet.width, puppet.height);
+    pp.roi_origin[l] = roi.tl();
+    const cv::Mat labels = layer.labels.empty() ? cv::Mat() : layer.labels(roi);
+    for (int lv = 0; lv < levels; ++lv) pp.features[l].push_back(layer_features(layer.rgba(roi), labels, level_sigma(lv)));
+    for (const Attachment& a : layer.attachments) pp.attachment_at[l].push_back(locate(mesh, a.point));
+    pp.vertex_cells[l].resize(mesh.rest.rows());
+    for (int c = 0; c < mesh.cells.rows(); ++c)
+      for (int k = 0; k < 4; ++k) pp.vertex_cells[l][mesh.cells(c, k)].emplace_back(c, k);
+  }
+  for (const Junction& j : puppet.junctions)
+    pp.junction_at.emplace_back(locate(pp.meshes[j.layer_a], j.point_a), locate(pp.meshes[j.layer_b], j.point_b));
+  return pp;
+}
+
+std::vector<Vertices> initial_deformation(const PreparedPuppet& pp, const Joints& so) {
+  const auto& layers = pp.puppet.layers;
+  if (so.rows() != pp.puppet.joint_count)
+    bad("source_joints: expected " + std::to_string(pp.puppet.joint_count) + " joints, got " + std::to_string(so.rows()));
+  std::vector<Eigen::Vector2d> all_src, all_dst;
+  std::vector<Similarity> fit(layers.size());
+  std::vector<bool> fitted(layers.size(), false);
+  for (size_t l = 0; l < layers.size(); ++l) {
+    std::vector<Eigen::Vector2d> src, dst;
+    for (const Attachment& a : layers[l].attachments)
+      if (so.row(a.joint).allFinite()) src.push_back(a.point), dst.push_back(so.row(a.joint).transpose());
+    all_src.insert(all_src.end(), src.begin(), src.end());
+    all_dst.insert(all_dst.end(), dst.begin(), dst.end());
+    fitted[l] = fit_similarity(src, dst, fit[l]);
+  }
+  Similarity global;
+  fit_similarity(all_src, all_dst, global);  // identity when nothing is attached
+  std::vector<Vertices> d(layers.size());
+  for (size_t l = 0; l < layers.size(); ++l) {
+    const Similarity& s = fitted[l] ? fit[l] : global;
+    d[l] = ((pp.meshes[l].rest * s.a.transpose()).rowwise() + s.t.transpose());
+  }
+  return d;
+}
+
+Joints stylized_joints(const PreparedPuppet& pp, const std::vector<Vertices>& d) {
+  const int nj = pp.puppet.joint_count;
+  Joints sum = Joints::Zero(nj, 2);
+  std::vector<int> count(nj, 0);
+  for (size_t l = 0; l < pp.puppet.layers.size(); ++l) {
+    const auto& atts = pp.puppet.layers[l].attachments;
+    for (size_t a = 0; a < atts.size(); ++a) {
+      sum.row(atts[a].joint) += deform_point(pp.meshes[l], d[l], pp.attachment_at[l][a]).transpose();
+      ++count[atts[a].joint];
+    }
+  }
+  for (int j = 0; j < nj; ++j)
+    sum.row(j) = count[j] ? (sum.row(j) / count[j]).eval()
+                          : Eigen::RowVector2d::Constant(std::numeric_limits<double>::quiet_NaN());
+  return sum;
+}
+
+FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_layers,
+                                 const std::vector<cv::Mat>& frame_labels, const Joints& source_joints,
+                                 const std::vector<Pin>& pins, const RegistrationParams& params,
+                                 const std::vector<Vertices>& init, const Progress& progress) {
+  const int nl = static_cast<int>(pp.puppet.layers.size());
+  if (static_cast<int>(frame_layers.size()) != nl)
+    bad("frame_layers: the puppet has " + std::to_string(nl) + " layers, the frame gives " +
+        std::to_string(frame_layers.size()));
+  if (!frame_labels.empty() && static_cast<int>(frame_labels.size()) != nl)
+    bad("frame_labels: expected none or one per layer (" + std::to_string(nl) + ")");
+  for (int l = 0; l < nl; ++l) {
+    const std::string who = "frame_layers[" + std::to_string(l) + "] ('" + pp.puppet.layers[l].name + "')";
+    if (frame_layers[l].type() != CV_8UC4) bad(who + ": must be 8-bit RGBA");
+    if (frame_layers[l].size() != frame_layers[0].size()) bad(who + ": size differs from the frame's first layer");
+    if (!frame_labels.empty() && !frame_labels[l].empty() &&
+        (frame_labels[l].type() != CV_32S || frame_labels[l].size() != frame_layers[l].size()))
+      bad("frame_labels[" + std::to_string(l) + "]: must be int32 of the frame size");
+  }
+  if (params.levels < 1 || params.levels > pp.levels)
+    bad("params.levels: must be in 1.." + std::to_string(pp.levels) + " (the puppet was prepared for that many)");
+  if (params.search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1)
+    bad("params: search_radius and max_iterations must be >= 1, regularize_passes >= 0");
+  for (const Pin& p : pins)
+    if (p.layer < 0 || p.layer >= nl || p.vertex < 0 || p.vertex >= pp.meshes[p.layer].rest.rows())
+      bad("pins: pin on layer " + std::to_string(p.layer) + " vertex " + std::to_string(p.vertex) + " does not exist");
+
+  FrameRegistration out;
+  if (init.empty()) {
+    out.deformed = initial_deformation(pp, source_joints);
+  } else {
+    if (static_cast<int>(init.size()) != nl) bad("init: expected one vertex array per layer");
+    for (int l = 0; l < nl; ++l)
+      if (init[l].rows() != pp.meshes[l].rest.rows()) bad("init[" + std::to_string(l) + "]: vertex count differs from the mesh");
+    if (source_joints.rows() != pp.puppet.joint_count) bad("source_joints: wrong joint count");
+    out.deformed = init;
+  }
+  std::vector<Vertices>& d = out.deformed;
+  apply_pins(d, pins);
+
+  const cv::Size fsize = frame_layers[0].size();
+  for (int level = params.levels - 1; level >= 0; --level) {
+    progress.throw_if_cancelled();
+    // Frame features of this level, per layer over the bounding box of its content.
+    std::vector<FrameFeatures> ff(nl);
+#pragma omp parallel for schedule(dynamic)
+    for (int l = 0; l < nl; ++l) {
+      cv::Mat alpha;
+      cv::extractChannel(frame_layers[l], alpha, 3);
+      const cv::Rect box = cv::boundingRect(alpha > 0);
+      if (box.area() == 0) continue;
+      const cv::Rect roi = cv::Rect(box.x - kFramePad, box.y - kFramePad, box.width + 2 * kFramePad,
+                                    box.height + 2 * kFramePad) & cv::Rect(cv::Point(0, 0), fsize);
+      const bool has_labels = !frame_labels.empty() && !frame_labels[l].empty() && !pp.puppet.layers[l].labels.empty();
+      ff[l].feat = layer_features(frame_layers[l](roi), has_labels ? frame_labels[l](roi) : cv::Mat(), level_sigma(level));
+      ff[l].origin = roi.tl();
+      ff[l].empty = false;
+      ff[l].labels = has_labels;
+    }
+    // Template blocks that carry an edge; the flattened (layer, block) list is the parallel unit.
+    std::vector<LevelGeometry> geom(nl);
+    std::vector<std::vector<Block>> blocks(nl);
+    std::vector<std::pair<int, int>> work;
+    for (int l = 0; l < nl; ++l) {
+      geom[l] = level_geometry(level, pp.meshes[l].cell_size);
+      if (ff[l].empty) continue;
+      blocks[l] = edge_blocks(pp, l, level, geom[l], params);
+      for (int b = 0; b < static_cast<int>(blocks[l].size()); ++b) work.emplace_back(l, b);
+    }
+    int calm = 0;
+    for (int it = 0; it < params.max_iterations; ++it) {
+      progress.throw_if_cancelled();
+      std::vector<Eigen::Vector2d> shift(work.size());
+#pragma omp parallel for schedule(dynamic, 16)
+      for (int w = 0; w < static_cast<int>(work.size()); ++w) {
+        const auto [l, b] = work[w];
+        const Block& blk = blocks[l][b];
+        Eigen::Matrix2d jac = Eigen::Matrix2d::Zero();
+        for (const auto& [cell, corner] : pp.vertex_cells[l][blk.vertex]) jac += corner_jacobian(pp.meshes[l], d[l], cell, corner);
+        jac /= static_cast<double>(pp.vertex_cells[l][blk.vertex].size());
+        const cv::Vec4f wts(1.f, static_cast<float>(params.color_weight),
+                            ff[l].labels ? static_cast<float>(params.label_weight) : 0.f, 0.f);
+        shift[w] = push_vertex(blk, geom[l], d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params);
+      }
+      const std::vector<Vertices> before = d;
+      for (size_t w = 0; w < work.size(); ++w) {
+        const auto [l, b] = work[w];
+        d[l].row(blocks[l][b].vertex) += shift[w].transpose();
+      }
+      apply_pins(d, pins);
+      for (int pass = 0; pass < params.regularize_passes; ++pass) {
+        for (int l = 0; l < nl; ++l) regularize(pp.meshes[l], pp.vertex_cells[l].data(), d[l]);
+        stitch(pp, d);
+        apply_pins(d, pins);
+      }
+      // The push that survives regularisation: sub-pixel block matches jitter, the mesh settles.
+      double total = 0;
+      for (const auto& [l, b] : work) total += (d[l].row(blocks[l][b].vertex) - before[l].row(blocks[l][b].vertex)).norm();
+      out.final_mean_push = work.empty() ? 0 : total / work.size();
+      ++out.iterations;
+      progress.report((params.levels - 1 - level + (it + 1.0) / params.max_iterations) / params.levels);
+      calm = out.final_mean_push < params.stop_push ? calm + 1 : 0;
+      if (calm >= params.stop_count) break;
+    }
+  }
+  out.stylized_joints = stylized_joints(pp, d);
+  progress.report(1.0);
+  return out;
+}
+
+}  // namespace toonsynth

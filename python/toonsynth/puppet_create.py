@@ -1,0 +1,168 @@
+"""Create a template puppet from one exemplar frame's layers and the source skeleton at that frame.
+
+The user names only which joints each layer follows (defaults by body-part name below); attachments
+are the projected joint positions, junctions are placed where two layers that follow a shared joint
+meet near it. The exemplar frame's canvas becomes the template canvas.
+"""
+import re
+
+import cv2
+import numpy as np
+
+try:
+    from .canonical import CANONICAL_JOINTS
+except ImportError:  # canonical.py comes from the skeletal-input stage; same table (common brief)
+    CANONICAL_JOINTS = [
+        "pelvis", "spine", "neck", "head",
+        "l_shoulder", "l_elbow", "l_wrist",
+        "r_shoulder", "r_elbow", "r_wrist",
+        "l_hip", "l_knee", "l_ankle", "l_toe",
+        "r_hip", "r_knee", "r_ankle", "r_toe",
+    ]
+
+# Body part (matched in the layer name) -> joints it follows; "{s}" is the side prefix l_/r_.
+# Order matters: the first pattern that matches wins ("upper_arm" before "arm").
+DEFAULT_FOLLOWS = [
+    (r"upper_?arm", ["{s}shoulder", "{s}elbow"]),
+    (r"fore_?arm|lower_?arm|arm", ["{s}elbow", "{s}wrist"]),
+    (r"hand", ["{s}wrist"]),
+    (r"thigh|upper_?leg|leg_?top", ["{s}hip", "{s}knee"]),
+    (r"shin|lower_?leg|leg_?bottom|calf|leg", ["{s}knee", "{s}ankle"]),
+    (r"foot|boot|shoe", ["{s}ankle", "{s}toe"]),
+    (r"head|hat|hair|face", ["neck", "head"]),
+    (r"torso|body|chest|trunk|skirt|pelvis", ["pelvis", "spine", "neck"]),
+]
+
+
+class PuppetError(ValueError):
+    """Bad puppet input; the message names the layer, joint or file."""
+
+
+def joint_index(name, joints=CANONICAL_JOINTS):
+    try:
+        return joints.index(name)
+    except ValueError:
+        raise PuppetError(f"joint '{name}': the rig has no such joint (joints: {', '.join(joints)})") from None
+
+
+def _side(name):
+    n = name.lower()
+    if re.search(r"(^|[_\-. ])(l|left)([_\-. ]|$)", n) or n.startswith("left"):
+        return "l_"
+    if re.search(r"(^|[_\-. ])(r|right)([_\-. ]|$)", n) or n.startswith("right"):
+        return "r_"
+    return None
+
+
+def default_follows(layer_name):
+    """The joints a layer named like a usual body part follows, or None when the name says nothing."""
+    n = layer_name.lower()
+    for pattern, joints in DEFAULT_FOLLOWS:
+        if re.search(pattern, n):
+            needs_side = any("{s}" in j for j in joints)
+            side = _side(layer_name)
+            if needs_side and side is None:
+                return None
+            return [j.format(s=side or "") for j in joints]
+    return None
+
+
+def _alpha_mask(rgba):
+    return rgba[..., 3] > 0
+
+
+def find_junctions(layers, follows, joints, radius=24.0, grow_px=3):
+    """Junctions between layers that follow a shared joint and meet near it.
+
+    layers: list of (name, rgba); follows: name -> joint names; joints: (J, 2) at the exemplar frame.
+    Returns [(layer_a, layer_b, (x, y), (x, y))]: the point is the joint itself when it lies where
+    both (slightly grown) masks meet, else the meeting pixel nearest to it within `radius` px.
+    """
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
+    grown = [cv2.dilate(_alpha_mask(rgba).astype(np.uint8), kernel) > 0 for _, rgba in layers]
+    junctions = []
+    for a in range(len(layers)):
+        for b in range(a + 1, len(layers)):
+            shared = [j for j in follows[layers[a][0]] if j in follows[layers[b][0]]]
+            for jn in shared:
+                p = joints[joint_index(jn)]
+                meet = grown[a] & grown[b]
+                ys, xs = np.nonzero(meet)
+                if len(xs) == 0:
+                    continue
+                d2 = (xs + 0.5 - p[0]) ** 2 + (ys + 0.5 - p[1]) ** 2
+                i = int(np.argmin(d2))
+                if d2[i] > radius * radius:
+                    continue
+                px, py = int(np.floor(p[0])), int(np.floor(p[1]))
+                inside = 0 <= py < meet.shape[0] and 0 <= px < meet.shape[1] and meet[py, px]
+                point = (float(p[0]), float(p[1])) if inside else (float(xs[i] + 0.5), float(ys[i] + 0.5))
+                junctions.append((a, b, point, point))
+    return junctions
+
+
+def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONICAL_JOINTS, junction_radius=24.0):
+    """Template puppet description from one exemplar frame.
+
+    layers: list of (name, (H, W, 4) uint8 RGBA), back to front (depth = position from the front).
+    joints: (J, 2) skeleton at that frame in the frame's pixels (J = len(joint_names)).
+    follows: optional name -> joint names; layers missing from it use default_follows(name).
+    labels: optional name -> (H, W) int32 sub-label map.
+    Returns the puppet dict puppet_file.save_puppet writes and PreparedPuppet reads.
+    """
+    if not layers:
+        raise PuppetError("layers: no layers given")
+    joints = np.asarray(joints, np.float64)
+    if joints.shape != (len(joint_names), 2):
+        raise PuppetError(f"joints: expected shape ({len(joint_names)}, 2), got {joints.shape}")
+    h, w = layers[0][1].shape[:2]
+    follows = dict(follows or {})
+    names = [n for n, _ in layers]
+    if len(set(names)) != len(names):
+        raise PuppetError("layers: layer names must be unique")
+    for name, rgba in layers:
+        if rgba.dtype != np.uint8 or rgba.ndim != 3 or rgba.shape[2] != 4:
+            raise PuppetError(f"layer '{name}': expected an H x W x 4 uint8 RGBA image, got {rgba.dtype} {rgba.shape}")
+        if rgba.shape[:2] != (h, w):
+            raise PuppetError(f"layer '{name}': image is {rgba.shape[1]}x{rgba.shape[0]}, "
+                              f"the other layers are {w}x{h}")
+        if not _alpha_mask(rgba).any():
+            raise PuppetError(f"layer '{name}': is empty (alpha is zero everywhere)")
+        if name not in follows:
+            guess = default_follows(name)
+            if guess is None:
+                raise PuppetError(f"layer '{name}': name which joints it follows (no default for this name)")
+            follows[name] = guess
+    out_layers = []
+    for depth, (name, rgba) in enumerate(reversed(layers)):
+        attachments = {}
+        for jn in follows[name]:
+            if jn not in joint_names:
+                raise PuppetError(f"layer '{name}': follows joint '{jn}', which the rig lacks "
+                                  f"(joints: {', '.join(joint_names)})")
+            p = joints[joint_names.index(jn)]
+            if not np.all(np.isfinite(p)):
+                raise PuppetError(f"layer '{name}': joint '{jn}' has no position in the exemplar frame")
+            attachments[jn] = (float(p[0]), float(p[1]))
+        lab = None if labels is None else labels.get(name)
+        out_layers.append({"name": name, "rgba": rgba, "labels": lab, "depth": float(depth),
+                           "follows": list(follows[name]), "attachments": attachments})
+    out_layers.reverse()  # back to front again; depth counts from the front
+    junctions = find_junctions(layers, follows, joints, junction_radius)
+    return {"height": h, "width": w, "joint_names": list(joint_names), "layers": out_layers,
+            "junctions": [{"layers": [names[a], names[b]], "points": [list(pa), list(pb)]}
+                          for a, b, pa, pb in junctions]}
+
+
+def prepared_puppet(puppet, cell_size=0, levels=3):
+    """The native PreparedPuppet of a puppet dict (validated natively: sizes, empty layers, joints)."""
+    from . import _native
+    names = [l["name"] for l in puppet["layers"]]
+    joint_names = puppet["joint_names"]
+    layers = [{"name": l["name"], "rgba": l["rgba"], "labels": l.get("labels"), "depth": l["depth"],
+               "attachments": [(joint_index(j, joint_names), x, y) for j, (x, y) in l["attachments"].items()]}
+              for l in puppet["layers"]]
+    junctions = [(names.index(j["layers"][0]), names.index(j["layers"][1]), tuple(j["points"][0]),
+                  tuple(j["points"][1])) for j in puppet["junctions"]]
+    return _native.PreparedPuppet(puppet["height"], puppet["width"], layers, junctions, len(joint_names),
+                                  cell_size, levels)

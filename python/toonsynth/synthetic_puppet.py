@@ -1,0 +1,192 @@
+"""Synthetic ground truth for the puppet stage: a layered puppet and frames deformed by known motion.
+
+A frame deforms every layer by its own rigid motion (rotation about the layer's proximal joint up to
+`max_angle` degrees, stretch along the bone up to `max_stretch`), chained like a skeleton so joined
+layers stay joined, then by one smooth elastic warp E (|E(y) - y| <= `elastic_px`) shared by all
+layers. The true template -> frame map of layer l is G_l(x) = E(M_l(x)); it is returned per pixel,
+with the true stylized joints E(M(joint)), so registration can be scored exactly (bpy-free, numpy + cv2).
+"""
+import cv2
+import numpy as np
+
+from .puppet_create import joint_index
+
+# name, proximal joint, distal joint, capsule radius (as a fraction of the canvas), colour (RGB)
+_LAYERS = [
+    ("torso", "pelvis", "neck", 0.075, (200, 90, 60)),
+    ("head", "neck", "head", 0.062, (230, 190, 150)),
+    ("l_upper_arm", "l_shoulder", "l_elbow", 0.030, (70, 120, 200)),
+    ("l_forearm", "l_elbow", "l_wrist", 0.026, (90, 160, 220)),
+    ("r_upper_arm", "r_shoulder", "r_elbow", 0.030, (70, 200, 120)),
+    ("r_forearm", "r_elbow", "r_wrist", 0.026, (90, 220, 160)),
+    ("l_thigh", "l_hip", "l_knee", 0.040, (150, 80, 170)),
+    ("l_shin", "l_knee", "l_ankle", 0.032, (180, 110, 200)),
+    ("r_thigh", "r_hip", "r_knee", 0.040, (170, 150, 60)),
+    ("r_shin", "r_knee", "r_ankle", 0.032, (200, 180, 90)),
+]
+# Template skeleton in canvas fractions (x right, y down): a figure standing with arms spread.
+_TEMPLATE_JOINTS = {
+    "pelvis": (0.50, 0.53), "spine": (0.50, 0.40), "neck": (0.50, 0.26), "head": (0.50, 0.13),
+    "l_shoulder": (0.42, 0.28), "l_elbow": (0.33, 0.38), "l_wrist": (0.26, 0.49),
+    "r_shoulder": (0.58, 0.28), "r_elbow": (0.67, 0.38), "r_wrist": (0.74, 0.49),
+    "l_hip": (0.455, 0.55), "l_knee": (0.44, 0.72), "l_ankle": (0.435, 0.89), "l_toe": (0.40, 0.92),
+    "r_hip": (0.545, 0.55), "r_knee": (0.56, 0.72), "r_ankle": (0.565, 0.89), "r_toe": (0.60, 0.92),
+}
+# Parent layer of each layer in the chain (its proximal joint moves with the parent's motion).
+_LAYER_PARENT = {"head": "torso", "l_upper_arm": "torso", "r_upper_arm": "torso", "l_forearm": "l_upper_arm",
+                 "r_forearm": "r_upper_arm", "l_thigh": "torso", "r_thigh": "torso", "l_shin": "l_thigh",
+                 "r_shin": "r_thigh"}
+
+
+def _smooth_noise(rng, h, w, scale):
+    """Low-frequency noise in [0, 1]: bicubic upsampling of a coarse random grid."""
+    coarse = rng.random((max(2, h // scale), max(2, w // scale))).astype(np.float32)
+    return cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC).clip(0, 1)
+
+
+def _capsule_alpha(h, w, a, b, radius):
+    """Anti-aliased capsule (all points within `radius` of segment ab), float32 in [0, 1]."""
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5
+    ab = np.subtract(b, a)
+    t = np.clip(((xs - a[0]) * ab[0] + (ys - a[1]) * ab[1]) / max(ab @ ab, 1e-9), 0, 1)
+    dist = np.hypot(xs - a[0] - t * ab[0], ys - a[1] - t * ab[1])
+    return np.clip(radius - dist + 0.5, 0, 1).astype(np.float32)
+
+
+def template_skeleton(size):
+    """(18, 2) template joint positions of the synthetic figure on a size x size canvas."""
+    joints = np.zeros((18, 2))
+    for name, (fx, fy) in _TEMPLATE_JOINTS.items():
+        joints[joint_index(name)] = (fx * size, fy * size)
+    return joints
+
+
+def make_synthetic_layers(size=1024, seed=0):
+    """Ten textured capsule layers (dict name -> (H, W, 4) uint8, back to front) and their skeleton."""
+    rng = np.random.default_rng(seed)
+    joints = template_skeleton(size)
+    layers = {}
+    for name, j0, j1, radius, colour in _LAYERS:
+        alpha = _capsule_alpha(size, size, joints[joint_index(j0)], joints[joint_index(j1)], radius * size)
+        # Interior texture (stripes + blotches) so the block matching sees more than the outline.
+        tex = _smooth_noise(rng, size, size, 24)
+        ys, xs = np.mgrid[0:size, 0:size]
+        stripes = 0.5 + 0.5 * np.sin((xs * rng.uniform(0.05, 0.12) + ys * rng.uniform(0.05, 0.12)))
+        shade = (0.55 + 0.3 * tex + 0.15 * stripes)[..., None]
+        rgb = np.clip(np.asarray(colour, np.float32)[None, None, :] * shade, 0, 255)
+        rgba = np.zeros((size, size, 4), np.uint8)
+        rgba[..., :3] = rgb.astype(np.uint8)
+        rgba[..., 3] = np.round(alpha * 255).astype(np.uint8)
+        rgba[alpha == 0, :3] = 0
+        layers[name] = rgba
+    return layers, joints
+
+
+def layer_follows():
+    """Joints each synthetic layer follows (proximal, distal; the torso also follows the spine)."""
+    follows = {name: [j0, j1] for name, j0, j1, _, _ in _LAYERS}
+    follows["torso"] = ["pelvis", "spine", "neck"]
+    return follows
+
+
+class ElasticWarp:
+    """E(y) = y + w(y): a sum of random low-frequency sinusoids scaled so max |w| ~= amplitude."""
+
+    def __init__(self, size, amplitude, rng, waves=4):
+        self.k = rng.uniform(0.5, 2.0, (2, waves, 2)) * (2 * np.pi / size) * rng.choice([-1, 1], (2, waves, 2))
+        self.phase = rng.uniform(0, 2 * np.pi, (2, waves))
+        self.weight = rng.uniform(0.5, 1.0, (2, waves))
+        ys, xs = np.mgrid[0:size:8, 0:size:8].astype(np.float64)
+        peak = np.max(np.hypot(*self._raw(np.stack([xs, ys], -1))))
+        self.scale = amplitude / max(peak, 1e-9)
+
+    def _raw(self, p):
+        out = []
+        for c in range(2):
+            arg = p[..., None, 0] * self.k[c, :, 0] + p[..., None, 1] * self.k[c, :, 1] + self.phase[c]
+            out.append((self.weight[c] * np.sin(arg)).sum(-1))
+        return out
+
+    def offset(self, p):
+        wx, wy = self._raw(p)
+        return np.stack([wx, wy], -1) * self.scale
+
+    def apply(self, p):
+        return p + self.offset(p)
+
+    def invert(self, y, iterations=8):
+        z = y.copy()
+        for _ in range(iterations):  # fixed point z = y - w(z); converges since |dw| << 1
+            z = y - self.offset(z)
+        return z
+
+
+def _rigid_motions(joints, rng, max_angle, max_stretch, max_shift):
+    """Per layer a 2x3 affine M_l (rotation about its proximal joint, stretch along the bone), chained."""
+    motions, moved = {}, {}
+    for name, j0, j1, _, _ in _LAYERS:
+        a, b = joints[joint_index(j0)], joints[joint_index(j1)]
+        axis = (b - a) / np.linalg.norm(b - a)
+        theta = np.radians(rng.uniform(-max_angle, max_angle))
+        k = 1 + rng.uniform(-max_stretch, max_stretch)
+        rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+        lin = rot @ (np.eye(2) + (k - 1) * np.outer(axis, axis))
+        if name in _LAYER_PARENT:
+            parent = motions[_LAYER_PARENT[name]]
+            a_new = parent[:, :2] @ a + parent[:, 2]
+        else:
+            a_new = a + rng.uniform(-max_shift, max_shift, 2)
+        motions[name] = np.hstack([lin, (a_new - lin @ a)[:, None]])
+    return motions
+
+
+def pixel_centres(h, w):
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5
+    return np.stack([xs, ys], -1)
+
+
+def warp_layer(rgba, motion, warp, unwarped=None):
+    """Frame image of a layer under G(x) = E(M x), and G at every template pixel centre (H, W, 2).
+
+    unwarped: E^-1 at every frame pixel centre, when the caller already has it (it is per frame)."""
+    h, w = rgba.shape[:2]
+    centres = pixel_centres(h, w)
+    z = warp.invert(centres) if unwarped is None else unwarped
+    lin_inv = np.linalg.inv(motion[:, :2])
+    src = (z - motion[:, 2]) @ lin_inv.T - 0.5  # template array coordinates of each frame pixel
+    premul = rgba.astype(np.float32) / 255.0
+    premul[..., :3] *= premul[..., 3:4]
+    out = cv2.remap(premul, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    a = out[..., 3:4]
+    rgb = np.where(a > 1e-6, out[..., :3] / np.maximum(a, 1e-6), 0)
+    frame = np.round(np.concatenate([rgb, a], -1).clip(0, 1) * 255).astype(np.uint8)
+    gt = warp.apply(centres @ motion[:, :2].T + motion[:, 2])
+    return frame, gt.astype(np.float32)
+
+
+def deform_frame(layers, follows, joints, seed, max_angle=30.0, max_stretch=0.10, elastic_px=5.0,
+                 skeleton_noise=8.0, max_shift=20.0):
+    """One ground-truth frame of a synthetic puppet.
+
+    layers: dict name -> RGBA (the synthetic layer names); joints: (18, 2) template skeleton.
+    Returns dict: frame_layers (name -> RGBA), gt_maps (name -> (H, W, 2) float32 G_l), gt_joints
+    ((18, 2), NaN for joints no layer follows) and source_joints (S_o: the rigidly moved joints, not
+    warped, plus uniform noise of +-skeleton_noise px, as an unstylized mocap skeleton would be).
+    """
+    rng = np.random.default_rng(seed)
+    size = next(iter(layers.values())).shape[0]
+    motions = _rigid_motions(joints, rng, max_angle, max_stretch, max_shift)
+    warp = ElasticWarp(size, elastic_px, rng)
+    unwarped = warp.invert(pixel_centres(size, size))
+    frame_layers, gt_maps = {}, {}
+    for name, rgba in layers.items():
+        frame_layers[name], gt_maps[name] = warp_layer(rgba, motions[name], warp, unwarped)
+    moved = np.full_like(joints, np.nan)
+    for name, names in follows.items():
+        for jn in names:
+            j = joint_index(jn)
+            moved[j] = motions[name][:, :2] @ joints[j] + motions[name][:, 2]
+    gt_joints = warp.apply(moved)
+    source = moved + rng.uniform(-skeleton_noise, skeleton_noise, moved.shape)
+    return {"frame_layers": frame_layers, "gt_maps": gt_maps, "gt_joints": gt_joints, "source_joints": source}
