@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 try:
-    from .canonical import CANONICAL_JOINTS
+    from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 except ImportError:  # canonical.py comes from the skeletal-input stage; same table (common brief)
     CANONICAL_JOINTS = [
         "pelvis", "spine", "neck", "head",
@@ -19,6 +19,7 @@ except ImportError:  # canonical.py comes from the skeletal-input stage; same ta
         "l_hip", "l_knee", "l_ankle", "l_toe",
         "r_hip", "r_knee", "r_ankle", "r_toe",
     ]
+    CANONICAL_PARENTS = [-1, 0, 1, 2, 2, 4, 5, 2, 7, 8, 0, 10, 11, 12, 0, 14, 15, 16]
 
 # Body part (matched in the layer name) -> joints it follows; "{s}" is the side prefix l_/r_.
 # Order matters: the first pattern that matches wins ("upper_arm" before "arm").
@@ -71,8 +72,15 @@ def _alpha_mask(rgba):
     return rgba[..., 3] > 0
 
 
-def find_junctions(layers, follows, joints, radius=24.0, grow_px=3):
-    """Junctions between layers that follow a shared joint and meet near it.
+def _covers(mask, p):
+    x, y = int(np.floor(p[0])), int(np.floor(p[1]))
+    return 0 <= y < mask.shape[0] and 0 <= x < mask.shape[1] and bool(mask[y, x])
+
+
+def find_junctions(layers, follows, joints, radius=24.0, grow_px=3, parents=CANONICAL_PARENTS):
+    """Junctions between layers that meet near a joint they share: a joint both follow, or the root
+    joint (first named) of a child layer lying within radius/2 of its parent layer, one that follows
+    an ancestor of that joint (the upper arm's shoulder at the torso's edge).
 
     layers: list of (name, rgba); follows: name -> joint names; joints: (J, 2) at the exemplar frame.
     Returns [(layer_a, layer_b, (x, y), (x, y))]: the point is the joint itself when it lies where
@@ -80,23 +88,47 @@ def find_junctions(layers, follows, joints, radius=24.0, grow_px=3):
     """
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
     grown = [cv2.dilate(_alpha_mask(rgba).astype(np.uint8), kernel) > 0 for _, rgba in layers]
+    # Distance of every pixel to each layer's mask.
+    dist = [cv2.distanceTransform((~_alpha_mask(rgba)).astype(np.uint8), cv2.DIST_L2, 5) for _, rgba in layers]
+
+    def near(layer, p):
+        x, y = int(np.floor(p[0])), int(np.floor(p[1]))
+        d = dist[layer]
+        return 0 <= y < d.shape[0] and 0 <= x < d.shape[1] and d[y, x] <= radius / 2
+
+    def ancestors(jn):
+        out, j = set(), parents[joint_index(jn)]
+        while j >= 0:
+            out.add(CANONICAL_JOINTS[j])
+            j = parents[j]
+        return out
+
+    def child_root(child, parent):
+        """The child's root joint when it hangs off the parent layer, else None."""
+        fc, fp = follows[layers[child][0]], follows[layers[parent][0]]
+        if fc and not ancestors(fc[0]).isdisjoint(fp) and near(parent, joints[joint_index(fc[0])]):
+            return fc[0]
+        return None
+
     junctions = []
     for a in range(len(layers)):
         for b in range(a + 1, len(layers)):
-            shared = [j for j in follows[layers[a][0]] if j in follows[layers[b][0]]]
-            for jn in shared:
+            fa, fb = follows[layers[a][0]], follows[layers[b][0]]
+            candidates = [j for j in fa if j in fb]
+            for root in (child_root(a, b), child_root(b, a)):
+                if root is not None and root not in candidates:
+                    candidates.append(root)
+            meet = grown[a] & grown[b]
+            ys, xs = np.nonzero(meet)
+            for jn in candidates:
                 p = joints[joint_index(jn)]
-                meet = grown[a] & grown[b]
-                ys, xs = np.nonzero(meet)
                 if len(xs) == 0:
-                    continue
+                    break
                 d2 = (xs + 0.5 - p[0]) ** 2 + (ys + 0.5 - p[1]) ** 2
                 i = int(np.argmin(d2))
                 if d2[i] > radius * radius:
                     continue
-                px, py = int(np.floor(p[0])), int(np.floor(p[1]))
-                inside = 0 <= py < meet.shape[0] and 0 <= px < meet.shape[1] and meet[py, px]
-                point = (float(p[0]), float(p[1])) if inside else (float(xs[i] + 0.5), float(ys[i] + 0.5))
+                point = (float(p[0]), float(p[1])) if _covers(meet, p) else (float(xs[i] + 0.5), float(ys[i] + 0.5))
                 junctions.append((a, b, point, point))
     return junctions
 
