@@ -166,15 +166,27 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, const Eigen:
       cost[(b_ + r) * side + (a + r)] = sum / n + params.displacement_penalty * std::hypot(dx, dy);
     }
   const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
-  const int ba = best % side - r, bb = best / side - r;
-  auto parabola = [](double cm, double c0, double cp) {
-    const double den = cm - 2 * c0 + cp;
-    return den > 1e-12 ? std::clamp(0.5 * (cm - cp) / den, -0.5, 0.5) : 0.0;
+  Eigen::Vector2d t((best % side - r) * g.step, (best / side - r) * g.step);
+  // Sub-pixel: halve the step twice, trying the four axis neighbours of the best shift so far. The
+  // cost is evaluated directly (not fitted: SAD is V-shaped and asymmetric, a fit would drift).
+  auto cost_at = [&](const Eigen::Vector2d& s) {
+    double sum = 0;
+    for (int k = 0; k < n; ++k) {
+      const cv::Vec4f f = bilinear(ff.feat, ix[k] + ax[k] + s.x(), iy[k] + ay[k] + s.y());
+      const cv::Vec4f& v = b.values[k];
+      sum += w[0] * std::abs(v[0] - f[0]) + w[1] * std::abs(v[1] - f[1]) + w[2] * std::abs(v[2] - f[2]);
+    }
+    return sum / n + params.displacement_penalty * s.norm();
   };
-  double sx = 0, sy = 0;
-  if (ba > -r && ba < r) sx = parabola(cost[best - 1], cost[best], cost[best + 1]);
-  if (bb > -r && bb < r) sy = parabola(cost[best - side], cost[best], cost[best + side]);
-  return Eigen::Vector2d((ba + sx) * g.step, (bb + sy) * g.step);
+  double best_cost = cost[best];
+  for (double h = 0.5 * g.step; h >= 0.25 * g.step; h /= 2) {
+    const Eigen::Vector2d centre = t;
+    for (const Eigen::Vector2d dir : {Eigen::Vector2d(h, 0), Eigen::Vector2d(-h, 0), Eigen::Vector2d(0, h), Eigen::Vector2d(0, -h)}) {
+      const double c = cost_at(centre + dir);
+      if (c < best_cost) best_cost = c, t = centre + dir;
+    }
+  }
+  return t;
 }
 
 void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {

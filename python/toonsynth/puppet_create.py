@@ -77,15 +77,18 @@ def _covers(mask, p):
     return 0 <= y < mask.shape[0] and 0 <= x < mask.shape[1] and bool(mask[y, x])
 
 
-def find_junctions(layers, follows, joints, radius=24.0, grow_px=3, parents=CANONICAL_PARENTS):
+def find_junctions(layers, follows, joints, radius=None, grow_px=3, parents=CANONICAL_PARENTS):
     """Junctions between layers that meet near a joint they share: a joint both follow, or the root
     joint (first named) of a child layer lying within radius/2 of its parent layer, one that follows
     an ancestor of that joint (the upper arm's shoulder at the torso's edge).
 
     layers: list of (name, rgba); follows: name -> joint names; joints: (J, 2) at the exemplar frame.
     Returns [(layer_a, layer_b, (x, y), (x, y))]: the point is the joint itself when it lies where
-    both (slightly grown) masks meet, else the meeting pixel nearest to it within `radius` px.
+    both (slightly grown) masks meet, else the meeting pixel nearest to it within `radius` px
+    (default 2.5 % of the canvas size: parts scale with the canvas).
     """
+    if radius is None:
+        radius = 0.025 * max(layers[0][1].shape[:2])
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
     grown = [cv2.dilate(_alpha_mask(rgba).astype(np.uint8), kernel) > 0 for _, rgba in layers]
     # Distance of every pixel to each layer's mask.
@@ -133,7 +136,7 @@ def find_junctions(layers, follows, joints, radius=24.0, grow_px=3, parents=CANO
     return junctions
 
 
-def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONICAL_JOINTS, junction_radius=24.0):
+def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONICAL_JOINTS, junction_radius=None):
     """Template puppet description from one exemplar frame.
 
     layers: list of (name, (H, W, 4) uint8 RGBA), back to front (depth = position from the front).

@@ -121,22 +121,33 @@ class ElasticWarp:
         return z
 
 
-def _rigid_motions(joints, rng, max_angle, max_stretch, max_shift):
-    """Per layer a 2x3 affine M_l (rotation about its proximal joint, stretch along the bone), chained."""
-    motions, moved = {}, {}
-    for name, j0, j1, _, _ in _LAYERS:
-        a, b = joints[joint_index(j0)], joints[joint_index(j1)]
-        axis = (b - a) / np.linalg.norm(b - a)
-        theta = np.radians(rng.uniform(-max_angle, max_angle))
-        k = 1 + rng.uniform(-max_stretch, max_stretch)
-        rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
-        lin = rot @ (np.eye(2) + (k - 1) * np.outer(axis, axis))
-        if name in _LAYER_PARENT:
-            parent = motions[_LAYER_PARENT[name]]
-            a_new = parent[:, :2] @ a + parent[:, 2]
-        else:
-            a_new = a + rng.uniform(-max_shift, max_shift, 2)
-        motions[name] = np.hstack([lin, (a_new - lin @ a)[:, None]])
+def synthetic_bones(joints):
+    """Bones of the synthetic figure: layer -> (proximal point, distal point, parent layer or None)."""
+    return {name: (joints[joint_index(j0)], joints[joint_index(j1)], _LAYER_PARENT.get(name))
+            for name, j0, j1, _, _ in _LAYERS}
+
+
+def _rigid_motions(bones, rng, max_angle, max_stretch, max_shift):
+    """Per layer a 2x3 affine M_l: rotation about its proximal point, stretch along the bone; a layer
+    with a parent keeps its proximal point where the parent's motion takes it (joined layers stay joined)."""
+    motions = {}
+    pending = dict(bones)
+    while pending:
+        for name, (a, b, parent) in list(pending.items()):
+            if parent is not None and parent not in motions:
+                continue
+            a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+            axis = (b - a) / np.linalg.norm(b - a)
+            theta = np.radians(rng.uniform(-max_angle, max_angle))
+            k = 1 + rng.uniform(-max_stretch, max_stretch)
+            rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+            lin = rot @ (np.eye(2) + (k - 1) * np.outer(axis, axis))
+            if parent is not None:
+                a_new = motions[parent][:, :2] @ a + motions[parent][:, 2]
+            else:
+                a_new = a + rng.uniform(-max_shift, max_shift, 2)
+            motions[name] = np.hstack([lin, (a_new - lin @ a)[:, None]])
+            del pending[name]
     return motions
 
 
@@ -165,28 +176,65 @@ def warp_layer(rgba, motion, warp, unwarped=None):
     return frame, gt.astype(np.float32)
 
 
-def deform_frame(layers, follows, joints, seed, max_angle=30.0, max_stretch=0.10, elastic_px=5.0,
-                 skeleton_noise=8.0, max_shift=20.0):
-    """One ground-truth frame of a synthetic puppet.
+def deform_frame(layers, bones, attachments, seed, max_angle=30.0, max_stretch=0.10, elastic_px=5.0,
+                 skeleton_noise=8.0, max_shift=20.0, joint_count=18):
+    """One ground-truth frame of a layered puppet.
 
-    layers: dict name -> RGBA (the synthetic layer names); joints: (18, 2) template skeleton.
+    layers: name -> RGBA (square canvas); bones: name -> (proximal, distal, parent layer or None), see
+    synthetic_bones; attachments: name -> {joint index: template point}.
     Returns dict: frame_layers (name -> RGBA), gt_maps (name -> (H, W, 2) float32 G_l), gt_joints
-    ((18, 2), NaN for joints no layer follows) and source_joints (S_o: the rigidly moved joints, not
-    warped, plus uniform noise of +-skeleton_noise px, as an unstylized mocap skeleton would be).
+    ((J, 2) true S_p, NaN for joints no layer follows) and source_joints (S_o: the rigidly moved joints,
+    not warped, plus uniform noise of +-skeleton_noise px, as an unstylized mocap skeleton would be).
     """
     rng = np.random.default_rng(seed)
     size = next(iter(layers.values())).shape[0]
-    motions = _rigid_motions(joints, rng, max_angle, max_stretch, max_shift)
+    motions = _rigid_motions(bones, rng, max_angle, max_stretch, max_shift)
     warp = ElasticWarp(size, elastic_px, rng)
     unwarped = warp.invert(pixel_centres(size, size))
     frame_layers, gt_maps = {}, {}
     for name, rgba in layers.items():
         frame_layers[name], gt_maps[name] = warp_layer(rgba, motions[name], warp, unwarped)
-    moved = np.full_like(joints, np.nan)
-    for name, names in follows.items():
-        for jn in names:
-            j = joint_index(jn)
-            moved[j] = motions[name][:, :2] @ joints[j] + motions[name][:, 2]
+    moved_sum, count = np.zeros((joint_count, 2)), np.zeros(joint_count)
+    for name, atts in attachments.items():
+        for j, p in atts.items():
+            moved_sum[j] += motions[name][:, :2] @ np.asarray(p, np.float64) + motions[name][:, 2]
+            count[j] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        moved = moved_sum / count[:, None]
     gt_joints = warp.apply(moved)
     source = moved + rng.uniform(-skeleton_noise, skeleton_noise, moved.shape)
     return {"frame_layers": frame_layers, "gt_maps": gt_maps, "gt_joints": gt_joints, "source_joints": source}
+
+
+def score_registration(prepared, layers, frame, deformed):
+    """Mean endpoint error over layer pixels (alpha >= 0.5) of P_d against the truth, per-layer IoU of
+    the forward-rendered template vs the frame layer, and per-joint S_p error. Returns a dict."""
+    names = prepared.layer_names
+    errors, ious, epe = [], [], {}
+    for l, (name, mesh) in enumerate(zip(names, prepared.meshes)):
+        inside = layers[name][..., 3] >= 128
+        d = mesh.dense_map(deformed[l])
+        e = np.linalg.norm(d[inside] - frame["gt_maps"][name][inside], axis=1)
+        errors.append(e)
+        epe[name] = float(e.mean())
+        h, w = frame["frame_layers"][name].shape[:2]
+        rendered = mesh.render(layers[name], deformed[l], h, w)[..., 3] >= 0.5
+        truth = frame["frame_layers"][name][..., 3] >= 128
+        ious.append(float((rendered & truth).sum() / max(1, (rendered | truth).sum())))
+    sj = prepared.stylized_joints(deformed)
+    known = np.isfinite(frame["gt_joints"][:, 0])
+    return {"epe": float(np.concatenate(errors).mean()), "layer_epe": epe, "iou": dict(zip(names, ious)),
+            "joint_error": np.linalg.norm(sj[known] - frame["gt_joints"][known], axis=1)}
+
+
+def principal_bone(rgba, extent=0.35):
+    """Two points on a layer's principal axis, +-extent of its length around its centroid (for
+    layers with no skeleton, e.g. loose artwork parts)."""
+    ys, xs = np.nonzero(rgba[..., 3] >= 128)
+    pts = np.stack([xs, ys], -1) + 0.5
+    c = pts.mean(0)
+    evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
+    axis = evecs[:, np.argmax(evals)]
+    proj = (pts - c) @ axis
+    half = extent * (proj.max() - proj.min())
+    return c - half * axis, c + half * axis

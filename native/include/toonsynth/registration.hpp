@@ -18,7 +18,7 @@ using Joints = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;  // J 
 struct RegistrationParams {
   int levels = 3;                 // multi-resolution levels; level l samples every 2^l px
   int search_radius = 2;          // push candidates t in [-r, r]^2 * 2^l
-  int regularize_passes = 2;      // shape-matching passes per push (stiffness), 1..3 in the paper's spirit
+  int regularize_passes = 3;      // shape-matching passes per push (stiffness), 1..3
   int max_iterations = 50;        // per level
   double stop_push = 0.1;         // a level stops when the mean push (net motion of the pushed
                                   // vertices over one push + regularisation) stays below this (px) ...
