@@ -136,7 +136,7 @@ struct FrameFeatures {
   bool labels = false;
 };
 
-// Best shift of one block: integer candidates on the level's grid, sub-pixel by a parabola fit.
+// Best shift of one block: integer candidates on the level's grid, then a direct sub-pixel search.
 Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, const Eigen::Vector2d& pos, const Eigen::Matrix2d& jac,
                             const FrameFeatures& ff, const cv::Vec4f& w, const RegistrationParams& params) {
   const int n = static_cast<int>(g.offsets.size());
@@ -351,8 +351,9 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   }
   if (params.levels < 1 || params.levels > pp.levels)
     bad("params.levels: must be in 1.." + std::to_string(pp.levels) + " (the puppet was prepared for that many)");
-  if (params.search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1)
-    bad("params: search_radius and max_iterations must be >= 1, regularize_passes >= 0");
+  if (params.search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1 ||
+      !(params.stop_quantile >= 0 && params.stop_quantile <= 1))
+    bad("params: search_radius and max_iterations must be >= 1, regularize_passes >= 0, stop_quantile in [0, 1]");
   for (const Pin& p : pins)
     if (p.layer < 0 || p.layer >= nl || p.vertex < 0 || p.vertex >= pp.meshes[p.layer].rest.rows())
       bad("pins: pin on layer " + std::to_string(p.layer) + " vertex " + std::to_string(p.vertex) + " does not exist");
@@ -425,10 +426,17 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
         stitch(pp, d);
         apply_pins(d, pins);
       }
-      // The push that survives regularisation: sub-pixel block matches jitter, the mesh settles.
-      double total = 0;
-      for (const auto& [l, b] : work) total += (d[l].row(blocks[l][b].vertex) - before[l].row(blocks[l][b].vertex)).norm();
-      out.final_mean_push = work.empty() ? 0 : total / work.size();
+      // The push that survives regularisation (sub-pixel block matches jitter, the mesh settles),
+      // as a high quantile: a long part sliding along its axis is pushed by its few end blocks only.
+      std::vector<double> moved;
+      for (const auto& [l, b] : work) moved.push_back((d[l].row(blocks[l][b].vertex) - before[l].row(blocks[l][b].vertex)).norm());
+      if (moved.empty()) {
+        out.final_mean_push = 0;
+      } else {
+        auto q = moved.begin() + static_cast<long>(params.stop_quantile * (moved.size() - 1));
+        std::nth_element(moved.begin(), q, moved.end());
+        out.final_mean_push = *q;
+      }
       ++out.iterations;
       progress.report((params.levels - 1 - level + (it + 1.0) / params.max_iterations) / params.levels);
       calm = out.final_mean_push < params.stop_push ? calm + 1 : 0;

@@ -20,9 +20,11 @@ struct RegistrationParams {
   int search_radius = 2;          // push candidates t in [-r, r]^2 * 2^l
   int regularize_passes = 3;      // shape-matching passes per push (stiffness), 1..3
   int max_iterations = 50;        // per level
-  double stop_push = 0.1;         // a level stops when the mean push (net motion of the pushed
-                                  // vertices over one push + regularisation) stays below this (px) ...
+  double stop_push = 0.25;        // a level stops when the push (net motion of the pushed vertices
+                                  // over one push + regularisation, its stop_quantile over vertices)
+                                  // stays below this (px) ...
   int stop_count = 3;             // ... for this many iterations in a row
+  double stop_quantile = 0.9;     // 0.5 = median push, 1 = largest push
   double displacement_penalty = 0.002;  // cost per pixel of |t|, breaks ties toward no motion
   double color_weight = 0.5;      // weight of the premultiplied-luminance SAD next to alpha SAD
   double label_weight = 1.0;      // weight of the sub-label mismatch (used when both sides have labels)
@@ -56,7 +58,7 @@ struct FrameRegistration {
   std::vector<Vertices> deformed;  // P_d(i): per layer, deformed lattice vertices in frame pixels
   Joints stylized_joints;          // S_p(i): J x 2, NaN for joints no layer is attached to
   int iterations = 0;              // pushes over all levels
-  double final_mean_push = 0;      // px, at the last iteration
+  double final_mean_push = 0;      // px, the push measure of the last iteration (see stop_push)
 };
 
 // Registers the puppet to one frame. frame_layers: one H' x W' CV_8UC4 image per puppet layer (same

@@ -1,0 +1,106 @@
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "toonsynth/puppet.hpp"
+
+using namespace toonsynth;
+
+namespace {
+cv::Mat blank(int h, int w) { return cv::Mat(h, w, CV_8UC4, cv::Scalar::all(0)); }
+}  // namespace
+
+TEST(Puppet, SolidSquareIsAnOrdinaryLattice) {
+  cv::Mat img = blank(64, 64);
+  img(cv::Rect(16, 16, 32, 32)).setTo(cv::Scalar(200, 100, 50, 255));
+  LatticeMesh m = build_lattice_mesh(img, 8, 0);
+  EXPECT_EQ(m.cell_size, 8);
+  EXPECT_EQ(m.cells.rows(), 16);
+  EXPECT_EQ(m.rest.rows(), 25);
+  EXPECT_EQ(m.triangles.rows(), 32);
+  EXPECT_EQ(cv::countNonZero(m.cell_of_pixel >= 0), 32 * 32);
+  // Cell size rule: clamp(min(bbox) / 8, 6, 16); 32 / 8 = 4 -> 6.
+  EXPECT_EQ(build_lattice_mesh(img).cell_size, 6);
+}
+
+TEST(Puppet, LatticeExpansionDoesNotWeldStrands) {
+  cv::Mat img = blank(64, 64);
+  img(cv::Rect(10, 8, 4, 48)).setTo(cv::Scalar::all(255));
+  img(cv::Rect(20, 8, 4, 48)).setTo(cv::Scalar::all(255));  // same grid squares, 6 px apart
+  LatticeMesh m = build_lattice_mesh(img, 16, 1);
+  const int a = m.cell_of_pixel.at<int>(30, 11), b = m.cell_of_pixel.at<int>(30, 21);
+  ASSERT_GE(a, 0);
+  ASSERT_GE(b, 0);
+  EXPECT_NE(a, b);
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) EXPECT_NE(m.cells(a, i), m.cells(b, j));
+  // The strand's own cells stay connected along it.
+  const int below = m.cell_of_pixel.at<int>(50, 11);
+  EXPECT_EQ(m.cells(a, 3), m.cells(below, 0));
+}
+
+TEST(Puppet, DenseMapIsExactForAffineDeformations) {
+  cv::Mat img = blank(80, 90);
+  cv::ellipse(img, cv::Point(45, 40), cv::Size(30, 20), 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
+  LatticeMesh m = build_lattice_mesh(img);
+  Eigen::Matrix2d a;
+  a << 1.1, 0.2, -0.1, 0.9;
+  const Eigen::RowVector2d t(5, -3);
+  const Vertices d = (m.rest * a.transpose()).rowwise() + t;
+  const cv::Mat map = dense_map(m, d);
+  int covered = 0;
+  for (int y = 0; y < map.rows; ++y)
+    for (int x = 0; x < map.cols; ++x) {
+      const cv::Vec2f q = map.at<cv::Vec2f>(y, x);
+      if (m.cell_of_pixel.at<int>(y, x) < 0) {
+        EXPECT_TRUE(std::isnan(q[0]));
+        continue;
+      }
+      ++covered;
+      const Eigen::Vector2d want = a * Eigen::Vector2d(x + 0.5, y + 0.5) + t.transpose();
+      EXPECT_NEAR(q[0], want.x(), 1e-3);
+      EXPECT_NEAR(q[1], want.y(), 1e-3);
+    }
+  EXPECT_GT(covered, 1500);
+  // Off-mesh points extrapolate from the nearest cell, still exactly for an affine map.
+  const Eigen::Vector2d p(2, 2);
+  EXPECT_NEAR((deform_point(m, d, locate(m, p)) - (a * p + t.transpose())).norm(), 0, 1e-9);
+}
+
+TEST(Puppet, RenderOfRestMeshReproducesTheLayer) {
+  cv::Mat img = blank(60, 60);
+  cv::circle(img, cv::Point(30, 30), 18, cv::Scalar(255, 0, 0, 255), -1);
+  LatticeMesh m = build_lattice_mesh(img);
+  cv::Mat out = render_layer(m, img, m.rest, 60, 60);
+  int mismatch = 0;
+  for (int y = 0; y < 60; ++y)
+    for (int x = 0; x < 60; ++x) mismatch += (out.at<cv::Vec4f>(y, x)[3] > 0.5f) != (img.at<cv::Vec4b>(y, x)[3] > 127);
+  EXPECT_EQ(mismatch, 0);
+}
+
+TEST(Puppet, ValidationNamesTheProblem) {
+  Puppet p;
+  p.height = 32;
+  p.width = 32;
+  Layer l;
+  l.name = "arm";
+  l.rgba = blank(32, 32);
+  p.layers.push_back(l);
+  EXPECT_THROW(
+      {
+        try {
+          validate_puppet(p);
+        } catch (const std::invalid_argument& e) {
+          EXPECT_STREQ(e.what(), "layer 'arm': is empty (alpha is zero everywhere)");
+          throw;
+        }
+      },
+      std::invalid_argument);
+  p.layers[0].rgba(cv::Rect(4, 4, 10, 10)).setTo(cv::Scalar::all(255));
+  p.layers[0].attachments.push_back({18, Eigen::Vector2d(5, 5)});
+  EXPECT_THROW(validate_puppet(p), std::invalid_argument);
+  p.layers[0].attachments[0].joint = 17;
+  EXPECT_NO_THROW(validate_puppet(p));
+  p.layers[0].rgba = blank(32, 31);
+  EXPECT_THROW(validate_puppet(p), std::invalid_argument);
+}

@@ -1,0 +1,139 @@
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "toonsynth/registration.hpp"
+
+using namespace toonsynth;
+
+namespace {
+
+// A textured ellipse layer (a 2D pattern, so the interior pins motion in both directions; stripes
+// along a long part would leave it free to slide along its axis, the aperture problem).
+cv::Mat ellipse_layer(int size, cv::Point centre, cv::Size axes, double angle, cv::Scalar colour) {
+  cv::Mat img(size, size, CV_8UC4, cv::Scalar::all(0));
+  cv::ellipse(img, centre, axes, angle, 0, 360, colour, -1, cv::LINE_AA);
+  for (int y = 0; y < size; ++y)
+    for (int x = 0; x < size; ++x) {
+      cv::Vec4b& p = img.at<cv::Vec4b>(y, x);
+      if (p[3] == 0) continue;
+      const double s = 0.7 + 0.3 * std::sin(0.4 * x) * std::sin(0.3 * y);
+      for (int c = 0; c < 3; ++c) p[c] = cv::saturate_cast<uchar>(p[c] * s);
+    }
+  return img;
+}
+
+struct Case {
+  PreparedPuppet pp;
+  std::vector<cv::Mat> frame;
+  std::vector<cv::Matx23d> motion;  // true template -> frame affine per layer
+  Joints source;
+};
+
+Case make_case() {
+  Puppet p;
+  p.height = p.width = 256;
+  const cv::Point centres[2] = {{90, 120}, {170, 130}};
+  const double tilt[2] = {30, -60};
+  for (int l = 0; l < 2; ++l) {
+    Layer layer;
+    layer.name = l ? "b" : "a";
+    layer.rgba = ellipse_layer(256, centres[l], cv::Size(50, 22), tilt[l], cv::Scalar(200, 120 + 60 * l, 60, 255));
+    const double t = tilt[l] * CV_PI / 180;
+    for (int e = -1; e <= 1; e += 2)
+      layer.attachments.push_back({2 * l + (e > 0),
+                                   Eigen::Vector2d(centres[l].x + 0.5 + e * 40 * std::cos(t), centres[l].y + 0.5 + e * 40 * std::sin(t))});
+    p.layers.push_back(layer);
+  }
+  Case c{prepare_puppet(p), {}, {}, Joints::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  const double rot[2] = {12, -20}, dx[2] = {6, -5}, dy[2] = {-4, 7};
+  for (int l = 0; l < 2; ++l) {
+    cv::Mat m = cv::getRotationMatrix2D(cv::Point2f(centres[l]), rot[l], 1.0);
+    m.at<double>(0, 2) += dx[l];
+    m.at<double>(1, 2) += dy[l];
+    cv::Mat frame;
+    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    c.frame.push_back(frame);
+    // warpAffine works on pixel indices; our coordinates put pixel centres at +0.5.
+    cv::Matx23d a(m);
+    const double tx = a(0, 2) + 0.5 - a(0, 0) * 0.5 - a(0, 1) * 0.5, ty = a(1, 2) + 0.5 - a(1, 0) * 0.5 - a(1, 1) * 0.5;
+    a(0, 2) = tx;
+    a(1, 2) = ty;
+    c.motion.push_back(a);
+    for (const Attachment& at : p.layers[l].attachments) {
+      const Eigen::Vector2d q(a(0, 0) * at.point.x() + a(0, 1) * at.point.y() + a(0, 2),
+                              a(1, 0) * at.point.x() + a(1, 1) * at.point.y() + a(1, 2));
+      c.source.row(at.joint) = (q + Eigen::Vector2d(4, -3)).transpose();  // an imperfect skeleton
+    }
+  }
+  return c;
+}
+
+// Mean endpoint error of the dense map over the layer's opaque pixels.
+double layer_epe(const Case& c, const FrameRegistration& r, int l) {
+  const cv::Mat map = dense_map(c.pp.meshes[l], r.deformed[l]);
+  const cv::Matx23d& a = c.motion[l];
+  double sum = 0;
+  int n = 0;
+  for (int y = 0; y < map.rows; ++y)
+    for (int x = 0; x < map.cols; ++x) {
+      if (c.pp.puppet.layers[l].rgba.at<cv::Vec4b>(y, x)[3] < 128) continue;
+      const cv::Vec2f q = map.at<cv::Vec2f>(y, x);
+      const double px = x + 0.5, py = y + 0.5;
+      sum += std::hypot(q[0] - (a(0, 0) * px + a(0, 1) * py + a(0, 2)), q[1] - (a(1, 0) * px + a(1, 1) * py + a(1, 2)));
+      ++n;
+    }
+  return sum / n;
+}
+
+}  // namespace
+
+TEST(Registration, RecoversPerLayerRigidMotions) {
+  const Case c = make_case();
+  const std::vector<Vertices> start = initial_deformation(c.pp, c.source);
+  FrameRegistration init{start, {}, 0, 0};
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  for (int l = 0; l < 2; ++l) {
+    EXPECT_GT(layer_epe(c, init, l), 3.0) << "layer " << l;
+    EXPECT_LT(layer_epe(c, r, l), 0.5) << "layer " << l;
+  }
+  // S_p: the deformed attachments, here the true moved joints.
+  for (int l = 0; l < 2; ++l)
+    for (const Attachment& at : c.pp.puppet.layers[l].attachments) {
+      const cv::Matx23d& a = c.motion[l];
+      const Eigen::Vector2d want(a(0, 0) * at.point.x() + a(0, 1) * at.point.y() + a(0, 2),
+                                 a(1, 0) * at.point.x() + a(1, 1) * at.point.y() + a(1, 2));
+      EXPECT_LT((r.stylized_joints.row(at.joint).transpose() - want).norm(), 1.0);
+    }
+  EXPECT_TRUE(std::isnan(r.stylized_joints(10, 0)));
+}
+
+TEST(Registration, PinsAreHonouredAndResultsAreDeterministic) {
+  const Case c = make_case();
+  const Eigen::Vector2d held = c.pp.meshes[1].rest.row(3).transpose() + Eigen::Vector2d(10, 10);
+  const std::vector<Pin> pins = {{1, 3, held}};
+  const FrameRegistration a = register_frame(c.pp, c.frame, {}, c.source, pins);
+  const FrameRegistration b = register_frame(c.pp, c.frame, {}, c.source, pins);
+  EXPECT_EQ(a.deformed[1].row(3), held.transpose());
+  for (int l = 0; l < 2; ++l) EXPECT_TRUE(a.deformed[l] == b.deformed[l]);
+}
+
+TEST(Registration, TemplateRegistersToItself) {
+  const Case c = make_case();
+  Joints so = c.source;
+  // With the frame = the template and a skeleton at the template attachments the mesh stays at rest.
+  for (int l = 0; l < 2; ++l)
+    for (const Attachment& at : c.pp.puppet.layers[l].attachments) so.row(at.joint) = at.point.transpose();
+  const std::vector<cv::Mat> frame = {c.pp.puppet.layers[0].rgba, c.pp.puppet.layers[1].rgba};
+  const FrameRegistration r = register_frame(c.pp, frame, {}, so, {});
+  for (int l = 0; l < 2; ++l) EXPECT_LT((r.deformed[l] - c.pp.meshes[l].rest).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+TEST(Registration, BadInputIsNamed) {
+  const Case c = make_case();
+  EXPECT_THROW(register_frame(c.pp, {c.frame[0]}, {}, c.source, {}), std::invalid_argument);
+  EXPECT_THROW(register_frame(c.pp, c.frame, {}, Joints::Zero(5, 2), {}), std::invalid_argument);
+  EXPECT_THROW(register_frame(c.pp, c.frame, {}, c.source, {{1, 100000, Eigen::Vector2d(0, 0)}}), std::invalid_argument);
+  std::vector<cv::Mat> wrong = {c.frame[0], cv::Mat(10, 10, CV_8UC4, cv::Scalar::all(0))};
+  EXPECT_THROW(register_frame(c.pp, wrong, {}, c.source, {}), std::invalid_argument);
+}
