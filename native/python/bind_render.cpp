@@ -129,9 +129,15 @@ void bind_render(py::module_& m) {
       "target_guides",
       [](const PuppetPoser& p, const std::vector<double>& weights, const py::sequence& source_joints,
          const py::sequence& meshes, const py::object& residuals, const py::object& textures,
-         const py::array& target_joints, std::pair<int, int> size, BlendMode mode, double sigma_space,
-         const std::vector<int>& draw_order, const py::object& progress, CancelFlag* cancel) {
+         const py::object& crops, const py::array& target_joints, std::pair<int, int> size, BlendMode mode,
+         double sigma_space, const std::vector<int>& draw_order, const py::object& progress, CancelFlag* cancel) {
         VotedFrames vote;
+        if (!crops.is_none())
+          for (auto c : crops.cast<py::sequence>()) {
+            auto r = c.cast<std::vector<int>>();
+            if (r.size() != 4 || r[2] <= 0 || r[3] <= 0) fail("crops", "entries are (x, y, width, height), positive size");
+            vote.crops.emplace_back(r[0], r[1], r[2], r[3]);
+          }
         vote.weights = weights;
         vote.source_joints = vertices_list(source_joints, "source_joints");
         for (size_t l = 0; l < meshes.size(); ++l)
@@ -161,11 +167,13 @@ void bind_render(py::module_& m) {
         return out;
       },
       py::arg("poser"), py::arg("weights"), py::arg("source_joints"), py::arg("meshes"),
-      py::arg("residuals") = py::none(), py::arg("textures") = py::none(), py::arg("target_joints"),
+      py::arg("residuals") = py::none(), py::arg("textures") = py::none(), py::arg("crops") = py::none(),
+      py::arg("target_joints"),
       py::arg("size"), py::arg("mode") = BlendMode::Full, py::arg("sigma_space") = 5.0,
       py::arg("draw_order") = std::vector<int>{}, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Blend the voted frames (weights (K,), source_joints K x (J, 2), meshes [layer][k] (V, 2),\n"
-      "residuals [layer][k] (H, W, 2) float32, textures [layer][k] (H, W, 4)), pose onto target_joints,\n"
+      "residuals [layer][k] (H, W, 2) float32, textures [layer][k] (H, W, 4); with crops [(x, y, w, h)] per layer\n"
+      "they cover only that template rectangle), pose onto target_joints,\n"
       "render at size (width, height), and build the guides. Returns dict rgba (H, W, 4) float32 straight,\n"
       "labels (H, W) int32, seg (G_seg, (H, W, 3) uint8), app (G_app, (H, W, 4) float32 straight), posed.");
 

@@ -542,6 +542,8 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
   }
   if (blend_residual) check_per_layer(vote.residuals.size(), "vote.residuals");
   if (blend_texture) check_per_layer(vote.textures.size(), "vote.textures");
+  const bool cropped = !vote.crops.empty();
+  if (cropped) check_per_layer(vote.crops.size(), "vote.crops");
   std::vector<int> order = options.draw_order;
   if (order.empty())
     for (int l = 0; l < nl; ++l) order.push_back(l);
@@ -560,10 +562,16 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
   out.rois.resize(nl);
   std::vector<std::vector<Similarity2>> layer_to_local(nl);
   for (int l = 0; l < nl; ++l) {
+    const cv::Size expected = cropped ? vote.crops[l].size() : poser.layer(l).texture.size();
     if (blend_texture)
       for (const cv::Mat& t : vote.textures[l])
-        if (t.size() != poser.layer(l).texture.size())
-          throw bad("vote.textures[" + std::to_string(l) + "]", "textures must have the template texture's size");
+        if (t.size() != expected)
+          throw bad("vote.textures[" + std::to_string(l) + "]",
+                    cropped ? "textures must have the layer crop's size" : "textures must have the template texture's size");
+    if (blend_residual)
+      for (const cv::Mat& r : vote.residuals[l])
+        if (cropped && r.size() != expected)
+          throw bad("vote.residuals[" + std::to_string(l) + "]", "residual fields must have the layer crop's size");
     if (!blend_shape) continue;
     if (int(vote.meshes[l].size()) != ne)
       throw bad("vote.meshes[" + std::to_string(l) + "]", "needs one mesh per voted frame (" + std::to_string(ne) + ")");
@@ -576,10 +584,12 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
     try {
       const PuppetLayer& layer = poser.layer(l);
       local[l] = blend_shape ? poser.solver(l).blend(vote.meshes[l], vote.weights, layer_to_local[l]) : layer.rest;
-      out.rois[l] = mesh_roi(layer.rest, layer.texture.size(), 2);
-      if (blend_residual) blend_fields(vote.residuals[l], vote.weights, out.rois[l], out.residuals[l]);
+      // Cropped inputs are blended whole: the crop is then the blended images' template rectangle.
+      out.rois[l] = cropped ? vote.crops[l] : mesh_roi(layer.rest, layer.texture.size(), 2);
+      const cv::Rect blend_roi = cropped ? cv::Rect() : out.rois[l];
+      if (blend_residual) blend_fields(vote.residuals[l], vote.weights, blend_roi, out.residuals[l]);
       else out.residuals[l].release();
-      if (blend_texture) blend_textures(vote.textures[l], vote.weights, out.rois[l], out.textures[l]);
+      if (blend_texture) blend_textures(vote.textures[l], vote.weights, blend_roi, out.textures[l]);
       else out.textures[l].release();
     } catch (const std::exception& e) {
 #pragma omp critical

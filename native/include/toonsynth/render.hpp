@@ -157,6 +157,10 @@ struct VotedFrames {
   std::vector<std::vector<MeshVertices>> meshes;     // [layer][k] P_d in source-frame pixels
   std::vector<std::vector<cv::Mat>> residuals;       // [layer][k] CV_32FC2 (needed from ArapBlendResidual)
   std::vector<std::vector<cv::Mat>> textures;        // [layer][k] rectified RGBA (needed for Full)
+  // Optional, one per layer: residuals[l][k] and textures[l][k] cover only this template-space
+  // rectangle (the analysis keeps each layer's crop, not the whole canvas, to bound memory).
+  // Empty = they are full template-canvas images.
+  std::vector<cv::Rect> crops;
 };
 
 struct GuideOptions {

@@ -1,0 +1,253 @@
+"""Analysis: the style-aware puppet P_s = P + per painted frame (P_d, P_r, P_p, P_t) (paper 3.1).
+
+For every painted source frame i: layered ARAP registration of the template puppet P to the
+segmented exemplar S_s(i) gives P_d(i) and the stylized skeleton S_p(i); rectifying each layer by
+P_d and fitting the residual elastic field gives P_r(i); the layer's pixels pulled back through both
+give the rectified texture P_t(i). P_p(i) = S_p(i) - S_o(i) is formed by the motion stage from S_p
+and S_o. Frames are independent: they run on threads (the native calls release the GIL), and one
+frame can be re-run alone after a manual fix.
+
+The result is cached in the job's cache folder (never in the inputs): analysis/analysis.json + .npz
+(P_d, S_p, S_o; docs/puppet-format.md), residual.npz (P_r crops), textures/<frame>/<layer>.png (P_t
+crops). A fingerprint of every input file and parameter decides whether the cache is up to date.
+"""
+import concurrent.futures
+import hashlib
+import json
+import os
+
+import numpy as np
+
+from . import _native
+from .puppet_create import PuppetError, prepared_puppet
+from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
+                          read_labels, read_rgba, save_analysis, write_rgba)
+
+CACHE_VERSION = 1
+
+
+class AnalysisError(ValueError):
+    pass
+
+
+def exemplar_frames(exemplar_dir, layer_names, source_frame_count):
+    """[(source frame, {layer: path})] of the painted frames: folders named by their source frame
+    number (0-based, 4 digits), each with one <layer>.png per puppet layer; any subset of the source
+    frames may be painted (every k-th frame, "on twos"). Optional sub-label maps <layer>.labels.png."""
+    if not os.path.isdir(exemplar_dir):
+        raise AnalysisError("exemplar: folder '%s' does not exist" % exemplar_dir)
+    folders = sorted(d for d in os.listdir(exemplar_dir)
+                     if d.isdigit() and os.path.isdir(os.path.join(exemplar_dir, d)))
+    if not folders:
+        raise AnalysisError("exemplar: '%s' holds no painted frames (expected folders 0000, 0001, ... with one "
+                            "PNG per layer)" % exemplar_dir)
+    out = []
+    for d in folders:
+        i = int(d)
+        if i >= source_frame_count:
+            raise AnalysisError("exemplar: frame folder '%s' is beyond the source motion's %d frames (0-%d)"
+                                % (os.path.join(exemplar_dir, d), source_frame_count, source_frame_count - 1))
+        paths = {}
+        for name in layer_names:
+            p = os.path.join(exemplar_dir, d, name + ".png")
+            if not os.path.isfile(p):
+                raise AnalysisError("exemplar frame %s: layer '%s' is missing (no file '%s')" % (d, name, p))
+            paths[name] = p
+        out.append((i, paths))
+    return out
+
+
+def _file_digest(path, h):
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+
+
+def fingerprint(puppet_dir, frames, source_joints, params):
+    """Hash of every input the analysis reads: puppet files, exemplar files, S_o, parameters."""
+    h = hashlib.sha256()
+    h.update(json.dumps({"cache_version": CACHE_VERSION, "params": params}, sort_keys=True).encode())
+    for root, _, files in sorted(os.walk(puppet_dir)):
+        for f in sorted(files):
+            p = os.path.join(root, f)
+            h.update(os.path.relpath(p, puppet_dir).encode())
+            _file_digest(p, h)
+    for i, paths in frames:
+        h.update(b"frame%d" % i)
+        for name in sorted(paths):
+            h.update(name.encode())
+            _file_digest(paths[name], h)
+            lab = _labels_path(paths[name])
+            if os.path.isfile(lab):
+                _file_digest(lab, h)
+    h.update(np.ascontiguousarray(source_joints, np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _labels_path(layer_png):
+    return layer_png[:-len(".png")] + ".labels.png"
+
+
+class Analyzer:
+    """The template puppet prepared once; analyse(frame) is then independent per frame."""
+
+    def __init__(self, puppet_dir, cell_size=0):
+        self.puppet = load_puppet(puppet_dir)
+        self.layer_names = [l["name"] for l in self.puppet["layers"]]
+        self.prepared = prepared_puppet(self.puppet, cell_size=cell_size)
+        self.meshes = self.prepared.meshes
+        self.template_alpha = [l["rgba"][..., 3] for l in self.puppet["layers"]]
+        self.template_labels = [None if l.get("labels") is None else np.asarray(l["labels"], np.int32)
+                                for l in self.puppet["layers"]]
+
+    def load_frame(self, paths):
+        """The frame's layers (puppet order) and optional sub-label maps; sizes checked against the canvas."""
+        layers = load_exemplar_layers(paths, self.puppet["height"], self.puppet["width"])
+        labels = []
+        for name in self.layer_names:
+            lp = _labels_path(paths[name])
+            labels.append(read_labels(lp, "exemplar layer '%s' labels" % name) if os.path.isfile(lp) else None)
+        return [layers[n] for n in self.layer_names], labels
+
+    def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
+        """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
+        crops (x, y, w, h per layer), textures (P_t crops, RGBA uint8)."""
+        reg = self.prepared.register_frame(list(frame_layers), np.asarray(source_joints, np.float64),
+                                           pins=list(pins),
+                                           frame_labels=[None if l is None else l for l in frame_labels]
+                                           if any(l is not None for l in frame_labels) else None,
+                                           cancel=cancel)
+        inputs = []
+        for l, mesh in enumerate(self.meshes):
+            d = {"map": mesh.dense_map(reg["deformed"][l]), "template_mask": self.template_alpha[l],
+                 "frame_layer": frame_layers[l]}
+            if self.template_labels[l] is not None and frame_labels[l] is not None:
+                d["template_labels"] = self.template_labels[l]
+                d["frame_labels"] = frame_labels[l]
+            inputs.append(d)
+        res = _native.residual_batch(inputs, cancel=cancel)
+        stylized = np.array(reg["stylized_joints"], np.float64)
+        missing = ~np.isfinite(stylized).all(axis=1)
+        stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
+        return {"deformed": reg["deformed"], "stylized_joints": stylized,
+                "crops": [tuple(int(v) for v in r["crop"]) for r in res],
+                "residuals": [np.asarray(r["field"], np.float32) for r in res],
+                "textures": [_to_rgba8(r["texture"]) for r in res],
+                "iterations": reg["iterations"], "final_mean_push": reg["final_mean_push"]}
+
+
+def _to_rgba8(img):
+    img = np.asarray(img)
+    if img.dtype == np.uint8:
+        return img
+    return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force=False, only_frames=None,
+            progress=None, cancel=None):
+    """Build (or reuse) the style-aware puppet in cache_dir; returns the cache folder.
+
+    source_joints: (F, J, 2) S_o. only_frames: re-run just these painted frames (the rest is kept
+    from the cache). Writes atomically: the cache is complete or left as it was."""
+    analyzer = Analyzer(puppet_dir)
+    source_joints = np.asarray(source_joints, np.float64)
+    frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
+    params = {"cell_size": 0}
+    digest = fingerprint(puppet_dir, frames, source_joints, params)
+    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
+    if not force and only_frames is None and os.path.isfile(stamp) and open(stamp).read() == digest:
+        if progress:
+            progress(1.0, "analysis up to date")
+        return cache_dir
+
+    previous = {}
+    if only_frames is not None:
+        previous = _load_previous(cache_dir, analyzer)
+    todo = [(i, p) for i, p in frames if only_frames is None or i in only_frames or i not in previous]
+    results = dict(previous)
+    done = [0]
+
+    def run(item):
+        i, paths = item
+        if cancel is not None and cancel.is_set():
+            raise _native.Cancelled("cancelled")
+        layers, labels = analyzer.load_frame(paths)
+        return i, analyzer.analyse(layers, labels, source_joints[i], cancel=cancel)
+
+    n_workers = workers or os.cpu_count() or 1
+    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(n_workers, len(todo) or 1))) as pool:
+        for i, r in pool.map(run, todo):
+            results[i] = r
+            done[0] += 1
+            if progress:
+                progress(done[0] / max(1, len(todo)), "analysed exemplar frame %d" % i)
+
+    order = [i for i, _ in frames]
+    _save(cache_dir, analyzer, order, results, source_joints, digest)
+    return cache_dir
+
+
+def _save(cache_dir, analyzer, order, results, source_joints, digest):
+    os.makedirs(cache_dir, exist_ok=True)
+    tex_root = os.path.join(cache_dir, "textures")
+    textures = []
+    for i in order:
+        d = os.path.join(tex_root, "%04d" % i)
+        os.makedirs(d, exist_ok=True)
+        entry = {}
+        for l, name in enumerate(analyzer.layer_names):
+            p = os.path.join(d, name + ".png")
+            write_rgba(p, results[i]["textures"][l])
+            entry[name] = os.path.relpath(p, cache_dir)
+        textures.append(entry)
+    arrays = {"crops": np.array([results[order[0]]["crops"]], np.int32).reshape(len(analyzer.layer_names), 4)}
+    for k, i in enumerate(order):
+        if [tuple(c) for c in results[i]["crops"]] != [tuple(c) for c in arrays["crops"]]:
+            raise AnalysisError("analysis: frame %d has different layer crops than frame %d" % (i, order[0]))
+        for l in range(len(analyzer.layer_names)):
+            arrays["field_%04d_%03d" % (k, l)] = results[i]["residuals"][l]
+
+    def write_npz(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    _write_atomic(os.path.join(cache_dir, "residual.npz"), write_npz)
+    save_analysis(cache_dir, analyzer.layer_names, analyzer.meshes, order,
+                  [results[i]["deformed"] for i in order], [results[i]["stylized_joints"] for i in order],
+                  [source_joints[i] for i in order], textures,
+                  params={"iterations": [int(results[i]["iterations"]) for i in order]})
+    _write_atomic(os.path.join(cache_dir, "analysis", "fingerprint.txt"),
+                  lambda tmp: open(tmp, "w").write(digest))
+
+
+def _load_previous(cache_dir, analyzer):
+    try:
+        sp = StylePuppet(cache_dir, analyzer)
+    except (PuppetError, OSError, KeyError):
+        return {}
+    return {int(i): sp.frame_result(k) for k, i in enumerate(sp.frames)}
+
+
+class StylePuppet:
+    """The analysed style-aware puppet, read back from the cache: per painted frame k (source frame
+    frames[k]) P_d meshes, S_p, P_r crops, P_t crops."""
+
+    def __init__(self, cache_dir, analyzer):
+        a = load_analysis(cache_dir, analyzer.meshes)
+        if a["layers"] != analyzer.layer_names:
+            raise AnalysisError("analysis: made for layers %s, the puppet has %s" % (a["layers"], analyzer.layer_names))
+        self.layer_names = a["layers"]
+        self.frames = [int(i) for i in a["frames"]]
+        self.deformed = a["deformed"]
+        self.stylized_joints = np.asarray(a["stylized_joints"])
+        self.source_joints = np.asarray(a["source_joints"])
+        with np.load(os.path.join(cache_dir, "residual.npz"), allow_pickle=False) as z:
+            self.crops = [tuple(int(v) for v in c) for c in z["crops"]]
+            self.residuals = [[z["field_%04d_%03d" % (k, l)] for l in range(len(self.layer_names))]
+                              for k in range(len(self.frames))]
+        self.textures = [[read_rgba(os.path.join(cache_dir, t[name]), "cached texture") for name in self.layer_names]
+                         for t in a["textures"]]
+
+    def frame_result(self, k):
+        return {"deformed": self.deformed[k], "stylized_joints": self.stylized_joints[k], "crops": self.crops,
+                "residuals": self.residuals[k], "textures": self.textures[k], "iterations": 0,
+                "final_mean_push": 0.0}

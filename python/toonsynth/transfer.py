@@ -1,0 +1,171 @@
+"""Style transfer to a target skeletal animation (paper 3.2): motion, blending, guides, appearance.
+
+For a target motion T_o: the motion stage finds for each target frame k the voted source frames
+{(i, w)} and the stylized target skeleton (T_o(k) + blended P_p). Each voted source frame is mapped
+onto the painted exemplar frames (frames painted "on twos" share the weight of an unpainted one);
+P_d is blended by N-way ARAP, P_r and P_t linearly, the puppet is posed on the stylized skeleton and
+rendered into the guides G_seg and G_app; guided synthesis then paints the frame from the voted
+exemplar frames and their own guides (weights G_seg 2, G_app 1 [paper]).
+"""
+import numpy as np
+
+from . import _native, motion
+from .canonical import CANONICAL_PARENTS
+
+MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
+
+
+def template_joints(puppet, joint_names):
+    """Template-space skeleton of the puppet: each joint at the mean of the attachment points on it."""
+    pts = {}
+    for layer in puppet["layers"]:
+        for j, p in layer["attachments"].items():
+            pts.setdefault(j, []).append(p)
+    out = np.full((len(joint_names), 2), np.nan)
+    for j, ps in pts.items():
+        out[joint_names.index(j)] = np.mean(np.asarray(ps, np.float64), axis=0)
+    return out
+
+
+def painted_weights(source_frame, painted):
+    """A source frame as a mix of painted frames: itself, or its two painted neighbours by distance
+    (exemplars painted every k-th frame); outside the painted span, the nearest painted frame."""
+    painted = np.asarray(painted)
+    pos = int(np.searchsorted(painted, source_frame))
+    if pos < len(painted) and painted[pos] == source_frame:
+        return [(pos, 1.0)]
+    if pos == 0:
+        return [(0, 1.0)]
+    if pos == len(painted):
+        return [(len(painted) - 1, 1.0)]
+    a, b = painted[pos - 1], painted[pos]
+    t = (source_frame - a) / float(b - a)
+    return [(pos - 1, 1.0 - t), (pos, t)]
+
+
+def painted_vote(vote_source, vote_weight, painted, max_frames=None):
+    """One target frame's vote over source frames -> [(painted index, weight)], weights summing to 1,
+    the heaviest first; max_frames keeps only the heaviest (renormalised)."""
+    acc = {}
+    for i, w in zip(vote_source, vote_weight):
+        if i < 0 or w <= 0:
+            continue
+        for k, s in painted_weights(int(i), painted):
+            acc[k] = acc.get(k, 0.0) + float(w) * s
+    items = sorted(acc.items(), key=lambda kw: (-kw[1], kw[0]))
+    if max_frames:
+        items = items[:max_frames]
+    total = sum(w for _, w in items)
+    return [(k, w / total) for k, w in items]
+
+
+def full_stylized_source(source, painted, stylized_painted):
+    """S_p for every source frame: painted frames as analysed, the others with the displacement
+    S_p - S_o interpolated between their painted neighbours."""
+    source = np.asarray(source, np.float64)
+    offsets = np.asarray(stylized_painted) - source[np.asarray(painted)]
+    out = source.copy()
+    for i in range(len(source)):
+        out[i] = source[i] + sum(w * offsets[k] for k, w in painted_weights(i, painted))
+    return out
+
+
+class TargetRenderer:
+    """Everything per puppet and exemplar that every target frame reuses."""
+
+    def __init__(self, analyzer, style, exemplar_paths, sigma_space=5.0, guide_weights=(2.0, 1.0), seed=0,
+                 max_voted=None):
+        self.analyzer = analyzer
+        self.style = style
+        self.sigma_space = float(sigma_space)
+        self.guide_weights = [float(w) for w in guide_weights]
+        self.seed = int(seed)
+        self.max_voted = max_voted
+        puppet = analyzer.puppet
+        names = puppet["joint_names"]
+        self.joint_names = names
+        self.size = (puppet["width"], puppet["height"])
+        layers = []
+        for l, (layer, mesh) in enumerate(zip(puppet["layers"], analyzer.meshes)):
+            sub = layer.get("labels")
+            if sub is not None:
+                sub = np.asarray(sub)
+                if sub.max() > 14:
+                    raise ValueError("layer '%s': at most 14 sub-labels are supported, got %d" % (layer["name"], sub.max()))
+                sub = sub.astype(np.uint8)
+            layers.append({"rest": mesh.rest, "triangles": mesh.triangles, "texture": layer["rgba"], "sublabels": sub,
+                           "attachments": [(names.index(j), p) for j, p in layer["attachments"].items()]})
+        lname = [l["name"] for l in puppet["layers"]]
+        junctions = [(lname.index(j["layers"][0]), tuple(j["points"][0]), lname.index(j["layers"][1]),
+                      tuple(j["points"][1])) for j in puppet["junctions"]]
+        self.poser = _native.PuppetPoser(layers, junctions, template_joints(puppet, names), CANONICAL_PARENTS)
+        # Layers back to front: larger depth = further back.
+        self.draw_order = sorted(range(len(lname)), key=lambda l: (-puppet["layers"][l]["depth"], l))
+        self.exemplar_paths = exemplar_paths  # [(source frame, {layer: path})], same order as style.frames
+        self._exemplars = {}
+
+    # -- motion ---------------------------------------------------------------------------------
+
+    def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False):
+        """T_o -> (stylized T_p (T, J, 2), vote_source, vote_weight) via search + vote over S_o."""
+        s_p = full_stylized_source(source, self.style.frames, self.style.stylized_joints)
+        r = motion.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
+                                  window_radius=window_radius, foot_contacts=foot_contacts,
+                                  cyclic_source=cyclic_source)
+        return r["stylized"], r["vote_source"], r["vote_weight"]
+
+    # -- exemplar guides ------------------------------------------------------------------------
+
+    def exemplar(self, k):
+        """Painted frame k's style image (composite RGBA) and its guides (G_seg, G_app), built once."""
+        if k not in self._exemplars:
+            layers, labels = self.analyzer.load_frame(self.exemplar_paths[k][1])
+            sub = [None if l is None else np.clip(l, 0, 14).astype(np.uint8) for l in labels]
+            comp = _native.composite_layers([layers[l] for l in self.draw_order],
+                                            [sub[l] for l in self.draw_order] if any(s is not None for s in sub) else [])
+            # composite_layers numbers layers by their position in the list: map back to puppet layers.
+            lab = _relabel(comp["labels"], self.draw_order)
+            seg = _native.segmentation_guide(lab)
+            app = _native.appearance_guide(comp["rgba"], lab, self.sigma_space)
+            self._exemplars[k] = (comp["rgba"], seg, app)
+        return self._exemplars[k]
+
+    # -- one target frame -------------------------------------------------------------------------
+
+    def guides(self, voted, target_joints, mode="full"):
+        """Blend the voted painted frames, pose on target_joints, render: the native guide dict."""
+        ks = [k for k, _ in voted]
+        ws = [w for _, w in voted]
+        st = self.style
+        nl = len(st.layer_names)
+        return _native.target_guides(
+            self.poser, ws, [st.stylized_joints[k] for k in ks],
+            [[st.deformed[k][l] for k in ks] for l in range(nl)],
+            residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)],
+            textures=[[st.textures[k][l] for k in ks] for l in range(nl)],
+            crops=st.crops, target_joints=np.asarray(target_joints, np.float64), size=self.size,
+            mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order)
+
+    def synthesize(self, voted, guides, frame_seed, cancel=None):
+        """Guided synthesis of one frame from the voted exemplar frames: RGBA float32."""
+        ks = [k for k, _ in voted]
+        styles, src_guides = [], []
+        for k in ks:
+            rgba, seg, app = self.exemplar(k)
+            styles.append(rgba)
+            src_guides.append([seg, app[..., :3]])
+        mask = (guides["labels"] > 0).astype(np.uint8) * 255
+        image, _ = _native.synthesize(styles, src_guides, [guides["seg"], guides["app"][..., :3]],
+                                      guide_weights=self.guide_weights, mask=mask, seed=frame_seed, cancel=cancel)
+        return image
+
+
+def _relabel(labels, order):
+    """Labels of a composite made from layers in `order` -> the same labels with puppet layer numbers."""
+    labels = np.asarray(labels, np.int32)
+    out = labels.copy()
+    fg = labels > 0
+    layer_pos = (labels[fg] - 1) // 16
+    sub = (labels[fg] - 1) % 16
+    out[fg] = 1 + 16 * np.asarray(order, np.int32)[layer_pos] + sub
+    return out
