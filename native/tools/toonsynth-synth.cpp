@@ -1,0 +1,208 @@
+// toonsynth-synth: guided appearance synthesis from the command line, with EbSynth's arguments and
+// defaults so EbSynth scripts run unchanged, plus -mask, -seed and -threads.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <opencv2/core.hpp>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "toonsynth/image_io.hpp"
+#include "toonsynth/synthesis.hpp"
+
+using namespace toonsynth;
+
+namespace {
+
+const char* kUsage =
+    "usage: toonsynth-synth -style STYLE.png -guide SOURCE.png TARGET.png [-weight W] [-guide ...] [options]\n"
+    "  -style FILE            the exemplar's style (-weight after it: style weight, default 1)\n"
+    "  -guide SOURCE TARGET   a guide pair (-weight after it: its weight, default 1/number of guides)\n"
+    "  -output FILE           output image (default output.png)\n"
+    "  -uniformity W          uniformity weight (default 3500)\n"
+    "  -patchsize N           odd patch size >= 3 (default 5)\n"
+    "  -pyramidlevels N       pyramid levels (default: as many as fit)\n"
+    "  -searchvoteiters N     search/vote rounds per level (default 6)\n"
+    "  -patchmatchiters N     PatchMatch passes per search (default 4)\n"
+    "  -stopthreshold N       pixels that moved less than N (8-bit units) rest (default 5; 0 = never)\n"
+    "  -extrapass3x3          finish with a 3x3-patch round at full resolution\n"
+    "  -mask FILE             target foreground mask: only it is synthesised, the output gets it as alpha\n"
+    "  -seed N                random seed (default 0); same seed, same output, whatever -threads\n"
+    "  -threads N             worker threads (default 0 = all cores)\n";
+
+struct Fail : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// EbSynth's channel rules: an alpha channel that is opaque everywhere is dropped, and an image whose
+// colour channels are all equal counts as one grey channel (the cost is the same, the search faster).
+cv::Mat simplify(const cv::Mat& img) {
+  std::vector<cv::Mat> ch;
+  cv::split(img, ch);
+  if (ch.size() == 2 || ch.size() == 4) {
+    double lo, hi;
+    cv::minMaxLoc(ch.back(), &lo, &hi);
+    const double opaque = img.depth() == CV_8U ? 255 : img.depth() == CV_16U ? 65535 : 1.0;
+    if (lo >= opaque) ch.pop_back();
+  }
+  if (ch.size() == 3 && cv::countNonZero(ch[0] != ch[1]) == 0 && cv::countNonZero(ch[0] != ch[2]) == 0) ch.resize(1);
+  cv::Mat out;
+  cv::merge(ch, out);
+  return out;
+}
+
+// Gives a guide pair the same channel count: grey is repeated as RGB, RGB gets an opaque alpha.
+void match_channels(cv::Mat& a, cv::Mat& b, const std::string& what) {
+  auto widen = [](cv::Mat& m, int c) {
+    std::vector<cv::Mat> ch;
+    cv::split(m, ch);
+    if (ch.size() == 1 && c >= 3) ch = {ch[0], ch[0], ch[0]};
+    if (ch.size() == 3 && c == 4) {
+      const double opaque = m.depth() == CV_8U ? 255 : m.depth() == CV_16U ? 65535 : 1.0;
+      ch.push_back(cv::Mat(m.size(), ch[0].type(), cv::Scalar(opaque)));
+    }
+    cv::merge(ch, m);
+  };
+  if (a.channels() < b.channels()) widen(a, b.channels());
+  if (b.channels() < a.channels()) widen(b, a.channels());
+  if (a.channels() != b.channels())
+    throw Fail(what + ": " + std::to_string(a.channels()) + " and " + std::to_string(b.channels()) +
+               " channels cannot be matched");
+}
+
+cv::Mat load(const std::string& path) { return simplify(read_image(path)); }
+
+struct GuideArg {
+  std::string source, target;
+  float weight = NAN;
+};
+
+int parse_int(const std::string& opt, const std::string& v) {
+  try {
+    size_t pos = 0;
+    const int n = std::stoi(v, &pos);
+    if (pos == v.size()) return n;
+  } catch (...) {
+  }
+  throw Fail("bad " + opt + " argument '" + v + "' (expected an integer)");
+}
+
+float parse_float(const std::string& opt, const std::string& v) {
+  try {
+    size_t pos = 0;
+    const float f = std::stof(v, &pos);
+    if (pos == v.size()) return f;
+  } catch (...) {
+  }
+  throw Fail("bad " + opt + " argument '" + v + "' (expected a number)");
+}
+
+int run(int argc, char** argv) {
+  std::vector<std::string> args(argv + 1, argv + argc);
+  std::string style_path, output = "output.png", mask_path;
+  float style_weight = NAN;
+  enum class Weighs { nothing, style, guide } weighs = Weighs::nothing;  // what a -weight applies to
+  std::vector<GuideArg> guides;
+  SynthesisParams p;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    auto value = [&](int k = 1) -> const std::string& {
+      if (i + k >= args.size()) throw Fail("missing argument for the " + a + " option");
+      i += k;
+      return args[i - k + 1];
+    };
+    if (a == "-style") {
+      style_path = value();
+      weighs = Weighs::style;
+    } else if (a == "-guide") {
+      const std::string& src = value(2);
+      guides.push_back({src, args[i], NAN});
+      weighs = Weighs::guide;
+    } else if (a == "-weight") {
+      const float w = parse_float(a, value());
+      if (weighs == Weighs::style) style_weight = w;
+      else if (weighs == Weighs::guide) guides.back().weight = w;
+      else throw Fail("-weight must follow a -style or -guide option");
+    } else if (a == "-output") {
+      output = value();
+    } else if (a == "-mask") {
+      mask_path = value();
+    } else if (a == "-uniformity") {
+      p.uniformity = parse_float(a, value());
+    } else if (a == "-patchsize") {
+      p.patch_size = parse_int(a, value());
+    } else if (a == "-pyramidlevels") {
+      p.pyramid_levels = parse_int(a, value());
+      if (p.pyramid_levels < 1) throw Fail("bad -pyramidlevels argument (expected >= 1)");
+    } else if (a == "-searchvoteiters") {
+      p.search_vote_iters = parse_int(a, value());
+    } else if (a == "-patchmatchiters") {
+      p.patchmatch_iters = parse_int(a, value());
+    } else if (a == "-stopthreshold") {
+      p.stop_threshold = parse_int(a, value());
+    } else if (a == "-extrapass3x3") {
+      p.extra_pass_3x3 = true;
+    } else if (a == "-seed") {
+      p.seed = static_cast<uint64_t>(parse_int(a, value()));
+    } else if (a == "-threads") {
+      p.threads = parse_int(a, value());
+    } else if (a == "-h" || a == "-help" || a == "--help") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else {
+      throw Fail("unrecognized option '" + a + "' (see toonsynth-synth -help)");
+    }
+  }
+  if (style_path.empty()) throw Fail("no -style given");
+  if (guides.empty()) throw Fail("no -guide given: at least one guide pair is required");
+
+  SynthesisExemplar ex;
+  ex.style = load(style_path);
+  std::vector<cv::Mat> target_guides;
+  for (const GuideArg& g : guides) {
+    cv::Mat s = load(g.source), t = load(g.target);
+    match_channels(s, t, "-guide " + g.source + " " + g.target);
+    if (s.size() != ex.style.size())
+      throw Fail("source guide '" + g.source + "' is " + std::to_string(s.cols) + "x" + std::to_string(s.rows) +
+                 ", the style '" + style_path + "' " + std::to_string(ex.style.cols) + "x" + std::to_string(ex.style.rows));
+    if (!target_guides.empty() && t.size() != target_guides[0].size())
+      throw Fail("target guide '" + g.target + "' does not match the size of '" + guides[0].target + "'");
+    ex.guides.push_back(s);
+    target_guides.push_back(t);
+    p.guide_weights.push_back(std::isnan(g.weight) ? 1.0f / guides.size() : g.weight);
+  }
+  p.style_weight = std::isnan(style_weight) ? 1.0f : style_weight;
+  cv::Mat mask;
+  if (!mask_path.empty()) {
+    mask = read_image(mask_path);
+    if (mask.size() != target_guides[0].size())
+      throw Fail("mask '" + mask_path + "' is " + std::to_string(mask.cols) + "x" + std::to_string(mask.rows) +
+                 ", the target guides " + std::to_string(target_guides[0].cols) + "x" +
+                 std::to_string(target_guides[0].rows));
+  }
+
+  const auto t0 = std::chrono::steady_clock::now();
+  const SynthesisResult res = synthesize({ex}, target_guides, mask, p);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  write_image(output, res.image);
+  std::printf("toonsynth-synth: wrote %s (%dx%d, %d channels) in %.3f s\n", output.c_str(), res.image.cols,
+              res.image.rows, res.image.channels(), secs);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fputs(kUsage, stderr);
+    return 1;
+  }
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "toonsynth-synth: error: %s\n", e.what());
+    return 1;
+  }
+}
