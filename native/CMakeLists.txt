@@ -15,11 +15,14 @@ set_target_properties(_native PROPERTIES
 target_compile_definitions(_native PRIVATE TOONSYNTH_VERSION="${PROJECT_VERSION}")
 
 # Command-line programs: native/tools/<name>.cpp -> build/bin/<name>
+find_package(PNG REQUIRED)
 file(GLOB TOONSYNTH_TOOLS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/*.cpp)
 foreach(tool_src ${TOONSYNTH_TOOLS})
   get_filename_component(tool ${tool_src} NAME_WE)
   add_executable(${tool} ${tool_src})
-  target_link_libraries(${tool} PRIVATE toonsynth_core)
+  # --as-needed: a tool only loads the shared libraries it calls (OpenImageIO alone costs ~0.7 s per start)
+  target_link_options(${tool} PRIVATE -Wl,--as-needed)
+  target_link_libraries(${tool} PRIVATE toonsynth_core PNG::PNG)
   set_target_properties(${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
 endforeach()
 

@@ -1,9 +1,95 @@
+#include <stdexcept>
+
 #include "bind_common.hpp"
 #include "bind_stages.hpp"
+#include "toonsynth/synthesis.hpp"
 
 namespace toonsynth::bind {
 
-// Not bound yet: the synthesis stage is still being written.
-void bind_synthesis(py::module_& m) {}
+namespace {
+
+bool is_sequence(const py::handle& h) { return py::isinstance<py::list>(h) || py::isinstance<py::tuple>(h); }
+
+std::vector<cv::Mat> mats_from_list(const py::handle& seq, const std::string& name) {
+  if (!is_sequence(seq)) fail(name, "expected a list of H x W x C image arrays");
+  std::vector<cv::Mat> out;
+  size_t i = 0;
+  for (const py::handle& item : seq) {
+    const std::string item_name = name + "[" + std::to_string(i++) + "]";
+    if (!py::isinstance<py::array>(item)) fail(item_name, "expected an image array");
+    out.push_back(mat_from_array(py::reinterpret_borrow<py::array>(item), item_name));
+  }
+  return out;
+}
+
+}  // namespace
+
+void bind_synthesis(py::module_& m) {
+  m.def(
+      "synthesize",
+      [](const py::object& style, const py::object& source_guides, const py::object& target_guides,
+         const py::object& guide_weights, float style_weight, const py::object& mask, float uniformity,
+         int patch_size, int pyramid_levels, int search_vote_iters, int patchmatch_iters, int stop_threshold,
+         bool extra_pass_3x3, uint64_t seed, int threads, const py::object& progress, CancelFlag* cancel) {
+        // one exemplar (style array, list of guides) or several (list of styles, list of guide lists)
+        std::vector<SynthesisExemplar> exemplars;
+        if (py::isinstance<py::array>(style)) {
+          exemplars.push_back({mat_from_array(style.cast<py::array>(), "style"), mats_from_list(source_guides, "source_guides")});
+        } else if (is_sequence(style)) {
+          const py::sequence styles = style.cast<py::sequence>();
+          if (!is_sequence(source_guides) || py::len(source_guides) != py::len(styles))
+            fail("source_guides", "with a list of styles, give one list of guides per style");
+          const py::sequence guides = source_guides.cast<py::sequence>();
+          for (size_t e = 0; e < py::len(styles); ++e) {
+            const std::string idx = "[" + std::to_string(e) + "]";
+            if (!py::isinstance<py::array>(styles[e])) fail("style" + idx, "expected an image array");
+            exemplars.push_back({mat_from_array(styles[e].cast<py::array>(), "style" + idx),
+                                 mats_from_list(guides[e], "source_guides" + idx)});
+          }
+        } else {
+          fail("style", "expected an image array or a list of them");
+        }
+        const std::vector<cv::Mat> targets = mats_from_list(target_guides, "target_guides");
+        SynthesisParams p;
+        if (!guide_weights.is_none()) p.guide_weights = guide_weights.cast<std::vector<float>>();
+        p.style_weight = style_weight;
+        p.uniformity = uniformity;
+        p.patch_size = patch_size;
+        p.pyramid_levels = pyramid_levels;
+        p.search_vote_iters = search_vote_iters;
+        p.patchmatch_iters = patchmatch_iters;
+        p.stop_threshold = stop_threshold;
+        p.extra_pass_3x3 = extra_pass_3x3;
+        p.seed = seed;
+        p.threads = threads;
+        const cv::Mat mask_mat = mask.is_none() ? cv::Mat() : mat_from_array(mask.cast<py::array>(), "mask");
+        const Progress prog = make_progress(progress, cancel);
+        SynthesisResult res;
+        {
+          py::gil_scoped_release nogil;
+          try {
+            res = synthesize(exemplars, targets, mask_mat, p, prog);
+          } catch (const std::invalid_argument& e) {
+            py::gil_scoped_acquire gil;
+            throw py::value_error(e.what());
+          }
+        }
+        return py::make_tuple(array_from_mat(res.image), array_from_mat(res.nnf));
+      },
+      py::arg("style"), py::arg("source_guides"), py::arg("target_guides"), py::arg("guide_weights") = py::none(),
+      py::arg("style_weight") = 1.0f, py::arg("mask") = py::none(), py::arg("uniformity") = 3500.0f,
+      py::arg("patch_size") = 5, py::arg("pyramid_levels") = -1, py::arg("search_vote_iters") = 6,
+      py::arg("patchmatch_iters") = 4, py::arg("stop_threshold") = 5, py::arg("extra_pass_3x3") = false,
+      py::arg("seed") = 0, py::arg("threads") = 0, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
+      "Guided patch-based synthesis (StyLit class) with EbSynth's cost and defaults.\n\n"
+      "style: H x W x C array (uint8/uint16/float32 in [0,1], 1..4 channels), or a list of them (several\n"
+      "  exemplars, e.g. the voted source frames). source_guides: list of guide arrays for the style (or one\n"
+      "  such list per style). target_guides: list of the matching target guides (same order, channels).\n"
+      "guide_weights: one weight per guide (default 1/#guides each; ToonSynth uses G_seg 2, G_app 1).\n"
+      "mask: optional target foreground (H x W); only it is synthesised and it becomes the output's alpha.\n"
+      "Returns (image, nnf): the output in the style's dtype, and an H x W x 3 int32 array of (exemplar,\n"
+      "x, y) of the source pixel each output pixel came from (-1 outside the mask).\n"
+      "Same seed, same output whatever `threads`. Raises ValueError naming the bad argument.");
+}
 
 }  // namespace toonsynth::bind

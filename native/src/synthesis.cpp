@@ -183,7 +183,11 @@ Level build_level(const std::vector<SynthesisExemplar>& exemplars, const std::ve
   cv::Mat fg;
   cv::resize(foreground, fg, tsize, 0, 0, cv::INTER_AREA);
   fg = fg > 0;
-  const cv::Mat region = dilated(fg, lv.r), voted = dilated(region, lv.r);
+  cv::Mat region = dilated(fg, lv.r);
+  const cv::Mat voted = dilated(region, lv.r);
+  cv::Mat border(tsize, CV_8U, cv::Scalar(0));
+  border(cv::Rect(lv.r, lv.r, lv.tw - 2 * lv.r, lv.th - 2 * lv.r)).setTo(255);
+  region &= border;
   lv.region.assign(region.datastart, region.dataend);
   lv.voted.assign(voted.datastart, voted.dataend);
   lv.region_count = cv::countNonZero(region);
@@ -199,8 +203,8 @@ Match random_match(const Level& lv, uint64_t& rng) {
 }
 
 // First matches of a level: random at the coarsest, else the coarser level's matches scaled up by 2.
-void init_matches(Level& lv, const Level* coarse, uint64_t seed) {
-#pragma omp parallel for schedule(static)
+void init_matches(Level& lv, const Level* coarse, uint64_t seed, int threads) {
+#pragma omp parallel for schedule(static) num_threads(threads)
   for (int y = 0; y < lv.th; ++y)
     for (int x = 0; x < lv.tw; ++x) {
       const size_t t = static_cast<size_t>(y) * lv.tw + x;
@@ -225,16 +229,23 @@ void init_matches(Level& lv, const Level* coarse, uint64_t seed) {
 // Voting: every voted pixel becomes the average of what the overlapping patches put there. Writes the
 // colour (unscaled, 8-bit units) and the target's style features; marks pixels that moved by at least
 // `threshold` in `moved` (when given).
-void vote(Level& lv, std::vector<float>& colour, std::vector<uint8_t>* moved, float threshold) {
+void vote(Level& lv, std::vector<float>& colour, std::vector<uint8_t>* moved, float threshold, int threads,
+          float centre_sigma = 0) {
   const int r = lv.r, ns = lv.ns, tw = lv.tw, th = lv.th;
-#pragma omp parallel for schedule(static)
+  // each patch's vote weighs by its centre's distance (Gaussian), or all alike when centre_sigma is 0
+  std::vector<float> weights((2 * r + 1) * (2 * r + 1), 1.f);
+  if (centre_sigma > 0)
+    for (int j = -r; j <= r; ++j)
+      for (int i = -r; i <= r; ++i)
+        weights[(j + r) * (2 * r + 1) + i + r] = std::exp(-(i * i + j * j) / (2 * centre_sigma * centre_sigma));
+#pragma omp parallel for schedule(static) num_threads(threads)
   for (int y = 0; y < th; ++y) {
     float sum[4];
     for (int x = 0; x < tw; ++x) {
       const size_t t = static_cast<size_t>(y) * tw + x;
       if (!lv.voted[t]) continue;
       std::fill(sum, sum + ns, 0.f);
-      int n = 0;
+      int n = 0; float wsum = 0;
       for (int j = -r; j <= r; ++j) {
         const int yy = y + j;
         if (yy < 0 || yy >= th) continue;
@@ -245,14 +256,16 @@ void vote(Level& lv, std::vector<float>& colour, std::vector<uint8_t>* moved, fl
           if (!lv.region[u]) continue;
           const Match m = lv.nnf[u];
           const float* s = &lv.src_style[(static_cast<size_t>(m.y - j) * lv.sw + (m.x - i)) * ns];
-          for (int k = 0; k < ns; ++k) sum[k] += s[k];
+          const float wgt = weights[(j + r) * (2 * r + 1) + i + r];
+          for (int k = 0; k < ns; ++k) sum[k] += wgt * s[k];
+          wsum += wgt;
           ++n;
         }
       }
       if (n == 0) continue;
       float change = 0;
       for (int k = 0; k < ns; ++k) {
-        const float v = sum[k] / n;
+        const float v = sum[k] / wsum;
         change = std::max(change, std::abs(v - colour[t * ns + k]));
         colour[t * ns + k] = v;
         lv.tgt[t * lv.D + k] = synth::to_feat(v * lv.style_scale);
@@ -262,9 +275,28 @@ void vote(Level& lv, std::vector<float>& colour, std::vector<uint8_t>* moved, fl
   }
 }
 
+// At the coarsest level the target has no style yet (a vote of random matches is a flat blur that would
+// pull every match to flat source patches): the first search there matches the guides alone.
+void guides_only_search(Level& lv, const SynthesisParams& p, uint64_t seed, int threads, const Progress& progress) {
+  const std::vector<Feat> src = lv.src;
+  for (size_t i = 0; i < lv.src.size(); i += lv.D) std::fill(&lv.src[i], &lv.src[i] + lv.ns, synth::to_feat(0.f));
+  synth::SearchSettings s;
+  s.uniformity = p.uniformity;
+  s.iters = p.patchmatch_iters;
+  s.seed = synth::mix64(seed ^ 0x5bd1e995u);
+  s.threads = threads;
+  synth::patchmatch(lv, lv.region, s, progress);
+  lv.src = src;
+}
+
+// The output's own vote weighs each patch by a Gaussian of its centre's distance: where neighbouring
+// matches disagree this keeps more of the texture than a plain average (measured on spheres512: detail
+// +2%, coherence +2.6% against sigma 0); the rounds before it vote plainly (EbSynth's way).
+constexpr float kOutputVoteSigma = 1.25f;
+
 // Search + vote rounds at one level; pixels that stopped moving rest until a neighbour moves again.
 void run_rounds(Level& lv, std::vector<float>& colour, const SynthesisParams& p, float uniformity, uint64_t seed,
-                int threads, const Progress& progress) {
+                int threads, const Progress& progress, bool final_level) {
   std::vector<uint8_t> active = lv.region, moved(lv.region.size(), 0);
   for (int round = 0; round < p.search_vote_iters; ++round) {
     synth::SearchSettings s;
@@ -274,7 +306,8 @@ void run_rounds(Level& lv, std::vector<float>& colour, const SynthesisParams& p,
     s.threads = threads;
     synth::patchmatch(lv, active, s, progress);
     const bool last = round == p.search_vote_iters - 1;
-    vote(lv, colour, last || p.stop_threshold == 0 ? nullptr : &moved, static_cast<float>(p.stop_threshold));
+    vote(lv, colour, last || p.stop_threshold == 0 ? nullptr : &moved, static_cast<float>(p.stop_threshold), threads,
+         last && final_level ? kOutputVoteSigma : 0.f);
     if (!last && p.stop_threshold > 0) {
       const cv::Mat moved_mat(lv.th, lv.tw, CV_8U, moved.data());
       const cv::Mat near_moved = dilated(moved_mat, lv.r);
@@ -334,21 +367,23 @@ SynthesisResult synthesize(const std::vector<SynthesisExemplar>& exemplars, cons
     const int shrink = levels - 1 - level;
     Level lv = build_level(exemplars, target_guides, foreground, su, shrink, patch);
     const uint64_t level_seed = synth::mix64(params.seed * 0x100000001b3ULL + static_cast<uint64_t>(level));
-    init_matches(lv, level == 0 ? nullptr : &coarse, level_seed);
+    init_matches(lv, level == 0 ? nullptr : &coarse, level_seed, threads);
     colour.assign(static_cast<size_t>(lv.tw) * lv.th * lv.ns, 0.f);
-    vote(lv, colour, nullptr, 0.f);
+    if (level == 0) guides_only_search(lv, params, level_seed, threads, progress);
+    vote(lv, colour, nullptr, 0.f, threads);
     const double done = level / static_cast<double>(levels);
     run_rounds(lv, colour, params, params.uniformity, level_seed, threads,
-               progress.sub(done, done + 1.0 / levels));
+               progress.sub(done, done + 1.0 / levels), level == levels - 1 && !params.extra_pass_3x3);
     if (level == levels - 1 && params.extra_pass_3x3) {
       lv.patch = 3;
       lv.r = 1;
-      run_rounds(lv, colour, params, 0.f, synth::mix64(level_seed + 1), threads, progress.sub(1.0, 1.0));
+      run_rounds(lv, colour, params, 0.f, synth::mix64(level_seed + 1), threads, progress.sub(1.0, 1.0), true);
     }
     coarse = std::move(lv);
   }
 
   // the finest level's vote, back in the style's depth; nothing outside the mask
+  const Level& fine = coarse;
   const int out_c = result.image.channels();
   const double to_depth = 1.0 / unit_scale(result.image.depth());
   cv::Mat out_f(tsize, CV_32FC(out_c), cv::Scalar::all(0));
@@ -361,9 +396,11 @@ SynthesisResult synthesize(const std::vector<SynthesisExemplar>& exemplars, cons
       const size_t t = static_cast<size_t>(y) * tsize.width + x;
       for (int k = 0; k < su.ns; ++k) o[x * out_c + k] = colour[t * su.ns + k];
       if (out_c > su.ns) o[x * out_c + su.ns] = 255.f;
-      const Match m = coarse.nnf[t];
-      const int e = coarse.row_exemplar[m.y];
-      nn[x] = cv::Vec3i(e, m.x, m.y - coarse.ex_y[e]);
+      // at the border, the pixel's place in its nearest inner neighbour's patch
+      const int cx = std::clamp(x, fine.r, fine.tw - fine.r - 1), cy = std::clamp(y, fine.r, fine.th - fine.r - 1);
+      const Match m = fine.nnf[static_cast<size_t>(cy) * fine.tw + cx];
+      const int e = fine.row_exemplar[m.y];
+      nn[x] = cv::Vec3i(e, m.x + x - cx, m.y + y - cy - fine.ex_y[e]);
     }
   }
   out_f.convertTo(result.image, result.image.depth(), to_depth);

@@ -43,7 +43,9 @@ struct Level {
 
   int tw = 0, th = 0;            // target size
   std::vector<Feat> tgt;         // tw * th * D; the style part is rewritten by every vote
-  std::vector<uint8_t> region;   // pixels that get a match: the foreground dilated by r
+  // pixels that get a match: the foreground dilated by r, less the r-wide image border (so every target
+  // patch lies inside the image; border pixels are voted from the patches of their inner neighbours)
+  std::vector<uint8_t> region;
   std::vector<uint8_t> voted;    // pixels that get a colour: the region dilated by r
   std::vector<Match> nnf;        // tw * th, meaningful inside `region`
   int region_count = 0;

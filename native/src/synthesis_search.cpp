@@ -24,22 +24,18 @@ Feat to_feat(float v) {
 
 namespace {
 
-// The target patch around (x, y) as floats, p rows of p * D values; coordinates clamp at the border.
+// The target patch around (x, y) as floats, p rows of p * D values (region pixels are >= r from the border).
 void gather_target(const Level& lv, int x, int y, float* tp) {
-  const int p = lv.patch, r = lv.r, D = lv.D;
+  const int p = lv.patch, r = lv.r, D = lv.D, row_len = p * D;
   for (int j = 0; j < p; ++j) {
-    const int yy = std::clamp(y + j - r, 0, lv.th - 1);
-    for (int i = 0; i < p; ++i) {
-      const int xx = std::clamp(x + i - r, 0, lv.tw - 1);
-      const Feat* f = &lv.tgt[(static_cast<size_t>(yy) * lv.tw + xx) * D];
-      float* o = tp + (j * p + i) * D;
+    const Feat* f = &lv.tgt[(static_cast<size_t>(y + j - r) * lv.tw + x - r) * D];
+    float* o = tp + j * row_len;
 #ifdef TOONSYNTH_SYNTH_SIMD
-      for (int k = 0; k < D; k += 8)
-        _mm256_storeu_ps(o + k, _mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(f + k))));
+    for (int k = 0; k < row_len; k += 8)
+      _mm256_storeu_ps(o + k, _mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(f + k))));
 #else
-      std::memcpy(o, f, D * sizeof(float));
+    std::memcpy(o, f, row_len * sizeof(float));
 #endif
-    }
   }
 }
 
@@ -175,17 +171,27 @@ void search_band(PassContext& c, Band band, int* om, std::vector<float>& tp) {
           try_match(m.x, m.y + q);
         }
       }
-      // random search around the current best, radius halving from the whole atlas down to 1
+      // random search in windows around the best match so far, radius halving from the whole atlas
+      // down to 1; all candidates are drawn first so their memory can be fetched in parallel
       uint64_t rng = mix64(c.seed ^ (t * 0x9e3779b97f4a7c15ULL));
+      Match cand[64];
+      int n_cand = 0;
       for (int radius = max_radius; radius >= 1; radius /= 2) {
         const int x0 = std::max(cur.x - radius, r), x1 = std::min(cur.x + radius + 1, sw - r);
         const int y0 = std::max(cur.y - radius, r), y1 = std::min(cur.y + radius + 1, lv.sh - r);
         if (x1 <= x0 || y1 <= y0) continue;
         rng = mix64(rng);
-        const int sx = x0 + static_cast<int>((rng & 0xffffffffu) % static_cast<uint32_t>(x1 - x0));
-        const int sy = y0 + static_cast<int>((rng >> 32) % static_cast<uint32_t>(y1 - y0));
-        try_match(sx, sy);
+        const Match m{x0 + static_cast<int>((rng & 0xffffffffu) % static_cast<uint32_t>(x1 - x0)),
+                      y0 + static_cast<int>((rng >> 32) % static_cast<uint32_t>(y1 - y0))};
+        cand[n_cand++] = m;
+        for (int j = -r; j <= r; ++j) {
+          const size_t row = static_cast<size_t>(m.y + j) * sw + m.x - r;
+          __builtin_prefetch(&lv.src[row * D]);
+          __builtin_prefetch(&lv.src[row * D] + row_len - 1);
+          if (c.use_occ) __builtin_prefetch(om + row);
+        }
       }
+      for (int i = 0; i < n_cand; ++i) try_match(cand[i].x, cand[i].y);
       lv.nnf[t] = cur;
       c.err[t] = cur_err;
     }
@@ -201,7 +207,9 @@ void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSetti
   const int threads = std::max(1, settings.threads);
 
   // Fixed band count (never the thread count): the bands' view of each other only changes between passes.
-  const int bands = std::clamp(th / 16, 1, 8);
+  // Few bands: each band misses the others' moves until the pass ends, and missing most of them (8 bands)
+  // made the occupancy term overshoot and cost texture (spheres512 detail 0.89 vs 0.94 with 4 bands).
+  const int bands = std::clamp(th / 16, 1, 4);
   std::vector<Band> band(bands);
   for (int k = 0; k < bands; ++k) band[k] = {k * th / bands, (k + 1) * th / bands};
 

@@ -9,7 +9,10 @@
 #include <string>
 #include <vector>
 
-#include "toonsynth/image_io.hpp"
+#include <png.h>
+
+#include <cstring>
+
 #include "toonsynth/synthesis.hpp"
 
 using namespace toonsynth;
@@ -72,7 +75,40 @@ void match_channels(cv::Mat& a, cv::Mat& b, const std::string& what) {
                " channels cannot be matched");
 }
 
-cv::Mat load(const std::string& path) { return simplify(read_image(path)); }
+// PNG through libpng's simplified API rather than OpenImageIO: OpenImageIO's 260 shared libraries cost
+// ~0.7 s of CPU at every start, more than a whole small synthesis. 16-bit files are read as 8-bit.
+cv::Mat read_png(const std::string& path) {
+  png_image img;
+  std::memset(&img, 0, sizeof img);
+  img.version = PNG_IMAGE_VERSION;
+  if (!png_image_begin_read_from_file(&img, path.c_str()))
+    throw Fail("cannot read '" + path + "': " + img.message + " (toonsynth-synth reads PNG files)");
+  img.format &= PNG_FORMAT_FLAG_ALPHA | PNG_FORMAT_FLAG_COLOR;  // 8-bit, no colour map, RGB order
+  const int channels = PNG_IMAGE_SAMPLE_CHANNELS(img.format);
+  cv::Mat m(static_cast<int>(img.height), static_cast<int>(img.width), CV_8UC(channels));
+  if (!png_image_finish_read(&img, nullptr, m.data, static_cast<png_int_32>(m.step), nullptr))
+    throw Fail("cannot read '" + path + "': " + img.message);
+  return m;
+}
+
+// Written beside the final name and renamed, so an interrupted run never leaves a truncated file.
+void write_png(const std::string& path, const cv::Mat& m) {
+  png_image img;
+  std::memset(&img, 0, sizeof img);
+  img.version = PNG_IMAGE_VERSION;
+  img.width = m.cols;
+  img.height = m.rows;
+  const int formats[] = {PNG_FORMAT_GRAY, PNG_FORMAT_GA, PNG_FORMAT_RGB, PNG_FORMAT_RGBA};
+  img.format = formats[m.channels() - 1];
+  const std::string tmp = path + ".tmp";
+  if (!png_image_write_to_file(&img, tmp.c_str(), 0, m.data, static_cast<png_int_32>(m.step), nullptr) ||
+      std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Fail("cannot write '" + path + "'");
+  }
+}
+
+cv::Mat load(const std::string& path) { return simplify(read_png(path)); }
 
 struct GuideArg {
   std::string source, target;
@@ -176,7 +212,7 @@ int run(int argc, char** argv) {
   p.style_weight = std::isnan(style_weight) ? 1.0f : style_weight;
   cv::Mat mask;
   if (!mask_path.empty()) {
-    mask = read_image(mask_path);
+    mask = read_png(mask_path);
     if (mask.size() != target_guides[0].size())
       throw Fail("mask '" + mask_path + "' is " + std::to_string(mask.cols) + "x" + std::to_string(mask.rows) +
                  ", the target guides " + std::to_string(target_guides[0].cols) + "x" +
@@ -186,7 +222,7 @@ int run(int argc, char** argv) {
   const auto t0 = std::chrono::steady_clock::now();
   const SynthesisResult res = synthesize({ex}, target_guides, mask, p);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  write_image(output, res.image);
+  write_png(output, res.image);
   std::printf("toonsynth-synth: wrote %s (%dx%d, %d channels) in %.3f s\n", output.c_str(), res.image.cols,
               res.image.rows, res.image.channels(), secs);
   return 0;

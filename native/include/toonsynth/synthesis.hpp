@@ -39,8 +39,9 @@ struct SynthesisResult {
   // H x W (target size), the style's depth; channels = the style's, plus one alpha channel (the mask) when a
   // target mask is given and the style has no alpha of its own. Pixels outside the mask are 0.
   cv::Mat image;
-  // H x W CV_32SC3: per target pixel (exemplar index, x, y) of the centre of the source patch it was copied
-  // from (exemplar-local pixel indices); (-1, -1, -1) where nothing was synthesised.
+  // H x W CV_32SC3: per target pixel (exemplar index, x, y) of the exemplar pixel it corresponds to: the
+  // centre of the source patch matched to the patch around it (at the r-wide image border, its place in the
+  // nearest inner pixel's match); exemplar-local pixel indices; (-1, -1, -1) outside the mask.
   cv::Mat nnf;
 };
 
