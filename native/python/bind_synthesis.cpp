@@ -1,5 +1,7 @@
 #include <stdexcept>
 
+#include <pybind11/stl.h>
+
 #include "bind_common.hpp"
 #include "bind_stages.hpp"
 #include "toonsynth/synthesis.hpp"

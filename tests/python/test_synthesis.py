@@ -1,0 +1,133 @@
+import os
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+from toonsynth import _native
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+CLI = os.path.join(ROOT, "build", "bin", "toonsynth-synth")
+
+
+def texture(h, w, seed):
+    rng = np.random.default_rng(seed)
+    img = np.full((h, w, 3), (150, 110, 70), np.uint8)
+    for _ in range(h * w // 6):
+        x, y = int(rng.integers(0, w)), int(rng.integers(0, h))
+        colour = tuple(int(v) for v in np.clip(np.array((150, 110, 70)) + rng.integers(-70, 70, 3), 0, 255))
+        cv2.line(img, (x, y), (x + int(rng.integers(2, 7)), y + int(rng.integers(1, 3))), colour, 1)
+    return img
+
+
+def ramp(h, w):
+    g = np.zeros((h, w, 3), np.uint8)
+    g[..., 0] = (np.arange(w) * 255 // (w - 1))[None, :]
+    g[..., 1] = (np.arange(h) * 255 // (h - 1))[:, None]
+    g[..., 2] = 128
+    return g
+
+
+def test_identity_and_shapes():
+    style, guide = texture(40, 48, 1), ramp(40, 48)
+    out, nnf = _native.synthesize(style, [guide], [guide])
+    assert out.dtype == np.uint8 and out.shape == style.shape
+    assert nnf.shape == (40, 48, 3) and nnf.dtype == np.int32
+    mse = np.mean((out.astype(float) - style) ** 2)
+    assert mse == 0 or 10 * np.log10(255 ** 2 / mse) >= 40
+
+
+def test_float_mask_and_several_exemplars():
+    styles = [texture(32, 32, 2).astype(np.float32) / 255, texture(36, 30, 3).astype(np.float32) / 255]
+    guides = [[np.zeros((32, 32), np.float32)], [np.ones((36, 30), np.float32)]]
+    target = np.zeros((40, 40), np.float32)
+    target[:, 20:] = 1
+    mask = np.zeros((40, 40), np.uint8)
+    mask[5:35, 5:35] = 255
+    out, nnf = _native.synthesize(styles, guides, [target], guide_weights=[2.0], mask=mask, seed=3)
+    assert out.dtype == np.float32 and out.shape == (40, 40, 4)
+    assert np.array_equal(out[..., 3] > 0, mask > 0)
+    fg = mask > 0
+    expected = np.where(np.arange(40)[None, :] >= 20, 1, 0) * np.ones((40, 1), int)
+    assert np.mean(nnf[..., 0][fg] != expected[fg]) <= 0.01
+    assert np.all(nnf[~fg] == -1)
+
+
+def test_same_result_for_any_thread_count():
+    style, guide = texture(48, 48, 4), ramp(48, 48)
+    target = [np.ascontiguousarray(ramp(48, 48)[::-1])]
+    a, _ = _native.synthesize(style, [guide], target, seed=7, threads=1)
+    b, _ = _native.synthesize(style, [guide], target, seed=7, threads=2)
+    assert np.array_equal(a, b)
+
+
+def test_bad_arguments_raise_value_error():
+    style, guide = texture(32, 32, 5), ramp(32, 32)
+    with pytest.raises(ValueError, match="target_guides: at least one guide"):
+        _native.synthesize(style, [], [])
+    with pytest.raises(ValueError, match="patch_size"):
+        _native.synthesize(style, [guide], [guide], patch_size=4)
+    with pytest.raises(ValueError, match=r"exemplars\[0\].guides\[0\]: size"):
+        _native.synthesize(style, [guide[:30]], [guide])
+    with pytest.raises(ValueError, match="target_mask: size"):
+        _native.synthesize(style, [guide], [guide], mask=np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError, match="source_guides"):
+        _native.synthesize([style], [guide], [guide])
+    with pytest.raises(ValueError, match="dtype"):
+        _native.synthesize(style.astype(np.complex64), [guide], [guide])
+
+
+def test_cancel_raises_cancelled():
+    flag = _native.CancelFlag()
+    flag.set()
+    with pytest.raises(_native.Cancelled):
+        _native.synthesize(texture(40, 40, 6), [ramp(40, 40)], [ramp(40, 40)], cancel=flag)
+
+
+@pytest.fixture
+def cli_case(tmp_path):
+    if not os.path.exists(CLI):
+        pytest.skip("toonsynth-synth not built")
+    paths = {}
+    for name, img in {"style": texture(40, 40, 8), "src": ramp(40, 40), "tgt": ramp(40, 40)[::-1],
+                      "small": ramp(30, 40), "mask": np.full((20, 20), 255, np.uint8)}.items():
+        paths[name] = str(tmp_path / f"{name}.png")
+        cv2.imwrite(paths[name], img)
+    paths["out"] = str(tmp_path / "out.png")
+    return paths
+
+
+def run_cli(*args):
+    return subprocess.run([CLI, *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_runs_with_ebsynth_arguments(cli_case):
+    c = cli_case
+    r = run_cli("-style", c["style"], "-guide", c["src"], c["tgt"], "-weight", "2", "-output", c["out"],
+                "-uniformity", "3500", "-patchsize", "5", "-pyramidlevels", "3", "-searchvoteiters", "4",
+                "-patchmatchiters", "3", "-extrapass3x3", "-seed", "1", "-threads", "2")
+    assert r.returncode == 0, r.stderr
+    out = cv2.imread(c["out"], cv2.IMREAD_UNCHANGED)
+    assert out.shape == (40, 40, 3)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["-guide", "{src}", "{tgt}", "-guide", "{src}", "{small}"], "does not match the size"),
+    (["-guide", "{small}", "{tgt}"], "source guide"),
+    (["-guide", "{src}", "{tgt}", "-patchsize", "4"], "patch_size"),
+    (["-guide", "{src}", "{tgt}", "-patchsize", "1"], "patch_size"),
+    (["-guide", "{src}", "{tgt}", "-mask", "{mask}"], "mask"),
+    (["-guide", "{src}", "{tgt}", "-weight", "x"], "bad -weight"),
+    (["-guide", "{src}", "{missing}"], "missing.png"),
+    ([], "no -guide"),
+])
+def test_cli_bad_input_gives_one_error_line(cli_case, tmp_path, args, message):
+    c = dict(cli_case, missing=str(tmp_path / "missing.png"))
+    r = run_cli("-style", c["style"], *[a.format(**c) for a in args], "-output", c["out"])
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("toonsynth-synth: error:"), r.stderr
+    import re
+    assert re.search(message, lines[0]), lines[0]
+    assert not os.path.exists(c["out"])
