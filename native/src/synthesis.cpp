@@ -228,9 +228,10 @@ void init_matches(Level& lv, const Level* coarse, uint64_t seed, int threads) {
 
 // Voting: every voted pixel becomes the average of what the overlapping patches put there. Writes the
 // colour (unscaled, 8-bit units) and the target's style features; marks pixels that moved by at least
-// `threshold` in `moved` (when given).
+// `threshold` in `moved` (when given). With `dirty`, only pixels marked there are voted again (the others'
+// patches did not change).
 void vote(Level& lv, std::vector<float>& colour, std::vector<uint8_t>* moved, float threshold, int threads,
-          float centre_sigma = 0) {
+          float centre_sigma = 0, const uint8_t* dirty = nullptr) {
   const int r = lv.r, ns = lv.ns, tw = lv.tw, th = lv.th;
   // each patch's vote weighs by its centre's distance (Gaussian), or all alike when centre_sigma is 0
   std::vector<float> weights((2 * r + 1) * (2 * r + 1), 1.f);
@@ -244,6 +245,10 @@ void vote(Level& lv, std::vector<float>& colour, std::vector<uint8_t>* moved, fl
     for (int x = 0; x < tw; ++x) {
       const size_t t = static_cast<size_t>(y) * tw + x;
       if (!lv.voted[t]) continue;
+      if (dirty && !dirty[t]) {
+        if (moved) (*moved)[t] = 0;
+        continue;
+      }
       std::fill(sum, sum + ns, 0.f);
       int n = 0; float wsum = 0;
       for (int j = -r; j <= r; ++j) {
@@ -285,7 +290,8 @@ void guides_only_search(Level& lv, const SynthesisParams& p, uint64_t seed, int 
   s.iters = p.patchmatch_iters;
   s.seed = synth::mix64(seed ^ 0x5bd1e995u);
   s.threads = threads;
-  synth::patchmatch(lv, lv.region, s, progress);
+  std::vector<uint8_t> changed(lv.region.size(), 0);
+  synth::patchmatch(lv, lv.region, s, changed, progress);
   lv.src = src;
 }
 
@@ -297,17 +303,20 @@ constexpr float kOutputVoteSigma = 1.25f;
 // Search + vote rounds at one level; pixels that stopped moving rest until a neighbour moves again.
 void run_rounds(Level& lv, std::vector<float>& colour, const SynthesisParams& p, float uniformity, uint64_t seed,
                 int threads, const Progress& progress, bool final_level) {
-  std::vector<uint8_t> active = lv.region, moved(lv.region.size(), 0);
+  std::vector<uint8_t> active = lv.region, moved(lv.region.size(), 0), changed(lv.region.size(), 0);
   for (int round = 0; round < p.search_vote_iters; ++round) {
     synth::SearchSettings s;
     s.uniformity = uniformity;
     s.iters = p.patchmatch_iters;
     s.seed = synth::mix64(seed + static_cast<uint64_t>(round));
     s.threads = threads;
-    synth::patchmatch(lv, active, s, progress);
+    std::fill(changed.begin(), changed.end(), 0);
+    synth::patchmatch(lv, active, s, changed, progress);
     const bool last = round == p.search_vote_iters - 1;
+    const float sigma = last && final_level ? kOutputVoteSigma : 0.f;
+    const cv::Mat dirty = dilated(cv::Mat(lv.th, lv.tw, CV_8U, changed.data()), lv.r);
     vote(lv, colour, last || p.stop_threshold == 0 ? nullptr : &moved, static_cast<float>(p.stop_threshold), threads,
-         last && final_level ? kOutputVoteSigma : 0.f);
+         sigma, sigma > 0 ? nullptr : dirty.data);
     if (!last && p.stop_threshold > 0) {
       const cv::Mat moved_mat(lv.th, lv.tw, CV_8U, moved.data());
       const cv::Mat near_moved = dilated(moved_mat, lv.r);

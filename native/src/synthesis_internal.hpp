@@ -65,10 +65,11 @@ struct SearchSettings {
 };
 
 // Runs PatchMatch passes (propagation + random search, EbSynth's cost with uniformity) over the region
-// pixels with active[t] != 0, improving lv.nnf in place. Deterministic for any thread count: the target is
+// pixels with active[t] != 0, improving lv.nnf in place; sets changed[t] = 1 where a match changed. Deterministic for any thread count: the target is
 // cut into a fixed number of row bands, each sees the other bands' matches and source occupancy as they
 // were at the start of the pass.
-void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSettings& settings, const Progress& progress);
+void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSettings& settings,
+                std::vector<uint8_t>& changed, const Progress& progress);
 
 // A 64-bit mix (splitmix64's finaliser): per-pixel random streams from (seed, level, round, pixel).
 inline uint64_t mix64(uint64_t z) {

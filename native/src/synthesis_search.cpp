@@ -86,22 +86,43 @@ inline float patch_ssd(const float* tp, const Feat* s, size_t src_row, int p, in
 #endif
 }
 
-// Occupancy: how many target patches cover each source pixel (EbSynth's Omega); a candidate's
-// occupancy is the sum over its patch window.
-inline int window_sum(const int* om, int sw, int x, int y, int r) {
-  int s = 0;
-  for (int j = -r; j <= r; ++j) {
-    const int* row = om + static_cast<size_t>(y + j) * sw + x - r;
-    for (int i = 0; i <= 2 * r; ++i) s += row[i];
+// Occupancy (EbSynth's uniformity term): Omega(q) counts the target patches that cover source pixel q,
+// and a candidate centre s costs the sum of Omega over its patch window. That sum is kept ready per
+// centre: W(s) = sum over targets t of the overlap area of the windows at s and at N(t), i.e. the centres
+// convolved with the kernel (p - |dx|)(p - |dy|). A lookup is then one load, and a match moving from a to b
+// subtracts the kernel at a and adds it at b.
+inline void kernel_add(int* w, int sw, int sh, int x, int y, int p, int sign) {
+  const int x0 = std::max(-(p - 1), -x), x1 = std::min(p - 1, sw - 1 - x);
+  const int y0 = std::max(-(p - 1), -y), y1 = std::min(p - 1, sh - 1 - y);
+  for (int dy = y0; dy <= y1; ++dy) {
+    int* row = w + static_cast<size_t>(y + dy) * sw + x;
+    const int ky = sign * (p - std::abs(dy));
+    for (int dx = x0; dx <= x1; ++dx) row[dx] += ky * (p - std::abs(dx));
   }
-  return s;
 }
 
-inline void window_add(int* om, int sw, int x, int y, int r, int d) {
-  for (int j = -r; j <= r; ++j) {
-    int* row = om + static_cast<size_t>(y + j) * sw + x - r;
-    for (int i = 0; i <= 2 * r; ++i) row[i] += d;
-  }
+// W from scratch: count the centres, then the separable kernel [1 .. p .. 1] along x and along y.
+void window_occupancy(const Level& lv, std::vector<int>& w, int threads) {
+  const int sw = lv.sw, sh = lv.sh, p = lv.patch;
+  std::vector<int> count(static_cast<size_t>(sw) * sh, 0), tmp(count.size());
+  for (size_t t = 0; t < lv.region.size(); ++t)
+    if (lv.region[t]) ++count[static_cast<size_t>(lv.nnf[t].y) * sw + lv.nnf[t].x];
+#pragma omp parallel for schedule(static) num_threads(threads)
+  for (int y = 0; y < sh; ++y)
+    for (int x = 0; x < sw; ++x) {
+      int v = 0;
+      for (int d = -(p - 1); d <= p - 1; ++d)
+        if (x + d >= 0 && x + d < sw) v += (p - std::abs(d)) * count[static_cast<size_t>(y) * sw + x + d];
+      tmp[static_cast<size_t>(y) * sw + x] = v;
+    }
+#pragma omp parallel for schedule(static) num_threads(threads)
+  for (int y = 0; y < sh; ++y)
+    for (int x = 0; x < sw; ++x) {
+      int v = 0;
+      for (int d = -(p - 1); d <= p - 1; ++d)
+        if (y + d >= 0 && y + d < sh) v += (p - std::abs(d)) * tmp[static_cast<size_t>(y + d) * sw + x];
+      w[static_cast<size_t>(y) * sw + x] = v;
+    }
 }
 
 struct Band {
@@ -113,6 +134,7 @@ struct PassContext {
   const std::vector<uint8_t>& active;
   const std::vector<Match>& nnf_start;  // matches at the start of the pass (read across band borders)
   std::vector<float>& err;
+  std::vector<uint8_t>& changed;
   float occ_scale;  // uniformity / (patch area * ideal occupancy)
   bool use_occ;
   uint64_t seed;
@@ -138,23 +160,23 @@ void search_band(PassContext& c, Band band, int* om, std::vector<float>& tp) {
       gather_target(lv, x, y, tp.data());
       Match cur = lv.nnf[t];
       float cur_err = c.err[t];
-      float cur_total = cur_err + (c.use_occ ? c.occ_scale * window_sum(om, sw, cur.x, cur.y, r) : 0.f);
+      float cur_total = cur_err + (c.use_occ ? c.occ_scale * om[static_cast<size_t>(cur.y) * sw + cur.x] : 0.f);
 
       auto try_match = [&](int sx, int sy) {
         if ((sx == cur.x && sy == cur.y) || !lv.valid(sx, sy)) return;
-        const float occ = c.use_occ ? c.occ_scale * window_sum(om, sw, sx, sy, r) : 0.f;
+        const float occ = c.use_occ ? c.occ_scale * om[static_cast<size_t>(sy) * sw + sx] : 0.f;
         const float budget = cur_total - occ;
         if (budget <= 0) return;
         const Feat* s = &lv.src[(static_cast<size_t>(sy - r) * sw + (sx - r)) * D];
         const float e = patch_ssd(tp.data(), s, src_row, p, row_len, budget);
         if (e >= budget) return;
         if (c.use_occ) {
-          window_add(om, sw, cur.x, cur.y, r, -1);
-          window_add(om, sw, sx, sy, r, +1);
+          kernel_add(om, sw, lv.sh, cur.x, cur.y, p, -1);
+          kernel_add(om, sw, lv.sh, sx, sy, p, +1);
         }
         cur = {sx, sy};
         cur_err = e;
-        cur_total = e + (c.use_occ ? c.occ_scale * window_sum(om, sw, sx, sy, r) : 0.f);
+        cur_total = e + (c.use_occ ? c.occ_scale * om[static_cast<size_t>(sy) * sw + sx] : 0.f);
       };
 
       // propagation from the neighbours already visited in this pass (or, across a band border, as
@@ -184,15 +206,18 @@ void search_band(PassContext& c, Band band, int* om, std::vector<float>& tp) {
         const Match m{x0 + static_cast<int>((rng & 0xffffffffu) % static_cast<uint32_t>(x1 - x0)),
                       y0 + static_cast<int>((rng >> 32) % static_cast<uint32_t>(y1 - y0))};
         cand[n_cand++] = m;
+        if (c.use_occ) __builtin_prefetch(om + static_cast<size_t>(m.y) * sw + m.x);
         for (int j = -r; j <= r; ++j) {
           const size_t row = static_cast<size_t>(m.y + j) * sw + m.x - r;
           __builtin_prefetch(&lv.src[row * D]);
           __builtin_prefetch(&lv.src[row * D] + row_len - 1);
-          if (c.use_occ) __builtin_prefetch(om + row);
         }
       }
       for (int i = 0; i < n_cand; ++i) try_match(cand[i].x, cand[i].y);
-      lv.nnf[t] = cur;
+      if (cur.x != lv.nnf[t].x || cur.y != lv.nnf[t].y) {
+        lv.nnf[t] = cur;
+        c.changed[t] = 1;
+      }
       c.err[t] = cur_err;
     }
   }
@@ -201,7 +226,7 @@ void search_band(PassContext& c, Band band, int* om, std::vector<float>& tp) {
 }  // namespace
 
 void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSettings& settings,
-                const Progress& progress) {
+                std::vector<uint8_t>& changed, const Progress& progress) {
   const int tw = lv.tw, th = lv.th, r = lv.r, D = lv.D;
   const size_t n_src = static_cast<size_t>(lv.sw) * lv.sh;
   const int threads = std::max(1, settings.threads);
@@ -222,8 +247,7 @@ void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSetti
   std::vector<std::vector<int>> om_band;
   if (use_occ) {
     omega.assign(n_src, 0);
-    for (size_t t = 0; t < lv.region.size(); ++t)
-      if (lv.region[t]) window_add(omega.data(), lv.sw, lv.nnf[t].x, lv.nnf[t].y, r, +1);
+    window_occupancy(lv, omega, threads);
     om_band.assign(bands, omega);
   }
 
@@ -248,7 +272,7 @@ void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSetti
   std::vector<Match> nnf_start;
   for (int it = 0; it < settings.iters; ++it) {
     nnf_start = lv.nnf;
-    PassContext ctx{lv, active, nnf_start, err, occ_scale, use_occ, mix64(settings.seed + it), it % 2 == 0};
+    PassContext ctx{lv, active, nnf_start, err, changed, occ_scale, use_occ, mix64(settings.seed + it), it % 2 == 0};
 #pragma omp parallel num_threads(std::min(threads, bands))
     {
       std::vector<float> tp(static_cast<size_t>(lv.patch) * lv.patch * D);
