@@ -10,6 +10,7 @@
 #include <vector>
 
 #include <png.h>
+#include <unistd.h>
 
 #include <cstring>
 
@@ -231,6 +232,13 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // OpenMP threads that spin while waiting at barriers burn the CPU other processes need; on a busy
+  // machine (a farm, several frames at once) that made 2 threads slower than 1. libgomp reads the policy
+  // once at load, so set it and start again (unless the caller chose one).
+  if (!std::getenv("OMP_WAIT_POLICY")) {
+    setenv("OMP_WAIT_POLICY", "PASSIVE", 1);
+    execv("/proc/self/exe", argv);  // returns only on failure: then run as we are
+  }
   if (argc < 2) {
     std::fputs(kUsage, stderr);
     return 1;
