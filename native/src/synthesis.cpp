@@ -302,7 +302,7 @@ constexpr float kOutputVoteSigma = 1.25f;
 
 // Search + vote rounds at one level; pixels that stopped moving rest until a neighbour moves again.
 void run_rounds(Level& lv, std::vector<float>& colour, const SynthesisParams& p, float uniformity, uint64_t seed,
-                int threads, const Progress& progress, bool final_level) {
+                int threads, const Progress& progress, bool final_level, int max_radius) {
   std::vector<uint8_t> active = lv.region, moved(lv.region.size(), 0), changed(lv.region.size(), 0);
   for (int round = 0; round < p.search_vote_iters; ++round) {
     synth::SearchSettings s;
@@ -310,6 +310,7 @@ void run_rounds(Level& lv, std::vector<float>& colour, const SynthesisParams& p,
     s.iters = p.patchmatch_iters;
     s.seed = synth::mix64(seed + static_cast<uint64_t>(round));
     s.threads = threads;
+    s.max_radius = max_radius;
     std::fill(changed.begin(), changed.end(), 0);
     synth::patchmatch(lv, active, s, changed, progress);
     const bool last = round == p.search_vote_iters - 1;
@@ -381,12 +382,16 @@ SynthesisResult synthesize(const std::vector<SynthesisExemplar>& exemplars, cons
     if (level == 0) guides_only_search(lv, params, level_seed, threads, progress);
     vote(lv, colour, nullptr, 0.f, threads);
     const double done = level / static_cast<double>(levels);
+    // Above the two coarsest levels the global layout is settled: jumps across more than an eighth of
+    // the atlas almost never win there (0.2% of tries on spheres512 against 8% at radius 1) but cost a
+    // cache miss each, so the random search starts at an eighth.
+    const int max_radius = level >= 2 ? std::max(lv.sw, lv.sh) / 8 : 0;
     run_rounds(lv, colour, params, params.uniformity, level_seed, threads,
-               progress.sub(done, done + 1.0 / levels), level == levels - 1 && !params.extra_pass_3x3);
+               progress.sub(done, done + 1.0 / levels), level == levels - 1 && !params.extra_pass_3x3, max_radius);
     if (level == levels - 1 && params.extra_pass_3x3) {
       lv.patch = 3;
       lv.r = 1;
-      run_rounds(lv, colour, params, 0.f, synth::mix64(level_seed + 1), threads, progress.sub(1.0, 1.0), true);
+      run_rounds(lv, colour, params, 0.f, synth::mix64(level_seed + 1), threads, progress.sub(1.0, 1.0), true, max_radius);
     }
     coarse = std::move(lv);
   }

@@ -61,6 +61,7 @@ struct SearchSettings {
   float uniformity = 0;
   int iters = 4;
   uint64_t seed = 0;  // already mixed with level and round
+  int max_radius = 0;  // largest random-search radius; 0 = the whole atlas
   int threads = 1;
 };
 

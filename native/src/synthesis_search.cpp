@@ -139,6 +139,7 @@ struct PassContext {
   bool use_occ;
   uint64_t seed;
   bool forward;
+  int max_radius;
 };
 
 // One PatchMatch pass over one band, in scan order (reversed on odd passes), updating the band's own
@@ -151,7 +152,7 @@ void search_band(PassContext& c, Band band, int* om, std::vector<float>& tp) {
   const int q = c.forward ? 1 : -1;
   const int xs = c.forward ? 0 : tw - 1, xe = c.forward ? tw : -1;
   const int ys = c.forward ? band.y0 : band.y1 - 1, ye = c.forward ? band.y1 : band.y0 - 1;
-  const int max_radius = std::max(lv.sw, lv.sh);
+  const int max_radius = c.max_radius;
 
   for (int y = ys; y != ye; y += q) {
     for (int x = xs; x != xe; x += q) {
@@ -272,7 +273,8 @@ void patchmatch(Level& lv, const std::vector<uint8_t>& active, const SearchSetti
   std::vector<Match> nnf_start;
   for (int it = 0; it < settings.iters; ++it) {
     nnf_start = lv.nnf;
-    PassContext ctx{lv, active, nnf_start, err, changed, occ_scale, use_occ, mix64(settings.seed + it), it % 2 == 0};
+    PassContext ctx{lv, active, nnf_start, err, changed, occ_scale, use_occ, mix64(settings.seed + it), it % 2 == 0,
+                    settings.max_radius > 0 ? settings.max_radius : std::max(lv.sw, lv.sh)};
 #pragma omp parallel num_threads(std::min(threads, bands))
     {
       std::vector<float> tp(static_cast<size_t>(lv.patch) * lv.patch * D);
