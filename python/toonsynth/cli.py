@@ -46,8 +46,46 @@ def _progress(quiet):
     return report
 
 
+class _QuietNativeStderr:
+    """Libraries under the native module (libpng, ...) print their own complaints to file descriptor 2
+    before an error reaches us; a failed run should end in exactly one line naming the problem. While
+    the job runs, descriptor 2 goes to a temporary file and Python's own stderr to the real one; the
+    libraries' lines are passed on afterwards only when the run succeeded."""
+
+    def __enter__(self):
+        import tempfile
+        sys.stderr.flush()
+        self.saved = os.dup(2)
+        self.captured = tempfile.TemporaryFile()
+        os.dup2(self.captured.fileno(), 2)
+        self.python_stderr = sys.stderr
+        sys.stderr = os.fdopen(os.dup(self.saved), "w", buffering=1)
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        sys.stderr.flush()
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
+        sys.stderr.close()
+        sys.stderr = self.python_stderr
+        if exc_type is None and not self.failed:
+            self.captured.seek(0)
+            sys.stderr.write(self.captured.read().decode(errors="replace"))
+        self.captured.close()
+        return False
+
+    failed = False
+
+
 def main(argv=None):
     args = _parser().parse_args(argv)
+    with _QuietNativeStderr() as quiet:
+        code = _run(args)
+        quiet.failed = code != 0
+    return code
+
+
+def _run(args):
     from . import _native, pipeline
     from .job import JobError, load_job
 

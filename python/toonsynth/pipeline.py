@@ -78,6 +78,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         all_frames = list(range(1, n + 1))
         chosen = frame_ranges.parse_frame_range(frames or job["frame_range"], all_frames)
         todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, target=t["name"])
+        _prepare_output_folder(out_cfg["pattern"], t["name"], todo)
         done = [0]
 
         def render(f):
@@ -119,11 +120,28 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in chosen]
         written[t["name"]] = paths
         if out_cfg["contact_sheet"]:
-            _contact_sheet(job, t, renderer, stylized, vote_src, vote_w, tskel, paths, style)
+            _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style)
         if out_cfg["preview"] and all(os.path.exists(p) for p in paths):
             root = os.path.dirname(paths[0])
             outputs.preview_movie(paths, os.path.join(root, "preview.mp4"), job["fps"])
     return written
+
+
+def _prepare_output_folder(pattern, target, todo):
+    """Create the target's output folder (a clear error when it cannot be) and clear temporaries a
+    killed run left behind for the frames about to be rendered."""
+    import glob
+    folder = os.path.dirname(frame_ranges.frame_path(pattern, 1, target=target))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise PipelineError("output.pattern: cannot create the output folder '%s' (%s)"
+                            % (folder, exc.strerror or exc)) from None
+    if not os.access(folder, os.W_OK):
+        raise PipelineError("output.pattern: the output folder '%s' is not writable" % folder)
+    for f in todo:
+        for stale in glob.glob(glob.escape(frame_ranges.frame_path(pattern, f, target=target)) + ".tmp*"):
+            os.remove(stale)
 
 
 def _overlay(image, joints, skel):
@@ -136,17 +154,17 @@ def _overlay(image, joints, skel):
     return np.concatenate([rgb * (1 - a) + g[..., :3] * a, np.ones_like(a)], axis=2)
 
 
-def _contact_sheet(job, t, renderer, stylized, vote_src, vote_w, tskel, paths, style, columns=8):
+def _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style, columns=8):
     """Rows: target skeleton, skeleton-only baseline (template stretched onto the skeleton), ToonSynth."""
-    n = len(paths)
-    picks = sorted(set(np.linspace(0, n - 1, min(columns, n)).round().astype(int)))
+    picks = sorted(set(np.linspace(0, len(chosen) - 1, min(columns, len(chosen))).round().astype(int)))
     skel_row, base_row, ours_row = [], [], []
-    for k in picks:
+    for c in picks:
+        k = chosen[c] - 1
         skel_row.append(render_guide(tskel.joints[k], tskel.names, tskel.parents, tskel.width, tskel.height,
-                                     label="%d" % (k + 1)))
+                                     label="%d" % chosen[c]))
         voted = transfer.painted_vote(vote_src[k], vote_w[k], style.frames, renderer.max_voted)
         base_row.append(renderer.guides(voted, tskel.joints[k], mode="skeleton")["rgba"])
-        ours_row.append(_native.read_image(paths[k]) if os.path.exists(paths[k]) else np.zeros((8, 8, 4), np.uint8))
+        ours_row.append(_native.read_image(paths[c]))
     root = os.path.dirname(paths[0])
     outputs.contact_sheet([("target skeleton", skel_row), ("skeleton only", base_row), ("ToonSynth", ours_row)],
                           os.path.join(root, "contact_sheet.png"))

@@ -47,29 +47,38 @@ def write_rgba(path, rgba):
     _write_png(path, cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA))
 
 
-def read_rgba(path, what="image"):
-    """An RGBA uint8 image (grey/RGB files get an opaque alpha); PuppetError naming the file if unreadable."""
+def _read(path, what):
+    # Through OpenImageIO (the native module): one exception naming the file, nothing on stderr.
+    from . import _native
     if not os.path.isfile(path):
         raise PuppetError(f"{what}: file '{path}' does not exist")
-    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise PuppetError(f"{what}: '{path}' is not a readable image")
-    if img.dtype != np.uint8:
-        img = (img / 257).round().astype(np.uint8) if img.dtype == np.uint16 else None
-        if img is None:
-            raise PuppetError(f"{what}: '{path}' must be 8- or 16-bit")
+    try:
+        return _native.read_image(path)
+    except RuntimeError:
+        raise PuppetError(f"{what}: '{path}' is not a readable image (corrupt or truncated)") from None
+
+
+def read_rgba(path, what="image"):
+    """An RGBA uint8 image (grey/RGB files get an opaque alpha); PuppetError naming the file if unreadable."""
+    img = _read(path, what)
+    if img.dtype == np.uint16:
+        img = (img / 257).round().astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise PuppetError(f"{what}: '{path}' must be 8- or 16-bit")
     if img.ndim == 2:
-        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGRA)
+        img = img[..., None]
+    if img.shape[2] in (1, 2):  # grey (+ alpha)
+        grey = np.repeat(img[..., :1], 3, axis=2)
+        alpha = img[..., 1:2] if img.shape[2] == 2 else np.full_like(img[..., :1], 255)
+        img = np.concatenate([grey, alpha], axis=2)
     elif img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2BGRA)
-    return cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
+        img = np.concatenate([img, np.full_like(img[..., :1], 255)], axis=2)
+    return np.ascontiguousarray(img)
 
 
 def read_labels(path, what="labels"):
-    if not os.path.isfile(path):
-        raise PuppetError(f"{what}: file '{path}' does not exist")
-    lab = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if lab is None or lab.ndim != 2:
+    lab = _read(path, what)
+    if lab.ndim != 2:
         raise PuppetError(f"{what}: '{path}' must be a single-channel label image")
     return lab.astype(np.int32)
 

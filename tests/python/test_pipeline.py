@@ -1,0 +1,191 @@
+"""End to end: the demo job through analyze + synthesize, determinism, resume, bad input."""
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from toonsynth import _native, pipeline
+from toonsynth.demo import write_demo
+from toonsynth.demo.job import make_puppet, write_job
+from toonsynth.job import load_job
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SIZE = 128
+
+
+@pytest.fixture(scope="module")
+def demo_job(tmp_path_factory):
+    """A small demo job (128², 12-frame walk) analysed once; tests copy the job file and vary outputs."""
+    out = str(tmp_path_factory.mktemp("demo"))
+    write_demo(os.path.join(out, "data"), size=SIZE, seed=3, frames=12, workers=1)
+    manifest = make_puppet(os.path.join(out, "data"), os.path.join(out, "puppet"))
+    path = write_job(out, manifest, SIZE)
+    pipeline.analyze(load_job(path))
+    return path
+
+
+def variant(job_path, name, **changes):
+    """A copy of the demo job beside it with some keys changed (output pattern per variant)."""
+    with open(job_path) as f:
+        data = json.load(f)
+    data["output"]["pattern"] = "%s/{target}/####.png" % name
+    data["output"]["preview"] = False
+    for k, v in changes.items():
+        if isinstance(v, dict) and isinstance(data.get(k), dict):
+            data[k].update(v)
+        else:
+            data[k] = v
+    p = os.path.join(os.path.dirname(job_path), name + ".json")
+    with open(p, "w") as f:
+        json.dump(data, f)
+    return p
+
+
+def tree_digest(folder):
+    h = {}
+    for root, _, files in os.walk(folder):
+        for f in files:
+            p = os.path.join(root, f)
+            with open(p, "rb") as fh:
+                h[os.path.relpath(p, folder)] = hashlib.sha256(fh.read()).hexdigest()
+    return h
+
+
+def cli(*args, **kw):
+    env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
+    return subprocess.run([sys.executable, "-m", "toonsynth", *args], capture_output=True, text=True, env=env, **kw)
+
+
+def test_synthesized_frames_follow_the_target_and_keep_the_texture(demo_job):
+    job = load_job(variant(demo_job, "look", frame_range="1-3"))
+    written = pipeline.synthesize(job, targets=["run"])
+    frames = [_native.read_image(p) for p in written["run"]]
+    assert len(frames) == 3 and all(f.shape == (SIZE, SIZE, 4) for f in frames)
+    for f in frames:
+        fg = f[..., 3] > 128
+        assert 0.03 < fg.mean() < 0.6                       # a character, not an empty or full frame
+        rgb = f[..., :3][fg].astype(np.float32)
+        assert rgb.std(axis=0).mean() > 10                  # painted colours, not a flat fill
+    sheet = os.path.join(os.path.dirname(written["run"][0]), "contact_sheet.png")
+    assert os.path.isfile(sheet)
+
+
+def test_same_job_twice_and_with_one_or_two_workers_is_byte_identical(demo_job):
+    a = variant(demo_job, "det_a", frame_range="1-4", workers=1)
+    b = variant(demo_job, "det_b", frame_range="1-4", workers=2)
+    c = variant(demo_job, "det_c", frame_range="1-4", workers=2)
+    outs = []
+    for p in (a, b, c):
+        pipeline.synthesize(load_job(p), targets=["sneak"])
+        folder = os.path.join(os.path.dirname(p), os.path.basename(p)[:-5], "sneak")
+        outs.append({k: v for k, v in tree_digest(folder).items() if k.endswith(".png") and k[0].isdigit()})
+    assert len(outs[0]) == 4 and outs[0] == outs[1] == outs[2]
+
+
+def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_result(demo_job):
+    ref = variant(demo_job, "ref", frame_range="1-6", workers=1)
+    assert cli("synthesize", ref, "--target", "sneak", "--quiet").returncode == 0
+    killed = variant(demo_job, "killed", frame_range="1-6", workers=1)
+    env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
+    proc = subprocess.Popen([sys.executable, "-m", "toonsynth", "synthesize", killed, "--target", "sneak", "--quiet"],
+                            stdout=subprocess.PIPE, text=True, env=env)
+    saved = 0
+    for line in proc.stdout:
+        if line.startswith("Saved: "):
+            saved += 1
+            if saved == 2:
+                proc.send_signal(signal.SIGKILL)
+                break
+    proc.wait()
+    out_dir = os.path.join(os.path.dirname(killed), "killed", "sneak")
+    for name in os.listdir(out_dir):   # whatever is under a final name is a complete image
+        if name[:4].isdigit() and name.endswith(".png") and ".tmp" not in name:
+            assert _native.read_image(os.path.join(out_dir, name)).shape == (SIZE, SIZE, 4)
+    done_before = sorted(n for n in os.listdir(out_dir) if n.endswith(".png") and n[:4].isdigit() and ".tmp" not in n)
+    assert 2 <= len(done_before) < 6
+    r = cli("synthesize", killed, "--target", "sneak")
+    assert r.returncode == 0
+    resaved = [ln for ln in r.stdout.splitlines() if ln.startswith("Saved: ")]
+    assert len(resaved) == 6 - len(done_before)             # the frames already done were skipped
+    ref_dir = os.path.join(os.path.dirname(ref), "ref", "sneak")
+    frames = ["%04d.png" % f for f in range(1, 7)]
+    assert {f: tree_digest(out_dir)[f] for f in frames} == {f: tree_digest(ref_dir)[f] for f in frames}
+    assert not [n for n in os.listdir(out_dir) if ".tmp" in n]  # stale temporaries were cleared
+
+
+def _broken_copy(job_path, tmp_path, break_it):
+    """A copy of the demo job's inputs with one thing broken; returns (job path, inputs folder)."""
+    src = os.path.dirname(job_path)
+    dst = str(tmp_path / "case")
+    shutil.copytree(os.path.join(src, "data"), os.path.join(dst, "data"))
+    shutil.copytree(os.path.join(src, "puppet"), os.path.join(dst, "puppet"))
+    shutil.copy(job_path, os.path.join(dst, "job.json"))
+    break_it(dst)
+    return os.path.join(dst, "job.json"), dst
+
+
+def _first_exemplar_layer(dst):
+    d = os.path.join(dst, "data", "exemplar", "layers")
+    frame = sorted(os.listdir(d))[1]
+    return os.path.join(d, frame, sorted(os.listdir(os.path.join(d, frame)))[0])
+
+
+def _corrupt_png(dst):
+    p = _first_exemplar_layer(dst)
+    with open(p, "r+b") as f:
+        f.truncate(os.path.getsize(p) // 2)
+
+
+def _missing_layer(dst):
+    os.remove(_first_exemplar_layer(dst))
+
+
+def _unmappable_target(dst):
+    p = os.path.join(dst, "data", "targets", "run.npz")
+    z = dict(np.load(p, allow_pickle=False))
+    z["names"] = np.array(["joint%d" % i for i in range(len(z["names"]))])
+    np.savez(p[:-4], **z)
+
+
+def _edit_job(**changes):
+    def edit(dst):
+        p = os.path.join(dst, "job.json")
+        with open(p) as f:
+            data = json.load(f)
+        data.update(changes)
+        with open(p, "w") as f:
+            json.dump(data, f)
+    return edit
+
+
+def _output_under_a_file(dst):
+    with open(os.path.join(dst, "blocker"), "w") as f:
+        f.write("not a folder")
+    _edit_job(output={"pattern": "blocker/{target}/####.png"})(dst)
+
+
+@pytest.mark.parametrize("break_it,needle", [
+    (_corrupt_png, ".png"),
+    (_missing_layer, "is missing"),
+    (_unmappable_target, "run.npz"),
+    (_edit_job(colour="red"), "unknown key 'colour'"),
+    (_edit_job(N="four"), "'N' must be an integer"),
+    (_edit_job(output={"pattern": "data/exemplar/layers/####.png"}), "overlaps the input"),
+    (_output_under_a_file, "blocker"),
+])
+def test_bad_input_is_one_line_nonzero_exit_inputs_untouched_no_output(demo_job, tmp_path, break_it, needle):
+    job, dst = _broken_copy(demo_job, tmp_path, break_it)
+    inputs = {k: v for k, v in tree_digest(dst).items() if not k.startswith(("cache", "out"))}
+    r = cli("run", job, "--quiet", "--frames", "1-2")
+    assert r.returncode == 1, r.stderr
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("toonsynth: error:") and needle in err[0], r.stderr
+    after = {k: v for k, v in tree_digest(dst).items() if not k.startswith(("cache", "out"))}
+    assert after == inputs                                   # inputs never modified
+    assert not os.path.exists(os.path.join(dst, "out"))     # no partial output
