@@ -321,7 +321,7 @@ struct Sample {
   double weight;
 };
 
-// Gauss-Newton fit of one control grid on top of the field found so far (Huber-reweighted).
+// Gauss-Newton fit of one control grid on top of the field found so far (Cauchy-reweighted).
 void fit_level(const std::vector<Channel>& channels, const Grid& grid, double sigma, int stride,
                const ResidualParams& params, cv::Mat& field) {
   const int rows = field.rows, cols = field.cols;
@@ -372,7 +372,7 @@ void fit_level(const std::vector<Channel>& channels, const Grid& grid, double si
       const float px = static_cast<float>(sm.col + ux), py = static_cast<float>(sm.row + uy);
       const double r = sample(ch.sdf_rectified, px, py) - sm.sdf_template;
       const double gx = sample(ch.grad_x, px, py), gy = sample(ch.grad_y, px, py);
-      const double w = sm.weight * (std::abs(r) <= params.robust ? 1.0 : params.robust / std::abs(r));
+      const double w = sm.weight / (1 + (r * r) / (params.robust * params.robust));  // Cauchy (IRLS)
       const double gxx = w * gx * gx, gxy = w * gx * gy, gyy = w * gy * gy;
       for (int kb = 0; kb < 4; ++kb)
         for (int ka = 0; ka < 4; ++ka) {

@@ -204,6 +204,26 @@ TEST(ElasticResidual, SubLabelMovesWithTheWarp) {
   EXPECT_LT(epe, 0.5);
 }
 
+TEST(ElasticResidual, HiddenPartOfTheFrameLayerDoesNotDragTheField) {
+  // The frame layer lacks its top (occluded, not completed): away from the hole the field stays right.
+  for (unsigned seed = 1; seed <= 2; ++seed) {
+    const syn::Case c = syn::make_case(320, 5, seed);
+    const cv::Rect box = cv::boundingRect(c.rectified_mask);
+    const cv::Rect hole(box.x + box.width / 2 - 40, box.y, 80, 50);
+    cv::Mat occluded = c.rectified_mask.clone(), away = c.template_mask.clone();
+    occluded(hole).setTo(0);
+    away(cv::Rect(hole.x - 30, hole.y - 30, hole.width + 60, hole.height + 60) & cv::Rect(0, 0, 320, 320)).setTo(0);
+    ResidualParams least_squares;
+    least_squares.robust = 1e9;
+    const double robust = syn::mean_epe(residual_field(c.template_mask, occluded), c.truth, away);
+    const double plain = syn::mean_epe(residual_field(c.template_mask, occluded, least_squares), c.truth, away);
+    std::printf("seed %u, top of the frame layer hidden: EPE away from the hole %.3f px (least squares %.3f)\n",
+                seed, robust, plain);
+    EXPECT_LT(robust, 0.5);
+    EXPECT_LT(robust, plain);
+  }
+}
+
 TEST(ElasticResidual, DeterministicOutput) {
   const syn::Case c = syn::make_case(160, 5, 5);
   const cv::Mat a = residual_field(c.template_mask, c.rectified_mask);

@@ -42,7 +42,7 @@ struct ResidualParams {
   int iterations = 2;           // Gauss-Newton iterations per level
   double band = 2;              // sigma (px) of the boundary band weight at the finest level (x2 per level)
   double bending = 0.003;       // bending energy per control point, relative to the mean data weight per point
-  double robust = 3;            // Huber threshold (px) on the distance residual (missing/occluded parts)
+  double robust = 1;            // Cauchy scale (px) of the distance residual: missing/occluded parts
   double sublabel_weight = 1;   // weight of sub-label boundaries relative to the layer boundary
   int sample_stride = 2;        // samples every sample_stride pixels of the band (x2 per level)
   int field_margin = 4;         // the field is kept within the template mask dilated by this (px)
