@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <omp.h>
+
 #include <opencv2/imgproc.hpp>
 
 #include "elastic_synthetic.hpp"
@@ -298,8 +300,14 @@ TEST(ElasticBatch, RegistersLayersOnCropsInParallel) {
     EXPECT_GT(iou, 0.97) << "layer " << l;
     EXPECT_EQ(r.map.size(), r.crop.size());
   }
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);  // the same bytes whatever the thread count
   const auto again = residual_batch(layers);
-  for (int l = 0; l < 2; ++l) EXPECT_EQ(cv::norm(again[l].map, results[l].map, cv::NORM_INF), 0);
+  omp_set_num_threads(threads);
+  for (int l = 0; l < 2; ++l) {
+    EXPECT_EQ(cv::norm(again[l].map, results[l].map, cv::NORM_INF), 0);
+    EXPECT_EQ(cv::norm(again[l].texture, results[l].texture, cv::NORM_INF), 0);
+  }
 }
 
 TEST(ElasticBatch, ErrorsNameTheLayer) {
