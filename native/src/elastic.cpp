@@ -489,7 +489,9 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
   }
 
   const cv::Rect box = cv::boundingRect(t_inside);
-  const double spacing = std::max(params.min_spacing, std::max(box.width, box.height) / params.cells);
+  // The geometric mean of the box sides: an elongated part (an arm) gets a grid fine enough across it.
+  const double spacing =
+      std::max(params.min_spacing, std::sqrt(static_cast<double>(box.width) * box.height) / params.cells);
   cv::Mat field = cv::Mat::zeros(template_mask.size(), CV_32FC2);
   for (int level = params.levels - 1; level >= 0; --level) {
     const double scale = std::ldexp(1.0, level);

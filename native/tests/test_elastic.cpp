@@ -2,10 +2,13 @@
 
 #include <omp.h>
 
+#include <fstream>
+
 #include <opencv2/imgproc.hpp>
 
 #include "elastic_synthetic.hpp"
 #include "toonsynth/elastic.hpp"
+#include "toonsynth/image_io.hpp"
 
 using namespace toonsynth::elastic;
 namespace syn = toonsynth::elastic::synthetic;
@@ -332,4 +335,41 @@ TEST(ElasticBatch, LayerCropIsMaskBoxPlusMargin) {
     EXPECT_EQ(layer_crop(mask, 50), cv::Rect(0, 0, 90, 95));  // clipped to the image
   }
   EXPECT_TRUE(layer_crop(cv::Mat::zeros(100, 120, CV_8U), 5).empty());
+}
+
+TEST(ElasticRealArtwork, PepperPartsUnderAKnownWarp) {
+  // Painted, anti-aliased cut-out parts (../shared/data, skipped without it), each warped by a smooth
+  // known field of up to 5 px: rectified(y) = part(y + g(y)), so template(x) = rectified(x + u(x)).
+  const std::string dir = std::string(__FILE__).substr(0, std::string(__FILE__).rfind("/native/")) +
+                          "/../shared/data/style/pepper_puppet/";
+  const char* parts[] = {"pepper_torso", "pepper_upperarm", "pepper_arm", "pepper_leg_top", "pepper_leg_bottom", "pepper_boot"};
+  if (!std::ifstream(dir + "pepper_torso.png")) GTEST_SKIP() << "no " << dir;
+  double total = 0;
+  unsigned seed = 40;
+  for (const char* part : parts) {
+    cv::Mat alpha;
+    cv::extractChannel(toonsynth::read_image(dir + part + ".png"), alpha, 3);
+    cv::copyMakeBorder(alpha, alpha, 16, 16, 16, 16, cv::BORDER_CONSTANT, 0);
+    const syn::Warp w = syn::random_warp(std::max(alpha.rows, alpha.cols), 5, 0.2, seed++);
+    cv::Mat map_x(alpha.size(), CV_32F), map_y(alpha.size(), CV_32F), truth(alpha.size(), CV_32FC2, cv::Scalar(0, 0));
+    for (int i = 0; i < alpha.rows; ++i)
+      for (int j = 0; j < alpha.cols; ++j) {
+        const cv::Vec2d g = w.at(j + 0.5, i + 0.5);
+        map_x.at<float>(i, j) = static_cast<float>(j + g[0]);
+        map_y.at<float>(i, j) = static_cast<float>(i + g[1]);
+        if (alpha.at<uchar>(i, j) < 128) continue;
+        cv::Vec2d u(0, 0);
+        for (int it = 0; it < 12; ++it) u = -w.at(j + 0.5 + u[0], i + 0.5 + u[1]);
+        truth.at<cv::Vec2f>(i, j) = cv::Vec2f(static_cast<float>(u[0]), static_cast<float>(u[1]));
+      }
+    cv::Mat rectified;
+    cv::remap(alpha, rectified, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
+    const cv::Mat u = residual_field(alpha, rectified);
+    const double epe = syn::mean_epe(u, truth, alpha);
+    std::printf("%s (%d x %d): mean EPE %.3f px (no residual %.3f px)\n", part, alpha.cols, alpha.rows, epe,
+                syn::mean_epe(cv::Mat::zeros(u.size(), CV_32FC2), truth, alpha));
+    EXPECT_LT(epe, 1.0) << part;
+    total += epe;
+  }
+  EXPECT_LT(total / 6, 0.6);
 }

@@ -36,7 +36,7 @@ cv::Mat rectify(const cv::Mat& frame_layer, const cv::Mat& map, Interp interp = 
 cv::Mat identity_map(int rows, int cols, int left = 0, int top = 0);
 
 struct ResidualParams {
-  double cells = 4;             // finest control grid: the layer's longer side / cells ...
+  double cells = 4;             // finest control grid: sqrt(bbox width * height) of the layer / cells ...
   double min_spacing = 8;       // ... but at least this many pixels between control points
   int levels = 3;               // control grids spacing * 2^(levels-1) ... spacing, coarse to fine
   int iterations = 2;           // Gauss-Newton iterations per level
