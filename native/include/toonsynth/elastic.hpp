@@ -26,7 +26,7 @@ namespace toonsynth::elastic {
 
 enum class Interp { Linear, Nearest };
 
-// frame_layer: H_f x W_f x C (C = 1..4; uint8, uint16 or float32). map: H x W CV_32FC2 frame positions.
+// frame_layer: H_f x W_f x C (C = 1..4; uint8, uint16, int32 or float32). map: H x W CV_32FC2 frame positions.
 // Returns H x W x C in template space. Linear: bilinear, interpolating colour premultiplied by alpha when
 // C is 2 or 4 (last channel = straight alpha). Nearest: for label maps. Pixels whose map is NaN or that
 // fall outside the frame are 0 (alpha 0).
@@ -48,7 +48,8 @@ struct ResidualParams {
   int field_margin = 4;         // the field is kept within the template mask dilated by this (px)
 };
 
-// template_mask, rectified_mask: H x W, uint8 (>= 128 inside) or float32 (>= 0.5 inside).
+// template_mask, rectified_mask: H x W alpha, uint8 / uint16 / float32, inside from half alpha up;
+// anti-aliased alpha places the boundary to a fraction of a pixel.
 // template_labels, rectified_labels: optional H x W sub-label maps (uint8/uint16/int32, 0 = none);
 // each label present in the template is matched as its own region. Returns H x W CV_32FC2 field u,
 // template(x) ~ rectified(x + u(x)), 0 outside the template mask dilated by field_margin.
