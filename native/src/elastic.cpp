@@ -466,9 +466,9 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
   if (template_labels.empty() != rectified_labels.empty())
     bad(template_labels.empty() ? "template_labels" : "rectified_labels",
         "sub-labels must be given for both the template and the rectified layer");
-  if (params.cells <= 0 || params.min_spacing < 2 || params.levels < 1 || params.iterations < 1 || params.band <= 0 ||
+  if (params.cells <= 0 || params.min_spacing < 2 || params.levels < 1 || params.levels > 8 || params.iterations < 1 || params.band <= 0 ||
       params.sample_stride < 1 || params.bending < 0 || params.robust <= 0 || params.field_margin < 0)
-    bad("params", "cells > 0, min_spacing >= 2, levels >= 1, iterations >= 1, band > 0, sample_stride >= 1, bending >= 0, "
+    bad("params", "cells > 0, min_spacing >= 2, levels 1..8, iterations >= 1, band > 0, sample_stride >= 1, bending >= 0, "
                   "robust > 0 and field_margin >= 0 are required");
 
   std::vector<Channel> channels;

@@ -257,6 +257,9 @@ TEST(ElasticBadInput, ClearErrors) {
   ResidualParams bad_params;
   bad_params.cells = 0;
   EXPECT_NE(error_of([&] { residual_field(mask, mask, bad_params); }).find("params:"), std::string::npos);
+  bad_params = {};
+  bad_params.levels = 40;
+  EXPECT_NE(error_of([&] { residual_field(mask, mask, bad_params); }).find("params:"), std::string::npos);
 }
 
 namespace {
