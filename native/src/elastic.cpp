@@ -321,7 +321,7 @@ struct Sample {
   double weight;
 };
 
-// Gauss-Newton fit of one control grid on top of the field found so far (Huber-reweighted).
+// Gauss-Newton fit of one control grid on top of the field found so far (Cauchy-reweighted).
 void fit_level(const std::vector<Channel>& channels, const Grid& grid, double sigma, int stride,
                const ResidualParams& params, cv::Mat& field) {
   const int rows = field.rows, cols = field.cols;
@@ -372,7 +372,7 @@ void fit_level(const std::vector<Channel>& channels, const Grid& grid, double si
       const float px = static_cast<float>(sm.col + ux), py = static_cast<float>(sm.row + uy);
       const double r = sample(ch.sdf_rectified, px, py) - sm.sdf_template;
       const double gx = sample(ch.grad_x, px, py), gy = sample(ch.grad_y, px, py);
-      const double w = sm.weight * (std::abs(r) <= params.robust ? 1.0 : params.robust / std::abs(r));
+      const double w = sm.weight / (1 + (r * r) / (params.robust * params.robust));  // Cauchy (IRLS)
       const double gxx = w * gx * gx, gxy = w * gx * gy, gyy = w * gy * gy;
       for (int kb = 0; kb < 4; ++kb)
         for (int ka = 0; ka < 4; ++ka) {
@@ -466,9 +466,9 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
   if (template_labels.empty() != rectified_labels.empty())
     bad(template_labels.empty() ? "template_labels" : "rectified_labels",
         "sub-labels must be given for both the template and the rectified layer");
-  if (params.cells <= 0 || params.min_spacing < 2 || params.levels < 1 || params.iterations < 1 || params.band <= 0 ||
+  if (params.cells <= 0 || params.min_spacing < 2 || params.levels < 1 || params.levels > 8 || params.iterations < 1 || params.band <= 0 ||
       params.sample_stride < 1 || params.bending < 0 || params.robust <= 0 || params.field_margin < 0)
-    bad("params", "cells > 0, min_spacing >= 2, levels >= 1, iterations >= 1, band > 0, sample_stride >= 1, bending >= 0, "
+    bad("params", "cells > 0, min_spacing >= 2, levels 1..8, iterations >= 1, band > 0, sample_stride >= 1, bending >= 0, "
                   "robust > 0 and field_margin >= 0 are required");
 
   std::vector<Channel> channels;
@@ -489,7 +489,9 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
   }
 
   const cv::Rect box = cv::boundingRect(t_inside);
-  const double spacing = std::max(params.min_spacing, std::max(box.width, box.height) / params.cells);
+  // The geometric mean of the box sides: an elongated part (an arm) gets a grid fine enough across it.
+  const double spacing =
+      std::max(params.min_spacing, std::sqrt(static_cast<double>(box.width) * box.height) / params.cells);
   cv::Mat field = cv::Mat::zeros(template_mask.size(), CV_32FC2);
   for (int level = params.levels - 1; level >= 0; --level) {
     const double scale = std::ldexp(1.0, level);

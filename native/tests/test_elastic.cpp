@@ -1,9 +1,14 @@
 #include <gtest/gtest.h>
 
+#include <omp.h>
+
+#include <fstream>
+
 #include <opencv2/imgproc.hpp>
 
 #include "elastic_synthetic.hpp"
 #include "toonsynth/elastic.hpp"
+#include "toonsynth/image_io.hpp"
 
 using namespace toonsynth::elastic;
 namespace syn = toonsynth::elastic::synthetic;
@@ -204,6 +209,26 @@ TEST(ElasticResidual, SubLabelMovesWithTheWarp) {
   EXPECT_LT(epe, 0.5);
 }
 
+TEST(ElasticResidual, HiddenPartOfTheFrameLayerDoesNotDragTheField) {
+  // The frame layer lacks its top (occluded, not completed): away from the hole the field stays right.
+  for (unsigned seed = 1; seed <= 2; ++seed) {
+    const syn::Case c = syn::make_case(320, 5, seed);
+    const cv::Rect box = cv::boundingRect(c.rectified_mask);
+    const cv::Rect hole(box.x + box.width / 2 - 40, box.y, 80, 50);
+    cv::Mat occluded = c.rectified_mask.clone(), away = c.template_mask.clone();
+    occluded(hole).setTo(0);
+    away(cv::Rect(hole.x - 30, hole.y - 30, hole.width + 60, hole.height + 60) & cv::Rect(0, 0, 320, 320)).setTo(0);
+    ResidualParams least_squares;
+    least_squares.robust = 1e9;
+    const double robust = syn::mean_epe(residual_field(c.template_mask, occluded), c.truth, away);
+    const double plain = syn::mean_epe(residual_field(c.template_mask, occluded, least_squares), c.truth, away);
+    std::printf("seed %u, top of the frame layer hidden: EPE away from the hole %.3f px (least squares %.3f)\n",
+                seed, robust, plain);
+    EXPECT_LT(robust, 0.5);
+    EXPECT_LT(robust, plain);
+  }
+}
+
 TEST(ElasticResidual, DeterministicOutput) {
   const syn::Case c = syn::make_case(160, 5, 5);
   const cv::Mat a = residual_field(c.template_mask, c.rectified_mask);
@@ -231,6 +256,9 @@ TEST(ElasticBadInput, ClearErrors) {
             std::string::npos);
   ResidualParams bad_params;
   bad_params.cells = 0;
+  EXPECT_NE(error_of([&] { residual_field(mask, mask, bad_params); }).find("params:"), std::string::npos);
+  bad_params = {};
+  bad_params.levels = 40;
   EXPECT_NE(error_of([&] { residual_field(mask, mask, bad_params); }).find("params:"), std::string::npos);
 }
 
@@ -278,8 +306,14 @@ TEST(ElasticBatch, RegistersLayersOnCropsInParallel) {
     EXPECT_GT(iou, 0.97) << "layer " << l;
     EXPECT_EQ(r.map.size(), r.crop.size());
   }
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);  // the same bytes whatever the thread count
   const auto again = residual_batch(layers);
-  for (int l = 0; l < 2; ++l) EXPECT_EQ(cv::norm(again[l].map, results[l].map, cv::NORM_INF), 0);
+  omp_set_num_threads(threads);
+  for (int l = 0; l < 2; ++l) {
+    EXPECT_EQ(cv::norm(again[l].map, results[l].map, cv::NORM_INF), 0);
+    EXPECT_EQ(cv::norm(again[l].texture, results[l].texture, cv::NORM_INF), 0);
+  }
 }
 
 TEST(ElasticBatch, ErrorsNameTheLayer) {
@@ -304,4 +338,41 @@ TEST(ElasticBatch, LayerCropIsMaskBoxPlusMargin) {
     EXPECT_EQ(layer_crop(mask, 50), cv::Rect(0, 0, 90, 95));  // clipped to the image
   }
   EXPECT_TRUE(layer_crop(cv::Mat::zeros(100, 120, CV_8U), 5).empty());
+}
+
+TEST(ElasticRealArtwork, PepperPartsUnderAKnownWarp) {
+  // Painted, anti-aliased cut-out parts (../shared/data, skipped without it), each warped by a smooth
+  // known field of up to 5 px: rectified(y) = part(y + g(y)), so template(x) = rectified(x + u(x)).
+  const std::string dir = std::string(__FILE__).substr(0, std::string(__FILE__).rfind("/native/")) +
+                          "/../shared/data/style/pepper_puppet/";
+  const char* parts[] = {"pepper_torso", "pepper_upperarm", "pepper_arm", "pepper_leg_top", "pepper_leg_bottom", "pepper_boot"};
+  if (!std::ifstream(dir + "pepper_torso.png")) GTEST_SKIP() << "no " << dir;
+  double total = 0;
+  unsigned seed = 40;
+  for (const char* part : parts) {
+    cv::Mat alpha;
+    cv::extractChannel(toonsynth::read_image(dir + part + ".png"), alpha, 3);
+    cv::copyMakeBorder(alpha, alpha, 16, 16, 16, 16, cv::BORDER_CONSTANT, 0);
+    const syn::Warp w = syn::random_warp(std::max(alpha.rows, alpha.cols), 5, 0.2, seed++);
+    cv::Mat map_x(alpha.size(), CV_32F), map_y(alpha.size(), CV_32F), truth(alpha.size(), CV_32FC2, cv::Scalar(0, 0));
+    for (int i = 0; i < alpha.rows; ++i)
+      for (int j = 0; j < alpha.cols; ++j) {
+        const cv::Vec2d g = w.at(j + 0.5, i + 0.5);
+        map_x.at<float>(i, j) = static_cast<float>(j + g[0]);
+        map_y.at<float>(i, j) = static_cast<float>(i + g[1]);
+        if (alpha.at<uchar>(i, j) < 128) continue;
+        cv::Vec2d u(0, 0);
+        for (int it = 0; it < 12; ++it) u = -w.at(j + 0.5 + u[0], i + 0.5 + u[1]);
+        truth.at<cv::Vec2f>(i, j) = cv::Vec2f(static_cast<float>(u[0]), static_cast<float>(u[1]));
+      }
+    cv::Mat rectified;
+    cv::remap(alpha, rectified, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
+    const cv::Mat u = residual_field(alpha, rectified);
+    const double epe = syn::mean_epe(u, truth, alpha);
+    std::printf("%s (%d x %d): mean EPE %.3f px (no residual %.3f px)\n", part, alpha.cols, alpha.rows, epe,
+                syn::mean_epe(cv::Mat::zeros(u.size(), CV_32FC2), truth, alpha));
+    EXPECT_LT(epe, 1.0) << part;
+    total += epe;
+  }
+  EXPECT_LT(total / 6, 0.6);
 }

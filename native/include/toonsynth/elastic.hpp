@@ -26,7 +26,7 @@ namespace toonsynth::elastic {
 
 enum class Interp { Linear, Nearest };
 
-// frame_layer: H_f x W_f x C (C = 1..4; uint8, uint16 or float32). map: H x W CV_32FC2 frame positions.
+// frame_layer: H_f x W_f x C (C = 1..4; uint8, uint16, int32 or float32). map: H x W CV_32FC2 frame positions.
 // Returns H x W x C in template space. Linear: bilinear, interpolating colour premultiplied by alpha when
 // C is 2 or 4 (last channel = straight alpha). Nearest: for label maps. Pixels whose map is NaN or that
 // fall outside the frame are 0 (alpha 0).
@@ -36,19 +36,20 @@ cv::Mat rectify(const cv::Mat& frame_layer, const cv::Mat& map, Interp interp = 
 cv::Mat identity_map(int rows, int cols, int left = 0, int top = 0);
 
 struct ResidualParams {
-  double cells = 4;             // finest control grid: the layer's longer side / cells ...
+  double cells = 4;             // finest control grid: sqrt(bbox width * height) of the layer / cells ...
   double min_spacing = 8;       // ... but at least this many pixels between control points
   int levels = 3;               // control grids spacing * 2^(levels-1) ... spacing, coarse to fine
   int iterations = 2;           // Gauss-Newton iterations per level
   double band = 2;              // sigma (px) of the boundary band weight at the finest level (x2 per level)
   double bending = 0.003;       // bending energy per control point, relative to the mean data weight per point
-  double robust = 3;            // Huber threshold (px) on the distance residual (missing/occluded parts)
+  double robust = 1;            // Cauchy scale (px) of the distance residual: missing/occluded parts
   double sublabel_weight = 1;   // weight of sub-label boundaries relative to the layer boundary
   int sample_stride = 2;        // samples every sample_stride pixels of the band (x2 per level)
   int field_margin = 4;         // the field is kept within the template mask dilated by this (px)
 };
 
-// template_mask, rectified_mask: H x W, uint8 (>= 128 inside) or float32 (>= 0.5 inside).
+// template_mask, rectified_mask: H x W alpha, uint8 / uint16 / float32, inside from half alpha up;
+// anti-aliased alpha places the boundary to a fraction of a pixel.
 // template_labels, rectified_labels: optional H x W sub-label maps (uint8/uint16/int32, 0 = none);
 // each label present in the template is matched as its own region. Returns H x W CV_32FC2 field u,
 // template(x) ~ rectified(x + u(x)), 0 outside the template mask dilated by field_margin.
