@@ -215,8 +215,10 @@ def _save(cache_dir, analyzer, order, results, source_joints, digest):
                   [results[i]["deformed"] for i in order], [results[i]["stylized_joints"] for i in order],
                   [source_joints[i] for i in order], textures,
                   params={"iterations": [int(results[i]["iterations"]) for i in order]})
-    _write_atomic(os.path.join(cache_dir, "analysis", "fingerprint.txt"),
-                  lambda tmp: open(tmp, "w").write(digest))
+    def write_digest(tmp):
+        with open(tmp, "w") as f:
+            f.write(digest)
+    _write_atomic(os.path.join(cache_dir, "analysis", "fingerprint.txt"), write_digest)
 
 
 def _load_previous(cache_dir, analyzer):

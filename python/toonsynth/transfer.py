@@ -127,7 +127,8 @@ class TargetRenderer:
             lab = _relabel(comp["labels"], self.draw_order)
             seg = _native.segmentation_guide(lab)
             app = _native.appearance_guide(comp["rgba"], lab, self.sigma_space)
-            self._exemplars[k] = (comp["rgba"], seg, app)
+            # 8-bit, as painted: a quarter of float32's memory for every exemplar frame kept.
+            self._exemplars[k] = (_to_u8(comp["rgba"]), seg, _to_u8(app[..., :3]))
         return self._exemplars[k]
 
     # -- one target frame -------------------------------------------------------------------------
@@ -153,11 +154,15 @@ class TargetRenderer:
         for k in ks:
             rgba, seg, app = self.exemplar(k)
             styles.append(rgba)
-            src_guides.append([seg, app[..., :3]])
+            src_guides.append([seg, app])
         mask = (guides["labels"] > 0).astype(np.uint8) * 255
-        image, _ = _native.synthesize(styles, src_guides, [guides["seg"], guides["app"][..., :3]],
+        image, _ = _native.synthesize(styles, src_guides, [guides["seg"], _to_u8(guides["app"][..., :3])],
                                       guide_weights=self.guide_weights, mask=mask, seed=frame_seed, cancel=cancel)
         return image
+
+
+def _to_u8(img):
+    return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
 def _relabel(labels, order):

@@ -141,3 +141,37 @@ def test_target_guides_can_be_cancelled():
     with pytest.raises(_native.Cancelled):
         _native.target_guides(poser, [1.0], [joints], [[l["rest"]] for l in layers], target_joints=joints,
                               size=(160, 100), mode=_native.BlendMode.ARAP_BLEND, cancel=flag)
+
+
+def test_cropped_textures_and_fields_render_like_full_canvas_ones():
+    """The analysis keeps each layer's P_t / P_r only over its crop: same guides as full-canvas images."""
+    poser, layers, joints = arm_puppet()
+    h, w = layers[0]["texture"].shape[:2]
+    rng = np.random.default_rng(4)
+    crops, full_tex, full_res, crop_tex, crop_res = [], [], [], [], []
+    for l in layers:
+        ys, xs = np.nonzero(l["texture"][..., 3])
+        x0, y0 = max(0, xs.min() - 3), max(0, ys.min() - 3)
+        x1, y1 = min(w, xs.max() + 4), min(h, ys.max() + 4)
+        crops.append((int(x0), int(y0), int(x1 - x0), int(y1 - y0)))
+        tex = [l["texture"].copy() for _ in range(2)]
+        res = [np.zeros((h, w, 2), np.float32) for _ in range(2)]
+        for t, r in zip(tex, res):
+            t[y0:y1, x0:x1, :3] = rng.integers(0, 256, (y1 - y0, x1 - x0, 3))
+            r[y0:y1, x0:x1] = rng.uniform(-1.5, 1.5, (y1 - y0, x1 - x0, 2))
+        full_tex.append(tex)
+        full_res.append(res)
+        crop_tex.append([t[y0:y1, x0:x1].copy() for t in tex])
+        crop_res.append([r[y0:y1, x0:x1].copy() for r in res])
+    meshes = [[l["rest"], l["rest"]] for l in layers]
+    common = dict(target_joints=joints + np.array([5.0, 3.0]), size=(220, 140), mode=_native.BlendMode.FULL)
+    a = _native.target_guides(poser, [0.3, 0.7], [joints, joints], meshes, residuals=full_res, textures=full_tex,
+                              **common)
+    b = _native.target_guides(poser, [0.3, 0.7], [joints, joints], meshes, residuals=crop_res, textures=crop_tex,
+                              crops=crops, **common)
+    assert (a["labels"] > 0).sum() > 1000
+    assert np.array_equal(a["labels"], b["labels"])
+    assert np.abs(a["rgba"] - b["rgba"]).max() < 1e-5
+    with pytest.raises(ValueError, match="crop"):
+        _native.target_guides(poser, [0.3, 0.7], [joints, joints], meshes, residuals=crop_res, textures=full_tex,
+                              crops=crops, **common)
