@@ -80,12 +80,19 @@ def fingerprint(puppet_dir, frames, source_joints, params):
             lab = _labels_path(paths[name])
             if os.path.isfile(lab):
                 _file_digest(lab, h)
+        if os.path.isfile(pins_path(paths)):
+            _file_digest(pins_path(paths), h)
     h.update(np.ascontiguousarray(source_joints, np.float64).tobytes())
     return h.hexdigest()
 
 
 def _labels_path(layer_png):
     return layer_png[:-len(".png")] + ".labels.png"
+
+
+def pins_path(paths):
+    """The frame's optional pins file: manual drags that fix a badly registered frame."""
+    return os.path.join(os.path.dirname(next(iter(paths.values()))), "pins.json")
 
 
 class Analyzer:
@@ -108,6 +115,30 @@ class Analyzer:
             lp = _labels_path(paths[name])
             labels.append(read_labels(lp, "exemplar layer '%s' labels" % name) if os.path.isfile(lp) else None)
         return [layers[n] for n in self.layer_names], labels
+
+    def load_pins(self, paths):
+        """pins.json of a frame: [{"layer": name, "template": [x, y], "frame": [x, y]}, ...] -> native pins.
+        The lattice vertex nearest to the template point is held at the frame point."""
+        p = pins_path(paths)
+        if not os.path.isfile(p):
+            return []
+        try:
+            with open(p) as f:
+                items = json.load(f)
+            pins = []
+            for n, it in enumerate(items):
+                layer = self.layer_names.index(it["layer"]) if it["layer"] in self.layer_names else None
+                if layer is None:
+                    raise AnalysisError("%s: pin %d names layer '%s', which the puppet lacks" % (p, n, it["layer"]))
+                rest = np.asarray(self.meshes[layer].rest)
+                vertex = int(np.argmin(((rest - np.asarray(it["template"], np.float64)) ** 2).sum(axis=1)))
+                pins.append((layer, vertex, tuple(float(v) for v in it["frame"])))
+            return pins
+        except (ValueError, KeyError, TypeError) as exc:
+            if isinstance(exc, AnalysisError):
+                raise
+            raise AnalysisError("%s: malformed pins file (%s); expected a list of "
+                                "{\"layer\", \"template\": [x, y], \"frame\": [x, y]}" % (p, exc)) from None
 
     def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
@@ -172,7 +203,7 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
         if cancel is not None and cancel.is_set():
             raise _native.Cancelled("cancelled")
         layers, labels = analyzer.load_frame(paths)
-        return i, analyzer.analyse(layers, labels, source_joints[i], cancel=cancel)
+        return i, analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
 
     n_workers = workers or os.cpu_count() or 1
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(n_workers, len(todo) or 1))) as pool:

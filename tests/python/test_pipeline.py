@@ -189,3 +189,51 @@ def test_bad_input_is_one_line_nonzero_exit_inputs_untouched_no_output(demo_job,
     after = {k: v for k, v in tree_digest(dst).items() if not k.startswith(("cache", "out"))}
     assert after == inputs                                   # inputs never modified
     assert not os.path.exists(os.path.join(dst, "out"))     # no partial output
+
+
+def test_analysis_cache_is_reused_until_an_input_changes(demo_job, tmp_path):
+    from toonsynth import analysis
+    job = load_job(demo_job)
+    said = []
+    pipeline.analyze(job, progress=lambda f, text="": said.append(text))
+    assert said == ["analysis up to date"]
+    # The fingerprint covers every input: one changed exemplar pixel makes the cache stale.
+    copy, dst = _broken_copy(demo_job, tmp_path, lambda d: None)
+    an = analysis.Analyzer(os.path.join(dst, "puppet"))
+    frames = analysis.exemplar_frames(os.path.join(dst, "data", "exemplar", "layers"), an.layer_names, 12)
+    joints = np.zeros((12, 18, 2))
+    before = analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {})
+    p = frames[3][1][an.layer_names[0]]
+    img = _native.read_image(p)
+    img[0, 0, 0] ^= 1
+    _native.write_image(p, img)
+    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {}) != before
+    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints + 1e-9, {}) != \
+        analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {})
+
+
+def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):
+    from toonsynth import analysis
+    from toonsynth.skeleton_file import load_skeleton
+    root = os.path.dirname(demo_job)
+    an = analysis.Analyzer(os.path.join(root, "puppet"))
+    src = load_skeleton(os.path.join(root, "data", "source", "walk.npz")).joints
+    frames = analysis.exemplar_frames(os.path.join(root, "data", "exemplar", "layers"), an.layer_names, len(src))
+    i, paths = frames[2]
+    layers, labels = an.load_frame(paths)
+    free = an.analyse(layers, labels, src[i])
+    layer = an.layer_names.index("head")
+    rest = np.asarray(an.meshes[layer].rest)
+    v = len(rest) // 2
+    target = np.asarray(free["deformed"][layer][v]) + [4.0, -3.0]
+    pinned = an.analyse(layers, labels, src[i], pins=[(layer, v, tuple(target))])
+    assert np.abs(np.asarray(pinned["deformed"][layer][v]) - target).max() < 1e-9
+    # The same pin from a pins.json file beside the frame's layers.
+    with open(os.path.join(tmp_path, "pins.json"), "w") as f:
+        json.dump([{"layer": "head", "template": rest[v].tolist(), "frame": target.tolist()}], f)
+    fake = {n: os.path.join(tmp_path, n + ".png") for n in an.layer_names}
+    assert an.load_pins(fake) == [(layer, v, tuple(target))]
+    with open(os.path.join(tmp_path, "pins.json"), "w") as f:
+        json.dump([{"layer": "tail", "template": [0, 0], "frame": [0, 0]}], f)
+    with pytest.raises(analysis.AnalysisError, match="tail"):
+        an.load_pins(fake)
