@@ -47,6 +47,15 @@ _SCHEMA = {
         "sigma_intensity": ((int, float), 1.0, lambda v: 0 < v <= 255 or "must be in (0, 255]"),
     }),
     "foot_contacts": (bool, True, None),
+    # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds than EbSynth's 6: the two
+    # ToonSynth guides pin the texture well, and 3 rounds look the same at under half the time.
+    "synthesis": (dict, None, {
+        "patch_size": (int, 5, lambda v: v >= 3 and v % 2 == 1 or "must be odd and >= 3"),
+        "uniformity": ((int, float), 3500.0, lambda v: v >= 0 or "must be >= 0"),
+        "search_vote_iters": (int, 3, lambda v: 1 <= v <= 50 or "must be 1..50"),
+        "patchmatch_iters": (int, 4, lambda v: 1 <= v <= 50 or "must be 1..50"),
+        "max_voted_frames": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all 2N+1)"),
+    }),
     "seed": (int, 0, lambda v: v >= 0 or "must be >= 0"),
     "workers": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all cores)"),
     "cache": (str, None, None),

@@ -60,7 +60,8 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(skels["source"].joints))
     renderer = transfer.TargetRenderer(analyzer, style, painted, sigma_space=job["smoothing"]["sigma_space"],
                                        guide_weights=(job["guide_weights"]["seg"], job["guide_weights"]["app"]),
-                                       seed=job["seed"])
+                                       seed=job["seed"], max_voted=job["synthesis"]["max_voted_frames"] or None)
+    renderer.synthesis_params = {k: v for k, v in job["synthesis"].items() if k != "max_voted_frames"}
     wanted = job["targets"] if not targets else [t for t in job["targets"] if t["name"] in targets]
     if targets and len(wanted) != len(set(targets)):
         known = [t["name"] for t in job["targets"]]

@@ -81,6 +81,7 @@ class TargetRenderer:
         self.guide_weights = [float(w) for w in guide_weights]
         self.seed = int(seed)
         self.max_voted = max_voted
+        self.synthesis_params = {}
         puppet = analyzer.puppet
         names = puppet["joint_names"]
         self.joint_names = names
@@ -148,17 +149,39 @@ class TargetRenderer:
             mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order)
 
     def synthesize(self, voted, guides, frame_seed, cancel=None):
-        """Guided synthesis of one frame from the voted exemplar frames: RGBA float32."""
-        ks = [k for k, _ in voted]
+        """Guided synthesis of one frame from the voted exemplar frames: RGBA uint8, full frame size.
+
+        Only the character is synthesized: the target and each exemplar are cut to their foreground's
+        box (+ a margin for the patches), so the background costs nothing."""
         styles, src_guides = [], []
-        for k in ks:
+        for k, _ in voted:
             rgba, seg, app = self.exemplar(k)
-            styles.append(rgba)
-            src_guides.append([seg, app])
-        mask = (guides["labels"] > 0).astype(np.uint8) * 255
-        image, _ = _native.synthesize(styles, src_guides, [guides["seg"], _to_u8(guides["app"][..., :3])],
-                                      guide_weights=self.guide_weights, mask=mask, seed=frame_seed, cancel=cancel)
-        return image
+            y, x = _box(rgba[..., 3] > 0, CROP_MARGIN)
+            styles.append(rgba[y, x])
+            src_guides.append([seg[y, x], app[y, x]])
+        fg = guides["labels"] > 0
+        out = np.zeros(fg.shape + (4,), np.uint8)
+        if not fg.any():
+            return out
+        y, x = _box(fg, CROP_MARGIN)
+        mask = fg[y, x].astype(np.uint8) * 255
+        image, _ = _native.synthesize(styles, src_guides, [guides["seg"][y, x], _to_u8(guides["app"][y, x, :3])],
+                                      guide_weights=self.guide_weights, mask=mask, seed=frame_seed, cancel=cancel,
+                                      **self.synthesis_params)
+        out[y, x] = image
+        return out
+
+
+CROP_MARGIN = 16  # px around the foreground kept for the synthesis (patches and coarse levels see context)
+
+
+def _box(mask, margin):
+    """Slices of the bounding box of mask's True pixels, grown by margin and clipped to the image."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        return slice(0, mask.shape[0]), slice(0, mask.shape[1])
+    return (slice(max(0, ys.min() - margin), min(mask.shape[0], ys.max() + 1 + margin)),
+            slice(max(0, xs.min() - margin), min(mask.shape[1], xs.max() + 1 + margin)))
 
 
 def _to_u8(img):
