@@ -34,6 +34,7 @@ void bind_registration(py::module_& m) {
       .def(py::init<>())
       .def_readwrite("levels", &RegistrationParams::levels)
       .def_readwrite("search_radius", &RegistrationParams::search_radius)
+      .def_readwrite("fine_search_radius", &RegistrationParams::fine_search_radius)
       .def_readwrite("regularize_passes", &RegistrationParams::regularize_passes)
       .def_readwrite("max_iterations", &RegistrationParams::max_iterations)
       .def_readwrite("stop_push", &RegistrationParams::stop_push)

@@ -137,8 +137,9 @@ struct FrameFeatures {
 };
 
 // Best shift of one block: integer candidates on the level's grid, then a direct sub-pixel search.
-Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, const Eigen::Vector2d& pos, const Eigen::Matrix2d& jac,
-                            const FrameFeatures& ff, const cv::Vec4f& w, const RegistrationParams& params) {
+Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, const Eigen::Vector2d& pos,
+                            const Eigen::Matrix2d& jac, const FrameFeatures& ff, const cv::Vec4f& w,
+                            const RegistrationParams& params) {
   const int n = static_cast<int>(g.offsets.size());
   std::vector<int> ix(n), iy(n);
   std::vector<float> ax(n), ay(n);
@@ -150,19 +151,36 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, const Eigen:
     ax[k] = static_cast<float>(fx - ix[k]);
     ay[k] = static_cast<float>(fy - iy[k]);
   }
-  const int r = params.search_radius, side = 2 * r + 1;
+  const int r = radius, side = 2 * r + 1;
   std::vector<double> cost(side * side);
+  // Unchecked reads when every tap of every candidate (sub-pixel ones included) lies inside the
+  // feature image (the usual case: the frame ROI has a margin), bounds-checked reads otherwise.
+  const int reach = r * g.step + 1;
+  const bool inside = *std::min_element(ix.begin(), ix.end()) - reach >= 0 &&
+                      *std::min_element(iy.begin(), iy.end()) - reach >= 0 &&
+                      *std::max_element(ix.begin(), ix.end()) + 1 + reach < ff.feat.cols &&
+                      *std::max_element(iy.begin(), iy.end()) + 1 + reach < ff.feat.rows;
+  const float* data = ff.feat.ptr<float>(0);
+  const size_t row = ff.feat.step1();
+  // SAD of the block against the frame with sample k read at integer (x, y) + fraction (fx, fy).
+  auto sample_cost = [&](int k, int x, int y, float fx, float fy) {
+    cv::Vec4f f;
+    if (inside) {
+      const float* p0 = data + y * row + 4 * x;
+      const float* p1 = p0 + row;
+      for (int c = 0; c < 3; ++c) f[c] = (p0[c] * (1 - fx) + p0[4 + c] * fx) * (1 - fy) + (p1[c] * (1 - fx) + p1[4 + c] * fx) * fy;
+    } else {
+      f = (at_or_zero(ff.feat, y, x) * (1 - fx) + at_or_zero(ff.feat, y, x + 1) * fx) * (1 - fy) +
+          (at_or_zero(ff.feat, y + 1, x) * (1 - fx) + at_or_zero(ff.feat, y + 1, x + 1) * fx) * fy;
+    }
+    const cv::Vec4f& t = b.values[k];
+    return w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2]);
+  };
   for (int b_ = -r; b_ <= r; ++b_)
     for (int a = -r; a <= r; ++a) {
       const int dx = a * g.step, dy = b_ * g.step;
       double sum = 0;
-      for (int k = 0; k < n; ++k) {
-        const int x = ix[k] + dx, y = iy[k] + dy;
-        const cv::Vec4f f = (at_or_zero(ff.feat, y, x) * (1 - ax[k]) + at_or_zero(ff.feat, y, x + 1) * ax[k]) * (1 - ay[k]) +
-                            (at_or_zero(ff.feat, y + 1, x) * (1 - ax[k]) + at_or_zero(ff.feat, y + 1, x + 1) * ax[k]) * ay[k];
-        const cv::Vec4f& t = b.values[k];
-        sum += w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2]);
-      }
+      for (int k = 0; k < n; ++k) sum += sample_cost(k, ix[k] + dx, iy[k] + dy, ax[k], ay[k]);
       cost[(b_ + r) * side + (a + r)] = sum / n + params.displacement_penalty * std::hypot(dx, dy);
     }
   const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
@@ -172,9 +190,9 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, const Eigen:
   auto cost_at = [&](const Eigen::Vector2d& s) {
     double sum = 0;
     for (int k = 0; k < n; ++k) {
-      const cv::Vec4f f = bilinear(ff.feat, ix[k] + ax[k] + s.x(), iy[k] + ay[k] + s.y());
-      const cv::Vec4f& v = b.values[k];
-      sum += w[0] * std::abs(v[0] - f[0]) + w[1] * std::abs(v[1] - f[1]) + w[2] * std::abs(v[2] - f[2]);
+      const double fx = ix[k] + ax[k] + s.x(), fy = iy[k] + ay[k] + s.y();
+      const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
+      sum += sample_cost(k, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y));
     }
     return sum / n + params.displacement_penalty * s.norm();
   };
@@ -351,9 +369,9 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   }
   if (params.levels < 1 || params.levels > pp.levels)
     bad("params.levels: must be in 1.." + std::to_string(pp.levels) + " (the puppet was prepared for that many)");
-  if (params.search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1 ||
+  if (params.search_radius < 1 || params.fine_search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1 ||
       !(params.stop_quantile >= 0 && params.stop_quantile <= 1))
-    bad("params: search_radius and max_iterations must be >= 1, regularize_passes >= 0, stop_quantile in [0, 1]");
+    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes >= 0, stop_quantile in [0, 1]");
   for (const Pin& p : pins)
     if (p.layer < 0 || p.layer >= nl || p.vertex < 0 || p.vertex >= pp.meshes[p.layer].rest.rows())
       bad("pins: pin on layer " + std::to_string(p.layer) + " vertex " + std::to_string(p.vertex) + " does not exist");
@@ -400,6 +418,8 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       blocks[l] = edge_blocks(pp, l, level, geom[l], params);
       for (int b = 0; b < static_cast<int>(blocks[l].size()); ++b) work.emplace_back(l, b);
     }
+    // The full search range at the coarsest level; finer levels only refine what it found.
+    const int radius = level == params.levels - 1 ? params.search_radius : std::min(params.search_radius, params.fine_search_radius);
     int calm = 0;
     for (int it = 0; it < params.max_iterations; ++it) {
       progress.throw_if_cancelled();
@@ -413,7 +433,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
         jac /= static_cast<double>(pp.vertex_cells[l][blk.vertex].size());
         const cv::Vec4f wts(1.f, static_cast<float>(params.color_weight),
                             ff[l].labels ? static_cast<float>(params.label_weight) : 0.f, 0.f);
-        shift[w] = push_vertex(blk, geom[l], d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params);
+        shift[w] = push_vertex(blk, geom[l], radius, d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params);
       }
       const std::vector<Vertices> before = d;
       for (size_t w = 0; w < work.size(); ++w) {
