@@ -1,4 +1,5 @@
-// Layered ARAP registration (P_d) of a 10-layer puppet at 1024 x 1024 to one exemplar frame.
+// Layered ARAP registration (P_d) of a 10-layer puppet at 1024 x 1024 to one exemplar frame
+// (per-layer rotation <= 25 deg and stretch <= 5 %, chained, plus a smooth ~5 px elastic warp).
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -74,8 +75,16 @@ Scene make_scene(int size) {
     cv::Matx23d m = motion[l];
     m(0, 2) += m(0, 0) * 0.5 + m(0, 1) * 0.5 - 0.5;
     m(1, 2) += m(1, 0) * 0.5 + m(1, 1) * 0.5 - 0.5;
-    cv::Mat frame;
-    cv::warpAffine(layer.rgba, frame, cv::Mat(m), layer.rgba.size());
+    cv::Mat rigid, frame;
+    cv::warpAffine(layer.rgba, rigid, cv::Mat(m), layer.rgba.size());
+    // Plus a smooth elastic warp of up to ~5 px, as in the acceptance case (the pushes it takes matter).
+    cv::Mat mx(size, size, CV_32F), my(size, size, CV_32F);
+    for (int y = 0; y < size; ++y)
+      for (int x = 0; x < size; ++x) {
+        mx.at<float>(y, x) = static_cast<float>(x - 3.5 * std::sin(2 * CV_PI * (0.8 * x + 0.5 * y) / size + 1.0));
+        my.at<float>(y, x) = static_cast<float>(y - 3.5 * std::sin(2 * CV_PI * (0.6 * x - 0.9 * y) / size + 2.0));
+      }
+    cv::remap(rigid, frame, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
     s.frame.push_back(frame);
     for (const Attachment& at : layer.attachments) {
       const cv::Vec2d q = motion[l] * cv::Vec3d(at.point.x(), at.point.y(), 1);

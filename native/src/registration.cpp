@@ -212,11 +212,11 @@ void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
 }
 
 // One shape-matching pass: every cell's rest square rotated onto its current corners; every vertex
-// to the pixel-count-weighted mean of its cells' goals.
+// to the pixel-count-weighted mean of its cells' goals. Serial: it is cheap next to the push, and
+// a parallel region per pass per layer costs more in barriers than it saves on a busy machine.
 void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d) {
   const int nc = static_cast<int>(mesh.cells.rows());
   std::vector<Eigen::Vector2d> goal(4 * nc);
-#pragma omp parallel for schedule(static)
   for (int c = 0; c < nc; ++c) {
     Eigen::Vector2d p[4], q[4], pc = Eigen::Vector2d::Zero(), qc = Eigen::Vector2d::Zero();
     for (int k = 0; k < 4; ++k) {
@@ -238,7 +238,6 @@ void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>*
     }
   }
   const int nv = static_cast<int>(d.rows());
-#pragma omp parallel for schedule(static)
   for (int v = 0; v < nv; ++v) {
     Eigen::Vector2d sum = Eigen::Vector2d::Zero();
     double wsum = 0;
