@@ -201,3 +201,30 @@ def prepared_puppet(puppet, cell_size=0, levels=3):
                   tuple(j["points"][1])) for j in puppet["junctions"]]
     return _native.PreparedPuppet(puppet["height"], puppet["width"], layers, junctions, len(joint_names),
                                   cell_size, levels)
+
+
+def register_exemplar_frame(prepared, frame_layers, source_joints, pins=(), params=None, init=None, frame_labels=None,
+                            progress=None, cancel=None):
+    """P_d(i) and S_p(i) of one exemplar frame: a pure function of its inputs, so frames run in parallel
+    and one frame can be re-run with manual pins.
+
+    frame_layers: {layer name: (H, W, 4) uint8} for every puppet layer; source_joints: S_o(i), (J, 2);
+    pins: [(layer name, vertex index, (x, y))]; frame_labels: optional {layer name: (H, W) int32}.
+    Returns the native result dict (deformed per layer, stylized_joints, iterations, final_mean_push)."""
+    from . import _native
+    names = prepared.layer_names
+    missing = [n for n in names if n not in frame_layers]
+    if missing:
+        raise PuppetError(f"exemplar frame: layer '{missing[0]}' is missing (the puppet has {', '.join(names)})")
+    unknown = [n for n in frame_layers if n not in names]
+    if unknown:
+        raise PuppetError(f"exemplar frame: layer '{unknown[0]}' is not in the puppet")
+    pin_list = []
+    for layer, vertex, pos in pins:
+        if layer not in names:
+            raise PuppetError(f"pins: layer '{layer}' is not in the puppet")
+        pin_list.append((names.index(layer), int(vertex), tuple(pos)))
+    labels = None if frame_labels is None else [frame_labels.get(n) for n in names]
+    return prepared.register_frame([frame_layers[n] for n in names], np.asarray(source_joints, np.float64),
+                                   pins=pin_list, frame_labels=labels, init=init,
+                                   params=params or _native.RegistrationParams(), progress=progress, cancel=cancel)

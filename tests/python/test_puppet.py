@@ -108,9 +108,9 @@ def test_registration_identity_pins_and_determinism():
     worst = max(np.abs(d - m.rest).max() for d, m in zip(r["deformed"], prepared.meshes))
     assert worst < 0.75  # the template registers to itself
     pin_pos = prepared.meshes[2].rest[5] + (3.0, -2.0)
-    pins = [(2, 5, tuple(pin_pos))]
-    a = prepared.register_frame(frame, joints, pins=pins)
-    b = prepared.register_frame(frame, joints, pins=pins)
+    pins = [(names[2], 5, tuple(pin_pos))]
+    a = pc.register_exemplar_frame(prepared, layers, joints, pins=pins)
+    b = pc.register_exemplar_frame(prepared, layers, joints, pins=pins)
     assert np.array_equal(a["deformed"][2][5], pin_pos)
     for da, db in zip(a["deformed"], b["deformed"]):
         assert np.array_equal(da, db)  # bit-identical with OpenMP
@@ -150,6 +150,9 @@ def test_bad_input_errors(tmp_path):
     prepared = pc.prepared_puppet(puppet)
     with pytest.raises(ValueError, match="frame_layers"):
         prepared.register_frame([layers["torso"]], joints)
+    partial = {n: im for n, im in items if n != "head"}
+    with pytest.raises(pc.PuppetError, match="exemplar frame: layer 'head' is missing"):
+        pc.register_exemplar_frame(prepared, partial, joints)
     # Exemplar on disk: a frame with a layer missing, and a frame count that does not match the source.
     names = [n for n, _ in items]
     for i in range(0, 6, 2):
