@@ -155,7 +155,7 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
   std::vector<double> cost(side * side);
   // Unchecked reads when every tap of every candidate (sub-pixel ones included) lies inside the
   // feature image (the usual case: the frame ROI has a margin), bounds-checked reads otherwise.
-  const int reach = r * g.step + 1;
+  const int reach = r * g.step + g.step + 1;  // grid + sub-pixel (<= 3/4 step) + the bilinear tap
   const bool inside = *std::min_element(ix.begin(), ix.end()) - reach >= 0 &&
                       *std::min_element(iy.begin(), iy.end()) - reach >= 0 &&
                       *std::max_element(ix.begin(), ix.end()) + 1 + reach < ff.feat.cols &&
@@ -423,7 +423,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     for (int it = 0; it < params.max_iterations; ++it) {
       progress.throw_if_cancelled();
       std::vector<Eigen::Vector2d> shift(work.size());
-#pragma omp parallel for schedule(dynamic, 16)
+#pragma omp parallel for schedule(static)
       for (int w = 0; w < static_cast<int>(work.size()); ++w) {
         const auto [l, b] = work[w];
         const Block& blk = blocks[l][b];
