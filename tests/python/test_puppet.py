@@ -248,3 +248,29 @@ def test_pepper_artwork_registers_to_deformed_copies():
         assert score["epe"] <= 2.0
         assert min(score["iou"].values()) >= 0.97
         assert score["joint_error"].max() <= 4.5
+
+
+_DETERMINISM_SCRIPT = """
+import hashlib, numpy as np
+from toonsynth import puppet_create as pc, synthetic_puppet as sp
+layers, joints = sp.make_synthetic_layers(256, 0)
+puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows())
+names = puppet["joint_names"]
+atts = {l["name"]: {names.index(j): p for j, p in l["attachments"].items()} for l in puppet["layers"]}
+frame = sp.deform_frame(layers, sp.synthetic_bones(joints), atts, seed=5, elastic_px=2.0)
+r = pc.register_exemplar_frame(pc.prepared_puppet(puppet), frame["frame_layers"], frame["source_joints"])
+print(hashlib.sha1(b"".join(d.tobytes() for d in r["deformed"])).hexdigest())
+"""
+
+
+def test_registration_is_identical_for_any_thread_count():
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    digests = set()
+    for threads in ("1", "3"):
+        env = dict(os.environ, OMP_NUM_THREADS=threads, PYTHONPATH=os.path.join(root, "python"))
+        out = subprocess.run([sys.executable, "-c", _DETERMINISM_SCRIPT], env=env, capture_output=True, text=True,
+                             check=True)
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1
