@@ -274,3 +274,35 @@ def test_registration_is_identical_for_any_thread_count():
                              check=True)
         digests.add(out.stdout.strip())
     assert len(digests) == 1
+
+
+def test_sub_labels_drive_the_push():
+    """A flat-coloured disc turned 20 degrees: its outline cannot tell the rotation, its sub-labels can."""
+    size, c, radius = 256, 128.0, 70.0
+    ys, xs = np.mgrid[0:size, 0:size] + 0.5
+    disc = np.hypot(xs - c, ys - c) <= radius
+    rgba = np.zeros((size, size, 4), np.uint8)
+    rgba[disc] = (180, 120, 60, 255)
+    ang = np.arctan2(ys - c, xs - c)
+    labels = np.where(disc, 1 + ((ang + np.pi) // (np.pi / 3)).astype(np.int32) % 2, 0).astype(np.int32)
+    theta = np.radians(20)
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    # Frame = template turned about the centre; labels sampled by nearest neighbour.
+    back = (np.stack([xs - c, ys - c], -1) @ rot) + c  # rot^T applied to each frame point
+    bi = np.clip(np.floor(back[..., 1]).astype(int), 0, size - 1)
+    bj = np.clip(np.floor(back[..., 0]).astype(int), 0, size - 1)
+    frame_labels = labels[bi, bj].astype(np.int32)
+    frame = rgba[bi, bj]
+    att = [(0, c - 40.0, c), (1, c + 40.0, c)]
+    prepared = _native.PreparedPuppet(size, size, [{"name": "disc", "rgba": rgba, "labels": labels, "attachments": att}])
+    joints = np.full((18, 2), np.nan)
+    joints[0], joints[1] = (c - 40.0, c), (c + 40.0, c)  # the skeleton says: not turned
+    truth = (prepared.meshes[0].rest - c) @ rot.T + c
+    inside = np.hypot(*(prepared.meshes[0].rest - c).T) < radius - 8
+    with_labels = prepared.register_frame([frame], joints, frame_labels=[frame_labels])["deformed"][0]
+    without = prepared.register_frame([frame], joints)["deformed"][0]
+    err_with = np.linalg.norm(with_labels - truth, axis=1)[inside].mean()
+    err_without = np.linalg.norm(without - truth, axis=1)[inside].mean()
+    print("sub-labels: %.2f px with, %.2f px without" % (err_with, err_without))
+    assert err_without > 5.0
+    assert err_with < 1.5
