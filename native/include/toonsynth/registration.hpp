@@ -18,7 +18,7 @@ using Joints = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;  // J 
 struct RegistrationParams {
   int levels = 3;                 // multi-resolution levels; level l samples every 2^l px
   int search_radius = 2;          // push candidates t in [-r, r]^2 * 2^l at the coarsest level ...
-  int fine_search_radius = 2;     // ... and at the finer ones (1 is ~25 % faster, a little less exact)
+  int fine_search_radius = 2;     // ... and at the finer ones (1: fewer candidates, a little less exact)
   int regularize_passes = 3;      // shape-matching passes per push (stiffness), 1..3
   int max_iterations = 50;        // per level
   double stop_push = 0.25;        // a level stops when the push (net motion of the pushed vertices
