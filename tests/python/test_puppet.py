@@ -108,9 +108,9 @@ def test_registration_identity_pins_and_determinism():
     worst = max(np.abs(d - m.rest).max() for d, m in zip(r["deformed"], prepared.meshes))
     assert worst < 0.75  # the template registers to itself
     pin_pos = prepared.meshes[2].rest[5] + (3.0, -2.0)
-    pins = [(2, 5, tuple(pin_pos))]
-    a = prepared.register_frame(frame, joints, pins=pins)
-    b = prepared.register_frame(frame, joints, pins=pins)
+    pins = [(names[2], 5, tuple(pin_pos))]
+    a = pc.register_exemplar_frame(prepared, layers, joints, pins=pins)
+    b = pc.register_exemplar_frame(prepared, layers, joints, pins=pins)
     assert np.array_equal(a["deformed"][2][5], pin_pos)
     for da, db in zip(a["deformed"], b["deformed"]):
         assert np.array_equal(da, db)  # bit-identical with OpenMP
@@ -150,6 +150,9 @@ def test_bad_input_errors(tmp_path):
     prepared = pc.prepared_puppet(puppet)
     with pytest.raises(ValueError, match="frame_layers"):
         prepared.register_frame([layers["torso"]], joints)
+    partial = {n: im for n, im in items if n != "head"}
+    with pytest.raises(pc.PuppetError, match="exemplar frame: layer 'head' is missing"):
+        pc.register_exemplar_frame(prepared, partial, joints)
     # Exemplar on disk: a frame with a layer missing, and a frame count that does not match the source.
     names = [n for n, _ in items]
     for i in range(0, 6, 2):
@@ -245,3 +248,61 @@ def test_pepper_artwork_registers_to_deformed_copies():
         assert score["epe"] <= 2.0
         assert min(score["iou"].values()) >= 0.97
         assert score["joint_error"].max() <= 4.5
+
+
+_DETERMINISM_SCRIPT = """
+import hashlib, numpy as np
+from toonsynth import puppet_create as pc, synthetic_puppet as sp
+layers, joints = sp.make_synthetic_layers(256, 0)
+puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows())
+names = puppet["joint_names"]
+atts = {l["name"]: {names.index(j): p for j, p in l["attachments"].items()} for l in puppet["layers"]}
+frame = sp.deform_frame(layers, sp.synthetic_bones(joints), atts, seed=5, elastic_px=2.0)
+r = pc.register_exemplar_frame(pc.prepared_puppet(puppet), frame["frame_layers"], frame["source_joints"])
+print(hashlib.sha1(b"".join(d.tobytes() for d in r["deformed"])).hexdigest())
+"""
+
+
+def test_registration_is_identical_for_any_thread_count():
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    digests = set()
+    for threads in ("1", "3"):
+        env = dict(os.environ, OMP_NUM_THREADS=threads, PYTHONPATH=os.path.join(root, "python"))
+        out = subprocess.run([sys.executable, "-c", _DETERMINISM_SCRIPT], env=env, capture_output=True, text=True,
+                             check=True)
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1
+
+
+def test_sub_labels_drive_the_push():
+    """A flat-coloured disc turned 20 degrees: its outline cannot tell the rotation, its sub-labels can."""
+    size, c, radius = 256, 128.0, 70.0
+    ys, xs = np.mgrid[0:size, 0:size] + 0.5
+    disc = np.hypot(xs - c, ys - c) <= radius
+    rgba = np.zeros((size, size, 4), np.uint8)
+    rgba[disc] = (180, 120, 60, 255)
+    ang = np.arctan2(ys - c, xs - c)
+    labels = np.where(disc, 1 + ((ang + np.pi) // (np.pi / 3)).astype(np.int32) % 2, 0).astype(np.int32)
+    theta = np.radians(20)
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    # Frame = template turned about the centre; labels sampled by nearest neighbour.
+    back = (np.stack([xs - c, ys - c], -1) @ rot) + c  # rot^T applied to each frame point
+    bi = np.clip(np.floor(back[..., 1]).astype(int), 0, size - 1)
+    bj = np.clip(np.floor(back[..., 0]).astype(int), 0, size - 1)
+    frame_labels = labels[bi, bj].astype(np.int32)
+    frame = rgba[bi, bj]
+    att = [(0, c - 40.0, c), (1, c + 40.0, c)]
+    prepared = _native.PreparedPuppet(size, size, [{"name": "disc", "rgba": rgba, "labels": labels, "attachments": att}])
+    joints = np.full((18, 2), np.nan)
+    joints[0], joints[1] = (c - 40.0, c), (c + 40.0, c)  # the skeleton says: not turned
+    truth = (prepared.meshes[0].rest - c) @ rot.T + c
+    inside = np.hypot(*(prepared.meshes[0].rest - c).T) < radius - 8
+    with_labels = prepared.register_frame([frame], joints, frame_labels=[frame_labels])["deformed"][0]
+    without = prepared.register_frame([frame], joints)["deformed"][0]
+    err_with = np.linalg.norm(with_labels - truth, axis=1)[inside].mean()
+    err_without = np.linalg.norm(without - truth, axis=1)[inside].mean()
+    print("sub-labels: %.2f px with, %.2f px without" % (err_with, err_without))
+    assert err_without > 5.0
+    assert err_with < 1.5
