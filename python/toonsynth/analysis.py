@@ -98,11 +98,14 @@ def pins_path(paths):
 class Analyzer:
     """The template puppet prepared once; analyse(frame) is then independent per frame."""
 
-    def __init__(self, puppet_dir, cell_size=0):
+    def __init__(self, puppet_dir, cell_size=0, registration=None):
         self.puppet = load_puppet(puppet_dir)
         self.layer_names = [l["name"] for l in self.puppet["layers"]]
         self.prepared = prepared_puppet(self.puppet, cell_size=cell_size)
         self.meshes = self.prepared.meshes
+        self.params = _native.RegistrationParams()
+        for key, value in (registration or {}).items():
+            setattr(self.params, key, value)
         self.template_alpha = [l["rgba"][..., 3] for l in self.puppet["layers"]]
         self.template_labels = [None if l.get("labels") is None else np.asarray(l["labels"], np.int32)
                                 for l in self.puppet["layers"]]
@@ -144,7 +147,7 @@ class Analyzer:
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
         crops (x, y, w, h per layer), textures (P_t crops, RGBA uint8)."""
         reg = self.prepared.register_frame(list(frame_layers), np.asarray(source_joints, np.float64),
-                                           pins=list(pins),
+                                           pins=list(pins), params=self.params,
                                            frame_labels=[None if l is None else l for l in frame_labels]
                                            if any(l is not None for l in frame_labels) else None,
                                            cancel=cancel)
@@ -163,6 +166,7 @@ class Analyzer:
         return {"deformed": reg["deformed"], "stylized_joints": stylized,
                 "crops": [tuple(int(v) for v in r["crop"]) for r in res],
                 "residuals": [np.asarray(r["field"], np.float32) for r in res],
+                "maps": [r["map"] for r in res],  # P_d after P_r: template pixel -> frame, per crop
                 "textures": [_to_rgba8(r["texture"]) for r in res],
                 "iterations": reg["iterations"], "final_mean_push": reg["final_mean_push"]}
 
@@ -175,15 +179,15 @@ def _to_rgba8(img):
 
 
 def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force=False, only_frames=None,
-            progress=None, cancel=None):
+            registration=None, progress=None, cancel=None):
     """Build (or reuse) the style-aware puppet in cache_dir; returns the cache folder.
 
     source_joints: (F, J, 2) S_o. only_frames: re-run just these painted frames (the rest is kept
     from the cache). Writes atomically: the cache is complete or left as it was."""
-    analyzer = Analyzer(puppet_dir)
+    analyzer = Analyzer(puppet_dir, registration=registration)
     source_joints = np.asarray(source_joints, np.float64)
     frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
-    params = {"cell_size": 0}
+    params = {"cell_size": 0, "registration": registration or {}}
     digest = fingerprint(puppet_dir, frames, source_joints, params)
     stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
     if not force and only_frames is None and os.path.isfile(stamp) and open(stamp).read() == digest:

@@ -47,6 +47,11 @@ _SCHEMA = {
         "sigma_intensity": ((int, float), 1.0, lambda v: 0 < v <= 255 or "must be in (0, 255]"),
     }),
     "foot_contacts": (bool, True, None),
+    # Layered ARAP registration (docs/puppet.md): pushes per pyramid level. 20 instead of the native 50:
+    # measured at 1024² it halves the time with the endpoint error still under 1 px (docs/benchmarks.md).
+    "registration": (dict, None, {
+        "max_iterations": (int, 20, lambda v: 1 <= v <= 500 or "must be 1..500"),
+    }),
     # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds than EbSynth's 6: the two
     # ToonSynth guides pin the texture well, and 3 rounds look the same at under half the time.
     "synthesis": (dict, None, {

@@ -42,6 +42,7 @@ def analyze(job, force=False, frames=None, progress=None, cancel=None):
     cache = os.path.join(job["cache"], "style_puppet")
     return analysis.analyze(job["puppet"], job["exemplar"], skels["source"].joints, cache,
                             workers=job["workers"], force=force, only_frames=only,
+                            registration=job["registration"],
                             progress=progress, cancel=cancel)
 
 

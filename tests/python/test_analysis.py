@@ -1,0 +1,73 @@
+"""The joined analysis (P_d, then P_r on top) on the project's synthetic ground truth at 1024x1024."""
+import numpy as np
+import pytest
+
+from toonsynth import _native, analysis
+from toonsynth import puppet_create as pc
+from toonsynth import puppet_file as pf
+from toonsynth import synthetic_puppet as sp
+
+
+@pytest.fixture(scope="module")
+def registered(tmp_path_factory):
+    layers, joints = sp.make_synthetic_layers(1024, 0)
+    puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows())
+    d = str(tmp_path_factory.mktemp("puppet"))
+    pf.save_puppet(d, puppet)
+    an = analysis.Analyzer(d)
+    attach = {l["name"]: {puppet["joint_names"].index(j): p for j, p in l["attachments"].items()}
+              for l in puppet["layers"]}
+    frame = sp.deform_frame(layers, sp.synthetic_bones(joints), attach, seed=1)
+    frame_layers = [frame["frame_layers"][n] for n in an.layer_names]
+    result = an.analyse(frame_layers, [None] * len(frame_layers), frame["source_joints"])
+    return an, layers, frame, result
+
+
+def _epe(an, layers, frame, maps, crops=None):
+    errors = []
+    for l, name in enumerate(an.layer_names):
+        inside = layers[name][..., 3] >= 128
+        if crops is None:
+            d = maps[l]
+        else:
+            x, y, w, h = crops[l]
+            d = np.full(inside.shape + (2,), np.nan, np.float32)
+            d[y:y + h, x:x + w] = maps[l]
+        errors.append(np.linalg.norm(d[inside] - frame["gt_maps"][name][inside], axis=1))
+    return float(np.concatenate(errors).mean())
+
+
+def test_residual_on_top_of_arap_meets_the_bars_and_helps(registered):
+    an, layers, frame, r = registered
+    pd_alone = _epe(an, layers, frame, [m.dense_map(v) for m, v in zip(an.meshes, r["deformed"])])
+    pd_pr = _epe(an, layers, frame, r["maps"], r["crops"])
+    # IoU of each frame layer pulled back into template space against the template layer: through
+    # P_d + P_r (the rectified texture P_t) and through P_d alone.
+    ious, ious_pd = [], []
+    for l, (name, mesh) in enumerate(zip(an.layer_names, an.meshes)):
+        x, y, w, h = r["crops"][l]
+        tmpl = layers[name][y:y + h, x:x + w, 3] >= 128
+        rect = r["textures"][l][..., 3] >= 128
+        rect_pd = _native.rectify(frame["frame_layers"][name], mesh.dense_map(r["deformed"][l]))[y:y + h, x:x + w, 3] >= 128
+        ious.append((rect & tmpl).sum() / max(1, (rect | tmpl).sum()))
+        ious_pd.append((rect_pd & tmpl).sum() / max(1, (rect_pd | tmpl).sum()))
+    known = np.isfinite(frame["gt_joints"][:, 0])
+    joint_err = np.linalg.norm(r["stylized_joints"][known] - frame["gt_joints"][known], axis=1)
+    print("EPE P_d alone %.3f px, P_d + P_r %.3f px; IoU min P_d %.4f, P_d + P_r %.4f (mean %.4f -> %.4f); "
+          "joints max %.3f px" % (pd_alone, pd_pr, min(ious_pd), min(ious), np.mean(ious_pd), np.mean(ious),
+                                  joint_err.max()))
+    assert pd_pr <= 1.0 and min(ious) >= 0.97 and joint_err.max() <= 2.0
+    # The residual measurably helps: endpoint error and outline agreement both improve. (Most of what
+    # is left is sliding inside flat parts, which no outline can show.)
+    assert pd_pr < 0.95 * pd_alone
+    assert np.mean(ious) > np.mean(ious_pd) + 0.002
+
+
+def test_rectified_textures_and_fields_are_crops_of_each_layer(registered):
+    an, layers, frame, r = registered
+    for l, name in enumerate(an.layer_names):
+        x, y, w, h = r["crops"][l]
+        ys, xs = np.nonzero(layers[name][..., 3])
+        assert x <= xs.min() and y <= ys.min() and x + w > xs.max() and y + h > ys.max()
+        assert r["residuals"][l].shape == (h, w, 2) and r["textures"][l].shape == (h, w, 4)
+        assert r["textures"][l].dtype == np.uint8
