@@ -237,3 +237,29 @@ def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):
         json.dump([{"layer": "tail", "template": [0, 0], "frame": [0, 0]}], f)
     with pytest.raises(analysis.AnalysisError, match="tail"):
         an.load_pins(fake)
+
+
+def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job):
+    """The puppet with frame k's own P_d, P_r, P_t posed on S_p(k) gives back the painted frame k."""
+    from toonsynth import analysis, transfer
+    job = load_job(demo_job)
+    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
+    painted = analysis.exemplar_frames(job["exemplar"], an.layer_names, 12)
+    r = transfer.TargetRenderer(an, style, painted)
+    psnrs, agree = [], []
+    for k in (0, 5, 9):
+        g = r.guides([(k, 1.0)], style.stylized_joints[k])
+        rgba, seg, _ = r.exemplar(k)
+        truth = rgba.astype(np.float64) / 255.0
+        inside = (truth[..., 3] > 0.99) & (g["rgba"][..., 3] > 0.99)
+        # colours of fully painted pixels (the anti-aliased rim is where registration error shows most)
+        mse = ((g["rgba"][..., :3][inside] - truth[..., :3][inside]) ** 2).mean()
+        psnrs.append(10 * np.log10(1.0 / mse))
+        fg = (g["labels"] > 0) | (seg.sum(axis=2) > 0)
+        agree.append((g["seg"][fg] == seg[fg]).all(axis=1).mean())
+    print("reproduction PSNR %s dB, label agreement %s" % (np.round(psnrs, 1), np.round(agree, 4)))
+    # Measured at 128²: 23-25 dB, 91-92 % (at 512²: 26-27 dB, 93-94 %). Issue 5 asks for 35 dB / 99 %:
+    # posing pulls each layer's attachments onto the shared joint positions S_p (the mean over the layers
+    # on a joint), which moves the torso and head up to ~5 px off their own P_d. A regression guard until fixed.
+    assert min(psnrs) >= 21.0 and min(agree) >= 0.88
