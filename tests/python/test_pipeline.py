@@ -259,7 +259,9 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
         fg = (g["labels"] > 0) | (seg.sum(axis=2) > 0)
         agree.append((g["seg"][fg] == seg[fg]).all(axis=1).mean())
     print("reproduction PSNR %s dB, label agreement %s" % (np.round(psnrs, 1), np.round(agree, 4)))
-    # Measured at 128²: 23-25 dB, 91-92 % (at 512²: 26-27 dB, 93-94 %). Issue 5 asks for 35 dB / 99 %:
-    # posing pulls each layer's attachments onto the shared joint positions S_p (the mean over the layers
-    # on a joint), which moves the torso and head up to ~5 px off their own P_d. A regression guard until fixed.
+    # Measured at 128²: 23-25 dB, 91-92 % (at 512²: 26-27 dB, 93-94 %). Issue 5 asks for 35 dB / 99 %.
+    # Two losses, measured at 512²: posing pulls each layer's attachments onto the shared joints S_p (the
+    # torso and head move up to ~5 px off their own P_d), and even with posing off (exact P_d) the texture
+    # round trip (pulled back through D(x + u(x)), rendered through the inverted residual, bilinear both
+    # ways) gives only 28 dB / 95 %. A regression guard until fixed.
     assert min(psnrs) >= 21.0 and min(agree) >= 0.88
