@@ -52,13 +52,14 @@ _SCHEMA = {
     "registration": (dict, None, {
         "max_iterations": (int, 20, lambda v: 1 <= v <= 500 or "must be 1..500"),
     }),
-    # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds than EbSynth's 6: the two
-    # ToonSynth guides pin the texture well, and 3 rounds look the same at under half the time.
+    # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds (3, EbSynth 6) and PatchMatch
+    # passes (2, EbSynth 4) than EbSynth: ToonSynth's two guides pin the texture, and frames made so look
+    # the same side by side at a third of the time (docs/benchmarks.md, End to end).
     "synthesis": (dict, None, {
         "patch_size": (int, 5, lambda v: v >= 3 and v % 2 == 1 or "must be odd and >= 3"),
         "uniformity": ((int, float), 3500.0, lambda v: v >= 0 or "must be >= 0"),
         "search_vote_iters": (int, 3, lambda v: 1 <= v <= 50 or "must be 1..50"),
-        "patchmatch_iters": (int, 4, lambda v: 1 <= v <= 50 or "must be 1..50"),
+        "patchmatch_iters": (int, 2, lambda v: 1 <= v <= 50 or "must be 1..50"),
         "max_voted_frames": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all 2N+1)"),
     }),
     "seed": (int, 0, lambda v: v >= 0 or "must be >= 0"),
