@@ -43,6 +43,7 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
         col.separator()
         col.label(text="2. Camera and output", icon="CAMERA_DATA")
         col.prop(s, "camera_mode", text="")
+        col.prop(s, "in_place")
         row = col.row(align=True)
         row.prop(s, "resolution_x")
         row.prop(s, "resolution_y")
@@ -55,6 +56,9 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
         col.label(text="3. Painted exemplar and puppet", icon="BRUSH_DATA")
         col.prop(s, "exemplar_dir")
         col.prop(s, "puppet_dir")
+        row = col.row(align=True)
+        row.prop(s, "puppet_frame", text="Frame")
+        row.prop(s, "puppet_layers", text="")
         col.operator("toonsynth.create_puppet", icon="OUTLINER_OB_ARMATURE")
         col.operator("toonsynth.analyze", icon="VIEWZOOM")
 
@@ -85,7 +89,9 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
             row = col.row()
             row.scale_y = 1.4
             row.operator("toonsynth.synthesize", icon="RENDER_ANIMATION")
-            col.operator("toonsynth.preview", icon="SEQUENCE")
+            row = col.row(align=True)
+            row.operator("toonsynth.preview", icon="IMAGE_DATA").show_in = "IMAGE_EDITOR"
+            row.operator("toonsynth.preview", text="Sequencer", icon="SEQUENCE").show_in = "SEQUENCER"
             if s.status:
                 col.label(text=s.status, icon="INFO")
 

@@ -65,7 +65,8 @@ def remove_travel(joints):
 def side_view_axis(joint_sets):
     """Unit horizontal axis from the body's right to its left, averaged over all frames of all motions."""
     li, ri = CANONICAL_JOINTS.index("l_hip"), CANONICAL_JOINTS.index("r_hip")
-    lat = sum(np.asarray(j)[:, li] - np.asarray(j)[:, ri] for j in joint_sets).sum(axis=0)
+    # Summed per motion first: the motions may have different frame counts.
+    lat = sum((np.asarray(j)[:, li] - np.asarray(j)[:, ri]).sum(axis=0) for j in joint_sets)
     lat[2] = 0.0
     n = np.linalg.norm(lat)
     return lat / n if n > 1e-12 else np.array([1.0, 0.0, 0.0])

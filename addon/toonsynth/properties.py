@@ -38,7 +38,13 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                              description="Drop leading T-pose reference frames (CMU files start with one)")
     exemplar_dir: StringProperty(name="Exemplar", subtype="DIR_PATH",
                                  description="Folder of painted, segmented source frames")
-    puppet_dir: StringProperty(name="Puppet", subtype="DIR_PATH", description="Template puppet folder")
+    puppet_dir: StringProperty(name="Puppet", subtype="DIR_PATH",
+                               description="Template puppet folder (empty: Create Puppet writes <output>/puppet)")
+    puppet_frame: IntProperty(name="Puppet Frame", default=0, min=0,
+                              description="Exemplar frame (folder number, 0 = first source frame) the puppet is made from")
+    puppet_layers: StringProperty(name="Layer Order", default="",
+                                  description="Layer names back to front, comma-separated (empty: the exemplar's "
+                                              "layers.txt, else alphabetical)")
 
     # Targets.
     targets: CollectionProperty(type=ToonSynthTarget)
@@ -49,6 +55,8 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
         ("AUTO", "Automatic Side View", "Orthographic side view framing source and targets"),
         ("SCENE", "Scene Camera", "Project through the scene's active camera"),
     ], default="AUTO")
+    in_place: BoolProperty(name="Walk in Place", default=True,
+                           description="Remove the pelvis' horizontal travel: the character stays where it starts")
     resolution_x: IntProperty(name="Width", default=1024, min=16, max=16384, subtype="PIXEL")
     resolution_y: IntProperty(name="Height", default=1024, min=16, max=16384, subtype="PIXEL")
     fps: FloatProperty(name="Frame Rate", default=24.0, min=1.0, max=240.0)

@@ -1,0 +1,251 @@
+"""The ToonSynth panel's operators on the generated demo character, under blender --background:
+drawing guides, Create Puppet, Analyze, Synthesize, Preview, targets, cancel, bad input."""
+import json
+import os
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+from test_headless_job import _camera_from_projection
+
+SIZE = 128
+
+
+def _setup_scene(tmp, data, manifest):
+    """Source walk and target run imported from the demo BVHs, a scene camera seeing them as the
+    exemplar was painted, and the panel settings pointing at the demo's exemplar."""
+    from toonsynth import bvh_import
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    _camera_from_projection(scene, manifest["projection"], SIZE, SIZE)
+    source = bvh_import.import_bvh(os.path.join(data, manifest["source"]["bvh"]))
+    source.name = "Walk"
+    target = bvh_import.import_bvh(os.path.join(data, manifest["targets"][1]["bvh"]))
+    target.name = "Run"
+    target.animation_data.action.name = "run"
+    s = scene.toonsynth
+    s.source_armature, s.source_action = source, source.animation_data.action
+    s.skip_tpose, s.camera_mode, s.in_place = False, "SCENE", False
+    s.resolution_x = s.resolution_y = SIZE
+    s.fps = manifest["fps"]
+    s.exemplar_dir = os.path.join(data, "exemplar", "layers")
+    s.output_dir = str(tmp / "out")
+    s.puppet_dir = ""
+    s.puppet_layers = ",".join(l["name"] for l in manifest["template"]["layers"])
+    bpy.context.view_layer.objects.active = target
+    assert bpy.ops.toonsynth.target_add() == {"FINISHED"}
+    s.frame_range = "1-2"
+    return s
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory, addon):
+    from toonsynth.core.demo import write_demo
+    tmp = tmp_path_factory.mktemp("ui")
+    data = str(tmp / "data")
+    manifest = write_demo(data, size=SIZE, seed=5, frames=12, every=3, workers=1)
+    return tmp, data, manifest
+
+
+@pytest.fixture(scope="module")
+def analysed(demo):
+    """The scene after Create Puppet (exemplar frame 0) and Analyze."""
+    tmp, data, manifest = demo
+    s = _setup_scene(tmp, data, manifest)
+    assert bpy.ops.toonsynth.create_puppet() == {"FINISHED"}
+    assert bpy.ops.toonsynth.analyze() == {"FINISHED"}
+    return s, tmp, data, manifest
+
+
+def test_target_add_takes_the_active_armature_and_remove_drops_it(demo):
+    s = _setup_scene(*demo)
+    assert len(s.targets) == 1 and s.targets[0].armature.name == "Run" and s.targets[0].action.name == "run"
+    bpy.context.view_layer.objects.active = s.source_armature
+    assert bpy.ops.toonsynth.target_add() == {"FINISHED"}
+    assert len(s.targets) == 2 and s.targets[1].armature is None and s.active_target == 1  # never the source
+    assert bpy.ops.toonsynth.target_remove() == {"FINISHED"}
+    assert len(s.targets) == 1 and s.active_target == 0 and s.targets[0].armature.name == "Run"
+
+
+def test_export_guides_one_png_per_source_frame_under_the_camera_shared_with_targets(demo):
+    from toonsynth.core.drawing_guides import guide_path
+    from toonsynth.core.skeleton_file import load_skeleton
+    tmp, data, manifest = demo
+    s = _setup_scene(*demo)
+    s.camera_mode = "AUTO"
+    s.output_dir = str(tmp / "guides_auto")
+    assert bpy.ops.toonsynth.export_guides() == {"FINISHED"}
+    n = manifest["source"]["frames"]
+    guides = tmp / "guides_auto" / "guides"
+    assert sorted(os.listdir(guides)) == sorted(os.path.basename(guide_path(str(guides), k)) for k in range(n))
+    assert bpy.data.images.load(str(guides / os.listdir(guides)[0])).size[:] == (SIZE, SIZE)
+    # The automatic side camera frames source and target together: both motions share one projection.
+    source = load_skeleton(str(tmp / "guides_auto" / "cache" / "motions" / "source.npz"))
+    target = load_skeleton(str(tmp / "guides_auto" / "cache" / "motions" / "target_run.npz"))
+    assert source.joints.shape == (n, 18, 2)
+    np.testing.assert_array_equal(source.projection, target.projection)
+    both = np.concatenate([source.joints, target.joints]).reshape(-1, 2)
+    lo, hi = both.min(axis=0), both.max(axis=0)  # the union is framed with the 10 % margin
+    assert (lo >= 0.1 * SIZE - 1e-6).all() and (hi <= 0.9 * SIZE + 1e-6).all()
+    assert np.isclose(hi - lo, 0.8 * SIZE).any()
+
+
+def test_create_puppet_analyze_synthesize_and_preview(analysed):
+    from toonsynth.core import _native
+    from toonsynth.core.job import load_job
+    from toonsynth.core.puppet_file import load_puppet
+    from toonsynth.core.skeleton_file import load_skeleton
+    s, tmp, data, manifest = analysed
+    out = tmp / "out"
+    # Create Puppet: the exemplar frame's layers, attached at the source skeleton of frame 0.
+    assert s.puppet_dir == str(out / "puppet")
+    puppet = load_puppet(s.puppet_dir)
+    assert [l["name"] for l in puppet["layers"]] == [l["name"] for l in manifest["template"]["layers"]]
+    walk = load_skeleton(os.path.join(data, manifest["source"]["path"])).joints[0]
+    torso = next(l for l in puppet["layers"] if l["name"] == "torso")
+    assert np.abs(np.array(torso["attachments"]["pelvis"]) - walk[0]).max() < 0.01
+    # Analyze wrote the job the panel describes and the style-aware puppet in its cache.
+    job = load_job(str(out / "job.json"))
+    assert job["source"]["armature"] == "Walk" and [t["name"] for t in job["targets"]] == ["run"]
+    assert job["camera"] == "scene" and job["resolution"] == [SIZE, SIZE] and job["frame_range"] == "1-2"
+    assert os.path.isfile(out / "cache" / "style_puppet" / "analysis" / "analysis.json")
+    # Synthesize the two requested frames.
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    frames = [out / "out" / "run" / ("%04d.png" % f) for f in (1, 2)]
+    assert all(f.is_file() for f in frames) and not (out / "out" / "run" / "0003.png").exists()
+    img = _native.read_image(str(frames[0]))
+    assert img.shape == (SIZE, SIZE, 4) and 0.03 < (img[..., 3] > 128).mean() < 0.6
+    assert s.status.startswith("Synthesized 2 frames of run") and not s.running and s.progress == 1.0
+    # Preview: an image sequence datablock and a sequencer strip of the two frames.
+    assert bpy.ops.toonsynth.preview(show_in="BOTH") == {"FINISHED"}
+    seq = bpy.data.images["ToonSynth run"]
+    assert seq.source == "SEQUENCE" and os.path.samefile(bpy.path.abspath(seq.filepath), frames[0])
+    strip = bpy.context.scene.sequence_editor.sequences["ToonSynth run"]
+    assert strip.type == "IMAGE" and [e.filename for e in strip.elements] == ["0001.png", "0002.png"]
+    assert strip.frame_final_duration == 2 and os.path.samefile(bpy.path.abspath(strip.directory), frames[0].parent)
+    assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 2)
+
+
+def test_cancel_during_synthesis_stops_within_2s_leaving_only_complete_frames(analysed):
+    from toonsynth import background, operators
+    from toonsynth.core import _native, motions
+    from toonsynth.core.skeleton_file import load_skeleton
+    s, tmp, data, manifest = analysed
+    s.frame_range = ""
+    s.output_format = "TIFF8"  # a fresh sequence: every frame is still to do
+    try:
+        job, work = operators.prepare_synthesis(bpy.context)
+        folder = tmp / "out" / "out" / "run"
+        bg = background.BackgroundJob(work).start()
+        deadline = time.monotonic() + 120
+        while not bg.done() and not any(f.endswith(".tif") for f in os.listdir(folder) if folder.is_dir()) \
+                and time.monotonic() < deadline:
+            time.sleep(0.01)
+        bg.cancel.set()
+        t0 = time.monotonic()
+        bg.join(10)
+        stopped = time.monotonic() - t0
+    finally:
+        s.frame_range, s.output_format = "1-2", "PNG8"
+    assert bg.done() and stopped < 2.0
+    assert isinstance(bg.error, _native.Cancelled), bg.error
+    names = sorted(os.listdir(folder))
+    done = [n for n in names if n.endswith(".tif")]
+    total = len(load_skeleton(motions.exported_path(job, "target run")).joints)
+    assert 1 <= len(done) < total, names
+    assert all(n.endswith(".tif") or n.endswith(".png") for n in names)  # no temporary left behind
+    for n in done:
+        assert _native.read_image(str(folder / n)).shape == (SIZE, SIZE, 4)
+
+
+@pytest.mark.parametrize("break_it, message", [
+    (lambda s, d: setattr(s, "source_armature", None), "Source: no armature chosen"),
+    (lambda s, d: setattr(s, "source_action", _foreign_action()),
+     "Source: action 'Foreign' does not belong to armature 'Walk': it animates bones the armature lacks (Tail)"),
+    (lambda s, d: setattr(s.targets[0], "action", _foreign_action()),
+     "Target 1: action 'Foreign' does not belong to armature 'Run'"),
+    (lambda s, d: s.targets.clear(), "Targets: add a target armature"),
+    (lambda s, d: setattr(s, "exemplar_dir", d), "Exemplar: '%s' holds no painted frames"),
+    (lambda s, d: setattr(s, "puppet_dir", d), "Puppet: no puppet in '%s' (puppet.json missing)"),
+    (lambda s, d: setattr(s, "output_dir", "//toonsynth/"), "Output: '//toonsynth/' is relative to the .blend file"),
+    (lambda s, d: setattr(s, "source_frame_end", 500), "Source: frames 1-500 are outside action"),
+])
+def test_bad_panel_input_is_one_error_report_naming_it(analysed, break_it, message, tmp_path):
+    s, tmp, data, manifest = analysed
+    keep = {k: getattr(s, k) for k in ("source_armature", "source_action", "exemplar_dir", "puppet_dir",
+                                       "output_dir", "source_frame_end")}
+    keep_targets = [(t.armature, t.action) for t in s.targets]
+    try:
+        break_it(s, str(tmp_path))
+        with pytest.raises(RuntimeError) as err:  # bpy.ops raises the operator's ERROR report
+            bpy.ops.toonsynth.synthesize()
+    finally:
+        for k, v in keep.items():
+            setattr(s, k, v)
+        s.targets.clear()
+        for arm, act in keep_targets:
+            t = s.targets.add()
+            t.armature, t.action = arm, act
+    text = str(err.value)
+    expected = message % str(tmp_path) if "%s" in message else message
+    assert expected in text and "Traceback" not in text
+    assert len([ln for ln in text.splitlines() if ln.strip()]) == 1
+
+
+def test_create_puppet_reports_an_unpainted_frame_and_an_unknown_layer(analysed):
+    s, tmp, data, manifest = analysed
+    keep_dir, keep_frame, keep_layers = s.puppet_dir, s.puppet_frame, s.puppet_layers
+    try:
+        s.puppet_frame = 1  # painted every 3rd frame: 0000, 0003, ...
+        with pytest.raises(RuntimeError, match=r"Puppet Frame: exemplar frame 1 is not painted"):
+            bpy.ops.toonsynth.create_puppet()
+        s.puppet_frame, s.puppet_layers = 0, "torso,cape"
+        with pytest.raises(RuntimeError, match=r"Layer Order: layer 'cape' has no PNG in"):
+            bpy.ops.toonsynth.create_puppet()
+    finally:
+        s.puppet_dir, s.puppet_frame, s.puppet_layers = keep_dir, keep_frame, keep_layers
+
+
+def _foreign_action():
+    act = bpy.data.actions.get("Foreign") or bpy.data.actions.new("Foreign")
+    if not act.fcurves:
+        act.fcurves.new('pose.bones["Tail"].rotation_euler', index=0)
+    return act
+
+
+def test_preview_before_synthesis_names_the_missing_sequence(demo, tmp_path):
+    s = _setup_scene(*demo)
+    s.output_dir = str(tmp_path)
+    with pytest.raises(RuntimeError, match=r"Preview: no synthesized frames of target 'run' in '.*': synthesize first"):
+        bpy.ops.toonsynth.preview()
+
+
+def test_screenshot_of_the_panel_with_a_previewed_synthesis(analysed, tmp_path):
+    """Blender with its UI under Xvfb (Mesa): the add-on's sidebar tab open and a synthesized frame in an
+    Image Editor. The PNG shows the panel; the newest one is kept as docs/images/panel.png."""
+    import shutil
+    import subprocess
+    from conftest import ADDON_DIR
+    from toonsynth.core import _native
+    s, tmp, data, manifest = analysed
+    if not shutil.which("xvfb-run"):
+        pytest.skip("xvfb-run is not installed")
+    blend = str(tmp_path / "panel.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)  # copy: this session's .blend stays unsaved
+    shot = tmp_path / "panel.png"
+    script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ui_screenshot.py")
+    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x900x24", bpy.app.binary_path, "--factory-startup",
+                        "--enable-event-simulate", blend, "--python", script, "--", str(shot), ADDON_DIR],
+                       capture_output=True, text=True, timeout=120)
+    assert shot.is_file(), (r.stdout + r.stderr)[-3000:]
+    img = _native.read_image(str(shot))
+    assert img.shape[:2] == (900, 1400)
+    # The previewed frame is on screen: the character's colours, not only Blender's greys.
+    rgb = img[..., :3].astype(np.int16)
+    saturated = (rgb.max(axis=2) - rgb.min(axis=2)) > 60
+    assert saturated.mean() > 0.002
+    keep = os.environ.get("TOONSYNTH_SCREENSHOT")
+    if keep:
+        shutil.copyfile(shot, keep)
