@@ -470,8 +470,8 @@ def show_in_image_editor(context, img, n):
         new = [a for a in screen.areas if a not in before]
         if not new:
             return None
-        # The left half becomes the Image Editor; the right one keeps the viewport and its sidebar.
-        area = min([view3d] + new, key=lambda a: a.x)
+        # The right half becomes the Image Editor: next to the viewport's sidebar with the panel.
+        area = max([view3d] + new, key=lambda a: a.x)
         area.type = "IMAGE_EDITOR"
     space = area.spaces.active
     space.image = img

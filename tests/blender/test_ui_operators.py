@@ -50,13 +50,21 @@ def demo(tmp_path_factory, addon):
 
 
 @pytest.fixture(scope="module")
-def analysed(demo):
-    """The scene after Create Puppet (exemplar frame 0) and Analyze."""
+def prepared(demo):
+    """Create Puppet (exemplar frame 0) and Analyze, once; returns the puppet folder the panel was set to."""
     tmp, data, manifest = demo
     s = _setup_scene(tmp, data, manifest)
     assert bpy.ops.toonsynth.create_puppet() == {"FINISHED"}
     assert bpy.ops.toonsynth.analyze() == {"FINISHED"}
-    return s, tmp, data, manifest
+    return s.puppet_dir
+
+
+@pytest.fixture
+def analysed(demo, prepared):
+    """A fresh scene set up like `prepared`'s, its analysis in the cache (reused: same inputs)."""
+    s = _setup_scene(*demo)
+    s.puppet_dir = prepared
+    return (s,) + demo
 
 
 def test_target_add_takes_the_active_armature_and_remove_drops_it(demo):
@@ -135,20 +143,17 @@ def test_cancel_during_synthesis_stops_within_2s_leaving_only_complete_frames(an
     s, tmp, data, manifest = analysed
     s.frame_range = ""
     s.output_format = "TIFF8"  # a fresh sequence: every frame is still to do
-    try:
-        job, work = operators.prepare_synthesis(bpy.context)
-        folder = tmp / "out" / "out" / "run"
-        bg = background.BackgroundJob(work).start()
-        deadline = time.monotonic() + 120
-        while not bg.done() and not any(f.endswith(".tif") for f in os.listdir(folder) if folder.is_dir()) \
-                and time.monotonic() < deadline:
-            time.sleep(0.01)
-        bg.cancel.set()
-        t0 = time.monotonic()
-        bg.join(10)
-        stopped = time.monotonic() - t0
-    finally:
-        s.frame_range, s.output_format = "1-2", "PNG8"
+    job, work = operators.prepare_synthesis(bpy.context)
+    folder = tmp / "out" / "out" / "run"
+    bg = background.BackgroundJob(work).start()
+    deadline = time.monotonic() + 120
+    while not bg.done() and not any(f.endswith(".tif") for f in os.listdir(folder) if folder.is_dir()) \
+            and time.monotonic() < deadline:
+        time.sleep(0.01)
+    bg.cancel.set()
+    t0 = time.monotonic()
+    bg.join(10)
+    stopped = time.monotonic() - t0
     assert bg.done() and stopped < 2.0
     assert isinstance(bg.error, _native.Cancelled), bg.error
     names = sorted(os.listdir(folder))
@@ -174,20 +179,9 @@ def test_cancel_during_synthesis_stops_within_2s_leaving_only_complete_frames(an
 ])
 def test_bad_panel_input_is_one_error_report_naming_it(analysed, break_it, message, tmp_path):
     s, tmp, data, manifest = analysed
-    keep = {k: getattr(s, k) for k in ("source_armature", "source_action", "exemplar_dir", "puppet_dir",
-                                       "output_dir", "source_frame_end")}
-    keep_targets = [(t.armature, t.action) for t in s.targets]
-    try:
-        break_it(s, str(tmp_path))
-        with pytest.raises(RuntimeError) as err:  # bpy.ops raises the operator's ERROR report
-            bpy.ops.toonsynth.synthesize()
-    finally:
-        for k, v in keep.items():
-            setattr(s, k, v)
-        s.targets.clear()
-        for arm, act in keep_targets:
-            t = s.targets.add()
-            t.armature, t.action = arm, act
+    break_it(s, str(tmp_path))
+    with pytest.raises(RuntimeError) as err:  # bpy.ops raises the operator's ERROR report
+        bpy.ops.toonsynth.synthesize()
     text = str(err.value)
     expected = message % str(tmp_path) if "%s" in message else message
     assert expected in text and "Traceback" not in text
@@ -196,16 +190,12 @@ def test_bad_panel_input_is_one_error_report_naming_it(analysed, break_it, messa
 
 def test_create_puppet_reports_an_unpainted_frame_and_an_unknown_layer(analysed):
     s, tmp, data, manifest = analysed
-    keep_dir, keep_frame, keep_layers = s.puppet_dir, s.puppet_frame, s.puppet_layers
-    try:
-        s.puppet_frame = 1  # painted every 3rd frame: 0000, 0003, ...
-        with pytest.raises(RuntimeError, match=r"Puppet Frame: exemplar frame 1 is not painted"):
-            bpy.ops.toonsynth.create_puppet()
-        s.puppet_frame, s.puppet_layers = 0, "torso,cape"
-        with pytest.raises(RuntimeError, match=r"Layer Order: layer 'cape' has no PNG in"):
-            bpy.ops.toonsynth.create_puppet()
-    finally:
-        s.puppet_dir, s.puppet_frame, s.puppet_layers = keep_dir, keep_frame, keep_layers
+    s.puppet_frame = 1  # painted every 3rd frame: 0000, 0003, ...
+    with pytest.raises(RuntimeError, match=r"Puppet Frame: exemplar frame 1 is not painted"):
+        bpy.ops.toonsynth.create_puppet()
+    s.puppet_frame, s.puppet_layers = 0, "torso,cape"
+    with pytest.raises(RuntimeError, match=r"Layer Order: layer 'cape' has no PNG in"):
+        bpy.ops.toonsynth.create_puppet()
 
 
 def _foreign_action():
@@ -232,16 +222,17 @@ def test_screenshot_of_the_panel_with_a_previewed_synthesis(analysed, tmp_path):
     s, tmp, data, manifest = analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}  # frames 1-2 (kept when already there)
     blend = str(tmp_path / "panel.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)  # copy: this session's .blend stays unsaved
     shot = tmp_path / "panel.png"
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ui_screenshot.py")
-    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x900x24", bpy.app.binary_path, "--factory-startup",
+    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
                         "--enable-event-simulate", blend, "--python", script, "--", str(shot), ADDON_DIR],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=90)
     assert shot.is_file(), (r.stdout + r.stderr)[-3000:]
     img = _native.read_image(str(shot))
-    assert img.shape[:2] == (900, 1400)
+    assert img.shape[:2] == (1100, 1400)
     # The previewed frame is on screen: the character's colours, not only Blender's greys.
     rgb = img[..., :3].astype(np.int16)
     saturated = (rgb.max(axis=2) - rgb.min(axis=2)) > 60
