@@ -524,6 +524,7 @@ class TOONSYNTH_OT_preview(_Reporting, bpy.types.Operator):
             where.append("the Video Sequencer")
         scene = context.scene
         scene.frame_start, scene.frame_end = 1, len(paths)
+        context.scene.toonsynth.status = "Previewing %d frames of '%s'" % (len(paths), name)
         self.report({"INFO"}, "%d frames of '%s' loaded into %s" % (len(paths), name, " and ".join(where)))
         return {"FINISHED"}
 

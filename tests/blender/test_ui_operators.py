@@ -212,9 +212,11 @@ def test_preview_before_synthesis_names_the_missing_sequence(demo, tmp_path):
         bpy.ops.toonsynth.preview()
 
 
-def test_screenshot_of_the_panel_with_a_previewed_synthesis(analysed, tmp_path):
-    """Blender with its UI under Xvfb (Mesa): the add-on's sidebar tab open and a synthesized frame in an
-    Image Editor. The PNG shows the panel; the newest one is kept as docs/images/panel.png."""
+def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(analysed, tmp_path):
+    """Blender with its UI under Xvfb (Mesa), driven by ui_screenshot.py: Synthesize from the panel (the
+    modal operator and its worker thread) to completion, a second Synthesize cancelled by Esc after its
+    first frame, then the result previewed in an Image Editor with the sidebar's ToonSynth tab open.
+    The PNG shows the panel; set TOONSYNTH_SCREENSHOT=docs/images/panel.png to keep it."""
     import shutil
     import subprocess
     from conftest import ADDON_DIR
@@ -222,21 +224,33 @@ def test_screenshot_of_the_panel_with_a_previewed_synthesis(analysed, tmp_path):
     s, tmp, data, manifest = analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")
-    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}  # frames 1-2 (kept when already there)
     blend = str(tmp_path / "panel.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)  # copy: this session's .blend stays unsaved
     shot = tmp_path / "panel.png"
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ui_screenshot.py")
     r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
                         "--enable-event-simulate", blend, "--python", script, "--", str(shot), ADDON_DIR],
-                       capture_output=True, text=True, timeout=90)
+                       capture_output=True, text=True, timeout=120)
     assert shot.is_file(), (r.stdout + r.stderr)[-3000:]
+    with open(tmp_path / "panel.json") as f:
+        ui = json.load(f)
+    out = tmp / "out" / "out" / "run"
+    assert ui["synthesized"] == "Synthesized 2 frames of run into %s" % (tmp / "out" / "out")
+    assert (out / "0001.png").is_file() and (out / "0002.png").is_file()
+    # Esc: the modal operator got it, the worker stopped within 2 s of that, leaving only complete frames
+    # and no temporary file.
+    assert ui["cancelled"] == "Synthesis cancelled", ui
+    assert ui["stopped_after_s"] < 2.0, ui
+    tifs = [n for n in ui["tif_files"] if n.endswith(".tif")]
+    assert 1 <= len(tifs) < manifest["targets"][1]["frames"]
+    assert all(n.endswith((".tif", ".png")) for n in ui["tif_files"]), ui["tif_files"]
+    for n in tifs:
+        assert _native.read_image(str(out / n)).shape == (SIZE, SIZE, 4)
     img = _native.read_image(str(shot))
     assert img.shape[:2] == (1100, 1400)
     # The previewed frame is on screen: the character's colours, not only Blender's greys.
     rgb = img[..., :3].astype(np.int16)
-    saturated = (rgb.max(axis=2) - rgb.min(axis=2)) > 60
-    assert saturated.mean() > 0.002
+    assert ((rgb.max(axis=2) - rgb.min(axis=2)) > 60).mean() > 0.002
     keep = os.environ.get("TOONSYNTH_SCREENSHOT")
     if keep:
         shutil.copyfile(shot, keep)

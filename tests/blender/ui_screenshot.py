@@ -1,33 +1,43 @@
-"""Run by test_ui_operators under Xvfb: Blender with its UI, a .blend whose ToonSynth settings point at a
-finished synthesis. Enables the add-on, opens the sidebar's ToonSynth tab, previews the result in an
-Image Editor, saves a screenshot and quits.
+"""Run by test_ui_operators under Xvfb: Blender with its UI and a .blend whose ToonSynth settings are
+ready to synthesize (analysis cached). Enables the add-on, then, driven by timers as a user would:
+1. Synthesize from the panel (the modal operator: worker thread, timer, progress), to completion;
+2. Synthesize a fresh sequence (TIFF) and press Esc after its first frame: cancelled;
+3. Preview the PNG sequence in an Image Editor, open the sidebar's ToonSynth tab, save a screenshot.
+What the panel said after 1 and 2 goes to OUT.json; then Blender quits.
 
     blender --factory-startup --enable-event-simulate SCENE.blend --python ui_screenshot.py -- OUT.png ADDON_DIR
 """
+import json
+import os
 import sys
+import time
 
 import bpy
 
-TAB_STEPS = 3  # Item, Tool, View, ToonSynth
+TAB_STEPS = 3  # Ctrl+wheel steps from the sidebar's first tab: Item, Tool, View, ToonSynth
 OUT, ADDON_DIR = sys.argv[sys.argv.index("--") + 1:][:2]
 sys.path.insert(0, ADDON_DIR)
 import addon_utils  # noqa: E402
 
 addon_utils.enable("toonsynth", default_set=True, handle_error=None)
+RESULT = {}
 
 
-def _quitting_on_error(step):
-    """A timer callback that, when it fails, prints the error and quits (exit 1) instead of hanging."""
+def _step(fn):
+    """A timer callback that, when it fails, prints the error and exits 1 instead of hanging."""
     def run():
         try:
-            return step()
+            return fn()
         except Exception:
             import traceback
             traceback.print_exc()
             sys.stdout.flush()
-            import os
             os._exit(1)
     return run
+
+
+def _next(fn, delay=0.2):
+    bpy.app.timers.register(_step(fn), first_interval=delay)
 
 
 def _window():
@@ -39,25 +49,95 @@ def _sidebar():
     return view3d, next(r for r in view3d.regions if r.type == "UI")
 
 
+def _settings():
+    return bpy.context.scene.toonsynth
+
+
+def _output(kind):
+    s = _settings()
+    return os.path.join(bpy.path.abspath(s.output_dir), "out", s.targets[0].action.name)
+
+
+def _invoke_synthesize():
+    view3d, _ = _sidebar()
+    with bpy.context.temp_override(window=_window(), area=view3d):
+        assert bpy.ops.toonsynth.synthesize("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
+    assert _settings().running
+
+
+def synthesize():
+    _invoke_synthesize()
+    _next(wait_synthesis)
+
+
+def wait_synthesis():
+    if _settings().running:
+        return 0.1
+    RESULT["synthesized"] = _settings().status
+    s = _settings()
+    s.output_format, s.frame_range = "TIFF8", ""
+    _slow_frame_writes(True)
+    _invoke_synthesize()
+    RESULT["started"] = time.monotonic()
+    _next(press_esc_after_first_frame)
+
+
+def _slow_frame_writes(on, seconds=0.2):
+    """Each frame takes at least `seconds` to write, so Esc lands mid-run however loaded the machine is
+    (the 128 px frames render in milliseconds; a busy machine delivers events slowly)."""
+    from toonsynth.core import outputs
+    if on:
+        write = outputs.write_frame
+        outputs.write_frame = lambda *a, **k: (time.sleep(seconds), write(*a, **k))[1]
+        outputs.write_frame.original = write
+    else:
+        outputs.write_frame = outputs.write_frame.original
+
+
+def press_esc_after_first_frame():
+    folder = _output("tif")
+    if not (os.path.isdir(folder) and any(f.endswith(".tif") for f in os.listdir(folder))):
+        if time.monotonic() - RESULT["started"] > 60:
+            raise RuntimeError("no frame after 60 s")
+        return 0.02
+    view3d, _ = _sidebar()
+    x, y = view3d.x + view3d.width // 2, view3d.y + view3d.height // 2
+    _window().event_simulate(type="ESC", value="PRESS", x=x, y=y)
+    RESULT["esc"] = time.monotonic()
+    _next(wait_cancelled, 0.05)
+
+
+def wait_cancelled():
+    if _settings().running:
+        if _settings().status.startswith("Cancelling") and "esc_seen_after_s" not in RESULT:
+            RESULT["esc_seen_after_s"] = time.monotonic() - RESULT["esc"]  # Esc reached the modal operator
+        return 0.02
+    _slow_frame_writes(False)
+    RESULT["stopped_after_s"] = time.monotonic() - RESULT.pop("esc") - RESULT["esc_seen_after_s"]
+    RESULT["cancelled"] = _settings().status
+    RESULT["tif_files"] = sorted(os.listdir(_output("tif")))
+    s = _settings()
+    s.output_format, s.frame_range = "PNG8", "1-2"
+    _next(preview)
+
+
 def preview():
-    win = _window()
     view3d, _ = _sidebar()
     view3d.spaces.active.show_region_ui = True
-    with bpy.context.temp_override(window=win, area=view3d):
+    with bpy.context.temp_override(window=_window(), area=view3d):
         bpy.ops.toonsynth.preview(show_in="BOTH")
-    bpy.app.timers.register(_quitting_on_error(open_tab), first_interval=0.5)
+    _next(open_tab, 0.5)
 
 
 def open_tab():
-    """Ctrl+wheel over the sidebar cycles its tabs: step to ToonSynth (Blender 3.4 has no Python setter)."""
+    """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
     win = _window()
-    _, sidebar = _sidebar()
+    view3d, sidebar = _sidebar()
     # Over the tab strip at the sidebar's right edge (over a field, Ctrl+wheel would change its value).
     x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
     win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
     for _ in range(TAB_STEPS):
         win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
-    view3d, _ = _sidebar()
     region = next(r for r in view3d.regions if r.type == "WINDOW")
     for obj in bpy.context.view_layer.objects:
         obj.select_set(obj.type == "ARMATURE")
@@ -68,14 +148,16 @@ def open_tab():
             region = next(r for r in area.regions if r.type == "WINDOW")
             with bpy.context.temp_override(window=win, area=area, region=region):
                 bpy.ops.image.view_zoom_ratio(ratio=3.0)
-    bpy.app.timers.register(_quitting_on_error(shoot), first_interval=1.0)
+    _next(shoot, 1.0)
 
 
 def shoot():
     win = _window()
     with bpy.context.temp_override(window=win, area=win.screen.areas[0]):
         bpy.ops.screen.screenshot(filepath=OUT)
+    with open(os.path.splitext(OUT)[0] + ".json", "w") as f:
+        json.dump(RESULT, f)
     bpy.ops.wm.quit_blender()
 
 
-bpy.app.timers.register(_quitting_on_error(preview), first_interval=1.0)
+_next(synthesize, 1.0)
