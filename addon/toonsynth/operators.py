@@ -18,6 +18,7 @@ import time
 import traceback
 
 import bpy
+import numpy as np
 from bpy.props import EnumProperty
 
 from . import background, headless
@@ -26,11 +27,13 @@ from .core.drawing_guides import write_guides
 from .core.job import parse_job
 from .core.puppet_create import create_puppet
 from .core.puppet_file import read_labels, read_rgba, save_puppet
-from .core.skeleton_file import load_skeleton
+from .core.skeleton_file import load_skeleton, save_skeleton
 from .properties import FORMAT_EXT_BITS
 
 JOB_FILE = "job.json"
 GUIDES_DIR = "guides"
+GUIDES_SKELETON = "skeleton.npz"  # beside the guides: the source skeleton they show
+GUIDES_TOLERANCE_PX = 0.5
 LAYER_ORDER_FILE = "layers.txt"  # optional, in the exemplar folder: layer names back to front
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]')
 
@@ -194,6 +197,23 @@ def prepare_synthesis(context):
     return job, lambda progress, cancel: pipeline.synthesize(job, progress=progress, cancel=cancel.native)
 
 
+def guides_drift(out, skel):
+    """A warning when the source skeleton no longer matches the one the drawing guides in `out` show
+    (the exemplar was painted over those): None when it matches or no guides were exported there."""
+    path = os.path.join(out, GUIDES_DIR, GUIDES_SKELETON)
+    if not os.path.isfile(path):
+        return None
+    painted = load_skeleton(path).joints
+    if painted.shape != skel.joints.shape:
+        return ("the source motion has %d frames, the drawing guides in %s show %d: export the guides again "
+                "or restore the source settings" % (len(skel.joints), os.path.dirname(path), len(painted)))
+    moved = float(np.nanmax(np.abs(painted - skel.joints)))
+    if moved > GUIDES_TOLERANCE_PX:
+        return ("the source skeleton moved by up to %.1f px since the drawing guides were exported (camera, "
+                "resolution or targets changed?): the painted exemplar frames may no longer fit it" % moved)
+    return None
+
+
 def source_skeleton(context, out):
     """The source motion as the job sees it (projected under the camera shared with the targets)."""
     s = context.scene.toonsynth
@@ -234,6 +254,7 @@ class TOONSYNTH_OT_export_guides(_Reporting, bpy.types.Operator):
         out = _folder(context.scene.toonsynth.output_dir, "Output", must_exist=False)
         skel = source_skeleton(context, out)
         paths = write_guides(skel, os.path.join(out, GUIDES_DIR))
+        save_skeleton(os.path.join(out, GUIDES_DIR, GUIDES_SKELETON), skel)
         context.scene.toonsynth.status = "%d drawing guides in %s" % (len(paths), os.path.join(out, GUIDES_DIR))
         self.report({"INFO"}, "Wrote %d drawing guides to %s (guide_0001.png is exemplar frame 0000)"
                     % (len(paths), os.path.join(out, GUIDES_DIR)))
@@ -296,6 +317,9 @@ class TOONSYNTH_OT_create_puppet(_Reporting, bpy.types.Operator):
             raise PanelError("Exemplar frame '%s' is %dx%d, the output resolution is %dx%d"
                              % (frame_dir, w, h, s.resolution_x, s.resolution_y))
         skel = source_skeleton(context, out)
+        drift = guides_drift(out, skel)
+        if drift:
+            self.report({"WARNING"}, drift)
         if s.puppet_frame >= len(skel.joints):
             raise PanelError("Puppet Frame: %d is beyond the source motion's %d frames (0-%d)"
                              % (s.puppet_frame, len(skel.joints), len(skel.joints) - 1))
@@ -326,7 +350,7 @@ class _BackgroundOperator(_Reporting):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            self._toonsynth_job, work = self.prepare(context)
+            self._toonsynth_job, work = self._prepare(context)
         except (ValueError, RuntimeError, OSError) as exc:
             self.report({"ERROR"}, error_line(exc))
             return {"CANCELLED"}
@@ -377,8 +401,16 @@ class _BackgroundOperator(_Reporting):
         self.report({"INFO"}, s.status)
         return {"FINISHED"}
 
-    def run(self, context):
+    def _prepare(self, context):
         job, work = self.prepare(context)
+        drift = guides_drift(os.path.dirname(job["_path"]),
+                             load_skeleton(motions.exported_path(job, "source")))
+        if drift:
+            self.report({"WARNING"}, drift)
+        return job, work
+
+    def run(self, context):
+        job, work = self._prepare(context)
         t0 = time.monotonic()
         try:
             result = background.run_now(work, headless._progress)

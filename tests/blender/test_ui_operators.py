@@ -87,8 +87,9 @@ def test_export_guides_one_png_per_source_frame_under_the_camera_shared_with_tar
     assert bpy.ops.toonsynth.export_guides() == {"FINISHED"}
     n = manifest["source"]["frames"]
     guides = tmp / "guides_auto" / "guides"
-    assert sorted(os.listdir(guides)) == sorted(os.path.basename(guide_path(str(guides), k)) for k in range(n))
-    assert bpy.data.images.load(str(guides / os.listdir(guides)[0])).size[:] == (SIZE, SIZE)
+    pngs = sorted(f for f in os.listdir(guides) if f.endswith(".png"))
+    assert pngs == sorted(os.path.basename(guide_path(str(guides), k)) for k in range(n))
+    assert bpy.data.images.load(str(guides / pngs[0])).size[:] == (SIZE, SIZE)
     # The automatic side camera frames source and target together: both motions share one projection.
     source = load_skeleton(str(tmp / "guides_auto" / "cache" / "motions" / "source.npz"))
     target = load_skeleton(str(tmp / "guides_auto" / "cache" / "motions" / "target_run.npz"))
@@ -98,6 +99,22 @@ def test_export_guides_one_png_per_source_frame_under_the_camera_shared_with_tar
     lo, hi = both.min(axis=0), both.max(axis=0)  # the union is framed with the 10 % margin
     assert (lo >= 0.1 * SIZE - 1e-6).all() and (hi <= 0.9 * SIZE + 1e-6).all()
     assert np.isclose(hi - lo, 0.8 * SIZE).any()
+
+
+def test_a_source_skeleton_that_moved_since_the_guides_were_exported_is_flagged(demo):
+    from toonsynth import operators
+    tmp, data, manifest = demo
+    s = _setup_scene(*demo)
+    s.output_dir = out = str(tmp / "guides_drift")
+    assert bpy.ops.toonsynth.export_guides() == {"FINISHED"}
+    assert os.path.isfile(os.path.join(out, "guides", "skeleton.npz"))
+    assert operators.guides_drift(out, operators.source_skeleton(bpy.context, out)) is None
+    s.camera_mode = "AUTO"  # another camera: the painted frames no longer fit the skeleton
+    warning = operators.guides_drift(out, operators.source_skeleton(bpy.context, out))
+    assert warning.startswith("the source skeleton moved by up to ")
+    s.camera_mode, s.source_frame_end = "SCENE", 6
+    assert "the source motion has 6 frames, the drawing guides" in operators.guides_drift(
+        out, operators.source_skeleton(bpy.context, out))
 
 
 def test_create_puppet_analyze_synthesize_and_preview(analysed):

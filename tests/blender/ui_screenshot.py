@@ -53,7 +53,7 @@ def _settings():
     return bpy.context.scene.toonsynth
 
 
-def _output(kind):
+def _output():
     s = _settings()
     return os.path.join(bpy.path.abspath(s.output_dir), "out", s.targets[0].action.name)
 
@@ -95,7 +95,7 @@ def _slow_frame_writes(on, seconds=0.2):
 
 
 def press_esc_after_first_frame():
-    folder = _output("tif")
+    folder = _output()
     if not (os.path.isdir(folder) and any(f.endswith(".tif") for f in os.listdir(folder))):
         if time.monotonic() - RESULT["started"] > 60:
             raise RuntimeError("no frame after 60 s")
@@ -115,7 +115,7 @@ def wait_cancelled():
     _slow_frame_writes(False)
     RESULT["stopped_after_s"] = time.monotonic() - RESULT.pop("esc") - RESULT["esc_seen_after_s"]
     RESULT["cancelled"] = _settings().status
-    RESULT["tif_files"] = sorted(os.listdir(_output("tif")))
+    RESULT["tif_files"] = sorted(os.listdir(_output()))
     s = _settings()
     s.output_format, s.frame_range = "PNG8", "1-2"
     _next(preview)
