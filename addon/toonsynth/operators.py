@@ -359,7 +359,7 @@ class _BackgroundOperator(_Reporting):
         self._job = background.BackgroundJob(work).start()
         wm = context.window_manager
         wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.2, window=context.window)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
@@ -421,9 +421,12 @@ class _BackgroundOperator(_Reporting):
 
 
 def _redraw(context):
+    """Redraw the sidebars showing the panel (only them: redrawing whole viewports would slow the UI)."""
     for area in context.window.screen.areas if context.window else []:
-        if area.type in ("VIEW_3D", "IMAGE_EDITOR"):
-            area.tag_redraw()
+        if area.type == "VIEW_3D":
+            for region in area.regions:
+                if region.type == "UI":
+                    region.tag_redraw()
 
 
 class TOONSYNTH_OT_analyze(_BackgroundOperator, bpy.types.Operator):

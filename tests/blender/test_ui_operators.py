@@ -256,7 +256,7 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     assert (out / "0001.png").is_file() and (out / "0002.png").is_file()
     # Esc: the modal operator got it, the worker stopped within 2 s of that, leaving only complete frames
     # and no temporary file.
-    assert ui["cancelled"] == "Synthesis cancelled", ui
+    assert ui["cancelled"] == "Synthesis cancelled" and "esc_seen_after_s" in ui, ui
     assert ui["stopped_after_s"] < 2.0, ui
     tifs = [n for n in ui["tif_files"] if n.endswith(".tif")]
     assert 1 <= len(tifs) < manifest["targets"][1]["frames"]

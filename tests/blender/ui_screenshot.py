@@ -76,6 +76,10 @@ def wait_synthesis():
     RESULT["synthesized"] = _settings().status
     s = _settings()
     s.output_format, s.frame_range = "TIFF8", ""
+    folder = _output()
+    for f in os.listdir(folder) if os.path.isdir(folder) else []:
+        if f.endswith(".tif"):  # a fresh sequence: every frame still to do
+            os.remove(os.path.join(folder, f))
     _slow_frame_writes(True)
     _invoke_synthesize()
     RESULT["started"] = time.monotonic()
@@ -104,16 +108,18 @@ def press_esc_after_first_frame():
     x, y = view3d.x + view3d.width // 2, view3d.y + view3d.height // 2
     _window().event_simulate(type="ESC", value="PRESS", x=x, y=y)
     RESULT["esc"] = time.monotonic()
-    _next(wait_cancelled, 0.05)
+    _next(wait_cancelled, 0.01)
 
 
 def wait_cancelled():
     if _settings().running:
         if _settings().status.startswith("Cancelling") and "esc_seen_after_s" not in RESULT:
             RESULT["esc_seen_after_s"] = time.monotonic() - RESULT["esc"]  # Esc reached the modal operator
-        return 0.02
+        return 0.03
     _slow_frame_writes(False)
-    RESULT["stopped_after_s"] = time.monotonic() - RESULT.pop("esc") - RESULT["esc_seen_after_s"]
+    stopped = time.monotonic() - RESULT.pop("esc")
+    if "esc_seen_after_s" in RESULT:
+        RESULT["stopped_after_s"] = stopped - RESULT["esc_seen_after_s"]
     RESULT["cancelled"] = _settings().status
     RESULT["tif_files"] = sorted(os.listdir(_output()))
     s = _settings()
