@@ -87,31 +87,24 @@ void bind_blend(py::module_& m) {
           },
           py::arg("deformed"), "Per-triangle (angles (T,), stretches (T, 2, 2)) of A = R(angle) S.");
 
-  m.def(
-      "blend_fields",
-      [](const py::sequence& fields, const std::vector<double>& weights) {
-        std::vector<cv::Mat> f = image_list(fields, "fields", 2, 2);
-        cv::Mat out;
-        {
-          py::gil_scoped_release nogil;
-          out = blend_fields(f, weights);
-        }
-        return array_from_mat(out);
-      },
+  // Both image blends: convert the list, blend without the GIL, return the array.
+  auto image_blend = [](cv::Mat (*blend)(const std::vector<cv::Mat>&, const std::vector<double>&, cv::Rect),
+                        const char* name, int channels) {
+    return [blend, name, channels](const py::sequence& images, const std::vector<double>& weights) {
+      std::vector<cv::Mat> in = image_list(images, name, channels, channels);
+      cv::Mat out;
+      {
+        py::gil_scoped_release nogil;
+        out = blend(in, weights, cv::Rect());
+      }
+      return array_from_mat(out);
+    };
+  };
+  m.def("blend_fields", image_blend(&blend_fields, "fields", 2),
       py::arg("fields"), py::arg("weights"),
       "Sum_k w_k u_k of residual fields (H, W, 2) float32; NaN counts as no displacement.");
 
-  m.def(
-      "blend_textures",
-      [](const py::sequence& textures, const std::vector<double>& weights) {
-        std::vector<cv::Mat> t = image_list(textures, "textures", 4, 4);
-        cv::Mat out;
-        {
-          py::gil_scoped_release nogil;
-          out = blend_textures(t, weights);
-        }
-        return array_from_mat(out);
-      },
+  m.def("blend_textures", image_blend(&blend_textures, "textures", 4),
       py::arg("textures"), py::arg("weights"),
       "Blend RGBA textures (H, W, 4) uint8/float32, straight alpha, in premultiplied alpha.\n"
       "Returns (H, W, 4) float32 with STRAIGHT alpha.");

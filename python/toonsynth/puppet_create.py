@@ -9,17 +9,7 @@ import re
 import cv2
 import numpy as np
 
-try:
-    from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
-except ImportError:  # canonical.py comes from the skeletal-input stage; same table (common brief)
-    CANONICAL_JOINTS = [
-        "pelvis", "spine", "neck", "head",
-        "l_shoulder", "l_elbow", "l_wrist",
-        "r_shoulder", "r_elbow", "r_wrist",
-        "l_hip", "l_knee", "l_ankle", "l_toe",
-        "r_hip", "r_knee", "r_ankle", "r_toe",
-    ]
-    CANONICAL_PARENTS = [-1, 0, 1, 2, 2, 4, 5, 2, 7, 8, 0, 10, 11, 12, 0, 14, 15, 16]
+from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 
 # Body part (matched in the layer name) -> joints it follows; "{s}" is the side prefix l_/r_.
 # Order matters: the first pattern that matches wins ("upper_arm" before "arm").
