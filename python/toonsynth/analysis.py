@@ -65,6 +65,14 @@ def _file_digest(path, h):
 
 def fingerprint(puppet_dir, frames, source_joints, params):
     """Hash of every input the analysis reads: puppet files, exemplar files, S_o, parameters."""
+    h = hashlib.sha256(_puppet_digest(puppet_dir, params).encode())
+    for i, paths in frames:
+        _frame_inputs(h, i, paths)
+    h.update(np.ascontiguousarray(source_joints, np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _puppet_digest(puppet_dir, params):
     h = hashlib.sha256()
     h.update(json.dumps({"cache_version": CACHE_VERSION, "params": params}, sort_keys=True).encode())
     for root, _, files in sorted(os.walk(puppet_dir)):
@@ -72,18 +80,68 @@ def fingerprint(puppet_dir, frames, source_joints, params):
             p = os.path.join(root, f)
             h.update(os.path.relpath(p, puppet_dir).encode())
             _file_digest(p, h)
-    for i, paths in frames:
-        h.update(b"frame%d" % i)
-        for name in sorted(paths):
-            h.update(name.encode())
-            _file_digest(paths[name], h)
-            lab = _labels_path(paths[name])
-            if os.path.isfile(lab):
-                _file_digest(lab, h)
-        if os.path.isfile(pins_path(paths)):
-            _file_digest(pins_path(paths), h)
-    h.update(np.ascontiguousarray(source_joints, np.float64).tobytes())
     return h.hexdigest()
+
+
+def _frame_inputs(h, i, paths):
+    h.update(b"frame%d" % i)
+    for name in sorted(paths):
+        h.update(name.encode())
+        _file_digest(paths[name], h)
+        lab = _labels_path(paths[name])
+        if os.path.isfile(lab):
+            _file_digest(lab, h)
+    if os.path.isfile(pins_path(paths)):
+        _file_digest(pins_path(paths), h)
+
+
+def _frame_key(puppet_digest, i, paths, source_pose):
+    """What one painted frame's analysis depends on: the puppet, its own files, S_o(i)."""
+    h = hashlib.sha256(puppet_digest.encode())
+    _frame_inputs(h, i, paths)
+    h.update(np.ascontiguousarray(source_pose, np.float64).tobytes())
+    return h.hexdigest()
+
+
+class _Checkpoints:
+    """Each analysed frame is kept at once in <cache>/frames/<frame>.npz under its input key, so an
+    interrupted analysis resumes with the frames it had finished (and a re-run after editing one
+    frame only redoes that frame)."""
+
+    def __init__(self, cache_dir, layer_count):
+        self.dir = os.path.join(cache_dir, "frames")
+        self.layers = layer_count
+
+    def _path(self, i):
+        return os.path.join(self.dir, "%04d.npz" % i)
+
+    def load(self, i, key):
+        try:
+            with np.load(self._path(i), allow_pickle=False) as z:
+                if str(z["key"]) != key:
+                    return None
+                L = self.layers
+                return {"deformed": [z["deformed_%03d" % l] for l in range(L)],
+                        "stylized_joints": z["stylized_joints"], "crops": [tuple(int(v) for v in c) for c in z["crops"]],
+                        "residuals": [z["residual_%03d" % l] for l in range(L)],
+                        "textures": [z["texture_%03d" % l] for l in range(L)],
+                        "iterations": int(z["iterations"]), "final_mean_push": float(z["final_mean_push"])}
+        except (OSError, KeyError, ValueError):
+            return None
+
+    def save(self, i, key, r):
+        os.makedirs(self.dir, exist_ok=True)
+        arrays = {"key": np.array(key), "stylized_joints": r["stylized_joints"], "crops": np.asarray(r["crops"], np.int32),
+                  "iterations": np.array(r["iterations"]), "final_mean_push": np.array(r["final_mean_push"])}
+        for l in range(self.layers):
+            arrays["deformed_%03d" % l] = np.asarray(r["deformed"][l])
+            arrays["residual_%03d" % l] = r["residuals"][l]
+            arrays["texture_%03d" % l] = r["textures"][l]
+
+        def write(tmp):
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+        _write_atomic(self._path(i), write)
 
 
 def _labels_path(layer_png):
@@ -182,8 +240,9 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
             registration=None, progress=None, cancel=None):
     """Build (or reuse) the style-aware puppet in cache_dir; returns the cache folder.
 
-    source_joints: (F, J, 2) S_o. only_frames: re-run just these painted frames (the rest is kept
-    from the cache). Writes atomically: the cache is complete or left as it was."""
+    source_joints: (F, J, 2) S_o. only_frames: re-run these painted frames even when their inputs did
+    not change. Frames whose inputs did not change since they were analysed are taken from their
+    checkpoints (an interrupted run resumes). The cache files are written atomically at the end."""
     analyzer = Analyzer(puppet_dir, registration=registration)
     source_joints = np.asarray(source_joints, np.float64)
     frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
@@ -195,11 +254,17 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
             progress(1.0, "analysis up to date")
         return cache_dir
 
-    previous = {}
-    if only_frames is not None:
-        previous = _load_previous(cache_dir, analyzer)
-    todo = [(i, p) for i, p in frames if only_frames is None or i in only_frames or i not in previous]
-    results = dict(previous)
+    checkpoints = _Checkpoints(cache_dir, len(analyzer.layer_names))
+    puppet_digest = _puppet_digest(puppet_dir, params)
+    keys = {i: _frame_key(puppet_digest, i, p, source_joints[i]) for i, p in frames}
+    results = {}
+    if not force:
+        for i, _ in frames:
+            if only_frames is None or i not in only_frames:
+                r = checkpoints.load(i, keys[i])
+                if r is not None:
+                    results[i] = r
+    todo = [(i, p) for i, p in frames if i not in results]
     done = [0]
 
     def run(item):
@@ -207,7 +272,9 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
         if cancel is not None and cancel.is_set():
             raise _native.Cancelled("cancelled")
         layers, labels = analyzer.load_frame(paths)
-        return i, analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
+        r = analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
+        checkpoints.save(i, keys[i], r)
+        return i, r
 
     n_workers = workers or os.cpu_count() or 1
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(n_workers, len(todo) or 1))) as pool:
@@ -256,14 +323,6 @@ def _save(cache_dir, analyzer, order, results, source_joints, digest):
     _write_atomic(os.path.join(cache_dir, "analysis", "fingerprint.txt"), write_digest)
 
 
-def _load_previous(cache_dir, analyzer):
-    try:
-        sp = StylePuppet(cache_dir, analyzer)
-    except (PuppetError, OSError, KeyError):
-        return {}
-    return {int(i): sp.frame_result(k) for k, i in enumerate(sp.frames)}
-
-
 class StylePuppet:
     """The analysed style-aware puppet, read back from the cache: per painted frame k (source frame
     frames[k]) P_d meshes, S_p, P_r crops, P_t crops."""
@@ -283,8 +342,3 @@ class StylePuppet:
                               for k in range(len(self.frames))]
         self.textures = [[read_rgba(os.path.join(cache_dir, t[name]), "cached texture") for name in self.layer_names]
                          for t in a["textures"]]
-
-    def frame_result(self, k):
-        return {"deformed": self.deformed[k], "stylized_joints": self.stylized_joints[k], "crops": self.crops,
-                "residuals": self.residuals[k], "textures": self.textures[k], "iterations": 0,
-                "final_mean_push": 0.0}

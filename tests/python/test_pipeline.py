@@ -265,3 +265,22 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
     # round trip (pulled back through D(x + u(x)), rendered through the inverted residual, bilinear both
     # ways) gives only 28 dB / 95 %. A regression guard until fixed.
     assert min(psnrs) >= 21.0 and min(agree) >= 0.88
+
+
+def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):
+    job = load_job(demo_job)
+    cache = os.path.join(job["cache"], "style_puppet")
+    with open(os.path.join(cache, "analysis", "analysis.npz"), "rb") as f:
+        before = f.read()
+    # As if killed before the end: the per-frame checkpoints are there, the joined cache is not.
+    for name in ("analysis/analysis.npz", "analysis/analysis.json", "analysis/fingerprint.txt", "residual.npz"):
+        os.remove(os.path.join(cache, name))
+    said = []
+    pipeline.analyze(job, progress=lambda f, text="": said.append(text))
+    assert not [t for t in said if t.startswith("analysed exemplar frame")]   # nothing was redone
+    with open(os.path.join(cache, "analysis", "analysis.npz"), "rb") as f:
+        assert f.read() == before
+    # --frames forces those frames to be redone; the others still come from their checkpoints.
+    said.clear()
+    pipeline.analyze(job, frames="3", progress=lambda f, text="": said.append(text))
+    assert [t for t in said if t.startswith("analysed")] == ["analysed exemplar frame 3"]
