@@ -15,6 +15,7 @@ import concurrent.futures
 import hashlib
 import json
 import os
+import re
 
 import numpy as np
 
@@ -217,7 +218,15 @@ class Analyzer:
                 d["template_labels"] = self.template_labels[l]
                 d["frame_labels"] = frame_labels[l]
             inputs.append(d)
-        res = _native.residual_batch(inputs, cancel=cancel)
+        try:
+            res = _native.residual_batch(inputs, cancel=cancel)
+        except ValueError as exc:
+            m = re.match(r"layers\[(\d+)\]", str(exc))
+            if not m or "is empty" not in str(exc):
+                raise
+            raise AnalysisError("layer '%s' did not register: it landed off its painted pixels. Was the exemplar "
+                                "painted over this source motion, with this camera and resolution? (or pin the "
+                                "frame, docs/user-guide.md)" % self.layer_names[int(m.group(1))]) from None
         stylized = np.array(reg["stylized_joints"], np.float64)
         missing = ~np.isfinite(stylized).all(axis=1)
         stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
@@ -272,7 +281,10 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
         if cancel is not None and cancel.is_set():
             raise _native.Cancelled("cancelled")
         layers, labels = analyzer.load_frame(paths)
-        r = analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
+        try:
+            r = analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
+        except AnalysisError as exc:
+            raise AnalysisError("exemplar frame %04d: %s" % (i, exc)) from None
         checkpoints.save(i, keys[i], r)
         return i, r
 
