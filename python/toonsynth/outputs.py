@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 
 import numpy as np
 
@@ -44,7 +45,18 @@ def write_frame(path, image, bits=8, announce=True):
         img = to_float(img)
     _native.write_image(path, img, bits)
     if announce:
-        print("Saved: '%s'" % path, flush=True)
+        announce_saved(path)
+
+
+_stdout_lock = threading.Lock()
+
+
+def announce_saved(path):
+    """One whole `Saved: '<path>'` line per call, also from several worker threads at once (print()
+    writes the text and the newline separately, so two threads could share one line)."""
+    with _stdout_lock:
+        sys.stdout.write("Saved: '%s'\n" % path)
+        sys.stdout.flush()
 
 
 def _label(img, text):
