@@ -68,6 +68,13 @@ void check_rgba(const cv::Mat& m, const std::string& name) {
   if (m.type() != CV_8UC4 && m.type() != CV_32FC4) throw bad(name, "must be H x W x 4 RGBA, uint8 or float32");
 }
 
+void check_sublabel_range(const cv::Mat& sublabels, const std::string& name) {
+  if (sublabels.empty()) return;
+  double lo, hi;
+  cv::minMaxLoc(sublabels, &lo, &hi);
+  if (hi > 14) throw bad(name, "sub-label " + std::to_string(int(hi)) + " outside 0..14 (label palette)");
+}
+
 cv::Rect mesh_roi(const MeshVertices& v, cv::Size canvas, int margin) {
   const Eigen::RowVector2d lo = v.colwise().minCoeff(), hi = v.colwise().maxCoeff();
   cv::Rect r(cv::Point(int(std::floor(lo.x())) - margin, int(std::floor(lo.y())) - margin),
@@ -146,6 +153,7 @@ PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunct
     check_rgba(layer.texture, layer_name(l) + ".texture");
     if (!layer.sublabels.empty() && (layer.sublabels.type() != CV_8UC1 || layer.sublabels.size() != layer.texture.size()))
       throw bad(layer_name(l) + ".sublabels", "must be uint8 H x W, the size of the texture");
+    check_sublabel_range(layer.sublabels, layer_name(l) + ".sublabels");
     try {
       layers_data_.push_back(LayerData{BlendSolver(layer.rest, layer.triangles), {}, {}, 0, 0, 0});
     } catch (const std::invalid_argument& e) {
@@ -361,7 +369,7 @@ void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderRe
             int sub = 0;
             if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
               sub = L.sublabels.ptr<uchar>(si)[sj];
-            lab[c] = 1 + 16 * L.layer_index + std::min(sub, 14);
+            lab[c] = 1 + 16 * L.layer_index + std::min(sub, 14);  // clamped: not rescanned per frame
           }
         }
       }
@@ -487,9 +495,11 @@ RenderResult composite_layers(const std::vector<cv::Mat>& layers, const std::vec
   for (size_t l = 0; l < layers.size(); ++l) {
     check_rgba(layers[l], layer_name(int(l)));
     if (layers[l].size() != layers[0].size()) throw bad(layer_name(int(l)), "size differs from layers[0]");
-    if (!sublabels.empty() && !sublabels[l].empty() &&
-        (sublabels[l].type() != CV_8UC1 || sublabels[l].size() != layers[0].size()))
-      throw bad("sublabels[" + std::to_string(l) + "]", "must be uint8 H x W, the size of the layers");
+    if (!sublabels.empty() && !sublabels[l].empty()) {
+      if (sublabels[l].type() != CV_8UC1 || sublabels[l].size() != layers[0].size())
+        throw bad("sublabels[" + std::to_string(l) + "]", "must be uint8 H x W, the size of the layers");
+      check_sublabel_range(sublabels[l], "sublabels[" + std::to_string(l) + "]");
+    }
   }
   RenderResult out;
   out.rgba = cv::Mat(layers[0].size(), CV_32FC4, cv::Scalar::all(0));
@@ -504,7 +514,7 @@ RenderResult composite_layers(const std::vector<cv::Mat>& layers, const std::vec
         dst[j] = src + dst[j] * (1 - src[3]);
         if (src[3] >= 0.5f) {
           const int sub = (sublabels.empty() || sublabels[l].empty()) ? 0 : sublabels[l].ptr<uchar>(i)[j];
-          lab[j] = 1 + 16 * int(l) + std::min(sub, 14);
+          lab[j] = 1 + 16 * int(l) + sub;
         }
       }
     }

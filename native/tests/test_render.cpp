@@ -133,6 +133,9 @@ TEST(PuppetPoser, BadPuppetIsAClearError) {
   Arm arm2;
   arm2.junctions[0].layer_b = 5;
   EXPECT_THROW(arm2.poser(), std::invalid_argument);
+  Arm arm3;
+  arm3.layers[0].sublabels = cv::Mat(arm3.layers[0].texture.size(), CV_8UC1, cv::Scalar(15));
+  EXPECT_THROW(arm3.poser(), std::invalid_argument);
 }
 
 // A textured disk layer on a 128 x 128 template, warped by a known non-rigid map
