@@ -31,6 +31,8 @@ def export_motions(job, scene=None):
 
     from . import bvh_import, export
     from .core import motions
+    from .core.frames import parse_frame_range
+    from .core.skeleton_file import save_skeleton
     scene = scene or bpy.context.scene
     todo = []
     for role, m in motions.motion_list(job):
@@ -47,7 +49,6 @@ def export_motions(job, scene=None):
             raise ValueError("%s: no action named '%s'" % (role, m["action"]))
         rng = None
         if m["frames"]:
-            from .core.frames import parse_frame_range
             fr = parse_frame_range(m["frames"])
             rng = (fr[0], fr[-1])
         todo.append((role, arm, action, rng, m["skip_tpose"]))
@@ -66,7 +67,6 @@ def export_motions(job, scene=None):
         os.makedirs(out, exist_ok=True)
         skel = export.skeleton_2d(arm, action, rng, job["fps"], res, camera, skip, in_place=job["in_place"],
                                   scene=scene)
-        from .core.skeleton_file import save_skeleton
         written.append(save_skeleton(motions.exported_path(job, role), skel))
     return written
 

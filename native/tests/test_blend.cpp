@@ -5,6 +5,7 @@
 #include <iomanip>
 #include <iostream>
 
+#include "lattice_fixture.hpp"
 #include "toonsynth/blend.hpp"
 
 namespace toonsynth {
@@ -12,26 +13,8 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// A regular lattice: (nx + 1) x (ny + 1) vertices, spacing h, two triangles per cell.
-struct Lattice {
-  MeshVertices v;
-  MeshTriangles t;
-};
-Lattice lattice(int nx, int ny, double h, Eigen::Vector2d origin = {10, 10}) {
-  Lattice m;
-  m.v.resize((nx + 1) * (ny + 1), 2);
-  for (int j = 0; j <= ny; ++j)
-    for (int i = 0; i <= nx; ++i) m.v.row(j * (nx + 1) + i) << origin.x() + i * h, origin.y() + j * h;
-  m.t.resize(2 * nx * ny, 3);
-  int n = 0;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i) {
-      const int a = j * (nx + 1) + i, b = a + 1, c = a + nx + 1, d = c + 1;
-      m.t.row(n++) << a, b, d;
-      m.t.row(n++) << a, d, c;
-    }
-  return m;
-}
+using testing::Lattice;
+using testing::lattice;
 
 double signed_area(const MeshVertices& v, const MeshTriangles& t, int k) {
   const Eigen::Vector2d e1 = (v.row(t(k, 1)) - v.row(t(k, 0))).transpose();

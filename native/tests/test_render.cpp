@@ -9,6 +9,7 @@
 #include <omp.h>
 #include <random>
 
+#include "lattice_fixture.hpp"
 #include "toonsynth/render.hpp"
 
 namespace toonsynth {
@@ -16,25 +17,11 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-struct Lattice {
-  MeshVertices v;
-  MeshTriangles t;
-};
+using testing::Lattice;
+
+// A lattice covering [x0, x1] x [y0, y1] with spacing h.
 Lattice lattice(double x0, double y0, double x1, double y1, double h) {
-  const int nx = int(std::round((x1 - x0) / h)), ny = int(std::round((y1 - y0) / h));
-  Lattice m;
-  m.v.resize((nx + 1) * (ny + 1), 2);
-  for (int j = 0; j <= ny; ++j)
-    for (int i = 0; i <= nx; ++i) m.v.row(j * (nx + 1) + i) << x0 + i * h, y0 + j * h;
-  m.t.resize(2 * nx * ny, 3);
-  int n = 0;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i) {
-      const int a = j * (nx + 1) + i, b = a + 1, c = a + nx + 1, d = c + 1;
-      m.t.row(n++) << a, b, d;
-      m.t.row(n++) << a, d, c;
-    }
-  return m;
+  return testing::lattice(int(std::round((x1 - x0) / h)), int(std::round((y1 - y0) / h)), h, {x0, y0});
 }
 
 cv::Mat flat_rgba(cv::Size size, cv::Rect box, cv::Vec4f colour) {

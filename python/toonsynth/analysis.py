@@ -66,10 +66,15 @@ def _file_digest(path, h):
 
 def fingerprint(puppet_dir, frames, source_joints, params):
     """Hash of every input the analysis reads: puppet files, exemplar files, S_o, parameters."""
-    h = hashlib.sha256(_puppet_digest(puppet_dir, params).encode())
-    for i, paths in frames:
-        _frame_inputs(h, i, paths)
-    h.update(np.ascontiguousarray(source_joints, np.float64).tobytes())
+    puppet_digest = _puppet_digest(puppet_dir, params)
+    return _combined(puppet_digest, [(i, _frame_key(puppet_digest, i, p, source_joints[i])) for i, p in frames])
+
+
+def _combined(puppet_digest, frame_keys):
+    """The whole analysis' fingerprint from its frames' keys (each already covers the puppet)."""
+    h = hashlib.sha256(puppet_digest.encode())
+    for i, key in frame_keys:
+        h.update(b"%d:%s" % (i, key.encode()))
     return h.hexdigest()
 
 
@@ -246,26 +251,31 @@ def _to_rgba8(img):
 
 
 def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force=False, only_frames=None,
-            registration=None, progress=None, cancel=None):
+            registration=None, analyzer=None, progress=None, cancel=None):
     """Build (or reuse) the style-aware puppet in cache_dir; returns the cache folder.
 
     source_joints: (F, J, 2) S_o. only_frames: re-run these painted frames even when their inputs did
     not change. Frames whose inputs did not change since they were analysed are taken from their
-    checkpoints (an interrupted run resumes). The cache files are written atomically at the end."""
-    analyzer = Analyzer(puppet_dir, registration=registration)
+    checkpoints (an interrupted run resumes). The cache files are written atomically at the end.
+    analyzer: a prepared Analyzer of this puppet to reuse (the caller's, when it renders next)."""
+    analyzer = analyzer or Analyzer(puppet_dir, registration=registration)
     source_joints = np.asarray(source_joints, np.float64)
     frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
     params = {"cell_size": 0, "registration": registration or {}}
-    digest = fingerprint(puppet_dir, frames, source_joints, params)
-    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
-    if not force and only_frames is None and os.path.isfile(stamp) and open(stamp).read() == digest:
-        if progress:
-            progress(1.0, "analysis up to date")
-        return cache_dir
-
-    checkpoints = _Checkpoints(cache_dir, len(analyzer.layer_names))
+    # Every input file is hashed once: the frames' keys (for the checkpoints) make up the fingerprint.
     puppet_digest = _puppet_digest(puppet_dir, params)
     keys = {i: _frame_key(puppet_digest, i, p, source_joints[i]) for i, p in frames}
+    digest = _combined(puppet_digest, [(i, keys[i]) for i, _ in frames])
+    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
+    if not force and only_frames is None and os.path.isfile(stamp):
+        with open(stamp) as f:
+            up_to_date = f.read() == digest
+        if up_to_date:
+            if progress:
+                progress(1.0, "analysis up to date")
+            return cache_dir
+
+    checkpoints = _Checkpoints(cache_dir, len(analyzer.layer_names))
     results = {}
     if not force:
         for i, _ in frames:

@@ -35,14 +35,16 @@ def _prepare_motions(job):
 
 def analyze(job, force=False, frames=None, progress=None, cancel=None):
     """Build or reuse the style-aware puppet of the job; returns the analysis cache folder."""
-    skels = _prepare_motions(job)
-    only = None
-    if frames:
-        only = set(frame_ranges.parse_frame_range(frames))
+    return _analyze(job, _prepare_motions(job), analysis.Analyzer(job["puppet"], registration=job["registration"]),
+                    force=force, frames=frames, progress=progress, cancel=cancel)
+
+
+def _analyze(job, skels, analyzer, force=False, frames=None, progress=None, cancel=None):
+    only = set(frame_ranges.parse_frame_range(frames)) if frames else None
     cache = os.path.join(job["cache"], "style_puppet")
     return analysis.analyze(job["puppet"], job["exemplar"], skels["source"].joints, cache,
                             workers=job["workers"], force=force, only_frames=only,
-                            registration=job["registration"],
+                            registration=job["registration"], analyzer=analyzer,
                             progress=progress, cancel=cancel)
 
 
@@ -54,9 +56,10 @@ def frame_seed(seed, target_name, frame):
 
 def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     """Render the job's targets (all, or those named); returns {target name: [written frame paths]}."""
-    cache = analyze(job, progress=None, cancel=cancel)
-    skels = motions.load_motions(job)
-    analyzer = analysis.Analyzer(job["puppet"])
+    # One prepared puppet and one read of the motions serve both the analysis check and the rendering.
+    skels = _prepare_motions(job)
+    analyzer = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    cache = _analyze(job, skels, analyzer, cancel=cancel)
     style = analysis.StylePuppet(cache, analyzer)
     painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(skels["source"].joints))
     renderer = transfer.TargetRenderer(analyzer, style, painted, sigma_space=job["smoothing"]["sigma_space"],

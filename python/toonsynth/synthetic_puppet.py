@@ -238,3 +238,31 @@ def principal_bone(rgba, extent=0.35):
     proj = (pts - c) @ axis
     half = extent * (proj.max() - proj.min())
     return c - half * axis, c + half * axis
+
+
+PEPPER_PARTS = ["torso", "upperarm", "arm", "leg_top", "leg_bottom", "boot", "skirt", "hat"]
+
+
+def pepper_puppet(pepper_dir, size=1024):
+    """The real Pepper cut-out parts (one layer each, laid out on a 3 x 3 grid of a size x size canvas),
+    each pinned to two points on its principal axis. Returns (parts, layers, bones, attachments,
+    PreparedPuppet) in the form deform_frame and score_registration take."""
+    from . import _native
+    cell = size // 3
+    layers, bones, atts = {}, {}, {}
+    for k, part in enumerate(PEPPER_PARTS):
+        img = _native.read_image(f"{pepper_dir}/pepper_{part}.png")
+        s = 0.62 * cell / max(img.shape[:2])
+        img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        canvas = np.zeros((size, size, 4), np.uint8)
+        cx, cy = (k % 3) * cell + cell // 2, (k // 3) * cell + cell // 2
+        y0, x0 = cy - img.shape[0] // 2, cx - img.shape[1] // 2
+        canvas[y0:y0 + img.shape[0], x0:x0 + img.shape[1]] = img
+        layers[part] = canvas
+        a, b = principal_bone(canvas)
+        bones[part] = (a, b, None)
+        atts[part] = {2 * k: tuple(a), 2 * k + 1: tuple(b)}
+    prepared = _native.PreparedPuppet(size, size, [
+        {"name": p, "rgba": layers[p], "attachments": [(j, x, y) for j, (x, y) in atts[p].items()]}
+        for p in PEPPER_PARTS])
+    return list(PEPPER_PARTS), layers, bones, atts, prepared

@@ -1,7 +1,6 @@
 """The joined analysis (P_d, then P_r on top) on the project's synthetic ground truth at 1024x1024."""
 import os
 
-import cv2
 import numpy as np
 import pytest
 
@@ -85,23 +84,7 @@ PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
 def test_pepper_artwork_with_the_residual():
     """Real painted parts (Pepper cut-outs on a 1024 canvas) deformed like the synthetic case: P_d then
     P_r (elastic.residual_batch on the P_d maps), scored against the known deformation."""
-    parts = ["torso", "upperarm", "arm", "leg_top", "leg_bottom", "boot", "skirt", "hat"]
-    size, cell = 1024, 1024 // 3
-    layers, bones, atts = {}, {}, {}
-    for k, part in enumerate(parts):
-        img = _native.read_image(os.path.join(PEPPER, "pepper_%s.png" % part))
-        s = 0.62 * cell / max(img.shape[:2])
-        img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-        canvas = np.zeros((size, size, 4), np.uint8)
-        cx, cy = (k % 3) * cell + cell // 2, (k // 3) * cell + cell // 2
-        y0, x0 = cy - img.shape[0] // 2, cx - img.shape[1] // 2
-        canvas[y0:y0 + img.shape[0], x0:x0 + img.shape[1]] = img
-        layers[part] = canvas
-        a, b = sp.principal_bone(canvas)
-        bones[part] = (a, b, None)
-        atts[part] = {2 * k: tuple(a), 2 * k + 1: tuple(b)}
-    prepared = _native.PreparedPuppet(size, size, [
-        {"name": p, "rgba": layers[p], "attachments": [(j, x, y) for j, (x, y) in atts[p].items()]} for p in parts])
+    parts, layers, bones, atts, prepared = sp.pepper_puppet(PEPPER)
     for seed in (3, 4):
         frame = sp.deform_frame(layers, bones, atts, seed=seed, max_shift=10.0)
         r = prepared.register_frame([frame["frame_layers"][p] for p in parts], frame["source_joints"])

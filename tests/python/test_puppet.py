@@ -1,7 +1,6 @@
 """Template puppet, layered ARAP registration (P_d, S_p), puppet files: synthetic ground truth."""
 import os
 
-import cv2
 import numpy as np
 import pytest
 
@@ -219,24 +218,7 @@ def test_pepper_artwork_registers_to_deformed_copies():
     copies of itself deformed like the synthetic case. P_d alone: the outline fits (IoU), long parts
     with flat paint slide a little along their axis (EPE ~1.3 px); the elastic residual P_r, not
     tested here, is what brings it under 1 px."""
-    parts = ["torso", "upperarm", "arm", "leg_top", "leg_bottom", "boot", "skirt", "hat"]
-    size, cell = 1024, 1024 // 3
-    layers, bones, atts = {}, {}, {}
-    for k, part in enumerate(parts):
-        img = cv2.cvtColor(cv2.imread(os.path.join(PEPPER, f"pepper_{part}.png"), cv2.IMREAD_UNCHANGED),
-                           cv2.COLOR_BGRA2RGBA)
-        s = 0.62 * cell / max(img.shape[:2])
-        img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-        canvas = np.zeros((size, size, 4), np.uint8)
-        cx, cy = (k % 3) * cell + cell // 2, (k // 3) * cell + cell // 2
-        y0, x0 = cy - img.shape[0] // 2, cx - img.shape[1] // 2
-        canvas[y0:y0 + img.shape[0], x0:x0 + img.shape[1]] = img
-        layers[part] = canvas
-        a, b = sp.principal_bone(canvas)
-        bones[part] = (a, b, None)
-        atts[part] = {2 * k: tuple(a), 2 * k + 1: tuple(b)}
-    prepared = _native.PreparedPuppet(size, size, [
-        {"name": p, "rgba": layers[p], "attachments": [(j, x, y) for j, (x, y) in atts[p].items()]} for p in parts])
+    parts, layers, bones, atts, prepared = sp.pepper_puppet(PEPPER)
     for seed in (3, 4):
         frame = sp.deform_frame(layers, bones, atts, seed=seed, max_shift=10.0)
         r = prepared.register_frame([frame["frame_layers"][p] for p in parts], frame["source_joints"])
