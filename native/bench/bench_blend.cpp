@@ -120,6 +120,46 @@ void BM_TargetGuides(benchmark::State& state) {
 }
 BENCHMARK(BM_TargetGuides)->Arg(int(BlendMode::Full))->Arg(int(BlendMode::SkeletonOnly))->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// The pipeline's form: per-layer crops, and P_t sampled from the painted layers (9 exemplar layers per
+// layer, each with its composed map) instead of blending rectified texture images.
+VotedFrames sampled_vote(const Scene& s) {
+  VotedFrames v;
+  v.weights = s.vote.weights;
+  v.source_joints = s.vote.source_joints;
+  v.meshes = s.vote.meshes;
+  const int nl = s.poser->num_layers();
+  v.residuals.resize(nl);
+  v.exemplars.resize(nl);
+  for (int l = 0; l < nl; ++l) {
+    const MeshVertices& rest = s.poser->layer(l).rest;
+    const Eigen::RowVector2d lo = rest.colwise().minCoeff(), hi = rest.colwise().maxCoeff();
+    const cv::Rect crop = cv::Rect(cv::Point(int(lo.x()) - 2, int(lo.y()) - 2), cv::Point(int(hi.x()) + 3, int(hi.y()) + 3)) &
+                          cv::Rect(0, 0, kSize, kSize);
+    v.crops.push_back(crop);
+    for (int k = 0; k < kVoted; ++k) {
+      v.residuals[l].push_back(s.vote.residuals[l][k](crop).clone());
+      ExemplarLayer ex;
+      ex.map = composed_map(rest, s.poser->layer(l).triangles, s.vote.meshes[l][k], crop, v.residuals[l][k], crop.tl());
+      cv::Rect box = crop;  // the painted layer's box in its frame: about the map's
+      ex.image = s.vote.textures[l][k](box).clone();
+      ex.origin = box.tl();
+      v.exemplars[l].push_back(ex);
+    }
+  }
+  return v;
+}
+
+void BM_TargetGuidesSampled(benchmark::State& state) {
+  Scene& s = scene();
+  static const VotedFrames vote = sampled_vote(s);
+  GuideOptions options;
+  options.size = s.size;
+  TargetGuides out;
+  for (auto _ : state) target_guides(*s.poser, vote, s.target, options, out);
+  state.SetLabel("1024x1024, 10 layers, 9 voted frames, crops, P_t sampled from the painted layers");
+}
+BENCHMARK(BM_TargetGuidesSampled)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 void BM_ArapBlendAllLayers(benchmark::State& state) {
   Scene& s = scene();
   for (auto _ : state)

@@ -1,5 +1,7 @@
 #include <pybind11/stl.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include "bind_common.hpp"
 #include "bind_mesh.hpp"
 #include "bind_stages.hpp"
@@ -30,6 +32,12 @@ PuppetLayer layer_from_dict(const py::dict& d, const std::string& name) {
     layer.sublabels = mat_from_array(d["sublabels"].cast<py::array>(), name + ".sublabels", 1, 1);
   return layer;
 }
+
+// One painted exemplar frame's layers as the renderer samples them (built once per frame, shared by
+// every target frame that votes for it: no per-frame copies).
+struct PaintedFrame {
+  std::vector<ExemplarLayer> layers;
+};
 
 py::dict result_dict(const RenderResult& r) {
   py::dict out;
@@ -125,13 +133,115 @@ void bind_render(py::module_& m) {
           py::arg("local"), py::arg("target_joints"),
           "Pose local-frame layer meshes onto a (J, 2) target skeleton; returns output-pixel meshes.");
 
+  py::class_<PaintedFrame, std::shared_ptr<PaintedFrame>>(
+      m, "PaintedFrame", "A painted exemplar frame's layers and composed maps, as target_guides samples them.")
+      .def(py::init([](const PuppetPoser& p, const py::sequence& frame_layers, const py::sequence& deformed,
+                       const py::object& residuals, const py::sequence& crops, const py::object& frame_labels) {
+             const int nl = p.num_layers();
+             if (int(frame_layers.size()) != nl || int(deformed.size()) != nl || int(crops.size()) != nl)
+               fail("PaintedFrame", "needs frame_layers, deformed and crops for each of the puppet's " + std::to_string(nl) + " layers");
+             std::vector<cv::Mat> images = image_list(frame_layers, "frame_layers", 4, 4);
+             std::vector<MeshVertices> meshes = vertices_list(deformed, "deformed");
+             std::vector<cv::Mat> fields;
+             if (!residuals.is_none()) fields = image_list(residuals.cast<py::sequence>(), "residuals", 2, 2);
+             if (!fields.empty() && int(fields.size()) != nl) fail("residuals", "needs one field per layer");
+             std::vector<cv::Rect> rects;
+             for (size_t l = 0; l < crops.size(); ++l) {
+               auto r = crops[l].cast<std::vector<int>>();
+               if (r.size() != 4 || r[2] <= 0 || r[3] <= 0) fail("crops", "entries are (x, y, width, height), positive size");
+               rects.emplace_back(r[0], r[1], r[2], r[3]);
+               if (!fields.empty() && fields[l].size() != rects.back().size())
+                 fail("residuals[" + std::to_string(l) + "]", "must have the crop's size");
+             }
+             for (int l = 0; l < nl; ++l)
+               if (images[l].size() != images[0].size()) fail("frame_layers[" + std::to_string(l) + "]", "size differs from layer 0");
+             std::vector<cv::Mat> labels(nl);
+             if (!frame_labels.is_none()) {
+               auto seq = frame_labels.cast<py::sequence>();
+               if (int(seq.size()) != nl) fail("frame_labels", "needs one entry (or None) per layer");
+               for (int l = 0; l < nl; ++l) {
+                 if (seq[l].is_none()) continue;
+                 const std::string name = "frame_labels[" + std::to_string(l) + "]";
+                 cv::Mat lab = mat_from_array(seq[l].cast<py::array>(), name, 1, 1);
+                 if (lab.size() != images[l].size()) fail(name, "must have the layer image's size");
+                 lab.convertTo(labels[l], CV_32S);
+                 cv::min(cv::max(labels[l], 0), 14, labels[l]);  // the label palette's sub-label range
+                 labels[l].convertTo(labels[l], CV_8U);
+               }
+             }
+             auto out = std::make_shared<PaintedFrame>();
+             py::gil_scoped_release nogil;
+             for (int l = 0; l < nl; ++l) {
+               ExemplarLayer ex;
+               ex.map = composed_map(p.layer(l).rest, p.layer(l).triangles, meshes[l], rects[l],
+                                     fields.empty() ? cv::Mat() : fields[l], rects[l].tl());
+               // Only the painted pixels' box is kept (+1 px for the bilinear taps).
+               cv::Mat alpha;
+               cv::extractChannel(images[l], alpha, 3);
+               cv::Rect box = cv::boundingRect(alpha > 0);
+               box = box.empty() ? cv::Rect(0, 0, 1, 1)
+                                 : (cv::Rect(box.x - 1, box.y - 1, box.width + 2, box.height + 2) &
+                                    cv::Rect(cv::Point(0, 0), images[l].size()));
+               ex.image = images[l](box).clone();
+               if (!labels[l].empty()) ex.sublabels = labels[l](box).clone();
+               ex.origin = box.tl();
+               if (box.area() == 1 && alpha.at<uchar>(0, 0) == 0) ex.image.setTo(cv::Scalar::all(0));
+               out->layers.push_back(std::move(ex));
+             }
+             return out;
+           }),
+           py::arg("poser"), py::arg("frame_layers"), py::arg("deformed"), py::arg("residuals"), py::arg("crops"),
+           py::arg("frame_labels") = py::none(),
+           "frame_layers: per layer the painted (H, W, 4) RGBA layer; deformed: per layer P_d (V, 2);\n"
+           "residuals: per layer P_r over crops[l] (h, w, 2) float32 (or None); crops: per layer (x, y, w, h);\n"
+           "frame_labels: optional per layer (H, W) sub-label map or None (values clipped to 0..14).")
+      .def_property_readonly("num_layers", [](const PaintedFrame& f) { return int(f.layers.size()); })
+      .def(
+          "map", [](const PaintedFrame& f, int l) {
+            if (l < 0 || l >= int(f.layers.size())) fail("layer", "out of range");
+            return array_from_mat(f.layers[l].map);
+          },
+          py::arg("layer"), "The composed map P_d(x + P_r(x)) of a layer over its crop, (h, w, 2) float32.");
+
+  m.def(
+      "composed_map",
+      [](const py::array& rest, const py::array& triangles, const py::array& deformed, const std::vector<int>& grid,
+         const py::object& field, std::pair<int, int> field_origin) {
+        if (grid.size() != 4) fail("grid", "is (x, y, width, height)");
+        MeshVertices r = vertices_from_array(rest, "rest"), d = vertices_from_array(deformed, "deformed");
+        MeshTriangles t = triangles_from_array(triangles, "triangles");
+        cv::Mat f = field.is_none() ? cv::Mat() : mat_from_array(field.cast<py::array>(), "field", 2, 2);
+        cv::Mat out;
+        {
+          py::gil_scoped_release nogil;
+          out = composed_map(r, t, d, cv::Rect(grid[0], grid[1], grid[2], grid[3]), f,
+                             cv::Point(field_origin.first, field_origin.second));
+        }
+        return array_from_mat(out);
+      },
+      py::arg("rest"), py::arg("triangles"), py::arg("deformed"), py::arg("grid"), py::arg("field") = py::none(),
+      py::arg("field_origin") = std::make_pair(0, 0),
+      "M(x) = P(x + u(x)) at the template pixel centres of grid (x, y, w, h): (h, w, 2) float32 positions,\n"
+      "NaN off the mesh. P: rest -> deformed piecewise affine; u: optional field with its template origin.");
+
   m.def(
       "target_guides",
       [](const PuppetPoser& p, const std::vector<double>& weights, const py::sequence& source_joints,
          const py::sequence& meshes, const py::object& residuals, const py::object& textures,
-         const py::object& crops, const py::array& target_joints, std::pair<int, int> size, BlendMode mode,
-         double sigma_space, const std::vector<int>& draw_order, const py::object& progress, CancelFlag* cancel) {
+         const py::object& crops, const py::object& painted, const py::array& target_joints, std::pair<int, int> size,
+         BlendMode mode, double sigma_space, const std::vector<int>& draw_order, const py::object& progress,
+         CancelFlag* cancel) {
         VotedFrames vote;
+        if (!painted.is_none()) {
+          std::vector<std::shared_ptr<PaintedFrame>> frames;
+          for (auto f : painted.cast<py::sequence>()) frames.push_back(f.cast<std::shared_ptr<PaintedFrame>>());
+          if (frames.size() != weights.size()) fail("painted", "needs one PaintedFrame per weight");
+          vote.exemplars.resize(p.num_layers());
+          for (const auto& f : frames) {
+            if (f->layers.size() != vote.exemplars.size()) fail("painted", "a PaintedFrame of another puppet");
+            for (size_t l = 0; l < f->layers.size(); ++l) vote.exemplars[l].push_back(f->layers[l]);
+          }
+        }
         if (!crops.is_none())
           for (auto c : crops.cast<py::sequence>()) {
             auto r = c.cast<std::vector<int>>();
@@ -168,12 +278,13 @@ void bind_render(py::module_& m) {
       },
       py::arg("poser"), py::arg("weights"), py::arg("source_joints"), py::arg("meshes"),
       py::arg("residuals") = py::none(), py::arg("textures") = py::none(), py::arg("crops") = py::none(),
-      py::arg("target_joints"),
+      py::arg("painted") = py::none(), py::arg("target_joints"),
       py::arg("size"), py::arg("mode") = BlendMode::Full, py::arg("sigma_space") = 5.0,
       py::arg("draw_order") = std::vector<int>{}, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Blend the voted frames (weights (K,), source_joints K x (J, 2), meshes [layer][k] (V, 2),\n"
       "residuals [layer][k] (H, W, 2) float32, textures [layer][k] (H, W, 4); with crops [(x, y, w, h)] per layer\n"
-      "they cover only that template rectangle), pose onto target_joints,\n"
+      "they cover only that template rectangle; painted: K PaintedFrame, which replace textures in FULL mode),\n"
+      "pose onto target_joints,\n"
       "render at size (width, height), and build the guides. Returns dict rgba (H, W, 4) float32 straight,\n"
       "labels (H, W) int32, seg (G_seg, (H, W, 3) uint8), app (G_app, (H, W, 4) float32 straight), posed.");
 

@@ -1,6 +1,7 @@
 #include "toonsynth/render.hpp"
 
 #include <Eigen/Dense>
+#include <Eigen/Geometry>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -211,8 +212,47 @@ Eigen::Vector2d PuppetPoser::point_on(int l, const Constraint& c, const MeshVert
   return p;
 }
 
+PoseOffsets PuppetPoser::blend_offsets(const std::vector<std::vector<MeshVertices>>& meshes,
+                                       const std::vector<MeshVertices>& source_joints,
+                                       const std::vector<double>& weights) const {
+  const int nl = num_layers();
+  const size_t ne = weights.size();
+  if (int(meshes.size()) != nl) throw bad("meshes", "needs one list per layer");
+  if (source_joints.size() != ne) throw bad("source_joints", "needs one skeleton per weight");
+  PoseOffsets out;
+  out.attachments.resize(nl);
+  std::vector<std::vector<Eigen::Matrix2d>> linear(nl);  // to_local without its translation, [layer][k]
+  for (int l = 0; l < nl; ++l) {
+    if (meshes[l].size() != ne) throw bad("meshes[" + std::to_string(l) + "]", "needs one mesh per weight");
+    for (size_t k = 0; k < ne; ++k) {
+      const Similarity2 f = to_local(l, source_joints[k]);
+      linear[l].push_back(f.scale * Eigen::Rotation2Dd(f.angle).toRotationMatrix());
+      if (meshes[l][k].rows() != layers_[l].rest.rows()) throw bad("meshes", "vertex count differs from the layer");
+    }
+    for (size_t a = 0; a < layers_[l].attachments.size(); ++a) {
+      Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+      const int j = layers_[l].attachments[a].joint;
+      for (size_t k = 0; k < ne; ++k) {
+        if (!finite_row(source_joints[k], j)) continue;
+        const Eigen::Vector2d p = point_on(l, layers_data_[l].attachment[a], meshes[l][k]);
+        sum += weights[k] * (linear[l][k] * (p - source_joints[k].row(j).transpose()));
+      }
+      out.attachments[l].push_back(sum);
+    }
+  }
+  for (size_t j = 0; j < junctions_.size(); ++j) {
+    const int la = junctions_[j].layer_a, lb = junctions_[j].layer_b;
+    Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+    for (size_t k = 0; k < ne; ++k)
+      sum += weights[k] * (linear[la][k] * (point_on(la, junction_constraints_[j].first, meshes[la][k]) -
+                                            point_on(lb, junction_constraints_[j].second, meshes[lb][k])));
+    out.junctions.push_back(sum);
+  }
+  return out;
+}
+
 std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& local,
-                                            const MeshVertices& target_joints) const {
+                                            const MeshVertices& target_joints, const PoseOffsets* offsets) const {
   const int nl = num_layers();
   if (int(local.size()) != nl)
     throw bad("local", "has " + std::to_string(local.size()) + " meshes for " + std::to_string(nl) + " layers");
@@ -220,13 +260,28 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
     if (local[l].rows() != layers_[l].rest.rows() || !local[l].allFinite())
       throw bad("local[" + std::to_string(l) + "]", "must be a finite mesh with the layer's " +
                                                         std::to_string(layers_[l].rest.rows()) + " vertices");
+  if (offsets && (int(offsets->attachments.size()) != nl || offsets->junctions.size() != junctions_.size()))
+    throw bad("offsets", "need one entry per layer attachment and per junction");
   std::vector<MeshVertices> v(nl);
   std::vector<std::vector<Eigen::Matrix2d>> shape(nl);
+  std::vector<Eigen::Matrix2d> frame_linear(nl);  // bone frame on the target skeleton, without translation
   for (int l = 0; l < nl; ++l) {
-    v[l] = layer_frame(layers_[l].attachments, template_joints_, target_joints, parents_, options_.allow_scale)
-               .apply(local[l]);
+    const Similarity2 f = layer_frame(layers_[l].attachments, template_joints_, target_joints, parents_, options_.allow_scale);
+    v[l] = f.apply(local[l]);
+    frame_linear[l] = f.scale * Eigen::Rotation2Dd(f.angle).toRotationMatrix();
     shape[l] = layers_data_[l].solver.gradients(local[l]);
   }
+  // Attachment targets: the joint, plus the examples' offset turned with the layer's bone frame.
+  std::vector<std::vector<Eigen::Vector2d>> attach(nl);
+  for (int l = 0; l < nl; ++l)
+    for (size_t a = 0; a < layers_[l].attachments.size(); ++a) {
+      Eigen::Vector2d t = target_joints.row(layers_[l].attachments[a].joint).transpose();
+      if (offsets) t += frame_linear[l] * offsets->attachments[l].at(a);
+      attach[l].push_back(t);
+    }
+  std::vector<Eigen::Vector2d> gap(junctions_.size(), Eigen::Vector2d::Zero());
+  if (offsets)
+    for (size_t j = 0; j < junctions_.size(); ++j) gap[j] = frame_linear[junctions_[j].layer_a] * offsets->junctions[j];
   for (int it = 0; it < options_.iterations; ++it) {
     // Junction targets from the previous iterate (Jacobi style: independent of the layer order).
     std::vector<Eigen::Vector2d> mid(junctions_.size());
@@ -251,16 +306,261 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
       auto pull = [&](const Constraint& c, double lambda, const Eigen::Vector2d& target) {
         for (int k = 0; k < 3; ++k) rhs.row(tri(c.triangle, k)) += lambda * c.weights[k] * target.transpose();
       };
-      for (size_t a = 0; a < d.attachment.size(); ++a)
-        pull(d.attachment[a], d.attachment_lambda, target_joints.row(layers_[l].attachments[a].joint).transpose());
+      for (size_t a = 0; a < d.attachment.size(); ++a) pull(d.attachment[a], d.attachment_lambda, attach[l][a]);
       for (size_t j = 0; j < junctions_.size(); ++j) {
-        if (junctions_[j].layer_a == l) pull(junction_constraints_[j].first, d.junction_lambda, mid[j]);
-        if (junctions_[j].layer_b == l) pull(junction_constraints_[j].second, d.junction_lambda, mid[j]);
+        if (junctions_[j].layer_a == l) pull(junction_constraints_[j].first, d.junction_lambda, mid[j] + 0.5 * gap[j]);
+        if (junctions_[j].layer_b == l) pull(junction_constraints_[j].second, d.junction_lambda, mid[j] - 0.5 * gap[j]);
       }
       v[l] = MeshVertices(Eigen::MatrixXd(d.factor->solve(rhs)));
     }
   }
   return v;
+}
+
+namespace {
+
+// Which rest triangle holds a template point: an id image of the rest mesh at pixel resolution
+// (first triangle in mesh order per pixel centre), checked with exact barycentrics around the pixel.
+class TriangleLocator {
+ public:
+  TriangleLocator(const MeshVertices& rest, const MeshTriangles& triangles) : rest_(rest), tri_(triangles) {
+    const Eigen::RowVector2d lo = rest.colwise().minCoeff(), hi = rest.colwise().maxCoeff();
+    box_ = cv::Rect(cv::Point(int(std::floor(lo.x())) - 1, int(std::floor(lo.y())) - 1),
+                    cv::Point(int(std::ceil(hi.x())) + 2, int(std::ceil(hi.y())) + 2));
+    ids_.create(box_.size(), CV_32SC1);
+    ids_.setTo(cv::Scalar(-1));
+    inverse_.resize(triangles.rows());
+    for (Eigen::Index t = 0; t < triangles.rows(); ++t) {
+      const Eigen::Vector2d p0 = rest.row(triangles(t, 0)).transpose();
+      Eigen::Matrix2d e;
+      e.col(0) = rest.row(triangles(t, 1)).transpose() - p0;
+      e.col(1) = rest.row(triangles(t, 2)).transpose() - p0;
+      inverse_[t] = std::abs(e.determinant()) < 1e-12 ? Eigen::Matrix2d::Zero() : Eigen::Matrix2d(e.inverse());
+      if (inverse_[t].isZero()) continue;
+      double x0 = p0.x(), x1 = p0.x(), y0 = p0.y(), y1 = p0.y();
+      for (int k = 1; k < 3; ++k) {
+        x0 = std::min(x0, rest(triangles(t, k), 0)), x1 = std::max(x1, rest(triangles(t, k), 0));
+        y0 = std::min(y0, rest(triangles(t, k), 1)), y1 = std::max(y1, rest(triangles(t, k), 1));
+      }
+      for (int i = int(std::floor(y0 - 0.5)); i <= int(std::ceil(y1 - 0.5)); ++i)
+        for (int j = int(std::floor(x0 - 0.5)); j <= int(std::ceil(x1 - 0.5)); ++j) {
+          const int r = i - box_.y, c = j - box_.x;
+          if (r < 0 || c < 0 || r >= ids_.rows || c >= ids_.cols || ids_.at<int>(r, c) >= 0) continue;
+          Eigen::Vector3d w;
+          weights(int(t), Eigen::Vector2d(j + 0.5, i + 0.5), w);
+          if (w.minCoeff() >= -1e-9) ids_.at<int>(r, c) = int(t);
+        }
+    }
+  }
+
+  // The triangle holding p (or, near the mesh border, the nearest candidate with its affine map
+  // extended) and p's barycentric weights in it; false when no triangle is within a pixel.
+  bool locate(const Eigen::Vector2d& p, int& triangle, Eigen::Vector3d& w) const {
+    const int c0 = int(std::floor(p.x())) - box_.x, r0 = int(std::floor(p.y())) - box_.y;
+    int fallback = -1;
+    double fallback_score = -std::numeric_limits<double>::infinity();
+    static const int order[9][2] = {{0, 0}, {0, -1}, {0, 1}, {-1, 0}, {1, 0}, {-1, -1}, {-1, 1}, {1, -1}, {1, 1}};
+    for (const auto& o : order) {
+      const int r = r0 + o[0], c = c0 + o[1];
+      if (r < 0 || c < 0 || r >= ids_.rows || c >= ids_.cols) continue;
+      const int t = ids_.at<int>(r, c);
+      if (t < 0) continue;
+      Eigen::Vector3d b;
+      weights(t, p, b);
+      if (b.minCoeff() >= -1e-9) {
+        triangle = t, w = b;
+        return true;
+      }
+      if (b.minCoeff() > fallback_score) fallback_score = b.minCoeff(), fallback = t;
+    }
+    if (fallback < 0) return false;
+    triangle = fallback;
+    weights(fallback, p, w);
+    return true;
+  }
+
+ private:
+  void weights(int t, const Eigen::Vector2d& p, Eigen::Vector3d& w) const {
+    const Eigen::Vector2d b = inverse_[t] * (p - rest_.row(tri_(t, 0)).transpose());
+    w = Eigen::Vector3d(1 - b.x() - b.y(), b.x(), b.y());
+  }
+  const MeshVertices& rest_;
+  const MeshTriangles& tri_;
+  std::vector<Eigen::Matrix2d> inverse_;
+  cv::Rect box_;
+  cv::Mat ids_;
+};
+
+void composed_map_into(const TriangleLocator& locator, const MeshTriangles& triangles, const MeshVertices& deformed,
+                       cv::Rect grid, const cv::Mat& field, cv::Point field_origin, cv::Mat& out) {
+  out.create(grid.size(), CV_32FC2);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (int i = 0; i < grid.height; ++i) {
+    cv::Vec2f* o = out.ptr<cv::Vec2f>(i);
+    for (int j = 0; j < grid.width; ++j) {
+      Eigen::Vector2d x(grid.x + j + 0.5, grid.y + i + 0.5);
+      if (!field.empty()) x += sample_field(field, field_origin, x);
+      int t;
+      Eigen::Vector3d w;
+      if (!locator.locate(x, t, w)) {
+        o[j] = cv::Vec2f(nan, nan);
+        continue;
+      }
+      const Eigen::Vector2d y = w[0] * deformed.row(triangles(t, 0)).transpose() +
+                                w[1] * deformed.row(triangles(t, 1)).transpose() +
+                                w[2] * deformed.row(triangles(t, 2)).transpose();
+      o[j] = cv::Vec2f(float(y.x()), float(y.y()));
+    }
+  }
+}
+
+void check_mesh(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
+                const std::string& name) {
+  if (deformed.rows() != rest.rows() || !deformed.allFinite())
+    throw bad(name, "posed mesh must be finite with the rest mesh's " + std::to_string(rest.rows()) + " vertices");
+  for (Eigen::Index t = 0; t < triangles.rows(); ++t)
+    for (int k = 0; k < 3; ++k)
+      if (triangles(t, k) < 0 || triangles(t, k) >= rest.rows()) throw bad(name, "triangle index out of range");
+}
+
+// Bilinear premultiplied sample of a frame-space image at frame point (x, y); zero outside.
+inline cv::Vec4f sample_premultiplied(const cv::Mat& img, cv::Point origin, double x, double y) {
+  const double fx = x - origin.x - 0.5, fy = y - origin.y - 0.5;
+  const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
+  const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
+  return (premultiplied_texel(img, i, j) * (1 - ax) + premultiplied_texel(img, i, j + 1) * ax) * (1 - ay) +
+         (premultiplied_texel(img, i + 1, j) * (1 - ax) + premultiplied_texel(img, i + 1, j + 1) * ax) * ay;
+}
+
+// One layer drawn into its own buffer over `box` (output pixels): premultiplied colour and label.
+struct LayerImage {
+  cv::Rect box;
+  cv::Mat rgba;    // CV_32FC4 premultiplied
+  cv::Mat labels;  // CV_32SC1
+};
+
+void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
+  const MeshTriangles& tri = *L.triangles;
+  const cv::Rect grid = L.grid.empty() ? mesh_roi(*L.rest, cv::Size(1 << 20, 1 << 20), 1) : L.grid;
+  const TriangleLocator locator(*L.rest, tri);
+  cv::Mat map;
+  composed_map_into(locator, tri, L.posed, grid, L.residual, L.residual_origin, map);
+  // Output box of the moved grid.
+  double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+  for (int i = 0; i < map.rows; ++i)
+    for (const cv::Vec2f* m = map.ptr<cv::Vec2f>(i), *e = m + map.cols; m != e; ++m)
+      if (std::isfinite((*m)[0])) x0 = std::min<double>(x0, (*m)[0]), x1 = std::max<double>(x1, (*m)[0]),
+                                  y0 = std::min<double>(y0, (*m)[1]), y1 = std::max<double>(y1, (*m)[1]);
+  img.box = x0 > x1 ? cv::Rect() : cv::Rect(cv::Point(int(std::floor(x0)) - 1, int(std::floor(y0)) - 1),
+                                            cv::Point(int(std::ceil(x1)) + 2, int(std::ceil(y1)) + 2)) &
+                                       cv::Rect(cv::Point(0, 0), size);
+  if (img.box.empty()) return;
+  img.rgba.create(img.box.size(), CV_32FC4);
+  img.rgba.setTo(cv::Scalar::all(0));
+  img.labels.create(img.box.size(), CV_32SC1);
+  img.labels.setTo(cv::Scalar(0));
+  cv::Mat best(img.box.size(), CV_32FC1, cv::Scalar(-1.0f));  // alpha of the sample kept per pixel
+  const int ne = static_cast<int>(L.exemplars.size());
+  // Sub-labels from the heaviest exemplar (the first on a tie) when it has its own.
+  int label_source = -1;
+  for (int e = 0; e < ne; ++e)
+    if (label_source < 0 || L.exemplar_weights[e] > L.exemplar_weights[label_source]) label_source = e;
+  if (label_source >= 0 && L.exemplars[label_source]->sublabels.empty()) label_source = -1;
+  // Sample at the grid triangle with corners (ia, ja), (ib, jb), (ic, jc) and weights w.
+  auto shade = [&](const int (&ci)[3], const int (&cj)[3], const Eigen::Vector3d& w, const Eigen::Vector2d& x) {
+    cv::Vec4f c(0, 0, 0, 0);
+    if (ne == 0) {
+      c = sample_texture(L.texture, L.texture_origin, x.x(), x.y());
+      if (c[3] > 1 - 1e-5f) c = cv::Vec4f(c[0], c[1], c[2], 1.0f);
+      return c;
+    }
+    for (int e = 0; e < ne; ++e) {
+      const ExemplarLayer& ex = *L.exemplars[e];
+      double yx = 0, yy = 0;
+      bool ok = true;
+      for (int k = 0; k < 3 && ok; ++k) {
+        const cv::Vec2f m = ex.map.ptr<cv::Vec2f>(ci[k])[cj[k]];
+        ok = std::isfinite(m[0]);
+        yx += w[k] * m[0], yy += w[k] * m[1];
+      }
+      if (ok) c += sample_premultiplied(ex.image, ex.origin, yx, yy) * float(L.exemplar_weights[e]);
+    }
+    // Opaque stays exactly opaque, so nothing under an opaque layer leaks into its pixels.
+    if (c[3] > 1 - 1e-5f) c = cv::Vec4f(c[0] / c[3], c[1] / c[3], c[2] / c[3], 1.0f);
+    return c;
+  };
+  for (int i = 0; i + 1 < map.rows; ++i) {
+    const cv::Vec2f* m0 = map.ptr<cv::Vec2f>(i);
+    const cv::Vec2f* m1 = map.ptr<cv::Vec2f>(i + 1);
+    for (int j = 0; j + 1 < map.cols; ++j) {
+      // Two triangles per grid quad: (00, 01, 11) and (00, 11, 10) as (row, col) offsets.
+      for (int half = 0; half < 2; ++half) {
+        const int ci[3] = {i, half ? i + 1 : i, i + 1};
+        const int cj[3] = {j, j + 1, half ? j : j + 1};
+        const cv::Vec2f q[3] = {m0[j], half ? m1[j + 1] : m0[j + 1], half ? m1[j] : m1[j + 1]};
+        if (!(std::isfinite(q[0][0]) && std::isfinite(q[1][0]) && std::isfinite(q[2][0]))) continue;
+        Eigen::Matrix2d e;
+        e << q[1][0] - q[0][0], q[2][0] - q[0][0], q[1][1] - q[0][1], q[2][1] - q[0][1];
+        const double det = e.determinant();
+        if (std::abs(det) < 1e-12) continue;
+        const Eigen::Matrix2d inv = e.inverse();
+        const int px0 = std::max(img.box.x, int(std::floor(std::min({q[0][0], q[1][0], q[2][0]}) - 0.5f)));
+        const int px1 = std::min(img.box.br().x - 1, int(std::ceil(std::max({q[0][0], q[1][0], q[2][0]}) - 0.5f)));
+        const int py0 = std::max(img.box.y, int(std::floor(std::min({q[0][1], q[1][1], q[2][1]}) - 0.5f)));
+        const int py1 = std::min(img.box.br().y - 1, int(std::ceil(std::max({q[0][1], q[1][1], q[2][1]}) - 0.5f)));
+        for (int py = py0; py <= py1; ++py)
+          for (int px = px0; px <= px1; ++px) {
+            const Eigen::Vector2d b = inv * Eigen::Vector2d(px + 0.5 - q[0][0], py + 0.5 - q[0][1]);
+            const Eigen::Vector3d w(1 - b.x() - b.y(), b.x(), b.y());
+            // Closed test with a small tolerance: shared edges are covered by both sides, no cracks.
+            if (w.minCoeff() < -1e-9) continue;
+            const double tx = grid.x + 0.5 + cj[0] * w[0] + cj[1] * w[1] + cj[2] * w[2];
+            const double ty = grid.y + 0.5 + ci[0] * w[0] + ci[1] * w[1] + ci[2] * w[2];
+            const int r = py - img.box.y, c = px - img.box.x;
+            float& kept = best.ptr<float>(r)[c];
+            // A covered pixel keeps its first sample unless a later one is more opaque (folds).
+            if (kept >= 1.0f) continue;
+            const cv::Vec4f col = shade(ci, cj, w, Eigen::Vector2d(tx, ty));
+            if (col[3] <= kept) continue;
+            kept = col[3];
+            img.rgba.ptr<cv::Vec4f>(r)[c] = col;
+            int& lab = img.labels.ptr<int>(r)[c];
+            lab = 0;
+            if (col[3] >= 0.5f) {
+              int sub = 0;
+              if (label_source >= 0) {
+                const ExemplarLayer& ex = *L.exemplars[label_source];
+                double yx = 0, yy = 0;
+                for (int k = 0; k < 3; ++k) {
+                  const cv::Vec2f m = ex.map.ptr<cv::Vec2f>(ci[k])[cj[k]];
+                  yx += w[k] * m[0], yy += w[k] * m[1];
+                }
+                const int si = int(std::floor(yy)) - ex.origin.y, sj = int(std::floor(yx)) - ex.origin.x;
+                if (si >= 0 && sj >= 0 && si < ex.sublabels.rows && sj < ex.sublabels.cols) sub = ex.sublabels.ptr<uchar>(si)[sj];
+              } else {
+                const int si = int(std::floor(ty)), sj = int(std::floor(tx));
+                if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
+                  sub = L.sublabels.ptr<uchar>(si)[sj];
+              }
+              lab = 1 + 16 * L.layer_index + std::min(sub, 14);  // clamped: not rescanned per frame
+            }
+          }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
+                     cv::Rect grid, const cv::Mat& field, cv::Point field_origin) {
+  check_mesh(rest, triangles, deformed, "deformed");
+  if (grid.width <= 0 || grid.height <= 0) throw bad("grid", "must be a non-empty rectangle");
+  if (!field.empty() && field.type() != CV_32FC2) throw bad("field", "must be H x W x 2 float32");
+  const TriangleLocator locator(rest, triangles);
+  cv::Mat out;
+  composed_map_into(locator, triangles, deformed, grid, field, field_origin, out);
+  return out;
 }
 
 void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderResult& out) {
@@ -269,114 +569,51 @@ void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderRe
     const LayerDraw& L = layers[n];
     const std::string name = "layers[" + std::to_string(n) + "]";
     if (!L.rest || !L.triangles) throw bad(name, "has no mesh");
-    if (L.posed.rows() != L.rest->rows() || !L.posed.allFinite())
-      throw bad(name, "posed mesh must be finite with the rest mesh's " + std::to_string(L.rest->rows()) + " vertices");
-    check_rgba(L.texture, name + ".texture");
+    check_mesh(*L.rest, *L.triangles, L.posed, name);
+    if (L.exemplars.empty()) check_rgba(L.texture, name + ".texture");
     if (!L.residual.empty() && L.residual.type() != CV_32FC2) throw bad(name + ".residual", "must be H x W x 2 float32");
     if (!L.sublabels.empty() && L.sublabels.type() != CV_8UC1) throw bad(name + ".sublabels", "must be uint8");
     if (L.layer_index < 0 || L.layer_index > 31) throw bad(name, "layer_index must be in 0..31 (label palette)");
-    const int nv = static_cast<int>(L.rest->rows());
-    for (Eigen::Index t = 0; t < L.triangles->rows(); ++t)
-      for (int k = 0; k < 3; ++k)
-        if ((*L.triangles)(t, k) < 0 || (*L.triangles)(t, k) >= nv) throw bad(name, "triangle index out of range");
+    if (L.exemplar_weights.size() != L.exemplars.size()) throw bad(name, "needs one weight per exemplar");
+    const cv::Size g = L.grid.empty() ? cv::Size() : L.grid.size();
+    for (size_t e = 0; e < L.exemplars.size(); ++e) {
+      const ExemplarLayer* ex = L.exemplars[e];
+      if (!ex) throw bad(name, "null exemplar");
+      check_rgba(ex->image, name + ".exemplars[" + std::to_string(e) + "].image");
+      if (!ex->sublabels.empty() && (ex->sublabels.type() != CV_8UC1 || ex->sublabels.size() != ex->image.size()))
+        throw bad(name + ".exemplars[" + std::to_string(e) + "].sublabels", "must be uint8 the size of the image");
+      if (L.grid.empty() || ex->map.type() != CV_32FC2 || ex->map.size() != g)
+        throw bad(name + ".exemplars[" + std::to_string(e) + "].map", "must be H x W x 2 float32 over the layer's grid");
+    }
   }
   // create() keeps the caller's buffers when the size matches: no fresh pages to fault in per frame.
   out.rgba.create(size, CV_32FC4);
   out.rgba.setTo(cv::Scalar::all(0));  // premultiplied while compositing
   out.labels.create(size, CV_32SC1);
   out.labels.setTo(cv::Scalar(0));
-  const cv::Rect frame(cv::Point(0, 0), size);
 
-  // Per posed triangle: the inverse edge matrix and pixel span; triangles binned by bands of rows.
-  struct Raster {
-    Eigen::Matrix2d inverse;
-    Eigen::Vector2d q0, p0, p1, p2;
-    int x0, x1, y0, y1;
-  };
-  constexpr int kBand = 8;
-  struct LayerRaster {
-    cv::Rect box;
-    std::vector<Raster> triangles;
-    std::vector<std::vector<int>> bands;  // band (py / kBand) -> triangles touching it, in mesh order
-  };
-  std::vector<LayerRaster> prepared(layers.size());
-  for (size_t n = 0; n < layers.size(); ++n) {
-    const LayerDraw& L = layers[n];
-    const MeshTriangles& tri = *L.triangles;
-    LayerRaster& lr = prepared[n];
-    lr.box = mesh_roi(L.posed, size, 1) & frame;
-    if (lr.box.empty()) continue;
-    lr.bands.resize((size.height + kBand - 1) / kBand);
-    for (Eigen::Index t = 0; t < tri.rows(); ++t) {
-      Raster r;
-      r.q0 = L.posed.row(tri(t, 0)).transpose();
-      const Eigen::Vector2d q1 = L.posed.row(tri(t, 1)).transpose(), q2 = L.posed.row(tri(t, 2)).transpose();
-      Eigen::Matrix2d e;
-      e.col(0) = q1 - r.q0;
-      e.col(1) = q2 - r.q0;
-      if (std::abs(e.determinant()) < 1e-12) continue;
-      r.inverse = e.inverse();
-      r.p0 = L.rest->row(tri(t, 0)).transpose();
-      r.p1 = L.rest->row(tri(t, 1)).transpose();
-      r.p2 = L.rest->row(tri(t, 2)).transpose();
-      r.x0 = std::max(lr.box.x, int(std::floor(std::min({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
-      r.x1 = std::min(lr.box.br().x - 1, int(std::ceil(std::max({r.q0.x(), q1.x(), q2.x()}) - 0.5)));
-      r.y0 = std::max(lr.box.y, int(std::floor(std::min({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
-      r.y1 = std::min(lr.box.br().y - 1, int(std::ceil(std::max({r.q0.y(), q1.y(), q2.y()}) - 0.5)));
-      if (r.x0 > r.x1 || r.y0 > r.y1) continue;
-      for (int band = r.y0 / kBand; band <= r.y1 / kBand; ++band) lr.bands[band].push_back(int(lr.triangles.size()));
-      lr.triangles.push_back(r);
+  // Every layer into its own buffer (layers in parallel; a layer alone is serial, so deterministic),
+  // then composited back to front.
+  std::vector<LayerImage> drawn(layers.size());
+#pragma omp parallel for schedule(dynamic)
+  for (int n = 0; n < int(layers.size()); ++n) draw_layer(layers[n], size, drawn[n]);
+#pragma omp parallel for schedule(static)
+  for (int py = 0; py < size.height; ++py) {
+    cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(py);
+    int* lab = out.labels.ptr<int>(py);
+    for (const LayerImage& img : drawn) {
+      if (py < img.box.y || py >= img.box.br().y) continue;
+      const cv::Vec4f* src = img.rgba.ptr<cv::Vec4f>(py - img.box.y);
+      const int* sl = img.labels.ptr<int>(py - img.box.y);
+      for (int c = 0; c < img.box.width; ++c) {
+        cv::Vec4f& d = dst[img.box.x + c];
+        d = src[c] + d * (1 - src[c][3]);
+        if (sl[c]) lab[img.box.x + c] = sl[c];
+      }
     }
-  }
-  // One parallel pass over output rows; each row draws every layer back to front, and inside a
-  // layer the triangles go in mesh order, so a folded mesh resolves the same way on any thread count.
-#pragma omp parallel
-  {
-    std::vector<Eigen::Vector2d> under(size.width);
-    std::vector<char> covered(size.width);
-#pragma omp for schedule(dynamic, kBand)
-    for (int py = 0; py < size.height; ++py) {
-      const double cy = py + 0.5;
-      cv::Vec4f* dst = out.rgba.ptr<cv::Vec4f>(py);
-      int* lab = out.labels.ptr<int>(py);
-      for (size_t n = 0; n < layers.size(); ++n) {
-        const LayerDraw& L = layers[n];
-        const LayerRaster& lr = prepared[n];
-        if (py < lr.box.y || py >= lr.box.br().y) continue;
-        std::fill(covered.begin() + lr.box.x, covered.begin() + lr.box.br().x, 0);
-        for (int t : lr.bands[py / kBand]) {
-          const Raster& r = lr.triangles[t];
-          if (py < r.y0 || py > r.y1) continue;
-          for (int px = r.x0; px <= r.x1; ++px) {
-            const Eigen::Vector2d b = r.inverse * (Eigen::Vector2d(px + 0.5, cy) - r.q0);
-            const double w0 = 1 - b.x() - b.y();
-            // Closed test with a small tolerance: shared edges are covered by both sides, no cracks.
-            if (w0 < -1e-9 || b.x() < -1e-9 || b.y() < -1e-9) continue;
-            under[px] = w0 * r.p0 + b.x() * r.p1 + b.y() * r.p2;
-            covered[px] = 1;
-          }
-        }
-        for (int c = lr.box.x; c < lr.box.br().x; ++c) {
-          if (!covered[c]) continue;
-          const Eigen::Vector2d& y = under[c];
-          Eigen::Vector2d x = y;
-          if (!L.residual.empty())  // invert x + u(x) = y by fixed-point iteration (u is smooth and small)
-            for (int k = 0; k < 4; ++k) x = y - sample_field(L.residual, L.residual_origin, x);
-          const cv::Vec4f src = sample_texture(L.texture, L.texture_origin, x.x(), x.y());
-          dst[c] = src + dst[c] * (1 - src[3]);
-          const int si = int(std::floor(x.y())), sj = int(std::floor(x.x()));
-          if (texel_alpha(L.texture, si - L.texture_origin.y, sj - L.texture_origin.x) >= 0.5f) {
-            int sub = 0;
-            if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
-              sub = L.sublabels.ptr<uchar>(si)[sj];
-            lab[c] = 1 + 16 * L.layer_index + std::min(sub, 14);  // clamped: not rescanned per frame
-          }
-        }
-      }
-      for (int c = 0; c < size.width; ++c) {  // back to straight alpha
-        cv::Vec4f& p = dst[c];
-        p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
-      }
+    for (int c = 0; c < size.width; ++c) {  // back to straight alpha
+      cv::Vec4f& p = dst[c];
+      p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
     }
   }
 }
@@ -551,7 +788,9 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
       throw bad("vote.source_joints", "needs one skeleton per voted frame (" + std::to_string(ne) + ")");
   }
   if (blend_residual) check_per_layer(vote.residuals.size(), "vote.residuals");
-  if (blend_texture) check_per_layer(vote.textures.size(), "vote.textures");
+  const bool sampled = blend_texture && !vote.exemplars.empty();  // P_t sampled from the painted layers
+  if (sampled) check_per_layer(vote.exemplars.size(), "vote.exemplars");
+  else if (blend_texture) check_per_layer(vote.textures.size(), "vote.textures");
   const bool cropped = !vote.crops.empty();
   if (cropped) check_per_layer(vote.crops.size(), "vote.crops");
   std::vector<int> order = options.draw_order;
@@ -573,7 +812,16 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
   std::vector<std::vector<Similarity2>> layer_to_local(nl);
   for (int l = 0; l < nl; ++l) {
     const cv::Size expected = cropped ? vote.crops[l].size() : poser.layer(l).texture.size();
-    if (blend_texture)
+    if (sampled) {
+      if (int(vote.exemplars[l].size()) != ne)
+        throw bad("vote.exemplars[" + std::to_string(l) + "]", "needs one painted layer per voted frame (" + std::to_string(ne) + ")");
+      for (const ExemplarLayer& ex : vote.exemplars[l]) {
+        check_rgba(ex.image, "vote.exemplars[" + std::to_string(l) + "].image");
+        if (ex.map.type() != CV_32FC2 || ex.map.size() != expected)
+          throw bad("vote.exemplars[" + std::to_string(l) + "].map",
+                    cropped ? "maps must be float32 (H, W, 2) of the layer crop's size" : "maps must be float32 (H, W, 2) of the template's size");
+      }
+    } else if (blend_texture)
       for (const cv::Mat& t : vote.textures[l])
         if (t.size() != expected)
           throw bad("vote.textures[" + std::to_string(l) + "]",
@@ -599,7 +847,7 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
       const cv::Rect blend_roi = cropped ? cv::Rect() : out.rois[l];
       if (blend_residual) blend_fields(vote.residuals[l], vote.weights, blend_roi, out.residuals[l]);
       else out.residuals[l].release();
-      if (blend_texture) blend_textures(vote.textures[l], vote.weights, blend_roi, out.textures[l]);
+      if (blend_texture && !sampled) blend_textures(vote.textures[l], vote.weights, blend_roi, out.textures[l]);
       else out.textures[l].release();
     } catch (const std::exception& e) {
 #pragma omp critical
@@ -610,7 +858,12 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
   progress.report(0.4);
   progress.throw_if_cancelled();
 
-  out.posed = poser.pose(local, target_joints);
+  if (blend_shape) {
+    const PoseOffsets offsets = poser.blend_offsets(vote.meshes, vote.source_joints, vote.weights);
+    out.posed = poser.pose(local, target_joints, &offsets);
+  } else {
+    out.posed = poser.pose(local, target_joints);
+  }
   progress.report(0.5);
   progress.throw_if_cancelled();
 
@@ -620,8 +873,14 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
     d.rest = &poser.layer(l).rest;
     d.triangles = &poser.layer(l).triangles;
     d.posed = out.posed[l];
-    d.texture = blend_texture ? out.textures[l] : poser.layer(l).texture;
-    d.texture_origin = blend_texture ? out.rois[l].tl() : cv::Point(0, 0);
+    d.texture = blend_texture && !sampled ? out.textures[l] : poser.layer(l).texture;
+    d.texture_origin = blend_texture && !sampled ? out.rois[l].tl() : cv::Point(0, 0);
+    d.grid = out.rois[l];
+    if (sampled)
+      for (int k = 0; k < ne; ++k) {
+        d.exemplars.push_back(&vote.exemplars[l][k]);
+        d.exemplar_weights.push_back(vote.weights[k]);
+      }
     d.residual = out.residuals[l];
     d.residual_origin = out.rois[l].tl();
     d.sublabels = poser.layer(l).sublabels;

@@ -222,6 +222,139 @@ TEST(TargetGuides, ReproducesTheExemplarFrameAtItsOwnPose) {
   disk.expect_reproduced(out.render, 0, "exemplar round trip");
 }
 
+TEST(ComposedMap, IsTheMeshAffineMapAfterTheField) {
+  // P affine (so exact on any triangle), u a known field: M(x) = A (x + u(x)) + t at pixel centres.
+  const WarpedDisk disk;
+  const cv::Rect grid(20, 30, 60, 40);
+  const cv::Mat m = composed_map(disk.mesh.v, disk.mesh.t, disk.posed(), grid, disk.residual, {0, 0});
+  ASSERT_EQ(m.size(), grid.size());
+  double worst = 0;
+  for (int i = 0; i < m.rows; ++i)
+    for (int j = 0; j < m.cols; ++j) {
+      const Eigen::Vector2d x(grid.x + j + 0.5, grid.y + i + 0.5);
+      const cv::Vec2f u = disk.residual.at<cv::Vec2f>(grid.y + i, grid.x + j);
+      const Eigen::Vector2d want = disk.a * (x + Eigen::Vector2d(u[0], u[1])) + disk.t;
+      const cv::Vec2f got = m.at<cv::Vec2f>(i, j);
+      worst = std::max(worst, (want - Eigen::Vector2d(got[0], got[1])).norm());
+    }
+  EXPECT_LE(worst, 1e-3);  // float32 storage of positions ~200 px
+  // Off the mesh (the lattice spans 4..124): NaN.
+  const cv::Mat off = composed_map(disk.mesh.v, disk.mesh.t, disk.posed(), cv::Rect(0, 0, 2, 2));
+  EXPECT_TRUE(std::isnan(off.at<cv::Vec2f>(0, 0)[0]));
+  EXPECT_THROW(composed_map(disk.mesh.v, disk.mesh.t, disk.posed().topRows(3), grid), std::invalid_argument);
+}
+
+TEST(TargetGuides, SampledExemplarReproducesThePaintedLayerExactly) {
+  // The painted frame is the ground-truth warp of the textured disk; its composed map is built from the
+  // same P_d and P_r. Rendered at its own pose, sampling the painted layer gives back its pixels (one
+  // interpolation at pixel centres), where a rectified P_t image resampled again does not.
+  const WarpedDisk disk;
+  cv::Mat painted(disk.size, CV_32FC4, cv::Scalar::all(0));
+  const Eigen::Matrix2d a_inv = disk.a.inverse();
+  for (int r = 0; r < painted.rows; ++r)
+    for (int c = 0; c < painted.cols; ++c) {
+      const Eigen::Vector2d y = a_inv * (Eigen::Vector2d(c + 0.5, r + 0.5) - disk.t);
+      Eigen::Vector2d x = y;
+      for (int k = 0; k < 50; ++k) x = y - WarpedDisk::residual_at(x);
+      const cv::Vec3f g = WarpedDisk::texture_at(x.x(), x.y());
+      if ((x - disk.centre).norm() < disk.radius) painted.at<cv::Vec4f>(r, c) = cv::Vec4f(g[0], g[1], g[2], 1.0f);
+    }
+  MeshVertices template_joints(2, 2);
+  template_joints << 40, 64, 90, 64;
+  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
+  const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
+  const cv::Rect crop(0, 0, 128, 128);
+  VotedFrames vote;
+  vote.weights = {1.0};
+  vote.source_joints = {transform(template_joints, disk.a, disk.t)};
+  vote.meshes = {{disk.posed()}};
+  vote.residuals = {{disk.residual}};
+  vote.crops = {crop};
+  ExemplarLayer ex;
+  ex.image = painted;
+  ex.map = composed_map(disk.mesh.v, disk.mesh.t, disk.posed(), crop, disk.residual, crop.tl());
+  vote.exemplars = {{ex}};
+  GuideOptions options;
+  options.size = disk.size;
+  const TargetGuides out = target_guides(poser, vote, vote.source_joints[0], options);
+  // Wherever the painted layer is opaque and the render covers it, the pixel is the painted pixel.
+  double sq = 0;
+  int n = 0, agree = 0, fg = 0;
+  for (int r = 0; r < painted.rows; ++r)
+    for (int c = 0; c < painted.cols; ++c) {
+      const cv::Vec4f p = painted.at<cv::Vec4f>(r, c), o = out.render.rgba.at<cv::Vec4f>(r, c);
+      const bool in_truth = p[3] >= 0.5f, in_render = out.render.labels.at<int>(r, c) != 0;
+      fg += in_truth || in_render;
+      agree += in_truth && in_render;
+      if (p[3] == 1.0f && o[3] == 1.0f) {
+        for (int ch = 0; ch < 3; ++ch) sq += (o[ch] - p[ch]) * (o[ch] - p[ch]);
+        ++n;
+      }
+    }
+  const double psnr = 10 * std::log10(1.0 / (sq / (3.0 * n)));
+  std::cout << "[ sampled exemplar ] PSNR " << psnr << " dB over " << n << " px, label agreement "
+            << 100.0 * agree / fg << " %\n";
+  EXPECT_GT(n, 5000);
+  EXPECT_GE(psnr, 60.0);
+  EXPECT_GE(double(agree) / fg, 0.999);
+  // A map of the wrong size is a clear error.
+  vote.exemplars[0][0].map = ex.map(cv::Rect(0, 0, 10, 10)).clone();
+  EXPECT_THROW(target_guides(poser, vote, vote.source_joints[0], options), std::invalid_argument);
+}
+
+TEST(PuppetPoser, OffsetsKeepAFramesOwnMeshOnItsOwnSkeleton) {
+  // Two layers meet at the elbow, but in the painted frame the forearm's elbow point sits 4 px below
+  // the upper arm's: the stylized elbow S_p is their mean. Posing on S_p pulls both onto it; with the
+  // frame's own offsets the frame's meshes stay as they were.
+  const Arm arm;
+  const PuppetPoser poser = arm.poser();
+  std::vector<MeshVertices> frame = {arm.layers[0].rest, arm.layers[1].rest};
+  for (Eigen::Index v = 0; v < frame[1].rows(); ++v) frame[1](v, 1) += 4;
+  MeshVertices sp = arm.template_joints;
+  sp(1, 1) += 2;  // the elbow: mean of the two layers' elbow points
+  sp(2, 1) += 4;
+  std::vector<MeshVertices> local;
+  for (int l = 0; l < 2; ++l) local.push_back(poser.to_local(l, sp).apply(frame[l]));
+  const PoseOffsets offsets = poser.blend_offsets({{frame[0]}, {frame[1]}}, {sp}, {1.0});
+  const auto kept = poser.pose(local, sp, &offsets);
+  const auto pulled = poser.pose(local, sp);
+  double kept_err = 0, pulled_err = 0;
+  for (int l = 0; l < 2; ++l) {
+    kept_err = std::max(kept_err, (kept[l] - frame[l]).cwiseAbs().maxCoeff());
+    pulled_err = std::max(pulled_err, (pulled[l] - frame[l]).cwiseAbs().maxCoeff());
+  }
+  std::cout << "[ own skeleton ] max vertex change with offsets " << kept_err << " px, without " << pulled_err << " px\n";
+  EXPECT_LE(kept_err, 1e-6);
+  EXPECT_GT(pulled_err, 1.0);
+}
+
+TEST(RenderLayers, AFoldShowsTheOpaqueSideWhateverTheTriangleOrder) {
+  // A strip folded in half: its left (opaque) half is mirrored onto its right (transparent) half. Both
+  // cover the same pixels; the opaque sample wins for either triangle order.
+  const Lattice strip = lattice(0, 0, 40, 20, 4);
+  cv::Mat tex = flat_rgba(cv::Size(48, 24), cv::Rect(0, 0, 20, 20), {1, 0, 0, 1});
+  MeshVertices folded = strip.v;
+  for (Eigen::Index v = 0; v < folded.rows(); ++v) folded(v, 0) = 20 + std::abs(folded(v, 0) - 20) + 10;
+  const MeshTriangles reversed = strip.t.colwise().reverse();
+  for (const MeshTriangles* tris : {&strip.t, &reversed}) {
+    LayerDraw d;
+    d.rest = &strip.v;
+    d.triangles = tris;
+    d.posed = folded;
+    d.texture = tex;
+    const RenderResult out = render_layers({d}, cv::Size(80, 30));
+    int red = 0, holes = 0;
+    for (int r = 2; r < 18; ++r)
+      for (int c = 32; c < 48; ++c) {
+        const cv::Vec4f p = out.rgba.at<cv::Vec4f>(r, c);
+        red += p[3] == 1.0f && p[0] == 1.0f;
+        holes += p[3] < 1.0f;
+      }
+    EXPECT_EQ(holes, 0);
+    EXPECT_EQ(red, 16 * 16);
+  }
+}
+
 TEST(RenderLayers, LaterLayersAreDrawnOnTop) {
   const Arm arm;
   std::vector<LayerDraw> draws;

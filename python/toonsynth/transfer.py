@@ -7,6 +7,8 @@ P_d is blended by N-way ARAP, P_r and P_t linearly, the puppet is posed on the s
 rendered into the guides G_seg and G_app; guided synthesis then paints the frame from the voted
 exemplar frames and their own guides (weights G_seg 2, G_app 1 [paper]).
 """
+import threading
+
 import numpy as np
 
 from . import _native, motion
@@ -104,6 +106,9 @@ class TargetRenderer:
         self.draw_order = sorted(range(len(lname)), key=lambda l: (-puppet["layers"][l]["depth"], l))
         self.exemplar_paths = exemplar_paths  # [(source frame, {layer: path})], same order as style.frames
         self._exemplars = {}
+        self._painted = {}
+        self._lock = threading.Lock()
+        self._frame_locks = {}
 
     # -- motion ---------------------------------------------------------------------------------
 
@@ -119,9 +124,28 @@ class TargetRenderer:
 
     def exemplar(self, k):
         """Painted frame k's style image (composite RGBA) and its guides (G_seg, G_app), built once."""
-        if k not in self._exemplars:
+        self._load(k)
+        return self._exemplars[k]
+
+    def painted(self, k):
+        """Painted frame k's layers and composed maps P_d(x + P_r(x)) as the renderer samples them: the
+        rectified texture P_t(x) = S(M(x)) is read straight from the artist's pixels, one resampling
+        (a P_t image on the template grid, resampled again by the render, costs ~6 dB; docs/blend-render.md)."""
+        self._load(k)
+        return self._painted[k]
+
+    def _load(self, k):
+        # One lock per painted frame: worker threads load different frames at once, never one twice.
+        with self._lock:
+            lock = self._frame_locks.setdefault(k, threading.Lock())
+        with lock:
+            if k in self._exemplars:
+                return
             layers, labels = self.analyzer.load_frame(self.exemplar_paths[k][1])
+            st = self.style
             sub = [None if l is None else np.clip(l, 0, 14).astype(np.uint8) for l in labels]
+            self._painted[k] = _native.PaintedFrame(self.poser, layers, st.deformed[k], st.residuals[k], st.crops,
+                                                    frame_labels=sub)
             comp = _native.composite_layers([layers[l] for l in self.draw_order],
                                             [sub[l] for l in self.draw_order] if any(s is not None for s in sub) else [])
             # composite_layers numbers layers by their position in the list: map back to puppet layers.
@@ -130,7 +154,6 @@ class TargetRenderer:
             app = _native.appearance_guide(comp["rgba"], lab, self.sigma_space)
             # 8-bit, as painted: a quarter of float32's memory for every exemplar frame kept.
             self._exemplars[k] = (_to_u8(comp["rgba"]), seg, _to_u8(app[..., :3]))
-        return self._exemplars[k]
 
     # -- one target frame -------------------------------------------------------------------------
 
@@ -144,8 +167,9 @@ class TargetRenderer:
             self.poser, ws, [st.stylized_joints[k] for k in ks],
             [[st.deformed[k][l] for k in ks] for l in range(nl)],
             residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)],
-            textures=[[st.textures[k][l] for k in ks] for l in range(nl)],
-            crops=st.crops, target_joints=np.asarray(target_joints, np.float64), size=self.size,
+            textures=None if mode == "full" else [[st.textures[k][l] for k in ks] for l in range(nl)],
+            crops=st.crops, painted=[self.painted(k) for k in ks] if mode == "full" else None,
+            target_joints=np.asarray(target_joints, np.float64), size=self.size,
             mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order)
 
     def synthesize(self, voted, guides, frame_seed, cancel=None):

@@ -259,12 +259,10 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
         fg = (g["labels"] > 0) | (seg.sum(axis=2) > 0)
         agree.append((g["seg"][fg] == seg[fg]).all(axis=1).mean())
     print("reproduction PSNR %s dB, label agreement %s" % (np.round(psnrs, 1), np.round(agree, 4)))
-    # Measured at 128²: 23-25 dB, 91-92 % (at 512²: 26-27 dB, 93-94 %). Issue 5 asks for 35 dB / 99 %.
-    # Two losses, measured at 512²: posing pulls each layer's attachments onto the shared joints S_p (the
-    # torso and head move up to ~5 px off their own P_d), and even with posing off (exact P_d) the texture
-    # round trip (pulled back through D(x + u(x)), rendered through the inverted residual, bilinear both
-    # ways) gives only 28 dB / 95 %. A regression guard until fixed.
-    assert min(psnrs) >= 21.0 and min(agree) >= 0.88
+    # Issue 5's bar. Measured at 128²: 88-101 dB, 99.7-100 % labels: posing keeps each layer's own offsets
+    # from the joints (PoseOffsets) and P_t is sampled from the painted layer through the same composed map
+    # that placed it (one resampling; the P_t-image round trip gave 28 dB / 95 %).
+    assert min(psnrs) >= 35.0 and min(agree) >= 0.99
 
 
 def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):

@@ -47,6 +47,14 @@ struct PoseOptions {
 Similarity2 layer_frame(const std::vector<LayerAttachment>& attachments, const MeshVertices& template_joints,
                         const MeshVertices& joints, const std::vector<int>& parents, bool allow_scale);
 
+// Where the voted examples put each attachment point and junction relative to the skeleton, in bone-local
+// (template-aligned) coordinates. Posing keeps these offsets instead of pulling every layer onto the
+// shared joint: a frame posed on its own stylized skeleton S_p is then its own P_d again.
+struct PoseOffsets {
+  std::vector<std::vector<Eigen::Vector2d>> attachments;  // [layer][attachment]: point - joint
+  std::vector<Eigen::Vector2d> junctions;                 // [junction]: point_a - point_b, layer_a's frame
+};
+
 // Everything per puppet that is prefactored once and reused for every frame: the ARAP blend solver
 // of each layer and the pose system (Laplacian + attachment and junction soft constraints).
 class PuppetPoser {
@@ -68,7 +76,15 @@ class PuppetPoser {
   // Poses local-frame layer meshes (one per layer, e.g. the blend results, or the rest meshes) onto
   // a target skeleton: bone frames, then ARAP iterations that keep each layer's local shape while
   // pulling attachments onto their joints and junction points together. Returns meshes in output pixels.
-  std::vector<MeshVertices> pose(const std::vector<MeshVertices>& local, const MeshVertices& target_joints) const;
+  // offsets (optional, see blend_offsets) are kept; without them attachments go onto their joints and
+  // junction points onto each other.
+  std::vector<MeshVertices> pose(const std::vector<MeshVertices>& local, const MeshVertices& target_joints,
+                                 const PoseOffsets* offsets = nullptr) const;
+
+  // The weighted mean offsets of K voted examples: meshes [layer][k] in source-frame pixels,
+  // source_joints[k] their skeletons S_p(k) (J x 2), weights summing to 1.
+  PoseOffsets blend_offsets(const std::vector<std::vector<MeshVertices>>& meshes,
+                            const std::vector<MeshVertices>& source_joints, const std::vector<double>& weights) const;
 
  private:
   struct Constraint {
@@ -92,18 +108,38 @@ class PuppetPoser {
   PoseOptions options_;
 };
 
+// One painted exemplar frame's layer, sampled where the renderer needs it (the lazy rectified texture
+// P_t(x) = S(M(x)), read through one interpolation instead of being resampled onto the template grid first).
+struct ExemplarLayer {
+  cv::Mat image;               // frame-space RGBA (CV_8UC4 / CV_32FC4, straight) crop of the painted layer
+  cv::Point origin{0, 0};      // frame pixel of image(0, 0)
+  cv::Mat map;                 // CV_32FC2 composed_map of this frame's P_d and P_r over the layer's grid
+  cv::Mat sublabels;           // optional CV_8UC1 (0..14) the size of image: the frame's own sub-labels
+};
+
 // One layer to rasterise: its template mesh posed into the output frame, and what to sample.
 struct LayerDraw {
   const MeshVertices* rest = nullptr;       // template-space vertices
   const MeshTriangles* triangles = nullptr;
   MeshVertices posed;                       // output-frame vertices (same rows as rest)
-  cv::Mat texture;                          // RGBA CV_8UC4/CV_32FC4 straight alpha
+  cv::Mat texture;                          // RGBA CV_8UC4/CV_32FC4 straight alpha (unused with exemplars)
   cv::Point texture_origin{0, 0};           // template pixel of texture(0, 0)
   cv::Mat residual;                         // optional CV_32FC2 field u (template(x) ~ rectified(x + u(x)))
   cv::Point residual_origin{0, 0};
   cv::Mat sublabels;                        // optional CV_8UC1 (template canvas, origin 0), values 0..14
   int layer_index = 0;                      // puppet layer number, for the label id
+  cv::Rect grid;                            // template pixels whose images are drawn (empty = rest mesh box)
+  // Optional: instead of `texture`, the weighted exemplar layers (maps over `grid`; weights sum to 1).
+  std::vector<const ExemplarLayer*> exemplars;
+  std::vector<double> exemplar_weights;
 };
+
+// The composed map M(x) = P(x + u(x)) of a layer at the template pixel centres of `grid`: P is the
+// piecewise-affine map of the rest mesh onto `deformed`, u the optional residual field (origin
+// field_origin, zero outside it). CV_32FC2 (x, y) output positions, NaN where x + u(x) leaves the mesh.
+// Rendering and rectification share it, so a frame rendered with its own P_d, P_r lands exactly.
+cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
+                     cv::Rect grid, const cv::Mat& field = cv::Mat(), cv::Point field_origin = {0, 0});
 
 struct RenderResult {
   cv::Mat rgba;    // CV_32FC4, straight alpha, layers composited back to front
@@ -114,10 +150,13 @@ struct RenderResult {
 // are 1..511; throws std::invalid_argument outside those ranges.
 int label_id(int layer, int sublabel);
 
-// Rasterises the layers in the given order (back to front) into an output of `size`. Each output
-// pixel covered by a posed triangle is mapped back through the triangle's barycentrics to a
-// template point y, then through the inverse residual (x with x + u(x) = y, fixed-point) to the
-// template pixel x whose texture (bilinear) and label (nearest; needs texture alpha >= 0.5) it shows.
+// Rasterises the layers in the given order (back to front) into an output of `size`. A layer is drawn
+// as the fine mesh of its template pixel grid moved by composed_map (posed mesh after the residual):
+// each output pixel inside a moved grid triangle shows the template point x under it -- the texture
+// (bilinear) at x, or the exemplars sampled at their own maps' images of x -- and is labelled where
+// that sample's alpha >= 0.5 (sub-label, nearest: the heaviest exemplar's own at its image of x when it
+// has sub-labels, else the template's at x). Where a folded layer covers a pixel twice, the more
+// opaque sample wins (the first on a tie), so the result is the same on any thread count.
 // The second form reuses out's buffers when their size matches (no fresh pages per frame).
 RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size);
 void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderResult& out);
@@ -161,6 +200,9 @@ struct VotedFrames {
   // rectangle (the analysis keeps each layer's crop, not the whole canvas, to bound memory).
   // Empty = they are full template-canvas images.
   std::vector<cv::Rect> crops;
+  // Optional, for Full mode: [layer][k] the painted layers with their composed maps (over crops[l], or
+  // the template canvas without crops). Given, they replace `textures`: P_t is sampled, not resampled.
+  std::vector<std::vector<ExemplarLayer>> exemplars;
 };
 
 struct GuideOptions {

@@ -181,7 +181,10 @@ def _write_exemplar_frame(f):
     labels = np.zeros((size, size), np.uint8)
     for q, sub, x0, y0, index in quantized:
         spec = puppet.layers[index].spec
-        _write_png(os.path.join(out_dir, patterns["layers"].format(frame=f, layer=spec.name)), q, (size, size), x0, y0)
+        layer_path = os.path.join(out_dir, patterns["layers"].format(frame=f, layer=spec.name))
+        _write_png(layer_path, q, (size, size), x0, y0)
+        if spec.sublabels:  # the layer's own sub-label map beside it (eyes, mouth, belt), as an artist paints it
+            _write_png(layer_path[:-len(".png")] + ".labels.png", sub.astype(np.uint8), (size, size), x0, y0)
         h, w = q.shape[:2]
         region = labels[y0:y0 + h, x0:x0 + w]
         opaque = q[..., 3] >= 128
