@@ -75,6 +75,26 @@ inline cv::Mat mat_from_array(const py::array& a, const std::string& name, int m
   return view.clone();
 }
 
+// The box of rows/cols of an image array as a cv::Mat copy: only the box is copied (a painted layer is
+// mostly empty canvas). box_of(view) picks the box from a temporary view while the GIL is held.
+template <typename BoxOf>
+inline cv::Mat cropped_mat_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
+                                      BoxOf box_of, cv::Rect& box) {
+  if (a.ndim() != 2 && a.ndim() != 3)
+    fail(name, "expected an H x W or H x W x C image array, got shape " + shape_str(a));
+  const int h = static_cast<int>(a.shape(0)), w = static_cast<int>(a.shape(1));
+  const int c = a.ndim() == 3 ? static_cast<int>(a.shape(2)) : 1;
+  if (h <= 0 || w <= 0) fail(name, "image is empty, shape " + shape_str(a));
+  if (c < min_channels || c > max_channels)
+    fail(name, "expected " + std::to_string(min_channels) + " to " + std::to_string(max_channels) +
+                   " channels, got shape " + shape_str(a));
+  const int depth = cv_depth_of(a, name);
+  py::array contiguous = py::array::ensure(a, py::array::c_style);
+  const cv::Mat view(h, w, CV_MAKETYPE(depth, c), const_cast<void*>(contiguous.data()));
+  box = box_of(view) & cv::Rect(0, 0, w, h);
+  return view(box).clone();
+}
+
 inline py::array array_from_mat(const cv::Mat& m) {
   std::vector<py::ssize_t> shape = {m.rows, m.cols};
   if (m.channels() > 1) shape.push_back(m.channels());

@@ -140,7 +140,6 @@ void bind_render(py::module_& m) {
              const int nl = p.num_layers();
              if (int(frame_layers.size()) != nl || int(deformed.size()) != nl || int(crops.size()) != nl)
                fail("PaintedFrame", "needs frame_layers, deformed and crops for each of the puppet's " + std::to_string(nl) + " layers");
-             std::vector<cv::Mat> images = image_list(frame_layers, "frame_layers", 4, 4);
              std::vector<MeshVertices> meshes = vertices_list(deformed, "deformed");
              std::vector<cv::Mat> fields;
              if (!residuals.is_none()) fields = image_list(residuals.cast<py::sequence>(), "residuals", 2, 2);
@@ -153,41 +152,46 @@ void bind_render(py::module_& m) {
                if (!fields.empty() && fields[l].size() != rects.back().size())
                  fail("residuals[" + std::to_string(l) + "]", "must have the crop's size");
              }
-             for (int l = 0; l < nl; ++l)
-               if (images[l].size() != images[0].size()) fail("frame_layers[" + std::to_string(l) + "]", "size differs from layer 0");
-             std::vector<cv::Mat> labels(nl);
+             py::sequence label_seq;
              if (!frame_labels.is_none()) {
-               auto seq = frame_labels.cast<py::sequence>();
-               if (int(seq.size()) != nl) fail("frame_labels", "needs one entry (or None) per layer");
-               for (int l = 0; l < nl; ++l) {
-                 if (seq[l].is_none()) continue;
-                 const std::string name = "frame_labels[" + std::to_string(l) + "]";
-                 cv::Mat lab = mat_from_array(seq[l].cast<py::array>(), name, 1, 1);
-                 if (lab.size() != images[l].size()) fail(name, "must have the layer image's size");
-                 lab.convertTo(labels[l], CV_32S);
-                 cv::min(cv::max(labels[l], 0), 14, labels[l]);  // the label palette's sub-label range
-                 labels[l].convertTo(labels[l], CV_8U);
-               }
+               label_seq = frame_labels.cast<py::sequence>();
+               if (int(label_seq.size()) != nl) fail("frame_labels", "needs one entry (or None) per layer");
              }
              auto out = std::make_shared<PaintedFrame>();
-             py::gil_scoped_release nogil;
+             cv::Size frame_size;
              for (int l = 0; l < nl; ++l) {
-               ExemplarLayer ex;
-               ex.map = composed_map(p.layer(l).rest, p.layer(l).triangles, meshes[l], rects[l],
-                                     fields.empty() ? cv::Mat() : fields[l], rects[l].tl());
+               const std::string name = "frame_layers[" + std::to_string(l) + "]";
                // Only the painted pixels' box is kept (+1 px for the bilinear taps).
-               cv::Mat alpha;
-               cv::extractChannel(images[l], alpha, 3);
-               cv::Rect box = cv::boundingRect(alpha > 0);
-               box = box.empty() ? cv::Rect(0, 0, 1, 1)
-                                 : (cv::Rect(box.x - 1, box.y - 1, box.width + 2, box.height + 2) &
-                                    cv::Rect(cv::Point(0, 0), images[l].size()));
-               ex.image = images[l](box).clone();
-               if (!labels[l].empty()) ex.sublabels = labels[l](box).clone();
+               ExemplarLayer ex;
+               cv::Rect box;
+               ex.image = cropped_mat_from_array(frame_layers[l].cast<py::array>(), name, 4, 4, [](const cv::Mat& v) {
+                 cv::Mat alpha;
+                 cv::extractChannel(v, alpha, 3);
+                 const cv::Rect b = cv::boundingRect(alpha);
+                 return b.empty() ? cv::Rect(0, 0, 1, 1) : cv::Rect(b.x - 1, b.y - 1, b.width + 2, b.height + 2);
+               }, box);
+               const py::array arr = frame_layers[l].cast<py::array>();
+               const cv::Size size(int(arr.shape(1)), int(arr.shape(0)));
+               if (l == 0) frame_size = size;
+               else if (size != frame_size) fail(name, "size differs from layer 0");
                ex.origin = box.tl();
-               if (box.area() == 1 && alpha.at<uchar>(0, 0) == 0) ex.image.setTo(cv::Scalar::all(0));
+               if (!frame_labels.is_none() && !label_seq[l].is_none()) {
+                 const std::string lname = "frame_labels[" + std::to_string(l) + "]";
+                 const py::array la = label_seq[l].cast<py::array>();
+                 if (la.ndim() != 2 || la.shape(0) != size.height || la.shape(1) != size.width)
+                   fail(lname, "must be an (H, W) map of the layer image's size");
+                 cv::Rect same;
+                 cv::Mat lab = cropped_mat_from_array(la, lname, 1, 1, [&](const cv::Mat&) { return box; }, same);
+                 lab.convertTo(lab, CV_32S);
+                 cv::min(cv::max(lab, 0), 14, lab);  // the label palette's sub-label range
+                 lab.convertTo(ex.sublabels, CV_8U);
+               }
                out->layers.push_back(std::move(ex));
              }
+             py::gil_scoped_release nogil;
+             for (int l = 0; l < nl; ++l)
+               out->layers[l].map = composed_map(p.layer(l).rest, p.layer(l).triangles, meshes[l], rects[l],
+                                                 fields.empty() ? cv::Mat() : fields[l], rects[l].tl());
              return out;
            }),
            py::arg("poser"), py::arg("frame_layers"), py::arg("deformed"), py::arg("residuals"), py::arg("crops"),
