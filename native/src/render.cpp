@@ -465,7 +465,8 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
   int label_source = -1;
   for (int e = 0; e < ne; ++e)
     if (label_source < 0 || L.exemplar_weights[e] > L.exemplar_weights[label_source]) label_source = e;
-  if (label_source >= 0 && L.exemplars[label_source]->sublabels.empty()) label_source = -1;
+  // Without its own sub-labels the frame's guide has none (composite_layers), so the target's has none either.
+  const bool exemplar_labels = label_source >= 0 && !L.exemplars[label_source]->sublabels.empty();
   // Sample at the grid triangle with corners (ia, ja), (ib, jb), (ic, jc) and weights w.
   auto shade = [&](const int (&ci)[3], const int (&cj)[3], const Eigen::Vector3d& w, const Eigen::Vector2d& x) {
     cv::Vec4f c(0, 0, 0, 0);
@@ -528,7 +529,7 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
             lab = 0;
             if (col[3] >= 0.5f) {
               int sub = 0;
-              if (label_source >= 0) {
+              if (exemplar_labels) {
                 const ExemplarLayer& ex = *L.exemplars[label_source];
                 double yx = 0, yy = 0;
                 for (int k = 0; k < 3; ++k) {
@@ -537,7 +538,7 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
                 }
                 const int si = int(std::floor(yy)) - ex.origin.y, sj = int(std::floor(yx)) - ex.origin.x;
                 if (si >= 0 && sj >= 0 && si < ex.sublabels.rows && sj < ex.sublabels.cols) sub = ex.sublabels.ptr<uchar>(si)[sj];
-              } else {
+              } else if (ne == 0) {
                 const int si = int(std::floor(ty)), sj = int(std::floor(tx));
                 if (!L.sublabels.empty() && si >= 0 && sj >= 0 && si < L.sublabels.rows && sj < L.sublabels.cols)
                   sub = L.sublabels.ptr<uchar>(si)[sj];

@@ -154,8 +154,8 @@ int label_id(int layer, int sublabel);
 // as the fine mesh of its template pixel grid moved by composed_map (posed mesh after the residual):
 // each output pixel inside a moved grid triangle shows the template point x under it -- the texture
 // (bilinear) at x, or the exemplars sampled at their own maps' images of x -- and is labelled where
-// that sample's alpha >= 0.5 (sub-label, nearest: the heaviest exemplar's own at its image of x when it
-// has sub-labels, else the template's at x). Where a folded layer covers a pixel twice, the more
+// that sample's alpha >= 0.5 (sub-label, nearest: the template's at x, or with exemplars the heaviest
+// exemplar's own at its image of x -- none when that frame has none, as in its own guide). Where a folded layer covers a pixel twice, the more
 // opaque sample wins (the first on a tie), so the result is the same on any thread count.
 // The second form reuses out's buffers when their size matches (no fresh pages per frame).
 RenderResult render_layers(const std::vector<LayerDraw>& layers, cv::Size size);
