@@ -47,6 +47,10 @@ _SCHEMA = {
         "sigma_intensity": ((int, float), 1.0, lambda v: 0 < v <= 255 or "must be in (0, 255]"),
     }),
     "foot_contacts": (bool, True, None),
+    # What the target frames' puppet is made of (the paper's ablation, docs/blend-render.md): the template
+    # posed by the skeleton, + ARAP blend of P_d, + residual P_r, + the painted texture P_t (full).
+    "blend": (str, "full", lambda v: v in ("skeleton", "arap", "residual", "full")
+              or "must be 'skeleton', 'arap', 'residual' or 'full'"),
     # Layered ARAP registration (docs/puppet.md): pushes per pyramid level. 20 instead of the native 50:
     # measured at 1024² it halves the time with the endpoint error still under 1 px (docs/benchmarks.md).
     "registration": (dict, None, {

@@ -91,7 +91,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 raise _native.Cancelled("cancelled")
             k = f - 1
             voted = transfer.painted_vote(vote_src[k], vote_w[k], style.frames, renderer.max_voted)
-            g = renderer.guides(voted, stylized[k])
+            g = renderer.guides(voted, stylized[k], mode=job["blend"])
             image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
             path = frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"])
             extra = {}
