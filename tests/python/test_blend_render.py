@@ -175,3 +175,35 @@ def test_cropped_textures_and_fields_render_like_full_canvas_ones():
     with pytest.raises(ValueError, match="crop"):
         _native.target_guides(poser, [0.3, 0.7], [joints, joints], meshes, residuals=crop_res, textures=full_tex,
                               crops=crops, **common)
+
+
+def test_painted_frames_sampled_at_their_own_pose_give_back_their_pixels():
+    """PaintedFrame: a painted frame voted alone and posed on its own skeleton shows exactly its painted
+    layers (P_t read from them through the same composed map); a misfit is a clear error."""
+    poser, layers, joints = arm_puppet()
+    rng = np.random.default_rng(7)
+    painted = []
+    for l in layers:
+        p = l["texture"].copy()
+        inside = p[..., 3] > 0
+        p[inside, :3] = rng.integers(0, 256, (inside.sum(), 3))  # grain that any resampling would blur
+        painted.append(p)
+    crops = [(8, 38, 84, 24), (68, 38, 84, 24)]
+    zero = [np.zeros((c[3], c[2], 2), np.float32) for c in crops]
+    frame = _native.PaintedFrame(poser, painted, [l["rest"] for l in layers], zero, crops)
+    assert frame.num_layers == 2 and frame.map(0).shape == (24, 84, 2)
+    g = _native.target_guides(poser, [1.0], [joints], [[l["rest"]] for l in layers], residuals=[[z] for z in zero],
+                              crops=crops, painted=[frame], target_joints=joints, size=(160, 100),
+                              draw_order=[1, 0])
+    truth = _native.composite_layers([painted[1], painted[0]])
+    assert np.array_equal(g["labels"] > 0, truth["labels"] > 0)
+    assert np.abs(g["rgba"] - truth["rgba"]).max() < 1e-5
+    with pytest.raises(ValueError, match="frame_layers"):
+        _native.PaintedFrame(poser, painted[:1], [l["rest"] for l in layers], zero, crops)
+    with pytest.raises(ValueError, match="frame_labels"):
+        _native.PaintedFrame(poser, painted, [l["rest"] for l in layers], zero, crops,
+                             frame_labels=[np.zeros((5, 5), np.uint8), None])
+    with pytest.raises(ValueError, match="painted"):
+        _native.target_guides(poser, [0.5, 0.5], [joints, joints], [[l["rest"]] * 2 for l in layers],
+                              residuals=[[z, z] for z in zero], crops=crops, painted=[frame], target_joints=joints,
+                              size=(160, 100))

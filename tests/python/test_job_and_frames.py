@@ -40,6 +40,7 @@ def test_defaults_filled_and_paths_resolved(tmp_path):
     ({"output": {"pattern": "out/####.exr", "bits": 8}}, "'output.bits' 8 does not fit .exr"),
     ({"output": {"pattern": "in/exemplar/####.png"}}, "overlaps the input 'exemplar'"),
     ({"cache": "in/puppet/cache"}, "'cache'"),
+    ({"blend": "fancy"}, "'blend' must be 'skeleton', 'arap', 'residual' or 'full'"),
 ])
 def test_bad_jobs_name_the_field(tmp_path, over, needle):
     path = write_job(tmp_path, **over)
