@@ -428,6 +428,19 @@ inline cv::Vec4f sample_premultiplied(const cv::Mat& img, cv::Point origin, doub
   const double fx = x - origin.x - 0.5, fy = y - origin.y - 0.5;
   const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
   const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
+  if (img.depth() == CV_8U && i >= 0 && j >= 0 && i + 1 < img.rows && j + 1 < img.cols) {
+    // The usual case, all four texels inside an 8-bit painted layer: one bounds test, no branches.
+    const uchar* p0 = img.ptr<uchar>(i) + 4 * j;
+    const uchar* p1 = p0 + img.step[0];
+    const float w00 = (1 - ax) * (1 - ay) * (1.0f / 255.0f), w01 = ax * (1 - ay) * (1.0f / 255.0f);
+    const float w10 = (1 - ax) * ay * (1.0f / 255.0f), w11 = ax * ay * (1.0f / 255.0f);
+    const float a00 = w00 * p0[3], a01 = w01 * p0[7], a10 = w10 * p1[3], a11 = w11 * p1[7];
+    cv::Vec4f out;
+    for (int c = 0; c < 3; ++c)
+      out[c] = (a00 * p0[c] + a01 * p0[4 + c] + a10 * p1[c] + a11 * p1[4 + c]) * (1.0f / 255.0f);
+    out[3] = a00 + a01 + a10 + a11;
+    return out;
+  }
   return (premultiplied_texel(img, i, j) * (1 - ax) + premultiplied_texel(img, i, j + 1) * ax) * (1 - ay) +
          (premultiplied_texel(img, i + 1, j) * (1 - ax) + premultiplied_texel(img, i + 1, j + 1) * ax) * ay;
 }
@@ -490,10 +503,50 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
     if (c[3] > 1 - 1e-5f) c = cv::Vec4f(c[0] / c[3], c[1] / c[3], c[2] / c[3], 1.0f);
     return c;
   };
+  // Quads that can only show transparent samples are skipped (exact tests, so the output is unchanged):
+  // with a texture, a sample inside a grid quad reads exactly its four corner texels; with exemplars, a
+  // sample reads the painted layer inside the box of the quad's corner images (+1 px of bilinear taps),
+  // which an integral image of the painted pixels answers in four reads.
+  std::vector<cv::Mat> painted_sum(ne);
+  for (int e = 0; e < ne; ++e) {
+    cv::Mat alpha;
+    cv::extractChannel(L.exemplars[e]->image, alpha, 3);
+    cv::integral(alpha > 0, painted_sum[e], CV_32S);
+  }
+  const bool texture_aligned = ne == 0;
+  auto quad_empty = [&](int i, int j) {
+    if (texture_aligned) {
+      for (int di = 0; di < 2; ++di)
+        for (int dj = 0; dj < 2; ++dj)
+          if (texel_alpha(L.texture, grid.y + i + di - L.texture_origin.y, grid.x + j + dj - L.texture_origin.x) > 0)
+            return false;
+      return true;
+    }
+    if (ne == 0) return false;
+    for (int e = 0; e < ne; ++e) {
+      const ExemplarLayer& ex = *L.exemplars[e];
+      float x0 = 1e30f, x1 = -1e30f, y0 = 1e30f, y1 = -1e30f;
+      for (int di = 0; di < 2; ++di)
+        for (int dj = 0; dj < 2; ++dj) {
+          const cv::Vec2f m = ex.map.ptr<cv::Vec2f>(i + di)[j + dj];
+          if (!std::isfinite(m[0])) continue;  // this exemplar gives nothing at that corner
+          x0 = std::min(x0, m[0]), x1 = std::max(x1, m[0]), y0 = std::min(y0, m[1]), y1 = std::max(y1, m[1]);
+        }
+      if (x0 > x1) continue;
+      // Texels read by bilinear samples at frame positions in [x0, x1] x [y0, y1] (centres at +0.5).
+      const cv::Mat& sum = painted_sum[e];
+      const int c0 = std::max(0, int(std::floor(x0 - 0.5f)) - ex.origin.x), c1 = std::min(sum.cols - 1, int(std::floor(x1 - 0.5f)) + 2 - ex.origin.x);
+      const int r0 = std::max(0, int(std::floor(y0 - 0.5f)) - ex.origin.y), r1 = std::min(sum.rows - 1, int(std::floor(y1 - 0.5f)) + 2 - ex.origin.y);
+      if (c0 >= c1 || r0 >= r1) continue;
+      if (sum.at<int>(r1, c1) - sum.at<int>(r0, c1) - sum.at<int>(r1, c0) + sum.at<int>(r0, c0) > 0) return false;
+    }
+    return true;
+  };
   for (int i = 0; i + 1 < map.rows; ++i) {
     const cv::Vec2f* m0 = map.ptr<cv::Vec2f>(i);
     const cv::Vec2f* m1 = map.ptr<cv::Vec2f>(i + 1);
     for (int j = 0; j + 1 < map.cols; ++j) {
+      if (quad_empty(i, j)) continue;
       // Two triangles per grid quad: (00, 01, 11) and (00, 11, 10) as (row, col) offsets.
       for (int half = 0; half < 2; ++half) {
         const int ci[3] = {i, half ? i + 1 : i, i + 1};
