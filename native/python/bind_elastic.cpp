@@ -114,6 +114,14 @@ void bind_elastic(py::module_& m) {
           };
           elastic::LayerInput in;
           in.map = get("map", 2, 2, true);
+          if (d.contains("map_origin")) {
+            try {
+              const auto o = d["map_origin"].cast<std::pair<int, int>>();
+              in.map_origin = cv::Point(o.first, o.second);
+            } catch (const py::cast_error&) {
+              fail(name + ".map_origin", "expected (x, y) integers");
+            }
+          }
           in.template_mask = get("template_mask", 1, 1, true);
           in.frame_layer = get("frame_layer", 1, 4, true);
           in.template_labels = get("template_labels", 1, 1, false);
@@ -133,8 +141,9 @@ void bind_elastic(py::module_& m) {
       py::arg("layers"), py::arg("params") = ResidualParams(), py::arg("crop_margin") = 16,
       py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Rectify, fit P_r and compose for every layer in parallel. layers: list of dicts with 'map' (D,\n"
-      "H x W x 2 float32, NaN outside the layer), 'template_mask' (H x W), 'frame_layer' (frame RGBA or\n"
-      "gray+alpha) and optional 'template_labels' / 'frame_labels'. Returns per layer a dict with 'crop'\n"
+      "H x W x 2 float32, NaN outside the layer; or a crop of it holding the layer's crop, with\n"
+      "'map_origin' (x, y) its top-left template pixel), 'template_mask' (H x W), 'frame_layer' (frame\n"
+      "RGBA or gray+alpha) and optional 'template_labels' / 'frame_labels'. Returns per layer a dict with 'crop'\n"
       "(x, y, w, h in template space), 'field' (u), 'map' (D(x + u(x))) and 'texture' (rectified P_t).");
 }
 

@@ -81,17 +81,33 @@ void bind_puppet(py::module_& m) {
                              "(H, W) int32 cell index of each covered pixel, -1 outside")
       .def(
           "dense_map",
-          [](const LatticeMesh& m, const py::array& deformed) {
+          [](const LatticeMesh& m, const py::array& deformed, const py::object& crop) {
             Vertices d = vertices_from_array(deformed, "deformed", m.rest.rows());
+            cv::Rect rect(0, 0, m.cell_of_pixel.cols, m.cell_of_pixel.rows);
+            if (!crop.is_none()) {
+              std::vector<int> c;
+              try {
+                c = crop.cast<std::vector<int>>();
+              } catch (const py::cast_error&) {
+                fail("crop", "expected (x, y, width, height) integers");
+              }
+              if (c.size() != 4) fail("crop", "expected (x, y, width, height), got " + std::to_string(c.size()) + " values");
+              rect = cv::Rect(c[0], c[1], c[2], c[3]);
+              if (rect.empty() || (rect & cv::Rect(0, 0, m.cell_of_pixel.cols, m.cell_of_pixel.rows)) != rect)
+                fail("crop", "(" + std::to_string(c[0]) + ", " + std::to_string(c[1]) + ", " + std::to_string(c[2]) +
+                                 ", " + std::to_string(c[3]) + ") is empty or leaves the " +
+                                 std::to_string(m.cell_of_pixel.cols) + " x " + std::to_string(m.cell_of_pixel.rows) + " canvas");
+            }
             cv::Mat map;
             {
               py::gil_scoped_release nogil;
-              map = dense_map(m, d);
+              map = dense_map(m, d, rect);
             }
             return array_from_mat(map);
           },
-          py::arg("deformed"),
-          "(H, W, 2) float32: frame position D(x) of every template pixel the mesh covers, NaN elsewhere.")
+          py::arg("deformed"), py::arg("crop") = py::none(),
+          "(H, W, 2) float32: frame position D(x) of every template pixel the mesh covers, NaN elsewhere;\n"
+          "with crop = (x, y, w, h) only that part of the canvas, (h, w, 2).")
       .def(
           "deform_points",
           [](const LatticeMesh& m, const py::array& deformed, const py::array& points) {

@@ -567,10 +567,16 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
       const LayerInput& in = layers[l];
       check_map(in.map, name + "map");
       mask_half(in.template_mask, name + "template_mask");
-      check_same_size(in.map, in.template_mask, name + "map", name + "template_mask");
+      const cv::Rect map_rect(in.map_origin, in.map.size());
+      if ((map_rect & cv::Rect(0, 0, in.template_mask.cols, in.template_mask.rows)) != map_rect)
+        bad(name + "template_mask", "size " + std::to_string(in.template_mask.rows) + " x " +
+                                        std::to_string(in.template_mask.cols) + " does not hold the map (" +
+                                        std::to_string(in.map.rows) + " x " + std::to_string(in.map.cols) +
+                                        " at x " + std::to_string(map_rect.x) + ", y " + std::to_string(map_rect.y) + ")");
       if (in.frame_layer.empty() || (in.frame_layer.channels() != 2 && in.frame_layer.channels() != 4))
         bad(name + "frame_layer", "expected an image with alpha (2 or 4 channels), got " + size_str(in.frame_layer));
-      if (!in.template_labels.empty()) check_same_size(in.map, in.template_labels, name + "map", name + "template_labels");
+      if (!in.template_labels.empty())
+        check_same_size(in.template_mask, in.template_labels, name + "template_mask", name + "template_labels");
       if (!in.frame_labels.empty())
         check_same_size(in.frame_layer, in.frame_labels, name + "frame_layer", name + "frame_labels");
       if (in.template_labels.empty() != in.frame_labels.empty())
@@ -579,7 +585,13 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
       LayerResidual& out = results[l];
       out.crop = layer_crop(in.template_mask, crop_margin);
       if (out.crop.empty()) bad(name + "template_mask", "is empty (no pixel inside the layer)");
-      const cv::Mat map = in.map(out.crop);
+      if ((out.crop & map_rect) != out.crop)
+        bad(name + "map", "covers template pixels (" + std::to_string(map_rect.x) + ", " + std::to_string(map_rect.y) +
+                              ") + " + std::to_string(map_rect.width) + " x " + std::to_string(map_rect.height) +
+                              ", which does not hold the layer's crop (" + std::to_string(out.crop.x) + ", " +
+                              std::to_string(out.crop.y) + ") + " + std::to_string(out.crop.width) + " x " +
+                              std::to_string(out.crop.height));
+      const cv::Mat map = in.map(out.crop - in.map_origin);
       const cv::Mat rectified = rectify(in.frame_layer, map, Interp::Linear);
       cv::Mat rectified_alpha;
       cv::extractChannel(rectified, rectified_alpha, rectified.channels() - 1);

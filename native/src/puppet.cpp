@@ -182,20 +182,30 @@ Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Vertices& d, const C
 }
 
 cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& d) {
+  return dense_map(mesh, d, cv::Rect(0, 0, mesh.cell_of_pixel.cols, mesh.cell_of_pixel.rows));
+}
+
+cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& d, const cv::Rect& crop) {
   if (d.rows() != mesh.rest.rows()) bad("dense_map: deformed vertices do not match the mesh");
   const cv::Mat& cp = mesh.cell_of_pixel;
-  cv::Mat map(cp.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
+  if (crop.empty() || (crop & cv::Rect(0, 0, cp.cols, cp.rows)) != crop)
+    bad("dense_map: crop (" + std::to_string(crop.x) + ", " + std::to_string(crop.y) + ", " + std::to_string(crop.width) +
+        ", " + std::to_string(crop.height) + ") is empty or leaves the " + std::to_string(cp.cols) + " x " +
+        std::to_string(cp.rows) + " canvas");
+  cv::Mat map(crop.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
   const double s = mesh.cell_size;
 #pragma omp parallel for schedule(static)
-  for (int y = 0; y < cp.rows; ++y) {
-    const int* cell = cp.ptr<int>(y);
-    cv::Vec2f* out = map.ptr<cv::Vec2f>(y);
-    for (int x = 0; x < cp.cols; ++x) {
-      const int c = cell[x];
+  for (int i = 0; i < crop.height; ++i) {
+    const int y = crop.y + i;
+    const int* cell = cp.ptr<int>(y) + crop.x;
+    cv::Vec2f* out = map.ptr<cv::Vec2f>(i);
+    for (int j = 0; j < crop.width; ++j) {
+      const int c = cell[j];
       if (c < 0) continue;
+      const int x = crop.x + j;
       const Eigen::Vector2d tl = mesh.rest.row(mesh.cells(c, 0)).transpose();
       const Eigen::Vector2d q = deform_point(mesh, d, CellPoint{c, (x + 0.5 - tl.x()) / s, (y + 0.5 - tl.y()) / s});
-      out[x] = cv::Vec2f(static_cast<float>(q.x()), static_cast<float>(q.y()));
+      out[j] = cv::Vec2f(static_cast<float>(q.x()), static_cast<float>(q.y()));
     }
   }
   return map;

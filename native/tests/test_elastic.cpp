@@ -316,6 +316,31 @@ TEST(ElasticBatch, RegistersLayersOnCropsInParallel) {
   }
 }
 
+TEST(ElasticBatch, ACroppedMapGivesTheSameResults) {
+  const syn::Case a = syn::make_case(240, 5, 6);
+  std::vector<LayerInput> layers = {batch_layer(a, {30, 20}, {400, 300})};
+  const auto full = residual_batch(layers);
+  const cv::Rect crop = layer_crop(a.template_mask, 16);
+  ASSERT_LT(crop.width, 240);
+  // The map over a rectangle holding the layer's crop, with its origin: the same bytes come out.
+  const cv::Rect held = cv::Rect(crop.x - 3, crop.y - 1, crop.width + 5, crop.height + 2) & cv::Rect(0, 0, 240, 240);
+  ASSERT_GT(held.x, 0);
+  layers[0].map = layers[0].map(held).clone();
+  layers[0].map_origin = held.tl();
+  const auto cropped = residual_batch(layers);
+  EXPECT_EQ(cropped[0].crop, full[0].crop);
+  EXPECT_EQ(cv::norm(cropped[0].field, full[0].field, cv::NORM_INF), 0);
+  EXPECT_EQ(cv::norm(cropped[0].texture, full[0].texture, cv::NORM_INF), 0);
+  // A map that misses part of the crop, or leaves the canvas, is named.
+  const cv::Rect short_of(crop.x + 1, crop.y, crop.width - 1, crop.height);  // misses the crop's first column
+  layers[0].map = layers[0].map(short_of - held.tl()).clone();
+  layers[0].map_origin = short_of.tl();
+  EXPECT_NE(error_of([&] { residual_batch(layers); }).find("layers[0].map: covers template pixels"), std::string::npos);
+  layers[0].map_origin = cv::Point(-1, 0);
+  EXPECT_NE(error_of([&] { residual_batch(layers); }).find("layers[0].template_mask: size 240 x 240 does not hold the map"),
+            std::string::npos);
+}
+
 TEST(ElasticBatch, ErrorsNameTheLayer) {
   const syn::Case a = syn::make_case(120, 3, 8);
   std::vector<LayerInput> layers = {batch_layer(a, {0, 0}, {120, 120}), batch_layer(a, {0, 0}, {120, 120})};

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <opencv2/imgproc.hpp>
 
 #include "toonsynth/puppet.hpp"
@@ -65,6 +66,24 @@ TEST(Puppet, DenseMapIsExactForAffineDeformations) {
   // Off-mesh points extrapolate from the nearest cell, still exactly for an affine map.
   const Eigen::Vector2d p(2, 2);
   EXPECT_NEAR((deform_point(m, d, locate(m, p)) - (a * p + t.transpose())).norm(), 0, 1e-9);
+}
+
+TEST(Puppet, DenseMapOfACropIsThatCropOfTheFullMap) {
+  cv::Mat img = blank(80, 90);
+  cv::ellipse(img, cv::Point(45, 40), cv::Size(30, 20), 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
+  LatticeMesh m = build_lattice_mesh(img);
+  Vertices d = m.rest;
+  for (Eigen::Index v = 0; v < d.rows(); ++v) d.row(v) += Eigen::RowVector2d(std::sin(0.3 * v), std::cos(0.7 * v));
+  const cv::Mat full = dense_map(m, d);
+  for (const cv::Rect crop : {cv::Rect(0, 0, 90, 80), cv::Rect(7, 11, 50, 33), cv::Rect(89, 79, 1, 1)}) {
+    const cv::Mat part = dense_map(m, d, crop);
+    ASSERT_EQ(part.size(), crop.size());
+    // Bit for bit, NaN where the full map is NaN (memcmp: NaN != NaN).
+    for (int y = 0; y < crop.height; ++y)
+      EXPECT_EQ(std::memcmp(part.ptr(y), full(crop).ptr(y), crop.width * sizeof(cv::Vec2f)), 0) << "row " << y;
+  }
+  for (const cv::Rect crop : {cv::Rect(-1, 0, 10, 10), cv::Rect(85, 0, 10, 10), cv::Rect(0, 0, 0, 5)})
+    EXPECT_THROW(dense_map(m, d, crop), std::invalid_argument);
 }
 
 TEST(Puppet, RenderOfRestMeshReproducesTheLayer) {

@@ -25,6 +25,7 @@ from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exempl
                           read_labels, read_rgba, save_analysis, write_rgba)
 
 CACHE_VERSION = 1
+RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 
 class AnalysisError(ValueError):
@@ -171,6 +172,9 @@ class Analyzer:
         for key, value in (registration or {}).items():
             setattr(self.params, key, value)
         self.template_alpha = [l["rgba"][..., 3] for l in self.puppet["layers"]]
+        # The crop each layer's residual is fitted on (residual_batch's own, margin 16): P_d is only
+        # needed there, so its dense map is computed over the crop alone.
+        self.map_crops = [tuple(_native.layer_crop(a, RESIDUAL_CROP_MARGIN)) for a in self.template_alpha]
         self.template_labels = [None if l.get("labels") is None else np.asarray(l["labels"], np.int32)
                                 for l in self.puppet["layers"]]
 
@@ -217,14 +221,15 @@ class Analyzer:
                                            cancel=cancel)
         inputs = []
         for l, mesh in enumerate(self.meshes):
-            d = {"map": mesh.dense_map(reg["deformed"][l]), "template_mask": self.template_alpha[l],
-                 "frame_layer": frame_layers[l]}
+            crop = self.map_crops[l]
+            d = {"map": mesh.dense_map(reg["deformed"][l], crop=crop), "map_origin": crop[:2],
+                 "template_mask": self.template_alpha[l], "frame_layer": frame_layers[l]}
             if self.template_labels[l] is not None and frame_labels[l] is not None:
                 d["template_labels"] = self.template_labels[l]
                 d["frame_labels"] = frame_labels[l]
             inputs.append(d)
         try:
-            res = _native.residual_batch(inputs, cancel=cancel)
+            res = _native.residual_batch(inputs, crop_margin=RESIDUAL_CROP_MARGIN, cancel=cancel)
         except ValueError as exc:
             m = re.match(r"layers\[(\d+)\]", str(exc))
             if not m or "is empty" not in str(exc):

@@ -104,3 +104,16 @@ def test_pepper_artwork_with_the_residual():
         # Measured: seed 3 1.13 -> 0.74 px, seed 4 1.28 -> 1.22 px. Issue 4's bar is 1.0 px: seed 4 (a
         # long flat part sliding along its axis, which its outline cannot show) is still over it.
         assert epe < epe_pd and epe <= 1.3
+
+
+def test_dense_maps_are_made_over_each_layers_crop_only(registered):
+    """analyse() builds P_d's dense map over the residual's crop alone: the same values as the full map."""
+    an, layers, frame, r = registered
+    for l, mesh in enumerate(an.meshes):
+        crop = an.map_crops[l]
+        assert crop == r["crops"][l]
+        x, y, w, h = crop
+        full = mesh.dense_map(r["deformed"][l])
+        np.testing.assert_array_equal(mesh.dense_map(r["deformed"][l], crop=crop), full[y:y + h, x:x + w])
+    with pytest.raises(ValueError, match=r"crop: \(1000, 0, 100, 10\) is empty or leaves the 1024 x 1024 canvas"):
+        an.meshes[0].dense_map(r["deformed"][0], crop=(1000, 0, 100, 10))

@@ -60,10 +60,12 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
 // map(x + field(x)), bilinear in map; NaN where the map is invalid near that position.
 cv::Mat compose(const cv::Mat& map, const cv::Mat& field);
 
-// One layer of one exemplar frame, all full size: map and template masks in template space (H x W),
-// frame images in frame space.
+// One layer of one exemplar frame: template masks in template space (H x W), frame images in frame
+// space, and the map either full size (H x W) or a crop of it with its top-left at map_origin that
+// covers the layer's crop (layer_crop(template_mask, crop_margin)); values outside that crop are not read.
 struct LayerInput {
-  cv::Mat map;               // D: H x W CV_32FC2, NaN outside the layer
+  cv::Mat map;               // D: CV_32FC2 over the canvas or a crop of it, NaN outside the layer
+  cv::Point map_origin;      // template pixel of the map's top-left ((0, 0) for a full-size map)
   cv::Mat template_mask;     // H x W alpha of the template layer
   cv::Mat frame_layer;       // H_f x W_f x (2 or 4): this layer of the exemplar frame, alpha last
   cv::Mat template_labels;   // optional H x W sub-labels of the template layer

@@ -77,6 +77,10 @@ Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Vertices& deformed, 
 // mesh, its position D(x) in the frame, bilinear in its cell's four deformed corners; NaN elsewhere.
 // H x W CV_32FC2 (x, y), the layout cv::remap takes (after subtracting 0.5 for pixel centres).
 cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& deformed);
+// The same map over a crop of the template canvas only (crop.height x crop.width; the values are
+// those of the full map inside the crop). Throws std::invalid_argument when the crop is empty or
+// leaves the canvas.
+cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& deformed, const cv::Rect& crop);
 
 // Forward render of a deformed layer into a frame_h x frame_w CV_32FC4 RGBA image (straight alpha,
 // [0,1]); each triangle maps affinely, the template is sampled bilinearly.
