@@ -128,6 +128,7 @@ void bind_registration(py::module_& m) {
             out["deformed"] = r.deformed;
             out["stylized_joints"] = r.stylized_joints;
             out["iterations"] = r.iterations;
+            out["level_iterations"] = r.level_iterations;
             out["final_mean_push"] = r.final_mean_push;
             return out;
           },
@@ -136,7 +137,7 @@ void bind_registration(py::module_& m) {
           py::arg("params") = RegistrationParams(), py::arg("progress") = py::none(),
           py::arg("cancel") = nullptr,
           "Register the puppet to one frame -> {deformed: [(V,2)] per layer (P_d), stylized_joints (J,2)\n"
-          "(S_p), iterations, final_mean_push}. pins: [(layer, vertex, (x, y))] held fixed.");
+          "(S_p), iterations, level_iterations (per level, coarsest first), final_mean_push}. pins: [(layer, vertex, (x, y))] held fixed.");
 }
 
 }  // namespace toonsynth::bind

@@ -152,7 +152,6 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
     ay[k] = static_cast<float>(fy - iy[k]);
   }
   const int r = radius, side = 2 * r + 1;
-  std::vector<double> cost(side * side);
   // Unchecked reads when every tap of every candidate (sub-pixel ones included) lies inside the
   // feature image (the usual case: the frame ROI has a margin), bounds-checked reads otherwise.
   const int reach = r * g.step + g.step + 1;  // grid + sub-pixel (<= 3/4 step) + the bilinear tap
@@ -176,31 +175,48 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
     const cv::Vec4f& t = b.values[k];
     return w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2]);
   };
+  // Exact early abandoning: SAD terms are >= 0, so a candidate whose partial sum already costs more
+  // than the best so far cannot win. The candidate at no shift (usually near the best once a level
+  // settles) goes first; ties go to the first candidate in raster order, as a full scan would pick.
+  auto candidate_cost = [&](int dx, int dy, double pen, double bound) {
+    double sum = 0;
+    for (int k = 0; k < n; k += 8) {
+      for (int q = k; q < k + 8 && q < n; ++q) sum += sample_cost(q, ix[q] + dx, iy[q] + dy, ax[q], ay[q]);
+      if (sum / n + pen > bound) return std::numeric_limits<double>::infinity();
+    }
+    return sum / n + pen;
+  };
+  int best = r * side + r;
+  double best_cost = candidate_cost(0, 0, 0.0, std::numeric_limits<double>::infinity());
   for (int b_ = -r; b_ <= r; ++b_)
     for (int a = -r; a <= r; ++a) {
+      const int idx = (b_ + r) * side + (a + r);
+      if (idx == r * side + r) continue;
       const int dx = a * g.step, dy = b_ * g.step;
-      double sum = 0;
-      for (int k = 0; k < n; ++k) sum += sample_cost(k, ix[k] + dx, iy[k] + dy, ax[k], ay[k]);
-      cost[(b_ + r) * side + (a + r)] = sum / n + params.displacement_penalty * std::hypot(dx, dy);
+      const double c = candidate_cost(dx, dy, params.displacement_penalty * std::hypot(dx, dy), best_cost);
+      if (c < best_cost || (c == best_cost && idx < best)) best_cost = c, best = idx;
     }
-  const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
   Eigen::Vector2d t((best % side - r) * g.step, (best / side - r) * g.step);
   // Sub-pixel: halve the step twice, trying the four axis neighbours of the best shift so far. The
-  // cost is evaluated directly (not fitted: SAD is V-shaped and asymmetric, a fit would drift).
-  auto cost_at = [&](const Eigen::Vector2d& s) {
+  // cost is evaluated directly (not fitted: SAD is V-shaped and asymmetric, a fit would drift); a
+  // trial that cannot beat the best so far is abandoned as above.
+  auto cost_at = [&](const Eigen::Vector2d& s, double bound) {
+    const double pen = params.displacement_penalty * s.norm();
     double sum = 0;
-    for (int k = 0; k < n; ++k) {
-      const double fx = ix[k] + ax[k] + s.x(), fy = iy[k] + ay[k] + s.y();
-      const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
-      sum += sample_cost(k, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y));
+    for (int k = 0; k < n; k += 8) {
+      for (int q = k; q < k + 8 && q < n; ++q) {
+        const double fx = ix[q] + ax[q] + s.x(), fy = iy[q] + ay[q] + s.y();
+        const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
+        sum += sample_cost(q, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y));
+      }
+      if (sum / n + pen >= bound) return std::numeric_limits<double>::infinity();
     }
-    return sum / n + params.displacement_penalty * s.norm();
+    return sum / n + pen;
   };
-  double best_cost = cost[best];
   for (double h = 0.5 * g.step; h >= 0.25 * g.step; h /= 2) {
     const Eigen::Vector2d centre = t;
-    for (const Eigen::Vector2d dir : {Eigen::Vector2d(h, 0), Eigen::Vector2d(-h, 0), Eigen::Vector2d(0, h), Eigen::Vector2d(0, -h)}) {
-      const double c = cost_at(centre + dir);
+    for (const Eigen::Vector2d& dir : {Eigen::Vector2d(h, 0), Eigen::Vector2d(-h, 0), Eigen::Vector2d(0, h), Eigen::Vector2d(0, -h)}) {
+      const double c = cost_at(centre + dir, best_cost);
       if (c < best_cost) best_cost = c, t = centre + dir;
     }
   }
@@ -420,6 +436,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     // The full search range at the coarsest level; finer levels only refine what it found.
     const int radius = level == params.levels - 1 ? params.search_radius : std::min(params.search_radius, params.fine_search_radius);
     int calm = 0;
+    out.level_iterations.push_back(0);
     for (int it = 0; it < params.max_iterations; ++it) {
       progress.throw_if_cancelled();
       std::vector<Eigen::Vector2d> shift(work.size());
@@ -457,6 +474,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
         out.final_mean_push = *q;
       }
       ++out.iterations;
+      ++out.level_iterations.back();
       progress.report((params.levels - 1 - level + (it + 1.0) / params.max_iterations) / params.levels);
       calm = out.final_mean_push < params.stop_push ? calm + 1 : 0;
       if (calm >= params.stop_count) break;

@@ -245,7 +245,8 @@ class Analyzer:
                 "residuals": [np.asarray(r["field"], np.float32) for r in res],
                 "maps": [r["map"] for r in res],  # P_d after P_r: template pixel -> frame, per crop
                 "textures": [_to_rgba8(r["texture"]) for r in res],
-                "iterations": reg["iterations"], "final_mean_push": reg["final_mean_push"]}
+                "iterations": reg["iterations"], "level_iterations": reg["level_iterations"],
+                "final_mean_push": reg["final_mean_push"]}
 
 
 def _to_rgba8(img):

@@ -60,6 +60,7 @@ struct FrameRegistration {
   Joints stylized_joints;          // S_p(i): J x 2, NaN for joints no layer is attached to
   int iterations = 0;              // pushes over all levels
   double final_mean_push = 0;      // px, the push measure of the last iteration (see stop_push)
+  std::vector<int> level_iterations;  // pushes per level, coarsest first
 };
 
 // Registers the puppet to one frame. frame_layers: one H' x W' CV_8UC4 image per puppet layer (same
