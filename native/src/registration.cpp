@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -129,6 +130,22 @@ std::vector<Block> edge_blocks(const PreparedPuppet& pp, int layer, int level, c
   return blocks;
 }
 
+// Four floats (one feature pixel) as a vector the compiler maps to SIMD registers.
+typedef float V4 __attribute__((vector_size(16)));
+inline V4 load4(const float* p) {
+  V4 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline V4 abs4(V4 v) {
+  typedef int I4 __attribute__((vector_size(16)));
+  I4 bits;
+  std::memcpy(&bits, &v, sizeof v);
+  bits &= 0x7fffffff;
+  std::memcpy(&v, &bits, sizeof v);
+  return v;
+}
+
 struct FrameFeatures {
   cv::Mat feat;     // CV_32FC4 over the ROI
   cv::Point origin; // ROI top-left in frame pixels
@@ -162,12 +179,16 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
   const float* data = ff.feat.ptr<float>(0);
   const size_t row = ff.feat.step1();
   // SAD of the block against the frame with sample k read at integer (x, y) + fraction (fx, fy).
+  // The unchecked read works on the 4 channels of a pixel at once (the 4th is 0 on both sides).
+  const V4 wv = {w[0], w[1], w[2], 0.f};
   auto sample_cost = [&](int k, int x, int y, float fx, float fy) {
     cv::Vec4f f;
     if (inside) {
       const float* p0 = data + y * row + 4 * x;
       const float* p1 = p0 + row;
-      for (int c = 0; c < 3; ++c) f[c] = (p0[c] * (1 - fx) + p0[4 + c] * fx) * (1 - fy) + (p1[c] * (1 - fx) + p1[4 + c] * fx) * fy;
+      const V4 f4 = (load4(p0) * (1 - fx) + load4(p0 + 4) * fx) * (1 - fy) + (load4(p1) * (1 - fx) + load4(p1 + 4) * fx) * fy;
+      const V4 d = abs4(load4(b.values[k].val) - f4) * wv;
+      return d[0] + d[1] + d[2];
     } else {
       f = (at_or_zero(ff.feat, y, x) * (1 - fx) + at_or_zero(ff.feat, y, x + 1) * fx) * (1 - fy) +
           (at_or_zero(ff.feat, y + 1, x) * (1 - fx) + at_or_zero(ff.feat, y + 1, x + 1) * fx) * fy;
