@@ -16,6 +16,7 @@ import hashlib
 import json
 import os
 import re
+import time
 
 import numpy as np
 
@@ -214,11 +215,13 @@ class Analyzer:
     def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
         crops (x, y, w, h per layer), textures (P_t crops, RGBA uint8)."""
+        t0 = time.perf_counter()
         reg = self.prepared.register_frame(list(frame_layers), np.asarray(source_joints, np.float64),
                                            pins=list(pins), params=self.params,
                                            frame_labels=[None if l is None else l for l in frame_labels]
                                            if any(l is not None for l in frame_labels) else None,
                                            cancel=cancel)
+        t1 = time.perf_counter()
         inputs = []
         for l, mesh in enumerate(self.meshes):
             crop = self.map_crops[l]
@@ -237,6 +240,7 @@ class Analyzer:
             raise AnalysisError("layer '%s' did not register: it landed off its painted pixels. Was the exemplar "
                                 "painted over this source motion, with this camera and resolution? (or pin the "
                                 "frame, docs/user-guide.md)" % self.layer_names[int(m.group(1))]) from None
+        t2 = time.perf_counter()
         stylized = np.array(reg["stylized_joints"], np.float64)
         missing = ~np.isfinite(stylized).all(axis=1)
         stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
@@ -246,7 +250,8 @@ class Analyzer:
                 "maps": [r["map"] for r in res],  # P_d after P_r: template pixel -> frame, per crop
                 "textures": [_to_rgba8(r["texture"]) for r in res],
                 "iterations": reg["iterations"], "level_iterations": reg["level_iterations"],
-                "final_mean_push": reg["final_mean_push"]}
+                "final_mean_push": reg["final_mean_push"],
+                "seconds": {"registration": t1 - t0, "residual": t2 - t1}}  # wall time of the two stages
 
 
 def _to_rgba8(img):
