@@ -1,6 +1,7 @@
 #include <pybind11/stl.h>
 
 #include "bind_common.hpp"
+#include "bind_puppet.hpp"
 #include "bind_stages.hpp"
 #include "toonsynth/elastic.hpp"
 
@@ -101,6 +102,7 @@ void bind_elastic(py::module_& m) {
       [](const py::list& layers, const ResidualParams& params, int crop_margin, const py::object& progress,
          CancelFlag* cancel) {
         std::vector<elastic::LayerInput> inputs;
+        std::vector<py::array> keep;  // the arrays the input views read (no copies of frame-sized images)
         for (size_t l = 0; l < layers.size(); ++l) {
           const std::string name = "layers[" + std::to_string(l) + "]";
           if (!py::isinstance<py::dict>(layers[l])) fail(name, "expected a dict");
@@ -110,7 +112,9 @@ void bind_elastic(py::module_& m) {
               if (required) fail(name, std::string("missing key '") + key + "'");
               return cv::Mat();
             }
-            return mat_from_array(py::array::ensure(d[key]), name + "." + key, lo, hi);
+            py::array a = py::array::ensure(d[key]);
+            if (!a) fail(name + "." + key, "expected an array");
+            return mat_view_from_array(a, name + "." + key, lo, hi, keep);
           };
           elastic::LayerInput in;
           in.map = get("map", 2, 2, true);

@@ -1,10 +1,21 @@
-// Conversions shared by bind_puppet.cpp and bind_registration.cpp (Python layer dicts -> Puppet).
+// Conversions shared by bind_puppet.cpp, bind_registration.cpp and bind_elastic.cpp (Python layer
+// dicts -> Puppet, image views).
 #pragma once
+
+#include <vector>
 
 #include "bind_common.hpp"
 #include "toonsynth/puppet.hpp"
 
 namespace toonsynth::bind {
+
+// An H x W or H x W x C array as a read-only cv::Mat over its own buffer (no copy: the per-frame
+// layers of registration and of the residual stage are large). The array, or its C-contiguous copy
+// when it is not contiguous, is appended to `keep`, which must outlive every use of the view; the
+// caller must not write to the array meanwhile (the native side only reads it). Same checks and
+// errors as mat_from_array.
+cv::Mat mat_view_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
+                            std::vector<py::array>& keep);
 
 // A V x 2 float64 array (V = rows, or any when rows < 0) as Vertices.
 Vertices vertices_from_array(const py::array& a, const std::string& name, py::ssize_t rows = -1);

@@ -84,6 +84,7 @@ void bind_registration(py::module_& m) {
              const py::list& pins, const py::object& frame_labels, const py::object& init,
              const RegistrationParams& params, const py::object& progress, CancelFlag* cancel) {
             std::vector<cv::Mat> layers, labels;
+            std::vector<py::array> keep;  // the arrays the layer views read (no copies)
             if (frame_layers.size() != pp.puppet.layers.size())
               fail("frame_layers", "the puppet has " + std::to_string(pp.puppet.layers.size()) +
                                        " layers, got " + std::to_string(frame_layers.size()) + " images");
@@ -92,7 +93,7 @@ void bind_registration(py::module_& m) {
               py::array a = frame_layers[l].cast<py::array>();
               if (!py::isinstance<py::array_t<uint8_t>>(a) || a.ndim() != 3 || a.shape(2) != 4)
                 fail(name, "must be an H x W x 4 uint8 array, got shape " + shape_str(a));
-              layers.push_back(mat_from_array(a, name, 4, 4));
+              layers.push_back(mat_view_from_array(a, name, 4, 4, keep));
             }
             if (!frame_labels.is_none()) {
               py::list ll = frame_labels.cast<py::list>();
@@ -105,7 +106,7 @@ void bind_registration(py::module_& m) {
                 py::array a = ll[l].cast<py::array>();
                 if (!py::isinstance<py::array_t<int32_t>>(a) || a.ndim() != 2)
                   fail("frame_labels[" + std::to_string(l) + "]", "must be an H x W int32 array");
-                labels.push_back(mat_from_array(a, "frame_labels", 1, 1));
+                labels.push_back(mat_view_from_array(a, "frame_labels", 1, 1, keep));
               }
             }
             std::vector<Pin> pin_list;

@@ -117,3 +117,23 @@ def test_dense_maps_are_made_over_each_layers_crop_only(registered):
         np.testing.assert_array_equal(mesh.dense_map(r["deformed"][l], crop=crop), full[y:y + h, x:x + w])
     with pytest.raises(ValueError, match=r"crop: \(1000, 0, 100, 10\) is empty or leaves the 1024 x 1024 canvas"):
         an.meshes[0].dense_map(r["deformed"][0], crop=(1000, 0, 100, 10))
+
+
+def test_native_stages_read_frame_arrays_in_place_whatever_their_layout(registered):
+    """register_frame and residual_batch read the frame layers without copying them: a
+    non-contiguous array (here every layer a view into one wider buffer) gives the same result, and
+    the caller's arrays are left untouched."""
+    an, layers, frame, r = registered
+    flat = [frame["frame_layers"][n] for n in an.layer_names]
+    wide = np.zeros(flat[0].shape[:2] + (4 * len(flat) + 1,), np.uint8)
+    views = []
+    for l, img in enumerate(flat):
+        wide[..., 4 * l + 1:4 * l + 5] = img
+        views.append(wide[..., 4 * l + 1:4 * l + 5])
+    assert not views[0].flags["C_CONTIGUOUS"]
+    before = wide.copy()
+    again = an.analyse(views, [None] * len(views), frame["source_joints"])
+    for l in range(len(flat)):
+        np.testing.assert_array_equal(again["deformed"][l], r["deformed"][l])
+        np.testing.assert_array_equal(again["textures"][l], r["textures"][l])
+    np.testing.assert_array_equal(wide, before)
