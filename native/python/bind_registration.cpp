@@ -37,6 +37,7 @@ void bind_registration(py::module_& m) {
       .def_readwrite("fine_search_radius", &RegistrationParams::fine_search_radius)
       .def_readwrite("regularize_passes", &RegistrationParams::regularize_passes)
       .def_readwrite("max_iterations", &RegistrationParams::max_iterations)
+      .def_readwrite("untangle_passes", &RegistrationParams::untangle_passes)
       .def_readwrite("stop_push", &RegistrationParams::stop_push)
       .def_readwrite("stop_count", &RegistrationParams::stop_count)
       .def_readwrite("stop_quantile", &RegistrationParams::stop_quantile)

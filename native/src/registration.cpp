@@ -251,7 +251,8 @@ void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
 // One shape-matching pass: every cell's rest square rotated onto its current corners; every vertex
 // to the pixel-count-weighted mean of its cells' goals. Serial: it is cheap next to the push, and
 // a parallel region per pass per layer costs more in barriers than it saves on a busy machine.
-void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d) {
+void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d,
+                const std::vector<char>* only = nullptr) {
   const int nc = static_cast<int>(mesh.cells.rows());
   std::vector<Eigen::Vector2d> goal(4 * nc);
   for (int c = 0; c < nc; ++c) {
@@ -276,6 +277,7 @@ void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>*
   }
   const int nv = static_cast<int>(d.rows());
   for (int v = 0; v < nv; ++v) {
+    if (only && !(*only)[v]) continue;
     Eigen::Vector2d sum = Eigen::Vector2d::Zero();
     double wsum = 0;
     for (const auto& [cell, corner] : vertex_cells[v]) {
@@ -284,6 +286,46 @@ void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>*
       wsum += w;
     }
     if (wsum > 0) d.row(v) = (sum / wsum).transpose();
+  }
+}
+
+// Cells with a flipped (or degenerate) triangle: signed area <= 0 in y-down coordinates.
+std::vector<int> flipped_cells(const LatticeMesh& mesh, const Vertices& d) {
+  std::vector<int> out;
+  auto area = [&](int a, int b, int c) {
+    const Eigen::Vector2d p = d.row(a).transpose(), q = d.row(b).transpose(), r = d.row(c).transpose();
+    return (q - p).x() * (r - p).y() - (q - p).y() * (r - p).x();
+  };
+  for (int c = 0; c < mesh.cells.rows(); ++c) {
+    const auto k = mesh.cells.row(c);
+    if (area(k(0), k(1), k(2)) <= 0 || area(k(0), k(2), k(3)) <= 0) out.push_back(c);
+  }
+  return out;
+}
+
+// Untangles a layer: where cells are flipped, extra shape-matching passes over those cells and the
+// cells around them (their vertices' other cells), the rest of the lattice held, until no cell is
+// flipped or `passes` run out. A lattice without flips is left exactly as it is.
+void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d,
+              int passes, const std::vector<int>& pinned) {
+  const int nv = static_cast<int>(d.rows());
+  for (int pass = 0; pass < passes; ++pass) {
+    const std::vector<int> bad_cells = flipped_cells(mesh, d);
+    if (bad_cells.empty()) return;
+    // The flipped cells' vertices, grown by one ring of cells, and by one more every 8 passes.
+    std::vector<char> only(nv, 0);
+    for (int c : bad_cells)
+      for (int k = 0; k < 4; ++k) only[mesh.cells(c, k)] = 1;
+    for (int grow = 0; grow <= pass / 8; ++grow) {
+      std::vector<char> next = only;
+      for (int v = 0; v < nv; ++v)
+        if (only[v])
+          for (const auto& [cell, corner] : vertex_cells[v])
+            for (int k = 0; k < 4; ++k) next[mesh.cells(cell, k)] = 1;
+      only.swap(next);
+    }
+    for (int v : pinned) only[v] = 0;
+    regularize(mesh, vertex_cells, d, &only);
   }
 }
 
@@ -406,8 +448,10 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   if (params.levels < 1 || params.levels > pp.levels)
     bad("params.levels: must be in 1.." + std::to_string(pp.levels) + " (the puppet was prepared for that many)");
   if (params.search_radius < 1 || params.fine_search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1 ||
+      params.untangle_passes < 0 ||
       !(params.stop_quantile >= 0 && params.stop_quantile <= 1))
-    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes >= 0, stop_quantile in [0, 1]");
+    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes and untangle_passes >= 0, "
+        "stop_quantile in [0, 1]");
   for (const Pin& p : pins)
     if (p.layer < 0 || p.layer >= nl || p.vertex < 0 || p.vertex >= pp.meshes[p.layer].rest.rows())
       bad("pins: pin on layer " + std::to_string(p.layer) + " vertex " + std::to_string(p.vertex) + " does not exist");
@@ -500,6 +544,11 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       calm = out.final_mean_push < params.stop_push ? calm + 1 : 0;
       if (calm >= params.stop_count) break;
     }
+  }
+  if (params.untangle_passes > 0) {
+    std::vector<std::vector<int>> pinned(nl);
+    for (const Pin& p : pins) pinned[p.layer].push_back(p.vertex);
+    for (int l = 0; l < nl; ++l) untangle(pp.meshes[l], pp.vertex_cells[l].data(), d[l], params.untangle_passes, pinned[l]);
   }
   out.stylized_joints = stylized_joints(pp, d);
   progress.report(1.0);

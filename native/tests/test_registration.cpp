@@ -129,6 +129,49 @@ TEST(Registration, TemplateRegistersToItself) {
   for (int l = 0; l < 2; ++l) EXPECT_LT((r.deformed[l] - c.pp.meshes[l].rest).cwiseAbs().maxCoeff(), 1e-9);
 }
 
+namespace {
+int flipped_triangles(const LatticeMesh& m, const Vertices& d) {
+  int n = 0;
+  for (int t = 0; t < m.triangles.rows(); ++t) {
+    const Eigen::Vector2d a = d.row(m.triangles(t, 0)).transpose(), b = d.row(m.triangles(t, 1)).transpose(),
+                          c = d.row(m.triangles(t, 2)).transpose();
+    n += (b - a).x() * (c - a).y() - (b - a).y() * (c - a).x() <= 0;
+  }
+  return n;
+}
+}  // namespace
+
+TEST(Registration, FlippedCellsAreUntangledAndFlipFreeLatticesKept) {
+  const Case c = make_case();
+  // A start with a fold: one interior vertex thrown across two cells. One push, no regularisation,
+  // so only the final untangling can unfold it.
+  std::vector<Vertices> start = initial_deformation(c.pp, c.source);
+  const LatticeMesh& m = c.pp.meshes[0];
+  const int v = m.cells(m.cells.rows() / 2, 0);
+  start[0].row(v) += Eigen::RowVector2d(2.5 * m.cell_size, 2.5 * m.cell_size);
+  RegistrationParams params;
+  params.levels = 1;
+  params.max_iterations = 1;
+  params.regularize_passes = 0;
+  params.untangle_passes = 0;
+  const FrameRegistration folded = register_frame(c.pp, c.frame, {}, c.source, {}, params, start);
+  ASSERT_GT(flipped_triangles(m, folded.deformed[0]), 0);
+  params.untangle_passes = 32;
+  const FrameRegistration fixed = register_frame(c.pp, c.frame, {}, c.source, {}, params, start);
+  EXPECT_EQ(flipped_triangles(m, fixed.deformed[0]), 0);
+  // Layer 1 had no fold: untangling leaves it bit for bit.
+  EXPECT_TRUE(fixed.deformed[1] == folded.deformed[1]);
+  // A whole registration without flips is the same with or without untangling.
+  RegistrationParams plain, off;
+  off.untangle_passes = 0;
+  const FrameRegistration a = register_frame(c.pp, c.frame, {}, c.source, {}, plain);
+  const FrameRegistration b = register_frame(c.pp, c.frame, {}, c.source, {}, off);
+  for (int l = 0; l < 2; ++l) {
+    EXPECT_EQ(flipped_triangles(c.pp.meshes[l], b.deformed[l]), 0);
+    EXPECT_TRUE(a.deformed[l] == b.deformed[l]);
+  }
+}
+
 TEST(Registration, BadInputIsNamed) {
   const Case c = make_case();
   EXPECT_THROW(register_frame(c.pp, {c.frame[0]}, {}, c.source, {}), std::invalid_argument);
@@ -136,4 +179,7 @@ TEST(Registration, BadInputIsNamed) {
   EXPECT_THROW(register_frame(c.pp, c.frame, {}, c.source, {{1, 100000, Eigen::Vector2d(0, 0)}}), std::invalid_argument);
   std::vector<cv::Mat> wrong = {c.frame[0], cv::Mat(10, 10, CV_8UC4, cv::Scalar::all(0))};
   EXPECT_THROW(register_frame(c.pp, wrong, {}, c.source, {}), std::invalid_argument);
+  RegistrationParams negative;
+  negative.untangle_passes = -1;
+  EXPECT_THROW(register_frame(c.pp, c.frame, {}, c.source, {}, negative), std::invalid_argument);
 }

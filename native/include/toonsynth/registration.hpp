@@ -21,6 +21,8 @@ struct RegistrationParams {
   int fine_search_radius = 2;     // ... and at the finer ones (1: fewer candidates, a little less exact)
   int regularize_passes = 3;      // shape-matching passes per push (stiffness), 1..3
   int max_iterations = 50;        // per level
+  int untangle_passes = 32;       // at the end, up to this many local shape-matching passes where
+                                  // cells are flipped (a lattice without flips is left as it is)
   double stop_push = 0.25;        // a level stops when the push (net motion of the pushed vertices
                                   // over one push + regularisation, its stop_quantile over vertices)
                                   // stays below this (px) ...
