@@ -7,6 +7,21 @@
 
 namespace toonsynth::bind {
 
+cv::Mat mat_view_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
+                            std::vector<py::array>& keep) {
+  if (a.ndim() != 2 && a.ndim() != 3)
+    fail(name, "expected an H x W or H x W x C image array, got shape " + shape_str(a));
+  const int h = static_cast<int>(a.shape(0)), w = static_cast<int>(a.shape(1));
+  const int c = a.ndim() == 3 ? static_cast<int>(a.shape(2)) : 1;
+  if (h <= 0 || w <= 0) fail(name, "image is empty, shape " + shape_str(a));
+  if (c < min_channels || c > max_channels)
+    fail(name, "expected " + std::to_string(min_channels) + " to " + std::to_string(max_channels) +
+                   " channels, got shape " + shape_str(a));
+  const int depth = cv_depth_of(a, name);
+  keep.push_back(py::array::ensure(a, py::array::c_style));
+  return cv::Mat(h, w, CV_MAKETYPE(depth, c), const_cast<void*>(keep.back().data()));
+}
+
 Vertices vertices_from_array(const py::array& a, const std::string& name, py::ssize_t rows) {
   auto arr = checked_f64(a, name, {rows, 2});
   Vertices v(arr.shape(0), 2);
@@ -81,17 +96,33 @@ void bind_puppet(py::module_& m) {
                              "(H, W) int32 cell index of each covered pixel, -1 outside")
       .def(
           "dense_map",
-          [](const LatticeMesh& m, const py::array& deformed) {
+          [](const LatticeMesh& m, const py::array& deformed, const py::object& crop) {
             Vertices d = vertices_from_array(deformed, "deformed", m.rest.rows());
+            cv::Rect rect(0, 0, m.cell_of_pixel.cols, m.cell_of_pixel.rows);
+            if (!crop.is_none()) {
+              std::vector<int> c;
+              try {
+                c = crop.cast<std::vector<int>>();
+              } catch (const py::cast_error&) {
+                fail("crop", "expected (x, y, width, height) integers");
+              }
+              if (c.size() != 4) fail("crop", "expected (x, y, width, height), got " + std::to_string(c.size()) + " values");
+              rect = cv::Rect(c[0], c[1], c[2], c[3]);
+              if (rect.empty() || (rect & cv::Rect(0, 0, m.cell_of_pixel.cols, m.cell_of_pixel.rows)) != rect)
+                fail("crop", "(" + std::to_string(c[0]) + ", " + std::to_string(c[1]) + ", " + std::to_string(c[2]) +
+                                 ", " + std::to_string(c[3]) + ") is empty or leaves the " +
+                                 std::to_string(m.cell_of_pixel.cols) + " x " + std::to_string(m.cell_of_pixel.rows) + " canvas");
+            }
             cv::Mat map;
             {
               py::gil_scoped_release nogil;
-              map = dense_map(m, d);
+              map = dense_map(m, d, rect);
             }
             return array_from_mat(map);
           },
-          py::arg("deformed"),
-          "(H, W, 2) float32: frame position D(x) of every template pixel the mesh covers, NaN elsewhere.")
+          py::arg("deformed"), py::arg("crop") = py::none(),
+          "(H, W, 2) float32: frame position D(x) of every template pixel the mesh covers, NaN elsewhere;\n"
+          "with crop = (x, y, w, h) only that part of the canvas, (h, w, 2).")
       .def(
           "deform_points",
           [](const LatticeMesh& m, const py::array& deformed, const py::array& points) {

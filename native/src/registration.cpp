@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -129,6 +130,22 @@ std::vector<Block> edge_blocks(const PreparedPuppet& pp, int layer, int level, c
   return blocks;
 }
 
+// Four floats (one feature pixel) as a vector the compiler maps to SIMD registers.
+typedef float V4 __attribute__((vector_size(16)));
+inline V4 load4(const float* p) {
+  V4 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline V4 abs4(V4 v) {
+  typedef int I4 __attribute__((vector_size(16)));
+  I4 bits;
+  std::memcpy(&bits, &v, sizeof v);
+  bits &= 0x7fffffff;
+  std::memcpy(&v, &bits, sizeof v);
+  return v;
+}
+
 struct FrameFeatures {
   cv::Mat feat;     // CV_32FC4 over the ROI
   cv::Point origin; // ROI top-left in frame pixels
@@ -152,7 +169,6 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
     ay[k] = static_cast<float>(fy - iy[k]);
   }
   const int r = radius, side = 2 * r + 1;
-  std::vector<double> cost(side * side);
   // Unchecked reads when every tap of every candidate (sub-pixel ones included) lies inside the
   // feature image (the usual case: the frame ROI has a margin), bounds-checked reads otherwise.
   const int reach = r * g.step + g.step + 1;  // grid + sub-pixel (<= 3/4 step) + the bilinear tap
@@ -163,12 +179,16 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
   const float* data = ff.feat.ptr<float>(0);
   const size_t row = ff.feat.step1();
   // SAD of the block against the frame with sample k read at integer (x, y) + fraction (fx, fy).
+  // The unchecked read works on the 4 channels of a pixel at once (the 4th is 0 on both sides).
+  const V4 wv = {w[0], w[1], w[2], 0.f};
   auto sample_cost = [&](int k, int x, int y, float fx, float fy) {
     cv::Vec4f f;
     if (inside) {
       const float* p0 = data + y * row + 4 * x;
       const float* p1 = p0 + row;
-      for (int c = 0; c < 3; ++c) f[c] = (p0[c] * (1 - fx) + p0[4 + c] * fx) * (1 - fy) + (p1[c] * (1 - fx) + p1[4 + c] * fx) * fy;
+      const V4 f4 = (load4(p0) * (1 - fx) + load4(p0 + 4) * fx) * (1 - fy) + (load4(p1) * (1 - fx) + load4(p1 + 4) * fx) * fy;
+      const V4 d = abs4(load4(b.values[k].val) - f4) * wv;
+      return d[0] + d[1] + d[2];
     } else {
       f = (at_or_zero(ff.feat, y, x) * (1 - fx) + at_or_zero(ff.feat, y, x + 1) * fx) * (1 - fy) +
           (at_or_zero(ff.feat, y + 1, x) * (1 - fx) + at_or_zero(ff.feat, y + 1, x + 1) * fx) * fy;
@@ -176,31 +196,48 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
     const cv::Vec4f& t = b.values[k];
     return w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2]);
   };
+  // Exact early abandoning: SAD terms are >= 0, so a candidate whose partial sum already costs more
+  // than the best so far cannot win. The candidate at no shift (usually near the best once a level
+  // settles) goes first; ties go to the first candidate in raster order, as a full scan would pick.
+  auto candidate_cost = [&](int dx, int dy, double pen, double bound) {
+    double sum = 0;
+    for (int k = 0; k < n; k += 8) {
+      for (int q = k; q < k + 8 && q < n; ++q) sum += sample_cost(q, ix[q] + dx, iy[q] + dy, ax[q], ay[q]);
+      if (sum / n + pen > bound) return std::numeric_limits<double>::infinity();
+    }
+    return sum / n + pen;
+  };
+  int best = r * side + r;
+  double best_cost = candidate_cost(0, 0, 0.0, std::numeric_limits<double>::infinity());
   for (int b_ = -r; b_ <= r; ++b_)
     for (int a = -r; a <= r; ++a) {
+      const int idx = (b_ + r) * side + (a + r);
+      if (idx == r * side + r) continue;
       const int dx = a * g.step, dy = b_ * g.step;
-      double sum = 0;
-      for (int k = 0; k < n; ++k) sum += sample_cost(k, ix[k] + dx, iy[k] + dy, ax[k], ay[k]);
-      cost[(b_ + r) * side + (a + r)] = sum / n + params.displacement_penalty * std::hypot(dx, dy);
+      const double c = candidate_cost(dx, dy, params.displacement_penalty * std::hypot(dx, dy), best_cost);
+      if (c < best_cost || (c == best_cost && idx < best)) best_cost = c, best = idx;
     }
-  const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
   Eigen::Vector2d t((best % side - r) * g.step, (best / side - r) * g.step);
   // Sub-pixel: halve the step twice, trying the four axis neighbours of the best shift so far. The
-  // cost is evaluated directly (not fitted: SAD is V-shaped and asymmetric, a fit would drift).
-  auto cost_at = [&](const Eigen::Vector2d& s) {
+  // cost is evaluated directly (not fitted: SAD is V-shaped and asymmetric, a fit would drift); a
+  // trial that cannot beat the best so far is abandoned as above.
+  auto cost_at = [&](const Eigen::Vector2d& s, double bound) {
+    const double pen = params.displacement_penalty * s.norm();
     double sum = 0;
-    for (int k = 0; k < n; ++k) {
-      const double fx = ix[k] + ax[k] + s.x(), fy = iy[k] + ay[k] + s.y();
-      const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
-      sum += sample_cost(k, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y));
+    for (int k = 0; k < n; k += 8) {
+      for (int q = k; q < k + 8 && q < n; ++q) {
+        const double fx = ix[q] + ax[q] + s.x(), fy = iy[q] + ay[q] + s.y();
+        const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
+        sum += sample_cost(q, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y));
+      }
+      if (sum / n + pen >= bound) return std::numeric_limits<double>::infinity();
     }
-    return sum / n + params.displacement_penalty * s.norm();
+    return sum / n + pen;
   };
-  double best_cost = cost[best];
   for (double h = 0.5 * g.step; h >= 0.25 * g.step; h /= 2) {
     const Eigen::Vector2d centre = t;
-    for (const Eigen::Vector2d dir : {Eigen::Vector2d(h, 0), Eigen::Vector2d(-h, 0), Eigen::Vector2d(0, h), Eigen::Vector2d(0, -h)}) {
-      const double c = cost_at(centre + dir);
+    for (const Eigen::Vector2d& dir : {Eigen::Vector2d(h, 0), Eigen::Vector2d(-h, 0), Eigen::Vector2d(0, h), Eigen::Vector2d(0, -h)}) {
+      const double c = cost_at(centre + dir, best_cost);
       if (c < best_cost) best_cost = c, t = centre + dir;
     }
   }
@@ -214,7 +251,8 @@ void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
 // One shape-matching pass: every cell's rest square rotated onto its current corners; every vertex
 // to the pixel-count-weighted mean of its cells' goals. Serial: it is cheap next to the push, and
 // a parallel region per pass per layer costs more in barriers than it saves on a busy machine.
-void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d) {
+void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d,
+                const std::vector<char>* only = nullptr) {
   const int nc = static_cast<int>(mesh.cells.rows());
   std::vector<Eigen::Vector2d> goal(4 * nc);
   for (int c = 0; c < nc; ++c) {
@@ -239,6 +277,7 @@ void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>*
   }
   const int nv = static_cast<int>(d.rows());
   for (int v = 0; v < nv; ++v) {
+    if (only && !(*only)[v]) continue;
     Eigen::Vector2d sum = Eigen::Vector2d::Zero();
     double wsum = 0;
     for (const auto& [cell, corner] : vertex_cells[v]) {
@@ -247,6 +286,46 @@ void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>*
       wsum += w;
     }
     if (wsum > 0) d.row(v) = (sum / wsum).transpose();
+  }
+}
+
+// Cells with a flipped (or degenerate) triangle: signed area <= 0 in y-down coordinates.
+std::vector<int> flipped_cells(const LatticeMesh& mesh, const Vertices& d) {
+  std::vector<int> out;
+  auto area = [&](int a, int b, int c) {
+    const Eigen::Vector2d p = d.row(a).transpose(), q = d.row(b).transpose(), r = d.row(c).transpose();
+    return (q - p).x() * (r - p).y() - (q - p).y() * (r - p).x();
+  };
+  for (int c = 0; c < mesh.cells.rows(); ++c) {
+    const auto k = mesh.cells.row(c);
+    if (area(k(0), k(1), k(2)) <= 0 || area(k(0), k(2), k(3)) <= 0) out.push_back(c);
+  }
+  return out;
+}
+
+// Untangles a layer: where cells are flipped, extra shape-matching passes over those cells and the
+// cells around them (their vertices' other cells), the rest of the lattice held, until no cell is
+// flipped or `passes` run out. A lattice without flips is left exactly as it is.
+void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d,
+              int passes, const std::vector<int>& pinned) {
+  const int nv = static_cast<int>(d.rows());
+  for (int pass = 0; pass < passes; ++pass) {
+    const std::vector<int> bad_cells = flipped_cells(mesh, d);
+    if (bad_cells.empty()) return;
+    // The flipped cells' vertices, grown by one ring of cells, and by one more every 8 passes.
+    std::vector<char> only(nv, 0);
+    for (int c : bad_cells)
+      for (int k = 0; k < 4; ++k) only[mesh.cells(c, k)] = 1;
+    for (int grow = 0; grow <= pass / 8; ++grow) {
+      std::vector<char> next = only;
+      for (int v = 0; v < nv; ++v)
+        if (only[v])
+          for (const auto& [cell, corner] : vertex_cells[v])
+            for (int k = 0; k < 4; ++k) next[mesh.cells(cell, k)] = 1;
+      only.swap(next);
+    }
+    for (int v : pinned) only[v] = 0;
+    regularize(mesh, vertex_cells, d, &only);
   }
 }
 
@@ -369,8 +448,10 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   if (params.levels < 1 || params.levels > pp.levels)
     bad("params.levels: must be in 1.." + std::to_string(pp.levels) + " (the puppet was prepared for that many)");
   if (params.search_radius < 1 || params.fine_search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1 ||
+      params.untangle_passes < 0 ||
       !(params.stop_quantile >= 0 && params.stop_quantile <= 1))
-    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes >= 0, stop_quantile in [0, 1]");
+    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes and untangle_passes >= 0, "
+        "stop_quantile in [0, 1]");
   for (const Pin& p : pins)
     if (p.layer < 0 || p.layer >= nl || p.vertex < 0 || p.vertex >= pp.meshes[p.layer].rest.rows())
       bad("pins: pin on layer " + std::to_string(p.layer) + " vertex " + std::to_string(p.vertex) + " does not exist");
@@ -420,6 +501,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     // The full search range at the coarsest level; finer levels only refine what it found.
     const int radius = level == params.levels - 1 ? params.search_radius : std::min(params.search_radius, params.fine_search_radius);
     int calm = 0;
+    out.level_iterations.push_back(0);
     for (int it = 0; it < params.max_iterations; ++it) {
       progress.throw_if_cancelled();
       std::vector<Eigen::Vector2d> shift(work.size());
@@ -457,10 +539,16 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
         out.final_mean_push = *q;
       }
       ++out.iterations;
+      ++out.level_iterations.back();
       progress.report((params.levels - 1 - level + (it + 1.0) / params.max_iterations) / params.levels);
       calm = out.final_mean_push < params.stop_push ? calm + 1 : 0;
       if (calm >= params.stop_count) break;
     }
+  }
+  if (params.untangle_passes > 0) {
+    std::vector<std::vector<int>> pinned(nl);
+    for (const Pin& p : pins) pinned[p.layer].push_back(p.vertex);
+    for (int l = 0; l < nl; ++l) untangle(pp.meshes[l], pp.vertex_cells[l].data(), d[l], params.untangle_passes, pinned[l]);
   }
   out.stylized_joints = stylized_joints(pp, d);
   progress.report(1.0);

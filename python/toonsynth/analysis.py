@@ -16,6 +16,7 @@ import hashlib
 import json
 import os
 import re
+import time
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exempl
                           read_labels, read_rgba, save_analysis, write_rgba)
 
 CACHE_VERSION = 1
+RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 
 class AnalysisError(ValueError):
@@ -171,6 +173,9 @@ class Analyzer:
         for key, value in (registration or {}).items():
             setattr(self.params, key, value)
         self.template_alpha = [l["rgba"][..., 3] for l in self.puppet["layers"]]
+        # The crop each layer's residual is fitted on (residual_batch's own, margin 16): P_d is only
+        # needed there, so its dense map is computed over the crop alone.
+        self.map_crops = [tuple(_native.layer_crop(a, RESIDUAL_CROP_MARGIN)) for a in self.template_alpha]
         self.template_labels = [None if l.get("labels") is None else np.asarray(l["labels"], np.int32)
                                 for l in self.puppet["layers"]]
 
@@ -210,21 +215,24 @@ class Analyzer:
     def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
         crops (x, y, w, h per layer), textures (P_t crops, RGBA uint8)."""
+        t0 = time.perf_counter()
         reg = self.prepared.register_frame(list(frame_layers), np.asarray(source_joints, np.float64),
                                            pins=list(pins), params=self.params,
                                            frame_labels=[None if l is None else l for l in frame_labels]
                                            if any(l is not None for l in frame_labels) else None,
                                            cancel=cancel)
+        t1 = time.perf_counter()
         inputs = []
         for l, mesh in enumerate(self.meshes):
-            d = {"map": mesh.dense_map(reg["deformed"][l]), "template_mask": self.template_alpha[l],
-                 "frame_layer": frame_layers[l]}
+            crop = self.map_crops[l]
+            d = {"map": mesh.dense_map(reg["deformed"][l], crop=crop), "map_origin": crop[:2],
+                 "template_mask": self.template_alpha[l], "frame_layer": frame_layers[l]}
             if self.template_labels[l] is not None and frame_labels[l] is not None:
                 d["template_labels"] = self.template_labels[l]
                 d["frame_labels"] = frame_labels[l]
             inputs.append(d)
         try:
-            res = _native.residual_batch(inputs, cancel=cancel)
+            res = _native.residual_batch(inputs, crop_margin=RESIDUAL_CROP_MARGIN, cancel=cancel)
         except ValueError as exc:
             m = re.match(r"layers\[(\d+)\]", str(exc))
             if not m or "is empty" not in str(exc):
@@ -232,6 +240,7 @@ class Analyzer:
             raise AnalysisError("layer '%s' did not register: it landed off its painted pixels. Was the exemplar "
                                 "painted over this source motion, with this camera and resolution? (or pin the "
                                 "frame, docs/user-guide.md)" % self.layer_names[int(m.group(1))]) from None
+        t2 = time.perf_counter()
         stylized = np.array(reg["stylized_joints"], np.float64)
         missing = ~np.isfinite(stylized).all(axis=1)
         stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
@@ -240,7 +249,9 @@ class Analyzer:
                 "residuals": [np.asarray(r["field"], np.float32) for r in res],
                 "maps": [r["map"] for r in res],  # P_d after P_r: template pixel -> frame, per crop
                 "textures": [_to_rgba8(r["texture"]) for r in res],
-                "iterations": reg["iterations"], "final_mean_push": reg["final_mean_push"]}
+                "iterations": reg["iterations"], "level_iterations": reg["level_iterations"],
+                "final_mean_push": reg["final_mean_push"],
+                "seconds": {"registration": t1 - t0, "residual": t2 - t1}}  # wall time of the two stages
 
 
 def _to_rgba8(img):
