@@ -44,7 +44,10 @@ void bind_registration(py::module_& m) {
       .def_readwrite("displacement_penalty", &RegistrationParams::displacement_penalty)
       .def_readwrite("color_weight", &RegistrationParams::color_weight)
       .def_readwrite("label_weight", &RegistrationParams::label_weight)
-      .def_readwrite("edge_threshold", &RegistrationParams::edge_threshold);
+      .def_readwrite("edge_threshold", &RegistrationParams::edge_threshold)
+      .def_readwrite("affine_start", &RegistrationParams::affine_start)
+      .def_readwrite("affine_reference", &RegistrationParams::affine_reference)
+      .def_readwrite("affine_max_stretch", &RegistrationParams::affine_max_stretch);
 
   py::class_<PreparedPuppet>(m, "PreparedPuppet",
                              "A validated template puppet with its lattice meshes, ready to register frames.")

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <limits>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
 #include <stdexcept>
 
 namespace toonsynth {
@@ -248,18 +249,18 @@ void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
   for (const Pin& p : pins) d[p.layer].row(p.vertex) = p.position.transpose();
 }
 
-// One shape-matching pass: every cell's rest square rotated onto its current corners; every vertex
+// One shape-matching pass: every cell's reference square (shape x rest) rotated onto its current corners; every vertex
 // to the pixel-count-weighted mean of its cells' goals. Serial: it is cheap next to the push, and
 // a parallel region per pass per layer costs more in barriers than it saves on a busy machine.
-void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d,
-                const std::vector<char>* only = nullptr) {
+void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, const Eigen::Matrix2d& shape,
+                Vertices& d, const std::vector<char>* only = nullptr) {
   const int nc = static_cast<int>(mesh.cells.rows());
   std::vector<Eigen::Vector2d> goal(4 * nc);
   for (int c = 0; c < nc; ++c) {
     Eigen::Vector2d p[4], q[4], pc = Eigen::Vector2d::Zero(), qc = Eigen::Vector2d::Zero();
     for (int k = 0; k < 4; ++k) {
       p[k] = d.row(mesh.cells(c, k)).transpose();
-      q[k] = mesh.rest.row(mesh.cells(c, k)).transpose();
+      q[k] = shape * mesh.rest.row(mesh.cells(c, k)).transpose();  // the layer's reference shape
       pc += p[k] / 4;
       qc += q[k] / 4;
     }
@@ -306,8 +307,8 @@ std::vector<int> flipped_cells(const LatticeMesh& mesh, const Vertices& d) {
 // Untangles a layer: where cells are flipped, extra shape-matching passes over those cells and the
 // cells around them (their vertices' other cells), the rest of the lattice held, until no cell is
 // flipped or `passes` run out. A lattice without flips is left exactly as it is.
-void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, Vertices& d,
-              int passes, const std::vector<int>& pinned) {
+void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, const Eigen::Matrix2d& shape,
+              Vertices& d, int passes, const std::vector<int>& pinned) {
   const int nv = static_cast<int>(d.rows());
   for (int pass = 0; pass < passes; ++pass) {
     const std::vector<int> bad_cells = flipped_cells(mesh, d);
@@ -325,7 +326,7 @@ void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* v
       only.swap(next);
     }
     for (int v : pinned) only[v] = 0;
-    regularize(mesh, vertex_cells, d, &only);
+    regularize(mesh, vertex_cells, shape, d, &only);
   }
 }
 
@@ -335,6 +336,213 @@ void move_point(const LatticeMesh& mesh, Vertices& d, const CellPoint& at, const
   const double w[4] = {(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v};
   const double n2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3];
   for (int k = 0; k < 4; ++k) d.row(mesh.cells(at.cell, k)) += (w[k] / n2 * delta).transpose();
+}
+
+struct Affine {  // x -> a x + t, the project's pixel convention (centres at +0.5)
+  Eigen::Matrix2d a = Eigen::Matrix2d::Identity();
+  Eigen::Vector2d t = Eigen::Vector2d::Zero();
+};
+
+// Least-squares affine map of the rest vertices onto v (exact when v is an affine image of them).
+Affine fit_affine(const Vertices& rest, const Vertices& v) {
+  Eigen::MatrixXd x(rest.rows(), 3);
+  x << rest, Eigen::VectorXd::Ones(rest.rows());
+  const Eigen::MatrixXd m = x.colPivHouseholderQr().solve(Eigen::MatrixXd(v));  // 3 x 2
+  Affine f;
+  f.a = m.topRows<2>().transpose();
+  f.t = m.row(2).transpose();
+  return f;
+}
+
+// Zero-mean normalised correlation of two float images of one size (ECC's criterion).
+double correlation(const cv::Mat& a, const cv::Mat& b) {
+  cv::Scalar ma, sa, mb, sb;
+  cv::meanStdDev(a, ma, sa);
+  cv::meanStdDev(b, mb, sb);
+  if (sa[0] <= 0 || sb[0] <= 0) return -1;
+  cv::Mat za = a - ma[0], zb = b - mb[0];
+  return za.dot(zb) / (std::sqrt(za.dot(za)) * std::sqrt(zb.dot(zb)));
+}
+
+// A layer's alpha over its box (+ margin), blurred and downscaled by f, for ECC. Index i of the image
+// sits at position (i + 0.5) f + origin in the project's pixel convention.
+struct AlphaView {
+  cv::Mat img;
+  Eigen::Vector2d origin;
+  int f = 1;
+};
+
+AlphaView alpha_view(const cv::Mat& alpha, cv::Rect box, int f) {  // alpha: the box's pixels
+  AlphaView v;
+  alpha.convertTo(v.img, CV_32F, 1.0 / 255.0);
+  cv::GaussianBlur(v.img, v.img, cv::Size(0, 0), 1.0 * f, 1.0 * f, cv::BORDER_CONSTANT);
+  if (f > 1) cv::resize(v.img, v.img, cv::Size((v.img.cols + f - 1) / f, (v.img.rows + f - 1) / f), 0, 0, cv::INTER_AREA);
+  v.origin = Eigen::Vector2d(box.x, box.y);
+  v.f = f;
+  return v;
+}
+
+// ECC's warp (frame-image index -> template-image index) for P: template -> frame, and back.
+cv::Mat to_warp(const Affine& p, const AlphaView& t, const AlphaView& fr) {
+  const Eigen::Matrix2d b = p.a.inverse();
+  const Eigen::Vector2d c = -b * p.t;
+  const Eigen::Matrix2d in_f = b * fr.f / t.f;
+  const Eigen::Vector2d w = (b * (Eigen::Vector2d::Constant(0.5 * fr.f) + fr.origin) + c - t.origin) / t.f -
+                            Eigen::Vector2d::Constant(0.5);
+  cv::Mat m(2, 3, CV_32F);
+  for (int r = 0; r < 2; ++r)
+    m.at<float>(r, 0) = float(in_f(r, 0)), m.at<float>(r, 1) = float(in_f(r, 1)), m.at<float>(r, 2) = float(w[r]);
+  return m;
+}
+
+Affine from_warp(const cv::Mat& m, const AlphaView& t, const AlphaView& fr) {
+  Eigen::Matrix2d in_f;
+  in_f << m.at<float>(0, 0), m.at<float>(0, 1), m.at<float>(1, 0), m.at<float>(1, 1);
+  const Eigen::Matrix2d b = in_f * t.f / fr.f;
+  const Eigen::Vector2d w(m.at<float>(0, 2), m.at<float>(1, 2));
+  const Eigen::Vector2d c = t.f * (w + Eigen::Vector2d::Constant(0.5)) + t.origin -
+                            b * (Eigen::Vector2d::Constant(0.5 * fr.f) + fr.origin);
+  Affine p;
+  p.a = b.inverse();
+  p.t = -p.a * c;
+  return p;
+}
+
+// The correlation of the frame view with the template view moved by p.
+double view_correlation(const Affine& p, const AlphaView& t, const AlphaView& fr) {
+  cv::Mat warped;
+  cv::warpAffine(t.img, warped, to_warp(p, t, fr), fr.img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                 cv::BORDER_CONSTANT, 0);
+  return correlation(fr.img, warped);
+}
+
+// ECC (affine motion) from p; false when it fails or gives a non-finite warp.
+bool ecc(const AlphaView& t, const AlphaView& fr, Affine& p, double& rho, int iterations) {
+  cv::Mat w = to_warp(p, t, fr);
+  try {
+    rho = cv::findTransformECC(fr.img, t.img, w, cv::MOTION_AFFINE,
+                               cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, iterations, 1e-5),
+                               cv::noArray(), 1);
+  } catch (const cv::Exception&) {
+    return false;
+  }
+  if (!cv::checkRange(w)) return false;
+  p = from_warp(w, t, fr);
+  return std::isfinite(rho);
+}
+
+struct Shape {  // area, centroid and principal axis of an alpha mask (project's pixel convention)
+  double area = 0, angle = 0, elongation = 1;
+  Eigen::Vector2d centroid = Eigen::Vector2d::Zero();
+};
+
+Shape shape_of(const cv::Mat& alpha, cv::Rect box) {  // alpha: the box's pixels
+  const cv::Moments m = cv::moments(alpha, false);
+  Shape s;
+  s.area = m.m00;
+  if (m.m00 <= 0) return s;
+  s.centroid = Eigen::Vector2d(m.m10 / m.m00 + box.x + 0.5, m.m01 / m.m00 + box.y + 0.5);
+  s.angle = 0.5 * std::atan2(2 * m.mu11, m.mu20 - m.mu02);
+  const double tr = m.mu20 + m.mu02, det = m.mu20 * m.mu02 - m.mu11 * m.mu11;
+  const double disc = std::sqrt(std::max(0.0, tr * tr / 4 - det));
+  const double l1 = tr / 2 + disc, l2 = std::max(1e-12, tr / 2 - disc);
+  s.elongation = std::sqrt(l1 / l2);
+  return s;
+}
+
+double wrap_angle(double a) {
+  constexpr double kPi = 3.14159265358979323846;
+  while (a > kPi) a -= 2 * kPi;
+  while (a < -kPi) a += 2 * kPi;
+  return a;
+}
+
+// The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
+// start and from starts that put the two shapes' centroids (and principal axes) together -- the
+// skeleton S_o can be far from the painted pose when the artist exaggerates -- compared coarse, the
+// best refined. Returns false (keep the start) when nothing beats the start's correlation or the
+// fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the start's scale is clamped).
+bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const Affine& start, double max_stretch,
+                      Affine& out) {
+  constexpr int kPad = 12;
+  // The alpha channel over the painted box + margin only (no full-canvas copies: fresh pages are slow).
+  auto alpha_box = [](const cv::Mat& rgba, cv::Mat& alpha) {
+    int x0 = rgba.cols, x1 = -1, y0 = rgba.rows, y1 = -1;
+    for (int y = 0; y < rgba.rows; ++y) {
+      const cv::Vec4b* p = rgba.ptr<cv::Vec4b>(y);
+      for (int x = 0; x < rgba.cols; ++x)
+        if (p[x][3]) x0 = std::min(x0, x), x1 = std::max(x1, x), y0 = std::min(y0, y), y1 = std::max(y1, y);
+    }
+    if (x1 < 0) return cv::Rect();
+    const cv::Rect box = cv::Rect(cv::Point(x0 - kPad, y0 - kPad), cv::Point(x1 + 1 + kPad, y1 + 1 + kPad)) &
+                         cv::Rect(cv::Point(0, 0), rgba.size());
+    cv::extractChannel(rgba(box), alpha, 3);
+    return box;
+  };
+  cv::Mat ta, fa;  // alpha over rt / rf
+  const cv::Rect rt = alpha_box(template_rgba, ta), rf = alpha_box(frame_rgba, fa);
+
+  if (rt.area() == 0 || rf.area() == 0) return false;
+  const int side = std::max({rt.width, rt.height, rf.width, rf.height});
+  const int coarse = std::max(1, side / 64), fine = std::max(1, side / 192);
+  const AlphaView tc = alpha_view(ta, rt, coarse), fc = alpha_view(fa, rf, coarse);
+  const AlphaView tf = alpha_view(ta, rt, fine), ff = alpha_view(fa, rf, fine);
+  if (tf.img.rows < 8 || tf.img.cols < 8 || ff.img.rows < 8 || ff.img.cols < 8) return false;
+
+  // Starts: the skeleton's; the same moved so the centroids meet; and turned so the principal axes
+  // agree too (the turn nearest the skeleton's, as an axis has two directions).
+  std::vector<Affine> starts = {start};
+  const Shape st = shape_of(ta, rt), sf = shape_of(fa, rf);
+  const double area_ratio = sf.area / std::max(1e-9, st.area * std::abs(start.a.determinant()));
+  if (area_ratio > 0.6 && area_ratio < 1.6) {  // a layer painted whole: its centroid is comparable
+    Affine moved = start;
+    moved.t = sf.centroid - start.a * st.centroid;
+    starts.push_back(moved);
+    if (st.elongation > 1.3 && sf.elongation > 1.3) {
+      const double start_turn = std::atan2(start.a(1, 0) - start.a(0, 1), start.a(0, 0) + start.a(1, 1));
+      double turn = wrap_angle(sf.angle - st.angle);
+      if (std::abs(wrap_angle(turn + 3.14159265358979323846 - start_turn)) < std::abs(wrap_angle(turn - start_turn)))
+        turn = wrap_angle(turn + 3.14159265358979323846);
+      const double scale = std::sqrt(std::abs(start.a.determinant()));
+      Affine turned;
+      turned.a = scale * Eigen::Rotation2Dd(turn).toRotationMatrix();
+      turned.t = sf.centroid - turned.a * st.centroid;
+      starts.push_back(turned);
+    }
+  }
+  // The best coarse fit that turns the layer less than 90 degrees from the skeleton's start: alpha alone
+  // cannot tell a symmetric shape from its half-turn, the skeleton can.
+  auto turn_of = [](const Eigen::Matrix2d& a) { return std::atan2(a(1, 0) - a(0, 1), a(0, 0) + a(1, 1)); };
+  const double start_turn = turn_of(start.a);
+  Affine best = start;
+  double best_rho = -2;
+  for (const Affine& s0 : starts) {
+    Affine p = s0;
+    double rho;
+    if (ecc(tc, fc, p, rho, 30) && rho > best_rho && std::abs(wrap_angle(turn_of(p.a) - start_turn)) < 1.5707963267948966)
+      best_rho = rho, best = p;
+  }
+  if (best_rho <= -2) return false;
+  double rho;
+  // Refined in two steps (half the fine resolution first): the full-resolution pass then starts close.
+  const int mid = std::max(1, side / 96);
+  if (mid > fine) {
+    const AlphaView tm = alpha_view(ta, rt, mid), fm = alpha_view(fa, rf, mid);
+    Affine p = best;
+    if (ecc(tm, fm, p, rho, 30)) best = p;
+  }
+  if (!ecc(tf, ff, best, rho, 10)) return false;
+  if (!(rho > view_correlation(start, tf, ff) + 1e-4)) return false;
+  if (best.a.determinant() <= 0) return false;
+  // A stretch beyond the bound (a bent limb fitted by one affine map) is clamped to it, keeping where
+  // the template centroid lands: the start is still right, the shape matching less lenient.
+  const Eigen::JacobiSVD<Eigen::Matrix2d> svd(best.a, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  const double scale = std::sqrt(std::abs(start.a.determinant()));
+  const Eigen::Vector2d sv = svd.singularValues().cwiseMax(scale / max_stretch).cwiseMin(scale * max_stretch);
+  const Eigen::Vector2d lands = best.a * st.centroid + best.t;
+  out.a = svd.matrixU() * sv.asDiagonal() * svd.matrixV().transpose();
+  out.t = lands - out.a * st.centroid;
+  return true;
 }
 
 void stitch(const PreparedPuppet& pp, std::vector<Vertices>& d) {
@@ -467,6 +675,18 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     out.deformed = init;
   }
   std::vector<Vertices>& d = out.deformed;
+  out.reference.assign(nl, Eigen::Matrix2d::Identity());
+  if (init.empty() && params.affine_start) {
+    // Each layer's affine start from its own alpha, kept as its reference shape (see RegistrationParams).
+#pragma omp parallel for schedule(dynamic)
+    for (int l = 0; l < nl; ++l) {
+      Affine fitted;
+      const Affine start = fit_affine(pp.meshes[l].rest, d[l]);
+      if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], start, params.affine_max_stretch, fitted)) continue;
+      d[l] = (pp.meshes[l].rest * fitted.a.transpose()).rowwise() + fitted.t.transpose();
+      if (params.affine_reference) out.reference[l] = fitted.a;
+    }
+  }
   apply_pins(d, pins);
 
   const cv::Size fsize = frame_layers[0].size();
@@ -523,7 +743,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       }
       apply_pins(d, pins);
       for (int pass = 0; pass < params.regularize_passes; ++pass) {
-        for (int l = 0; l < nl; ++l) regularize(pp.meshes[l], pp.vertex_cells[l].data(), d[l]);
+        for (int l = 0; l < nl; ++l) regularize(pp.meshes[l], pp.vertex_cells[l].data(), out.reference[l], d[l]);
         stitch(pp, d);
         apply_pins(d, pins);
       }
@@ -548,7 +768,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   if (params.untangle_passes > 0) {
     std::vector<std::vector<int>> pinned(nl);
     for (const Pin& p : pins) pinned[p.layer].push_back(p.vertex);
-    for (int l = 0; l < nl; ++l) untangle(pp.meshes[l], pp.vertex_cells[l].data(), d[l], params.untangle_passes, pinned[l]);
+    for (int l = 0; l < nl; ++l) untangle(pp.meshes[l], pp.vertex_cells[l].data(), out.reference[l], d[l], params.untangle_passes, pinned[l]);
   }
   out.stylized_joints = stylized_joints(pp, d);
   progress.report(1.0);

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+#include <iostream>
 #include <opencv2/imgproc.hpp>
 
 #include "toonsynth/registration.hpp"
@@ -10,9 +12,10 @@ namespace {
 
 // A textured ellipse layer (a 2D pattern, so the interior pins motion in both directions; stripes
 // along a long part would leave it free to slide along its axis, the aperture problem).
-cv::Mat ellipse_layer(int size, cv::Point centre, cv::Size axes, double angle, cv::Scalar colour) {
+cv::Mat ellipse_layer(int size, cv::Point centre, cv::Size axes, double angle, cv::Scalar colour, bool textured = true) {
   cv::Mat img(size, size, CV_8UC4, cv::Scalar::all(0));
   cv::ellipse(img, centre, axes, angle, 0, 360, colour, -1, cv::LINE_AA);
+  if (!textured) return img;
   for (int y = 0; y < size; ++y)
     for (int x = 0; x < size; ++x) {
       cv::Vec4b& p = img.at<cv::Vec4b>(y, x);
@@ -30,7 +33,7 @@ struct Case {
   Joints source;
 };
 
-Case make_case() {
+Case make_case(bool textured = true) {
   Puppet p;
   p.height = p.width = 256;
   const cv::Point centres[2] = {{90, 120}, {170, 130}};
@@ -38,7 +41,7 @@ Case make_case() {
   for (int l = 0; l < 2; ++l) {
     Layer layer;
     layer.name = l ? "b" : "a";
-    layer.rgba = ellipse_layer(256, centres[l], cv::Size(50, 22), tilt[l], cv::Scalar(200, 120 + 60 * l, 60, 255));
+    layer.rgba = ellipse_layer(256, centres[l], cv::Size(50, 22), tilt[l], cv::Scalar(200, 120 + 60 * l, 60, 255), textured);
     const double t = tilt[l] * CV_PI / 180;
     for (int e = -1; e <= 1; e += 2)
       layer.attachments.push_back({2 * l + (e > 0),
@@ -182,4 +185,41 @@ TEST(Registration, BadInputIsNamed) {
   RegistrationParams negative;
   negative.untangle_passes = -1;
   EXPECT_THROW(register_frame(c.pp, c.frame, {}, c.source, {}, negative), std::invalid_argument);
+}
+
+TEST(Registration, AffineStartFindsAStretchedLayerFarFromItsSkeleton) {
+  // Flat-painted layers (no texture inside: only the outline shows motion) stretched 20 % along their
+  // axes, turned 50 degrees and moved 25 px, while the skeleton still says "template pose". The affine
+  // start (ECC on the layers' own alpha, from the skeleton's start and from the shapes' centroids and
+  // axes) finds them and the shape matching keeps the stretch; from the rigid start the outline's
+  // pushes alone leave the ellipses short and off.
+  Case c = make_case(false);
+  for (int l = 0; l < 2; ++l) {
+    const Layer& layer = c.pp.puppet.layers[l];
+    const Eigen::Vector2d p = layer.attachments[0].point, q = layer.attachments[1].point;
+    const Eigen::Vector2d axis = (q - p).normalized(), mid = (p + q) / 2;
+    const Eigen::Matrix2d stretch = Eigen::Matrix2d::Identity() + 0.2 * axis * axis.transpose();
+    const Eigen::Matrix2d a = Eigen::Rotation2Dd(50 * CV_PI / 180).toRotationMatrix() * stretch;
+    const Eigen::Vector2d t = mid + Eigen::Vector2d(25, 15) - a * mid;
+    // Our coordinates put pixel centres at +0.5; warpAffine works on indices.
+    const Eigen::Vector2d ti = t + a * Eigen::Vector2d(0.5, 0.5) - Eigen::Vector2d(0.5, 0.5);
+    const cv::Matx23d m(a(0, 0), a(0, 1), ti.x(), a(1, 0), a(1, 1), ti.y());
+    cv::warpAffine(layer.rgba, c.frame[l], cv::Mat(m), layer.rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    c.motion[l] = cv::Matx23d(a(0, 0), a(0, 1), t.x(), a(1, 0), a(1, 1), t.y());
+    for (const Attachment& at : layer.attachments) c.source.row(at.joint) = at.point.transpose();
+  }
+  RegistrationParams rigid;
+  rigid.affine_start = false;
+  const FrameRegistration r0 = register_frame(c.pp, c.frame, {}, c.source, {}, rigid);
+  const FrameRegistration r1 = register_frame(c.pp, c.frame, {}, c.source, {});
+  for (int l = 0; l < 2; ++l) {
+    const double e0 = layer_epe(c, r0, l), e1 = layer_epe(c, r1, l);
+    std::cout << "[ layer " << l << " ] EPE rigid start " << e0 << " px, affine start " << e1 << " px\n";
+    EXPECT_GT(e0, 3.0);
+    EXPECT_LT(e1, 1.0);
+    // The kept reference: about the true linear part (up to rotation, which the shape matching finds).
+    const Eigen::JacobiSVD<Eigen::Matrix2d> svd(r1.reference[l]);
+    EXPECT_NEAR(svd.singularValues()[0], 1.2, 0.05);
+    EXPECT_NEAR(svd.singularValues()[1], 1.0, 0.05);
+  }
 }

@@ -32,6 +32,13 @@ struct RegistrationParams {
   double color_weight = 0.5;      // weight of the premultiplied-luminance SAD next to alpha SAD
   double label_weight = 1.0;      // weight of the sub-label mismatch (used when both sides have labels)
   double edge_threshold = 0.05;   // blocks whose features vary less than this are skipped
+  // Per-layer affine pre-alignment of the template layer's alpha onto the frame layer's (ECC, from the
+  // skeleton's start), kept as the layer's reference shape for the shape matching: a layer painted
+  // stretched or squashed as a whole is then not pulled back to its template proportions, and a long
+  // part whose outline shows nothing along its axis starts where its ends say.
+  bool affine_start = true;
+  bool affine_reference = true;      // keep the fitted linear part as the reference shape (else: start only)
+  double affine_max_stretch = 1.35;  // accepted singular values of the fitted linear part: [1/s, s] x the start's scale
 };
 
 // A manual drag: vertex `vertex` of layer `layer` is held at `position` (frame pixels).
@@ -63,6 +70,7 @@ struct FrameRegistration {
   int iterations = 0;              // pushes over all levels
   double final_mean_push = 0;      // px, the push measure of the last iteration (see stop_push)
   std::vector<int> level_iterations;  // pushes per level, coarsest first
+  std::vector<Eigen::Matrix2d> reference;  // per layer, the shape matching's reference linear part (identity = rigid)
 };
 
 // Registers the puppet to one frame. frame_layers: one H' x W' CV_8UC4 image per puppet layer (same
