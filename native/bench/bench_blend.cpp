@@ -140,8 +140,18 @@ VotedFrames sampled_vote(const Scene& s) {
       v.residuals[l].push_back(s.vote.residuals[l][k](crop).clone());
       ExemplarLayer ex;
       ex.map = composed_map(rest, s.poser->layer(l).triangles, s.vote.meshes[l][k], crop, v.residuals[l][k], crop.tl());
-      cv::Rect box = crop;  // the painted layer's box in its frame: about the map's
-      ex.image = s.vote.textures[l][k](box).clone();
+      // The painted layer: the template layer drawn by this example's mesh, cut to its pixels' box.
+      LayerDraw d;
+      d.rest = &rest;
+      d.triangles = &s.poser->layer(l).triangles;
+      d.posed = s.vote.meshes[l][k];
+      d.texture = s.poser->layer(l).texture;
+      const RenderResult painted = render_layers({d}, s.size);
+      cv::Mat rgba8, alpha;
+      painted.rgba.convertTo(rgba8, CV_8UC4, 255.0);
+      cv::extractChannel(rgba8, alpha, 3);
+      const cv::Rect box = cv::boundingRect(alpha);
+      ex.image = rgba8(box).clone();
       ex.origin = box.tl();
       v.exemplars[l].push_back(ex);
     }

@@ -321,12 +321,16 @@ namespace {
 
 // Which rest triangle holds a template point: an id image of the rest mesh at pixel resolution
 // (first triangle in mesh order per pixel centre), checked with exact barycentrics around the pixel.
+// Off the mesh, up to kReach px away, a point takes the affine map of the nearest triangle: the
+// residual and the layer crop reach a little past the lattice, and painted pixels there would
+// otherwise be holes in every render of the layer.
 class TriangleLocator {
  public:
+  static constexpr int kReach = 32;
   TriangleLocator(const MeshVertices& rest, const MeshTriangles& triangles) : rest_(rest), tri_(triangles) {
     const Eigen::RowVector2d lo = rest.colwise().minCoeff(), hi = rest.colwise().maxCoeff();
-    box_ = cv::Rect(cv::Point(int(std::floor(lo.x())) - 1, int(std::floor(lo.y())) - 1),
-                    cv::Point(int(std::ceil(hi.x())) + 2, int(std::ceil(hi.y())) + 2));
+    box_ = cv::Rect(cv::Point(int(std::floor(lo.x())) - 1 - kReach, int(std::floor(lo.y())) - 1 - kReach),
+                    cv::Point(int(std::ceil(hi.x())) + 2 + kReach, int(std::ceil(hi.y())) + 2 + kReach));
     ids_.create(box_.size(), CV_32SC1);
     ids_.setTo(cv::Scalar(-1));
     inverse_.resize(triangles.rows());
@@ -351,10 +355,21 @@ class TriangleLocator {
           if (w.minCoeff() >= -1e-9) ids_.at<int>(r, c) = int(t);
         }
     }
+    // The nearest covered pixel's triangle for every other pixel (distance transform with pixel labels).
+    cv::Mat outside = ids_ < 0, dist, labels;
+    cv::distanceTransform(outside, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+    std::vector<int> triangle_of_label(size_t(box_.area()) + 1, -1);
+    for (int r = 0; r < ids_.rows; ++r)
+      for (int c = 0; c < ids_.cols; ++c)
+        if (ids_.at<int>(r, c) >= 0) triangle_of_label[labels.at<int>(r, c)] = ids_.at<int>(r, c);
+    nearest_.create(ids_.size(), CV_32SC1);
+    for (int r = 0; r < ids_.rows; ++r)
+      for (int c = 0; c < ids_.cols; ++c)
+        nearest_.at<int>(r, c) = dist.at<float>(r, c) <= kReach ? triangle_of_label[labels.at<int>(r, c)] : -1;
   }
 
-  // The triangle holding p (or, near the mesh border, the nearest candidate with its affine map
-  // extended) and p's barycentric weights in it; false when no triangle is within a pixel.
+  // The triangle holding p (or, off the mesh, the nearest triangle with its affine map extended) and
+  // p's barycentric weights in it; false when no triangle is within kReach px.
   bool locate(const Eigen::Vector2d& p, int& triangle, Eigen::Vector3d& w) const {
     const int c0 = int(std::floor(p.x())) - box_.x, r0 = int(std::floor(p.y())) - box_.y;
     int fallback = -1;
@@ -373,6 +388,7 @@ class TriangleLocator {
       }
       if (b.minCoeff() > fallback_score) fallback_score = b.minCoeff(), fallback = t;
     }
+    if (fallback < 0 && r0 >= 0 && c0 >= 0 && r0 < nearest_.rows && c0 < nearest_.cols) fallback = nearest_.at<int>(r0, c0);
     if (fallback < 0) return false;
     triangle = fallback;
     weights(fallback, p, w);
@@ -388,7 +404,8 @@ class TriangleLocator {
   const MeshTriangles& tri_;
   std::vector<Eigen::Matrix2d> inverse_;
   cv::Rect box_;
-  cv::Mat ids_;
+  cv::Mat ids_;      // the triangle holding each pixel centre, -1 off the mesh
+  cv::Mat nearest_;  // the nearest triangle within kReach px, -1 beyond
 };
 
 void composed_map_into(const TriangleLocator& locator, const MeshTriangles& triangles, const MeshVertices& deformed,

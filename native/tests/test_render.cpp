@@ -238,8 +238,13 @@ TEST(ComposedMap, IsTheMeshAffineMapAfterTheField) {
       worst = std::max(worst, (want - Eigen::Vector2d(got[0], got[1])).norm());
     }
   EXPECT_LE(worst, 1e-3);  // float32 storage of positions ~200 px
-  // Off the mesh (the lattice spans 4..124): NaN.
-  const cv::Mat off = composed_map(disk.mesh.v, disk.mesh.t, disk.posed(), cv::Rect(0, 0, 2, 2));
+  // Just off the mesh (the lattice spans 4..124) the nearest triangle's map is extended (here the same
+  // affine map); more than 32 px off, NaN.
+  const cv::Mat near = composed_map(disk.mesh.v, disk.mesh.t, disk.posed(), cv::Rect(0, 0, 2, 2));
+  const Eigen::Vector2d want = disk.a * Eigen::Vector2d(0.5, 0.5) + disk.t;
+  EXPECT_NEAR(near.at<cv::Vec2f>(0, 0)[0], want.x(), 1e-3);
+  EXPECT_NEAR(near.at<cv::Vec2f>(0, 0)[1], want.y(), 1e-3);
+  const cv::Mat off = composed_map(disk.mesh.v, disk.mesh.t, disk.posed(), cv::Rect(160, 160, 2, 2));
   EXPECT_TRUE(std::isnan(off.at<cv::Vec2f>(0, 0)[0]));
   EXPECT_THROW(composed_map(disk.mesh.v, disk.mesh.t, disk.posed().topRows(3), grid), std::invalid_argument);
 }

@@ -136,7 +136,8 @@ struct LayerDraw {
 
 // The composed map M(x) = P(x + u(x)) of a layer at the template pixel centres of `grid`: P is the
 // piecewise-affine map of the rest mesh onto `deformed`, u the optional residual field (origin
-// field_origin, zero outside it). CV_32FC2 (x, y) output positions, NaN where x + u(x) leaves the mesh.
+// field_origin, zero outside it). CV_32FC2 (x, y) output positions; off the mesh the nearest triangle's
+// affine map is extended (up to 32 px), NaN beyond.
 // Rendering and rectification share it, so a frame rendered with its own P_d, P_r lands exactly.
 cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
                      cv::Rect grid, const cv::Mat& field = cv::Mat(), cv::Point field_origin = {0, 0});
