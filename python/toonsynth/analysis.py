@@ -241,7 +241,8 @@ class Analyzer:
                                 "painted over this source motion, with this camera and resolution? (or pin the "
                                 "frame, docs/user-guide.md)" % self.layer_names[int(m.group(1))]) from None
         t2 = time.perf_counter()
-        stylized = np.array(reg["stylized_joints"], np.float64)
+        stylized = stylized_joints(self.puppet, self.meshes, reg["deformed"], [r["map"] for r in res],
+                                   [r["crop"] for r in res])
         missing = ~np.isfinite(stylized).all(axis=1)
         stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
         return {"deformed": reg["deformed"], "stylized_joints": stylized,
@@ -252,6 +253,37 @@ class Analyzer:
                 "iterations": reg["iterations"], "level_iterations": reg["level_iterations"],
                 "final_mean_push": reg["final_mean_push"],
                 "seconds": {"registration": t1 - t0, "residual": t2 - t1}}  # wall time of the two stages
+
+
+def stylized_joints(puppet, meshes, deformed, maps, crops):
+    """S_p: every joint at the mean of the attachment points on it, each carried into the frame by its
+    layer's full map P_d(x + P_r(x)) (the residual corrects P_d's ends, which is where joints sit: on
+    the Pepper artwork the worst joint goes from 3.6 px with P_d alone to 1.7 px); an attachment the
+    composed map does not reach (NaN there) falls back to its P_d position. NaN rows: no layer."""
+    names = puppet["joint_names"]
+    total, count = np.zeros((len(names), 2)), np.zeros(len(names))
+    for layer, mesh, d, m, (x0, y0, w, h) in zip(puppet["layers"], meshes, deformed, maps, crops):
+        m = np.asarray(m)
+        for joint, (px, py) in layer["attachments"].items():
+            q = _bilinear(m, px - x0 - 0.5, py - y0 - 0.5)
+            if q is None:
+                q = np.asarray(mesh.deform_points(d, np.array([[px, py]], np.float64)))[0]
+            j = names.index(joint)
+            total[j] += q
+            count[j] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return total / count[:, None]
+
+
+def _bilinear(img, fx, fy):
+    """Bilinear sample of an (H, W, 2) array at array coordinates (pixel centres at integers); None
+    outside it or where a tap is NaN."""
+    j, i = int(np.floor(fx)), int(np.floor(fy))
+    if i < 0 or j < 0 or i + 1 >= img.shape[0] or j + 1 >= img.shape[1]:
+        return None
+    ax, ay = fx - j, fy - i
+    q = (img[i, j] * (1 - ax) + img[i, j + 1] * ax) * (1 - ay) + (img[i + 1, j] * (1 - ax) + img[i + 1, j + 1] * ax) * ay
+    return q.astype(np.float64) if np.isfinite(q).all() else None
 
 
 def _to_rgba8(img):

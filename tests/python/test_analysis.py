@@ -64,7 +64,7 @@ def test_residual_on_top_of_arap_meets_the_bars_and_helps(registered):
     # The residual measurably helps: endpoint error and outline agreement both improve. (Most of what
     # is left is sliding inside flat parts, which no outline can show.)
     assert pd_pr < 0.95 * pd_alone
-    assert np.mean(ious) > np.mean(ious_pd) + 0.002
+    assert 1 - np.mean(ious) < 0.5 * (1 - np.mean(ious_pd))  # at least half the outline disagreement gone
 
 
 def test_rectified_textures_and_fields_are_crops_of_each_layer(registered):
@@ -100,10 +100,18 @@ def test_pepper_artwork_with_the_residual():
             errs.append(np.linalg.norm(full[inside] - frame["gt_maps"][p][inside], axis=1))
             errs_pd.append(np.linalg.norm(maps[l][inside] - frame["gt_maps"][p][inside], axis=1))
         epe_pd, epe = float(np.concatenate(errs_pd).mean()), float(np.concatenate(errs).mean())
-        print("pepper seed %d: EPE P_d alone %.3f px, P_d + P_r %.3f px" % (seed, epe_pd, epe))
-        # Measured: seed 3 1.13 -> 0.74 px, seed 4 1.28 -> 1.22 px. Issue 4's bar is 1.0 px: seed 4 (a
-        # long flat part sliding along its axis, which its outline cannot show) is still over it.
-        assert epe < epe_pd and epe <= 1.3
+        # S_p as the analysis forms it (attachments through P_d + P_r), against the true joints.
+        puppet = {"joint_names": list(range(len(frame["gt_joints"]))),
+                  "layers": [{"attachments": atts[p]} for p in parts]}
+        joints = analysis.stylized_joints(puppet, prepared.meshes, r["deformed"], [x["map"] for x in res],
+                                          [x["crop"] for x in res])
+        known = np.isfinite(frame["gt_joints"][:, 0]) & np.isfinite(joints[:, 0])
+        joint_err = np.linalg.norm(joints[known] - frame["gt_joints"][known], axis=1).max()
+        print("pepper seed %d: EPE P_d alone %.3f px, P_d + P_r %.3f px, joints max %.2f px" % (seed, epe_pd, epe, joint_err))
+        # Issue 4's bars. Measured: seed 3 0.87 -> 0.55 px, joints 1.65 px; seed 4 0.48 -> 0.40 px, 1.14 px
+        # (with the rigid skeleton start and rigid shape matching it was 1.13 -> 0.74 and 1.28 -> 1.22 px:
+        # the flat arm slid along its axis; the per-layer affine start fixed that, docs/puppet.md).
+        assert epe < epe_pd and epe <= 1.0 and joint_err <= 2.0
 
 
 def test_dense_maps_are_made_over_each_layers_crop_only(registered):
