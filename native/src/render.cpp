@@ -682,9 +682,11 @@ void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderRe
         if (sl[c]) lab[img.box.x + c] = sl[c];
       }
     }
-    for (int c = 0; c < size.width; ++c) {  // back to straight alpha
+    for (int c = 0; c < size.width; ++c) {  // back to straight alpha (clamped: rounding can pass 1)
       cv::Vec4f& p = dst[c];
-      p = p[3] > 0 ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], p[3]) : cv::Vec4f(0, 0, 0, 0);
+      p = p[3] > 0 ? cv::Vec4f(std::min(p[0] / p[3], 1.0f), std::min(p[1] / p[3], 1.0f), std::min(p[2] / p[3], 1.0f),
+                               std::min(p[3], 1.0f))
+                   : cv::Vec4f(0, 0, 0, 0);
     }
   }
 }

@@ -55,6 +55,9 @@ _SCHEMA = {
     # measured at 1024² it halves the time with the endpoint error still under 1 px (docs/benchmarks.md).
     "registration": (dict, None, {
         "max_iterations": (int, 20, lambda v: 1 <= v <= 500 or "must be 1..500"),
+        # Each layer first fitted to its painted layer as a whole (affine), kept as its reference shape
+        # (docs/puppet.md). Off: the skeleton's start and rigid shape matching only.
+        "affine_start": (bool, True, None),
     }),
     # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds (3, EbSynth 6) and PatchMatch
     # passes (2, EbSynth 4) than EbSynth: ToonSynth's two guides pin the texture, and frames made so look
