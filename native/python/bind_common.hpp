@@ -57,10 +57,10 @@ inline int cv_depth_of(const py::array& a, const std::string& name) {
   fail(name, "unsupported dtype " + std::string(py::str(a.dtype())) + " (use uint8, uint16, float32)");
 }
 
-// An H x W or H x W x C array as a cv::Mat (a copy, so the caller's buffer is never touched and
-// the native side owns its memory while the GIL is released).
-inline cv::Mat mat_from_array(const py::array& a, const std::string& name, int min_channels = 1,
-                              int max_channels = 4) {
+// An H x W or H x W x C array checked (shape, channels, dtype) and seen as a cv::Mat over its memory
+// (made C-contiguous if it was not): valid while `keep` holds that array. No copy.
+inline cv::Mat mat_view_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
+                                   py::array& keep) {
   if (a.ndim() != 2 && a.ndim() != 3)
     fail(name, "expected an H x W or H x W x C image array, got shape " + shape_str(a));
   const int h = static_cast<int>(a.shape(0)), w = static_cast<int>(a.shape(1));
@@ -70,28 +70,26 @@ inline cv::Mat mat_from_array(const py::array& a, const std::string& name, int m
     fail(name, "expected " + std::to_string(min_channels) + " to " + std::to_string(max_channels) +
                    " channels, got shape " + shape_str(a));
   const int depth = cv_depth_of(a, name);
-  py::array contiguous = py::array::ensure(a, py::array::c_style);
-  cv::Mat view(h, w, CV_MAKETYPE(depth, c), const_cast<void*>(contiguous.data()));
-  return view.clone();
+  keep = py::array::ensure(a, py::array::c_style);
+  return cv::Mat(h, w, CV_MAKETYPE(depth, c), const_cast<void*>(keep.data()));
 }
 
-// The box of rows/cols of an image array as a cv::Mat copy: only the box is copied (a painted layer is
-// mostly empty canvas). box_of(view) picks the box from a temporary view while the GIL is held.
+// The same as a copy, so the caller's buffer is never touched and the native side owns its memory
+// while the GIL is released.
+inline cv::Mat mat_from_array(const py::array& a, const std::string& name, int min_channels = 1,
+                              int max_channels = 4) {
+  py::array keep;
+  return mat_view_from_array(a, name, min_channels, max_channels, keep).clone();
+}
+
+// Only a box of it copied (a painted layer is mostly empty canvas): box_of(view) picks the box from
+// the view while the GIL is held.
 template <typename BoxOf>
 inline cv::Mat cropped_mat_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
                                       BoxOf box_of, cv::Rect& box) {
-  if (a.ndim() != 2 && a.ndim() != 3)
-    fail(name, "expected an H x W or H x W x C image array, got shape " + shape_str(a));
-  const int h = static_cast<int>(a.shape(0)), w = static_cast<int>(a.shape(1));
-  const int c = a.ndim() == 3 ? static_cast<int>(a.shape(2)) : 1;
-  if (h <= 0 || w <= 0) fail(name, "image is empty, shape " + shape_str(a));
-  if (c < min_channels || c > max_channels)
-    fail(name, "expected " + std::to_string(min_channels) + " to " + std::to_string(max_channels) +
-                   " channels, got shape " + shape_str(a));
-  const int depth = cv_depth_of(a, name);
-  py::array contiguous = py::array::ensure(a, py::array::c_style);
-  const cv::Mat view(h, w, CV_MAKETYPE(depth, c), const_cast<void*>(contiguous.data()));
-  box = box_of(view) & cv::Rect(0, 0, w, h);
+  py::array keep;
+  const cv::Mat view = mat_view_from_array(a, name, min_channels, max_channels, keep);
+  box = box_of(view) & cv::Rect(0, 0, view.cols, view.rows);
   return view(box).clone();
 }
 

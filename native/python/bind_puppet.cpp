@@ -9,17 +9,8 @@ namespace toonsynth::bind {
 
 cv::Mat mat_view_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
                             std::vector<py::array>& keep) {
-  if (a.ndim() != 2 && a.ndim() != 3)
-    fail(name, "expected an H x W or H x W x C image array, got shape " + shape_str(a));
-  const int h = static_cast<int>(a.shape(0)), w = static_cast<int>(a.shape(1));
-  const int c = a.ndim() == 3 ? static_cast<int>(a.shape(2)) : 1;
-  if (h <= 0 || w <= 0) fail(name, "image is empty, shape " + shape_str(a));
-  if (c < min_channels || c > max_channels)
-    fail(name, "expected " + std::to_string(min_channels) + " to " + std::to_string(max_channels) +
-                   " channels, got shape " + shape_str(a));
-  const int depth = cv_depth_of(a, name);
-  keep.push_back(py::array::ensure(a, py::array::c_style));
-  return cv::Mat(h, w, CV_MAKETYPE(depth, c), const_cast<void*>(keep.back().data()));
+  keep.emplace_back();
+  return mat_view_from_array(a, name, min_channels, max_channels, keep.back());
 }
 
 Vertices vertices_from_array(const py::array& a, const std::string& name, py::ssize_t rows) {
