@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "../tests/lattice_fixture.hpp"
 #include "toonsynth/render.hpp"
 
 namespace toonsynth {
@@ -38,17 +39,9 @@ PuppetLayer limb(const MeshVertices& joints, int a, int b, double half_width, cv
   const Eigen::Vector2d hi = p.cwiseMax(q) + Eigen::Vector2d::Constant(half_width);
   const int nx = int(std::ceil((hi.x() - lo.x()) / kCell)), ny = int(std::ceil((hi.y() - lo.y()) / kCell));
   PuppetLayer layer;
-  layer.rest.resize((nx + 1) * (ny + 1), 2);
-  for (int y = 0; y <= ny; ++y)
-    for (int x = 0; x <= nx; ++x) layer.rest.row(y * (nx + 1) + x) << lo.x() + x * kCell, lo.y() + y * kCell;
-  layer.triangles.resize(2 * nx * ny, 3);
-  int n = 0;
-  for (int y = 0; y < ny; ++y)
-    for (int x = 0; x < nx; ++x) {
-      const int i = y * (nx + 1) + x;
-      layer.triangles.row(n++) << i, i + 1, i + nx + 2;
-      layer.triangles.row(n++) << i, i + nx + 2, i + nx + 1;
-    }
+  testing::Lattice grid = testing::lattice(nx, ny, kCell, lo);
+  layer.rest = std::move(grid.v);
+  layer.triangles = std::move(grid.t);
   layer.attachments = {{a, p}, {b, q}};
   layer.texture = cv::Mat(kSize, kSize, CV_8UC4, cv::Scalar::all(0));
   cv::line(layer.texture, cv::Point(int(p.x()), int(p.y())), cv::Point(int(q.x()), int(q.y())), colour,

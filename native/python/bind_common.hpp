@@ -82,17 +82,6 @@ inline cv::Mat mat_from_array(const py::array& a, const std::string& name, int m
   return mat_view_from_array(a, name, min_channels, max_channels, keep).clone();
 }
 
-// Only a box of it copied (a painted layer is mostly empty canvas): box_of(view) picks the box from
-// the view while the GIL is held.
-template <typename BoxOf>
-inline cv::Mat cropped_mat_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
-                                      BoxOf box_of, cv::Rect& box) {
-  py::array keep;
-  const cv::Mat view = mat_view_from_array(a, name, min_channels, max_channels, keep);
-  box = box_of(view) & cv::Rect(0, 0, view.cols, view.rows);
-  return view(box).clone();
-}
-
 inline py::array array_from_mat(const cv::Mat& m) {
   std::vector<py::ssize_t> shape = {m.rows, m.cols};
   if (m.channels() > 1) shape.push_back(m.channels());

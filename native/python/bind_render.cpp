@@ -1,6 +1,5 @@
 #include <pybind11/stl.h>
 
-#include <opencv2/imgproc.hpp>
 
 #include "bind_common.hpp"
 #include "bind_mesh.hpp"
@@ -152,46 +151,29 @@ void bind_render(py::module_& m) {
                if (!fields.empty() && fields[l].size() != rects.back().size())
                  fail("residuals[" + std::to_string(l) + "]", "must have the crop's size");
              }
+             std::vector<py::array> keep;  // the arrays the views below read, alive for the call
+             std::vector<cv::Mat> images(nl), labels(nl);
              py::sequence label_seq;
              if (!frame_labels.is_none()) {
                label_seq = frame_labels.cast<py::sequence>();
                if (int(label_seq.size()) != nl) fail("frame_labels", "needs one entry (or None) per layer");
              }
-             auto out = std::make_shared<PaintedFrame>();
-             cv::Size frame_size;
              for (int l = 0; l < nl; ++l) {
                const std::string name = "frame_layers[" + std::to_string(l) + "]";
-               // Only the painted pixels' box is kept (+1 px for the bilinear taps).
-               ExemplarLayer ex;
-               cv::Rect box;
-               ex.image = cropped_mat_from_array(frame_layers[l].cast<py::array>(), name, 4, 4, [](const cv::Mat& v) {
-                 cv::Mat alpha;
-                 cv::extractChannel(v, alpha, 3);
-                 const cv::Rect b = cv::boundingRect(alpha);
-                 return b.empty() ? cv::Rect(0, 0, 1, 1) : cv::Rect(b.x - 1, b.y - 1, b.width + 2, b.height + 2);
-               }, box);
-               const py::array arr = frame_layers[l].cast<py::array>();
-               const cv::Size size(int(arr.shape(1)), int(arr.shape(0)));
-               if (l == 0) frame_size = size;
-               else if (size != frame_size) fail(name, "size differs from layer 0");
-               ex.origin = box.tl();
-               if (!frame_labels.is_none() && !label_seq[l].is_none()) {
-                 const std::string lname = "frame_labels[" + std::to_string(l) + "]";
-                 const py::array la = label_seq[l].cast<py::array>();
-                 if (la.ndim() != 2 || la.shape(0) != size.height || la.shape(1) != size.width)
-                   fail(lname, "must be an (H, W) map of the layer image's size");
-                 cv::Rect same;
-                 cv::Mat lab = cropped_mat_from_array(la, lname, 1, 1, [&](const cv::Mat&) { return box; }, same);
-                 lab.convertTo(lab, CV_32S);
-                 cv::min(cv::max(lab, 0), 14, lab);  // the label palette's sub-label range
-                 lab.convertTo(ex.sublabels, CV_8U);
-               }
-               out->layers.push_back(std::move(ex));
+               keep.emplace_back();
+               images[l] = mat_view_from_array(frame_layers[l].cast<py::array>(), name, 4, 4, keep.back());
+               if (images[l].size() != images[0].size()) fail(name, "size differs from layer 0");
+               if (frame_labels.is_none() || label_seq[l].is_none()) continue;
+               const std::string lname = "frame_labels[" + std::to_string(l) + "]";
+               keep.emplace_back();
+               labels[l] = mat_view_from_array(label_seq[l].cast<py::array>(), lname, 1, 1, keep.back());
+               if (labels[l].size() != images[l].size()) fail(lname, "must be an (H, W) map of the layer image's size");
              }
+             auto out = std::make_shared<PaintedFrame>();
              py::gil_scoped_release nogil;
              for (int l = 0; l < nl; ++l)
-               out->layers[l].map = composed_map(p.layer(l).rest, p.layer(l).triangles, meshes[l], rects[l],
-                                                 fields.empty() ? cv::Mat() : fields[l], rects[l].tl());
+               out->layers.push_back(exemplar_layer(p.layer(l), images[l], labels[l], meshes[l], rects[l],
+                                                    fields.empty() ? cv::Mat() : fields[l]));
              return out;
            }),
            py::arg("poser"), py::arg("frame_layers"), py::arg("deformed"), py::arg("residuals"), py::arg("crops"),

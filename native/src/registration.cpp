@@ -450,12 +450,7 @@ Shape shape_of(const cv::Mat& alpha, cv::Rect box) {  // alpha: the box's pixels
   return s;
 }
 
-double wrap_angle(double a) {
-  constexpr double kPi = 3.14159265358979323846;
-  while (a > kPi) a -= 2 * kPi;
-  while (a < -kPi) a += 2 * kPi;
-  return a;
-}
+double wrap_angle(double a) { return std::remainder(a, 2 * 3.14159265358979323846); }  // [-pi, pi]
 
 // The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
 // start and from starts that put the two shapes' centroids (and principal axes) together -- the

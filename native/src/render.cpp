@@ -38,15 +38,32 @@ inline float texel_alpha(const cv::Mat& tex, int i, int j) {
   return tex.depth() == CV_8U ? tex.ptr<cv::Vec4b>(i)[j][3] * (1.0f / 255.0f) : tex.ptr<cv::Vec4f>(i)[j][3];
 }
 
-// Bilinear premultiplied sample at template point (x, y); pixel centres sit at +0.5.
-cv::Vec4f sample_texture(const cv::Mat& tex, cv::Point origin, double x, double y) {
+// Bilinear premultiplied sample of an image whose pixel (0, 0) sits at `origin` (template or frame
+// pixels; centres at +0.5); zero outside.
+inline cv::Vec4f sample_premultiplied(const cv::Mat& img, cv::Point origin, double x, double y) {
   const double fx = x - origin.x - 0.5, fy = y - origin.y - 0.5;
   const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
   const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
-  const cv::Vec4f p = (premultiplied_texel(tex, i, j) * (1 - ax) + premultiplied_texel(tex, i, j + 1) * ax) * (1 - ay) +
-                      (premultiplied_texel(tex, i + 1, j) * (1 - ax) + premultiplied_texel(tex, i + 1, j + 1) * ax) * ay;
-  // Opaque stays exactly opaque (the weights sum to 1 only up to rounding), so nothing under an opaque
-  // layer leaks into its pixels.
+  if (img.depth() == CV_8U && i >= 0 && j >= 0 && i + 1 < img.rows && j + 1 < img.cols) {
+    // The usual case, all four texels inside an 8-bit painted layer: one bounds test, no branches.
+    const uchar* p0 = img.ptr<uchar>(i) + 4 * j;
+    const uchar* p1 = p0 + img.step[0];
+    const float w00 = (1 - ax) * (1 - ay) * (1.0f / 255.0f), w01 = ax * (1 - ay) * (1.0f / 255.0f);
+    const float w10 = (1 - ax) * ay * (1.0f / 255.0f), w11 = ax * ay * (1.0f / 255.0f);
+    const float a00 = w00 * p0[3], a01 = w01 * p0[7], a10 = w10 * p1[3], a11 = w11 * p1[7];
+    cv::Vec4f out;
+    for (int c = 0; c < 3; ++c)
+      out[c] = (a00 * p0[c] + a01 * p0[4 + c] + a10 * p1[c] + a11 * p1[4 + c]) * (1.0f / 255.0f);
+    out[3] = a00 + a01 + a10 + a11;
+    return out;
+  }
+  return (premultiplied_texel(img, i, j) * (1 - ax) + premultiplied_texel(img, i, j + 1) * ax) * (1 - ay) +
+         (premultiplied_texel(img, i + 1, j) * (1 - ax) + premultiplied_texel(img, i + 1, j + 1) * ax) * ay;
+}
+
+// Opaque stays exactly opaque (the weights sum to 1 only up to rounding), so nothing under an opaque
+// layer leaks into its pixels.
+inline cv::Vec4f snap_opaque(const cv::Vec4f& p) {
   return p[3] > 1 - 1e-5f ? cv::Vec4f(p[0] / p[3], p[1] / p[3], p[2] / p[3], 1.0f) : p;
 }
 
@@ -440,26 +457,12 @@ void check_mesh(const MeshVertices& rest, const MeshTriangles& triangles, const 
       if (triangles(t, k) < 0 || triangles(t, k) >= rest.rows()) throw bad(name, "triangle index out of range");
 }
 
-// Bilinear premultiplied sample of a frame-space image at frame point (x, y); zero outside.
-inline cv::Vec4f sample_premultiplied(const cv::Mat& img, cv::Point origin, double x, double y) {
-  const double fx = x - origin.x - 0.5, fy = y - origin.y - 0.5;
-  const int j = static_cast<int>(std::floor(fx)), i = static_cast<int>(std::floor(fy));
-  const float ax = static_cast<float>(fx - j), ay = static_cast<float>(fy - i);
-  if (img.depth() == CV_8U && i >= 0 && j >= 0 && i + 1 < img.rows && j + 1 < img.cols) {
-    // The usual case, all four texels inside an 8-bit painted layer: one bounds test, no branches.
-    const uchar* p0 = img.ptr<uchar>(i) + 4 * j;
-    const uchar* p1 = p0 + img.step[0];
-    const float w00 = (1 - ax) * (1 - ay) * (1.0f / 255.0f), w01 = ax * (1 - ay) * (1.0f / 255.0f);
-    const float w10 = (1 - ax) * ay * (1.0f / 255.0f), w11 = ax * ay * (1.0f / 255.0f);
-    const float a00 = w00 * p0[3], a01 = w01 * p0[7], a10 = w10 * p1[3], a11 = w11 * p1[7];
-    cv::Vec4f out;
-    for (int c = 0; c < 3; ++c)
-      out[c] = (a00 * p0[c] + a01 * p0[4 + c] + a10 * p1[c] + a11 * p1[4 + c]) * (1.0f / 255.0f);
-    out[3] = a00 + a01 + a10 + a11;
-    return out;
-  }
-  return (premultiplied_texel(img, i, j) * (1 - ax) + premultiplied_texel(img, i, j + 1) * ax) * (1 - ay) +
-         (premultiplied_texel(img, i + 1, j) * (1 - ax) + premultiplied_texel(img, i + 1, j + 1) * ax) * ay;
+// Integral image (CV_32S, one row and column larger) of an RGBA image's pixels with alpha > 0.
+cv::Mat painted_pixel_sum(const cv::Mat& rgba) {
+  cv::Mat alpha, sum;
+  cv::extractChannel(rgba, alpha, 3);
+  cv::integral(alpha > 0, sum, CV_32S);
+  return sum;
 }
 
 // One layer drawn into its own buffer over `box` (output pixels): premultiplied colour and label.
@@ -498,48 +501,46 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
   // Without its own sub-labels the frame's guide has none (composite_layers), so the target's has none either.
   const bool exemplar_labels = label_source >= 0 && !L.exemplars[label_source]->sublabels.empty();
   // Sample at the grid triangle with corners (ia, ja), (ib, jb), (ic, jc) and weights w.
+  // An exemplar's image of the point with weights w in the grid triangle (ci, cj): its own map at the
+  // three corners, interpolated alike (so at a frame's own pose, exactly the output pixel). False where
+  // its map has no value at a corner.
+  auto image_of = [](const ExemplarLayer& ex, const int (&ci)[3], const int (&cj)[3], const Eigen::Vector3d& w,
+                     double& yx, double& yy) {
+    yx = yy = 0;
+    for (int k = 0; k < 3; ++k) {
+      const cv::Vec2f m = ex.map.ptr<cv::Vec2f>(ci[k])[cj[k]];
+      if (!std::isfinite(m[0])) return false;
+      yx += w[k] * m[0], yy += w[k] * m[1];
+    }
+    return true;
+  };
   auto shade = [&](const int (&ci)[3], const int (&cj)[3], const Eigen::Vector3d& w, const Eigen::Vector2d& x) {
+    if (ne == 0) return snap_opaque(sample_premultiplied(L.texture, L.texture_origin, x.x(), x.y()));
     cv::Vec4f c(0, 0, 0, 0);
-    if (ne == 0) {
-      c = sample_texture(L.texture, L.texture_origin, x.x(), x.y());
-      if (c[3] > 1 - 1e-5f) c = cv::Vec4f(c[0], c[1], c[2], 1.0f);
-      return c;
-    }
-    for (int e = 0; e < ne; ++e) {
-      const ExemplarLayer& ex = *L.exemplars[e];
-      double yx = 0, yy = 0;
-      bool ok = true;
-      for (int k = 0; k < 3 && ok; ++k) {
-        const cv::Vec2f m = ex.map.ptr<cv::Vec2f>(ci[k])[cj[k]];
-        ok = std::isfinite(m[0]);
-        yx += w[k] * m[0], yy += w[k] * m[1];
-      }
-      if (ok) c += sample_premultiplied(ex.image, ex.origin, yx, yy) * float(L.exemplar_weights[e]);
-    }
-    // Opaque stays exactly opaque, so nothing under an opaque layer leaks into its pixels.
-    if (c[3] > 1 - 1e-5f) c = cv::Vec4f(c[0] / c[3], c[1] / c[3], c[2] / c[3], 1.0f);
-    return c;
+    double yx, yy;
+    for (int e = 0; e < ne; ++e)
+      if (image_of(*L.exemplars[e], ci, cj, w, yx, yy))
+        c += sample_premultiplied(L.exemplars[e]->image, L.exemplars[e]->origin, yx, yy) * float(L.exemplar_weights[e]);
+    return snap_opaque(c);
   };
   // Quads that can only show transparent samples are skipped (exact tests, so the output is unchanged):
   // with a texture, a sample inside a grid quad reads exactly its four corner texels; with exemplars, a
   // sample reads the painted layer inside the box of the quad's corner images (+1 px of bilinear taps),
   // which an integral image of the painted pixels answers in four reads.
-  std::vector<cv::Mat> painted_sum(ne);
+  std::vector<cv::Mat> local_sums(ne);  // for exemplar layers built by hand, without their painted_sum
+  std::vector<const cv::Mat*> painted_sum(ne);
   for (int e = 0; e < ne; ++e) {
-    cv::Mat alpha;
-    cv::extractChannel(L.exemplars[e]->image, alpha, 3);
-    cv::integral(alpha > 0, painted_sum[e], CV_32S);
+    painted_sum[e] = &L.exemplars[e]->painted_sum;
+    if (painted_sum[e]->empty()) painted_sum[e] = &(local_sums[e] = painted_pixel_sum(L.exemplars[e]->image));
   }
-  const bool texture_aligned = ne == 0;
   auto quad_empty = [&](int i, int j) {
-    if (texture_aligned) {
+    if (ne == 0) {
       for (int di = 0; di < 2; ++di)
         for (int dj = 0; dj < 2; ++dj)
           if (texel_alpha(L.texture, grid.y + i + di - L.texture_origin.y, grid.x + j + dj - L.texture_origin.x) > 0)
             return false;
       return true;
     }
-    if (ne == 0) return false;
     for (int e = 0; e < ne; ++e) {
       const ExemplarLayer& ex = *L.exemplars[e];
       float x0 = 1e30f, x1 = -1e30f, y0 = 1e30f, y1 = -1e30f;
@@ -551,7 +552,7 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
         }
       if (x0 > x1) continue;
       // Texels read by bilinear samples at frame positions in [x0, x1] x [y0, y1] (centres at +0.5).
-      const cv::Mat& sum = painted_sum[e];
+      const cv::Mat& sum = *painted_sum[e];
       const int c0 = std::max(0, int(std::floor(x0 - 0.5f)) - ex.origin.x), c1 = std::min(sum.cols - 1, int(std::floor(x1 - 0.5f)) + 2 - ex.origin.x);
       const int r0 = std::max(0, int(std::floor(y0 - 0.5f)) - ex.origin.y), r1 = std::min(sum.rows - 1, int(std::floor(y1 - 0.5f)) + 2 - ex.origin.y);
       if (c0 >= c1 || r0 >= r1) continue;
@@ -599,13 +600,9 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
             lab = 0;
             if (col[3] >= 0.5f) {
               int sub = 0;
-              if (exemplar_labels) {
+              double yx, yy;
+              if (exemplar_labels && image_of(*L.exemplars[label_source], ci, cj, w, yx, yy)) {
                 const ExemplarLayer& ex = *L.exemplars[label_source];
-                double yx = 0, yy = 0;
-                for (int k = 0; k < 3; ++k) {
-                  const cv::Vec2f m = ex.map.ptr<cv::Vec2f>(ci[k])[cj[k]];
-                  yx += w[k] * m[0], yy += w[k] * m[1];
-                }
                 const int si = int(std::floor(yy)) - ex.origin.y, sj = int(std::floor(yx)) - ex.origin.x;
                 if (si >= 0 && sj >= 0 && si < ex.sublabels.rows && sj < ex.sublabels.cols) sub = ex.sublabels.ptr<uchar>(si)[sj];
               } else if (ne == 0) {
@@ -632,6 +629,31 @@ cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, c
   cv::Mat out;
   composed_map_into(locator, triangles, deformed, grid, field, field_origin, out);
   return out;
+}
+
+ExemplarLayer exemplar_layer(const PuppetLayer& layer, const cv::Mat& frame_layer, const cv::Mat& frame_sublabels,
+                             const MeshVertices& deformed, cv::Rect crop, const cv::Mat& field) {
+  check_rgba(frame_layer, "frame_layer");
+  if (!frame_sublabels.empty() && (frame_sublabels.channels() != 1 || frame_sublabels.size() != frame_layer.size()))
+    throw bad("frame_sublabels", "must be one channel, the size of the frame layer");
+  if (!field.empty() && field.size() != crop.size()) throw bad("field", "must have the crop's size");
+  ExemplarLayer ex;
+  ex.map = composed_map(layer.rest, layer.triangles, deformed, crop, field, crop.tl());
+  cv::Mat alpha;
+  cv::extractChannel(frame_layer, alpha, 3);
+  const cv::Rect painted = cv::boundingRect(alpha > 0);
+  const cv::Rect box = painted.empty() ? cv::Rect(0, 0, 1, 1)
+                                       : (painted + cv::Size(2, 2) - cv::Point(1, 1)) & cv::Rect(cv::Point(0, 0), frame_layer.size());
+  ex.image = frame_layer(box).clone();
+  ex.origin = box.tl();
+  ex.painted_sum = painted_pixel_sum(ex.image);
+  if (!frame_sublabels.empty()) {
+    cv::Mat sub;
+    frame_sublabels(box).convertTo(sub, CV_32S);
+    cv::min(cv::max(sub, 0), 14, sub);
+    sub.convertTo(ex.sublabels, CV_8U);
+  }
+  return ex;
 }
 
 void render_layers(const std::vector<LayerDraw>& layers, cv::Size size, RenderResult& out) {

@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "lattice_fixture.hpp"
+#include "test_support.hpp"
 #include "toonsynth/blend.hpp"
 
 namespace toonsynth {
@@ -151,14 +152,7 @@ TEST(BlendSolver, DisconnectedComponentsEachKeepTheirCentroid) {
 TEST(BlendSolver, BadInputIsAClearError) {
   const Lattice m = lattice(4, 4, 10);
   const BlendSolver solver(m.v, m.t);
-  auto message = [&](auto&& call) {
-    try {
-      call();
-    } catch (const std::invalid_argument& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  auto message = [](auto&& call) { return testing::error_message(call); };
   EXPECT_NE(message([&] { solver.blend({m.v, m.v}, {0.5, 0.4}); }).find("sum to 1"), std::string::npos);
   EXPECT_NE(message([&] { solver.blend({}, {}); }).find("empty vote"), std::string::npos);
   const Lattice other = lattice(5, 4, 10);

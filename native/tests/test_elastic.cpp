@@ -1,12 +1,12 @@
 #include <gtest/gtest.h>
 
-#include <omp.h>
 
 #include <fstream>
 
 #include <opencv2/imgproc.hpp>
 
 #include "elastic_synthetic.hpp"
+#include "test_support.hpp"
 #include "toonsynth/elastic.hpp"
 #include "toonsynth/image_io.hpp"
 
@@ -306,10 +306,8 @@ TEST(ElasticBatch, RegistersLayersOnCropsInParallel) {
     EXPECT_GT(iou, 0.97) << "layer " << l;
     EXPECT_EQ(r.map.size(), r.crop.size());
   }
-  const int threads = omp_get_max_threads();
-  omp_set_num_threads(1);  // the same bytes whatever the thread count
-  const auto again = residual_batch(layers);
-  omp_set_num_threads(threads);
+  // The same bytes whatever the thread count.
+  const auto again = toonsynth::testing::on_threads(1, [&] { return residual_batch(layers); });
   for (int l = 0; l < 2; ++l) {
     EXPECT_EQ(cv::norm(again[l].map, results[l].map, cv::NORM_INF), 0);
     EXPECT_EQ(cv::norm(again[l].texture, results[l].texture, cv::NORM_INF), 0);

@@ -1,6 +1,5 @@
 #include <gtest/gtest.h>
 
-#include <omp.h>
 
 #include <cmath>
 #include <cstring>
@@ -8,6 +7,7 @@
 #include <random>
 
 #include "procedural_motion.hpp"
+#include "test_support.hpp"
 #include "toonsynth/motion.hpp"
 
 using namespace toonsynth;
@@ -146,12 +146,8 @@ TEST(Motion, SearchIsIdenticalOnOneAndTwoThreads) {
   std::mt19937 rng(5);
   const Skeleton2D s = star(7);
   const Frames T = random_frames(rng, 300, 7, 30), S = random_frames(rng, 80, 7, 30);
-  const int threads = omp_get_max_threads();
-  omp_set_num_threads(1);
-  const SearchResult one = search_windows(s, S, s, T);
-  omp_set_num_threads(2);
-  const SearchResult two = search_windows(s, S, s, T);
-  omp_set_num_threads(threads);
+  const SearchResult one = toonsynth::testing::on_threads(1, [&] { return search_windows(s, S, s, T); });
+  const SearchResult two = toonsynth::testing::on_threads(2, [&] { return search_windows(s, S, s, T); });
   EXPECT_EQ(one.best_source, two.best_source);
   EXPECT_EQ(0, std::memcmp(one.distance.data(), two.distance.data(), sizeof(double) * one.distance.size()));
 }
@@ -336,14 +332,7 @@ TEST(Motion, SplitBodyMatchesUpperAndLowerBodySeparately) {
 TEST(Motion, BadInputIsAClearErrorNotACrash) {
   const Skeleton2D s = canonical_skeleton();
   const Frames source = gait_frames(Gait{}, 20);
-  auto message = [&](auto&& call) {
-    try {
-      call();
-    } catch (const std::invalid_argument& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  auto message = [](auto&& call) { return toonsynth::testing::error_message(call); };
   auto has = [](const std::string& m, const char* part) { return m.find(part) != std::string::npos; };
   Skeleton2D fewer = s;
   fewer.parents.pop_back();

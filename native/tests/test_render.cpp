@@ -6,10 +6,10 @@
 #include <iostream>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/ximgproc.hpp>
-#include <omp.h>
 #include <random>
 
 #include "lattice_fixture.hpp"
+#include "test_support.hpp"
 #include "toonsynth/render.hpp"
 
 namespace toonsynth {
@@ -528,12 +528,8 @@ TEST(TargetGuides, ByteIdenticalOnOneAndTwoThreads) {
   target << 30, 40, 95, 70, 120, 130;
   GuideOptions options;
   options.size = cv::Size(200, 160);
-  const int threads = omp_get_max_threads();
-  omp_set_num_threads(1);
-  const TargetGuides one = target_guides(poser, vote, target, options);
-  omp_set_num_threads(2);
-  const TargetGuides two = target_guides(poser, vote, target, options);
-  omp_set_num_threads(threads);
+  const TargetGuides one = testing::on_threads(1, [&] { return target_guides(poser, vote, target, options); });
+  const TargetGuides two = testing::on_threads(2, [&] { return target_guides(poser, vote, target, options); });
   EXPECT_EQ(cv::norm(one.app, two.app, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::norm(one.render.rgba, two.render.rgba, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::countNonZero(one.render.labels != two.render.labels), 0);

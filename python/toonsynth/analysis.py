@@ -390,7 +390,7 @@ def _save(cache_dir, analyzer, order, results, source_joints, digest):
 
 class StylePuppet:
     """The analysed style-aware puppet, read back from the cache: per painted frame k (source frame
-    frames[k]) P_d meshes, S_p, P_r crops, P_t crops."""
+    frames[k]) P_d meshes, S_p, P_r crops, and the paths of the P_t crops (texture(k, l) reads one)."""
 
     def __init__(self, cache_dir, analyzer):
         a = load_analysis(cache_dir, analyzer.meshes)
@@ -405,5 +405,10 @@ class StylePuppet:
             self.crops = [tuple(int(v) for v in c) for c in z["crops"]]
             self.residuals = [[z["field_%04d_%03d" % (k, l)] for l in range(len(self.layer_names))]
                               for k in range(len(self.frames))]
-        self.textures = [[read_rgba(os.path.join(cache_dir, t[name]), "cached texture") for name in self.layer_names]
-                         for t in a["textures"]]
+        # P_t images are kept for inspection; rendering samples the painted layers instead (transfer.py),
+        # so they are read only when asked for.
+        self.texture_paths = [[os.path.join(cache_dir, t[name]) for name in self.layer_names] for t in a["textures"]]
+
+    def texture(self, k, l):
+        """P_t of painted frame k, layer l: RGBA uint8 over the layer's crop."""
+        return read_rgba(self.texture_paths[k][l], "cached texture")

@@ -111,6 +111,16 @@ def save_puppet(directory, puppet):
     })
 
 
+def _read_meta(path, fmt, missing):
+    """The JSON document at path, checked to be of format fmt; PuppetError(missing) when absent."""
+    if not os.path.isfile(path):
+        raise PuppetError(missing)
+    with open(path) as f:
+        meta = json.load(f)
+    _check_format(meta, path, fmt)
+    return meta
+
+
 def _check_format(meta, path, fmt):
     if meta.get("format") != fmt:
         raise PuppetError(f"{path}: not a {fmt} file (format is {meta.get('format')!r})")
@@ -122,11 +132,7 @@ def _check_format(meta, path, fmt):
 def load_puppet(directory):
     """Read a puppet directory back into the dict save_puppet wrote (images bit-exact)."""
     path = os.path.join(directory, "puppet.json")
-    if not os.path.isfile(path):
-        raise PuppetError(f"puppet: '{path}' does not exist")
-    with open(path) as f:
-        meta = json.load(f)
-    _check_format(meta, path, PUPPET_FORMAT)
+    meta = _read_meta(path, PUPPET_FORMAT, f"puppet: '{path}' does not exist")
     h, w = meta["canvas"]["height"], meta["canvas"]["width"]
     layers = []
     for layer in meta["layers"]:
@@ -262,11 +268,7 @@ def load_analysis(directory, meshes=None):
     rest vertices and cells are exactly those meshes' (else the puppet changed since the analysis)."""
     adir = os.path.join(directory, "analysis")
     jpath = os.path.join(adir, "analysis.json")
-    if not os.path.isfile(jpath):
-        raise PuppetError(f"analysis: '{jpath}' does not exist (run the analysis first)")
-    with open(jpath) as f:
-        meta = json.load(f)
-    _check_format(meta, jpath, ANALYSIS_FORMAT)
+    meta = _read_meta(jpath, ANALYSIS_FORMAT, f"analysis: '{jpath}' does not exist (run the analysis first)")
     with np.load(os.path.join(adir, "analysis.npz"), allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     names = meta["layers"]

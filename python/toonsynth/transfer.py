@@ -166,8 +166,7 @@ class TargetRenderer:
         return _native.target_guides(
             self.poser, ws, [st.stylized_joints[k] for k in ks],
             [[st.deformed[k][l] for k in ks] for l in range(nl)],
-            residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)],
-            textures=None if mode == "full" else [[st.textures[k][l] for k in ks] for l in range(nl)],
+            residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)] if mode in ("residual", "full") else None,
             crops=st.crops, painted=[self.painted(k) for k in ks] if mode == "full" else None,
             target_joints=np.asarray(target_joints, np.float64), size=self.size,
             mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order)

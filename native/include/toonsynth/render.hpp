@@ -115,7 +115,17 @@ struct ExemplarLayer {
   cv::Point origin{0, 0};      // frame pixel of image(0, 0)
   cv::Mat map;                 // CV_32FC2 composed_map of this frame's P_d and P_r over the layer's grid
   cv::Mat sublabels;           // optional CV_8UC1 (0..14) the size of image: the frame's own sub-labels
+  cv::Mat painted_sum;         // optional integral image of image's alpha > 0 (exemplar_layer fills it; the
+                               // renderer computes it per call otherwise)
 };
+
+// A painted frame's layer as the renderer samples it: the layer image cut to its painted pixels' box
+// (+1 px for the bilinear taps), its optional sub-labels (any integer type, clipped to the palette's
+// 0..14) cut alike, and the composed map of the frame's P_d (`deformed`) and P_r (`field`, over `crop`)
+// at the template pixels of `crop`. The images may be views of the caller's memory: only the box is
+// copied. Throws std::invalid_argument on a wrong type or size.
+ExemplarLayer exemplar_layer(const PuppetLayer& layer, const cv::Mat& frame_layer, const cv::Mat& frame_sublabels,
+                             const MeshVertices& deformed, cv::Rect crop, const cv::Mat& field = cv::Mat());
 
 // One layer to rasterise: its template mesh posed into the output frame, and what to sample.
 struct LayerDraw {
