@@ -3,7 +3,8 @@
     blender --background --factory-startup --python addon/toonsynth/headless.py -- VERB JOB [options]
 
 VERB is analyze, synthesize or run (as `python3 -m toonsynth`), or export-motions (only turn the
-job's BVH files / armatures into skeleton files in its cache). BVH files are imported with the
+job's BVH files / armatures into skeleton files in its cache; reused while its inputs are unchanged),
+or `farm slurm JOB ...` (render-farm scripts, docs/farm.md). BVH files are imported with the
 add-on's importer (which works on Debian's Blender 3.4.1 too), sampled at the job's frame rate,
 mapped to canonical joints and projected under one camera shared by source and targets.
 Prints `Saved: '<path>'` per frame; exits non-zero with one `toonsynth: error: ...` line on bad input.
@@ -72,6 +73,9 @@ def export_motions(job, scene=None):
 
 
 def main(argv):
+    if argv[:1] == ["farm"]:  # the farm front end needs no Blender: the core's command line
+        from .core import cli
+        return cli.main(argv)
     import argparse
     ap = argparse.ArgumentParser(prog="headless.py")
     ap.add_argument("verb", choices=["analyze", "synthesize", "run", "export-motions"])
@@ -81,13 +85,15 @@ def main(argv):
     ap.add_argument("--workers", type=int)
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
-    from .core import _native, pipeline
+    from .core import _native, motions, pipeline
     from .core.job import JobError, load_job
     try:
         job = load_job(args.job)
         if args.workers is not None:
             job["workers"] = args.workers
-        export_motions(job)
+        if not motions.export_is_current(job):  # every farm chunk reuses the first export
+            export_motions(job)
+            motions.mark_exported(job)
         if args.verb in ("analyze", "run"):
             pipeline.analyze(job, force=args.force, progress=_progress)
         if args.verb in ("synthesize", "run"):

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from . import _native
+from .cpus import worker_count
 from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
@@ -341,7 +342,7 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
         checkpoints.save(i, keys[i], r)
         return i, r
 
-    n_workers = workers or os.cpu_count() or 1
+    n_workers = worker_count(workers)
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(n_workers, len(todo) or 1))) as pool:
         for i, r in pool.map(run, todo):
             results[i] = r

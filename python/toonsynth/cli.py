@@ -30,7 +30,44 @@ def _parser():
     common(r)
     r.add_argument("--frames", help="target frames to render")
     r.add_argument("--target", action="append", help="only this target (by name); repeatable")
+    a.add_argument("--motion-stage", action="store_true",
+                   help="also run every target's motion stage into the cache (what render-farm chunks reuse)")
+    e = sub.add_parser("export-motions", help="turn the job's BVH motions into skeleton files in its cache "
+                       "(starts Blender; reused while the inputs are unchanged)")
+    common(e)
+    z = sub.add_parser("finalize", help="after rendering in chunks: every target's contact sheet and preview "
+                       "over its whole range (fails naming frames not rendered yet)")
+    common(z)
+    z.add_argument("--target", action="append", help="only this target (by name); repeatable")
+    _farm_parser(sub)
     return p
+
+
+def _farm_parser(sub):
+    f = sub.add_parser("farm", help="render on a farm: Slurm batch scripts per stage (docs/farm.md)",
+                       description="Render a job on a farm manager (docs/farm.md). Flamenco: install the "
+                       "job type python/toonsynth/flamenco/toonsynth.js in the Manager instead.")
+    engines = f.add_subparsers(dest="engine", required=True)
+    s = engines.add_parser(
+        "slurm", help="write (and submit) one sbatch script per stage",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Writes one sbatch script per stage into <output folder>/slurm/: export (BVH jobs "
+        "only) -> analyze (once, all allotted CPUs; also each target's motion stage) -> one array job per "
+        "target, --chunk frames per task (afterok on analyze) -> finalize: contact sheets and previews of "
+        "the whole range (afterok on every chunk). Logs go next to the scripts (render-<target>-<task>.log).",
+        epilog="Exit status: 0 done; 1 bad job, a failed submission, or (--wait) a failed stage, named "
+        "with its log; 2 bad usage.\nExample: toonsynth farm slurm job.json --chunk 8 --wait "
+        "--sbatch-args \"--partition=render --cpus-per-task=4\"")
+    s.add_argument("job", help="job file (JSON, docs/job-format.md); its cache and outputs must be on a "
+                   "file system every node sees")
+    s.add_argument("--chunk", type=int, default=10, help="frames per array task (default 10)")
+    s.add_argument("--submit", action="store_true", help="submit the scripts with sbatch and print the job ids")
+    s.add_argument("--wait", action="store_true", help="submit, then wait: exit 1 naming the failed stage and its "
+                   "log when one fails (what is still queued is cancelled)")
+    s.add_argument("--sbatch-args", default="", help="extra sbatch options for every stage, one quoted string, "
+                   "e.g. \"--partition=render --cpus-per-task=4\"")
+    s.add_argument("--poll", type=float, default=2.0, help=argparse.SUPPRESS)
+    s.add_argument("--quiet", action="store_true", help=argparse.SUPPRESS)
 
 
 def _progress(quiet):
@@ -86,7 +123,10 @@ def main(argv=None):
 
 
 def _run(args):
+    if args.verb == "farm":
+        return _farm(args)
     from . import _native, pipeline
+    from . import motions
     from .job import JobError, load_job
 
     cancel = _native.CancelFlag()
@@ -100,10 +140,18 @@ def _run(args):
         if args.workers is not None:
             job["workers"] = args.workers
         progress = _progress(args.quiet)
+        if args.verb == "export-motions":
+            if motions.needs_blender(job):
+                motions.export_with_blender(job, job["_path"])
+            motions.load_motions(job)  # what was written is checked here, not by the first chunk
         if args.verb in ("analyze", "run"):
             pipeline.analyze(job, force=getattr(args, "force", False),
                              frames=args.frames if args.verb == "analyze" else None,
                              progress=progress, cancel=cancel)
+        if args.verb == "analyze" and args.motion_stage:
+            pipeline.prepare_targets(job, cancel=cancel)
+        if args.verb == "finalize":
+            pipeline.finalize(job, targets=args.target, cancel=cancel)
         if args.verb in ("synthesize", "run"):
             pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=progress, cancel=cancel)
     except _native.Cancelled:
@@ -117,3 +165,16 @@ def _run(args):
         print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
         return 130
     return 0
+
+
+def _farm(args):
+    from .farm import FarmError, slurm_main
+    from .job import JobError
+    try:
+        return slurm_main(args)
+    except (FarmError, JobError, ValueError, OSError) as exc:
+        print("toonsynth: error: %s" % (str(exc).strip().splitlines() or [type(exc).__name__])[0], file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("toonsynth: farm: stopped waiting; the submitted jobs keep running (squeue)", file=sys.stderr)
+        return 130

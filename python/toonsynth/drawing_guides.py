@@ -8,6 +8,8 @@ import os
 
 import numpy as np
 
+from .cpus import worker_count
+
 COLORS = {"left": (0.15, 0.35, 0.95), "right": (0.90, 0.20, 0.15), "center": (0.25, 0.25, 0.25)}
 BACKGROUND = (1.0, 1.0, 1.0)
 
@@ -115,5 +117,5 @@ def write_guides(skel, out_dir, threads=None):
         _native.write_image(path, img)
         return path
 
-    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
+    with ThreadPoolExecutor(max_workers=worker_count(threads)) as pool:
         return list(pool.map(one, range(n)))

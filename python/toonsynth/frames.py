@@ -1,6 +1,8 @@
 """Frame ranges, output file names and the resume rule shared by every writer of frames."""
 import os
 import re
+import socket
+import uuid
 
 
 class FrameRangeError(ValueError):
@@ -58,3 +60,30 @@ def frames_to_do(pattern, frames, **fields):
     """The frames whose final file does not exist yet (written files are complete: they are renamed
     into place), so an interrupted run resumes where it stopped."""
     return [f for f in frames if not os.path.exists(frame_path(pattern, f, **fields))]
+
+
+def temporary_name(path, ext=""):
+    """A temporary name beside `path` that no other writer uses at the same time (host and process in
+    it, as render-farm chunks on a shared folder may write one file at once); `ext` keeps an extension
+    a writer needs (ffmpeg, numpy)."""
+    return "%s.tmp%s-%d-%s%s" % (path, socket.gethostname().split(".")[0], os.getpid(), uuid.uuid4().hex[:8], ext)
+
+
+_TEMP = re.compile(r"\.tmp(?:(?P<host>[^-./]+)-)?(?P<pid>\d+)")
+
+
+def abandoned_temporary(name):
+    """Whether a temporary file (ours, or the native writer's `.tmp<pid>`) was left by a writer that is
+    gone: one of this host whose process no longer runs. Another host's, or a live one's, is kept."""
+    m = _TEMP.search(os.path.basename(name))
+    if not m:
+        return True
+    if m.group("host") and m.group("host") != socket.gethostname().split(".")[0]:
+        return False
+    try:
+        os.kill(int(m.group("pid")), 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError):
+        return False
+    return False

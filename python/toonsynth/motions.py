@@ -34,8 +34,72 @@ def exported_path(job, role):
     return os.path.join(job["cache"], "motions", role.replace(" ", "_") + ".npz")
 
 
+EXPORT_CACHE_VERSION = 1
+# The add-on code an export runs through: a change to it re-exports.
+_EXPORT_CODE = ("bvh_import.py", "sampling.py", "projection.py", "export.py", "headless.py")
+
+
+def _export_stamp_path(job):
+    return os.path.join(job["cache"], "motions", "fingerprint.txt")
+
+
+def export_fingerprint(job):
+    """Hash of everything an export reads: the BVH files, the job keys that shape the skeletons and
+    the add-on's export code. None when an armature in a .blend is among the motions (the scene is
+    not readable outside Blender, so such an export is never reused)."""
+    import hashlib
+    todo = [(role, m) for role, m in motion_list(job) if not m["skeleton"]]
+    if any(m["armature"] for _, m in todo):
+        return None
+    h = hashlib.sha256(json.dumps({
+        "version": EXPORT_CACHE_VERSION, "camera": job["camera"], "in_place": job["in_place"],
+        "resolution": list(job["resolution"]), "fps": job["fps"],
+        "motions": [[role, os.path.abspath(m["bvh"]), m["action"], m["frames"], m["skip_tpose"]] for role, m in todo],
+    }, sort_keys=True).encode())
+    addon = os.path.join(ROOT, "addon", "toonsynth")
+    if not os.path.isdir(addon):  # inside an installed add-on: the core package sits in it
+        addon = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for path in [m["bvh"] for _, m in todo] + [os.path.join(addon, f) for f in _EXPORT_CODE]:
+        try:
+            with open(path, "rb") as f:
+                h.update(hashlib.sha256(f.read()).digest())
+        except OSError:
+            h.update(b"missing " + path.encode())
+    return h.hexdigest()
+
+
+def export_is_current(job):
+    """Whether the cache holds this job's exported motions, made from the same inputs."""
+    digest = export_fingerprint(job)
+    if digest is None or not all(os.path.isfile(exported_path(job, role))
+                                 for role, m in motion_list(job) if not m["skeleton"]):
+        return False
+    try:
+        with open(_export_stamp_path(job)) as f:
+            return f.read() == digest
+    except OSError:
+        return False
+
+
+def mark_exported(job):
+    """Record the inputs of the export just written, so the next run (every farm chunk) reuses it."""
+    from .frames import temporary_name
+    digest = export_fingerprint(job)
+    if digest is None:
+        return
+    path = _export_stamp_path(job)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = temporary_name(path)
+    with open(tmp, "w") as f:
+        f.write(digest)
+    os.replace(tmp, path)
+
+
 def export_with_blender(job, job_path):
-    """Run the add-on headless to turn the job's BVH motions into skeleton files in the cache."""
+    """Run the add-on headless to turn the job's BVH motions into skeleton files in the cache (skipped
+    when the cache already holds them, made from the same inputs)."""
+    if export_is_current(job):
+        return
     blender = shutil.which("blender")
     if not blender:
         raise MotionError("%s: BVH motions need Blender (apt-get install blender), or give skeleton NPZ files"

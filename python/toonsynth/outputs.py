@@ -13,6 +13,7 @@ import threading
 import numpy as np
 
 from . import _native
+from .frames import temporary_name
 
 
 def to_float(image):
@@ -98,7 +99,7 @@ def preview_movie(frame_paths, path, fps):
     if not ffmpeg or not frame_paths:
         return None
     import tempfile
-    tmp = path + ".tmp" + os.path.splitext(path)[1]
+    tmp = temporary_name(path, os.path.splitext(path)[1])  # unique: two runs may finish a target at once
     with tempfile.TemporaryDirectory() as d:
         lst = os.path.join(d, "frames.txt")
         with open(lst, "w") as f:

@@ -2,20 +2,27 @@
 
     analyze(job)     -> the style-aware puppet in the job's cache (reused while its inputs are unchanged)
     synthesize(job)  -> for every target and frame: the hand-colored frame T_s(k) (+ optional guides,
-                        skeleton overlay), a contact sheet and a preview movie
+                        skeleton overlay), a contact sheet and a preview movie (these two only when
+                        the run covers the target's whole range)
+    finalize(job)    -> after rendering in chunks: every target's contact sheet and preview movie
 
 Target frames are independent: any frame range can be rendered on any machine, frames already on
-disk are skipped (each is written under a temporary name and renamed), and frames run on worker
+disk are skipped (each is written under a temporary name and renamed), the motion stage of each
+target is cached beside the analysis for the next chunk, and frames run on worker
 threads (the native stages release the GIL). Every random choice derives from the job's seed and the
 frame number, so the same job gives byte-identical frames whatever the number of workers.
 """
 import concurrent.futures
 import hashlib
+import json
 import os
+import re
+import sys
 
 import numpy as np
 
 from . import _native, analysis, frames as frame_ranges, motions, outputs, transfer
+from .cpus import worker_count
 from .drawing_guides import render_guide
 
 
@@ -28,7 +35,7 @@ def _cancelled(cancel):
 
 
 def _prepare_motions(job):
-    if motions.needs_blender(job) and "bpy" not in __import__("sys").modules:
+    if motions.needs_blender(job) and "bpy" not in sys.modules:
         motions.export_with_blender(job, job["_path"])
     return motions.load_motions(job)
 
@@ -54,34 +61,134 @@ def frame_seed(seed, target_name, frame):
     return int.from_bytes(h[:8], "little") & ((1 << 63) - 1)
 
 
+class _Session:
+    """What every target of a job shares: its motions, the prepared puppet, the analysed style-aware
+    puppet and the renderer built on them (one read of each, whichever targets and frames follow)."""
+
+    def __init__(self, job, cancel=None):
+        self.job = job
+        self.skels = _prepare_motions(job)
+        analyzer = analysis.Analyzer(job["puppet"], registration=job["registration"])
+        cache = _analyze(job, self.skels, analyzer, cancel=cancel)
+        self.style = analysis.StylePuppet(cache, analyzer)
+        painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(self.skels["source"].joints))
+        self.renderer = transfer.TargetRenderer(
+            analyzer, self.style, painted, sigma_space=job["smoothing"]["sigma_space"],
+            guide_weights=(job["guide_weights"]["seg"], job["guide_weights"]["app"]), seed=job["seed"],
+            max_voted=job["synthesis"]["max_voted_frames"] or None)
+        self.renderer.synthesis_params = {k: v for k, v in job["synthesis"].items() if k != "max_voted_frames"}
+
+    def targets(self, names):
+        """The job's targets, or those named (an error naming the unknown ones)."""
+        job = self.job
+        wanted = job["targets"] if not names else [t for t in job["targets"] if t["name"] in names]
+        if names and len(wanted) != len(set(names)):
+            known = [t["name"] for t in job["targets"]]
+            raise PipelineError("%s: no target named %s (targets: %s)" % (
+                job["_path"] or "job", ", ".join(sorted(set(names) - set(known))), ", ".join(known)))
+        return wanted
+
+    def motion(self, target):
+        """The motion stage of a target (stylized T_p, vote_source, vote_weight), cached beside the
+        analysis: every chunk of the target reads what the first run computed."""
+        return stylized_motion(self.job, self.renderer, self.skels["source"].joints,
+                               target["name"], self.skels["target " + target["name"]].joints)
+
+
+MOTION_CACHE_VERSION = 1
+
+
+def _native_stamp():
+    st = os.stat(_native.__file__)
+    return "%d:%d" % (st.st_size, st.st_mtime_ns)
+
+
+def motion_cache_path(job, target_name):
+    safe = re.sub(r"[^A-Za-z0-9_.-]", "_", target_name)
+    return os.path.join(job["cache"], "motion", "%s-%s.npz" % (safe, hashlib.sha256(target_name.encode()).hexdigest()[:8]))
+
+
+def stylized_motion(job, renderer, source, target_name, target_joints):
+    """renderer.stylize_motion of one target, reused from the cache when its inputs are unchanged (the
+    key covers every argument, S_o, the analysed S_p and the native module), else computed and kept."""
+    params = {"window_radius": job["N"], "foot_contacts": job["foot_contacts"]}
+    arrays = [np.asarray(a, np.float64) for a in (source, renderer.style.frames, renderer.style.stylized_joints,
+                                                  target_joints)]
+    h = hashlib.sha256(json.dumps({"version": MOTION_CACHE_VERSION, "params": params, "native": _native_stamp(),
+                                   "shapes": [a.shape for a in arrays]}, sort_keys=True).encode())
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    key = h.hexdigest()
+    path = motion_cache_path(job, target_name)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) == key:
+                return z["stylized"], z["vote_source"], z["vote_weight"]
+    except (OSError, KeyError, ValueError):
+        pass
+    stylized, vote_src, vote_w = renderer.stylize_motion(arrays[0], arrays[3], **params)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = frame_ranges.temporary_name(path, ".npz")
+    try:
+        np.savez(tmp, key=np.array(key), stylized=stylized, vote_source=vote_src, vote_weight=vote_w)
+        os.replace(tmp, path)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise PipelineError("cache: cannot write the motion stage of target '%s' to '%s' (%s)"
+                            % (target_name, path, exc.strerror or exc)) from None
+    return stylized, vote_src, vote_w
+
+
+def prepare_targets(job, targets=None, cancel=None):
+    """Analysis plus the motion stage of every (named) target, into the cache: what a render farm's
+    analysis task runs once so that its chunks only render. Returns the target names."""
+    session = _Session(job, cancel=cancel)
+    wanted = session.targets(targets)
+    for t in wanted:
+        session.motion(t)
+    return [t["name"] for t in wanted]
+
+
+def target_frames(requested, count, target, setting):
+    """The frames of a target to render: `requested` (a range text, or None = all) clamped to the
+    target's frames 1..count, so one range (or one farm chunk) can span targets of different lengths.
+    Frames before the first are an error naming the target and the setting."""
+    try:
+        wanted = frame_ranges.parse_frame_range(requested) if requested else list(range(1, count + 1))
+    except frame_ranges.FrameRangeError as exc:
+        raise PipelineError("%s: %s" % (setting, exc)) from None
+    early = [f for f in wanted if f < 1]
+    if early:
+        raise PipelineError("%s: target '%s': frames %s are before its first frame 1 (frames 1-%d)"
+                            % (setting, target, frame_ranges._compact(early), count))
+    return [f for f in wanted if f <= count]
+
+
 def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
-    """Render the job's targets (all, or those named); returns {target name: [written frame paths]}."""
-    # One prepared puppet and one read of the motions serve both the analysis check and the rendering.
-    skels = _prepare_motions(job)
-    analyzer = analysis.Analyzer(job["puppet"], registration=job["registration"])
-    cache = _analyze(job, skels, analyzer, cancel=cancel)
-    style = analysis.StylePuppet(cache, analyzer)
-    painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(skels["source"].joints))
-    renderer = transfer.TargetRenderer(analyzer, style, painted, sigma_space=job["smoothing"]["sigma_space"],
-                                       guide_weights=(job["guide_weights"]["seg"], job["guide_weights"]["app"]),
-                                       seed=job["seed"], max_voted=job["synthesis"]["max_voted_frames"] or None)
-    renderer.synthesis_params = {k: v for k, v in job["synthesis"].items() if k != "max_voted_frames"}
-    wanted = job["targets"] if not targets else [t for t in job["targets"] if t["name"] in targets]
-    if targets and len(wanted) != len(set(targets)):
-        known = [t["name"] for t in job["targets"]]
-        raise PipelineError("%s: no target named %s (targets: %s)" % (
-            job["_path"] or "job", ", ".join(sorted(set(targets) - set(known))), ", ".join(known)))
+    """Render the job's targets (all, or those named); returns {target name: [written frame paths]}.
+
+    `frames` (or the job's frame_range) is clamped to each target's length. The contact sheet and the
+    preview movie are written only by a run that covers the target's whole range (the job's
+    frame_range, or all frames): a chunk never replaces them with its own frames; `finalize` writes
+    them after the chunks."""
+    session = _Session(job, cancel=cancel)
+    renderer, style = session.renderer, session.style
+    wanted = session.targets(targets)
     out_cfg = job["output"]
     written = {}
     for ti, t in enumerate(wanted):
-        tskel = skels["target " + t["name"]]
-        stylized, vote_src, vote_w = renderer.stylize_motion(skels["source"].joints, tskel.joints,
-                                                             window_radius=job["N"],
-                                                             foot_contacts=job["foot_contacts"])
+        tskel = session.skels["target " + t["name"]]
         n = len(tskel.joints)
         # Frame numbers in file names start at 1, like Blender's.
-        all_frames = list(range(1, n + 1))
-        chosen = frame_ranges.parse_frame_range(frames or job["frame_range"], all_frames)
+        whole = target_frames(job["frame_range"], n, t["name"], "frame_range")
+        chosen = whole if frames is None else target_frames(frames, n, t["name"], "--frames")
+        if not chosen:
+            print("toonsynth: target '%s' has %d frames: nothing of %s to render" % (t["name"], n, frames or
+                  job["frame_range"]), file=sys.stderr, flush=True)
+            written[t["name"]] = []
+            continue
+        stylized, vote_src, vote_w = session.motion(t)
         todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, target=t["name"])
         _prepare_output_folder(out_cfg["pattern"], t["name"], todo)
         done = [0]
@@ -106,7 +213,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             outputs.write_frame(path, image, out_cfg["bits"])
             return f
 
-        workers = job["workers"] or os.cpu_count() or 1
+        workers = worker_count(job["workers"])
         with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(workers, len(todo) or 1))) as pool:
             futures = [pool.submit(render, f) for f in todo]
             try:
@@ -124,12 +231,42 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 raise
         paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in chosen]
         written[t["name"]] = paths
-        if out_cfg["contact_sheet"]:
-            _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style)
-        if out_cfg["preview"] and all(os.path.exists(p) for p in paths):
-            root = os.path.dirname(paths[0])
-            outputs.preview_movie(paths, os.path.join(root, "preview.mp4"), job["fps"])
+        if set(chosen) >= set(whole):
+            _target_summary(session, t, whole, (stylized, vote_src, vote_w))
     return written
+
+
+def finalize(job, targets=None, cancel=None):
+    """After a job's frames were rendered in chunks: each target's contact sheet and preview movie over
+    its whole range. An error names the target and its frames not rendered yet. Returns the targets."""
+    session = _Session(job, cancel=cancel)
+    wanted = session.targets(targets)
+    pattern = job["output"]["pattern"]
+    for t in wanted:
+        n = len(session.skels["target " + t["name"]].joints)
+        whole = target_frames(job["frame_range"], n, t["name"], "frame_range")
+        missing = frame_ranges.frames_to_do(pattern, whole, target=t["name"])
+        if missing:
+            raise PipelineError("target '%s': frames %s are not rendered yet (of %s); render them, then finalize"
+                                % (t["name"], frame_ranges._compact(missing), frame_ranges._compact(whole)))
+    for t in wanted:
+        n = len(session.skels["target " + t["name"]].joints)
+        _target_summary(session, t, target_frames(job["frame_range"], n, t["name"], "frame_range"), session.motion(t))
+    return [t["name"] for t in wanted]
+
+
+def _target_summary(session, t, whole, motion_stage):
+    """The contact sheet and the preview movie of one target's whole range (every frame on disk)."""
+    job, out_cfg = session.job, session.job["output"]
+    paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in whole]
+    if not whole:
+        return
+    _, vote_src, vote_w = motion_stage
+    if out_cfg["contact_sheet"]:
+        _contact_sheet(session.renderer, whole, vote_src, vote_w, session.skels["target " + t["name"]], paths,
+                       session.style)
+    if out_cfg["preview"] and all(os.path.exists(p) for p in paths):
+        outputs.preview_movie(paths, os.path.join(os.path.dirname(paths[0]), "preview.mp4"), job["fps"])
 
 
 def _prepare_output_folder(pattern, target, todo):
@@ -146,7 +283,12 @@ def _prepare_output_folder(pattern, target, todo):
         raise PipelineError("output.pattern: the output folder '%s' is not writable" % folder)
     for f in todo:
         for stale in glob.glob(glob.escape(frame_ranges.frame_path(pattern, f, target=target)) + ".tmp*"):
-            os.remove(stale)
+            # Another chunk may be writing the same frame right now: only a gone writer's file goes.
+            if frame_ranges.abandoned_temporary(stale):
+                try:
+                    os.remove(stale)
+                except FileNotFoundError:
+                    pass
 
 
 def _overlay(image, joints, skel):

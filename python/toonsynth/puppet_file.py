@@ -13,6 +13,7 @@ import os
 import cv2
 import numpy as np
 
+from .frames import temporary_name
 from .puppet_create import PuppetError
 
 PUPPET_FORMAT = "toonsynth-puppet"
@@ -21,7 +22,7 @@ FORMAT_VERSION = 1
 
 
 def _write_atomic(path, write):
-    tmp = f"{path}.tmp{os.getpid()}"
+    tmp = temporary_name(path)
     write(tmp)
     os.replace(tmp, path)
 

@@ -4,6 +4,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .frames import temporary_name
+
 FORMAT = "toonsynth.skeleton2d"
 VERSION = 1
 
@@ -54,14 +56,19 @@ class Skeleton2D:
 def save_skeleton(path, skel):
     """Write atomically (temporary file, then rename): a reader never sees half a file."""
     path = os.fspath(path)
-    tmp = path + ".tmp.npz"
+    tmp = temporary_name(path, ".npz")  # unique: chunks of one job may export it at once
     np.savez_compressed(tmp, format=np.array(FORMAT), version=np.array(VERSION), joints=skel.joints,
                         names=np.array(skel.names, dtype=str), parents=np.array(skel.parents, dtype=np.int32),
                         fps=np.array(skel.fps), width=np.array(skel.width), height=np.array(skel.height),
                         source_file=np.array(skel.source_file), frame_range=np.array(skel.frame_range),
                         source_frames=skel.source_frames, source_fps=np.array(float(skel.source_fps)),
                         projection=skel.projection, in_place=np.array(bool(skel.in_place)))
-    os.replace(tmp, path)
+    try:
+        os.replace(tmp, path)
+    except OSError:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
     return path
 
 
