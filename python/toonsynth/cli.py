@@ -63,7 +63,7 @@ def _farm_parser(sub):
     s.add_argument("--chunk", type=int, default=10, help="frames per array task (default 10)")
     s.add_argument("--submit", action="store_true", help="submit the scripts with sbatch and print the job ids")
     s.add_argument("--wait", action="store_true", help="submit, then wait: exit 1 naming the failed stage and its "
-                   "log when one fails (what is still queued is cancelled)")
+                   "log when one fails (the stages after it are cancelled; other chunks finish)")
     s.add_argument("--sbatch-args", default="", help="extra sbatch options for every stage, one quoted string, "
                    "e.g. \"--partition=render --cpus-per-task=4\"")
     s.add_argument("--poll", type=float, default=2.0, help=argparse.SUPPRESS)

@@ -6,8 +6,8 @@
 
 Each stage waits for the one before to succeed (afterok). A failed chunk leaves finalize with a
 dependency that can never be met: Slurm cancels it (--kill-on-invalid-dep, which the scripts are
-submitted with, or DependencyParameters=kill_invalid_depend), and `wait` cancels whatever is still
-queued, so nothing stays pending. The scripts call this package's command line on the node; the
+submitted with, or DependencyParameters=kill_invalid_depend), and `wait` cancels it too, so nothing
+stays pending; the other chunks finish, and resuming needs only the failed one. The scripts call this package's command line on the node; the
 cache and outputs must be on a file system every node sees at the same path.
 """
 import math
@@ -203,8 +203,8 @@ def _stage_entries(stage, states):
 
 
 def wait(stages, poll=2.0, out=sys.stderr):
-    """Wait until every stage completed (returns) or one failed: then cancel what is still queued and
-    raise FarmError naming the failed stage (and chunk) and its log."""
+    """Wait until every stage completed (returns) or one failed: then cancel the stages that depend on
+    it (they could never run) and raise FarmError naming the failed stage (and chunk) and its log."""
     done = set()
     while True:
         states = job_states([st["id"] for st in stages])
@@ -232,15 +232,22 @@ def wait(stages, poll=2.0, out=sys.stderr):
         if failures:
             # The first failed stage is the cause; later ones were cancelled because of it.
             order, key, state, st = min(failures, key=lambda f: (f[0], "CANCELLED" in f[2], f[1]))
-            queued = [s["id"] for s in stages if s["name"] not in done]
-            subprocess.run([shutil.which("scancel") or "scancel"] + queued, capture_output=True)
-            where = st["name"]
+            # What waits on the failed stage can never run: cancel it. Its siblings (other chunks, other
+            # targets) finish on their own, so that resuming only needs the failed chunk.
+            doomed = {st["name"]}
+            for s_ in stages:
+                if set(s_["after"]) & doomed:
+                    doomed.add(s_["name"])
+            cancel = [s_["id"] for s_ in stages if s_["name"] in doomed - {st["name"]} and s_["name"] not in done]
+            if cancel:
+                subprocess.run([shutil.which("scancel") or "scancel"] + cancel, capture_output=True)
+            where = "'%s'" % st["name"]
             log = st["log"]
             if st["chunks"] is not None and key.split("_", 1)[-1].isdigit() and "_" in key:
                 task = int(key.split("_", 1)[1])
                 where += " chunk %d (frames %s)" % (task, st["chunks"][task])
                 log = log.replace("%a", str(task))
-            raise FarmError("farm stage '%s' failed (%s, job %s); log: %s" % (where, state, key, log))
+            raise FarmError("farm stage %s failed (%s, job %s); log: %s" % (where, state, key, log))
         if finished:
             return stages
         time.sleep(poll)
