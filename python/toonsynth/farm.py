@@ -34,7 +34,9 @@ def launcher():
     (the interpreter the compiled module is built for) with the package's parent folder on the path
     (the checkout's python/, or the installed add-on whose `core` this package is)."""
     package = os.path.dirname(os.path.realpath(__file__))
-    exe = sys.executable if os.path.basename(sys.executable or "").startswith("python") else "/usr/bin/python3"
+    # Inside Blender (the headless entry), sys.executable is not the interpreter the module serves.
+    inside_blender = "bpy" in sys.modules or not os.path.basename(sys.executable or "").startswith("python")
+    exe = "/usr/bin/python3" if inside_blender else sys.executable
     return [exe, "-m", os.path.basename(package)], {"PYTHONPATH": os.path.dirname(package)}
 
 
