@@ -199,6 +199,21 @@ def job_states(ids):
     return states
 
 
+def _accounting_states(stage):
+    """{id: (state, '')} from Slurm's accounting (sacct) for a job squeue no longer lists; {} without it."""
+    exe = shutil.which("sacct")
+    if not exe:
+        return {}
+    r = subprocess.run([exe, "--noheader", "--parsable2", "--allocations", "--format=JobID,State", "--jobs=" + stage["id"]],
+                       capture_output=True, text=True)
+    out = {}
+    for line in r.stdout.splitlines() if r.returncode == 0 else []:
+        parts = line.split("|")
+        if len(parts) == 2 and parts[0]:
+            out[parts[0]] = (parts[1].split()[0] if parts[1] else "", "")
+    return out
+
+
 def _stage_entries(stage, states):
     jid = stage["id"]
     return {k: v for k, v in states.items() if k == jid or k.startswith(jid + "_")}
@@ -207,14 +222,29 @@ def _stage_entries(stage, states):
 def wait(stages, poll=2.0, out=sys.stderr):
     """Wait until every stage completed (returns) or one failed: then cancel the stages that depend on
     it (they could never run) and raise FarmError naming the failed stage (and chunk) and its log."""
-    done = set()
+    done, unseen, errors = set(), {}, 0
     while True:
-        states = job_states([st["id"] for st in stages])
+        try:
+            states = job_states([st["id"] for st in stages])
+            errors = 0
+        except FarmError:
+            errors += 1          # a busy controller: ask again, a few times
+            if errors > 10:
+                raise
+            time.sleep(poll)
+            continue
         failures, finished = [], True
         for order, st in enumerate(stages):
             entries = _stage_entries(st, states)
+            if not entries and st["name"] not in done:
+                entries = _accounting_states(st)
             if not entries:
-                finished = False
+                # Gone from squeue (the cluster's MinJobAge passed) and no accounting to ask.
+                unseen[st["name"]] = unseen.get(st["name"], 0) + 1
+                if unseen[st["name"]] > 30 and st["name"] not in done:
+                    raise FarmError("farm stage '%s': job %s is no longer known to Slurm; see its log %s"
+                                    % (st["name"], st["id"], st["log"]))
+                finished = finished and st["name"] in done
                 continue
             for key, (state, reason) in sorted(entries.items()):
                 never = state == "PENDING" and "DependencyNeverSatisfied" in reason

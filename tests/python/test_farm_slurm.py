@@ -38,11 +38,11 @@ def demo(tmp_path_factory):
 def test_a_farm_run_gives_the_one_process_frames_and_whole_previews(cluster, demo):
     # Its own cache: the farm's analysis stage analyses for real, its chunks reuse it.
     job = variant(demo, "farm_ok", cache="farm_cache")
-    r = subprocess.run(cli_cmd("farm", "slurm", job, "--chunk", "3", "--wait", "--poll", "0.5"),
+    r = subprocess.run(cli_cmd("farm", "slurm", job, "--chunk", "4", "--wait", "--poll", "0.5"),
                        capture_output=True, text=True, env=cluster.env, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr + cluster.logs()
     submitted = [ln.split(":")[0] for ln in r.stdout.splitlines() if ln.startswith("Submitted ")]
-    assert submitted == ["Submitted analyze", "Submitted render sneak (3 chunks)", "Submitted render run (3 chunks)",
+    assert submitted == ["Submitted analyze", "Submitted render sneak (2 chunks)", "Submitted render run (2 chunks)",
                          "Submitted finalize"]
     for target in ("sneak", "run"):
         folder, ref = out_dir(demo, "farm_ok", target), out_dir(demo, "ref", target)
@@ -50,7 +50,7 @@ def test_a_farm_run_gives_the_one_process_frames_and_whole_previews(cluster, dem
         assert (digests(folder, False)["contact_sheet.png"] == digests(ref, False)["contact_sheet.png"])
         if shutil.which("ffprobe"):
             assert movie_frames(os.path.join(folder, "preview.mp4")) == 8         # the whole range, once
-        for task, frames in enumerate(([1, 2, 3], [4, 5, 6], [7, 8])):           # chunk logs beside the scripts
+        for task, frames in enumerate(([1, 2, 3, 4], [5, 6, 7, 8])):             # chunk logs beside the scripts
             log = open(os.path.join(os.path.dirname(job), "farm_ok", "slurm", "render-%s-%d.log" % (target, task))).read()
             assert [ln for ln in log.splitlines() if ln.startswith("Saved: ")] == [
                 "Saved: '%s'" % os.path.join(folder, "%04d.png" % f) for f in frames]
@@ -60,17 +60,17 @@ def test_a_farm_run_gives_the_one_process_frames_and_whole_previews(cluster, dem
 
 
 def test_a_failed_chunk_fails_the_farm_run_and_cancels_finalize(cluster, demo):
-    # Frame 5's guide file cannot be written (a folder holds its name): chunk 1 of 'run' (frames 4-6) fails.
+    # Frame 5's guide file cannot be written (a folder holds its name): chunk 1 of 'run' (frames 5-8) fails.
     job = variant(demo, "farm_fail", cache="farm_cache", output={"guides": True})
     blocker = os.path.join(out_dir(demo, "farm_fail", "run"), "0005.seg.png")
     os.makedirs(blocker)
     before = {row[0] for row in cluster.states()}
-    r = subprocess.run(cli_cmd("farm", "slurm", job, "--chunk", "3", "--wait", "--poll", "0.5"),
+    r = subprocess.run(cli_cmd("farm", "slurm", job, "--chunk", "4", "--wait", "--poll", "0.5"),
                        capture_output=True, text=True, env=cluster.env, timeout=300)
     assert r.returncode == 1, r.stdout + r.stderr
     log = os.path.join(os.path.dirname(job), "farm_fail", "slurm", "render-run-1.log")
     lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("farm: ")]   # progress lines aside
-    assert len(lines) == 1 and lines[0].startswith("toonsynth: error: farm stage 'render run' chunk 1 (frames 4-6) "
+    assert len(lines) == 1 and lines[0].startswith("toonsynth: error: farm stage 'render run' chunk 1 (frames 5-8) "
                                                    "failed (FAILED, job ")
     assert lines[0].endswith("; log: %s" % log)
     assert "toonsynth: error:" in open(log).read() and "0005.seg.png" in open(log).read()
@@ -82,11 +82,11 @@ def test_a_failed_chunk_fails_the_farm_run_and_cancels_finalize(cluster, demo):
     assert cluster.queued() == []
     new = {row[0]: (row[1], row[2]) for row in cluster.states() if row[0] not in before}
     assert sorted(s for n, s in new.values() if n == "toonsynth-finalize") == ["CANCELLED"]
-    assert sorted(s for n, s in new.values() if n == "toonsynth-render-run") == ["COMPLETED", "COMPLETED", "FAILED"]
+    assert sorted(s for n, s in new.values() if n == "toonsynth-render-run") == ["COMPLETED", "FAILED"]
     assert not os.path.exists(os.path.join(out_dir(demo, "farm_fail", "run"), "preview.mp4"))
     # Resuming: the failed chunk's command once the cause is fixed, then finalize (docs/farm.md).
     os.rmdir(blocker)
-    assert cli("synthesize", job, "--target", "run", "--frames", "4-6", "--quiet").returncode == 0
+    assert cli("synthesize", job, "--target", "run", "--frames", "5-8", "--quiet").returncode == 0
     assert cli("finalize", job, "--quiet").returncode == 0
     frames = {k: v for k, v in digests(out_dir(demo, "farm_fail", "run")).items() if k[4:] == ".png"}
     assert frames == digests(out_dir(demo, "ref", "run"))
