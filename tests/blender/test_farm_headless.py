@@ -26,3 +26,37 @@ def test_farm_scripts_from_the_headless_entry_run_on_debians_python(tmp_path, ad
     assert r.returncode == 0, r.stderr
     assert os.path.isfile(tmp_path / "cache" / "style_puppet" / "analysis" / "fingerprint.txt")
     assert len(os.listdir(tmp_path / "cache" / "motion")) == 2        # both targets' motion stage
+
+
+def test_a_bvh_job_exports_once_and_its_chunks_are_sized_from_the_bvh(tmp_path, addon, monkeypatch):
+    from toonsynth import headless
+    from toonsynth.core import farm, motions
+    from toonsynth.core.demo import write_demo
+    from toonsynth.core.demo.job import make_puppet
+    from toonsynth.core.job import load_job
+    from toonsynth.core.skeleton_file import load_skeleton
+    data = str(tmp_path / "data")
+    manifest = write_demo(data, size=64, seed=3, frames=8, workers=1)
+    make_puppet(data, str(tmp_path / "puppet"))
+    path = str(tmp_path / "job.json")
+    with open(path, "w") as f:
+        json.dump({"source": {"bvh": "data/" + manifest["source"]["bvh"]},
+                   "targets": [{"bvh": "data/" + t["bvh"], "name": t["name"]} for t in manifest["targets"]],
+                   "exemplar": "data/exemplar/layers", "puppet": "puppet", "resolution": [64, 64],
+                   "fps": manifest["fps"], "N": 3}, f)
+    job = load_job(path)
+    bound = {t["name"]: farm.target_length(job, t) for t in job["targets"]}   # from the BVH headers
+    stages = farm.write_slurm_scripts(job, chunk=8)
+    assert [s["name"] for s in stages][:2] == ["export", "analyze"] and stages[1]["after"] == ["export"]
+    assert headless.main(["export-motions", path]) == 0
+    exact = {t["name"]: load_skeleton(motions.exported_path(job, "target " + t["name"])).joints.shape[0]
+             for t in job["targets"]}
+    for name in exact:            # an upper bound at most one frame over: a last chunk may find nothing
+        assert exact[name] <= bound[name] <= exact[name] + 1, (name, exact[name], bound[name])
+    assert motions.export_is_current(load_job(path))
+    assert {t["name"]: farm.target_length(load_job(path), t) for t in job["targets"]} == exact
+
+    def no_second_export(*a, **kw):
+        raise AssertionError("exported again although the BVH files did not change")
+    monkeypatch.setattr(headless, "export_motions", no_second_export)
+    assert headless.main(["export-motions", path]) == 0
