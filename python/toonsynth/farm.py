@@ -189,12 +189,13 @@ def submit(stages, sbatch_args=(), out=sys.stdout):
 def job_states(ids):
     """{job or array task id ('12', '13_0'): (state, reason)} of the given jobs, as squeue lists them
     (finished jobs stay listed for the cluster's MinJobAge)."""
-    text = _slurm(["squeue", "--noheader", "--array", "--states=all", "--format=%i|%T|%r",
-                   "--jobs=" + ",".join(ids)], "squeue")
+    # All of this user's jobs, filtered here: `--jobs` fails as a whole once one of them is purged.
+    text = _slurm(["squeue", "--noheader", "--array", "--states=all", "--format=%i|%T|%r", "--me"], "squeue")
+    wanted = set(ids)
     states = {}
     for line in text.splitlines():
         parts = line.strip().split("|")
-        if len(parts) >= 2:
+        if len(parts) >= 2 and parts[0].split("_")[0] in wanted:
             states[parts[0]] = (parts[1], parts[2] if len(parts) > 2 else "")
     return states
 

@@ -98,9 +98,19 @@ class _Session:
 MOTION_CACHE_VERSION = 1
 
 
+_NATIVE_DIGEST = []
+
+
 def _native_stamp():
-    st = os.stat(_native.__file__)
-    return "%d:%d" % (st.st_size, st.st_mtime_ns)
+    """The compiled module's content hash (the motion stage is native code): the same on every node
+    that runs the same build, wherever and whenever it was copied."""
+    if not _NATIVE_DIGEST:
+        h = hashlib.sha256()
+        with open(_native.__file__, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        _NATIVE_DIGEST.append(h.hexdigest())
+    return _NATIVE_DIGEST[0]
 
 
 def motion_cache_path(job, target_name):
