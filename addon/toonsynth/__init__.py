@@ -20,8 +20,8 @@ _modules = []
 
 def _submodules():
     # Imported lazily so a missing compiled module still lets the add-on register and explain itself.
-    from . import bvh_import, operators, panel, properties
-    return [properties, bvh_import, operators, panel]
+    from . import background, bvh_import, operators, panel, properties
+    return [background, properties, bvh_import, operators, panel]
 
 
 def register():

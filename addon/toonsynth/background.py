@@ -1,11 +1,22 @@
 """Long work off the UI thread: a worker thread that never touches bpy, polled by a modal operator.
 
 The worker runs a bpy-free callable(progress, cancel) -> result. `progress(fraction, text)` and the
-cancel flag are the only shared state; the modal operator copies progress into scene properties on a
-timer and sets the flag on Esc. Under --background there is no event loop, so `run_now` runs the same
-callable synchronously.
+cancel flag are the only shared state; the modal operator reads the progress on a timer and sets the
+flag on Esc. Under --background there is no event loop, so `run_now` runs the same callable
+synchronously.
+
+The run state of the session (which job runs, its progress, the last status line and warnings) is
+kept here, in module state, never in scene properties: a .blend saved during a run does not reopen
+"running", and Ctrl+Z cannot unlock the panel while a job's threads still work. Opening another file
+or File > New cancels the running job (load_pre handler) so nothing keeps writing frames unseen.
 """
+import os
 import threading
+
+# Worker threads run at a lower CPU priority than Blender's UI thread: on a machine with few cores
+# the native stages would otherwise take every core and the UI would wait for one (threads the
+# worker starts, including the native OpenMP teams, inherit it on Linux).
+WORKER_NICE = 10
 
 
 class CancelToken:
@@ -23,21 +34,26 @@ class CancelToken:
 
 
 class BackgroundJob:
-    def __init__(self, work):
+    """`work` runs on its thread from start() (or run(work) when the work is known only later)."""
+
+    def __init__(self, work=None, verb="Work"):
         self.work = work
+        self.verb = verb
         self.cancel = CancelToken()
+        self.cancel_reason = ""
         self.fraction = 0.0
         self.text = ""
         self.result = None
         self.error = None
         self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread = threading.Thread(target=self._run, daemon=True, name="toonsynth-" + verb.lower())
 
     def _progress(self, fraction, text=""):
         with self._lock:
             self.fraction, self.text = float(fraction), text
 
     def _run(self):
+        _lower_priority()
         try:
             self.result = self.work(self._progress, self.cancel)
         except Exception as exc:  # reported in the UI by the modal operator
@@ -47,15 +63,30 @@ class BackgroundJob:
         self._thread.start()
         return self
 
+    def run(self, work):
+        self.work = work
+        return self.start()
+
+    def started(self):
+        return self._thread.ident is not None
+
     def done(self):
-        return not self._thread.is_alive()
+        return self.started() and not self._thread.is_alive()
 
     def snapshot(self):
         with self._lock:
             return self.fraction, self.text
 
     def join(self, timeout=None):
-        self._thread.join(timeout)
+        if self.started():
+            self._thread.join(timeout)
+
+
+def _lower_priority():
+    try:  # per-thread on Linux: the calling thread's own nice value
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WORKER_NICE)
+    except (AttributeError, OSError):
+        pass
 
 
 def run_now(work, report=None):
@@ -67,3 +98,106 @@ def run_now(work, report=None):
             report(fraction, text)
     job.result = work(progress, job.cancel)
     return job.result
+
+
+# ---- the session's run state ---------------------------------------------------------------------
+
+class RunState:
+    """What the panel shows about the session's work; one job at a time."""
+
+    def __init__(self):
+        self.job = None        # the running BackgroundJob, None when idle
+        self.status = ""       # last status line (kept after the job ends)
+        self.warnings = []     # warnings of the last run's checks, shown in the panel until the next run
+        self.fraction = 0.0    # progress of the last job when it ended (1.0: it finished)
+
+    def clear(self):
+        self.job, self.status, self.warnings, self.fraction = None, "", [], 0.0
+
+
+STATE = RunState()
+
+
+class Busy(RuntimeError):
+    """Another ToonSynth job runs in this session."""
+
+
+def running():
+    """The running job, or None."""
+    return STATE.job
+
+
+def reserve(verb):
+    """Make a job (not started yet: see BackgroundJob.run) the session's job; Busy when one runs already.
+    The panel is locked from here on, also while the main thread still prepares the work."""
+    if STATE.job is not None:
+        raise Busy("%s is running: wait for it or press Esc to cancel it" % STATE.job.verb)
+    STATE.job = BackgroundJob(None, verb)
+    STATE.status, STATE.warnings, STATE.fraction = "%s…" % verb, [], 0.0
+    return STATE.job
+
+
+def start(verb, work):
+    """Start `work` on a worker thread as the session's job; Busy when one runs already."""
+    return reserve(verb).run(work)
+
+
+def finish(job):
+    """The modal operator hands its job back when it has ended; True when it was still the current one."""
+    if STATE.job is job:
+        STATE.job = None
+        if job.started():
+            STATE.fraction = job.snapshot()[0]
+        return True
+    return False
+
+
+def cancel(reason="", wait=None):
+    """Ask the running job to stop (it ends after the frames in progress); `wait` seconds for it.
+    Returns the job, or None when none ran."""
+    job = STATE.job
+    if job is None:
+        return None
+    job.cancel_reason = reason
+    job.cancel.set()
+    if wait:
+        job.join(wait)
+    return job
+
+
+# Opening another file must not leave a job writing frames with nothing on screen to show or stop it:
+# the job is cancelled before the file is read, waited for (a frame in progress stops inside the native
+# loops, well under this), and the run state starts empty for the new file.
+LOAD_CANCEL_WAIT_S = 10.0
+
+
+def _on_load_pre(*_args):
+    job = cancel("another file was opened", wait=LOAD_CANCEL_WAIT_S)
+    STATE.clear()  # the warnings and status belonged to the file being closed
+    if job is not None:
+        STATE.status = "%s cancelled: another file was opened" % job.verb
+        print("toonsynth: %s (the frames written so far are complete)" % STATE.status)
+
+
+def _persistent(fn):
+    from bpy.app.handlers import persistent
+    return persistent(fn)
+
+
+_handlers = []
+
+
+def register():
+    import bpy
+    fn = _persistent(_on_load_pre)
+    bpy.app.handlers.load_pre.append(fn)
+    _handlers.append((bpy.app.handlers.load_pre, fn))
+
+
+def unregister():
+    cancel("the add-on was disabled", wait=LOAD_CANCEL_WAIT_S)
+    STATE.clear()
+    while _handlers:
+        hook, fn = _handlers.pop()
+        if fn in hook:
+            hook.remove(fn)

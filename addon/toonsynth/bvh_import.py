@@ -16,7 +16,7 @@ import os
 import sys
 
 import bpy
-from bpy.props import FloatProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from .core.bvh_fk import BVHError, read_bvh
@@ -125,6 +125,11 @@ class TOONSYNTH_OT_import_bvh(bpy.types.Operator, ImportHelper):
     filename_ext = ".bvh"
     filter_glob: StringProperty(default="*.bvh", options={"HIDDEN"})
     global_scale: FloatProperty(name="Scale", default=1.0, min=1e-6)
+    use_as: EnumProperty(name="Use As", default="NONE", options={"HIDDEN", "SKIP_SAVE"}, items=[
+        ("NONE", "Nothing", "Only import the armature"),
+        ("SOURCE", "Source", "Make it the ToonSynth source motion"),
+        ("TARGET", "Target", "Add it as a ToonSynth target motion"),
+    ])
 
     def execute(self, context):
         try:
@@ -132,7 +137,16 @@ class TOONSYNTH_OT_import_bvh(bpy.types.Operator, ImportHelper):
         except BVHImportError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self.report({"INFO"}, "Imported %s at %g fps" % (arm.name, arm[SOURCE_FPS]))
+        s = context.scene.toonsynth
+        action = arm.animation_data.action
+        role = ""
+        if self.use_as == "SOURCE":
+            s.source_armature, s.source_action, role = arm, action, " as the source"
+        elif self.use_as == "TARGET":
+            t = s.targets.add()
+            t.armature, t.action, role = arm, action, " as a target"
+            s.active_target = len(s.targets) - 1
+        self.report({"INFO"}, "Imported %s at %g fps%s" % (arm.name, arm[SOURCE_FPS], role))
         return {"FINISHED"}
 
 

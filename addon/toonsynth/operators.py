@@ -22,13 +22,14 @@ import numpy as np
 from bpy.props import EnumProperty
 
 from . import background, headless
-from .core import _native, motions, pipeline
+from .background import STATE
+from .core import _native, framing, motions, pipeline
 from .core.drawing_guides import write_guides
 from .core.job import parse_job
 from .core.puppet_create import create_puppet
 from .core.puppet_file import read_labels, read_rgba, save_puppet
 from .core.skeleton_file import load_skeleton, save_skeleton
-from .properties import FORMAT_EXT_BITS
+from .properties import FORMAT_EXT_BITS, effective_fps, effective_resolution
 
 JOB_FILE = "job.json"
 GUIDES_DIR = "guides"
@@ -68,6 +69,10 @@ def check_motion(armature, action, what):
         raise PanelError("%s: no armature chosen" % what)
     if armature.type != "ARMATURE":
         raise PanelError("%s: '%s' is not an armature" % (what, armature.name))
+    if bpy.context.scene.objects.get(armature.name) != armature:
+        # Deleted in the viewport the object lives on unlinked: sampled, it would stand still.
+        raise PanelError("%s: armature '%s' is not in the scene (deleted?): pick another armature or remove "
+                         "it" % (what, armature.name))
     if action is None:
         action = armature.animation_data.action if armature.animation_data else None
         if action is None:
@@ -121,7 +126,7 @@ def _motions_job(s, out, targets_required=True):
     """The part of a job export_motions needs: motions, camera, resolution, frame rate, cache."""
     return {"source": _source_motion(s), "targets": _target_motions(s, targets_required),
             "camera": s.camera_mode.lower(), "in_place": s.in_place,
-            "resolution": [s.resolution_x, s.resolution_y], "fps": s.fps,
+            "resolution": list(effective_resolution(s)), "fps": effective_fps(s),
             "cache": os.path.join(out, "cache")}
 
 
@@ -162,7 +167,9 @@ def job_data(s, out):
         "guide_weights": {"seg": s.weight_seg, "app": s.weight_app},
         "smoothing": {"sigma_space": s.boiling, "sigma_intensity": s.sigma_intensity},
         "foot_contacts": s.foot_contacts, "seed": s.seed,
-        "output": {"pattern": "out/{target}/####" + ext, "bits": bits, "preview": False},
+        "output": {"pattern": "out/{target}/####" + ext, "bits": bits, "preview": False,
+                   "existing": s.existing_frames.lower()},
+        "workers": _workers(),
     })
     if s.frame_range.strip():
         data["frame_range"] = s.frame_range.strip()
@@ -172,19 +179,48 @@ def job_data(s, out):
     return data
 
 
-def prepare_job(context):
-    """Check the settings, write <output>/job.json, export the motions into its cache; returns the job."""
-    s = context.scene.toonsynth
+def _workers():
+    """Frames at once: the add-on preference (0 = every core)."""
+    prefs = bpy.context.preferences.addons.get(__package__)
+    return int(getattr(prefs.preferences, "workers", 0)) if prefs is not None else 0
+
+
+def output_folder(s):
+    """The Output folder, created; an unwritable one is one error naming the setting."""
     out = _folder(s.output_dir, "Output", must_exist=False)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise PanelError("Output: cannot create folder '%s' (%s)" % (out, exc.strerror or exc)) from None
+    if not os.access(out, os.W_OK):
+        raise PanelError("Output: folder '%s' is not writable" % out)
+    return out
+
+
+def prepare_job(context):
+    """Check the settings, write <output>/job.json, export the motions into its cache; returns the job.
+    The checks' warnings (targets leaving the frame, another scale) go to the run state."""
+    s = context.scene.toonsynth
+    out = output_folder(s)
     data = job_data(s, out)
     path = os.path.join(out, JOB_FILE)
     job = parse_job(json.loads(json.dumps(data)), path)  # validated exactly as the command line does
-    os.makedirs(out, exist_ok=True)
-    with open(path + ".tmp", "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=2)
-    os.replace(path + ".tmp", path)
+    try:
+        with open(path + ".tmp", "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=2)
+        os.replace(path + ".tmp", path)
+    except OSError as exc:
+        raise PanelError("Output: cannot write '%s' (%s)" % (path, exc.strerror or exc)) from None
     _export_motions(context, job)
+    STATE.warnings = framing_warnings(job)
     return job
+
+
+def framing_warnings(job):
+    """Warnings about the exported motions: targets outside the frame or at another scale than the source."""
+    skels = dict(motions.load_motions(job))
+    source = skels.pop("source")
+    return framing.framing_warnings(source, {role[len("target "):]: sk for role, sk in skels.items()})
 
 
 def prepare_analysis(context, force=False):
@@ -194,7 +230,30 @@ def prepare_analysis(context, force=False):
 
 def prepare_synthesis(context):
     job = prepare_job(context)
-    return job, lambda progress, cancel: pipeline.synthesize(job, progress=progress, cancel=cancel.native)
+
+    def work(progress, cancel):
+        started = time.time()
+        written = pipeline.synthesize(job, progress=progress, cancel=cancel.native)
+        # Rendered now = written since the start; the others were kept (rendered with these settings).
+        rendered = sum(1 for paths in written.values() for p in paths
+                       if os.path.isfile(p) and os.path.getmtime(p) >= started - 1e-3)
+        return written, rendered, empty_frames(written, cancel)
+    return job, work
+
+
+def empty_frames(written, cancel=None):
+    """{target: number of its frames with no painted pixel} for targets that have such frames."""
+    empty = {}
+    for name, paths in written.items():
+        n = 0
+        for p in paths:
+            if cancel is not None and cancel.is_set():
+                raise _native.Cancelled("cancelled")
+            if os.path.isfile(p) and not (_native.read_image(p)[..., 3] > 0).any():
+                n += 1
+        if n:
+            empty[name] = (n, len(paths))
+    return empty
 
 
 def guides_drift(out, skel):
@@ -222,6 +281,38 @@ def source_skeleton(context, out):
     return load_skeleton(motions.exported_path(job, "source"))
 
 
+# ---- what is missing: greyed buttons say it in their tooltip ----------------------------------------
+
+def missing_input(context, needs):
+    """The first missing input among `needs` ('source', 'output', 'exemplar', 'targets'), as the line the
+    operator would report, or None. Cheap (asked on every redraw): whether the settings are filled in
+    at all; the full checks run when the operator does."""
+    job = background.running()
+    if job is not None:
+        return "%s is running: wait for it, or press Esc to cancel it" % job.verb
+    s = context.scene.toonsynth
+    for need in needs:
+        if need == "source" and s.source_armature is None:
+            return "Source: no armature chosen"
+        if need == "output" and not s.output_dir.strip():
+            return "Output: no folder chosen"
+        if need == "exemplar" and not s.exemplar_dir.strip():
+            return "Exemplar: no folder chosen"
+        if need == "targets" and not any(t.enabled for t in s.targets):
+            return "Targets: add a target armature with an action (or enable one)"
+    return None
+
+
+def _poll_needing(*needs):
+    def poll(cls, context):
+        message = missing_input(context, needs)
+        if message:
+            cls.poll_message_set(message)  # the greyed button's tooltip says what is missing
+            return False
+        return True
+    return classmethod(poll)
+
+
 # ---- operators ---------------------------------------------------------------------------------
 
 class _Reporting:
@@ -238,27 +329,180 @@ class _Reporting:
         return {"CANCELLED"}
 
 
-def _settings_idle(context):
-    return not context.scene.toonsynth.running
+def _report_warnings(op):
+    for w in STATE.warnings:
+        op.report({"WARNING"}, w)
 
 
-class TOONSYNTH_OT_export_guides(_Reporting, bpy.types.Operator):
-    """Project the source motion (under the camera shared with the targets) and write one drawing guide
-    PNG per frame into the output folder, for painting the exemplar frames over"""
-    bl_idname = "toonsynth.export_guides"
-    bl_label = "Export Drawing Guides"
+class _BackgroundOperator(_Reporting):
+    """prepare(context) -> (job, work) on the main thread (it reads Blender data), then work(progress,
+    cancel) on a worker thread polled by this modal operator (Esc or Cancel stops it), then
+    done(context, job, result) -> status line on the main thread. Without an event loop (blender
+    --background, or called from a script) the same steps run synchronously."""
+    _timer = None
+    _bg = None
+    poll = _poll_needing("source", "output")
 
-    poll = classmethod(lambda cls, context: _settings_idle(context))
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._bg = background.reserve(self.verb)
+        except background.Busy as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        # The main-thread part (sampling the armatures) runs on the first timer tick, after the panel
+        # and the status bar have been redrawn to say so.
+        STATE.status = "%s: reading the armatures…" % self.verb
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(TIMER_STEP_S, window=context.window)
+        self._shown = None
+        wm.modal_handler_add(self)
+        _redraw(context)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        bg = self._bg
+        if background.running() is not bg:  # cancelled because another file was opened
+            self._end(context)
+            return {"CANCELLED"}
+        if event.type == "ESC" and event.value == "PRESS":
+            if not bg.started():
+                self._end(context)
+                background.finish(bg)
+                STATE.status = "%s cancelled" % self.verb
+                _redraw(context)
+                return {"CANCELLED"}
+            background.cancel("Esc")
+            STATE.status = "Cancelling: finishing the frames in progress…"
+            _redraw(context)
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if not bg.started():
+            try:
+                self._toonsynth_job, work = self._prepare(context)
+            except (ValueError, RuntimeError, OSError) as exc:
+                self._end(context)
+                background.finish(bg)
+                STATE.status = "%s failed" % self.verb
+                self.report({"ERROR"}, error_line(exc))
+                return {"CANCELLED"}
+            _report_warnings(self)
+            bg.run(work)
+            STATE.status = "%s…" % self.verb
+        fraction, text = bg.snapshot()
+        if not bg.cancel.is_set():
+            STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
+        shown = (int(fraction * 100), STATE.status)
+        if shown != self._shown:  # redraw only what changed: each redraw costs the UI thread
+            self._shown = shown
+            context.window_manager.progress_update(shown[0])
+            context.window_manager.toonsynth_progress = fraction * 100.0
+            _redraw(context)
+        if not bg.done():
+            return {"RUNNING_MODAL"}
+        self._end(context)
+        background.finish(bg)
+        result = self._finish(context, self._toonsynth_job, bg.result, bg.error)
+        _redraw(context)
+        return result
+
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+
+    def _finish(self, context, job, result, error):
+        if isinstance(error, _native.Cancelled):
+            STATE.status = "%s cancelled" % self.verb
+            self.report({"WARNING"}, "%s cancelled: %s" % (self.verb, self.cancelled_message))
+            return {"CANCELLED"}
+        if error is not None:
+            if not isinstance(error, (ValueError, RuntimeError, OSError)):
+                traceback.print_exception(type(error), error, error.__traceback__)
+            STATE.status = "%s failed" % self.verb
+            self.report({"ERROR"}, error_line(error))
+            return {"CANCELLED"}
+        STATE.status, STATE.fraction = self.done(context, job, result), 1.0
+        self.report({"INFO"}, STATE.status)
+        for w in self.result_warnings(job, result):
+            STATE.warnings.append(w)
+            self.report({"WARNING"}, w)
+        return {"FINISHED"}
+
+    cancelled_message = "the frames written so far are complete"
+
+    def result_warnings(self, job, result):
+        return []
+
+    def _prepare(self, context):
+        job, work = self.prepare(context)
+        if job.get("_path"):
+            drift = guides_drift(os.path.dirname(job["_path"]),
+                                 load_skeleton(motions.exported_path(job, "source")))
+            if drift:
+                STATE.warnings.append(drift)
+        return job, work
 
     def run(self, context):
-        out = _folder(context.scene.toonsynth.output_dir, "Output", must_exist=False)
+        """The synchronous path: the session's job too, so the panel is locked while it runs."""
+        bg = background.reserve(self.verb)
+        try:
+            job, work = self._prepare(context)
+            _report_warnings(self)
+            t0 = time.monotonic()
+            try:
+                result = background.run_now(work, headless._progress)
+            except _native.Cancelled as exc:
+                return self._finish(context, job, None, exc)
+            print("toonsynth: %s took %.1f s" % (self.verb.lower(), time.monotonic() - t0))
+            return self._finish(context, job, result, None)
+        finally:
+            background.finish(bg)
+
+
+TIMER_STEP_S = 0.1
+
+
+def _redraw(context):
+    """Redraw the sidebars showing the panel and the status bar (only them: redrawing whole viewports
+    would cost the UI thread far more)."""
+    wm = context.window_manager
+    for window in wm.windows if wm else []:
+        for area in window.screen.areas:
+            if area.type == "STATUSBAR":
+                area.tag_redraw()
+            elif area.type == "VIEW_3D":
+                for region in area.regions:
+                    if region.type == "UI":
+                        region.tag_redraw()
+
+
+class TOONSYNTH_OT_export_guides(_BackgroundOperator, bpy.types.Operator):
+    """Draw the source motion's skeleton, one image per frame, into the Output folder's "guides" folder:
+    paint the exemplar frames over these (guide_0001.png is exemplar frame 0000). Esc cancels"""
+    bl_idname = "toonsynth.export_guides"
+    bl_label = "Export Drawing Guides"
+    verb = "Drawing guides"
+    cancelled_message = "the guides written so far are complete; export again for the rest"
+
+    def prepare(self, context):
+        out = output_folder(context.scene.toonsynth)
         skel = source_skeleton(context, out)
-        paths = write_guides(skel, os.path.join(out, GUIDES_DIR))
-        save_skeleton(os.path.join(out, GUIDES_DIR, GUIDES_SKELETON), skel)
-        context.scene.toonsynth.status = "%d drawing guides in %s" % (len(paths), os.path.join(out, GUIDES_DIR))
-        self.report({"INFO"}, "Wrote %d drawing guides to %s (guide_0001.png is exemplar frame 0000)"
-                    % (len(paths), os.path.join(out, GUIDES_DIR)))
-        return {"FINISHED"}
+        folder = os.path.join(out, GUIDES_DIR)
+
+        def work(progress, cancel):
+            paths = write_guides(skel, folder, progress=progress, cancel=cancel.native)
+            save_skeleton(os.path.join(folder, GUIDES_SKELETON), skel)
+            return paths
+        return {"_folder": folder}, work
+
+    def done(self, context, job, paths):
+        return "Wrote %d drawing guides to %s (guide_0001.png is exemplar frame 0000)" % (len(paths), job["_folder"])
 
 
 def exemplar_layer_order(s, frame_dir):
@@ -291,172 +535,111 @@ def exemplar_layer_order(s, frame_dir):
     return names, warning
 
 
-class TOONSYNTH_OT_create_puppet(_Reporting, bpy.types.Operator):
-    """Make the template puppet from one painted exemplar frame: its layer PNGs and the source skeleton at
-    that frame (the layer names say which joints each layer follows)"""
+class TOONSYNTH_OT_create_puppet(_BackgroundOperator, bpy.types.Operator):
+    """Cut the template puppet from one painted exemplar frame (Puppet Frame): its layer images, attached
+    to the source skeleton at that frame. Each layer's name says which joints it follows. Esc cancels"""
     bl_idname = "toonsynth.create_puppet"
-    bl_label = "Create Puppet from Exemplar Frame"
-    bl_options = {"REGISTER"}
+    bl_label = "Create Puppet"
+    verb = "Puppet"
+    cancelled_message = "no puppet was written"
+    poll = _poll_needing("source", "output", "exemplar")
 
-    poll = classmethod(lambda cls, context: _settings_idle(context))
-
-    def run(self, context):
+    def prepare(self, context):
         s = context.scene.toonsynth
-        out = _folder(s.output_dir, "Output", must_exist=False)
+        out = output_folder(s)
         exemplar = exemplar_folder(s)
         frame_dir = os.path.join(exemplar, "%04d" % s.puppet_frame)
         if not os.path.isdir(frame_dir):
             raise PanelError("Puppet Frame: exemplar frame %d is not painted (no folder '%s')"
                              % (s.puppet_frame, frame_dir))
         names, warning = exemplar_layer_order(s, frame_dir)
-        layers = [(n, read_rgba(os.path.join(frame_dir, n + ".png"), "exemplar layer '%s'" % n)) for n in names]
-        labels = {n: read_labels(os.path.join(frame_dir, n + ".labels.png"), "layer '%s' labels" % n)
-                  for n in names if os.path.isfile(os.path.join(frame_dir, n + ".labels.png"))}
-        h, w = layers[0][1].shape[:2]
-        if (w, h) != (s.resolution_x, s.resolution_y):
-            raise PanelError("Exemplar frame '%s' is %dx%d, the output resolution is %dx%d"
-                             % (frame_dir, w, h, s.resolution_x, s.resolution_y))
         skel = source_skeleton(context, out)
-        drift = guides_drift(out, skel)
-        if drift:
-            self.report({"WARNING"}, drift)
         if s.puppet_frame >= len(skel.joints):
             raise PanelError("Puppet Frame: %d is beyond the source motion's %d frames (0-%d)"
                              % (s.puppet_frame, len(skel.joints), len(skel.joints) - 1))
-        puppet = create_puppet(layers, skel.joints[s.puppet_frame], labels=labels or None)
+        drift = guides_drift(out, skel)
+        STATE.warnings = [w for w in (drift, warning) if w]
+        resolution = effective_resolution(s)
         folder = puppet_folder(s, out)
-        save_puppet(folder, puppet)
+        s_frame = s.puppet_frame
+
+        def work(progress, cancel):
+            progress(0.0, "reading the layers of frame %d" % s_frame)
+            layers = [(n, read_rgba(os.path.join(frame_dir, n + ".png"), "exemplar layer '%s'" % n)) for n in names]
+            labels = {n: read_labels(os.path.join(frame_dir, n + ".labels.png"), "layer '%s' labels" % n)
+                      for n in names if os.path.isfile(os.path.join(frame_dir, n + ".labels.png"))}
+            h, w = layers[0][1].shape[:2]
+            if (w, h) != resolution:
+                raise PanelError("Exemplar frame '%s' is %dx%d, the output resolution is %dx%d"
+                                 % (frame_dir, w, h, resolution[0], resolution[1]))
+            progress(0.2, "meshing %d layers" % len(layers))
+            puppet = create_puppet(layers, skel.joints[s_frame], labels=labels or None)
+            if cancel.is_set():
+                raise _native.Cancelled("cancelled")
+            progress(0.9, "writing the puppet")
+            save_puppet(folder, puppet)
+            return len(layers)
+        return {"_folder": folder, "_frame": s_frame}, work
+
+    def done(self, context, job, n_layers):
+        s = context.scene.toonsynth
         if not s.puppet_dir.strip():
-            s.puppet_dir = folder
-        if warning:
-            self.report({"WARNING"}, warning)
-        s.status = "Puppet with %d layers in %s" % (len(layers), folder)
-        self.report({"INFO"}, "Created puppet with %d layers from exemplar frame %d in %s"
-                    % (len(layers), s.puppet_frame, folder))
-        return {"FINISHED"}
-
-
-class _BackgroundOperator(_Reporting):
-    """Runs prepare(context) -> (job, work) on the main thread, then work(progress, cancel): from the UI
-    on a worker thread polled by this modal operator (Esc cancels), else synchronously."""
-    _timer = None
-    _job = None
-
-    @classmethod
-    def poll(cls, context):
-        return _settings_idle(context)
-
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            self._toonsynth_job, work = self._prepare(context)
-        except (ValueError, RuntimeError, OSError) as exc:
-            self.report({"ERROR"}, error_line(exc))
-            return {"CANCELLED"}
-        s = context.scene.toonsynth
-        s.running, s.progress, s.status = True, 0.0, "%s…" % self.verb
-        self._job = background.BackgroundJob(work).start()
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        s = context.scene.toonsynth
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel.set()
-            s.status = "Cancelling: finishing the frames in progress…"
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        fraction, text = self._job.snapshot()
-        if not self._job.cancel.is_set():
-            s.progress, s.status = fraction, "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
-        context.window_manager.progress_update(int(fraction * 100))
-        _redraw(context)
-        if not self._job.done():
-            return {"RUNNING_MODAL"}
-        context.window_manager.event_timer_remove(self._timer)
-        context.window_manager.progress_end()
-        s.running = False
-        _redraw(context)
-        return self._finish(context, self._toonsynth_job, self._job.result, self._job.error)
-
-    def _finish(self, context, job, result, error):
-        s = context.scene.toonsynth
-        if isinstance(error, _native.Cancelled):
-            s.status = "%s cancelled" % self.verb
-            self.report({"WARNING"}, "%s cancelled: the frames written so far are complete" % self.verb)
-            return {"CANCELLED"}
-        if error is not None:
-            if not isinstance(error, (ValueError, RuntimeError, OSError)):
-                traceback.print_exception(type(error), error, error.__traceback__)
-            s.status = "%s failed" % self.verb
-            self.report({"ERROR"}, error_line(error))
-            return {"CANCELLED"}
-        s.progress = 1.0
-        s.status = self.done_message(job, result)
-        self.report({"INFO"}, s.status)
-        return {"FINISHED"}
-
-    def _prepare(self, context):
-        job, work = self.prepare(context)
-        drift = guides_drift(os.path.dirname(job["_path"]),
-                             load_skeleton(motions.exported_path(job, "source")))
-        if drift:
-            self.report({"WARNING"}, drift)
-        return job, work
-
-    def run(self, context):
-        job, work = self._prepare(context)
-        t0 = time.monotonic()
-        try:
-            result = background.run_now(work, headless._progress)
-        except _native.Cancelled as exc:
-            return self._finish(context, job, None, exc)
-        print("toonsynth: %s took %.1f s" % (self.verb.lower(), time.monotonic() - t0))
-        return self._finish(context, job, result, None)
-
-
-def _redraw(context):
-    """Redraw the sidebars showing the panel (only them: redrawing whole viewports would slow the UI)."""
-    for area in context.window.screen.areas if context.window else []:
-        if area.type == "VIEW_3D":
-            for region in area.regions:
-                if region.type == "UI":
-                    region.tag_redraw()
+            s.puppet_dir = job["_folder"]
+        return "Created a puppet with %d layers from exemplar frame %d in %s" % (n_layers, job["_frame"], job["_folder"])
 
 
 class TOONSYNTH_OT_analyze(_BackgroundOperator, bpy.types.Operator):
-    """Register the puppet to every painted exemplar frame: the style-aware puppet, kept in the output
-    folder's cache and reused while the inputs do not change"""
+    """Match the puppet to every painted exemplar frame, learning how the artist bent and painted each
+    part. Kept in the Output folder and reused while the painting and settings stay the same. Esc cancels"""
     bl_idname = "toonsynth.analyze"
     bl_label = "Analyze Exemplar"
     verb = "Analysis"
+    poll = _poll_needing("source", "output", "exemplar", "targets")
 
     def prepare(self, context):
         return prepare_analysis(context)
 
-    def done_message(self, job, result):
+    def done(self, context, job, result):
         return "Analysed the exemplar into %s" % result
 
 
 class TOONSYNTH_OT_synthesize(_BackgroundOperator, bpy.types.Operator):
-    """Synthesize the enabled targets into image sequences in the output folder (analyses first when
-    needed; frames already there are kept). Esc cancels, leaving only complete frames"""
+    """Paint every ticked target motion in the exemplar's style, into image sequences in the Output folder
+    (analyses first when needed). Existing frames: see Existing Frames. Esc cancels, keeping only whole frames"""
     bl_idname = "toonsynth.synthesize"
     bl_label = "Synthesize"
     verb = "Synthesis"
+    poll = _poll_needing("source", "output", "exemplar", "targets")
 
     def prepare(self, context):
         return prepare_synthesis(context)
 
-    def done_message(self, job, result):
-        n = sum(len(p) for p in result.values())
-        return "Synthesized %d frames of %s into %s" % (n, ", ".join(result), os.path.dirname(
-            os.path.dirname(next(iter(result.values()))[0])))
+    def done(self, context, job, result):
+        written, rendered, _ = result
+        n = sum(len(p) for p in written.values())
+        kept = "" if rendered == n else " (%d rendered, %d unchanged kept)" % (rendered, n - rendered)
+        return "Synthesized %d frames of %s into %s%s" % (n, ", ".join(written), os.path.dirname(
+            os.path.dirname(next(iter(written.values()))[0])), kept)
+
+    def result_warnings(self, job, result):
+        return ["Target '%s': %d of %d frames are empty (nothing of the character in the frame)" % (name, n, total)
+                for name, (n, total) in sorted(result[2].items())]
+
+
+class TOONSYNTH_OT_cancel(bpy.types.Operator):
+    """Stop the running ToonSynth job (as Esc does): frames already written stay, each one complete"""
+    bl_idname = "toonsynth.cancel"
+    bl_label = "Cancel"
+
+    @classmethod
+    def poll(cls, context):
+        return background.running() is not None
+
+    def execute(self, context):
+        job = background.cancel("Cancel")
+        if job is not None and job.started():
+            STATE.status = "Cancelling: finishing the frames in progress…"
+        return {"FINISHED"}
 
 
 def target_sequence(context):
@@ -505,8 +688,8 @@ def show_in_image_editor(context, img, n):
         new = [a for a in screen.areas if a not in before]
         if not new:
             return None
-        # The right half becomes the Image Editor: next to the viewport's sidebar with the panel.
-        area = max([view3d] + new, key=lambda a: a.x)
+        # The new half becomes the Image Editor: the 3D Viewport keeps its sidebar on the ToonSynth tab.
+        area = new[0]
         area.type = "IMAGE_EDITOR"
     space = area.spaces.active
     space.image = img
@@ -531,10 +714,12 @@ def add_sequencer_strip(scene, name, paths):
 
 
 class TOONSYNTH_OT_preview(_Reporting, bpy.types.Operator):
-    """Load the synthesized sequence of the active target as an image sequence in an Image Editor and/or
-    as an image strip in the Video Sequencer"""
+    """Play the selected target's synthesized frames: as an image sequence in an Image Editor (made next to
+    the 3D Viewport when the screen has none) or as a strip in the Video Sequencer. Sets the scene's
+    frame range to the sequence (Ctrl+Z undoes it)"""
     bl_idname = "toonsynth.preview"
     bl_label = "Preview"
+    bl_options = {"REGISTER", "UNDO"}
 
     show_in: EnumProperty(name="Show In", default="IMAGE_EDITOR", items=[
         ("IMAGE_EDITOR", "Image Editor", "An image sequence in an Image Editor"),
@@ -542,7 +727,7 @@ class TOONSYNTH_OT_preview(_Reporting, bpy.types.Operator):
         ("BOTH", "Both", "Image Editor and Video Sequencer"),
     ])
 
-    poll = classmethod(lambda cls, context: _settings_idle(context))
+    poll = _poll_needing("output", "targets")
 
     def run(self, context):
         name, paths = target_sequence(context)
@@ -556,16 +741,17 @@ class TOONSYNTH_OT_preview(_Reporting, bpy.types.Operator):
                 where.append("image '%s'" % img.name)
         if self.show_in in ("SEQUENCER", "BOTH"):
             add_sequencer_strip(context.scene, label, paths)
-            where.append("the Video Sequencer")
+            where.append("a Video Sequencer strip (see it in the Video Editing workspace)")
         scene = context.scene
         scene.frame_start, scene.frame_end = 1, len(paths)
-        context.scene.toonsynth.status = "Previewing %d frames of '%s'" % (len(paths), name)
+        STATE.status = "Previewing %d frames of '%s'" % (len(paths), name)
         self.report({"INFO"}, "%d frames of '%s' loaded into %s" % (len(paths), name, " and ".join(where)))
         return {"FINISHED"}
 
 
 class TOONSYNTH_OT_target_add(bpy.types.Operator):
-    """Add a target motion (the active armature, when it is not the source, with its action)"""
+    """Add a motion to paint in the exemplar's style: the selected armature (unless it is the source)
+    with its action"""
     bl_idname = "toonsynth.target_add"
     bl_label = "Add Target"
     bl_options = {"REGISTER", "UNDO"}
@@ -582,7 +768,7 @@ class TOONSYNTH_OT_target_add(bpy.types.Operator):
 
 
 class TOONSYNTH_OT_target_remove(bpy.types.Operator):
-    """Remove the selected target motion"""
+    """Remove the selected target from the list (the armature stays in the scene)"""
     bl_idname = "toonsynth.target_remove"
     bl_label = "Remove Target"
     bl_options = {"REGISTER", "UNDO"}
@@ -602,7 +788,8 @@ class TOONSYNTH_OT_target_remove(bpy.types.Operator):
 
 
 _classes = (TOONSYNTH_OT_export_guides, TOONSYNTH_OT_create_puppet, TOONSYNTH_OT_analyze,
-            TOONSYNTH_OT_synthesize, TOONSYNTH_OT_preview, TOONSYNTH_OT_target_add, TOONSYNTH_OT_target_remove)
+            TOONSYNTH_OT_synthesize, TOONSYNTH_OT_cancel, TOONSYNTH_OT_preview, TOONSYNTH_OT_target_add,
+            TOONSYNTH_OT_target_remove)
 
 
 def register():

@@ -1,18 +1,53 @@
-"""The ToonSynth panel in the 3D Viewport sidebar."""
+"""The ToonSynth panel in the 3D Viewport sidebar: a short main panel (what runs, warnings) and one
+sub-panel per step, as Blender's own panels are laid out; plus the job's progress in the status bar."""
 import bpy
 
-from . import native_status
+from . import background, native_status
+from .properties import effective_fps, effective_resolution
+
+# Characters of a label line at the default sidebar width (Blender's default: 20 % of the screen).
+WRAP = 38
 
 
 class TOONSYNTH_UL_targets(bpy.types.UIList):
+    """Target rows: tick box and names; the selected target's fields are below the list."""
+
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         row = layout.row(align=True)
         row.prop(item, "enabled", text="")
-        row.prop(item, "armature", text="", icon="ARMATURE_DATA")
-        row.prop(item, "action", text="", icon="ACTION")
+        arm = item.armature
+        action = item.action or (arm.animation_data.action if arm and arm.animation_data else None)
+        missing = arm is None or context.scene.objects.get(arm.name) != arm
+        sub = row.row()
+        sub.alert = missing
+        if arm is None:
+            sub.label(text="(no armature)", icon="ERROR")
+        elif missing:
+            sub.label(text="%s (deleted)" % arm.name, icon="ERROR")
+        else:
+            sub.label(text="%s · %s" % (arm.name, action.name if action else "no action"), icon="ARMATURE_DATA")
+
+
+class _Sub:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "ToonSynth"
+    bl_parent_id = "TOONSYNTH_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return native_status.native_error() is None
+
+    def _layout(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.enabled = background.running() is None  # settings stay put while a job uses them
+        return layout, context.scene.toonsynth
 
 
 class TOONSYNTH_PT_main(bpy.types.Panel):
+    """What runs now and what the last run warned about; the steps are the sub-panels below."""
     bl_label = "ToonSynth"
     bl_idname = "TOONSYNTH_PT_main"
     bl_space_type = "VIEW_3D"
@@ -21,79 +56,155 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        s = context.scene.toonsynth
         err = native_status.native_error()
         if err:
-            box = layout.box()
-            box.alert = True
-            for i, line in enumerate(_wrap(err, 48)):
-                box.label(text=line, icon="ERROR" if i == 0 else "BLANK1")
+            _wrapped(layout.box(), err, "ERROR", alert=True)
             return
+        job = background.running()
+        state = background.STATE
+        if job is not None:
+            box = layout.box()
+            _wrapped(box, state.status or "Working…", "SORTTIME")
+            row = box.row(align=True)
+            bar = row.row()
+            bar.enabled = False  # shows the progress; cannot be dragged
+            bar.prop(context.window_manager, "toonsynth_progress", text="", slider=True)
+            row.operator("toonsynth.cancel", text="", icon="CANCEL")
+            box.label(text="Esc or ✕ cancels", icon="BLANK1")
+        elif state.status:
+            _wrapped(layout, state.status, "INFO")
+        if state.warnings:
+            box = layout.box()
+            for w in state.warnings:
+                _wrapped(box, w, "ERROR", alert=True)
 
-        col = layout.column()
-        col.label(text="1. Source motion", icon="ARMATURE_DATA")
-        col.operator("toonsynth.import_bvh", text="Import BVH…", icon="IMPORT")
-        col.prop(s, "source_armature", text="Armature")
-        col.prop(s, "source_action", text="Action")
-        row = col.row(align=True)
-        row.prop(s, "source_frame_start")
-        row.prop(s, "source_frame_end")
-        col.prop(s, "skip_tpose")
 
-        col.separator()
-        col.label(text="2. Camera and output", icon="CAMERA_DATA")
-        col.prop(s, "camera_mode", text="")
-        col.prop(s, "in_place")
-        row = col.row(align=True)
-        row.prop(s, "resolution_x")
-        row.prop(s, "resolution_y")
-        col.prop(s, "fps")
-        col.prop(s, "output_dir")
-        col.prop(s, "output_format")
-        col.operator("toonsynth.export_guides", icon="GREASEPENCIL")
+class TOONSYNTH_PT_source(_Sub, bpy.types.Panel):
+    bl_label = "Source"
+    bl_idname = "TOONSYNTH_PT_source"
 
-        col.separator()
-        col.label(text="3. Painted exemplar and puppet", icon="BRUSH_DATA")
-        col.prop(s, "exemplar_dir")
-        col.prop(s, "puppet_dir")
-        row = col.row(align=True)
-        row.prop(s, "puppet_frame", text="Frame")
-        row.prop(s, "puppet_layers", text="")
+    def draw(self, context):
+        layout, s = self._layout(context)
+        layout.operator("toonsynth.import_bvh", text="Import BVH…", icon="IMPORT").use_as = "SOURCE"
+        layout.prop(s, "source_armature", text="Armature")
+        layout.prop(s, "source_action", text="Action")
+        col = layout.column(align=True)
+        col.prop(s, "source_frame_start", text="Frame Start")
+        col.prop(s, "source_frame_end", text="End")
+        layout.prop(s, "skip_tpose")
+
+
+class TOONSYNTH_PT_camera_output(_Sub, bpy.types.Panel):
+    bl_label = "Camera & Output"
+    bl_idname = "TOONSYNTH_PT_camera_output"
+
+    def draw(self, context):
+        layout, s = self._layout(context)
+        layout.prop(s, "camera_mode")
+        layout.prop(s, "in_place")
+        layout.prop(s, "use_scene_format", text="Scene Format")
+        col = layout.column(align=True)
+        if s.use_scene_format:
+            r = context.scene.render
+            col.prop(r, "resolution_x", text="Resolution X")
+            col.prop(r, "resolution_y", text="Y")
+            col.prop(r, "resolution_percentage", text="%")
+            (w, h), fps = effective_resolution(s), effective_fps(s)
+            layout.label(text="%d × %d px, %g fps" % (w, h, fps), icon="BLANK1")
+        else:
+            col.prop(s, "resolution_x", text="Resolution X")
+            col.prop(s, "resolution_y", text="Y")
+            layout.prop(s, "fps")
+        layout.prop(s, "output_dir")
+        layout.prop(s, "output_format")
+        layout.operator("toonsynth.export_guides", icon="GREASEPENCIL")
+
+
+class TOONSYNTH_PT_exemplar(_Sub, bpy.types.Panel):
+    bl_label = "Exemplar & Puppet"
+    bl_idname = "TOONSYNTH_PT_exemplar"
+
+    def draw(self, context):
+        layout, s = self._layout(context)
+        layout.prop(s, "exemplar_dir")
+        layout.prop(s, "puppet_dir")
+        layout.prop(s, "puppet_frame", text="Frame")
+        layout.prop(s, "puppet_layers", text="Layers")
+        col = layout.column(align=True)
         col.operator("toonsynth.create_puppet", icon="OUTLINER_OB_ARMATURE")
         col.operator("toonsynth.analyze", icon="VIEWZOOM")
 
-        col.separator()
-        col.label(text="4. Targets", icon="ANIM")
-        row = col.row()
-        row.template_list("TOONSYNTH_UL_targets", "", s, "targets", s, "active_target", rows=2)
-        sub = row.column(align=True)
-        sub.operator("toonsynth.target_add", icon="ADD", text="")
-        sub.operator("toonsynth.target_remove", icon="REMOVE", text="")
-        col.prop(s, "frame_range")
 
-        col.separator()
-        col.label(text="5. Style", icon="MOD_SMOOTH")
-        col.prop(s, "window_n")
-        col.prop(s, "weight_seg", text="Segmentation")
-        col.prop(s, "weight_app", text="Appearance")
-        col.prop(s, "boiling")
-        col.prop(s, "foot_contacts")
-        col.prop(s, "seed")
+class TOONSYNTH_PT_targets(_Sub, bpy.types.Panel):
+    bl_label = "Targets"
+    bl_idname = "TOONSYNTH_PT_targets"
 
+    def draw(self, context):
+        layout, s = self._layout(context)
+        row = layout.row()
+        row.template_list("TOONSYNTH_UL_targets", "", s, "targets", s, "active_target", rows=3)
+        col = row.column(align=True)
+        col.operator("toonsynth.target_add", icon="ADD", text="")
+        col.operator("toonsynth.target_remove", icon="REMOVE", text="")
         col.separator()
-        if s.running:
-            col.label(text=s.status or "Working…", icon="SORTTIME")
-            col.prop(s, "progress", text="Progress", slider=True)
-            col.label(text="Esc cancels", icon="CANCEL")
-        else:
-            row = col.row()
-            row.scale_y = 1.4
-            row.operator("toonsynth.synthesize", icon="RENDER_ANIMATION")
-            row = col.row(align=True)
-            row.operator("toonsynth.preview", icon="IMAGE_DATA").show_in = "IMAGE_EDITOR"
-            row.operator("toonsynth.preview", text="Sequencer", icon="SEQUENCE").show_in = "SEQUENCER"
-            if s.status:
-                col.label(text=s.status, icon="INFO")
+        col.operator("toonsynth.import_bvh", icon="IMPORT", text="").use_as = "TARGET"
+        if 0 <= s.active_target < len(s.targets):
+            t = s.targets[s.active_target]
+            layout.prop(t, "armature")
+            layout.prop(t, "action")
+        layout.prop(s, "frame_range")
+
+
+class TOONSYNTH_PT_style(_Sub, bpy.types.Panel):
+    bl_label = "Style"
+    bl_idname = "TOONSYNTH_PT_style"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout, s = self._layout(context)
+        layout.prop(s, "window_n", text="Window")
+        col = layout.column(align=True)
+        col.prop(s, "weight_seg", text="Shape")
+        col.prop(s, "weight_app", text="Paint")
+        layout.prop(s, "boiling")
+        layout.prop(s, "foot_contacts", text="Feet Planted")
+        layout.prop(s, "seed")
+
+
+class TOONSYNTH_PT_render(_Sub, bpy.types.Panel):
+    bl_label = "Render"
+    bl_idname = "TOONSYNTH_PT_render"
+
+    def draw(self, context):
+        layout, s = self._layout(context)
+        layout.prop(s, "existing_frames", text="Existing")
+        row = layout.row()
+        row.scale_y = 1.4
+        row.operator("toonsynth.synthesize", icon="RENDER_ANIMATION")
+        row = layout.row(align=True)
+        row.operator("toonsynth.preview", text="Preview", icon="IMAGE_DATA").show_in = "IMAGE_EDITOR"
+        row.operator("toonsynth.preview", text="Sequencer", icon="SEQUENCE").show_in = "SEQUENCER"
+
+
+def draw_status_bar(self, context):
+    """Blender's own jobs show their progress in the status bar: so does ToonSynth's."""
+    job = background.running()
+    if job is None:
+        return
+    row = self.layout.row(align=True)
+    row.label(text=job.verb, icon="SORTTIME")
+    bar = row.row()
+    bar.enabled = False
+    bar.ui_units_x = 6
+    bar.prop(context.window_manager, "toonsynth_progress", text="", slider=True)
+    row.operator("toonsynth.cancel", text="", icon="CANCEL", emboss=False)
+
+
+def _wrapped(layout, text, icon, alert=False):
+    col = layout.column(align=True)
+    col.alert = alert
+    for i, line in enumerate(_wrap(text, WRAP)):
+        col.label(text=line, icon=icon if i == 0 else "BLANK1")
 
 
 def _wrap(text, width):
@@ -107,14 +218,17 @@ def _wrap(text, width):
     return lines + [line] if line else lines
 
 
-_classes = (TOONSYNTH_UL_targets, TOONSYNTH_PT_main)
+_classes = (TOONSYNTH_UL_targets, TOONSYNTH_PT_main, TOONSYNTH_PT_source, TOONSYNTH_PT_camera_output,
+            TOONSYNTH_PT_exemplar, TOONSYNTH_PT_targets, TOONSYNTH_PT_style, TOONSYNTH_PT_render)
 
 
 def register():
     for c in _classes:
         bpy.utils.register_class(c)
+    bpy.types.STATUSBAR_HT_header.append(draw_status_bar)
 
 
 def unregister():
+    bpy.types.STATUSBAR_HT_header.remove(draw_status_bar)
     for c in reversed(_classes):
         bpy.utils.unregister_class(c)

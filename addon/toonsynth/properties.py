@@ -1,7 +1,16 @@
-"""Settings of the ToonSynth panel, stored in the .blend (scene.toonsynth)."""
+"""Settings of the ToonSynth panel, stored in the .blend (scene.toonsynth), and the add-on preferences.
+
+The run state (running, progress, status) is not stored here: it lives in background.STATE for the
+session, so saving, undo and opening files cannot corrupt it. scene.toonsynth.running, .progress and
+.status read it (read-only, never saved).
+"""
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
+
+from . import background
+
+DOCS_PAGE = "docs/user-guide.md"
 
 
 def _is_armature(self, obj):
@@ -10,41 +19,98 @@ def _is_armature(self, obj):
 
 class ToonSynthTarget(bpy.types.PropertyGroup):
     """One target motion: an armature and the action to synthesize for it."""
-    armature: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature)
-    action: PointerProperty(name="Action", type=bpy.types.Action)
-    enabled: BoolProperty(name="Synthesize", default=True)
+    armature: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
+                              description="The armature whose motion is painted in the exemplar's style")
+    action: PointerProperty(name="Action", type=bpy.types.Action,
+                            description="Its motion to paint (empty: the armature's current action). The "
+                                        "sequence goes to a folder named after the action")
+    enabled: BoolProperty(name="Synthesize", default=True,
+                          description="Paint this target when Synthesize runs (untick to skip it)")
 
 
 OUTPUT_FORMATS = [
-    ("PNG8", "PNG 8-bit", "PNG with alpha, 8 bits per channel"),
-    ("PNG16", "PNG 16-bit", "PNG with alpha, 16 bits per channel"),
-    ("EXR16", "OpenEXR half", "OpenEXR, 16-bit float"),
-    ("EXR32", "OpenEXR float", "OpenEXR, 32-bit float"),
-    ("TIFF8", "TIFF 8-bit", "TIFF with alpha, 8 bits per channel"),
-    ("TIFF16", "TIFF 16-bit", "TIFF with alpha, 16 bits per channel"),
+    ("PNG8", "PNG 8-bit", "PNG with transparency, 8 bits per channel: small files, for most uses"),
+    ("PNG16", "PNG 16-bit", "PNG with transparency, 16 bits per channel: for grading or compositing"),
+    ("EXR16", "OpenEXR Half", "OpenEXR, 16-bit float: for compositing"),
+    ("EXR32", "OpenEXR Float", "OpenEXR, 32-bit float: for compositing"),
+    ("TIFF8", "TIFF 8-bit", "TIFF with transparency, 8 bits per channel"),
+    ("TIFF16", "TIFF 16-bit", "TIFF with transparency, 16 bits per channel"),
 ]
 FORMAT_EXT_BITS = {"PNG8": (".png", 8), "PNG16": (".png", 16), "EXR16": (".exr", 16), "EXR32": (".exr", 32),
                    "TIFF8": (".tif", 8), "TIFF16": (".tif", 16)}
 
+EXISTING_FRAMES = [
+    ("CHANGED", "Re-render Changed", "Frames already in the Output folder are kept when they were made with "
+                                     "the current settings and painting, and made again otherwise"),
+    ("OVERWRITE", "Overwrite", "Make every frame again, replacing the files in the Output folder"),
+    ("KEEP", "Keep Existing", "Keep every frame already in the Output folder, whatever settings made it "
+                              "(only missing frames are made)"),
+]
+
+
+def _own_format(self, context):
+    # Width, Height or Frame Rate set on the panel itself (also from a script): they no longer follow
+    # the scene's render settings.
+    if self.use_scene_format:
+        self.use_scene_format = False
+
+
+def effective_resolution(s, scene=None):
+    """(width, height) of the frames: the scene's render resolution (with its %) or the panel's own."""
+    if s.use_scene_format:
+        r = (scene or s.id_data).render
+        pct = r.resolution_percentage / 100.0
+        return max(16, int(r.resolution_x * pct)), max(16, int(r.resolution_y * pct))
+    return s.resolution_x, s.resolution_y
+
+
+def effective_fps(s, scene=None):
+    if s.use_scene_format:
+        r = (scene or s.id_data).render
+        return r.fps / r.fps_base
+    return s.fps
+
+
+def _running(self):
+    return background.running() is not None
+
+
+def _progress(self):
+    job = background.running()
+    return job.snapshot()[0] if job is not None and job.started() else background.STATE.fraction
+
+
+def _status(self):
+    return background.STATE.status
+
 
 class ToonSynthSettings(bpy.types.PropertyGroup):
     # Source: the motion the artist painted over.
-    source_armature: PointerProperty(name="Source Armature", type=bpy.types.Object, poll=_is_armature,
-                                     description="Armature of the source motion S_o (the one the exemplar frames were painted over)")
-    source_action: PointerProperty(name="Source Action", type=bpy.types.Action)
-    source_frame_start: IntProperty(name="Start", default=1, description="First frame of the source action to use")
-    source_frame_end: IntProperty(name="End", default=0, description="Last frame of the source action (0 = to its end)")
+    source_armature: PointerProperty(
+        name="Source Armature", type=bpy.types.Object, poll=_is_armature,
+        description="The armature whose motion the exemplar frames were painted over")
+    source_action: PointerProperty(
+        name="Source Action", type=bpy.types.Action,
+        description="The motion the exemplar frames were painted over (empty: the armature's current action)")
+    source_frame_start: IntProperty(name="Start", default=1,
+                                    description="First frame of the source action to use")
+    source_frame_end: IntProperty(name="End", default=0,
+                                  description="Last frame of the source action to use (0: to its end)")
     skip_tpose: BoolProperty(name="Skip T-Pose", default=True,
-                             description="Drop leading T-pose reference frames (CMU files start with one)")
+                             description="Leave out the T-pose reference frames motion-capture files often "
+                                         "start with")
     exemplar_dir: StringProperty(name="Exemplar", subtype="DIR_PATH",
-                                 description="Folder of painted, segmented source frames")
+                                 description="Folder of the painted frames: one folder per painted frame "
+                                             "(0000, 0003, ...), one image per body part in each")
     puppet_dir: StringProperty(name="Puppet", subtype="DIR_PATH",
-                               description="Template puppet folder (empty: Create Puppet writes <output>/puppet)")
+                               description="Folder of the puppet cut from one painted frame (empty: Create "
+                                           "Puppet makes it in the Output folder)")
     puppet_frame: IntProperty(name="Puppet Frame", default=0, min=0,
-                              description="Exemplar frame (folder number, 0 = first source frame) the puppet is made from")
+                              description="The painted frame the puppet is cut from (its folder number; 0 = "
+                                          "the first source frame)")
     puppet_layers: StringProperty(name="Layer Order", default="",
-                                  description="Layer names back to front, comma-separated (empty: the exemplar's "
-                                              "layers.txt, else alphabetical)")
+                                  description="Body-part names from back to front, separated by commas (empty: "
+                                              "the exemplar's layers.txt, else alphabetical)")
 
     # Targets.
     targets: CollectionProperty(type=ToonSynthTarget)
@@ -52,47 +118,105 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
 
     # Camera and output.
     camera_mode: EnumProperty(name="Camera", items=[
-        ("AUTO", "Automatic Side View", "Orthographic side view framing source and targets"),
-        ("SCENE", "Scene Camera", "Project through the scene's active camera"),
-    ], default="AUTO")
+        ("AUTO", "Automatic Side View", "A side view framing the source and every target together"),
+        ("SCENE", "Scene Camera", "Look through the scene's active camera"),
+    ], default="AUTO", description="How the motions are seen: the drawing guides and the painted frames must "
+                                   "use the same view")
     in_place: BoolProperty(name="Walk in Place", default=True,
-                           description="Remove the pelvis' horizontal travel: the character stays where it starts")
-    resolution_x: IntProperty(name="Width", default=1024, min=16, max=16384, subtype="PIXEL")
-    resolution_y: IntProperty(name="Height", default=1024, min=16, max=16384, subtype="PIXEL")
-    fps: FloatProperty(name="Frame Rate", default=24.0, min=1.0, max=240.0)
+                           description="Keep the character where it starts (it walks on the spot), so it can "
+                                       "be drawn larger")
+    use_scene_format: BoolProperty(name="Scene Resolution and Frame Rate", default=True,
+                                   description="Make the frames at the scene's render resolution and frame "
+                                               "rate (Output Properties); untick to set them here")
+    resolution_x: IntProperty(name="Width", default=1024, min=16, max=16384, subtype="PIXEL", update=_own_format,
+                              description="Width of the drawing guides and of the painted frames, in pixels")
+    resolution_y: IntProperty(name="Height", default=1024, min=16, max=16384, subtype="PIXEL", update=_own_format,
+                              description="Height of the drawing guides and of the painted frames, in pixels")
+    fps: FloatProperty(name="Frame Rate", default=24.0, min=1.0, max=240.0, update=_own_format,
+                       description="Frames per second of the guides and the painted sequences (motions are "
+                                   "resampled to it)")
     output_dir: StringProperty(name="Output", subtype="DIR_PATH", default="//toonsynth/",
-                               description="Folder the image sequences are written to")
-    output_format: EnumProperty(name="Format", items=OUTPUT_FORMATS, default="PNG8")
+                               description="Folder for the drawing guides, the puppet, the analysis and the "
+                                           "painted sequences")
+    output_format: EnumProperty(name="Format", items=OUTPUT_FORMATS, default="PNG8",
+                                description="File format of the painted frames")
+    existing_frames: EnumProperty(name="Existing Frames", items=EXISTING_FRAMES, default="CHANGED",
+                                  description="What to do with frames already in the Output folder")
     frame_range: StringProperty(name="Frames", default="",
-                                description="Target frames to render, e.g. 1-100,120 (empty = all)")
+                                description="Which target frames to make, e.g. 1-100,120 (empty: all)")
 
     # Style transfer parameters.
-    window_n: IntProperty(name="N", default=4, min=1, max=50,
-                          description="Half window of the motion search: sub-sequences of 2N+1 poses")
-    weight_seg: FloatProperty(name="Segmentation Weight", default=2.0, min=0.0, description="Weight of G_seg")
-    weight_app: FloatProperty(name="Appearance Weight", default=1.0, min=0.0, description="Weight of G_app")
+    window_n: IntProperty(name="Motion Window", default=4, min=1, max=50,
+                          description="How many frames before and after each target frame are matched "
+                                      "against the source motion: more follows the painted timing more "
+                                      "closely, fewer follows the target motion")
+    weight_seg: FloatProperty(name="Shape Guide", default=2.0, min=0.0,
+                              description="How strongly each body part keeps to its shape and place (more: "
+                                          "cleaner parts, less painterly texture)")
+    weight_app: FloatProperty(name="Paint Guide", default=1.0, min=0.0,
+                              description="How strongly the painting follows the exemplar's colours at the "
+                                          "same place of the body")
     boiling: FloatProperty(name="Boiling", default=5.0, min=0.0, max=100.0,
-                           description="Blur of the appearance guide (σ_space, px): more = more frame-to-frame flicker")
-    sigma_intensity: FloatProperty(name="Edge Sigma", default=1.0, min=0.01, max=255.0)
-    foot_contacts: BoolProperty(name="Keep Feet Planted", default=True)
-    seed: IntProperty(name="Seed", default=0, min=0)
+                           description="Blur of the colour guide in pixels: more lets the paint change more "
+                                       "from frame to frame, as in hand-painted animation")
+    sigma_intensity: FloatProperty(name="Edge Softness", default=1.0, min=0.01, max=255.0,
+                                   description="How much the colour guide's blur keeps to edges between colours")
+    foot_contacts: BoolProperty(name="Keep Feet Planted", default=True,
+                                description="Feet that touch the ground in the target motion stay still there "
+                                            "(no sliding)")
+    seed: IntProperty(name="Seed", default=0, min=0,
+                      description="Variation of the painting: the same settings and seed always give the same "
+                                  "frames")
 
-    # Progress of the running job (not meant to be edited).
-    running: BoolProperty(default=False, options={"SKIP_SAVE"})
-    progress: FloatProperty(default=0.0, min=0.0, max=1.0, subtype="FACTOR", options={"SKIP_SAVE"})
-    status: StringProperty(default="", options={"SKIP_SAVE"})
+    # The session's run state, read-only and never saved (background.STATE).
+    running: BoolProperty(get=_running, description="A ToonSynth job runs in this session")
+    progress: FloatProperty(get=_progress, min=0.0, max=1.0, subtype="FACTOR")
+    status: StringProperty(get=_status)
 
 
-_classes = (ToonSynthTarget, ToonSynthSettings)
+def docs_path():
+    """The user guide: in the installed add-on, else in the checkout the add-on is linked from."""
+    import os
+    here = os.path.dirname(os.path.abspath(__file__))
+    for root in (here, os.path.dirname(os.path.dirname(os.path.realpath(here)))):
+        p = os.path.join(root, DOCS_PAGE)
+        if os.path.isfile(p):
+            return p
+    return None
+
+
+class ToonSynthPreferences(bpy.types.AddonPreferences):
+    bl_idname = __package__
+
+    workers: IntProperty(name="Frames at Once", default=0, min=0, max=256,
+                         description="How many frames are analysed or painted at the same time (0: one per CPU "
+                                     "core). The work runs at a lower priority than Blender's interface")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "workers")
+        row = layout.row()
+        path = docs_path()
+        if path:
+            row.operator("wm.path_open", text="User Guide", icon="HELP").filepath = path
+        else:
+            row.label(text="The user guide (docs/user-guide.md) is not installed with this copy", icon="HELP")
+
+
+_classes = (ToonSynthTarget, ToonSynthSettings, ToonSynthPreferences)
 
 
 def register():
     for c in _classes:
         bpy.utils.register_class(c)
     bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
+    # The status bar's progress bar (drawn disabled: it shows, it cannot be dragged).
+    bpy.types.WindowManager.toonsynth_progress = FloatProperty(name="Progress", min=0.0, max=100.0,
+                                                               subtype="PERCENTAGE", options={"SKIP_SAVE"})
 
 
 def unregister():
+    del bpy.types.WindowManager.toonsynth_progress
     del bpy.types.Scene.toonsynth
     for c in reversed(_classes):
         bpy.utils.unregister_class(c)

@@ -99,9 +99,10 @@ def guide_path(out_dir, k):
     return os.path.join(out_dir, "guide_%04d.png" % (k + 1))
 
 
-def write_guides(skel, out_dir, threads=None):
+def write_guides(skel, out_dir, threads=None, progress=None, cancel=None):
     """One PNG per frame of a Skeleton2D: out_dir/guide_0001.png ...; the label is 'FRAME k/F'.
-    Frames are drawn and encoded on `threads` threads (default: all cores; PNG encoding releases the GIL)."""
+    Frames are drawn and encoded on `threads` threads (default: all cores; PNG encoding releases the GIL).
+    progress(fraction, text) after each guide; a set `cancel` flag stops before the next (Cancelled)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from . import _native
@@ -109,6 +110,8 @@ def write_guides(skel, out_dir, threads=None):
     n = skel.joints.shape[0]
 
     def one(k):
+        if cancel is not None and cancel.is_set():
+            raise _native.Cancelled("cancelled")
         img = render_guide(skel.joints[k], skel.names, skel.parents, skel.width, skel.height,
                            "FRAME %d/%d" % (k + 1, n))
         path = guide_path(out_dir, k)
@@ -116,4 +119,9 @@ def write_guides(skel, out_dir, threads=None):
         return path
 
     with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
-        return list(pool.map(one, range(n)))
+        paths = []
+        for path in pool.map(one, range(n)):
+            paths.append(path)
+            if progress:
+                progress(len(paths) / n, "guide %d of %d" % (len(paths), n))
+        return paths

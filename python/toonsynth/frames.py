@@ -54,7 +54,50 @@ def frame_path(pattern, frame, **fields):
     return path[:m.start()] + "%0*d" % (len(m.group(0)), frame) + path[m.end():]
 
 
-def frames_to_do(pattern, frames, **fields):
-    """The frames whose final file does not exist yet (written files are complete: they are renamed
-    into place), so an interrupted run resumes where it stopped."""
-    return [f for f in frames if not os.path.exists(frame_path(pattern, f, **fields))]
+# What to do with a frame already on disk (output.existing): re-render it when it was rendered with
+# other settings (its key differs), always re-render it, or always keep it.
+EXISTING_FRAMES = ("changed", "overwrite", "keep")
+KEYS_DIR = ".keys"
+
+
+def frame_key_path(path):
+    """Where the fingerprint of the settings a frame was rendered with is kept: a hidden folder beside it,
+    one small file per frame (frames rendered on different machines never share a file)."""
+    folder, name = os.path.split(path)
+    return os.path.join(folder, KEYS_DIR, name + ".key")
+
+
+def read_frame_key(path):
+    try:
+        with open(frame_key_path(path), encoding="ascii") as f:
+            return f.read().strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def write_frame_key(path, key):
+    """Written after the frame itself (temporary name, renamed): a frame without its key is re-rendered."""
+    kp = frame_key_path(path)
+    os.makedirs(os.path.dirname(kp), exist_ok=True)
+    tmp = "%s.tmp%d" % (kp, os.getpid())
+    with open(tmp, "w", encoding="ascii") as f:
+        f.write(key)
+    os.replace(tmp, kp)
+
+
+def frames_to_do(pattern, frames, key_of=None, existing="changed", **fields):
+    """The frames to render: those whose final file does not exist yet (written files are complete:
+    they are renamed into place), so an interrupted run resumes where it stopped; with `key_of(frame)`
+    and existing='changed' also those rendered with other settings; existing='overwrite': all."""
+    if existing not in EXISTING_FRAMES:
+        raise ValueError("existing: must be one of %s, got %r" % (", ".join(EXISTING_FRAMES), existing))
+    if existing == "overwrite":
+        return list(frames)
+    todo = []
+    for f in frames:
+        path = frame_path(pattern, f, **fields)
+        if not os.path.exists(path):
+            todo.append(f)
+        elif existing == "changed" and key_of is not None and read_frame_key(path) != key_of(f):
+            todo.append(f)
+    return todo

@@ -79,6 +79,9 @@ _SCHEMA = {
         "overlay": (bool, False, None),
         "contact_sheet": (bool, True, None),
         "preview": (bool, True, None),
+        # Frames already on disk: re-render those rendered with other settings, all, or none.
+        "existing": (str, "changed", lambda v: v in ("changed", "overwrite", "keep")
+                     or "must be 'changed', 'overwrite' or 'keep'"),
     }),
 }
 

@@ -5,12 +5,14 @@
                         skeleton overlay), a contact sheet and a preview movie
 
 Target frames are independent: any frame range can be rendered on any machine, frames already on
-disk are skipped (each is written under a temporary name and renamed), and frames run on worker
+disk are skipped when they were rendered with the same settings (a per-frame key beside them; each
+frame is written under a temporary name and renamed), and frames run on worker
 threads (the native stages release the GIL). Every random choice derives from the job's seed and the
 frame number, so the same job gives byte-identical frames whatever the number of workers.
 """
 import concurrent.futures
 import hashlib
+import json
 import os
 
 import numpy as np
@@ -82,7 +84,10 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         # Frame numbers in file names start at 1, like Blender's.
         all_frames = list(range(1, n + 1))
         chosen = frame_ranges.parse_frame_range(frames or job["frame_range"], all_frames)
-        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, target=t["name"])
+        target_key = _target_key(job, cache, skels["source"].joints, tskel.joints, t["name"])
+        key_of = lambda f, tk=target_key: frame_key(tk, f)
+        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of,
+                                         existing=out_cfg["existing"], target=t["name"])
         _prepare_output_folder(out_cfg["pattern"], t["name"], todo)
         done = [0]
 
@@ -103,7 +108,10 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             for name, img in extra.items():
                 base, ext = os.path.splitext(path)
                 outputs.write_frame("%s.%s%s" % (base, name, ext), img, out_cfg["bits"], announce=False)
-            outputs.write_frame(path, image, out_cfg["bits"])
+            # The key before the announcement: a frame reported saved is known to match these settings.
+            outputs.write_frame(path, image, out_cfg["bits"], announce=False)
+            frame_ranges.write_frame_key(path, key_of(f))
+            outputs.announce_saved(path)
             return f
 
         workers = job["workers"] or os.cpu_count() or 1
@@ -114,8 +122,9 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                     fut.result()
                     done[0] += 1
                     if progress:
+                        # Counted over the frames asked for: a resumed run says "46 of 49", not "1 of 4".
                         progress((ti + done[0] / max(1, len(todo))) / len(wanted),
-                                 "%s: frame %d of %d" % (t["name"], done[0], len(todo)))
+                                 "%s: frame %d of %d" % (t["name"], len(chosen) - len(todo) + done[0], len(chosen)))
             except BaseException:
                 if cancel is not None:
                     cancel.set()
@@ -130,6 +139,33 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             root = os.path.dirname(paths[0])
             outputs.preview_movie(paths, os.path.join(root, "preview.mp4"), job["fps"])
     return written
+
+
+# Job fields that change a target frame's pixels (besides the analysis, the motions, the target name
+# and the frame number); the workers, the frame range and the side outputs do not.
+_FRAME_FIELDS = ("N", "guide_weights", "smoothing", "foot_contacts", "blend", "synthesis", "seed")
+
+
+def _target_key(job, cache, source_joints, target_joints, target_name):
+    """Fingerprint of everything a target's frames are made from: the analysis (which covers the
+    exemplar, puppet and source poses), both motions, the style settings and the file format."""
+    stamp = os.path.join(cache, "analysis", "fingerprint.txt")
+    with open(stamp, encoding="ascii") as f:
+        analysis_digest = f.read().strip()
+    h = hashlib.sha256(analysis_digest.encode())
+    for joints in (source_joints, target_joints):
+        a = np.ascontiguousarray(joints, np.float64)
+        h.update(repr(a.shape).encode() + a.tobytes())
+    out = job["output"]
+    fields = {k: job[k] for k in _FRAME_FIELDS}
+    fields.update(target=target_name, ext=os.path.splitext(out["pattern"])[1].lower(), bits=out["bits"])
+    h.update(json.dumps(fields, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def frame_key(target_key, frame):
+    """The key a frame is stored with: the target's fingerprint and the frame number."""
+    return hashlib.sha256(("%s/%d" % (target_key, frame)).encode()).hexdigest()
 
 
 def _prepare_output_folder(pattern, target, todo):

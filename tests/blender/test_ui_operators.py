@@ -252,7 +252,7 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     with open(tmp_path / "panel.json") as f:
         ui = json.load(f)
     out = tmp / "out" / "out" / "run"
-    assert ui["synthesized"] == "Synthesized 2 frames of run into %s" % (tmp / "out" / "out")
+    assert ui["synthesized"].startswith("Synthesized 2 frames of run into %s" % (tmp / "out" / "out"))
     assert (out / "0001.png").is_file() and (out / "0002.png").is_file()
     # Esc: the modal operator got it, the worker stopped within 2 s of that, leaving only complete frames
     # and no temporary file.

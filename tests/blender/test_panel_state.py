@@ -1,0 +1,199 @@
+"""The panel's run state and its checks, under blender --background, on the generated demo character:
+a run survives saving and undo without corrupting the file or unlocking the panel, opening another
+file stops it, deleted armatures and badly framed targets are caught, and re-synthesizing follows the
+settings (issue: a panel that behaves like Blender's own)."""
+import os
+import time
+
+import bpy
+import pytest
+
+from test_ui_operators import _setup_scene, analysed, demo, prepared  # noqa: F401 (fixtures)
+
+
+def _wait_for_cancel(progress, cancel):
+    """Work that runs until cancelled, as a long synthesis does."""
+    while not cancel.is_set():
+        time.sleep(0.01)
+    from toonsynth.core import _native
+    raise _native.Cancelled("cancelled")
+
+
+@pytest.fixture
+def idle():
+    """No job left running by a failed test."""
+    from toonsynth import background
+    yield background
+    job = background.cancel(wait=10)
+    if job is not None:
+        background.finish(job)
+
+
+def test_a_file_saved_during_a_run_reopens_idle(demo, idle, tmp_path):
+    s = _setup_scene(*demo)
+    job = idle.start("Synthesis", _wait_for_cancel)
+    assert s.running and not bpy.ops.toonsynth.synthesize.poll()
+    blend = str(tmp_path / "saved_while_running.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)
+    idle.cancel(wait=10)
+    assert job.done() and idle.finish(job)
+    # Reopened (as in a new session): nothing of the run was saved, every button works.
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    s = bpy.context.scene.toonsynth
+    assert not s.running and s.status == ""
+    assert "running" not in s.keys() and "status" not in s.keys()
+    assert bpy.ops.toonsynth.synthesize.poll() and bpy.ops.toonsynth.analyze.poll()
+    assert bpy.ops.toonsynth.export_guides.poll() and bpy.ops.toonsynth.create_puppet.poll()
+
+
+def test_undo_during_a_run_keeps_the_panel_locked_and_esc_reaches_the_job(demo, idle):
+    s = _setup_scene(*demo)
+    bpy.ops.ed.undo_push(message="before the run")
+    job = idle.start("Synthesis", _wait_for_cancel)
+    s.seed = 7
+    bpy.ops.ed.undo_push(message="seed")
+    bpy.ops.ed.undo()
+    s = bpy.context.scene.toonsynth
+    assert s.seed == 0  # the undo did happen
+    assert s.running and not job.done()
+    assert not bpy.ops.toonsynth.synthesize.poll()
+    with pytest.raises(RuntimeError, match=r"Synthesis is running: wait for it, or press Esc to cancel it"):
+        bpy.ops.toonsynth.synthesize()
+    assert bpy.ops.toonsynth.cancel() == {"FINISHED"}  # what Esc and the panel's ✕ do
+    job.join(10)
+    assert job.cancel.is_set() and job.done()
+
+
+@pytest.mark.parametrize("open_other", ["new", "open"])
+def test_opening_another_file_during_a_run_stops_it(analysed, idle, open_other, tmp_path):
+    from toonsynth import operators
+    from toonsynth.core import _native, outputs
+    s, tmp, data, manifest = analysed
+    _output_with_analysis(s, tmp, tmp_path / "out")
+    s.frame_range = ""
+    other = str(tmp_path / "other.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=other, copy=True)
+    job, work = operators.prepare_synthesis(bpy.context)
+    folder = tmp_path / "out" / "out" / "run"
+    write = outputs.write_frame
+    outputs.write_frame = lambda *a, **k: (time.sleep(0.2), write(*a, **k))[1]  # Esc lands mid-run
+    try:
+        bg = idle.start("Synthesis", work)
+        deadline = time.monotonic() + 120
+        while not (folder.is_dir() and any(f.endswith(".png") for f in os.listdir(folder))):
+            assert not bg.done() and time.monotonic() < deadline, bg.error
+            time.sleep(0.01)
+        if open_other == "new":
+            bpy.ops.wm.read_homefile(use_empty=True)
+        else:
+            bpy.ops.wm.open_mainfile(filepath=other)
+        assert bg.done() and isinstance(bg.error, _native.Cancelled), bg.error
+        assert idle.running() is None and not bpy.context.scene.toonsynth.running
+        assert idle.STATE.status == "Synthesis cancelled: another file was opened"
+        frames = sorted(os.listdir(folder))
+        time.sleep(0.5)
+        assert sorted(os.listdir(folder)) == frames  # nothing goes on writing
+        assert 1 <= len([f for f in frames if f.endswith(".png")]) < manifest["targets"][1]["frames"]
+    finally:
+        outputs.write_frame = write
+
+
+def _output_with_analysis(s, tmp, folder):
+    """A fresh Output folder holding a copy of the analysis (the cache is keyed by its inputs, so the
+    copy is valid and the test needs no second analysis)."""
+    import shutil
+    shutil.copytree(tmp / "out" / "cache", folder / "cache")
+    s.output_dir = str(folder)
+    return folder
+
+
+def _unlink(obj):
+    """What deleting it in the viewport does while the panel still points at it."""
+    for c in list(obj.users_collection):
+        c.objects.unlink(obj)
+
+
+@pytest.mark.parametrize("which, message", [
+    ("target", "Target 1: armature 'Run' is not in the scene (deleted?)"),
+    ("source", "Source: armature 'Walk' is not in the scene (deleted?)"),
+])
+def test_a_deleted_armature_is_an_error_naming_it(analysed, which, message):
+    s = analysed[0]
+    arm = s.targets[0].armature if which == "target" else s.source_armature
+    _unlink(arm)
+    assert bpy.data.objects.get(arm.name) is not None  # still there, only no longer in the scene
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.toonsynth.synthesize()
+    assert message in str(err.value) and "Traceback" not in str(err.value)
+
+
+def _frames(folder):
+    from toonsynth.core import _native
+    return {f: _native.read_image(str(folder / f)) for f in sorted(os.listdir(folder)) if f[:4].isdigit() and f.endswith(".png")}
+
+
+def _same(a, b):
+    return a.keys() == b.keys() and all(a[k].dtype == b[k].dtype and (a[k] == b[k]).all() for k in a)
+
+
+def test_resynthesizing_follows_changed_settings(analysed, tmp_path):
+    """Frames made with other settings are made again; the oracle is a fresh output folder rendered with
+    the new settings (the same job and seed give byte-identical frames)."""
+    s, tmp, data, manifest = analysed
+    out = str(_output_with_analysis(s, tmp, tmp_path / "resynth"))
+    folder = tmp_path / "resynth" / "out" / "run"
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    first = _frames(folder)
+    assert len(first) == 2
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}  # same settings: nothing to do
+    assert s.status.endswith("(0 rendered, 2 unchanged kept)"), s.status
+    assert _same(_frames(folder), first)
+
+    s.seed, s.boiling = 7, 20.0
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    changed = _frames(folder)
+    _output_with_analysis(s, tmp, tmp_path / "fresh")
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    assert _same(changed, _frames(tmp_path / "fresh" / "out" / "run"))
+    assert not _same(changed, first)
+    s.output_dir = out
+
+    s.output_format = "PNG16"
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    deep = _frames(folder)
+    assert all(img.dtype.name == "uint16" for img in deep.values())
+
+    s.existing_frames, s.seed = "KEEP", 3  # Keep Existing: the 16-bit seed-7 frames stay as they are
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    assert _same(_frames(folder), deep)
+    s.existing_frames, s.seed = "OVERWRITE", 7  # Overwrite: made again even with unchanged settings
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    assert s.status.endswith("frames of run into %s" % (tmp_path / "resynth" / "out")), s.status
+    assert _same(_frames(folder), deep)
+
+
+@pytest.mark.parametrize("change, expected", [
+    ("scale", r"Target 'run' is (\d\.\d)× the source's height on screen"),
+    ("away", r"Target 'run' leaves the frame in (\d+) of (\d+) frames"),
+])
+def test_a_target_out_of_the_frame_or_at_another_scale_is_warned(analysed, change, expected, tmp_path):
+    import re
+    from toonsynth.background import STATE
+    s, tmp, data, manifest = analysed
+    _output_with_analysis(s, tmp, tmp_path / "framing")
+    target = s.targets[0].armature
+    if change == "scale":
+        target.scale = (4.3, 4.3, 4.3)  # a rig in other units
+    else:
+        target.location.z += 1000.0  # far above the scene camera's view
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}  # a warning, not a failure
+    found = [m for m in (re.search(expected, w) for w in STATE.warnings) if m]
+    assert len(found) == 1, STATE.warnings
+    n = manifest["targets"][1]["frames"]
+    if change == "scale":
+        # Orthographic camera: the figure's height on screen scales with the rig (the run and the walk
+        # differ a little in height themselves).
+        assert 3.8 <= float(found[0].group(1)) <= 4.8
+    else:
+        assert found[0].groups() == (str(n), str(n))
+        assert "Target 'run': 2 of 2 frames are empty (nothing of the character in the frame)" in STATE.warnings

@@ -1,0 +1,55 @@
+"""Frames already on disk are re-rendered when they were made with other settings (a key per frame
+beside them), all re-rendered (overwrite) or all kept (keep); the command line honours it."""
+import os
+
+import pytest
+
+from toonsynth import frames
+from toonsynth.job import load_job
+
+from test_pipeline import cli, demo_job, tree_digest, variant  # noqa: F401 (fixture)
+
+
+def _touch(path, key=None):
+    with open(path, "w") as f:
+        f.write("frame")
+    if key is not None:
+        frames.write_frame_key(path, key)
+
+
+def test_frames_to_do_by_key_and_policy(tmp_path):
+    pattern = str(tmp_path / "####.png")
+    key_of = lambda f: "k%d" % f
+    _touch(frames.frame_path(pattern, 1), "k1")      # made with these settings
+    _touch(frames.frame_path(pattern, 2), "other")   # made with other settings
+    _touch(frames.frame_path(pattern, 3))            # no key (an older run, or killed before its key)
+    wanted = [1, 2, 3, 4]
+    assert frames.frames_to_do(pattern, wanted, key_of=key_of) == [2, 3, 4]
+    assert frames.frames_to_do(pattern, wanted, key_of=key_of, existing="keep") == [4]
+    assert frames.frames_to_do(pattern, wanted, key_of=key_of, existing="overwrite") == wanted
+    assert frames.frames_to_do(pattern, wanted) == [4]  # no key given: only what is missing
+    assert sorted(os.listdir(tmp_path / frames.KEYS_DIR)) == ["0001.png.key", "0002.png.key"]
+    with pytest.raises(ValueError, match="existing: must be one of changed, overwrite, keep"):
+        frames.frames_to_do(pattern, wanted, existing="sometimes")
+
+
+def _saved(result):
+    return sorted(os.path.basename(ln[len("Saved: '"):-1]) for ln in result.stdout.splitlines()
+                  if ln.startswith("Saved: "))
+
+
+def test_cli_re_renders_frames_made_with_other_settings(demo_job):
+    job = variant(demo_job, "keyed", frame_range="1-2", workers=1)
+    folder = os.path.join(os.path.dirname(job), "keyed", "sneak")
+    assert _saved(cli("synthesize", job, "--target", "sneak")) == ["0001.png", "0002.png"]
+    assert _saved(cli("synthesize", job, "--target", "sneak")) == []          # same settings: kept
+    reseeded = variant(demo_job, "keyed", frame_range="1-2", workers=1, seed=7)  # same output, new seed
+    assert _saved(cli("synthesize", reseeded, "--target", "sneak")) == ["0001.png", "0002.png"]
+    fresh = variant(demo_job, "fresh7", frame_range="1-2", workers=1, seed=7)
+    assert cli("synthesize", fresh, "--target", "sneak").returncode == 0
+    pngs = lambda d: {k: v for k, v in tree_digest(d).items() if k[0].isdigit() and k.endswith(".png")}
+    assert pngs(folder) == pngs(os.path.join(os.path.dirname(job), "fresh7", "sneak"))
+    kept = variant(demo_job, "keyed", frame_range="1-2", workers=1, seed=9,
+                   output={"existing": "keep", "pattern": "keyed/{target}/####.png", "preview": False})
+    assert load_job(kept)["output"]["existing"] == "keep"
+    assert _saved(cli("synthesize", kept, "--target", "sneak")) == []
