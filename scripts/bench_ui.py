@@ -59,10 +59,21 @@ RESULT = {}
 PROBE = {"last": None, "max": 0.0, "on": False}
 
 
+TRACE = os.environ.get("BENCH_UI_TRACE")  # a file: every thread's Python stack when the UI stalls > 1 s
+if TRACE:
+    import faulthandler
+    TRACE_FILE = open(TRACE, "w")
+
+
 def probe():
+    if TRACE:
+        faulthandler.dump_traceback_later(1.0, file=TRACE_FILE)
     now = time.monotonic()
     if PROBE["on"] and PROBE["last"] is not None:
         PROBE["max"] = max(PROBE["max"], now - PROBE["last"])
+        if TRACE and now - PROBE["last"] > 1.0:
+            print("gap %.2f s ending at %.2f, status %r" % (now - PROBE["last"], now,
+                                                            bpy.context.scene.toonsynth.status), flush=True)
     PROBE["last"] = now
     return PROBE_S
 
@@ -93,6 +104,18 @@ def _running():
     return background.running() is not None
 
 
+def open_sidebar_tab():
+    """The sidebar open on the ToonSynth tab, so redraws include the panel (Ctrl+wheel over the tab strip
+    cycles the tabs: Item, Tool, View, ToonSynth; Blender 3.4 has no Python setter)."""
+    win, area = _view3d()
+    area.spaces.active.show_region_ui = True
+    sidebar = next(r for r in area.regions if r.type == "UI")
+    x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
+    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+    for _ in range(3):
+        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
+
+
 def _out():
     return bpy.path.abspath(bpy.context.scene.toonsynth.output_dir)
 
@@ -102,12 +125,18 @@ def drive(work):
     import addon_utils
     addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     bpy.utils.register_class(BENCH_OT_neutral)
+    if os.environ.get("BENCH_UI_WORKERS"):  # the add-on preference "Frames at Once"
+        bpy.context.preferences.addons["toonsynth"].preferences.workers = int(os.environ["BENCH_UI_WORKERS"])
     bpy.app.timers.register(probe, first_interval=PROBE_S, persistent=True)
+    open_sidebar_tab()
+    neutral = lambda: (RESULT.pop("neutral_done", None), _invoke(bpy.ops.bench.neutral))
     steps = iter([
-        ("neutral", lambda: _invoke(bpy.ops.bench.neutral), lambda: RESULT.get("neutral_done")),
+        ("warm-up (not counted)", neutral, lambda: RESULT.get("neutral_done")),
+        ("neutral modal operator", neutral, lambda: RESULT.get("neutral_done")),
         ("analyze", lambda: (shutil.rmtree(os.path.join(_out(), "cache", "style_puppet"), ignore_errors=True),
                              _invoke(bpy.ops.toonsynth.analyze)), lambda: not _running()),
         ("synthesize", lambda: _invoke(bpy.ops.toonsynth.synthesize), lambda: not _running()),
+        ("neutral modal operator again", neutral, lambda: RESULT.get("neutral_done")),
     ])
     state = {"step": None}
 
@@ -148,9 +177,14 @@ def drive(work):
 
     def esc_wait():
         if _running():
+            if "seen" not in RESULT and bpy.context.scene.toonsynth.status.startswith("Cancelling"):
+                RESULT["seen"] = time.monotonic()
             return 0.01
-        print("bench_ui: %-28s %.3f s (%s)" % ("Esc -> job stopped", time.monotonic() - RESULT["esc"],
-                                              bpy.context.scene.toonsynth.status), flush=True)
+        now = time.monotonic()
+        seen = RESULT.get("seen", now)
+        print("bench_ui: %-28s %.3f s (Blender delivering the Esc %.3f s, the job stopping %.3f s; %s)"
+              % ("Esc -> job stopped", now - RESULT["esc"], seen - RESULT["esc"], now - seen,
+                 bpy.context.scene.toonsynth.status), flush=True)
         n = len(os.listdir(os.path.join(_out(), "out", "run")))
         print("bench_ui: cores %d, frames at once (preference) %s, files in the run folder %d"
               % (os.cpu_count(), bpy.context.preferences.addons["toonsynth"].preferences.workers, n), flush=True)
@@ -159,7 +193,90 @@ def drive(work):
     bpy.app.timers.register(tick, first_interval=2.0)
 
 
+def _shot(path, rect_of):
+    """A crop of a window screenshot: rect_of(window) -> (x, y, width, height) in window pixels."""
+    import numpy as np
+    from toonsynth.core import _native
+    win = bpy.context.window_manager.windows[0]
+    full = path + ".window.png"
+    with bpy.context.temp_override(window=win, area=win.screen.areas[0]):
+        bpy.ops.screen.screenshot(filepath=full)
+    img = _native.read_image(full)
+    x, y, w, h = rect_of(win)
+    top = img.shape[0] - (y + h)
+    _native.write_image(path, np.ascontiguousarray(img[top:top + h, x:x + w]))
+    os.remove(full)
+    print("shots: %s (%d x %d px)" % (path, w, h), flush=True)
+
+
+def _sidebar_shot(path):
+    """The sidebar of the 3D Viewport as it is on screen (Blender's default sidebar width)."""
+    def rect(win):
+        _, area = _view3d()
+        r = next(r for r in area.regions if r.type == "UI")
+        return r.x, r.y, r.width, r.height
+    _shot(path, rect)
+
+
+def _status_bar_shot(path, width=700):
+    """The right end of the status bar, where running jobs show."""
+    def rect(win):
+        a = next(a for a in win.screen.areas if a.type == "STATUSBAR")
+        return a.x + a.width - width, a.y, width, a.height
+    _shot(path, rect)
+
+
+def shots(work, out_dir):
+    """docs/ui.md's screenshots: the panel idle, during a synthesis, after a run that warned."""
+    import addon_utils
+    addon_utils.enable("toonsynth", default_set=True, handle_error=None)
+    os.makedirs(out_dir, exist_ok=True)
+    steps = []
+
+    def later(fn, delay=1.0):
+        steps.append((fn, delay))
+
+    def run_steps():
+        if not steps:
+            bpy.ops.wm.quit_blender()
+            return None
+        fn, delay = steps.pop(0)
+        again = fn()
+        if again:
+            steps.insert(0, (fn, delay))
+            return again
+        return delay
+
+    later(open_sidebar_tab, 2.0)
+    later(lambda: _sidebar_shot(os.path.join(out_dir, "panel-idle.png")))
+
+    def start():
+        bpy.context.scene.toonsynth.existing_frames = "OVERWRITE"
+        _invoke(bpy.ops.toonsynth.synthesize)
+    later(start, 0.2)
+    later(lambda: 0.1 if not bpy.context.scene.toonsynth.status.startswith("Synthesis: run: frame") else None, 0.5)
+
+    def running_shot():
+        _sidebar_shot(os.path.join(out_dir, "panel-running.png"))
+        _status_bar_shot(os.path.join(out_dir, "panel-statusbar.png"))
+        bpy.ops.toonsynth.cancel()
+    later(running_shot, 0.5)
+    later(lambda: 0.1 if _running() else None, 0.5)
+
+    def warn():
+        s = bpy.context.scene.toonsynth
+        s.targets[0].armature.scale = (4.3, 4.3, 4.3)
+        s.existing_frames, s.frame_range = "CHANGED", "1-2"
+        _invoke(bpy.ops.toonsynth.synthesize)
+    later(warn, 0.5)
+    later(lambda: 0.1 if _running() else None, 0.5)
+    later(lambda: _sidebar_shot(os.path.join(out_dir, "panel-warnings.png")), 0.5)
+    bpy.app.timers.register(run_steps, first_interval=2.0)
+
+
 if ARGS[0] == "setup":
     setup(ARGS[1], int(ARGS[2]), int(ARGS[3]))
+elif ARGS[0] == "shots":
+    shots(ARGS[1], ARGS[2])
 else:
     drive(ARGS[1])

@@ -13,9 +13,11 @@ or File > New cancels the running job (load_pre handler) so nothing keeps writin
 import os
 import threading
 
-# Worker threads run at a lower CPU priority than Blender's UI thread: on a machine with few cores
-# the native stages would otherwise take every core and the UI would wait for one (threads the
-# worker starts, including the native OpenMP teams, inherit it on Linux).
+# Worker threads run at a low priority and as batch work: the scheduler shares a process' CPU time among
+# its threads by priority, so at nice 0 a job's frame workers and their native OpenMP teams (which
+# inherit both settings on Linux) took most of Blender's share and the UI thread waited seconds for a
+# core. With Linux's per-session scheduling groups (autogroup) this does not slow the job against other
+# programs; it only lets Blender's own UI thread go first.
 WORKER_NICE = 10
 
 
@@ -53,7 +55,7 @@ class BackgroundJob:
             self.fraction, self.text = float(fraction), text
 
     def _run(self):
-        _lower_priority()
+        _low_priority()
         try:
             self.result = self.work(self._progress, self.cancel)
         except Exception as exc:  # reported in the UI by the modal operator
@@ -82,9 +84,11 @@ class BackgroundJob:
             self._thread.join(timeout)
 
 
-def _lower_priority():
-    try:  # per-thread on Linux: the calling thread's own nice value
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WORKER_NICE)
+def _low_priority():
+    tid = threading.get_native_id()
+    try:  # per-thread on Linux: the calling thread's own policy and nice value
+        os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+        os.setpriority(os.PRIO_PROCESS, tid, WORKER_NICE)
     except (AttributeError, OSError):
         pass
 

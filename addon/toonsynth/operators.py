@@ -381,6 +381,7 @@ class _BackgroundOperator(_Reporting):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if not bg.started():
+            t0 = time.monotonic()
             try:
                 self._toonsynth_job, work = self._prepare(context)
             except (ValueError, RuntimeError, OSError) as exc:
@@ -389,17 +390,20 @@ class _BackgroundOperator(_Reporting):
                 STATE.status = "%s failed" % self.verb
                 self.report({"ERROR"}, error_line(exc))
                 return {"CANCELLED"}
+            print("toonsynth: %s: reading the armatures took %.2f s (UI thread)" % (self.verb, time.monotonic() - t0))
             _report_warnings(self)
             bg.run(work)
             STATE.status = "%s…" % self.verb
         fraction, text = bg.snapshot()
         if not bg.cancel.is_set():
             STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
+        # Nothing here writes Blender data: setting a property would send a whole-window redraw (and, on
+        # the scene, a re-evaluation) each time. The panel reads the run state when it draws; only the
+        # sidebar and the status bar are redrawn, and only when what they show changed.
         shown = (int(fraction * 100), STATE.status)
-        if shown != self._shown:  # redraw only what changed: each redraw costs the UI thread
+        if shown != self._shown:
             self._shown = shown
             context.window_manager.progress_update(shown[0])
-            context.window_manager.toonsynth_progress = fraction * 100.0
             _redraw(context)
         if not bg.done():
             return {"RUNNING_MODAL"}

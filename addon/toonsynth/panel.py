@@ -68,7 +68,7 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
             row = box.row(align=True)
             bar = row.row()
             bar.enabled = False  # shows the progress; cannot be dragged
-            bar.prop(context.window_manager, "toonsynth_progress", text="", slider=True)
+            bar.prop(context.scene.toonsynth, "progress", text="", slider=True)
             row.operator("toonsynth.cancel", text="", icon="CANCEL")
             box.label(text="Esc or ✕ cancels", icon="BLANK1")
         elif state.status:
@@ -196,7 +196,7 @@ def draw_status_bar(self, context):
     bar = row.row()
     bar.enabled = False
     bar.ui_units_x = 6
-    bar.prop(context.window_manager, "toonsynth_progress", text="", slider=True)
+    bar.prop(context.scene.toonsynth, "progress", text="", slider=True)
     row.operator("toonsynth.cancel", text="", icon="CANCEL", emboss=False)
 
 

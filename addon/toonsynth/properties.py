@@ -170,7 +170,8 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
 
     # The session's run state, read-only and never saved (background.STATE).
     running: BoolProperty(get=_running, description="A ToonSynth job runs in this session")
-    progress: FloatProperty(get=_progress, min=0.0, max=1.0, subtype="FACTOR")
+    progress: FloatProperty(name="Progress", get=_progress, min=0.0, max=1.0, subtype="FACTOR",
+                            description="How far the running job is")
     status: StringProperty(get=_status)
 
 
@@ -190,7 +191,7 @@ class ToonSynthPreferences(bpy.types.AddonPreferences):
 
     workers: IntProperty(name="Frames at Once", default=0, min=0, max=256,
                          description="How many frames are analysed or painted at the same time (0: one per CPU "
-                                     "core). The work runs at a lower priority than Blender's interface")
+                                     "core). The work always gives way to Blender's interface")
 
     def draw(self, context):
         layout = self.layout
@@ -210,13 +211,9 @@ def register():
     for c in _classes:
         bpy.utils.register_class(c)
     bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
-    # The status bar's progress bar (drawn disabled: it shows, it cannot be dragged).
-    bpy.types.WindowManager.toonsynth_progress = FloatProperty(name="Progress", min=0.0, max=100.0,
-                                                               subtype="PERCENTAGE", options={"SKIP_SAVE"})
 
 
 def unregister():
-    del bpy.types.WindowManager.toonsynth_progress
     del bpy.types.Scene.toonsynth
     for c in reversed(_classes):
         bpy.utils.unregister_class(c)

@@ -1,4 +1,5 @@
 """Frame ranges, output file names and the resume rule shared by every writer of frames."""
+import hashlib
 import os
 import re
 
@@ -57,27 +58,27 @@ def frame_path(pattern, frame, **fields):
 # What to do with a frame already on disk (output.existing): re-render it when it was rendered with
 # other settings (its key differs), always re-render it, or always keep it.
 EXISTING_FRAMES = ("changed", "overwrite", "keep")
-KEYS_DIR = ".keys"
 
 
-def frame_key_path(path):
-    """Where the fingerprint of the settings a frame was rendered with is kept: a hidden folder beside it,
-    one small file per frame (frames rendered on different machines never share a file)."""
-    folder, name = os.path.split(path)
-    return os.path.join(folder, KEYS_DIR, name + ".key")
+def frame_key_path(path, keys_dir):
+    """Where the fingerprint of the settings a frame was rendered with is kept: in `keys_dir` (the job's
+    cache, so the output folder holds only images), one small file per frame (frames rendered on
+    different machines never share a file), under a tag of the frame's folder."""
+    folder, name = os.path.split(os.path.abspath(path))
+    return os.path.join(keys_dir, hashlib.sha256(folder.encode()).hexdigest()[:16], name + ".key")
 
 
-def read_frame_key(path):
+def read_frame_key(path, keys_dir):
     try:
-        with open(frame_key_path(path), encoding="ascii") as f:
+        with open(frame_key_path(path, keys_dir), encoding="ascii") as f:
             return f.read().strip()
     except (OSError, UnicodeDecodeError):
         return None
 
 
-def write_frame_key(path, key):
+def write_frame_key(path, key, keys_dir):
     """Written after the frame itself (temporary name, renamed): a frame without its key is re-rendered."""
-    kp = frame_key_path(path)
+    kp = frame_key_path(path, keys_dir)
     os.makedirs(os.path.dirname(kp), exist_ok=True)
     tmp = "%s.tmp%d" % (kp, os.getpid())
     with open(tmp, "w", encoding="ascii") as f:
@@ -85,10 +86,11 @@ def write_frame_key(path, key):
     os.replace(tmp, kp)
 
 
-def frames_to_do(pattern, frames, key_of=None, existing="changed", **fields):
+def frames_to_do(pattern, frames, key_of=None, existing="changed", keys_dir=None, **fields):
     """The frames to render: those whose final file does not exist yet (written files are complete:
     they are renamed into place), so an interrupted run resumes where it stopped; with `key_of(frame)`
-    and existing='changed' also those rendered with other settings; existing='overwrite': all."""
+    (keys in `keys_dir`) and existing='changed' also those rendered with other settings;
+    existing='overwrite': all."""
     if existing not in EXISTING_FRAMES:
         raise ValueError("existing: must be one of %s, got %r" % (", ".join(EXISTING_FRAMES), existing))
     if existing == "overwrite":
@@ -98,6 +100,6 @@ def frames_to_do(pattern, frames, key_of=None, existing="changed", **fields):
         path = frame_path(pattern, f, **fields)
         if not os.path.exists(path):
             todo.append(f)
-        elif existing == "changed" and key_of is not None and read_frame_key(path) != key_of(f):
+        elif existing == "changed" and key_of is not None and read_frame_key(path, keys_dir) != key_of(f):
             todo.append(f)
     return todo

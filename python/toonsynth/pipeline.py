@@ -5,8 +5,8 @@
                         skeleton overlay), a contact sheet and a preview movie
 
 Target frames are independent: any frame range can be rendered on any machine, frames already on
-disk are skipped when they were rendered with the same settings (a per-frame key beside them; each
-frame is written under a temporary name and renamed), and frames run on worker
+disk are skipped when they were rendered with the same settings (a key per frame in the job's cache;
+each frame is written under a temporary name and renamed), and frames run on worker
 threads (the native stages release the GIL). Every random choice derives from the job's seed and the
 frame number, so the same job gives byte-identical frames whatever the number of workers.
 """
@@ -74,6 +74,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         raise PipelineError("%s: no target named %s (targets: %s)" % (
             job["_path"] or "job", ", ".join(sorted(set(targets) - set(known))), ", ".join(known)))
     out_cfg = job["output"]
+    keys_dir = os.path.join(job["cache"], "frame_keys")
     written = {}
     for ti, t in enumerate(wanted):
         tskel = skels["target " + t["name"]]
@@ -86,8 +87,8 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         chosen = frame_ranges.parse_frame_range(frames or job["frame_range"], all_frames)
         target_key = _target_key(job, cache, skels["source"].joints, tskel.joints, t["name"])
         key_of = lambda f, tk=target_key: frame_key(tk, f)
-        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of,
-                                         existing=out_cfg["existing"], target=t["name"])
+        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of, existing=out_cfg["existing"],
+                                         keys_dir=keys_dir, target=t["name"])
         _prepare_output_folder(out_cfg["pattern"], t["name"], todo)
         done = [0]
 
@@ -110,7 +111,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 outputs.write_frame("%s.%s%s" % (base, name, ext), img, out_cfg["bits"], announce=False)
             # The key before the announcement: a frame reported saved is known to match these settings.
             outputs.write_frame(path, image, out_cfg["bits"], announce=False)
-            frame_ranges.write_frame_key(path, key_of(f))
+            frame_ranges.write_frame_key(path, key_of(f), keys_dir)
             outputs.announce_saved(path)
             return f
 
