@@ -220,9 +220,8 @@ def _sidebar_shot(path):
 
 def _status_bar_shot(path, width=700):
     """The right end of the status bar, where running jobs show."""
-    def rect(win):
-        a = next(a for a in win.screen.areas if a.type == "STATUSBAR")
-        return a.x + a.width - width, a.y, width, a.height
+    def rect(win):  # the status bar is a global area below the screen's areas
+        return win.width - width, 0, width, min(a.y for a in win.screen.areas)
     _shot(path, rect)
 
 
@@ -241,13 +240,21 @@ def shots(work, out_dir):
             bpy.ops.wm.quit_blender()
             return None
         fn, delay = steps.pop(0)
-        again = fn()
+        try:
+            again = fn()
+        except Exception:
+            import traceback
+            traceback.print_exc()
+            os._exit(1)
         if again:
             steps.insert(0, (fn, delay))
             return again
         return delay
 
-    later(open_sidebar_tab, 2.0)
+    def prepare():
+        bpy.context.scene.toonsynth.use_scene_format = True  # the scene's 256 px, 24 fps: the default view
+        open_sidebar_tab()
+    later(prepare, 2.0)
     later(lambda: _sidebar_shot(os.path.join(out_dir, "panel-idle.png")))
 
     def start():

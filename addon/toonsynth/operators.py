@@ -158,8 +158,8 @@ def job_data(s, out):
     exemplar = exemplar_folder(s)
     puppet = puppet_folder(s)
     if not os.path.isfile(os.path.join(puppet, "puppet.json")):
-        raise PanelError("Puppet: no puppet in '%s' (puppet.json missing): use Create Puppet from Exemplar "
-                         "Frame first" % puppet)
+        raise PanelError("Puppet: no puppet in '%s' (puppet.json missing): use Create Puppet "
+                         "first" % puppet)
     ext, bits = FORMAT_EXT_BITS[s.output_format]
     data = _motions_job(s, out)
     data.update({
@@ -357,9 +357,9 @@ class _BackgroundOperator(_Reporting):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(TIMER_STEP_S, window=context.window)
-        self._shown = None
+        self._shown, self._status_bar_drawn = None, 0.0
         wm.modal_handler_add(self)
-        _redraw(context)
+        _redraw_window(context)
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
@@ -397,20 +397,24 @@ class _BackgroundOperator(_Reporting):
         fraction, text = bg.snapshot()
         if not bg.cancel.is_set():
             STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
-        # Nothing here writes Blender data: setting a property would send a whole-window redraw (and, on
-        # the scene, a re-evaluation) each time. The panel reads the run state when it draws; only the
-        # sidebar and the status bar are redrawn, and only when what they show changed.
+        # Nothing here writes scene data: setting a property sends a whole-window redraw (and, on the
+        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar is
+        # redrawn when what it shows changed, the whole window (for the status bar) at most every 2 s.
         shown = (int(fraction * 100), STATE.status)
         if shown != self._shown:
             self._shown = shown
             context.window_manager.progress_update(shown[0])
             _redraw(context)
+            now = time.monotonic()
+            if now - self._status_bar_drawn >= STATUS_BAR_REFRESH_S:
+                self._status_bar_drawn = now
+                _redraw_window(context)
         if not bg.done():
             return {"RUNNING_MODAL"}
         self._end(context)
         background.finish(bg)
         result = self._finish(context, self._toonsynth_job, bg.result, bg.error)
-        _redraw(context)
+        _redraw_window(context)
         return result
 
     def _end(self, context):
@@ -470,17 +474,22 @@ class _BackgroundOperator(_Reporting):
 
 
 TIMER_STEP_S = 0.1
+STATUS_BAR_REFRESH_S = 2.0  # the whole window, status bar included, is redrawn at most this often
+
+
+def _redraw_window(context):
+    """A write to a window-manager property is the one way Python has to redraw the status bar (it
+    redraws the whole window, so it is rationed)."""
+    context.window_manager.toonsynth_redraw += 1
 
 
 def _redraw(context):
-    """Redraw the sidebars showing the panel and the status bar (only them: redrawing whole viewports
-    would cost the UI thread far more)."""
+    """Redraw the sidebars showing the panel (only them: redrawing whole viewports would cost the UI
+    thread far more)."""
     wm = context.window_manager
     for window in wm.windows if wm else []:
         for area in window.screen.areas:
-            if area.type == "STATUSBAR":
-                area.tag_redraw()
-            elif area.type == "VIEW_3D":
+            if area.type == "VIEW_3D":
                 for region in area.regions:
                     if region.type == "UI":
                         region.tag_redraw()

@@ -5,27 +5,27 @@ import bpy
 from . import background, native_status
 from .properties import effective_fps, effective_resolution
 
-# Characters of a label line at the default sidebar width (Blender's default: 20 % of the screen).
-WRAP = 38
+# Characters of a label line (with its icon, in a box) at Blender's default sidebar width.
+WRAP = 25
 
 
 class TOONSYNTH_UL_targets(bpy.types.UIList):
     """Target rows: tick box and names; the selected target's fields are below the list."""
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
-        row = layout.row(align=True)
-        row.prop(item, "enabled", text="")
         arm = item.armature
         action = item.action or (arm.animation_data.action if arm and arm.animation_data else None)
         missing = arm is None or context.scene.objects.get(arm.name) != arm
-        sub = row.row()
-        sub.alert = missing
+        split = layout.split(factor=0.8)
+        name = split.row()
+        name.alert = missing
         if arm is None:
-            sub.label(text="(no armature)", icon="ERROR")
+            name.label(text="(no armature)", icon="ERROR")
         elif missing:
-            sub.label(text="%s (deleted)" % arm.name, icon="ERROR")
+            name.label(text="%s (deleted)" % arm.name, icon="ERROR")
         else:
-            sub.label(text="%s · %s" % (arm.name, action.name if action else "no action"), icon="ARMATURE_DATA")
+            name.label(text=action.name if action else "%s: no action" % arm.name, icon="ARMATURE_DATA")
+        split.prop(item, "enabled", text="")
 
 
 class _Sub:
@@ -68,7 +68,7 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
             row = box.row(align=True)
             bar = row.row()
             bar.enabled = False  # shows the progress; cannot be dragged
-            bar.prop(context.scene.toonsynth, "progress", text="", slider=True)
+            bar.prop(context.scene.toonsynth, "progress_percent", text="", slider=True)
             row.operator("toonsynth.cancel", text="", icon="CANCEL")
             box.label(text="Esc or ✕ cancels", icon="BLANK1")
         elif state.status:
@@ -106,14 +106,14 @@ class TOONSYNTH_PT_camera_output(_Sub, bpy.types.Panel):
         col = layout.column(align=True)
         if s.use_scene_format:
             r = context.scene.render
-            col.prop(r, "resolution_x", text="Resolution X")
-            col.prop(r, "resolution_y", text="Y")
+            col.prop(r, "resolution_x", text="Width")
+            col.prop(r, "resolution_y", text="Height")
             col.prop(r, "resolution_percentage", text="%")
             (w, h), fps = effective_resolution(s), effective_fps(s)
             layout.label(text="%d × %d px, %g fps" % (w, h, fps), icon="BLANK1")
         else:
-            col.prop(s, "resolution_x", text="Resolution X")
-            col.prop(s, "resolution_y", text="Y")
+            col.prop(s, "resolution_x", text="Width")
+            col.prop(s, "resolution_y", text="Height")
             layout.prop(s, "fps")
         layout.prop(s, "output_dir")
         layout.prop(s, "output_format")
@@ -196,7 +196,7 @@ def draw_status_bar(self, context):
     bar = row.row()
     bar.enabled = False
     bar.ui_units_x = 6
-    bar.prop(context.scene.toonsynth, "progress", text="", slider=True)
+    bar.prop(context.scene.toonsynth, "progress_percent", text="", slider=True)
     row.operator("toonsynth.cancel", text="", icon="CANCEL", emboss=False)
 
 

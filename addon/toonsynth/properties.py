@@ -172,6 +172,8 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
     running: BoolProperty(get=_running, description="A ToonSynth job runs in this session")
     progress: FloatProperty(name="Progress", get=_progress, min=0.0, max=1.0, subtype="FACTOR",
                             description="How far the running job is")
+    progress_percent: FloatProperty(name="Progress", get=lambda self: 100.0 * _progress(self), min=0.0, max=100.0,
+                                    subtype="PERCENTAGE", precision=0, description="How far the running job is")
     status: StringProperty(get=_status)
 
 
@@ -211,9 +213,13 @@ def register():
     for c in _classes:
         bpy.utils.register_class(c)
     bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
+    # Written (rarely) only to have Blender redraw the window, the status bar included: Python cannot tag
+    # the status bar (a global area) for redraw by itself.
+    bpy.types.WindowManager.toonsynth_redraw = IntProperty(options={"SKIP_SAVE", "HIDDEN"})
 
 
 def unregister():
+    del bpy.types.WindowManager.toonsynth_redraw
     del bpy.types.Scene.toonsynth
     for c in reversed(_classes):
         bpy.utils.unregister_class(c)
