@@ -163,7 +163,6 @@ def drive(work):
         bpy.app.timers.register(esc_press, first_interval=0.05)
 
     def esc_press():
-        folder = os.path.join(_out(), "out", "run")
         if not bpy.context.scene.toonsynth.status.startswith("Synthesis: run: frame"):
             if time.monotonic() - RESULT["esc_t0"] > 120:
                 print("bench_ui: no frame after 120 s", flush=True)
