@@ -30,6 +30,10 @@ def _parser():
     common(r)
     r.add_argument("--frames", help="target frames to render")
     r.add_argument("--target", action="append", help="only this target (by name); repeatable")
+    for sp in (s, r):
+        sp.add_argument("--existing", choices=["changed", "overwrite", "keep"],
+                        help="frames already on disk: re-render those made with other settings (the job's "
+                             "output.existing, default), re-render all, or keep all")
     return p
 
 
@@ -99,6 +103,8 @@ def _run(args):
         job = load_job(args.job)
         if args.workers is not None:
             job["workers"] = args.workers
+        if getattr(args, "existing", None):
+            job["output"]["existing"] = args.existing
         progress = _progress(args.quiet)
         if args.verb in ("analyze", "run"):
             pipeline.analyze(job, force=getattr(args, "force", False),

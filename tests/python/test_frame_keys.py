@@ -61,3 +61,4 @@ def test_cli_re_renders_frames_made_with_other_settings(demo_job):
                    output={"existing": "keep", "pattern": "keyed/{target}/####.png", "preview": False})
     assert load_job(kept)["output"]["existing"] == "keep"
     assert _saved(cli("synthesize", kept, "--target", "sneak")) == []
+    assert _saved(cli("synthesize", kept, "--target", "sneak", "--existing", "overwrite")) == ["0001.png", "0002.png"]
