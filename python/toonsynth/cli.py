@@ -40,6 +40,10 @@ def _parser():
     common(z)
     z.add_argument("--target", action="append", help="only this target (by name); repeatable")
     _farm_parser(sub)
+    for sp in (s, r):
+        sp.add_argument("--existing", choices=["changed", "overwrite", "keep"],
+                        help="frames already on disk: re-render those made with other settings (the job's "
+                             "output.existing, default), re-render all, or keep all")
     return p
 
 
@@ -139,6 +143,8 @@ def _run(args):
         job = load_job(args.job)
         if args.workers is not None:
             job["workers"] = args.workers
+        if getattr(args, "existing", None):
+            job["output"]["existing"] = args.existing
         progress = _progress(args.quiet)
         if args.verb == "export-motions":
             if motions.needs_blender(job):

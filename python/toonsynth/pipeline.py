@@ -7,8 +7,9 @@
     finalize(job)    -> after rendering in chunks: every target's contact sheet and preview movie
 
 Target frames are independent: any frame range can be rendered on any machine, frames already on
-disk are skipped (each is written under a temporary name and renamed), the motion stage of each
-target is cached beside the analysis for the next chunk, and frames run on worker
+disk are skipped when they were rendered with the same settings (a key per frame in the job's cache;
+each frame is written under a temporary name and renamed), the motion stage of each target is cached
+beside the analysis for the next chunk, and frames run on worker
 threads (the native stages release the GIL). Every random choice derives from the job's seed and the
 frame number, so the same job gives byte-identical frames whatever the number of workers.
 """
@@ -69,8 +70,8 @@ class _Session:
         self.job = job
         self.skels = _prepare_motions(job)
         analyzer = analysis.Analyzer(job["puppet"], registration=job["registration"])
-        cache = _analyze(job, self.skels, analyzer, cancel=cancel)
-        self.style = analysis.StylePuppet(cache, analyzer)
+        self.cache = _analyze(job, self.skels, analyzer, cancel=cancel)
+        self.style = analysis.StylePuppet(self.cache, analyzer)
         painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(self.skels["source"].joints))
         self.renderer = transfer.TargetRenderer(
             analyzer, self.style, painted, sigma_space=job["smoothing"]["sigma_space"],
@@ -186,6 +187,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     renderer, style = session.renderer, session.style
     wanted = session.targets(targets)
     out_cfg = job["output"]
+    keys_dir = os.path.join(job["cache"], "frame_keys")
     written = {}
     for ti, t in enumerate(wanted):
         tskel = session.skels["target " + t["name"]]
@@ -199,7 +201,10 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             written[t["name"]] = []
             continue
         stylized, vote_src, vote_w = session.motion(t)
-        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, target=t["name"])
+        target_key = _target_key(job, session.cache, session.skels["source"].joints, tskel.joints, t["name"])
+        key_of = lambda f, tk=target_key: frame_key(tk, f)
+        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of, existing=out_cfg["existing"],
+                                         keys_dir=keys_dir, target=t["name"])
         _prepare_output_folder(out_cfg["pattern"], t["name"], todo)
         done = [0]
 
@@ -220,7 +225,10 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             for name, img in extra.items():
                 base, ext = os.path.splitext(path)
                 outputs.write_frame("%s.%s%s" % (base, name, ext), img, out_cfg["bits"], announce=False)
-            outputs.write_frame(path, image, out_cfg["bits"])
+            # The key before the announcement: a frame reported saved is known to match these settings.
+            outputs.write_frame(path, image, out_cfg["bits"], announce=False)
+            frame_ranges.write_frame_key(path, key_of(f), keys_dir)
+            outputs.announce_saved(path)
             return f
 
         workers = worker_count(job["workers"])
@@ -231,8 +239,9 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                     fut.result()
                     done[0] += 1
                     if progress:
+                        # Counted over the frames asked for: a resumed run says "46 of 49", not "1 of 4".
                         progress((ti + done[0] / max(1, len(todo))) / len(wanted),
-                                 "%s: frame %d of %d" % (t["name"], done[0], len(todo)))
+                                 "%s: frame %d of %d" % (t["name"], len(chosen) - len(todo) + done[0], len(chosen)))
             except BaseException:
                 if cancel is not None:
                     cancel.set()
@@ -277,6 +286,33 @@ def _target_summary(session, t, whole, motion_stage):
                        session.style)
     if out_cfg["preview"] and all(os.path.exists(p) for p in paths):
         outputs.preview_movie(paths, os.path.join(os.path.dirname(paths[0]), "preview.mp4"), job["fps"])
+
+
+# Job fields that change a target frame's pixels (besides the analysis, the motions, the target name
+# and the frame number); the workers, the frame range and the side outputs do not.
+_FRAME_FIELDS = ("N", "guide_weights", "smoothing", "foot_contacts", "blend", "synthesis", "seed")
+
+
+def _target_key(job, cache, source_joints, target_joints, target_name):
+    """Fingerprint of everything a target's frames are made from: the analysis (which covers the
+    exemplar, puppet and source poses), both motions, the style settings and the file format."""
+    stamp = os.path.join(cache, "analysis", "fingerprint.txt")
+    with open(stamp, encoding="ascii") as f:
+        analysis_digest = f.read().strip()
+    h = hashlib.sha256(analysis_digest.encode())
+    for joints in (source_joints, target_joints):
+        a = np.ascontiguousarray(joints, np.float64)
+        h.update(repr(a.shape).encode() + a.tobytes())
+    out = job["output"]
+    fields = {k: job[k] for k in _FRAME_FIELDS}
+    fields.update(target=target_name, ext=os.path.splitext(out["pattern"])[1].lower(), bits=out["bits"])
+    h.update(json.dumps(fields, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def frame_key(target_key, frame):
+    """The key a frame is stored with: the target's fingerprint and the frame number."""
+    return hashlib.sha256(("%s/%d" % (target_key, frame)).encode()).hexdigest()
 
 
 def _prepare_output_folder(pattern, target, todo):
