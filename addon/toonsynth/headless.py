@@ -5,7 +5,8 @@
 VERB is analyze, synthesize or run (as `python3 -m toonsynth`), or export-motions (only turn the
 job's BVH files / armatures into skeleton files in its cache). BVH files are imported with the
 add-on's importer (which works on Debian's Blender 3.4.1 too), sampled at the job's frame rate,
-mapped to canonical joints and projected under one camera shared by source and targets.
+mapped to canonical joints, retargeted onto the source and projected under one camera shared by source
+and targets (the bpy-free `toonsynth` command does the same for BVH files without Blender).
 Prints `Saved: '<path>'` per frame; exits non-zero with one `toonsynth: error: ...` line on bad input.
 """
 import os
@@ -26,15 +27,15 @@ def _bootstrap():
 
 
 def export_motions(job, scene=None):
-    """Import/sample/project every BVH or armature motion of the job into its cache (shared camera)."""
+    """Sample every BVH or armature motion of the job through Blender, retarget them onto the source and
+    project them under one camera (core motions.project_motions) into the job's cache."""
     import bpy
 
-    from . import bvh_import, export
+    from . import bvh_import, projection, sampling
     from .core import motions
     from .core.frames import parse_frame_range
-    from .core.skeleton_file import save_skeleton
     scene = scene or bpy.context.scene
-    todo = []
+    sampled = {}
     for role, m in motions.motion_list(job):
         if m["skeleton"]:
             continue
@@ -51,24 +52,17 @@ def export_motions(job, scene=None):
         if m["frames"]:
             fr = parse_frame_range(m["frames"])
             rng = (fr[0], fr[-1])
-        todo.append((role, arm, action, rng, m["skip_tpose"]))
-    if not todo:
+        joints, _, motion = sampling.sample_joints(arm, action, rng, job["fps"], m["skip_tpose"], scene)
+        sampled[role] = motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
+                                              motion.source_fps, motion.fps)
+    if not sampled:
         return []
-    res = tuple(job["resolution"])
-    if job["camera"] == "auto":
-        # One camera for all motions of the job (source and targets must share it), framing them all.
-        camera = export.shared_auto_projection([(a, act, r) for _, a, act, r, _ in todo], job["fps"], res,
-                                               skip_tpose=todo[0][4], in_place=job["in_place"])
-    else:
-        camera = "scene"
-    written = []
-    for role, arm, action, rng, skip in todo:
-        out = os.path.dirname(motions.exported_path(job, role))
-        os.makedirs(out, exist_ok=True)
-        skel = export.skeleton_2d(arm, action, rng, job["fps"], res, camera, skip, in_place=job["in_place"],
-                                  scene=scene)
-        written.append(save_skeleton(motions.exported_path(job, role), skel))
-    return written
+    camera = None
+    if job["camera"] == "scene":
+        if scene.camera is None:
+            raise ValueError("camera: scene '%s' has no camera" % scene.name)
+        camera = projection.camera_projection(scene.camera, job["resolution"][0], job["resolution"][1], scene)
+    return motions.save_exported(job, motions.project_motions(job, sampled, camera))
 
 
 def main(argv):

@@ -2,8 +2,9 @@
 
 Per whole source frame: `scene.frame_set`, then one `pose.bones.foreach_get` each for heads and tails
 (armature space), then `matrix_world` applied in numpy. Output frames between source frames are
-interpolated linearly from the neighbouring source frames, so the result does not depend on how
-Blender interpolates Euler curves. The source frame rate comes from the imported file (see
+interpolated bone by bone from the neighbouring source frames (each bone turns, its length is kept:
+resample.interpolate_bones), so the result does not depend on how Blender interpolates Euler curves
+and is the same as the bpy-free BVH path (bvh_fk.sample_bvh). The source frame rate comes from the imported file (see
 bvh_import), not from the scene.
 """
 from dataclasses import dataclass
@@ -12,10 +13,8 @@ import numpy as np
 
 from .bvh_import import SOURCE_FPS
 from .core.canonical import map_rig
-from .core.resample import interpolate, leading_reference_frames, needed_frames, source_positions
-
-_TPOSE_PROBE = 30  # leading frames examined for T-pose reference frames
-
+from .core.bvh_fk import TPOSE_PROBE
+from .core.resample import interpolate_bones, leading_reference_frames, needed_frames, source_positions
 
 class SamplingError(ValueError):
     """Bad sampling input; the message is one line naming the armature, action or range."""
@@ -121,7 +120,7 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
     names = [b.name for b in armature.pose.bones]
     with _PoseReader(armature, action, scene) as reader:
         if skip_tpose is True:
-            probe = np.arange(int(np.ceil(first)), min(int(np.floor(last)), int(np.ceil(first)) + _TPOSE_PROBE) + 1)
+            probe = np.arange(int(np.ceil(first)), min(int(np.floor(last)), int(np.ceil(first)) + TPOSE_PROBE) + 1)
             skipped = leading_reference_frames(reader.read(probe)[0])
         else:
             skipped = int(skip_tpose or 0)
@@ -131,8 +130,10 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
         positions = source_positions(first + skipped, last, src_fps, out_fps)
         frames = needed_frames(positions)
         heads, tails = reader.read(frames)
-    return SampledMotion(bone_names=names, heads=interpolate(frames, heads, positions),
-                         tails=interpolate(frames, tails, positions), source_frames=positions,
+    index = {n: i for i, n in enumerate(names)}
+    parents = [index[b.parent.name] if b.parent else -1 for b in armature.pose.bones]
+    heads, tails = interpolate_bones(frames, heads, tails, parents, positions)
+    return SampledMotion(bone_names=names, heads=heads, tails=tails, source_frames=positions,
                          fps=out_fps, source_fps=src_fps, skipped=skipped)
 
 

@@ -2,7 +2,9 @@
 
 Two uses: the add-on validates a file with `read_bvh` before handing it to Blender's importer (clear
 one-line errors, and the `Frame Time` the scene's fps must not replace), and tests use
-`forward_kinematics` as a reference independent of Blender.
+`forward_kinematics` as a reference independent of Blender. The bpy-free command line reads BVH
+motions through `rest_bones` / `pose_bones` (the bones Blender's importer would make) instead of
+starting Blender.
 
 BVH semantics (as Blender's importer reads them): a joint's local transform is T(p) R, where p is its
 position channels if it has any, else its OFFSET, and R = R_c1 R_c2 R_c3 in channel order (degrees).
@@ -191,8 +193,8 @@ def _axis_rotations(axis, deg):
     return out
 
 
-def forward_kinematics(bvh, frames=None):
-    """World positions (F, N, 3) of every joint in BVH space, for frame indices `frames` (default: all)."""
+def _forward(bvh, frames=None):
+    """World positions (F, N, 3) and world rotations (F, N, 3, 3) of every joint in BVH space."""
     motion = bvh.motion if frames is None else bvh.motion[np.asarray(frames)]
     n_frames = motion.shape[0]
     n = len(bvh.names)
@@ -215,10 +217,104 @@ def forward_kinematics(bvh, frames=None):
         else:
             rot[:, j] = rot[:, p] @ r
             pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", rot[:, p], t)
-    return pos
+    return pos, rot
+
+
+def forward_kinematics(bvh, frames=None):
+    """World positions (F, N, 3) of every joint in BVH space, for frame indices `frames` (default: all)."""
+    return _forward(bvh, frames)[0]
+
+
+def rest_bones(bvh):
+    """Rest heads and tails (N, 3) in BVH space of the bones Blender's importer makes, by its rules:
+    a bone's tail is its End Site, else its only child's head, else the mean of its children's heads
+    (a childless joint: its head); a tail within 0.001 of the head (in the importer's local terms)
+    is moved 0.1 up; a still zero-length bone gets its parent's length (or the mean bone length) up."""
+    n = len(bvh.names)
+    heads = np.zeros((n, 3))
+    for j in range(n):
+        p = bvh.parents[j]
+        heads[j] = bvh.offsets[j] + (heads[p] if p >= 0 else 0.0)
+    children = [[c for c in range(n) if bvh.parents[c] == j] for j in range(n)]
+    tails, tails_local = heads.copy(), bvh.offsets.copy()
+    for j in range(n):
+        if j in bvh.end_sites:
+            end = np.asarray(bvh.end_sites[j], dtype=np.float64)
+            tails[j], tails_local[j] = heads[j] + end, bvh.offsets[j] + end
+        elif len(children[j]) == 1:
+            c = children[j][0]
+            tails[j], tails_local[j] = heads[c], bvh.offsets[j] + bvh.offsets[c]
+        elif children[j]:
+            tails[j] = heads[children[j]].mean(axis=0)
+            tails_local[j] = bvh.offsets[children[j]].mean(axis=0)
+        if np.linalg.norm(tails_local[j] - bvh.offsets[j]) <= 0.001:
+            tails[j, 1] += 0.1
+            tails_local[j, 1] += 0.1
+    lengths = np.linalg.norm(tails_local - bvh.offsets, axis=1)
+    mean_length = lengths[lengths > 0].mean() if np.any(lengths > 0) else 0.1
+    for j in range(n):
+        if np.linalg.norm(heads[j] - tails[j]) < 0.001:
+            p = bvh.parents[j]
+            ofs = bvh.offsets[p] - tails_local[p] if p >= 0 else np.zeros(3)
+            if p >= 0 and np.linalg.norm(ofs) > 0:
+                tails[j] = tails[j] - ofs
+            else:
+                tails[j, 1] += mean_length
+    return heads, tails
+
+
+def pose_bones(bvh, frames=None):
+    """Posed bone heads and tails (F, N, 3) in Blender's world (bvh_to_blender), as Blender's
+    imported armature shows them at action frame 1 + k for BVH frame k: the head at the joint,
+    the tail turned with the joint's world rotation."""
+    pos, rot = _forward(bvh, frames)
+    rest_heads, rest_tails = rest_bones(bvh)
+    tails = pos + np.einsum("fnij,nj->fni", rot, rest_tails - rest_heads)
+    return bvh_to_blender(pos), bvh_to_blender(tails)
 
 
 def bvh_to_blender(points, scale=1.0):
     """BVH space (Y up, -Z forward) -> Blender world as the stock importer makes it (Z up): (x, -z, y)."""
     p = np.asarray(points, dtype=np.float64)
     return scale * np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+
+
+TPOSE_PROBE = 30  # leading frames examined for T-pose reference frames (the add-on's sampling reads as many)
+
+
+def sample_bvh(bvh, frame_range=None, fps=None, skip_tpose=True):
+    """Canonical joints of a BVH motion without Blender, as the add-on's `sampling.sample_joints` makes
+    them from the imported armature: action frame 1 + k is BVH frame k; frame_range (first, last)
+    action frames (default all); output frames at `fps` (default the file's), interpolated bone by bone
+    between whole frames; skip_tpose True / False / a count as there.
+
+    Returns (joints (K, J, 3) Blender world, RigMapping, source_frames (K,) action frames, skipped)."""
+    from .canonical import map_rig
+    from .resample import interpolate_bones, leading_reference_frames, needed_frames, source_positions
+    if isinstance(bvh, str):
+        bvh = read_bvh(bvh)
+    heads, tails = rest_bones(bvh)
+    mapping = map_rig(bvh.names, bvh.parents, bvh_to_blender(heads), bvh_to_blender(tails),
+                      rig_name="BVH '%s'" % bvh.path)
+    first, last = 1.0, float(bvh.frame_count)
+    if frame_range is not None:
+        lo, hi = (float(f) for f in frame_range)
+        if hi < lo:
+            _fail(bvh.path, "frame range (%g, %g): last frame is before the first" % (lo, hi))
+        if lo < first - 1e-6 or hi > last + 1e-6:
+            _fail(bvh.path, "frame range (%g, %g) is outside the file's frames 1 to %d" % (lo, hi, bvh.frame_count))
+        first, last = lo, hi
+    out_fps = bvh.fps if fps is None else float(fps)
+    if skip_tpose is True:
+        start = int(np.ceil(first))
+        probe = np.arange(start, min(int(np.floor(last)), start + TPOSE_PROBE) + 1)
+        skipped = leading_reference_frames(pose_bones(bvh, probe - 1)[0])
+    else:
+        skipped = int(skip_tpose or 0)
+    if first + skipped > last:
+        _fail(bvh.path, "skip_tpose: skipping %d frames leaves nothing of range (%g, %g)" % (skipped, first, last))
+    positions = source_positions(first + skipped, last, bvh.fps, out_fps)
+    frames = needed_frames(positions)
+    h, t = pose_bones(bvh, frames - 1)
+    h, t = interpolate_bones(frames, h, t, bvh.parents, positions)
+    return mapping.joint_positions(bvh.names, h, t), mapping, positions, skipped

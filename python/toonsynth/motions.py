@@ -1,18 +1,22 @@
-"""The job's motions as 2D skeletal animations (S_o, T_o), all under one camera.
+"""The job's motions as 2D skeletal animations (S_o, T_o), retargeted onto the source, under one camera.
 
-A motion given as a skeleton NPZ is read directly. BVH files (and armatures in a .blend) need
-Blender: they are imported, sampled, mapped to canonical joints and projected by the add-on inside
-`blender --background` (addon/toonsynth/headless.py), which writes NPZ files into the job's cache;
-this module starts that Blender when the job is run from the plain command line.
+A motion given as a skeleton NPZ is read directly. A BVH file is read, sampled at the job's frame
+rate and mapped to canonical joints here, without Blender (bvh_fk.sample_bvh reproduces what
+Blender's importer and the add-on's sampling make of it). Every sampled motion is then retargeted
+onto the source character and projected through one camera (retarget.frame_motions) and written as
+an NPZ into the job's cache. Only armatures in a .blend and the scene camera need Blender: then this
+module runs the add-on inside `blender --background` (addon/toonsynth/headless.py), which samples
+through Blender and calls the same `project_motions`.
 """
-import json
 import os
 import shutil
 import subprocess
-import sys
+from dataclasses import dataclass
+
+import numpy as np
 
 from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
-from .skeleton_file import SkeletonFileError, load_skeleton
+from .skeleton_file import Skeleton2D, SkeletonFileError, load_skeleton, save_skeleton
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -27,7 +31,109 @@ def motion_list(job):
 
 
 def needs_blender(job):
+    """Armatures live in a .blend and the scene camera in Blender's scene; BVH files alone do not need it."""
+    return any(m["armature"] or (m["bvh"] and job["camera"] == "scene") for _, m in motion_list(job))
+
+
+def needs_export(job):
     return any(m["bvh"] or m["armature"] for _, m in motion_list(job))
+
+
+@dataclass
+class SampledJoints:
+    """A motion sampled at the job's frame rate: canonical joints (K, J, 3) in Blender's world."""
+    joints: np.ndarray
+    source_file: str
+    source_frames: np.ndarray  # (K,) action frame of each output frame
+    source_fps: float
+    fps: float
+
+
+def sample_bvh_motion(m, fps):
+    """A job motion given as BVH, sampled without Blender."""
+    from .bvh_fk import read_bvh, sample_bvh
+    from .frames import parse_frame_range
+    rng = None
+    if m["frames"]:
+        fr = parse_frame_range(m["frames"])
+        rng = (fr[0], fr[-1])
+    bvh = read_bvh(m["bvh"])
+    joints, _, positions, _ = sample_bvh(bvh, rng, fps, m["skip_tpose"])
+    return SampledJoints(joints, os.path.abspath(m["bvh"]), positions, bvh.fps, float(fps))
+
+
+def skeleton_world(skel, where):
+    """(world joints, flat) of a skeleton file: stored, or lifted onto its orthographic camera's view plane."""
+    from .retarget import RetargetError, flat_world_joints
+    if skel.world_joints is not None:
+        return skel.world_joints, False
+    try:
+        return flat_world_joints(skel.joints, skel.projection), True
+    except RetargetError as exc:
+        raise MotionError("%s: BVH targets are retargeted onto this source, but it has no world joints and %s"
+                          % (where, exc)) from None
+
+
+def project_motions(job, sampled, projection=None):
+    """{role: Skeleton2D} for the sampled motions ({role: SampledJoints}), retargeted onto the source and
+    projected under one camera: `projection` (the scene camera) if given, else a skeleton-file source's
+    stored camera, else the automatic side view framing all of them."""
+    from .projection import Projection
+    from .retarget import frame_motions
+    w, h = job["resolution"]
+    roles = [r for r, _ in motion_list(job) if r in sampled]
+    targets = [r for r in roles if r != "source"]
+    flat = False
+    if "source" in sampled:
+        source = sampled["source"].joints
+    else:
+        src = job["source"]
+        where = src["skeleton"]
+        try:
+            skel = load_skeleton(where)
+        except (SkeletonFileError, OSError, ValueError) as exc:
+            raise MotionError("%s: %s" % (where, str(exc).splitlines()[0])) from None
+        source, flat = skeleton_world(skel, where)
+        if projection is None:
+            if not np.all(np.isfinite(skel.projection)):
+                raise MotionError("%s: no stored projection to share with the BVH targets" % where)
+            projection = Projection(skel.projection, skel.width, skel.height, "source's")
+    proj, framed_source, framed = frame_motions(source, [sampled[r].joints for r in targets], w, h,
+                                                in_place=job["in_place"], projection=projection, flat_source=flat)
+    placed = dict(zip(targets, framed))
+    if "source" in sampled:
+        placed["source"] = framed_source
+    out = {}
+    for role in roles:
+        sm, fm = sampled[role], placed[role]
+        out[role] = Skeleton2D(joints=fm.pixels, names=CANONICAL_JOINTS, parents=CANONICAL_PARENTS, fps=sm.fps,
+                               width=w, height=h, source_file=sm.source_file,
+                               frame_range=(float(sm.source_frames[0]), float(sm.source_frames[-1])),
+                               source_frames=sm.source_frames, source_fps=sm.source_fps, projection=proj.matrix,
+                               in_place=job["in_place"], world_joints=fm.world, retarget_scale=fm.retarget.scale,
+                               retarget_heading=fm.retarget.heading, retarget_offset=fm.retarget.offset)
+    return out
+
+
+def save_exported(job, skels):
+    """Write project_motions' skeletons into the job's cache; returns the paths."""
+    written = []
+    for role, skel in skels.items():
+        path = exported_path(job, role)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        written.append(save_skeleton(path, skel))
+    return written
+
+
+def export_without_blender(job):
+    """Sample the job's BVH motions with numpy, retarget, project, write them into the cache."""
+    from .bvh_fk import BVHError
+    from .retarget import RetargetError
+    try:
+        sampled = {role: sample_bvh_motion(m, job["fps"]) for role, m in motion_list(job) if m["bvh"]}
+        return save_exported(job, project_motions(job, sampled))
+    except (BVHError, RetargetError) as exc:
+        raise MotionError(str(exc).splitlines()[0]) from None
 
 
 def exported_path(job, role):

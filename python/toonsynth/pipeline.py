@@ -28,8 +28,12 @@ def _cancelled(cancel):
 
 
 def _prepare_motions(job):
-    if motions.needs_blender(job) and "bpy" not in __import__("sys").modules:
-        motions.export_with_blender(job, job["_path"])
+    # Inside Blender the headless entry point has exported the motions already.
+    if "bpy" not in __import__("sys").modules:
+        if motions.needs_blender(job):
+            motions.export_with_blender(job, job["_path"])
+        elif motions.needs_export(job):
+            motions.export_without_blender(job)
     return motions.load_motions(job)
 
 

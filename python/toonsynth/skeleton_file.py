@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 FORMAT = "toonsynth.skeleton2d"
-VERSION = 1
+VERSION = 2  # 2 added the optional world_joints and retarget_* fields; version 1 files still load
 
 
 class SkeletonFileError(ValueError):
@@ -27,6 +27,10 @@ class Skeleton2D:
     source_fps: float = 0.0
     projection: np.ndarray = field(default_factory=lambda: np.full((3, 4), np.nan))  # world -> pixels
     in_place: bool = False                 # the pelvis' horizontal travel was removed before projecting
+    world_joints: np.ndarray = None        # (F, J, 3) retargeted world joints (Z up), travel kept; None if unknown
+    retarget_scale: float = 1.0            # the root trajectory's scale onto the source (source/target legs)
+    retarget_heading: float = 0.0          # degrees turned about the vertical onto the source's facing
+    retarget_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # start pelvis moved by (world)
 
     def __post_init__(self):
         self.joints = np.asarray(self.joints, dtype=np.float64)
@@ -49,6 +53,13 @@ class Skeleton2D:
                               else np.asarray(self.source_frames, dtype=np.float64).reshape(f))
         self.frame_range = tuple(float(x) for x in self.frame_range)
         self.projection = np.asarray(self.projection, dtype=np.float64).reshape(3, 4)
+        if self.world_joints is not None:
+            self.world_joints = np.asarray(self.world_joints, dtype=np.float64)
+            if self.world_joints.shape != (f, j, 3) or not np.all(np.isfinite(self.world_joints)):
+                raise SkeletonFileError("world_joints: shape %s, expected finite (%d, %d, 3)"
+                                        % (self.world_joints.shape, f, j))
+        self.retarget_scale, self.retarget_heading = float(self.retarget_scale), float(self.retarget_heading)
+        self.retarget_offset = np.asarray(self.retarget_offset, dtype=np.float64).reshape(3)
 
 
 def save_skeleton(path, skel):
@@ -60,7 +71,10 @@ def save_skeleton(path, skel):
                         fps=np.array(skel.fps), width=np.array(skel.width), height=np.array(skel.height),
                         source_file=np.array(skel.source_file), frame_range=np.array(skel.frame_range),
                         source_frames=skel.source_frames, source_fps=np.array(float(skel.source_fps)),
-                        projection=skel.projection, in_place=np.array(bool(skel.in_place)))
+                        projection=skel.projection, in_place=np.array(bool(skel.in_place)),
+                        retarget_scale=np.array(skel.retarget_scale), retarget_heading=np.array(skel.retarget_heading),
+                        retarget_offset=skel.retarget_offset,
+                        **({} if skel.world_joints is None else {"world_joints": skel.world_joints}))
     os.replace(tmp, path)
     return path
 
@@ -86,6 +100,9 @@ def load_skeleton(path):
                           fps=float(d["fps"]), width=int(d["width"]), height=int(d["height"]),
                           source_file=str(d["source_file"]), frame_range=tuple(d["frame_range"]),
                           source_frames=d["source_frames"], source_fps=float(d["source_fps"]),
-                          projection=d["projection"], in_place=bool(d["in_place"]))
+                          projection=d["projection"], in_place=bool(d["in_place"]),
+                          world_joints=d.get("world_joints"), retarget_scale=float(d.get("retarget_scale", 1.0)),
+                          retarget_heading=float(d.get("retarget_heading", 0.0)),
+                          retarget_offset=d.get("retarget_offset", np.zeros(3)))
     except SkeletonFileError as exc:
         raise SkeletonFileError("skeleton file '%s': %s" % (path, exc)) from None

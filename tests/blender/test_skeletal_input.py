@@ -105,8 +105,17 @@ def test_resampling_between_source_frames(ts, tmp_path):
     s = motion.source_frames - 1.0
     lo = np.floor(s).astype(int)
     w = (s - lo)[:, None, None]
+    whole = w[:, 0, 0] < 1e-9  # every 4th output frame lands on a source frame: exactly the reference
+    np.testing.assert_allclose(joints[whole], ref[lo[whole]], atol=1e-3)
+    # In between, bones turn (resample.interpolate_bones): rigid limbs keep the reference's length, and
+    # joints stay near the chord between the two source frames (not on it: that shortens limbs).
+    parents = ts.canonical.CANONICAL_PARENTS
+    names = ts.canonical.CANONICAL_JOINTS
+    for j in [names.index(n) for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist", "l_knee", "l_ankle", "r_knee", "r_ankle")]:
+        length = np.linalg.norm(joints[:, j] - joints[:, parents[j]], axis=-1)
+        np.testing.assert_allclose(length, np.linalg.norm(ref[0, j] - ref[0, parents[j]]), rtol=1e-5)
     expect = (1 - w) * ref[lo] + w * ref[np.minimum(lo + 1, 89)]
-    np.testing.assert_allclose(joints, expect, atol=1e-3)
+    assert np.abs(joints - expect).max() < 0.2
 
 
 def test_auto_side_camera_frames_source_and_target_together(ts, tmp_path):

@@ -1,0 +1,198 @@
+"""Retargeting onto the source, the shared camera, length-keeping resampling and BVH without Blender."""
+import os
+import re
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from toonsynth import motions, pipeline
+from toonsynth.bvh_fk import read_bvh, sample_bvh
+from toonsynth.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
+from toonsynth.job import parse_job
+from toonsynth.resample import interpolate, interpolate_tree, needed_frames, source_positions
+from toonsynth.retarget import bone_lengths, flat_world_joints, retarget_onto
+from toonsynth.skeleton_file import load_skeleton, save_skeleton
+
+BVH_DIR = os.path.join(SHARED_DATA, "bvh")
+needs_data = pytest.mark.skipif(not os.path.isdir(BVH_DIR), reason="../shared/data/bvh not present")
+J = {n: i for i, n in enumerate(CANONICAL_JOINTS)}
+# Canonical bones that are one rigid bone in every rig: upper/lower arm and leg, foot.
+RIGID = [J[n] for n in ("l_elbow", "l_wrist", "r_elbow", "r_wrist", "l_knee", "l_ankle", "l_toe",
+                        "r_knee", "r_ankle", "r_toe")]
+FEET = [J[n] for n in ("l_ankle", "l_toe", "r_ankle", "r_toe")]
+
+
+def _bvh(name):
+    return os.path.join(BVH_DIR, name)
+
+
+def _lengths(joints, bones=RIGID):
+    """(F, len(bones)) lengths of the bones ending at `bones`."""
+    return np.stack([np.linalg.norm(joints[:, j] - joints[:, CANONICAL_PARENTS[j]], axis=-1) for j in bones], axis=1)
+
+
+def _spread(lengths):
+    return float(((lengths.max(axis=0) - lengths.min(axis=0)) / np.median(lengths, axis=0)).max())
+
+
+def test_tree_interpolation_turns_a_bone_on_its_arc():
+    # A unit bone turning 90 degrees between two frames: half way it points at 45 degrees, length 1
+    # (linear interpolation of the points would give 0.707).
+    pts = np.array([[[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 0, 0], [0, 1, 0], [0, 1, 1]]], float)
+    out = interpolate_tree([3, 4], pts, [3.5], [-1, 0, 1])
+    c = np.sqrt(0.5)
+    np.testing.assert_allclose(out[0, 1], [c, c, 0], atol=1e-12)
+    np.testing.assert_allclose(out[0, 2] - out[0, 1], [c, 0, c], atol=1e-12)  # (1,0,0) -> (0,0,1) half way
+    np.testing.assert_allclose(interpolate_tree([3, 4], pts, [3.0, 4.0], [-1, 0, 1]), pts, atol=1e-12)
+    # A moving root is interpolated linearly, a bone growing 1 -> 3 is 2 long half way.
+    grow = np.array([[[0, 0, 0], [1, 0, 0]], [[2, 0, 0], [2, 3, 0]]], float)
+    np.testing.assert_allclose(interpolate_tree([0, 1], grow, [0.5], [-1, 0])[0], [[1, 0, 0], [1 + 2 * c, 2 * c, 0]],
+                               atol=1e-12)
+
+
+@needs_data
+@pytest.mark.parametrize("name,decimate", [("bandai1_walk_normal_001.bvh", 1), ("cmu_02_01_walk.bvh", 2),
+                                           ("cmu_02_01_walk.bvh", 1), ("cmu_142_22_sneaky_walk_loop.bvh", 1)])
+def test_resampled_limbs_keep_their_length(name, decimate):
+    """30, 60 (the 120 fps file at every 2nd frame) and 120 fps sources at 24 fps: every rigid limb's
+    length is the same on every output frame within 0.1 %."""
+    b = read_bvh(_bvh(name))
+    if decimate > 1:
+        b.motion, b.frame_time = b.motion[::decimate], b.frame_time * decimate
+    joints, mapping, positions, _ = sample_bvh(b, None, 24.0)
+    assert b.fps in (30.0, 60.0, 120.0) and len(joints) > 20
+    assert _spread(_lengths(joints)) < 1e-3
+    if b.fps in (30.0, 60.0):
+        # The oracle discriminates: interpolating positions makes the limbs pulse between source frames.
+        from toonsynth.bvh_fk import pose_bones
+        frames = needed_frames(positions)
+        h, t = pose_bones(b, frames - 1)
+        linear = mapping.joint_positions(b.names, interpolate(frames, h, positions), interpolate(frames, t, positions))
+        assert _spread(_lengths(linear)) > 2e-3  # 0.27 % at 60 fps, 4.3 % at 30 fps
+
+
+def _job(tmp_path, source, targets, in_place=True, size=512):
+    data = {"source": source, "targets": targets, "exemplar": str(tmp_path / "ex"), "puppet": str(tmp_path / "pu"),
+            "resolution": [size, size], "fps": 24, "in_place": in_place, "cache": str(tmp_path / "cache"),
+            "output": {"pattern": str(tmp_path / "out" / "{target}" / "####.png")}}
+    return parse_job(data, str(tmp_path / "job.json"))
+
+
+def _mixamo_copy(path, out, scale):
+    """A CMU file turned into a Mixamo-style one: `mixamorig:` names, every length times `scale` (cm)."""
+    b = read_bvh(path)
+    text = open(path, encoding="utf-8").read()
+    head, _, motion = text.partition("MOTION")
+    for n in sorted(b.names, key=len, reverse=True):
+        head = re.sub(r"\b(ROOT|JOINT)(\s+)%s\b" % re.escape(n), r"\1\2mixamorig:%s" % n, head)
+    head = re.sub(r"OFFSET\s+(\S+)\s+(\S+)\s+(\S+)",
+                  lambda m: "OFFSET %s" % " ".join("%.6f" % (scale * float(v)) for v in m.groups()), head)
+    cols = np.concatenate([[c.lower().endswith("position") for c in ch] for ch in b.channels])
+    m = b.motion.copy()
+    m[:, cols] *= scale
+    lines = ["Frames: %d" % len(m), "Frame Time: %.7f" % b.frame_time] + [" ".join("%.6f" % v for v in row) for row in m]
+    with open(out, "w", encoding="utf-8") as f:
+        f.write(head + "MOTION\n" + "\n".join(lines) + "\n")
+    return str(out)
+
+
+def _figure(skel):
+    """Ground line (px row: the feet's low point) and figure height (median over frames of ground
+    row - head row), computed from the projected joints alone."""
+    px = skel.joints
+    ground = float(np.percentile(px[:, FEET, 1].max(axis=1), 90))
+    return ground, float(np.median(ground - px[:, J["head"], 1]))
+
+
+@needs_data
+def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
+    """CMU source, Bandai (cm, rest along +X), Xia and a Mixamo-named file in other units as targets:
+    after retargeting each figure is as tall as the source's, all stand on one ground line, inside the frame."""
+    mixamo = _mixamo_copy(_bvh("cmu_07_04_slow_walk.bvh"), tmp_path / "mixamo_walk.bvh", 5.6)
+    targets = [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}, {"bvh": _bvh("xia_neutral_01_000.bvh")},
+               {"bvh": mixamo}, {"bvh": _bvh("cmu_07_12_brisk_walk.bvh")}]
+    for in_place in (True, False):
+        job = _job(tmp_path / str(in_place), {"bvh": _bvh("cmu_02_01_walk.bvh")}, targets, in_place=in_place)
+        motions.export_without_blender(job)
+        skels = motions.load_motions(job)
+        src_ground, src_height = _figure(skels["source"])
+        assert src_height > 0.4 * 512 if in_place else src_height > 0.08 * 512
+        for role, s in skels.items():
+            np.testing.assert_allclose(s.projection, skels["source"].projection)
+            ground, height = _figure(s)
+            assert abs(ground - src_ground) <= 1.0, role
+            # 2 %: figure heights of the walks; Bandai's is the furthest off (a lower head carriage).
+            assert abs(height / src_height - 1) <= 0.022, (role, height, src_height)
+            assert s.joints.min() >= 0 and s.joints[..., 0].max() <= 512 and s.joints[..., 1].max() <= 512, role
+            lengths = _lengths(s.world_joints, [j for j, p in enumerate(CANONICAL_PARENTS) if p >= 0])
+            if role != "source":  # the source character's bone lengths, constant
+                assert _spread(lengths) < 1e-9
+                np.testing.assert_allclose(np.median(lengths, axis=0),
+                                           bone_lengths(skels["source"].world_joints)[1:], rtol=1e-9)
+        bandai = skels["target bandai1_walk_normal_001"]
+        assert 0.17 < bandai.retarget_scale < 0.21  # CMU units per centimetre (leg ~ 17 vs ~ 90)
+        plain = retarget_onto(skels["source"].world_joints, sample_bvh(_bvh("cmu_07_04_slow_walk.bvh"), None, 24)[0])[1]
+        assert skels["target mixamo_walk"].retarget_scale == pytest.approx(plain.scale / 5.6, rel=1e-6)
+
+
+@needs_data
+def test_without_retargeting_the_figures_differ():
+    """The figures the test above equalises really differ: raw Bandai vs CMU under one camera."""
+    src = sample_bvh(_bvh("cmu_02_01_walk.bvh"), None, 24)[0]
+    tgt = sample_bvh(_bvh("bandai1_walk_normal_001.bvh"), None, 24)[0]
+    height = lambda j: np.median(j[:, J["head"], 2] - j[:, FEET, 2].min(axis=1))
+    assert height(tgt) / height(src) > 4
+    placed, info = retarget_onto(src, tgt)
+    assert abs(height(placed) / height(src) - 1) < 0.03
+    # Joint angles kept: every bone direction is the target's, turned by the heading.
+    a = np.radians(info.heading)
+    rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    for j, p in enumerate(CANONICAL_PARENTS):
+        if p >= 0:
+            d_t = (tgt[:, j] - tgt[:, p]) @ rot.T
+            d_p = placed[:, j] - placed[:, p]
+            np.testing.assert_allclose(d_p / np.linalg.norm(d_p, axis=-1, keepdims=True),
+                                       d_t / np.linalg.norm(d_t, axis=-1, keepdims=True), atol=1e-9)
+    # Root travel scaled by the leg-length ratio.
+    np.testing.assert_allclose(np.linalg.norm(np.diff(placed[:, 0], axis=0), axis=-1),
+                               info.scale * np.linalg.norm(np.diff(tgt[:, 0], axis=0), axis=-1), rtol=1e-9)
+
+
+@needs_data
+def test_skeleton_file_source_lends_its_camera_to_bvh_targets(tmp_path):
+    """A painted source kept as a skeleton file (here one without world joints, as a painted file is)
+    and a BVH target: the target is projected with the source's stored camera, on its ground line."""
+    job = _job(tmp_path / "a", {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh("xia_neutral_01_000.bvh")}])
+    motions.export_without_blender(job)
+    exported = load_skeleton(motions.exported_path(job, "source"))
+    painted = exported
+    painted.world_joints = None  # what a painted source file has: 2D joints and its camera
+    src_path = save_skeleton(str(tmp_path / "painted_source.npz"), painted)
+    np.testing.assert_allclose(flat_world_joints(painted.joints, painted.projection) @ painted.projection[:, :3].T
+                               + painted.projection[:, 3], np.concatenate(
+                                   [painted.joints, np.ones(painted.joints.shape[:2] + (1,))], axis=2), atol=1e-9)
+    job2 = _job(tmp_path / "b", {"skeleton": src_path}, [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}])
+    motions.export_without_blender(job2)
+    skels = motions.load_motions(job2)
+    tgt = skels["target bandai1_walk_normal_001"]
+    np.testing.assert_array_equal(tgt.projection, painted.projection)
+    (g0, h0), (g1, h1) = _figure(skels["source"]), _figure(tgt)
+    assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= 0.03
+    assert tgt.joints.min() >= 0 and tgt.joints.max() <= 512
+
+
+@needs_data
+def test_bvh_job_runs_without_blender(tmp_path, monkeypatch):
+    """The command line's motion step reads BVH with numpy: Blender is never looked for or started."""
+    def no_blender(*a, **k):
+        raise AssertionError("Blender was started")
+    monkeypatch.setattr(motions, "export_with_blender", no_blender)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no blender on the PATH either
+    job = _job(tmp_path, {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}])
+    assert not motions.needs_blender(job)
+    skels = pipeline._prepare_motions(job)
+    assert set(skels) == {"source", "target bandai1_walk_normal_001"}
+    assert skels["source"].fps == 24 and len(skels["target bandai1_walk_normal_001"].joints) == 156
+    job["camera"] = "scene"
+    assert motions.needs_blender(job)  # only the scene camera (or an armature) needs Blender
