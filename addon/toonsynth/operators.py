@@ -131,6 +131,13 @@ def _export_motions(context, job):
         headless.export_motions(job, context.scene)
     except ValueError as exc:
         raise PanelError(error_line(exc)) from None
+    # Show each target's retargeting onto the source (job targets are the enabled ones, in order).
+    enabled = [t for t in context.scene.toonsynth.targets if t.enabled]
+    for t, m in zip(enabled, job["targets"]):
+        path = motions.exported_path(job, "target " + m["name"])
+        if os.path.isfile(path):
+            skel = load_skeleton(path)
+            t.retarget_scale, t.retarget_offset = skel.retarget_scale, tuple(skel.retarget_offset)
 
 
 def exemplar_folder(s):
@@ -161,7 +168,7 @@ def job_data(s, out):
         "version": 1, "exemplar": exemplar, "puppet": puppet, "cache": "cache", "N": s.window_n,
         "guide_weights": {"seg": s.weight_seg, "app": s.weight_app},
         "smoothing": {"sigma_space": s.boiling, "sigma_intensity": s.sigma_intensity},
-        "foot_contacts": s.foot_contacts, "seed": s.seed,
+        "foot_contacts": s.foot_contacts, "seed": s.seed, "cyclic_source": s.cyclic_source, "split_body": s.split_body,
         "output": {"pattern": "out/{target}/####" + ext, "bits": bits, "preview": False},
     })
     if s.frame_range.strip():

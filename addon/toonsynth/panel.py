@@ -69,6 +69,10 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
         sub = row.column(align=True)
         sub.operator("toonsynth.target_add", icon="ADD", text="")
         sub.operator("toonsynth.target_remove", icon="REMOVE", text="")
+        if 0 <= s.active_target < len(s.targets) and s.targets[s.active_target].retarget_scale > 0:
+            t = s.targets[s.active_target]
+            col.label(text="Retargeted: scale %.3g, offset %.3g, %.3g, %.3g" % ((t.retarget_scale,) + tuple(t.retarget_offset)),
+                      icon="CON_SIZELIKE")
         col.prop(s, "frame_range")
 
         col.separator()
@@ -78,6 +82,9 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
         col.prop(s, "weight_app", text="Appearance")
         col.prop(s, "boiling")
         col.prop(s, "foot_contacts")
+        row = col.row(align=True)
+        row.prop(s, "cyclic_source", toggle=True)
+        row.prop(s, "split_body", toggle=True)
         col.prop(s, "seed")
 
         col.separator()

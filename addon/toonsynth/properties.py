@@ -1,6 +1,7 @@
 """Settings of the ToonSynth panel, stored in the .blend (scene.toonsynth)."""
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty,
                        PointerProperty, StringProperty)
 
 
@@ -13,6 +14,12 @@ class ToonSynthTarget(bpy.types.PropertyGroup):
     armature: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature)
     action: PointerProperty(name="Action", type=bpy.types.Action)
     enabled: BoolProperty(name="Synthesize", default=True)
+    # How the motion was retargeted onto the source character (set when the motions are exported).
+    retarget_scale: FloatProperty(name="Scale", default=0.0, options={"SKIP_SAVE"},
+                                  description="Root travel scale onto the source: source leg length / this rig's")
+    retarget_offset: FloatVectorProperty(name="Offset", size=3, default=(0.0, 0.0, 0.0), options={"SKIP_SAVE"},
+                                         description="How far the first pelvis position moved onto the source's "
+                                                     "start and ground line (source units)")
 
 
 OUTPUT_FORMATS = [
@@ -75,6 +82,10 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                            description="Blur of the appearance guide (σ_space, px): more = more frame-to-frame flicker")
     sigma_intensity: FloatProperty(name="Edge Sigma", default=1.0, min=0.01, max=255.0)
     foot_contacts: BoolProperty(name="Keep Feet Planted", default=True)
+    cyclic_source: BoolProperty(name="Looping Source", default=False,
+                                description="The source motion is a loop: the motion search wraps around its ends")
+    split_body: BoolProperty(name="Split Body", default=False,
+                             description="Match the upper and the lower body separately (each layer follows its half)")
     seed: IntProperty(name="Seed", default=0, min=0)
 
     # Progress of the running job (not meant to be edited).

@@ -215,9 +215,10 @@ void bind_render(py::module_& m) {
       [](const PuppetPoser& p, const std::vector<double>& weights, const py::sequence& source_joints,
          const py::sequence& meshes, const py::object& residuals, const py::object& textures,
          const py::object& crops, const py::object& painted, const py::array& target_joints, std::pair<int, int> size,
-         BlendMode mode, double sigma_space, const std::vector<int>& draw_order, const py::object& progress,
-         CancelFlag* cancel) {
+         BlendMode mode, double sigma_space, const std::vector<int>& draw_order, const py::object& layer_weights,
+         const py::object& progress, CancelFlag* cancel) {
         VotedFrames vote;
+        if (!layer_weights.is_none()) vote.layer_weights = layer_weights.cast<std::vector<std::vector<double>>>();
         if (!painted.is_none()) {
           std::vector<std::shared_ptr<PaintedFrame>> frames;
           for (auto f : painted.cast<py::sequence>()) frames.push_back(f.cast<std::shared_ptr<PaintedFrame>>());
@@ -266,11 +267,12 @@ void bind_render(py::module_& m) {
       py::arg("residuals") = py::none(), py::arg("textures") = py::none(), py::arg("crops") = py::none(),
       py::arg("painted") = py::none(), py::arg("target_joints"),
       py::arg("size"), py::arg("mode") = BlendMode::Full, py::arg("sigma_space") = 5.0,
-      py::arg("draw_order") = std::vector<int>{}, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
+      py::arg("draw_order") = std::vector<int>{}, py::arg("layer_weights") = py::none(), py::arg("progress") = py::none(),
+      py::arg("cancel") = nullptr,
       "Blend the voted frames (weights (K,), source_joints K x (J, 2), meshes [layer][k] (V, 2),\n"
       "residuals [layer][k] (H, W, 2) float32, textures [layer][k] (H, W, 4); with crops [(x, y, w, h)] per layer\n"
       "they cover only that template rectangle; painted: K PaintedFrame, which replace textures in FULL mode),\n"
-      "pose onto target_joints,\n"
+      "layer_weights [layer][k] (optional) a weight set per layer instead of weights (split body), pose onto target_joints,\n"
       "render at size (width, height), and build the guides. Returns dict rgba (H, W, 4) float32 straight,\n"
       "labels (H, W) int32, seg (G_seg, (H, W, 3) uint8), app (G_app, (H, W, 4) float32 straight), posed.");
 

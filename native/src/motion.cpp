@@ -91,7 +91,7 @@ int first_argmin(const Eigen::VectorXd& d) {
 //   D W = sum_o w_o [nT(k+o) + nS(i+o) - 2 G(k+o, i+o)] - |sum_o w_o (mT(k+o) - mS(i+o))|^2 / W,
 // where G(f, g) = sum_j w_j T_fj . S_gj is a matrix product of the (weighted) frames. Away from the
 // sequence ends the window sums of n and m are precomputed, so each (k, i) costs 2N+1 additions
-// along a diagonal of G; pairs with a truncated window use the same terms offset by offset.
+// along a diagonal of G; target frames with a truncated window use the same terms offset by offset.
 SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& source,
                             const Skeleton2D& target_skeleton, const Frames& target,
                             const SearchOptions& options, const Progress& progress) {
@@ -173,7 +173,9 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
         double sw = 0, sa = 0, smx = 0, smy = 0;
         for (int o = -N; o <= N; ++o) {
           const int f = k + o, g = i + o;
-          if (f < 0 || f >= FT || (!cyclic && (g < 0 || g >= FS))) continue;
+          if (f < 0 || f >= FT) continue;
+          // The source window must cover every offset the target window has (motion.hpp).
+          if (!cyclic && (g < 0 || g >= FS)) return std::numeric_limits<double>::infinity();
           const int gs = cyclic ? wrap_index(g, FS) : g;
           const double w = wo[o + N];
           sw += w;
@@ -220,8 +222,9 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
             const double dx = mxk - mx[i], dy = myk - my[i];
             d[i] = (ntk + ns[i] - 2 * c[i] - (dx * dx + dy * dy) * inv_W) * inv_W;
           }
-          for (int i = 0; i < i_lo; ++i) D[i] = general(k, i);
-          for (int i = i_hi; i < FS; ++i) D[i] = general(k, i);
+          // A full target window is compared with full source windows only.
+          for (int i = 0; i < i_lo; ++i) D[i] = std::numeric_limits<double>::infinity();
+          for (int i = i_hi; i < FS; ++i) D[i] = std::numeric_limits<double>::infinity();
         } else {
           have_previous = false;
           for (int i = 0; i < FS; ++i) D[i] = general(k, i);

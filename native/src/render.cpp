@@ -870,6 +870,19 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
   const int ne = static_cast<int>(vote.weights.size());
   if (ne == 0) throw bad("vote", "empty vote (no source frames for this target frame)");
   check_blend_weights(vote.weights, "vote.weights");
+  if (!vote.layer_weights.empty()) {
+    if (int(vote.layer_weights.size()) != nl)
+      throw bad("vote.layer_weights", "has " + std::to_string(vote.layer_weights.size()) + " layers, the puppet has " +
+                                          std::to_string(nl));
+    for (int l = 0; l < nl; ++l) {
+      if (int(vote.layer_weights[l].size()) != ne)
+        throw bad("vote.layer_weights", "needs one weight per voted frame (" + std::to_string(ne) + ") for each layer");
+      check_blend_weights(vote.layer_weights[l], "vote.layer_weights");
+    }
+  }
+  auto weights_of = [&](int l) -> const std::vector<double>& {
+    return vote.layer_weights.empty() ? vote.weights : vote.layer_weights[l];
+  };
   if (options.size.width <= 0 || options.size.height <= 0) throw bad("size", "output size must be positive");
   const bool blend_shape = options.mode != BlendMode::SkeletonOnly;
   const bool blend_residual = options.mode == BlendMode::ArapBlendResidual || options.mode == BlendMode::Full;
@@ -936,13 +949,13 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
   for (int l = 0; l < nl; ++l) {
     try {
       const PuppetLayer& layer = poser.layer(l);
-      local[l] = blend_shape ? poser.solver(l).blend(vote.meshes[l], vote.weights, layer_to_local[l]) : layer.rest;
+      local[l] = blend_shape ? poser.solver(l).blend(vote.meshes[l], weights_of(l), layer_to_local[l]) : layer.rest;
       // Cropped inputs are blended whole: the crop is then the blended images' template rectangle.
       out.rois[l] = cropped ? vote.crops[l] : mesh_roi(layer.rest, layer.texture.size(), 2);
       const cv::Rect blend_roi = cropped ? cv::Rect() : out.rois[l];
-      if (blend_residual) blend_fields(vote.residuals[l], vote.weights, blend_roi, out.residuals[l]);
+      if (blend_residual) blend_fields(vote.residuals[l], weights_of(l), blend_roi, out.residuals[l]);
       else out.residuals[l].release();
-      if (blend_texture && !sampled) blend_textures(vote.textures[l], vote.weights, blend_roi, out.textures[l]);
+      if (blend_texture && !sampled) blend_textures(vote.textures[l], weights_of(l), blend_roi, out.textures[l]);
       else out.textures[l].release();
     } catch (const std::exception& e) {
 #pragma omp critical
@@ -974,7 +987,7 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
     if (sampled)
       for (int k = 0; k < ne; ++k) {
         d.exemplars.push_back(&vote.exemplars[l][k]);
-        d.exemplar_weights.push_back(vote.weights[k]);
+        d.exemplar_weights.push_back(weights_of(l)[k]);
       }
     d.residual = out.residuals[l];
     d.residual_origin = out.rois[l].tl();

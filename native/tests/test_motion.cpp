@@ -27,7 +27,8 @@ double reference_distance(const Frames& T, const Frames& S, int k, int i, const 
   for (int o = -N; o <= N; ++o) {
     int f = k + o, g = i + o;
     if (opt.cyclic_source) g = ((g % FS) + FS) % FS;
-    if (f < 0 || f >= FT || g < 0 || g >= FS) continue;
+    if (f < 0 || f >= FT) continue;
+    if (g < 0 || g >= FS) return std::numeric_limits<double>::infinity();  // must cover the target window
     fs.push_back(f);
     gs.push_back(g);
     ws.push_back(opt.window_weights.size() ? opt.window_weights[o + N] : 1.0);
@@ -142,6 +143,23 @@ TEST(Motion, SearchEqualsBruteForceOnRandomData) {
       for (bool uniform : {false, true}) expect_search_equals_brute_force(rng, cyclic, N, uniform);
 }
 
+TEST(Motion, SourceWindowsCoverTheTargetWindow) {
+  // Random data, where a short window (fewer terms) would often score lowest: full target windows
+  // only meet full source windows, a target window cut short at the start by t frames only source
+  // windows with those t frames (i >= k), likewise at the end.
+  std::mt19937 rng(19);
+  const Skeleton2D s = star(4);
+  const int N = 4, FS = 30, FT = 40;
+  const Frames S = random_frames(rng, FS, 4, 25), T = random_frames(rng, FT, 4, 25);
+  const SearchResult r = search_windows(s, S, s, T);
+  for (int k = 0; k < FT; ++k) {
+    const int i = r.best_source[k];
+    EXPECT_GE(i, std::min(k, N)) << "k=" << k;
+    EXPECT_LT(i, FS - std::min(N, FT - 1 - k)) << "k=" << k;
+    EXPECT_TRUE(std::isfinite(r.distance[k]));
+  }
+}
+
 TEST(Motion, SearchIsIdenticalOnOneAndTwoThreads) {
   std::mt19937 rng(5);
   const Skeleton2D s = star(7);
@@ -182,9 +200,12 @@ TEST(Motion, SlowedDownCopyMapsMonotonically) {
   g.ramp_frames = F;
   const Frames source = gait_frames(g, F), slow = gait_frames(g, 2 * F - 1, 0, 0.5);
   const SearchResult r = search_windows(s, source, s, slow);
+  // Where the right source frame k/2 has a full window: near the source's ends a full target window
+  // has no full source window to meet there (only truncated ones, which it is not compared with).
+  const int N = SearchOptions{}.window_radius, lo = 2 * N, hi = 2 * (F - N) - 1;
   int worst = 0;
-  for (int k = 1; k < slow.rows(); ++k) EXPECT_GE(r.best_source[k], r.best_source[k - 1]) << "k=" << k;
-  for (int k = 0; k < slow.rows(); ++k) worst = std::max(worst, std::abs(2 * r.best_source[k] - k));
+  for (int k = lo + 1; k < hi; ++k) EXPECT_GE(r.best_source[k], r.best_source[k - 1]) << "k=" << k;
+  for (int k = lo; k < hi; ++k) worst = std::max(worst, std::abs(2 * r.best_source[k] - k));
   EXPECT_LE(worst, 4) << "target frame k should map near source frame k/2";
 }
 

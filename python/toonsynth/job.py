@@ -38,6 +38,8 @@ _SCHEMA = {
     "fps": ((int, float), 24, lambda v: 0 < v <= 240 or "must be in (0, 240]"),
     "frame_range": (str, None, None),    # target frames to synthesize, e.g. "1-100,120"; default all
     "N": (int, 4, lambda v: 1 <= v <= 50 or "must be 1..50"),
+    "cyclic_source": (bool, False, None),  # the source is a loop: windows wrap around its ends
+    "split_body": (bool, False, None),     # upper and lower body matched (and their layers blended) separately
     "guide_weights": (dict, None, {
         "seg": ((int, float), 2.0, lambda v: v >= 0 or "must be >= 0"),
         "app": ((int, float), 1.0, lambda v: v >= 0 or "must be >= 0"),

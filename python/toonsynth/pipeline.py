@@ -79,9 +79,9 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     written = {}
     for ti, t in enumerate(wanted):
         tskel = skels["target " + t["name"]]
-        stylized, vote_src, vote_w = renderer.stylize_motion(skels["source"].joints, tskel.joints,
-                                                             window_radius=job["N"],
-                                                             foot_contacts=job["foot_contacts"])
+        stylized, votes = renderer.stylize_motion(skels["source"].joints, tskel.joints, window_radius=job["N"],
+                                                  foot_contacts=job["foot_contacts"],
+                                                  cyclic_source=job["cyclic_source"], split_body=job["split_body"])
         n = len(tskel.joints)
         # Frame numbers in file names start at 1, like Blender's.
         all_frames = list(range(1, n + 1))
@@ -94,8 +94,8 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             if _cancelled(cancel):
                 raise _native.Cancelled("cancelled")
             k = f - 1
-            voted = transfer.painted_vote(vote_src[k], vote_w[k], style.frames, renderer.max_voted)
-            g = renderer.guides(voted, stylized[k], mode=job["blend"])
+            voted, layer_weights = renderer.frame_vote(votes, k)
+            g = renderer.guides(voted, stylized[k], mode=job["blend"], layer_weights=layer_weights)
             image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
             path = frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"])
             extra = {}
@@ -129,7 +129,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in chosen]
         written[t["name"]] = paths
         if out_cfg["contact_sheet"]:
-            _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style)
+            _contact_sheet(renderer, chosen, votes, tskel, paths)
         if out_cfg["preview"] and all(os.path.exists(p) for p in paths):
             root = os.path.dirname(paths[0])
             outputs.preview_movie(paths, os.path.join(root, "preview.mp4"), job["fps"])
@@ -163,7 +163,7 @@ def _overlay(image, joints, skel):
     return np.concatenate([rgb * (1 - a) + g[..., :3] * a, np.ones_like(a)], axis=2)
 
 
-def _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style, columns=8):
+def _contact_sheet(renderer, chosen, votes, tskel, paths, columns=8):
     """Rows: target skeleton, skeleton-only baseline (template stretched onto the skeleton), ToonSynth."""
     picks = sorted(set(np.linspace(0, len(chosen) - 1, min(columns, len(chosen))).round().astype(int)))
     skel_row, base_row, ours_row = [], [], []
@@ -171,8 +171,8 @@ def _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style, colu
         k = chosen[c] - 1
         skel_row.append(render_guide(tskel.joints[k], tskel.names, tskel.parents, tskel.width, tskel.height,
                                      label="%d" % chosen[c]))
-        voted = transfer.painted_vote(vote_src[k], vote_w[k], style.frames, renderer.max_voted)
-        base_row.append(renderer.guides(voted, tskel.joints[k], mode="skeleton")["rgba"])
+        voted, layer_weights = renderer.frame_vote(votes, k)
+        base_row.append(renderer.guides(voted, tskel.joints[k], mode="skeleton", layer_weights=layer_weights)["rgba"])
         ours_row.append(_native.read_image(paths[c]))
     root = os.path.dirname(paths[0])
     outputs.contact_sheet([("target skeleton", skel_row), ("skeleton only", base_row), ("ToonSynth", ours_row)],

@@ -102,6 +102,11 @@ class TargetRenderer:
         junctions = [(lname.index(j["layers"][0]), tuple(j["points"][0]), lname.index(j["layers"][1]),
                       tuple(j["points"][1])) for j in puppet["junctions"]]
         self.poser = _native.PuppetPoser(layers, junctions, template_joints(puppet, names), CANONICAL_PARENTS)
+        # Split body: layers pinned to lower-body joints only follow the lower body's vote.
+        lower = set(motion.CANONICAL_LOWER_JOINTS) - set(motion.CANONICAL_UPPER_JOINTS)
+        lower_names = {names[j] for j in lower} if list(names) == list(motion.CANONICAL_JOINTS) else set()
+        self.lower_layers = [bool(layer["attachments"]) and set(layer["attachments"]) <= lower_names | {"pelvis"}
+                             for layer in puppet["layers"]]
         # Layers back to front: larger depth = further back.
         self.draw_order = sorted(range(len(lname)), key=lambda l: (-puppet["layers"][l]["depth"], l))
         self.exemplar_paths = exemplar_paths  # [(source frame, {layer: path})], same order as style.frames
@@ -112,13 +117,32 @@ class TargetRenderer:
 
     # -- motion ---------------------------------------------------------------------------------
 
-    def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False):
-        """T_o -> (stylized T_p (T, J, 2), vote_source, vote_weight) via search + vote over S_o."""
+    def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False,
+                       split_body=False):
+        """T_o -> (stylized T_p (T, J, 2), votes) via search + vote over S_o. votes: {"body": (vote_source,
+        vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches)."""
         s_p = full_stylized_source(source, self.style.frames, self.style.stylized_joints)
         r = motion.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
                                   window_radius=window_radius, foot_contacts=foot_contacts,
-                                  cyclic_source=cyclic_source)
-        return r["stylized"], r["vote_source"], r["vote_weight"]
+                                  cyclic_source=cyclic_source, split_body=split_body)
+        if split_body:
+            return r["stylized"], {"upper": (r["vote_source"], r["vote_weight"]),
+                                   "lower": (r["vote_source_lower"], r["vote_weight_lower"])}
+        return r["stylized"], {"body": (r["vote_source"], r["vote_weight"])}
+
+    def frame_vote(self, votes, k):
+        """Target frame k's painted frames [(painted index, weight)] and, with split-body votes, each
+        layer's own weights over them: a layer on lower-body joints only blends the lower body's vote,
+        the others the upper body's; the synthesis draws on both halves' frames (mean weights)."""
+        if "body" in votes:
+            vs, vw = votes["body"]
+            return painted_vote(vs[k], vw[k], self.style.frames, self.max_voted), None
+        halves = {h: dict(painted_vote(vs[k], vw[k], self.style.frames, self.max_voted)) for h, (vs, vw) in votes.items()}
+        frames = sorted(set(halves["upper"]) | set(halves["lower"]))
+        mean = {f: 0.5 * (halves["upper"].get(f, 0.0) + halves["lower"].get(f, 0.0)) for f in frames}
+        voted = sorted(mean.items(), key=lambda kw: (-kw[1], kw[0]))
+        layer_weights = [[halves["lower" if low else "upper"].get(f, 0.0) for f, _ in voted] for low in self.lower_layers]
+        return voted, layer_weights
 
     # -- exemplar guides ------------------------------------------------------------------------
 
@@ -157,8 +181,9 @@ class TargetRenderer:
 
     # -- one target frame -------------------------------------------------------------------------
 
-    def guides(self, voted, target_joints, mode="full"):
-        """Blend the voted painted frames, pose on target_joints, render: the native guide dict."""
+    def guides(self, voted, target_joints, mode="full", layer_weights=None):
+        """Blend the voted painted frames, pose on target_joints, render: the native guide dict.
+        layer_weights: per layer its own weights over `voted` (frame_vote with split body)."""
         ks = [k for k, _ in voted]
         ws = [w for _, w in voted]
         st = self.style
@@ -169,7 +194,8 @@ class TargetRenderer:
             residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)] if mode in ("residual", "full") else None,
             crops=st.crops, painted=[self.painted(k) for k in ks] if mode == "full" else None,
             target_joints=np.asarray(target_joints, np.float64), size=self.size,
-            mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order)
+            mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order,
+            layer_weights=layer_weights)
 
     def synthesize(self, voted, guides, frame_seed, cancel=None):
         """Guided synthesis of one frame from the voted exemplar frames: RGBA uint8, full frame size.

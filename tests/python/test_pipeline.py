@@ -282,3 +282,32 @@ def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):
     said.clear()
     pipeline.analyze(job, frames="3", progress=lambda f, text="": said.append(text))
     assert [t for t in said if t.startswith("analysed")] == ["analysed exemplar frame 3"]
+
+
+def test_split_body_and_cyclic_source_from_the_job_file_reach_the_pipeline(demo_job, monkeypatch):
+    """`split_body` / `cyclic_source` in job.json: the motion stage matches the halves separately (on a
+    looping search) and every frame's guides blend leg layers from the lower body's vote."""
+    from toonsynth import transfer
+    seen = {"stylize": [], "layer_weights": []}
+    stylize, guides = transfer.TargetRenderer.stylize_motion, transfer.TargetRenderer.guides
+
+    def spy_stylize(self, *a, **kw):
+        out = stylize(self, *a, **kw)
+        seen["stylize"].append((kw, sorted(out[1])))
+        return out
+
+    def spy_guides(self, voted, joints, mode="full", layer_weights=None):
+        seen["layer_weights"].append((self.lower_layers, voted, layer_weights))
+        return guides(self, voted, joints, mode=mode, layer_weights=layer_weights)
+    monkeypatch.setattr(transfer.TargetRenderer, "stylize_motion", spy_stylize)
+    monkeypatch.setattr(transfer.TargetRenderer, "guides", spy_guides)
+    job = load_job(variant(demo_job, "split", split_body=True, cyclic_source=True,
+                           output={"contact_sheet": False}))
+    written = pipeline.synthesize(job, frames="1-2", targets=[job["targets"][0]["name"]])
+    assert all(os.path.isfile(p) for p in list(written.values())[0][:2])
+    kw, halves = seen["stylize"][0]
+    assert kw["split_body"] is True and kw["cyclic_source"] is True and halves == ["lower", "upper"]
+    lower_layers, voted, layer_weights = seen["layer_weights"][0]
+    assert any(lower_layers) and not all(lower_layers)  # the demo's legs vs torso, arms, head
+    assert len(layer_weights) == len(lower_layers) and all(len(w) == len(voted) for w in layer_weights)
+    np.testing.assert_allclose([sum(w) for w in layer_weights], 1.0)

@@ -196,3 +196,55 @@ def test_bvh_job_runs_without_blender(tmp_path, monkeypatch):
     assert skels["source"].fps == 24 and len(skels["target bandai1_walk_normal_001"].joints) == 156
     job["camera"] = "scene"
     assert motions.needs_blender(job)  # only the scene camera (or an armature) needs Blender
+
+
+def _exported_pairs(tmp_path, targets):
+    job = _job(tmp_path, {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh(t)} for t in targets])
+    motions.export_without_blender(job)
+    skels = motions.load_motions(job)
+    return skels["source"].joints, [skels["target " + os.path.splitext(t)[0]].joints for t in targets]
+
+
+PAIRS = ["cmu_09_01_run.bvh", "cmu_07_04_slow_walk.bvh", "cmu_07_12_brisk_walk.bvh", "bandai1_walk_normal_001.bvh",
+         "xia_neutral_01_000.bvh", "cmu_142_22_sneaky_walk_loop.bvh", "cmu_02_03_run_jog.bvh"]
+
+
+@needs_data
+def test_end_windows_win_no_more_often_than_their_share(tmp_path):
+    """Real pairs (retargeted, projected): the share of target frames matched to a source window cut
+    short at the source's ends is at most the share of such windows among the source's (2N / F_S) plus
+    5 points; a full target window never takes one."""
+    from toonsynth import motion
+    n = motion.WINDOW_RADIUS
+    source, targets = _exported_pairs(tmp_path, PAIRS)
+    fs = len(source)
+    for name, target in zip(PAIRS, targets):
+        best, _ = motion.search(source, target)
+        at_end = (best < n) | (best >= fs - n)
+        full = np.arange(len(target))
+        full = (full >= n) & (full < len(target) - n)
+        assert not at_end[full].any(), name
+        assert at_end.mean() <= 2 * n / fs + 0.05, (name, at_end.mean(), 2 * n / fs)
+
+
+@needs_data
+def test_split_body_matches_the_upper_body_on_its_own(tmp_path):
+    """split_body: the upper body's match is the search with only upper-body joints weighted, and it
+    picks other source frames than the whole-body match on real pairs."""
+    from toonsynth import motion
+    source, targets = _exported_pairs(tmp_path, ["cmu_09_01_run.bvh", "bandai1_walk_normal_001.bvh"])
+    stylized = source.copy()
+    stylized[:, :, 1] -= 3.0  # any S_p; the matches do not depend on it
+    changed = []
+    for target in targets:
+        whole = motion.transfer_style(source, stylized, target, foot_contacts=False)
+        split = motion.transfer_style(source, stylized, target, foot_contacts=False, split_body=True)
+        upper = np.zeros(len(CANONICAL_JOINTS))
+        upper[motion.CANONICAL_UPPER_JOINTS] = 1.0
+        lower = np.zeros(len(CANONICAL_JOINTS))
+        lower[motion.CANONICAL_LOWER_JOINTS] = 1.0
+        np.testing.assert_array_equal(split["best_source"], motion.search(source, target, joint_weights=upper)[0])
+        np.testing.assert_array_equal(split["best_source_lower"], motion.search(source, target, joint_weights=lower)[0])
+        np.testing.assert_array_equal(whole["best_source"], motion.search(source, target)[0])
+        changed.append(np.mean(split["best_source"] != whole["best_source"]))
+    assert min(changed) > 0.1, changed

@@ -14,8 +14,13 @@ namespace toonsynth {
 
 // Window distance of Kovar et al. 2002 with translation only. For target frame k, source frame i:
 //   D(k,i) = sum_{o=-N..N} sum_j w_o w_j |(T_{k+o,j} - c_T) - (S_{i+o,j} - c_S)|^2 / sum w_o w_j
-// with c the weighted centroid of each window's point cloud. Offsets that fall outside either
-// sequence are left out of every sum (truncated windows at the ends); a cyclic source wraps.
+// with c the weighted centroid of each window's point cloud. Offsets outside the target are left out
+// (truncated windows at the target's ends), and a source window must cover every offset the target
+// window has: a full target window is compared with full source windows only, one cut short by t
+// frames with source windows that have at least those frames. Every candidate of a target frame is
+// thus scored over the same offsets, so a short source window (fewer terms, a smaller sum) can no
+// longer win by being short (on real pairs 28-100 % of target frames went to the source's ends).
+// A cyclic source wraps and has no ends.
 struct SearchOptions {
   int window_radius = 4;           // N [paper]; the source needs at least 2N+1 frames
   bool cyclic_source = false;      // source frame indices wrap (a walk cycle)

@@ -203,6 +203,9 @@ enum class BlendMode {
 // The voted source frames of one target frame, per layer and example.
 struct VotedFrames {
   std::vector<double> weights;                       // K, summing to 1
+  // Optional [layer][k], each summing to 1: a layer's own weights over the same K frames (split body:
+  // a layer blends the vote of its body half). Empty = `weights` for every layer.
+  std::vector<std::vector<double>> layer_weights;
   std::vector<MeshVertices> source_joints;           // K stylized source skeletons S_p(i), J x 2
   std::vector<std::vector<MeshVertices>> meshes;     // [layer][k] P_d in source-frame pixels
   std::vector<std::vector<cv::Mat>> residuals;       // [layer][k] CV_32FC2 (needed from ArapBlendResidual)
