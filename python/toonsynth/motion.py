@@ -121,3 +121,50 @@ def transfer_style(source, source_stylized, target, *, parents=None, names=None,
         max_height=max_height, min_frames=min_frames, blend_frames=blend_frames, split_body=split_body,
         upper_joints=list(upper_joints or []), lower_joints=list(lower_joints or []), progress=progress,
         cancel=cancel)
+
+
+def plant_feet(target, stylized, *, ground_travel=None, parents=None, names=None, legs=None, max_speed=0.03,
+               max_height=0.1, min_frames=2, blend_frames=2, reach_tolerance=0.25, reach_passes=12):
+    """Feet planted in the target stay planted in the stylized result, in the ground frame:
+    ``(stylized (T, J, 2), contacts (P, 3))``.
+
+    ground_travel (T, 2) px: how far the ground has moved under the figure by each frame (an in-place
+    motion: the pelvis travel that was removed). Contacts are found on the target and pinned on the
+    stylized motion with that travel added back, so on a treadmill a planted foot moves with the ground,
+    exactly at its speed (in screen space a fast in-place walk has no slow feet to find). Where the leg
+    cannot reach its pin (two-bone IK with the hip fixed leaves it short), the pelvis, and the body
+    with it, moves by the shortfall (mean over the planted feet of that frame) and the IK runs again;
+    the native solve eases each pin in and out over `blend_frames` frames."""
+    parents, names = _skeleton(parents, names)
+    legs = _legs(legs, names)
+    target = np.asarray(target, np.float64)
+    stylized = np.asarray(stylized, np.float64)
+    travel = np.zeros((len(target), 1, 2)) if ground_travel is None else np.asarray(ground_travel, np.float64)[:, None, :]
+    contacts = _native.detect_foot_contacts(target + travel, parents, legs, max_speed=max_speed,
+                                            max_height=max_height, min_frames=min_frames)
+    grounded = stylized + travel
+    if len(contacts) == 0:
+        return stylized.copy(), contacts
+    # The pins as the native solve sets them: each phase's mean stylized ankle, full pull inside the phase.
+    pins = []
+    for leg, first, last in contacts:
+        pins.append((legs[leg][2], first, last, grounded[first:last + 1, legs[leg][2]].mean(axis=0)))
+    planted = grounded
+    for _ in range(reach_passes):
+        planted = _native.keep_feet_planted(grounded, parents, contacts, legs, blend_frames=blend_frames)
+        short = np.zeros((len(grounded), 2))
+        count = np.zeros(len(grounded))
+        for ankle, first, last, pin in pins:
+            miss = pin - planted[first:last + 1, ankle]
+            short[first:last + 1] += miss
+            count[first:last + 1] += 1
+        short /= np.maximum(count, 1)[:, None]
+        for _, first, last, _ in pins:  # eased in and out like the pins: no jump of the body at a phase's ends
+            for d in range(1, blend_frames + 1):
+                for f, edge in ((first - d, first), (last + d, last)):
+                    if 0 <= f < len(short) and count[f] == 0:
+                        short[f] = (1 - d / (blend_frames + 1.0)) * short[edge]
+        if np.abs(short).max() <= reach_tolerance:
+            break
+        grounded = grounded + short[:, None, :]  # move the pelvis (and the body above the legs) to reach
+    return planted - travel, contacts

@@ -182,3 +182,16 @@ def load_motions(job):
             raise MotionError("%s: skeleton is at %g fps, the job renders at %g fps" % (where, skel.fps, job["fps"]))
         out[role] = skel
     return out
+
+
+def ground_travel(skel):
+    """(F, 2) px: how far the ground moved under an in-place motion by each frame (the projected pelvis
+    travel that was removed), or None when the motion travels or its world joints are unknown."""
+    if not skel.in_place or skel.world_joints is None or not np.all(np.isfinite(skel.projection)):
+        return None
+    from .projection import Projection
+    pelvis = skel.world_joints[:, 0]
+    travel = pelvis - pelvis[:1]
+    travel[:, 2] = 0.0
+    proj = Projection(skel.projection, skel.width, skel.height, "stored")
+    return proj.project(pelvis) - proj.project(pelvis - travel)

@@ -81,7 +81,8 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         tskel = skels["target " + t["name"]]
         stylized, votes = renderer.stylize_motion(skels["source"].joints, tskel.joints, window_radius=job["N"],
                                                   foot_contacts=job["foot_contacts"],
-                                                  cyclic_source=job["cyclic_source"], split_body=job["split_body"])
+                                                  cyclic_source=job["cyclic_source"], split_body=job["split_body"],
+                                                  ground_travel=motions.ground_travel(tskel))
         n = len(tskel.joints)
         # Frame numbers in file names start at 1, like Blender's.
         all_frames = list(range(1, n + 1))

@@ -118,13 +118,17 @@ class TargetRenderer:
     # -- motion ---------------------------------------------------------------------------------
 
     def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False,
-                       split_body=False):
+                       split_body=False, ground_travel=None):
         """T_o -> (stylized T_p (T, J, 2), votes) via search + vote over S_o. votes: {"body": (vote_source,
-        vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches)."""
+        vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches).
+        foot_contacts: planted feet stay planted in the ground frame (motion.plant_feet; ground_travel
+        (T, 2) px for an in-place target: the travel removed from it)."""
         s_p = full_stylized_source(source, self.style.frames, self.style.stylized_joints)
         r = motion.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
-                                  window_radius=window_radius, foot_contacts=foot_contacts,
+                                  window_radius=window_radius, foot_contacts=False,
                                   cyclic_source=cyclic_source, split_body=split_body)
+        if foot_contacts:
+            r["stylized"], r["contacts"] = motion.plant_feet(target, r["stylized"], ground_travel=ground_travel)
         if split_body:
             return r["stylized"], {"upper": (r["vote_source"], r["vote_weight"]),
                                    "lower": (r["vote_source_lower"], r["vote_weight_lower"])}

@@ -248,3 +248,47 @@ def test_split_body_matches_the_upper_body_on_its_own(tmp_path):
         np.testing.assert_array_equal(whole["best_source"], motion.search(source, target)[0])
         changed.append(np.mean(split["best_source"] != whole["best_source"]))
     assert min(changed) > 0.1, changed
+
+
+def _stylized_legs(source):
+    """A leg stylization of the source (S_p): legs swung 10 degrees further about the hips, the body bouncing."""
+    from toonsynth import motion
+    out = source.copy()
+    f = np.arange(len(source))
+    for leg, (hip, knee, ankle, toe) in enumerate(motion.CANONICAL_LEGS):
+        a = np.radians(10) * np.sin(2 * np.pi * f / 32 + leg * np.pi)
+        c, s = np.cos(a)[:, None], np.sin(a)[:, None]
+        for j in (knee, ankle, toe):
+            v = source[:, j] - source[:, hip]
+            out[:, j] = source[:, hip] + np.concatenate([c * v[:, :1] - s * v[:, 1:], s * v[:, :1] + c * v[:, 1:]], 1)
+    out[:, :, 1] -= 4 * np.sin(2 * np.pi * f / 16)[:, None]
+    return out
+
+
+@needs_data
+@pytest.mark.parametrize("in_place", [False, True])
+def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
+    """Real walks onto a stylized CMU walk: on every planted span the stylized ankle and toe move at most
+    1 px relative to the ground (in place: the ground moves with the removed travel, the foot with it)."""
+    from toonsynth import motion
+    names = ["cmu_07_04_slow_walk.bvh", "xia_neutral_01_000.bvh", "bandai1_walk_normal_001.bvh",
+             "cmu_07_12_brisk_walk.bvh"]
+    job = _job(tmp_path, {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh(n)} for n in names], in_place=in_place)
+    motions.export_without_blender(job)
+    skels = motions.load_motions(job)
+    source = skels["source"].joints
+    stylized_source = _stylized_legs(source)
+    for name in names:
+        target = skels["target " + os.path.splitext(name)[0]]
+        travel = motions.ground_travel(target)
+        assert (travel is not None) == in_place
+        ground = np.zeros((len(target.joints), 1, 2)) if travel is None else travel[:, None, :]
+        free = motion.transfer_style(source, stylized_source, target.joints, foot_contacts=False)["stylized"]
+        planted, contacts = motion.plant_feet(target.joints, free, ground_travel=travel)
+        assert len(contacts) >= 4, name  # both feet, twice or more
+        on = motion.foot_drift(planted + ground, contacts)
+        off = motion.foot_drift(free + ground, contacts)
+        assert on.max() <= 1.0 and off.max() > 5.0, (name, on.max(), off.max())
+        if in_place:  # the ground moves under an in-place figure: screen-space pins would slide on it
+            screen = motion.transfer_style(source, stylized_source, target.joints)["stylized"]
+            assert motion.foot_drift(screen + ground, contacts).max() > 5.0, name
