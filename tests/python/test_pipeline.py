@@ -311,3 +311,28 @@ def test_split_body_and_cyclic_source_from_the_job_file_reach_the_pipeline(demo_
     assert any(lower_layers) and not all(lower_layers)  # the demo's legs vs torso, arms, head
     assert len(layer_weights) == len(lower_layers) and all(len(w) == len(voted) for w in layer_weights)
     np.testing.assert_allclose([sum(w) for w in layer_weights], 1.0)
+
+
+def test_layer_weights_blend_each_layer_from_its_own_vote(demo_job):
+    """target_guides' layer_weights (split body): the layers given other weights change, the others not."""
+    from toonsynth import analysis, transfer
+    job = load_job(demo_job)
+    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
+    r = transfer.TargetRenderer(an, style, analysis.exemplar_frames(job["exemplar"], an.layer_names, 12))
+    voted, joints = [(2, 1.0), (7, 0.0)], style.stylized_joints[2]
+    plain = r.guides(voted, joints, mode="arap")
+    same = r.guides(voted, joints, mode="arap", layer_weights=[[1.0, 0.0]] * len(r.lower_layers))
+    split = r.guides(voted, joints, mode="arap",
+                     layer_weights=[[0.0, 1.0] if low else [1.0, 0.0] for low in r.lower_layers])
+    assert any(r.lower_layers) and not all(r.lower_layers)
+    moved = []
+    for l in range(len(r.lower_layers)):
+        np.testing.assert_array_equal(same["posed"][l], plain["posed"][l])
+        moved.append(np.abs(split["posed"][l] - plain["posed"][l]).max())
+    moved, low = np.array(moved), np.array(r.lower_layers)
+    # Measured: legs 1.5-3.2 px; the others feel them only through the junctions the poser keeps closed
+    # (torso, joined to the thighs, 0.2 px; arms and head 1e-4 px).
+    assert moved[low].min() > 1.0 and moved[~low].max() < 0.25, dict(zip(an.layer_names, moved.round(4)))
+    with pytest.raises(ValueError, match="layer_weights"):
+        r.guides(voted, joints, mode="arap", layer_weights=[[1.0, 0.0]])
