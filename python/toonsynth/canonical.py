@@ -11,7 +11,11 @@ for everything between, because the same name means different bones in different
           (so the upper arm is the bone two segments above the hand; a clavicle is never picked),
   knee / hip likewise above the ankle,
   pelvis = lowest common ancestor of both hips and the head,
-  neck = the bone below the head on the path from the shoulders' common ancestor,
+  neck = the head bone's head (the skull base, where neck and head meet: one point in every rig family,
+         while the bone called "Neck" starts at 0.80-0.95 of the head's height depending on the rig),
+  head = the top of the head: the head bone's tail when the rig gives it a length (an End Site, a
+         HeadTop joint), else a head length (HEAD_LENGTH leg lengths) on from the skull base along the
+         neck (Bandai, ASF-named and Xia files end the head bone in a zero-length End Site),
   spine = the bone on the pelvis -> neck path whose rest head is nearest their midpoint.
 "Real" skips zero-length segments (a head on its child's head, like CMU's LHipJoint) and twist bones.
 """
@@ -98,6 +102,9 @@ def _full_table(left):
 
 PRESETS = {name: _full_table(left) for name, left in _PRESETS_LEFT.items()}
 _BY_NAME = ["head", "l_wrist", "r_wrist", "l_ankle", "r_ankle"]
+# Skull base to head top, in leg lengths (thigh + shin), for rigs whose head bone has no length:
+# the CMU cgspeed files, which do give it, measure 0.107-0.118 (seven files).
+HEAD_LENGTH = 0.11
 
 
 class RigMappingError(ValueError):
@@ -106,10 +113,13 @@ class RigMappingError(ValueError):
 
 @dataclass(frozen=True)
 class RigMapping:
-    """Which bone gives each canonical joint: bones[j], at its tail when use_tail[j] (else its head)."""
+    """Which bone gives each canonical joint: bones[j], at its tail when use_tail[j] (else its head).
+    head_extension (bone, length): the head joint is instead `length` on from bones[head]'s head, away
+    from that bone's head (the neck's direction), for rigs whose head bone has no length."""
     preset: str
     bones: tuple
     use_tail: tuple
+    head_extension: tuple = ()
 
     def joint_positions(self, bone_names, heads, tails=None):
         """Canonical joint positions (..., J, D) from per-bone heads/tails (..., N, D) ordered as bone_names."""
@@ -125,6 +135,12 @@ class RigMapping:
             for j, t in enumerate(self.use_tail):
                 if t:
                     out[..., j, :] = tails[..., idx[j], :]
+        if self.head_extension:
+            h = CANONICAL_JOINTS.index("head")
+            base = heads[..., idx[h], :]
+            d = base - heads[..., index[self.head_extension[0]], :]
+            n = np.linalg.norm(d, axis=-1, keepdims=True)
+            out[..., h, :] = base + self.head_extension[1] * d / np.maximum(n, 1e-300)
         return out
 
 
@@ -269,16 +285,27 @@ def map_rig(names, parents, heads, tails=None, preset=None, rig_name="rig"):
         pelvis = rig.lca(hips + [found["head"]])
         if pelvis >= 0 and pelvis not in hips:
             found["pelvis"] = pelvis
-    shoulders = [found.get("l_shoulder"), found.get("r_shoulder")]
+    head_extension = ()
+    use_tail = {}
     if "head" in found and "pelvis" in found:
-        top = rig.lca(shoulders + [found["head"]]) if None not in shoulders else -1
-        path = rig.path_down(top, found["head"]) if top >= 0 and top != found["pelvis"] else None
-        if path and len(path) >= 2:
-            found["neck"] = path[0]  # the bone leaving the shoulders' common ancestor towards the head
-        else:  # no arms (or arms off the pelvis): name the neck anyway, so errors list only what is wrong
-            neck = rig.real_parent(found["head"])
-            if neck >= 0 and neck != found["pelvis"]:
-                found["neck"] = neck
+        h = found["head"]
+        found["neck"] = h  # the skull base: the head joint moves to the head's top below
+        legs = [found.get(s + "_" + j) for s in "lr" for j in ("hip", "knee", "ankle")]
+        leg = (np.mean([np.linalg.norm(rig.heads[legs[i]] - rig.heads[legs[i + 1]]) for i in (0, 1, 3, 4)])
+               * 2 if None not in legs else 0.0)
+        below = rig.real_parent(h)
+        up = rig.heads[h] - rig.heads[below] if below >= 0 else np.zeros(3)
+        tail_ok = False
+        if rig.tails is not None and leg > 0:
+            t = rig.tails[h] - rig.heads[h]
+            tail_ok = (np.linalg.norm(t) >= 0.5 * HEAD_LENGTH * leg
+                       and t @ up >= 0.5 * np.linalg.norm(t) * np.linalg.norm(up))
+        if tail_ok:
+            use_tail["head"] = True
+        elif below >= 0 and leg > 0 and below != found["pelvis"]:
+            head_extension = (rig.names[below], float(HEAD_LENGTH * leg))
+        else:
+            found.pop("head")  # no top of the head to be had: reported below with the other missing joints
     if "neck" in found:
         path = rig.path_down(found["pelvis"], found["neck"])
         inner = path[:-1] if path else []
@@ -286,7 +313,6 @@ def map_rig(names, parents, heads, tails=None, preset=None, rig_name="rig"):
             mid = 0.5 * (rig.heads[found["pelvis"]] + rig.heads[found["neck"]])
             found["spine"] = min(inner, key=lambda i: np.linalg.norm(rig.heads[i] - mid))
 
-    use_tail = {}
     for side in "lr":
         ankle = found.get(side + "_ankle")
         if ankle is None:
@@ -306,7 +332,8 @@ def map_rig(names, parents, heads, tails=None, preset=None, rig_name="rig"):
     _check_structure(rig, found, rig_name)
     return RigMapping(preset=preset,
                       bones=tuple(rig.names[found[j]] for j in CANONICAL_JOINTS),
-                      use_tail=tuple(bool(use_tail.get(j)) for j in CANONICAL_JOINTS))
+                      use_tail=tuple(bool(use_tail.get(j)) for j in CANONICAL_JOINTS),
+                      head_extension=head_extension)
 
 
 def _check_structure(rig, found, rig_name):
@@ -319,11 +346,12 @@ def _check_structure(rig, found, rig_name):
         b, pb = found[name], found[CANONICAL_JOINTS[p]]
         if name.endswith("_shoulder"):
             pb = found["spine"]  # shoulders hang off the upper spine, not always off the neck bone
-        if b == pb and name.endswith("_toe"):
-            continue
+        if b == pb and (name.endswith("_toe") or name == "head"):
+            continue  # on the same bone's tail (or on from its head)
         if pb not in rig.ancestors(b):
             bad.append("%s (%s is not below %s)" % (name, rig.names[b], rig.names[pb]))
-    on_heads = [b for n, b in found.items() if not (n.endswith("_toe") and b == found[n[:2] + "ankle"])]
+    on_heads = [b for n, b in found.items() if not (n.endswith("_toe") and b == found[n[:2] + "ankle"])
+                and n != "head"]
     if len(set(on_heads)) < len(on_heads):
         bad.append("two canonical joints on one bone")
     if bad:

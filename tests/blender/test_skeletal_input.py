@@ -31,10 +31,9 @@ def ts(addon, clean_scene):
 def reference_joints(ts, path, bvh_frames):
     """Independent reference: canonical joints in Blender world space from the file alone."""
     b = ts.bvh_fk.read_bvh(path)
-    pos = ts.bvh_fk.forward_kinematics(b, bvh_frames)
-    rest = ts.bvh_fk.forward_kinematics(b, [0])[0]
-    mapping = ts.canonical.map_rig(b.names, b.parents, rest)
-    return ts.bvh_fk.bvh_to_blender(mapping.joint_positions(b.names, pos))
+    # numpy FK of the heads, tails turned with their joints (the head's top is the Head bone's tail)
+    mapping = ts.canonical.map_rig(b.names, b.parents, *ts.bvh_fk.rest_bones(b))
+    return mapping.joint_positions(b.names, *ts.bvh_fk.pose_bones(b, bvh_frames))
 
 
 def add_camera(scene, ortho):

@@ -114,7 +114,8 @@ def test_cmu_cgspeed_clavicle_is_not_the_shoulder():
     assert m["l_shoulder"] == "LeftArm" and m["r_shoulder"] == "RightArm"
     assert (m["l_elbow"], m["l_wrist"]) == ("LeftForeArm", "LeftHand")
     assert (m["l_hip"], m["l_knee"], m["l_ankle"], m["l_toe"]) == ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase")
-    assert (m["pelvis"], m["spine"], m["neck"], m["head"]) == ("Hips", "Spine", "Neck", "Head")
+    # neck = the skull base (the head bone's head), head = its top; spine nearest pelvis-neck's middle
+    assert (m["pelvis"], m["spine"], m["neck"], m["head"]) == ("Hips", "Spine1", "Head", "Head")
 
 
 def test_3dsmax_style_left_shoulder_is_the_upper_arm():
@@ -126,7 +127,7 @@ def test_3dsmax_style_left_shoulder_is_the_upper_arm():
     m = as_dict(map_rig(*build(threedsmax())))
     assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == ("LeftShoulder", "LeftElbow", "LeftWrist")
     assert (m["r_hip"], m["r_knee"], m["r_ankle"], m["r_toe"]) == ("RightHip", "RightKnee", "RightAnkle", "RightToe")
-    assert m["neck"] == "Neck" and m["pelvis"] == "Hips"
+    assert m["neck"] == "Head" and m["pelvis"] == "Hips"
 
 
 def test_cmu_asf_names():
@@ -135,7 +136,7 @@ def test_cmu_asf_names():
     assert mapping.preset == "cmu_asf"
     assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == ("lhumerus", "lradius", "lwrist")
     assert (m["r_hip"], m["r_knee"], m["r_ankle"], m["r_toe"]) == ("rfemur", "rtibia", "rfoot", "rtoes")
-    assert (m["pelvis"], m["neck"], m["head"]) == ("root", "lowerneck", "head")
+    assert (m["pelvis"], m["neck"], m["head"]) == ("root", "head", "head")
     assert m["spine"] in ("upperback", "thorax")
 
 
@@ -146,7 +147,7 @@ def test_bandai_static_root_and_sideways_rest():
     assert m["pelvis"] == "Hips"  # the moving joint, not the static joint_Root above it
     assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == ("UpperArm_L", "LowerArm_L", "Hand_L")
     assert (m["r_hip"], m["r_ankle"], m["r_toe"]) == ("UpperLeg_R", "Foot_R", "Toes_R")
-    assert m["neck"] == "Neck" and m["spine"] in ("Spine", "Chest")
+    assert m["neck"] == "Head" and m["spine"] in ("Spine", "Chest")
 
 
 def test_mixamo_prefix():
@@ -249,5 +250,5 @@ def test_reallusion_with_twist_bones_beside_the_chain():
     assert mapping.preset == "reallusion"
     arm = ("CC_Base_L_Upperarm", "CC_Base_L_Forearm", "CC_Base_L_Hand")
     assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == arm
-    assert (m["pelvis"], m["neck"], m["head"]) == ("CC_Base_Hip", "CC_Base_NeckTwist01", "CC_Base_Head")
+    assert (m["pelvis"], m["neck"], m["head"]) == ("CC_Base_Hip", "CC_Base_Head", "CC_Base_Head")
     assert m["r_toe"] == "CC_Base_R_ToeBase"

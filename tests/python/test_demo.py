@@ -253,12 +253,10 @@ def test_bvh_files_project_back_onto_the_2d_motions(demo):
     proj = np.array(manifest["projection"])
     for entry in [manifest["source"]] + manifest["targets"]:
         b = bvh_fk.read_bvh(str(out / entry["bvh"]))
-        rest = np.zeros((len(b.names), 3))
-        for j, p in enumerate(b.parents):
-            rest[j] = (rest[p] if p >= 0 else 0.0) + b.offsets[j]
-        mapping = canonical.map_rig(b.names, b.parents, rest)
-        assert mapping.preset == "cmu_cgspeed"
-        world = bvh_fk.bvh_to_blender(mapping.joint_positions(b.names, bvh_fk.forward_kinematics(b)))
+        rest, rest_tails = bvh_fk.rest_bones(b)
+        mapping = canonical.map_rig(b.names, b.parents, rest, rest_tails)  # the head's top is the Head tail
+        assert mapping.preset == "cmu_cgspeed" and mapping.use_tail[canonical.CANONICAL_JOINTS.index("head")]
+        world = mapping.joint_positions(b.names, *bvh_fk.pose_bones(b))
         px = np.einsum("ij,fkj->fki", proj, np.concatenate([world, np.ones(world.shape[:-1] + (1,))], -1))
         skel = load_skeleton(out / entry["path"])
         assert np.abs(px[..., :2] / px[..., 2:] - skel.joints).max() < 1e-3

@@ -79,13 +79,15 @@ def _job(tmp_path, source, targets, in_place=True, size=512):
     return parse_job(data, str(tmp_path / "job.json"))
 
 
-def _mixamo_copy(path, out, scale):
-    """A CMU file turned into a Mixamo-style one: `mixamorig:` names, every length times `scale` (cm)."""
+def _mixamo_copy(path, out, scale, rename=None):
+    """A CMU file turned into a Mixamo-style one: `mixamorig:` names (or `rename`: {old: new}), every
+    length times `scale` (cm)."""
     b = read_bvh(path)
     text = open(path, encoding="utf-8").read()
     head, _, motion = text.partition("MOTION")
-    for n in sorted(b.names, key=len, reverse=True):
-        head = re.sub(r"\b(ROOT|JOINT)(\s+)%s\b" % re.escape(n), r"\1\2mixamorig:%s" % n, head)
+    rename = rename or {n: "mixamorig:" + n for n in b.names}
+    head = re.sub(r"\b(ROOT|JOINT)(\s+)(\S+)", lambda m: m.group(1) + m.group(2) + rename.get(m.group(3), m.group(3)),
+                  head)
     head = re.sub(r"OFFSET\s+(\S+)\s+(\S+)\s+(\S+)",
                   lambda m: "OFFSET %s" % " ".join("%.6f" % (scale * float(v)) for v in m.groups()), head)
     cols = np.concatenate([[c.lower().endswith("position") for c in ch] for ch in b.channels])
@@ -122,8 +124,8 @@ def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
             np.testing.assert_allclose(s.projection, skels["source"].projection)
             ground, height = _figure(s)
             assert abs(ground - src_ground) <= 1.0, role
-            # 2 %: figure heights of the walks; Bandai's is the furthest off (a lower head carriage).
-            assert abs(height / src_height - 1) <= 0.022, (role, height, src_height)
+            # Measured: Bandai 0.981, Xia 1.016, Mixamo copy 1.005, CMU 0.997.
+            assert abs(height / src_height - 1) <= 0.02, (role, height, src_height)
             assert s.joints.min() >= 0 and s.joints[..., 0].max() <= 512 and s.joints[..., 1].max() <= 512, role
             lengths = _lengths(s.world_joints, [j for j, p in enumerate(CANONICAL_PARENTS) if p >= 0])
             if role != "source":  # the source character's bone lengths, constant
@@ -292,3 +294,46 @@ def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
         if in_place:  # the ground moves under an in-place figure: screen-space pins would slide on it
             screen = motion.transfer_style(source, stylized_source, target.joints)["stylized"]
             assert motion.foot_drift(screen + ground, contacts).max() > 5.0, name
+
+
+def _sided(table):
+    return {**{k.replace("*", "Left"): v.replace("*", "L") for k, v in table.items()},
+            **{k.replace("*", "Right"): v.replace("*", "R") for k, v in table.items()}}
+
+
+# CMU cgspeed names -> 3ds Max style (LeftShoulder is the upper arm there) and Reallusion CC names.
+MAX_NAMES = {k.replace("*", s): v.replace("*", s) for s in ("Left", "Right") for k, v in {
+    "*Shoulder": "*Collar", "*Arm": "*Shoulder", "*ForeArm": "*Elbow", "*Hand": "*Wrist", "*UpLeg": "*Hip",
+    "*Leg": "*Knee", "*Foot": "*Ankle", "*ToeBase": "*Toe", "Spine1": "Chest"}.items()}
+CC_NAMES = dict(_sided({"*Shoulder": "CC_Base_*_Clavicle", "*Arm": "CC_Base_*_Upperarm", "*ForeArm": "CC_Base_*_Forearm",
+                        "*Hand": "CC_Base_*_Hand", "*UpLeg": "CC_Base_*_Thigh", "*Leg": "CC_Base_*_Calf",
+                        "*Foot": "CC_Base_*_Foot", "*ToeBase": "CC_Base_*_ToeBase"}),
+                Hips="CC_Base_Hip", LowerBack="CC_Base_Waist", Spine="CC_Base_Spine01", Spine1="CC_Base_Spine02",
+                Neck="CC_Base_NeckTwist01", Neck1="CC_Base_NeckTwist02", Head="CC_Base_Head")
+
+
+@needs_data
+def test_neck_and_head_mean_the_same_points_on_every_rig(tmp_path):
+    """neck = skull base, head = top of the head, whatever the rig family calls its bones and whether its
+    head bone has a length: the neck-head length and the head-top height above the ground (in leg
+    lengths) agree within 10 % across CMU, Bandai, ASF-named, Xia, Mixamo, 3ds Max and CC rigs."""
+    from toonsynth.retarget import ground_height, leg_length
+    walk = _bvh("cmu_07_04_slow_walk.bvh")
+    files = {"cmu": _bvh("cmu_02_01_walk.bvh"), "bandai": _bvh("bandai1_walk_normal_001.bvh"),
+             "xia": _bvh("xia_neutral_01_000.bvh"), "asf": _bvh("cmu_142_22_sneaky_walk_loop.bvh"),
+             "mixamo": _mixamo_copy(walk, tmp_path / "mixamo.bvh", 5.6),
+             "3dsmax": _mixamo_copy(walk, tmp_path / "max.bvh", 1.0, MAX_NAMES),
+             "cc": _mixamo_copy(walk, tmp_path / "cc.bvh", 2.54, CC_NAMES)}
+    presets, sizes, tops = {}, {}, {}
+    for rig, path in files.items():
+        joints, mapping, _, _ = sample_bvh(path, None, 24)
+        presets[rig] = mapping.preset
+        legs = leg_length(bone_lengths(joints))
+        sizes[rig] = bone_lengths(joints)[J["head"]] / legs
+        tops[rig] = np.median(joints[:, J["head"], 2] - ground_height(joints)) / legs
+    assert presets == {"cmu": "cmu_cgspeed", "bandai": "bandai", "xia": "cmu_cgspeed", "asf": "cmu_asf",
+                       "mixamo": "mixamo", "3dsmax": "cmu_3dsmax", "cc": "reallusion"}
+    for rig in files:
+        assert abs(sizes[rig] / sizes["cmu"] - 1) <= 0.10, (rig, sizes)
+        if rig != "asf":  # the ASF-named file is a crouched sneak: its head really is lower
+            assert abs(tops[rig] / tops["cmu"] - 1) <= 0.10, (rig, tops)

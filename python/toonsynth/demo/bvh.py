@@ -17,8 +17,10 @@ LATERAL = {"hip": 1.6, "shoulder": 2.2}  # half widths (BVH units) between left 
 
 # (BVH joint, parent, canonical joint at its head or None for a zero-length clavicle/hip joint,
 #  canonical joint the bone points to (sets its rotation) or None to keep the parent's)
+# The head bone starts at the canonical neck (the skull base) and ends in an End Site on the canonical
+# head (the head's top), as the rig mapper reads them; "Neck" is a zero-length joint the shoulders hang off.
 _RIG = [("Hips", None, "pelvis", "spine"), ("Spine", "Hips", "spine", "neck"),
-        ("Neck", "Spine", "neck", "head"), ("Head", "Neck", "head", None)]
+        ("Neck", "Spine", "neck", None), ("Head", "Neck", None, "head")]
 for _s, _side in (("l", "Left"), ("r", "Right")):
     _RIG += [("%sShoulder" % _side, "Neck", None, _s + "_shoulder"),
              ("%sArm" % _side, "%sShoulder" % _side, _s + "_shoulder", _s + "_elbow"),
@@ -29,7 +31,7 @@ for _s, _side in (("l", "Left"), ("r", "Right")):
              ("%sLeg" % _side, "%sUpLeg" % _side, _s + "_knee", _s + "_ankle"),
              ("%sFoot" % _side, "%sLeg" % _side, _s + "_ankle", _s + "_toe"),
              ("%sToeBase" % _side, "%sFoot" % _side, _s + "_toe", None)]
-_END_SITES = {"Head": (0.0, 4.0, 0.0), "LeftHand": (0.0, -1.2, 0.0), "RightHand": (0.0, -1.2, 0.0),
+_END_SITES = {"Head": None, "LeftHand": (0.0, -1.2, 0.0), "RightHand": (0.0, -1.2, 0.0),
               "LeftToeBase": (0.0, 0.0, 1.0), "RightToeBase": (0.0, 0.0, 1.0)}
 
 
@@ -103,8 +105,9 @@ def bvh_text(joints_px, rest_px, size, fps):
         for child in children.get(name, []):
             emit(child, depth + 1)
         if name in _END_SITES:
+            end = _END_SITES[name] or tuple(rest[J["head"]] - rest[J["neck"]])  # Head: on to the head's top
             lines.extend([pad + "\tEnd Site", pad + "\t{",
-                          "%s\t\tOFFSET %.6f %.6f %.6f" % ((pad,) + _END_SITES[name]), pad + "\t}"])
+                          "%s\t\tOFFSET %.6f %.6f %.6f" % ((pad,) + end), pad + "\t}"])
         lines.append(pad + "}")
 
     emit("Hips", 0)
