@@ -152,6 +152,10 @@ class TOONSYNTH_PT_targets(_Sub, bpy.types.Panel):
             t = s.targets[s.active_target]
             layout.prop(t, "armature")
             layout.prop(t, "action")
+            if t.retarget_scale > 0:
+                # How the target was fitted onto the source character (retargeting).
+                layout.label(text="Scale %.3g, offset %.3g, %.3g, %.3g" % ((t.retarget_scale,) + tuple(t.retarget_offset)),
+                             icon="CON_SIZELIKE")
         layout.prop(s, "frame_range")
 
 
@@ -168,6 +172,9 @@ class TOONSYNTH_PT_style(_Sub, bpy.types.Panel):
         col.prop(s, "weight_app", text="Paint")
         layout.prop(s, "boiling")
         layout.prop(s, "foot_contacts", text="Feet Planted")
+        row = layout.row(align=True)
+        row.prop(s, "cyclic_source", text="Loop", toggle=True)
+        row.prop(s, "split_body", text="Split Body", toggle=True)
         layout.prop(s, "seed")
 
 

@@ -5,7 +5,8 @@ session, so saving, undo and opening files cannot corrupt it. scene.toonsynth.ru
 .status read it (read-only, never saved).
 """
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty,
                        PointerProperty, StringProperty)
 
 from . import background
@@ -26,6 +27,12 @@ class ToonSynthTarget(bpy.types.PropertyGroup):
                                         "sequence goes to a folder named after the action")
     enabled: BoolProperty(name="Synthesize", default=True,
                           description="Paint this target when Synthesize runs (untick to skip it)")
+    # How the motion was retargeted onto the source character (set when the motions are exported).
+    retarget_scale: FloatProperty(name="Scale", default=0.0, options={"SKIP_SAVE"},
+                                  description="Root travel scale onto the source: source leg length / this rig's")
+    retarget_offset: FloatVectorProperty(name="Offset", size=3, default=(0.0, 0.0, 0.0), options={"SKIP_SAVE"},
+                                         description="How far the first pelvis position moved onto the source's "
+                                                     "start and ground line (source units)")
 
 
 OUTPUT_FORMATS = [
@@ -164,6 +171,11 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
     foot_contacts: BoolProperty(name="Keep Feet Planted", default=True,
                                 description="Feet that touch the ground in the target motion stay still there "
                                             "(no sliding)")
+    cyclic_source: BoolProperty(name="Looping Source", default=False,
+                                description="The source motion is a loop: the motion search wraps around its ends")
+    split_body: BoolProperty(name="Split Body", default=False,
+                             description="Match the upper and the lower body separately against the source (each "
+                                         "body part follows its own half)")
     seed: IntProperty(name="Seed", default=0, min=0,
                       description="Variation of the painting: the same settings and seed always give the same "
                                   "frames")

@@ -36,8 +36,12 @@ def _cancelled(cancel):
 
 
 def _prepare_motions(job):
-    if motions.needs_blender(job) and "bpy" not in sys.modules:
-        motions.export_with_blender(job, job["_path"])
+    # Inside Blender the headless entry point has exported the motions already.
+    if "bpy" not in sys.modules:
+        if motions.needs_blender(job):
+            motions.export_with_blender(job, job["_path"])
+        elif motions.needs_export(job):
+            motions.export_without_blender(job)
     return motions.load_motions(job)
 
 
@@ -90,13 +94,14 @@ class _Session:
         return wanted
 
     def motion(self, target):
-        """The motion stage of a target (stylized T_p, vote_source, vote_weight), cached beside the
-        analysis: every chunk of the target reads what the first run computed."""
-        return stylized_motion(self.job, self.renderer, self.skels["source"].joints,
-                               target["name"], self.skels["target " + target["name"]].joints)
+        """The motion stage of a target (stylized T_p, votes), cached beside the analysis: every chunk
+        of the target reads what the first run computed."""
+        tskel = self.skels["target " + target["name"]]
+        return stylized_motion(self.job, self.renderer, self.skels["source"].joints, target["name"], tskel.joints,
+                               motions.ground_travel(tskel))
 
 
-MOTION_CACHE_VERSION = 1
+MOTION_CACHE_VERSION = 2
 
 
 _NATIVE_DIGEST = []
@@ -119,12 +124,16 @@ def motion_cache_path(job, target_name):
     return os.path.join(job["cache"], "motion", "%s-%s.npz" % (safe, hashlib.sha256(target_name.encode()).hexdigest()[:8]))
 
 
-def stylized_motion(job, renderer, source, target_name, target_joints):
-    """renderer.stylize_motion of one target, reused from the cache when its inputs are unchanged (the
-    key covers every argument, S_o, the analysed S_p and the native module), else computed and kept."""
-    params = {"window_radius": job["N"], "foot_contacts": job["foot_contacts"]}
+def stylized_motion(job, renderer, source, target_name, target_joints, ground_travel=None):
+    """renderer.stylize_motion of one target -> (stylized T_p, votes), reused from the cache when its
+    inputs are unchanged (the key covers every argument, S_o, the analysed S_p and the native module),
+    else computed and kept."""
+    params = {"window_radius": job["N"], "foot_contacts": job["foot_contacts"],
+              "cyclic_source": job["cyclic_source"], "split_body": job["split_body"]}
     arrays = [np.asarray(a, np.float64) for a in (source, renderer.style.frames, renderer.style.stylized_joints,
                                                   target_joints)]
+    if ground_travel is not None:
+        arrays.append(np.asarray(ground_travel, np.float64))
     h = hashlib.sha256(json.dumps({"version": MOTION_CACHE_VERSION, "params": params, "native": _native_stamp(),
                                    "shapes": [a.shape for a in arrays]}, sort_keys=True).encode())
     for a in arrays:
@@ -134,21 +143,25 @@ def stylized_motion(job, renderer, source, target_name, target_joints):
     try:
         with np.load(path, allow_pickle=False) as z:
             if str(z["key"]) == key:
-                return z["stylized"], z["vote_source"], z["vote_weight"]
+                return z["stylized"], {str(p): (z["vote_source_" + str(p)], z["vote_weight_" + str(p)])
+                                       for p in z["vote_parts"]}
     except (OSError, KeyError, ValueError):
         pass
-    stylized, vote_src, vote_w = renderer.stylize_motion(arrays[0], arrays[3], **params)
+    stylized, votes = renderer.stylize_motion(arrays[0], arrays[3], ground_travel=ground_travel, **params)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = frame_ranges.temporary_name(path, ".npz")
+    per_part = {}
+    for part, (vs, vw) in votes.items():
+        per_part["vote_source_" + part], per_part["vote_weight_" + part] = vs, vw
     try:
-        np.savez(tmp, key=np.array(key), stylized=stylized, vote_source=vote_src, vote_weight=vote_w)
+        np.savez(tmp, key=np.array(key), stylized=stylized, vote_parts=np.array(sorted(votes)), **per_part)
         os.replace(tmp, path)
     except OSError as exc:
         if os.path.exists(tmp):
             os.remove(tmp)
         raise PipelineError("cache: cannot write the motion stage of target '%s' to '%s' (%s)"
                             % (target_name, path, exc.strerror or exc)) from None
-    return stylized, vote_src, vote_w
+    return stylized, votes
 
 
 def prepare_targets(job, targets=None, cancel=None):
@@ -200,7 +213,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                   job["frame_range"]), file=sys.stderr, flush=True)
             written[t["name"]] = []
             continue
-        stylized, vote_src, vote_w = session.motion(t)
+        stylized, votes = session.motion(t)
         target_key = _target_key(job, session.cache, session.skels["source"].joints, tskel.joints, t["name"])
         key_of = lambda f, tk=target_key: frame_key(tk, f)
         todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of, existing=out_cfg["existing"],
@@ -212,8 +225,8 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             if _cancelled(cancel):
                 raise _native.Cancelled("cancelled")
             k = f - 1
-            voted = transfer.painted_vote(vote_src[k], vote_w[k], style.frames, renderer.max_voted)
-            g = renderer.guides(voted, stylized[k], mode=job["blend"])
+            voted, layer_weights = renderer.frame_vote(votes, k)
+            g = renderer.guides(voted, stylized[k], mode=job["blend"], layer_weights=layer_weights)
             image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
             path = frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"])
             extra = {}
@@ -251,7 +264,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in chosen]
         written[t["name"]] = paths
         if set(chosen) >= set(whole):
-            _target_summary(session, t, whole, (stylized, vote_src, vote_w))
+            _target_summary(session, t, whole, votes)
     return written
 
 
@@ -270,27 +283,26 @@ def finalize(job, targets=None, cancel=None):
                                 % (t["name"], frame_ranges._compact(missing), frame_ranges._compact(whole)))
     for t in wanted:
         n = len(session.skels["target " + t["name"]].joints)
-        _target_summary(session, t, target_frames(job["frame_range"], n, t["name"], "frame_range"), session.motion(t))
+        _target_summary(session, t, target_frames(job["frame_range"], n, t["name"], "frame_range"), session.motion(t)[1])
     return [t["name"] for t in wanted]
 
 
-def _target_summary(session, t, whole, motion_stage):
+def _target_summary(session, t, whole, votes):
     """The contact sheet and the preview movie of one target's whole range (every frame on disk)."""
     job, out_cfg = session.job, session.job["output"]
     paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in whole]
     if not whole:
         return
-    _, vote_src, vote_w = motion_stage
     if out_cfg["contact_sheet"]:
-        _contact_sheet(session.renderer, whole, vote_src, vote_w, session.skels["target " + t["name"]], paths,
-                       session.style)
+        _contact_sheet(session.renderer, whole, votes, session.skels["target " + t["name"]], paths)
     if out_cfg["preview"] and all(os.path.exists(p) for p in paths):
         outputs.preview_movie(paths, os.path.join(os.path.dirname(paths[0]), "preview.mp4"), job["fps"])
 
 
 # Job fields that change a target frame's pixels (besides the analysis, the motions, the target name
 # and the frame number); the workers, the frame range and the side outputs do not.
-_FRAME_FIELDS = ("N", "guide_weights", "smoothing", "foot_contacts", "blend", "synthesis", "seed")
+_FRAME_FIELDS = ("N", "guide_weights", "smoothing", "foot_contacts", "cyclic_source", "split_body", "blend",
+                 "synthesis", "seed")
 
 
 def _target_key(job, cache, source_joints, target_joints, target_name):
@@ -347,7 +359,7 @@ def _overlay(image, joints, skel):
     return np.concatenate([rgb * (1 - a) + g[..., :3] * a, np.ones_like(a)], axis=2)
 
 
-def _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style, columns=8):
+def _contact_sheet(renderer, chosen, votes, tskel, paths, columns=8):
     """Rows: target skeleton, skeleton-only baseline (template stretched onto the skeleton), ToonSynth."""
     picks = sorted(set(np.linspace(0, len(chosen) - 1, min(columns, len(chosen))).round().astype(int)))
     skel_row, base_row, ours_row = [], [], []
@@ -355,8 +367,8 @@ def _contact_sheet(renderer, chosen, vote_src, vote_w, tskel, paths, style, colu
         k = chosen[c] - 1
         skel_row.append(render_guide(tskel.joints[k], tskel.names, tskel.parents, tskel.width, tskel.height,
                                      label="%d" % chosen[c]))
-        voted = transfer.painted_vote(vote_src[k], vote_w[k], style.frames, renderer.max_voted)
-        base_row.append(renderer.guides(voted, tskel.joints[k], mode="skeleton")["rgba"])
+        voted, layer_weights = renderer.frame_vote(votes, k)
+        base_row.append(renderer.guides(voted, tskel.joints[k], mode="skeleton", layer_weights=layer_weights)["rgba"])
         ours_row.append(_native.read_image(paths[c]))
     root = os.path.dirname(paths[0])
     outputs.contact_sheet([("target skeleton", skel_row), ("skeleton only", base_row), ("ToonSynth", ours_row)],
