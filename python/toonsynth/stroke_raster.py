@@ -1,0 +1,146 @@
+"""Strokes and fills of one drawing layer -> a straight-alpha RGBA image (the exemplar-layer PNG).
+
+The Grease Pencil export (addon/toonsynth/painting.py) reads every stroke of a layer in Blender, projects
+it through the ToonSynth camera and hands it here as plain arrays, so the rasterizing runs on a worker
+thread, headless, without Blender's renderer or the user's render settings. A stroke is what Grease
+Pencil draws for a solid material: a line of round-capped, round-joined segments whose width varies
+with the points' pressure (a union of capsules), and/or the polygon of its points filled. Colours are
+straight (not premultiplied) RGBA in [0, 1], already in the output's colour space; strokes are
+composited front over back in list order, each fill under its own line, as Grease Pencil draws them.
+
+Pixel coordinates are the skeleton's: x right, y down, the image's top-left corner at (0, 0), pixel
+centres at half-integers.
+"""
+import cv2
+import numpy as np
+
+_SHIFT = 4                  # cv2 sub-pixel bits: polygon corners are placed to 1/16 px
+_FILL_SUPERSAMPLE = 4       # fills: coverage from 4 x 4 samples per pixel
+
+
+class Stroke:
+    """points (N, 2) px; radii (N,) px (half line widths); color (N, 4) or (4,) straight RGBA of the line
+    (None: no line); fill (4,) straight RGBA of the filled polygon (None: no fill)."""
+
+    __slots__ = ("points", "radii", "color", "fill")
+
+    def __init__(self, points, radii=None, color=None, fill=None):
+        self.points = np.asarray(points, np.float64).reshape(-1, 2)
+        n = len(self.points)
+        self.radii = np.zeros(n) if radii is None else np.broadcast_to(np.asarray(radii, np.float64), (n,))
+        self.color = None if color is None else np.broadcast_to(np.asarray(color, np.float64), (n, 4))
+        self.fill = None if fill is None else np.asarray(fill, np.float64).reshape(4)
+
+
+def _box(points, pad, width, height):
+    lo = np.floor(points.min(axis=0) - pad - 1).astype(int)
+    hi = np.ceil(points.max(axis=0) + pad + 1).astype(int)
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    x1, y1 = min(hi[0], width), min(hi[1], height)
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+def _line_coverage(points, radii, box, track_owner):
+    """Coverage in [0, 1] of the union of capsules along the points over `box` (the distance of each
+    pixel centre to the nearest segment against the radius interpolated there, ramped over one pixel
+    for antialiasing); with track_owner also the segment nearest to each pixel (per-point colours)."""
+    x0, y0, x1, y1 = box
+    cov = np.zeros((y1 - y0, x1 - x0), np.float32)
+    best = np.full(cov.shape, np.inf, np.float32) if track_owner else None
+    owner = np.zeros(cov.shape, np.int32) if track_owner else None
+    segments = [(i, i + 1) for i in range(len(points) - 1)] or [(0, 0)]
+    for i, j in segments:
+        a, b, ra, rb = points[i], points[j], radii[i], radii[j]
+        sub = _box(np.array([a, b]), max(ra, rb), x1, y1)
+        if sub is None:
+            continue
+        sx0, sy0, sx1, sy1 = max(sub[0], x0), max(sub[1], y0), sub[2], sub[3]
+        if sx1 <= sx0 or sy1 <= sy0:
+            continue
+        px = (np.arange(sx0, sx1) + 0.5)[None, :] - a[0]
+        py = (np.arange(sy0, sy1) + 0.5)[:, None] - a[1]
+        d = b - a
+        dd = float(d @ d)
+        t = np.clip((px * d[0] + py * d[1]) / dd, 0.0, 1.0) if dd > 1e-18 else np.zeros((1, 1))
+        dist = np.hypot(px - t * d[0], py - t * d[1])
+        edge = (ra + t * (rb - ra)) - dist       # > 0 inside the capsule
+        c = np.clip(edge + 0.5, 0.0, 1.0).astype(np.float32)
+        view = cov[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
+        np.maximum(view, c, out=view)
+        if track_owner:
+            bview = best[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
+            closer = -edge < bview
+            bview[closer] = -edge[closer]
+            owner[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0][closer] = i
+    return cov, owner
+
+
+def _fill_coverage(points, box):
+    """Coverage of the points' polygon over `box` from a supersampled even-odd fill."""
+    x0, y0, x1, y1 = box
+    k = _FILL_SUPERSAMPLE
+    fine = np.zeros(((y1 - y0) * k, (x1 - x0) * k), np.uint8)
+    # Fine pixel centres sit at fine integer + 0.5; cv2 puts them at integers.
+    corners = np.round(((points - (x0, y0)) * k - 0.5) * (1 << _SHIFT)).astype(np.int32)
+    cv2.fillPoly(fine, [corners], 1, cv2.LINE_8, _SHIFT)
+    return fine.reshape(y1 - y0, k, x1 - x0, k).mean(axis=(1, 3), dtype=np.float32)
+
+
+def _over(premult, box, coverage, rgba):
+    """Composite straight `rgba` ((4,) or per pixel (h, w, 4)) times `coverage` over the premultiplied image."""
+    x0, y0, x1, y1 = box
+    a = coverage * (rgba[..., 3] if np.ndim(rgba) == 3 else float(rgba[3]))
+    rgb = rgba[..., :3] if np.ndim(rgba) == 3 else np.asarray(rgba[:3], np.float32)
+    dst = premult[y0:y1, x0:x1]
+    dst *= (1.0 - a)[..., None]
+    dst[..., :3] += rgb * a[..., None]
+    dst[..., 3] += a
+
+
+def rasterize_layer(strokes, width, height):
+    """The layer's strokes -> (height, width, 4) uint8 straight-alpha RGBA."""
+    premult = np.zeros((height, width, 4), np.float32)
+    drawn = []
+    for s in strokes:
+        if len(s.points) == 0 or not np.isfinite(s.points).all():
+            continue
+        if s.fill is not None and len(s.points) >= 3:
+            box = _box(s.points, 0.0, width, height)
+            if box is not None:
+                _over(premult, box, _fill_coverage(s.points, box), s.fill.astype(np.float32))
+                drawn.append(box)
+        if s.color is not None:
+            box = _box(s.points, float(np.max(s.radii)), width, height)
+            if box is None:
+                continue
+            drawn.append(box)
+            colors = s.color.astype(np.float32)
+            uniform = bool((colors == colors[0]).all())
+            coverage, owner = _line_coverage(s.points, s.radii, box, not uniform)
+            if uniform:
+                _over(premult, box, coverage, colors[0])
+            else:
+                _over(premult, box, coverage, colors[owner])
+    out = np.zeros((height, width, 4), np.uint8)
+    if drawn:  # only the strokes' bounding box needs converting: the rest stays transparent
+        x0, y0 = min(b[0] for b in drawn), min(b[1] for b in drawn)
+        x1, y1 = max(b[2] for b in drawn), max(b[3] for b in drawn)
+        out[y0:y1, x0:x1] = straight_rgba8(premult[y0:y1, x0:x1])
+    return out
+
+
+def straight_rgba8(premult):
+    """Premultiplied float RGBA -> straight uint8 RGBA (colour where alpha is 0 is black)."""
+    alpha = np.clip(premult[..., 3:4], 0.0, 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rgb = np.where(alpha > 0, premult[..., :3] / np.maximum(alpha, 1e-12), 0.0)
+    out = np.concatenate([np.clip(rgb, 0.0, 1.0), alpha], axis=2)
+    return (out * 255.0 + 0.5).astype(np.uint8)
+
+
+def linear_to_srgb(c):
+    """Blender's linear scene colours -> sRGB-encoded values (the PNG's colour space); alpha kept."""
+    c = np.asarray(c, np.float64).copy()
+    rgb = np.clip(c[..., :3], 0.0, None)
+    c[..., :3] = np.where(rgb <= 0.0031308, rgb * 12.92, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
+    return c
