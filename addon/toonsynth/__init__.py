@@ -21,7 +21,8 @@ _modules = []
 def _submodules():
     # Imported lazily so a missing compiled module still lets the add-on register and explain itself.
     from . import bvh_import, operators, panel, properties
-    return [properties, bvh_import, operators, panel]
+    from . import painting, paint_panel, results, review  # Grease Pencil path: paint, review, results
+    return [properties, bvh_import, operators, panel, painting, review, results, paint_panel]
 
 
 def register():

@@ -59,7 +59,7 @@ def _turn(layer, names, stylized, source):
     return float(np.degrees(abs(np.arctan2(u[0] * w[1] - u[1] * w[0], u @ w))))
 
 
-def review_frame(analyzer, style, k, painted_layers):
+def review_frame(analyzer, style, k, painted_layers, iou_min=IOU_MIN, turn_max_deg=TURN_MAX_DEG):
     """Fit of painted frame k (index into style.frames): dict frame, layers [{name, outline (M, 2),
     lattice (E, 2, 2), iou, flipped, turn_deg, bad}], stylized (J, 2), source (J, 2), bad [text]."""
     names = analyzer.puppet["joint_names"]
@@ -77,9 +77,9 @@ def review_frame(analyzer, style, k, painted_layers):
         entry = {"name": layer["name"], "outline": outline, "lattice": lattice_edges(mesh, d), "iou": iou,
                  "flipped": _flipped(mesh, d), "turn_deg": _turn(layer, names, stylized, source)}
         why = []
-        if iou < IOU_MIN:
-            why.append("overlap %.2f < %.2f" % (iou, IOU_MIN))
-        if entry["turn_deg"] > TURN_MAX_DEG:
+        if iou < iou_min:
+            why.append("overlap %.2f < %.2f" % (iou, iou_min))
+        if entry["turn_deg"] > turn_max_deg:
             why.append("turned %.0f° from the skeleton" % entry["turn_deg"])
         if entry["flipped"]:
             why.append("%d folded lattice triangles" % entry["flipped"])

@@ -1,0 +1,497 @@
+"""Paint the exemplar in Grease Pencil: Set Up Painting and Export Exemplar from Grease Pencil.
+
+Set Up Painting makes (or reuses) a Grease Pencil object facing the ToonSynth camera (the scene camera,
+or for the automatic side view a camera made from its projection) with one GP layer per puppet layer,
+back to front, each with its own colour (a material per layer), the drawing guides as the camera's
+background image sequence, the timeline on the source frames (timeline frame f = source frame f - 1 =
+guide_000f.png) and onion skinning on.
+
+Export reads every stroke of every layer at every keyed frame on the main thread (points, pressure,
+strength, vertex colours, materials, layer opacity and tint, after the object's modifiers), projects them
+through the source skeleton's own projection and hands plain arrays to a worker thread, which
+rasterizes each layer alone (core.stroke_raster) into exemplar/NNNN/<layer>.png: full frame, straight
+alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
+and it runs under --background without a GPU. What it does not reproduce: textured or gradient
+materials (their base colour is used, with a warning), shader effects, layer blend modes other than
+Regular, brush textures.
+
+Grease Pencil API: everything version-specific is in the "GPv2" section below (Blender 3.4-4.2).
+Blender 4.3+ (GPv3) replaced it: object type 'GREASEPENCIL', data with layers[].frames[].drawing whose
+points are attributes ('position', 'radius' in world units, 'opacity', 'vertex_color'), materials and
+onion skinning moved. That API is not implemented or tested here: on 4.3+ the operators say so.
+"""
+import json
+import os
+import shutil
+import time
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from . import operators
+from .core.drawing_guides import guide_path, write_guides
+from .core.puppet_file import load_puppet, write_rgba
+from .core.skeleton_file import save_skeleton
+from .core.stroke_raster import Stroke, linear_to_srgb, rasterize_layer
+
+GP_OBJECT = "ToonSynth Painting"
+CAMERA_OBJECT = "ToonSynth Camera"
+EXPORT_MARKER = ".toonsynth_gp_frames.json"  # in the exemplar folder: the frames the last export wrote
+PAINT_DISTANCE = 10.0  # the drawing plane's distance in front of the camera (world units)
+# Back to front for the default side view (the character's left side is the far side).
+DEFAULT_LAYERS = ["l_upper_arm", "l_forearm", "l_thigh", "l_shin", "l_foot", "torso", "head",
+                  "r_thigh", "r_shin", "r_foot", "r_upper_arm", "r_forearm"]
+
+
+# ---- GPv2 (Blender 3.4-4.2): every Grease Pencil data access of the add-on ----------------------
+
+def check_gp_api():
+    if bpy.app.version >= (4, 3, 0):
+        raise operators.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
+                                   "support yet (tested on 3.4): paint outside Blender and use Exemplar"
+                                   % bpy.app.version_string)
+
+
+def _new_gp_object(name):
+    data = bpy.data.grease_pencils.new(name)
+    return bpy.data.objects.new(name, data)
+
+
+def _is_gp(obj):
+    return obj is not None and obj.type == "GPENCIL"
+
+
+def _gp_setup_layers(gpd, names, materials, obj):
+    """One layer per name, stacked in the given order (first = back), onion skinning on."""
+    for name in names:
+        layer = gpd.layers.get(name) or gpd.layers.new(name, set_active=False)
+        layer.use_onion_skinning = True
+    for i, name in enumerate(names):  # layers[0] is drawn at the back
+        layer = gpd.layers[name]
+        current = list(gpd.layers).index(layer)
+        while current > i:
+            gpd.layers.move(layer, "DOWN")
+            current -= 1
+        while current < i:
+            gpd.layers.move(layer, "UP")
+            current += 1
+    gpd.use_onion_skinning = True
+    gpd.onion_mode = "RELATIVE"  # the neighbouring keyframes (the painted frames), one either side
+    gpd.ghost_before_range = gpd.ghost_after_range = 1
+    for name, mat in zip(names, materials):
+        gpd.layers[name].channel_color = mat.grease_pencil.color[:3]
+    gpd.layers.active = gpd.layers[names[-1]]
+
+
+def gp_material(name, rgb):
+    """A solid stroke + fill Grease Pencil material (the layer's swatch)."""
+    mat = bpy.data.materials.get(name)
+    if mat is None:
+        mat = bpy.data.materials.new(name)
+        bpy.data.materials.create_gpencil_data(mat)
+    gs = mat.grease_pencil
+    gs.show_stroke, gs.show_fill = True, True
+    gs.color = tuple(rgb) + (1.0,)
+    gs.fill_color = tuple(v * 0.8 + 0.2 for v in rgb) + (1.0,)
+    return mat
+
+
+def gp_keyed_frames(obj):
+    """Sorted timeline frames at which any layer of the GP object has a keyframe."""
+    return sorted({f.frame_number for layer in obj.data.layers for f in layer.frames})
+
+
+def _layer_strokes(obj, layer, matrix, warnings):
+    """The strokes of the layer's frame shown at the current scene frame: (world points (N, 3), world
+    radii (N,), line RGBA (N, 4) linear or None, fill RGBA (4,) linear or None, dots)."""
+    frame = layer.active_frame
+    if frame is None:
+        return []
+    gpd = obj.data
+    pix = gpd.pixel_factor
+    screen_space = gpd.stroke_thickness_space == "SCREENSPACE"
+    scale = float(np.mean(matrix.to_scale()))
+    out = []
+    for st in frame.strokes:
+        n = len(st.points)
+        if n == 0 or st.material_index >= len(obj.material_slots):
+            continue
+        mat = obj.material_slots[st.material_index].material
+        gs = mat.grease_pencil if mat is not None else None
+        if gs is None or gs.hide:
+            continue
+        co = np.empty(n * 3, np.float64)
+        st.points.foreach_get("co", co)
+        pressure, strength, vcol = np.empty(n), np.empty(n), np.empty(n * 4)
+        st.points.foreach_get("pressure", pressure)
+        st.points.foreach_get("strength", strength)
+        st.points.foreach_get("vertex_color", vcol)
+        co = co.reshape(n, 3) @ np.array(matrix)[:3, :3].T + np.array(matrix)[:3, 3]
+        vcol = vcol.reshape(n, 4)
+        # The GP engine's line width: max(1, line_width * pressure * object scale + layer thickness change)
+        # pixel_factor / 1000 world units either side of the line (world-space thickness).
+        thick = np.maximum(1.0, st.line_width * pressure * scale + layer.line_change)
+        radii = thick * pix / 1000.0
+        line = fill = None
+        if gs.show_stroke:
+            base = np.array(gs.color, np.float64)
+            rgb = base[:3] * (1 - vcol[:, 3:]) + vcol[:, :3] * vcol[:, 3:]
+            line = np.concatenate([rgb, (base[3] * strength)[:, None]], axis=1)
+            if gs.stroke_style != "SOLID":
+                warnings.add("material '%s': its stroke texture is exported in its base colour" % mat.name)
+        if gs.show_fill and n >= 3:
+            base = np.array(gs.fill_color, np.float64)
+            vf = np.array(st.vertex_color_fill, np.float64)
+            fill = np.concatenate([base[:3] * (1 - vf[3]) + vf[:3] * vf[3], base[3:]])
+            if gs.fill_style != "SOLID":
+                warnings.add("material '%s': its %s fill is exported in its base colour"
+                             % (mat.name, gs.fill_style.lower()))
+        out.append((co, radii, line, fill, gs.mode != "LINE", screen_space))
+    return out
+
+
+def _layer_look(layer):
+    return float(layer.opacity), np.array(layer.tint_color, np.float64), float(layer.tint_factor)
+
+
+# ---- camera, layers, set-up ----------------------------------------------------------------------
+
+def camera_from_projection(scene, P, width, height, name=CAMERA_OBJECT):
+    """An orthographic camera (made or updated) whose world -> pixel map is the orthographic 3 x 4 P."""
+    P = np.asarray(P, np.float64)
+    s = np.linalg.norm(P[0, :3])
+    right, up = P[0, :3] / s, -P[1, :3] / s
+    back = np.cross(right, up)  # the camera looks along -back
+    centre = right * (width / 2 - P[0, 3]) / s + up * (P[1, 3] - height / 2) / s
+    obj = bpy.data.objects.get(name)
+    if obj is None or obj.type != "CAMERA":
+        obj = bpy.data.objects.new(name, bpy.data.cameras.new(name))
+    if obj.name not in scene.collection.objects and not any(obj.name in c.objects for c in scene.collection.children_recursive):
+        scene.collection.objects.link(obj)
+    obj.data.type = "ORTHO"
+    obj.data.ortho_scale = max(width, height) / s
+    obj.data.sensor_fit = "AUTO"
+    obj.data.shift_x = obj.data.shift_y = 0.0
+    obj.data.clip_start, obj.data.clip_end = 0.1, 1000.0
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, up, back, centre + back * 100
+    obj.matrix_world = Matrix(m.tolist())
+    return obj
+
+
+def toonsynth_camera(context, skel):
+    """The camera the source skeleton is projected through: the scene camera (Scene Camera mode), else an
+    orthographic 'ToonSynth Camera' made from the automatic side view (made the scene camera)."""
+    s, scene = context.scene.toonsynth, context.scene
+    if s.camera_mode == "SCENE":
+        if scene.camera is None:
+            raise operators.PanelError("Camera: scene '%s' has no camera" % scene.name)
+        return scene.camera
+    if abs(skel.projection[2, :3]).max() > 1e-12:
+        raise operators.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
+    cam = camera_from_projection(scene, skel.projection, skel.width, skel.height)
+    scene.camera = cam
+    return cam
+
+
+def painting_layers(s):
+    """The GP layer names back to front: the puppet's layers, else Layer Order, else the exemplar's
+    layers.txt, else the user guide's twelve typical layers; and where they came from."""
+    folder = bpy.path.abspath(s.puppet_dir) if s.puppet_dir.strip() else ""
+    if folder and os.path.isfile(os.path.join(folder, "puppet.json")):
+        return [l["name"] for l in load_puppet(folder)["layers"]], "the puppet"
+    if s.puppet_layers.strip():
+        return [n.strip() for n in s.puppet_layers.split(",") if n.strip()], "Layer Order"
+    ex = bpy.path.abspath(s.exemplar_dir) if s.exemplar_dir.strip() else ""
+    order = os.path.join(ex, operators.LAYER_ORDER_FILE)
+    if ex and os.path.isfile(order):
+        with open(order, encoding="utf-8") as f:
+            return [ln.strip() for ln in f if ln.strip()], order
+    return list(DEFAULT_LAYERS), "the default layers"
+
+
+def layer_swatch(i, n):
+    """A distinct, saturated colour per layer (hues spread by the golden angle)."""
+    import colorsys
+    return colorsys.hsv_to_rgb((i * 0.618034) % 1.0, 0.75, 0.9)
+
+
+def gp_painting_object(context, create=True):
+    obj = bpy.data.objects.get(GP_OBJECT)
+    if _is_gp(obj) or not create:
+        return obj if _is_gp(obj) else None
+    obj = _new_gp_object(GP_OBJECT)
+    context.scene.collection.objects.link(obj)
+    return obj
+
+
+def set_up_painting(context):
+    """Make or reuse the painting object, layers, swatches, guides background, timeline, onion skin;
+    returns (object, layer names, where the names came from, number of source frames)."""
+    check_gp_api()
+    s, scene = context.scene.toonsynth, context.scene
+    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    skel = operators.source_skeleton(context, out)
+    names, origin = painting_layers(s)
+    if len(set(names)) != len(names) or not names:
+        raise operators.PanelError("Layer Order: layer names must be unique and not empty")
+    cam = toonsynth_camera(context, skel)
+    guides = os.path.join(out, operators.GUIDES_DIR)
+    if operators.guides_drift(out, skel) is not None or not os.path.isfile(guide_path(guides, 0)):
+        write_guides(skel, guides)
+        save_skeleton(os.path.join(guides, operators.GUIDES_SKELETON), skel)
+    n = len(skel.joints)
+
+    obj = gp_painting_object(context)
+    obj.matrix_world = cam.matrix_world @ Matrix.Translation((0.0, 0.0, -PAINT_DISTANCE))
+    obj.data.pixel_factor = 1.0
+    materials = [gp_material("ToonSynth %s" % name, layer_swatch(i, len(names))) for i, name in enumerate(names)]
+    for mat in materials:
+        if mat.name not in obj.data.materials:
+            obj.data.materials.append(mat)
+    _gp_setup_layers(obj.data, names, materials, obj)
+
+    # The drawing guides behind the strokes: guide_0001.png at timeline frame 1.
+    img_name = "ToonSynth Guides"
+    old = bpy.data.images.get(img_name)
+    if old is not None:
+        bpy.data.images.remove(old)
+    img = bpy.data.images.load(guide_path(guides, 0))
+    img.name, img.source = img_name, "SEQUENCE"
+    cd = cam.data
+    bg = next((b for b in cd.background_images if b.image is None or b.image.name == img_name), None) \
+        or cd.background_images.new()
+    bg.image, bg.alpha, bg.display_depth, bg.frame_method = img, 0.6, "BACK", "FIT"
+    bg.image_user.frame_start, bg.image_user.frame_duration, bg.image_user.frame_offset = 1, n, 0
+    bg.image_user.use_auto_refresh = True
+    cd.show_background_images = True
+
+    scene.frame_start, scene.frame_end = 1, n
+    scene.render.resolution_x, scene.render.resolution_y = skel.width, skel.height
+    scene.render.resolution_percentage = 100
+    ts = scene.tool_settings
+    ts.gpencil_stroke_placement_view3d = "ORIGIN"
+    ts.gpencil_sculpt.lock_axis = "VIEW"
+    if not s.exemplar_dir.strip():
+        s.exemplar_dir = os.path.join(out, "exemplar")
+    return obj, names, origin, n
+
+
+# ---- export ------------------------------------------------------------------------------------
+
+def _view_dirs(P, pts):
+    """Unit viewing directions (camera to point) at world points under the 3 x 4 projection P."""
+    P = np.asarray(P, np.float64)
+    if np.abs(P[2, :3]).max() < 1e-12:  # orthographic: one direction
+        d = np.cross(P[0, :3], P[1, :3])
+        return np.broadcast_to(d / np.linalg.norm(d), pts.shape)
+    centre = np.linalg.svd(P)[2][-1]
+    centre = centre[:3] / centre[3]
+    d = pts - centre
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def project(P, pts):
+    h = pts @ P[:, :3].T + P[:, 3]
+    return h[:, :2] / h[:, 2:3]
+
+
+def _pixel_strokes(items, P, look):
+    """World strokes of one layer -> stroke_raster.Strokes in output pixels (sRGB colours)."""
+    opacity, tint, tint_factor = look
+    strokes = []
+    for co, radii, line, fill, dots, screen_space in items:
+        px = project(P, co)
+        if screen_space:
+            rpx = radii * 1000.0 / 2.0  # screen-space thickness is a width in pixels
+        else:
+            view = _view_dirs(P, co)
+            side = np.cross(view, np.where(np.abs(view[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]]))
+            side /= np.linalg.norm(side, axis=1, keepdims=True)
+            rpx = np.linalg.norm(project(P, co + side * radii[:, None]) - px, axis=1)
+
+        def look_of(rgba):
+            if rgba is None:
+                return None
+            rgba = np.array(rgba, np.float64)
+            rgba[..., :3] = rgba[..., :3] * (1 - tint_factor) + tint[:3] * tint_factor
+            rgba[..., 3] *= opacity
+            return linear_to_srgb(rgba)
+        line, fill = look_of(line), look_of(fill)
+        if dots and line is not None:
+            strokes += [Stroke(px[i:i + 1], rpx[i:i + 1], line[i]) for i in range(len(px))]
+            line = None
+        if line is not None or fill is not None:
+            strokes.append(Stroke(px, rpx, line, fill))
+    return strokes
+
+
+def collect_painting(context, obj, layer_names, projection, n_frames):
+    """Main thread: every keyed frame's strokes per layer in pixels: {exemplar frame: {layer: [Stroke]}},
+    plus warnings. The scene frame is stepped through the keyed frames (modifiers, animated object) and
+    restored."""
+    missing = [n for n in layer_names if obj.data.layers.get(n) is None]
+    if missing:
+        raise operators.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
+                                   "puppet layer)" % (obj.name, missing[0]))
+    keyed = gp_keyed_frames(obj)
+    if not keyed:
+        raise operators.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
+                                   % obj.name)
+    outside = [f for f in keyed if not 1 <= f <= n_frames]
+    if outside:
+        raise operators.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
+                                   "(timeline frame f is source frame f - 1)" % (outside[0], n_frames))
+    scene = context.scene
+    current = scene.frame_current
+    warnings, frames = set(), {}
+    try:
+        for f in keyed:
+            scene.frame_set(f)
+            ev = obj.evaluated_get(context.evaluated_depsgraph_get())
+            frames[f - 1] = {name: _pixel_strokes(_layer_strokes(ev, ev.data.layers[name], ev.matrix_world, warnings),
+                                                  projection, _layer_look(ev.data.layers[name]))
+                             for name in layer_names}
+    finally:
+        scene.frame_set(current)
+    return frames, sorted(warnings)
+
+
+def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=None, cancel=None, workers=0):
+    """Worker thread (no bpy): rasterize every layer of every frame into exemplar_dir/NNNN/<layer>.png and
+    write layers.txt. Each frame folder is written under a temporary name and renamed, so a cancelled
+    export leaves only complete frames; frames the previous export wrote and that are no longer keyed
+    are removed (other folders are left alone). Returns the frame numbers written."""
+    import concurrent.futures
+    os.makedirs(exemplar_dir, exist_ok=True)
+    marker = os.path.join(exemplar_dir, EXPORT_MARKER)
+    previous = []
+    if os.path.isfile(marker):
+        try:
+            with open(marker) as fh:
+                previous = [int(v) for v in json.load(fh)]
+        except (ValueError, TypeError, OSError):
+            previous = []
+    order = os.path.join(exemplar_dir, operators.LAYER_ORDER_FILE)
+    with open(order + ".tmp", "w", encoding="utf-8") as fh:
+        fh.write("\n".join(layer_names) + "\n")
+    os.replace(order + ".tmp", order)
+    items = [(i, name) for i in sorted(frames) for name in layer_names]
+    pid = os.getpid()
+    done = [0]
+
+    def one(item):
+        if cancel is not None and cancel.is_set():
+            from .core import _native
+            raise _native.Cancelled("cancelled")
+        i, name = item
+        rgba = rasterize_layer(frames[i][name], width, height)
+        write_rgba(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid), name + ".png"), rgba)
+        return item
+
+    for i in frames:
+        tmp = os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid))
+        shutil.rmtree(tmp, ignore_errors=True)
+        os.makedirs(tmp)
+    written = []
+    try:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=workers or min(4, os.cpu_count() or 1)) as pool:
+            remaining = {i: len(layer_names) for i in frames}
+            for i, name in pool.map(one, items):
+                done[0] += 1
+                remaining[i] -= 1
+                if remaining[i] == 0:
+                    final = os.path.join(exemplar_dir, "%04d" % i)
+                    if os.path.isdir(final):
+                        shutil.rmtree(final)
+                    os.replace(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)), final)
+                    written.append(i)
+                if progress:
+                    progress(done[0] / len(items), "frame %04d, layer %s" % (i, name))
+    finally:
+        for i in frames:
+            shutil.rmtree(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)), ignore_errors=True)
+    for i in previous:
+        if i not in frames and os.path.isdir(os.path.join(exemplar_dir, "%04d" % i)):
+            shutil.rmtree(os.path.join(exemplar_dir, "%04d" % i))
+    with open(marker + ".tmp", "w") as fh:
+        json.dump(sorted(frames), fh)
+    os.replace(marker + ".tmp", marker)
+    return written
+
+
+def prepare_export(context):
+    """Main thread: checks, strokes in pixels; returns (info, work(progress, cancel))."""
+    check_gp_api()
+    s = context.scene.toonsynth
+    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    obj = gp_painting_object(context, create=False)
+    if obj is None:
+        raise operators.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
+    skel = operators.source_skeleton(context, out)
+    names = [l.info for l in obj.data.layers]
+    wanted, _ = painting_layers(s)
+    if set(wanted) <= set(names):
+        names = wanted
+    t0 = time.monotonic()
+    frames, warnings = collect_painting(context, obj, names, skel.projection, len(skel.joints))
+    exemplar = operators._folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
+        else os.path.join(out, "exemplar")
+    info = {"exemplar": exemplar, "frames": sorted(frames), "layers": names, "warnings": warnings,
+            "collect_s": time.monotonic() - t0}
+
+    def work(progress, cancel):
+        return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel)
+    return info, work
+
+
+class TOONSYNTH_OT_setup_painting(operators._Reporting, bpy.types.Operator):
+    """Make (or reuse) a Grease Pencil object in front of the ToonSynth camera with one layer per puppet
+    layer (back to front, a colour each), the drawing guides as the camera background, the timeline on
+    the source frames and onion skinning on"""
+    bl_idname = "toonsynth.setup_painting"
+    bl_label = "Set Up Painting"
+    bl_options = {"REGISTER", "UNDO"}
+
+    poll = classmethod(lambda cls, context: operators._settings_idle(context))
+
+    def run(self, context):
+        obj, names, origin, n = set_up_painting(context)
+        context.scene.toonsynth.status = "Painting: %d layers, frames 1-%d" % (len(names), n)
+        self.report({"INFO"}, "Grease Pencil '%s': %d layers from %s, timeline frames 1-%d = source frames 0-%d"
+                    % (obj.name, len(names), origin, n, n - 1))
+        return {"FINISHED"}
+
+
+class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.Operator):
+    """Write every layer of every keyed Grease Pencil frame alone as a full-frame, straight-alpha PNG
+    (exemplar/NNNN/<layer>.png, the output size); Esc cancels, leaving only complete frames"""
+    bl_idname = "toonsynth.export_gp_exemplar"
+    bl_label = "Export Exemplar from Grease Pencil"
+    verb = "Export"
+
+    def _prepare(self, context):
+        info, work = prepare_export(context)
+        for w in info["warnings"]:
+            self.report({"WARNING"}, w)
+        return info, work
+
+    def done_message(self, info, written):
+        s = bpy.context.scene.toonsynth
+        s.exemplar_dir = info["exemplar"]
+        return "Exported %d frames x %d layers = %d PNGs into %s" % (
+            len(written), len(info["layers"]), len(written) * len(info["layers"]), info["exemplar"])
+
+
+_classes = (TOONSYNTH_OT_setup_painting, TOONSYNTH_OT_export_gp_exemplar)
+
+
+def register():
+    for c in _classes:
+        bpy.utils.register_class(c)
+
+
+def unregister():
+    for c in reversed(_classes):
+        bpy.utils.unregister_class(c)

@@ -1,0 +1,309 @@
+"""The Grease Pencil path inside Blender: Set Up Painting, strokes drawn through bpy and exported per layer
+(checked against the strokes projected by Blender's own camera code), analyze + synthesize on the export,
+Review Registration, a pin added through the operator (only that frame re-analysed), results in the scene."""
+import os
+
+import bpy
+import cv2
+import numpy as np
+import pytest
+from bpy_extras.object_utils import world_to_camera_view
+from mathutils import Vector
+
+from test_headless_job import _camera_from_projection
+
+SIZE = 128
+
+
+def _pixel(scene, cam, world):
+    """Blender's own camera projection of a world point -> output pixel (x right, y down)."""
+    p = world_to_camera_view(scene, cam, Vector(world))
+    return np.array([p.x * scene.render.resolution_x, (1.0 - p.y) * scene.render.resolution_y])
+
+
+def _setup_scene(tmp, data, manifest, out_name="out"):
+    from toonsynth import bvh_import
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    _camera_from_projection(scene, manifest["projection"], SIZE, SIZE)
+    source = bvh_import.import_bvh(os.path.join(data, manifest["source"]["bvh"]))
+    source.name = "Walk"
+    target = bvh_import.import_bvh(os.path.join(data, manifest["targets"][1]["bvh"]))
+    target.name = "Run"
+    target.animation_data.action.name = "run"
+    s = scene.toonsynth
+    s.source_armature, s.source_action = source, source.animation_data.action
+    s.skip_tpose, s.camera_mode, s.in_place = False, "SCENE", False
+    s.resolution_x = s.resolution_y = SIZE
+    s.fps = manifest["fps"]
+    s.output_dir = str(tmp / out_name)
+    s.exemplar_dir = ""
+    s.puppet_dir = ""
+    s.puppet_layers = ",".join(l["name"] for l in manifest["template"]["layers"])
+    bpy.context.view_layer.objects.active = target
+    assert bpy.ops.toonsynth.target_add() == {"FINISHED"}
+    s.frame_range = "1-2"
+    return s
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory, addon):
+    from toonsynth.core.demo import write_demo
+    tmp = tmp_path_factory.mktemp("paint")
+    data = str(tmp / "data")
+    manifest = write_demo(data, size=SIZE, seed=5, frames=12, every=3, workers=1)
+    return tmp, data, manifest
+
+
+def _plane_point(obj, px, scene):
+    """The world point of the painting object's XY plane seen at output pixel px (Blender's camera)."""
+    from toonsynth import review
+    from toonsynth.projection import camera_projection
+    P = camera_projection(scene.camera, SIZE, SIZE, scene).matrix
+    m = np.array(obj.matrix_world)
+    return review.world_at_pixel(P, (m[:3, 3], m[:3, 0], m[:3, 1]), np.asarray(px, np.float64))
+
+
+def _stroke(frame, obj, mat_index, world_points, line_width, pressure=1.0, cyclic=False):
+    st = frame.strokes.new()
+    st.material_index, st.line_width, st.use_cyclic = mat_index, line_width, cyclic
+    st.points.add(len(world_points))
+    inv = obj.matrix_world.inverted()
+    for p, w in zip(st.points, world_points):
+        p.co = inv @ Vector(w)
+        p.pressure, p.strength = pressure, 1.0
+    return st
+
+
+def _distance_to_polyline(px, poly):
+    """Distance of every (N, 2) point to the polyline (M, 2)."""
+    best = np.full(len(px), np.inf)
+    for a, b in zip(poly[:-1], poly[1:]):
+        d = b - a
+        t = np.clip(((px - a) @ d) / max(d @ d, 1e-12), 0, 1)
+        best = np.minimum(best, np.linalg.norm(px - (a + t[:, None] * d), axis=1))
+    return best
+
+
+def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_them(demo):
+    from toonsynth import painting
+    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth.core.stroke_raster import linear_to_srgb
+    tmp, data, manifest = demo
+    s = _setup_scene(tmp, data, manifest, "strokes")
+    scene = bpy.context.scene
+    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
+    obj = bpy.data.objects[painting.GP_OBJECT]
+    names = [l["name"] for l in manifest["template"]["layers"]]
+    assert [l.info for l in obj.data.layers] == names  # back to front, as the puppet stacks them
+    assert obj.data.use_onion_skinning and (scene.frame_start, scene.frame_end) == (1, manifest["source"]["frames"])
+    bg = scene.camera.data.background_images[0]
+    assert bg.image.source == "SEQUENCE" and bg.image_user.frame_duration == manifest["source"]["frames"]
+    assert len({tuple(round(c, 3) for c in obj.material_slots[i].material.grease_pencil.color)
+                for i in range(len(names))}) == len(names)  # a distinct swatch per layer
+    # Layer l at timeline frame 1 and 4: a line of 3 points (material l) and a filled triangle (fill only).
+    fill_mat = painting.gp_material("Test Fill", (0.2, 0.6, 0.1))
+    fill_mat.grease_pencil.show_stroke = False
+    obj.data.materials.append(fill_mat)
+    fi = len(obj.material_slots) - 1
+    for i in range(len(names)):  # the swatches fill closed shapes too: these lines are open
+        obj.material_slots[i].material.grease_pencil.show_fill = False
+    drawn = {}
+    width_px = 6.0
+    ortho_px_per_unit = SIZE / scene.camera.data.ortho_scale
+    for l, name in enumerate(names):
+        layer = obj.data.layers[name]
+        for tf in (1, 4):
+            frame = next((f for f in layer.frames if f.frame_number == tf), None) or layer.frames.new(tf)
+            y = 10 + 8 * l + (tf - 1)
+            line_px = np.array([[10.0, y], [40.0 + l, y + 3], [60.0, y - 2.5]])
+            tri_px = np.array([[80.0, 20 + 7 * l], [110.0, 22 + 7 * l], [95.0, 30 + 7 * l]])
+            line_w = [_plane_point(obj, p, scene) for p in line_px]
+            tri_w = [_plane_point(obj, p, scene) for p in tri_px]
+            # line_width: GP thickness units, pixel_factor / 1000 world units each side of the line.
+            lw = int(round(width_px / 2 / ortho_px_per_unit * 1000.0))
+            _stroke(frame, obj, l, line_w, lw)
+            _stroke(frame, obj, fi, tri_w, 1, cyclic=True)
+            drawn[(tf - 1, name)] = (line_w, tri_w, lw / 1000.0 * ortho_px_per_unit)
+    render = {k: getattr(scene.render, k) for k in ("engine", "filepath", "resolution_x", "resolution_y",
+                                                    "film_transparent", "use_compositing", "use_sequencer")}
+    image_settings = (scene.render.image_settings.file_format, scene.render.image_settings.color_mode)
+    assert bpy.ops.toonsynth.export_gp_exemplar() == {"FINISHED"}
+    ex = tmp / "strokes" / "exemplar"
+    assert s.exemplar_dir == str(ex)
+    assert sorted(d for d in os.listdir(ex) if d.isdigit()) == ["0000", "0003"]
+    assert open(ex / "layers.txt").read().split() == names
+    assert s.status == "Exported 2 frames x %d layers = %d PNGs into %s" % (len(names), 2 * len(names), ex)
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE]
+    centres = np.stack([xs.ravel() + 0.5, ys.ravel() + 0.5], axis=1)
+    for (i, name), (line_w, tri_w, radius) in drawn.items():
+        rgba = read_rgba(str(ex / ("%04d" % i) / (name + ".png")))
+        assert rgba.shape == (SIZE, SIZE, 4)
+        a = rgba[..., 3].ravel() / 255.0
+        line = np.array([_pixel(scene, scene.camera, w) for w in line_w])
+        tri = np.array([_pixel(scene, scene.camera, w) for w in tri_w])
+        d_line = _distance_to_polyline(centres, line)
+        inside_tri = np.array([cv2.pointPolygonTest(tri.astype(np.float32), tuple(c), True) for c in centres])
+        covered = a > 0.5
+        # Position: every covered pixel is within 1 px of the drawn line's width or of the triangle ...
+        stray = covered & ~((d_line <= radius + 1.0) | (inside_tri >= -1.0))
+        assert not stray.any(), (i, name, radius, centres[stray][:5], d_line[stray][:5], inside_tri[stray][:5], line, tri)
+        # ... and coverage: everything deeper than 1 px inside the line or the triangle is covered.
+        assert covered[(d_line <= radius - 1.0) | (inside_tri >= 1.0)].all(), (i, name)
+        # Colour: the line is its layer's swatch, the triangle the fill material's, in sRGB.
+        mat = obj.material_slots[names.index(name)].material.grease_pencil
+        mid = np.round(line[1]).astype(int)
+        want = linear_to_srgb(np.array(mat.color))[:3] * 255
+        assert np.abs(rgba[mid[1], mid[0], :3] - want).max() <= 2, (rgba[mid[1], mid[0]], want)
+        c = np.round(tri.mean(axis=0)).astype(int)
+        want = linear_to_srgb(np.array(fill_mat.grease_pencil.fill_color))[:3] * 255
+        assert np.abs(rgba[c[1], c[0], :3] - want).max() <= 2
+        assert rgba[c[1], c[0], 3] == 255
+    # The user's render settings and the current frame were not touched by the export.
+    assert {k: getattr(scene.render, k) for k in render} == render
+    assert (scene.render.image_settings.file_format, scene.render.image_settings.color_mode) == image_settings
+    assert scene.frame_current == 1
+
+
+def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
+    """The demo's painted exemplar layers redrawn as filled Grease Pencil strokes (their outer contours),
+    with a fill material per layer of the layer's mean colour; returns {frame: {layer: alpha}}."""
+    from toonsynth import painting
+    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth.core.stroke_raster import linear_to_srgb  # noqa: F401
+    truth = {}
+    for l, name in enumerate(names):
+        layer = obj.data.layers[name]
+        for i in frames:
+            rgba = read_rgba(os.path.join(data, "exemplar", "layers", "%04d" % i, name + ".png"))
+            mask = (rgba[..., 3] > 127).astype(np.uint8)
+            contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            frame = next((f for f in layer.frames if f.frame_number == i + 1), None) or layer.frames.new(i + 1)
+            srgb = rgba[mask > 0, :3].mean(axis=0) / 255.0
+            lin = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+            mat = painting.gp_material("Demo %s %d" % (name, i), lin)
+            mat.grease_pencil.show_stroke = False
+            mat.grease_pencil.fill_color = tuple(lin) + (1.0,)
+            obj.data.materials.append(mat)
+            for c in contours:
+                pts = c.reshape(-1, 2).astype(np.float64) + 0.5
+                if len(pts) >= 3:
+                    _stroke(frame, obj, len(obj.material_slots) - 1,
+                            [_plane_point(obj, p, scene) for p in pts], 1, cyclic=True)
+            truth[(i, name)] = mask
+    return truth
+
+
+@pytest.fixture(scope="module")
+def gp_analysed(demo):
+    """The demo exemplar redrawn in Grease Pencil, exported, made into a puppet and analysed."""
+    from toonsynth import painting
+    tmp, data, manifest = demo
+    s = _setup_scene(tmp, data, manifest, "gp")
+    scene = bpy.context.scene
+    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
+    obj = bpy.data.objects[painting.GP_OBJECT]
+    names = [l["name"] for l in manifest["template"]["layers"]]
+    painted = sorted(int(d) for d in os.listdir(os.path.join(data, "exemplar", "layers")) if d.isdigit())
+    truth = _paint_demo_frames_in_gp(obj, scene, data, names, painted)
+    assert bpy.ops.toonsynth.export_gp_exemplar() == {"FINISHED"}
+    s.puppet_frame = 0
+    assert bpy.ops.toonsynth.create_puppet() == {"FINISHED"}
+    assert bpy.ops.toonsynth.analyze() == {"FINISHED"}
+    return s, tmp, data, manifest, truth, painted
+
+
+def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
+    from toonsynth.core import _native
+    from toonsynth.core.puppet_file import read_rgba
+    s, tmp, data, manifest, truth, painted = gp_analysed
+    ex = tmp / "gp" / "exemplar"
+    ious = []
+    for (i, name), mask in truth.items():
+        got = read_rgba(str(ex / ("%04d" % i) / (name + ".png")))[..., 3] > 127
+        ious.append((got & (mask > 0)).sum() / max(1, (got | (mask > 0)).sum()))
+    assert min(ious) > 0.9, min(ious)  # the exported silhouettes are the painted ones
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    for f in (1, 2):
+        img = _native.read_image(str(tmp / "gp" / "out" / "run" / ("%04d.png" % f)))
+        assert img.shape == (SIZE, SIZE, 4) and 0.03 < (img[..., 3] > 128).mean() < 0.6
+
+
+def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_reanalyses_only_that_frame(gp_analysed):
+    from toonsynth import painting, review
+    from toonsynth.core import analysis
+    s, tmp, data, manifest, truth, painted = gp_analysed
+    scene = bpy.context.scene
+    rs = scene.toonsynth_review
+    rs.frame_index = 0
+    assert bpy.ops.toonsynth.review_registration(step=1) == {"FINISHED"}
+    assert rs.frame_index == 1
+    img = bpy.data.images[review.REVIEW_IMAGE]
+    assert tuple(img.size) == (SIZE, SIZE)
+    assert (tmp / "gp" / "review" / ("%04d.png" % painted[1])).is_file()
+    st = review.load_review_state(bpy.context)
+    k, name = 1, "l_forearm" if "l_forearm" in st["analyzer"].layer_names else st["analyzer"].layer_names[-1]
+    l = st["analyzer"].layer_names.index(name)
+    before = np.asarray(st["style"].deformed[k][l]).copy()
+    v = len(before) // 2
+    obj = bpy.data.objects[painting.GP_OBJECT]
+    scene.cursor.location = _plane_point(obj, before[v], scene)
+    assert bpy.ops.toonsynth.add_pin(layer=name) == {"FINISHED"}
+    pin = review.pin_empties(painted[1])[0]
+    np.testing.assert_allclose(pin["toonsynth_template"], np.asarray(st["analyzer"].meshes[l].rest)[v])
+    delta = np.array([3.0, -2.0])
+    pin.location = _plane_point(obj, before[v] + delta, scene)  # the drag
+    cache = tmp / "gp" / "cache" / "style_puppet" / "frames"
+    others = {f: os.stat(cache / f).st_mtime_ns for f in os.listdir(cache) if f != "%04d.npz" % painted[1]}
+    calls = []
+    original = analysis.Analyzer.analyse
+    analysis.Analyzer.analyse = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
+    try:
+        assert bpy.ops.toonsynth.reanalyze_frame() == {"FINISHED"}
+    finally:
+        analysis.Analyzer.analyse = original
+    assert len(calls) == 1  # only the pinned frame was registered again ...
+    assert {f: os.stat(cache / f).st_mtime_ns for f in others} == others  # ... the others kept their checkpoints
+    import json
+    pins = json.load(open(tmp / "gp" / "exemplar" / ("%04d" % painted[1]) / "pins.json"))
+    assert len(pins) == 1 and pins[0]["layer"] == name
+    np.testing.assert_allclose(pins[0]["frame"], before[v] + delta, atol=1e-6)
+    after = np.asarray(review.load_review_state(bpy.context)["style"].deformed[k][l])
+    np.testing.assert_allclose(after[v] - before[v], delta, atol=0.05)  # moved by the pinned amount
+    assert s.status.startswith("Re-analysed frame %04d with 1 pins" % painted[1])
+
+
+def test_results_in_the_scene_fill_the_camera_view_and_alpha_over_at_the_targets_frames(gp_analysed):
+    s, tmp, data, manifest, truth, painted = gp_analysed
+    scene = bpy.context.scene
+    out = tmp / "gp" / "out" / "run"
+    n = len([f for f in os.listdir(out) if f.endswith(".png") and f[:-4].isdigit()])
+    assert bpy.ops.toonsynth.show_results() == {"FINISHED"}
+    plane = bpy.data.objects["ToonSynth Result run"]
+    corners = np.array([_pixel(scene, scene.camera, plane.matrix_world @ v.co) for v in plane.data.vertices])
+    np.testing.assert_allclose(corners, [[0, 0], [SIZE, 0], [SIZE, SIZE], [0, SIZE]], atol=1.0)
+    start = int(round(s.targets[0].action.frame_range[0]))
+    tex = next(nd for nd in plane.active_material.node_tree.nodes if nd.type == "TEX_IMAGE")
+    assert tex.image.source == "SEQUENCE" and tex.image_user.frame_start == start
+    assert tex.image_user.frame_duration == n
+    strip = scene.sequence_editor.sequences["ToonSynth Result run"]
+    assert strip.blend_type == "ALPHA_OVER" and strip.channel == 2
+    assert (strip.frame_final_start, strip.frame_final_duration) == (start, n)
+
+
+def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error(demo):
+    from toonsynth import painting
+    tmp, data, manifest = demo
+    _setup_scene(tmp, data, manifest, "bad")
+    with pytest.raises(RuntimeError, match=r"Grease Pencil: no 'ToonSynth Painting' object: use Set Up Painting first"):
+        bpy.ops.toonsynth.export_gp_exemplar()
+    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
+    obj = bpy.data.objects[painting.GP_OBJECT]
+    with pytest.raises(RuntimeError, match=r"has no keyframes: draw the exemplar frames first"):
+        bpy.ops.toonsynth.export_gp_exemplar()
+    obj.data.layers[0].frames.new(40)
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.toonsynth.export_gp_exemplar()
+    assert "keyframe at frame 40 is outside the source frames 1-12" in str(err.value)
+    assert len([ln for ln in str(err.value).splitlines() if ln.strip()]) == 1
+    assert not (tmp / "bad" / "exemplar").exists()
