@@ -40,10 +40,14 @@ def _box(points, pad, width, height):
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
+_CENTRES = np.arange(16384, dtype=np.float32) + np.float32(0.5)  # pixel centre coordinates (max image side)
+
+
 def _line_coverage(points, radii, box, track_owner):
     """Coverage in [0, 1] of the union of capsules along the points over `box` (the distance of each
     pixel centre to the nearest segment against the radius interpolated there, ramped over one pixel
-    for antialiasing); with track_owner also the segment nearest to each pixel (per-point colours)."""
+    for antialiasing); with track_owner also the point nearest to each pixel along the nearest segment
+    (per-point colours: each point's colour over its half of the segments either side)."""
     x0, y0, x1, y1 = box
     cov = np.zeros((y1 - y0, x1 - x0), np.float32)
     best = np.full(cov.shape, np.inf, np.float32) if track_owner else None
@@ -51,27 +55,33 @@ def _line_coverage(points, radii, box, track_owner):
     segments = [(i, i + 1) for i in range(len(points) - 1)] or [(0, 0)]
     for i, j in segments:
         a, b, ra, rb = points[i], points[j], radii[i], radii[j]
-        sub = _box(np.array([a, b]), max(ra, rb), x1, y1)
-        if sub is None:
-            continue
-        sx0, sy0, sx1, sy1 = max(sub[0], x0), max(sub[1], y0), sub[2], sub[3]
+        pad = max(ra, rb) + 1.0
+        sx0 = max(int(min(a[0], b[0]) - pad), x0)
+        sy0 = max(int(min(a[1], b[1]) - pad), y0)
+        sx1 = min(int(max(a[0], b[0]) + pad) + 2, x1)
+        sy1 = min(int(max(a[1], b[1]) + pad) + 2, y1)
         if sx1 <= sx0 or sy1 <= sy0:
             continue
-        px = (np.arange(sx0, sx1) + 0.5)[None, :] - a[0]
-        py = (np.arange(sy0, sy1) + 0.5)[:, None] - a[1]
-        d = b - a
+        px = _CENTRES[sx0:sx1][None, :] - np.float32(a[0])
+        py = _CENTRES[sy0:sy1][:, None] - np.float32(a[1])
+        d = (b - a).astype(np.float32)
         dd = float(d @ d)
-        t = np.clip((px * d[0] + py * d[1]) / dd, 0.0, 1.0) if dd > 1e-18 else np.zeros((1, 1))
-        dist = np.hypot(px - t * d[0], py - t * d[1])
-        edge = (ra + t * (rb - ra)) - dist       # > 0 inside the capsule
-        c = np.clip(edge + 0.5, 0.0, 1.0).astype(np.float32)
+        if dd > 1e-18:
+            t = np.minimum(np.maximum((px * d[0] + py * d[1]) * np.float32(1.0 / dd), 0.0), 1.0)
+            dist = np.hypot(px - t * d[0], py - t * d[1])
+            edge = np.float32(ra) + t * np.float32(rb - ra) - dist   # > 0 inside the capsule
+        else:
+            t = np.zeros((1, 1), np.float32)
+            edge = np.float32(ra) - np.hypot(px, py)
+        c = np.minimum(np.maximum(edge + np.float32(0.5), 0.0), 1.0)
         view = cov[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
         np.maximum(view, c, out=view)
         if track_owner:
             bview = best[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
             closer = -edge < bview
             bview[closer] = -edge[closer]
-            owner[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0][closer] = i
+            nearest = np.broadcast_to(np.where(t < 0.5, i, j), edge.shape)  # the segment's nearer end point
+            owner[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0][closer] = nearest[closer]
     return cov, owner
 
 
