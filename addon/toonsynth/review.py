@@ -32,8 +32,10 @@ _state = {}  # the loaded analysis, kept between clicks: key -> (analyzer, style
 def _layer_items(self, context):
     st = _state.get("current")
     names = st["analyzer"].layer_names if st else []
-    return [("", "Nearest to the 3D Cursor", "The layer whose registered lattice is nearest to the 3D cursor")] + \
-        [(n, n, "Pin layer '%s'" % n) for n in names]
+    # Blender keeps no reference to dynamic enum strings: the list is held here.
+    _state["layer_items"] = [("", "Nearest to the 3D Cursor", "The layer whose registered lattice is nearest to "
+                              "the 3D cursor")] + [(n, n, "Pin layer '%s'" % n) for n in names]
+    return _state["layer_items"]
 
 
 class ToonSynthReviewSettings(bpy.types.PropertyGroup):

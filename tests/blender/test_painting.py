@@ -291,6 +291,50 @@ def test_results_in_the_scene_fill_the_camera_view_and_alpha_over_at_the_targets
     assert (strip.frame_final_start, strip.frame_final_duration) == (start, n)
 
 
+def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots(gp_analysed, tmp_path):
+    """Blender with its UI under Xvfb (Mesa), driven by paint_screenshot.py: the painting set-up in camera
+    view, Export from the panel (modal) cancelled by Esc mid-way and then run to the end, the review
+    overlay in an Image Editor, the result in the scene. TOONSYNTH_SCREENSHOT_DIR=docs/images keeps the
+    three PNGs (paint-setup.png, paint-review.png, paint-results.png)."""
+    import json
+    import shutil
+    import subprocess
+    from conftest import ADDON_DIR
+    from toonsynth.core import _native
+    s, tmp, data, manifest, truth, painted = gp_analysed
+    if not shutil.which("xvfb-run"):
+        pytest.skip("xvfb-run is not installed")
+    blend = str(tmp_path / "paint.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)
+    script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "paint_screenshot.py")
+    proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
+                             "--enable-event-simulate", blend, "--python", script, "--", str(tmp_path), ADDON_DIR],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        log, _ = proc.communicate(timeout=600)  # software GL on a loaded machine: minutes
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)  # Blender and its Xvfb, started in their own session
+        log, _ = proc.communicate()
+    assert (tmp_path / "paint.json").is_file(), log[-3000:]
+    ui = json.load(open(tmp_path / "paint.json"))
+    names = [l["name"] for l in manifest["template"]["layers"]]
+    assert ui["cancelled"] == "Export cancelled" and ui["progress_seen"].startswith("Export: frame "), ui
+    assert not [n for n in ui["after_cancel"] if n.startswith(".")  and "tmp" in n]  # no half-written frame
+    assert ui["exported"] == "Exported %d frames x %d layers = %d PNGs into %s" % (
+        len(painted), len(names), len(painted) * len(names), tmp / "gp" / "exemplar")
+    assert json.loads(ui["review"])["frame"] in painted
+    assert ui["results"].startswith("In the scene: run at frames ")
+    keep = os.environ.get("TOONSYNTH_SCREENSHOT_DIR")
+    for shot, kept in (("painting.png", "paint-setup.png"), ("review.png", "paint-review.png"),
+                       ("results.png", "paint-results.png")):
+        img = _native.read_image(str(tmp_path / shot))
+        assert img.shape[:2] == (1100, 1400)
+        rgb = img[..., :3].astype(np.int16)
+        assert ((rgb.max(axis=2) - rgb.min(axis=2)) > 60).mean() > 0.002, shot  # colours, not only greys
+        if keep:
+            shutil.copyfile(tmp_path / shot, os.path.join(keep, kept))
+
+
 def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error(demo):
     from toonsynth import painting
     tmp, data, manifest = demo
