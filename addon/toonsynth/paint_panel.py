@@ -47,14 +47,13 @@ class TOONSYNTH_PT_review(_ToonSynthTab, bpy.types.Panel):
         report = json.loads(rs.report) if rs.report else None
         if report:
             col.label(text="Frame %04d (%d of %d)" % (report["frame"], report["k"] + 1, report["count"]))
-            grid = col.grid_flow(columns=4, even_columns=False, align=True)
-            for head in ("layer", "overlap", "folds", "turn°"):
-                grid.label(text=head)
-            for name, iou, flipped, turn in report["layers"]:
-                grid.label(text=name)
-                grid.label(text="%.2f" % iou)
-                grid.label(text=str(flipped))
-                grid.label(text="%.0f" % turn)
+            for cells in [("layer", "overlap", "folds", "turn°")] + [
+                    (name, "%.2f" % iou, str(flipped), "%.0f" % turn) for name, iou, flipped, turn in report["layers"]]:
+                split = col.split(factor=0.4, align=True)
+                split.label(text=cells[0])
+                row = split.row(align=True)
+                for c in cells[1:]:
+                    row.label(text=c)
             for line in report["bad"] or ["every layer fits"]:
                 col.label(text=line, icon="ERROR" if report["bad"] else "CHECKMARK")
         col.separator()

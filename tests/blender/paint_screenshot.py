@@ -62,17 +62,13 @@ def _shoot(name):
 
 def show_sidebar():
     _view3d()[0].spaces.active.show_region_ui = True
-    _next(show_sidebar, 1.0)
+    _next(open_tab, 1.0)
 
 
 def open_tab():
-    """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
+    """Camera view, the painting selected in Draw mode, then the sidebar's ToonSynth tab."""
     win = _window()
     view3d, region, sidebar = _view3d()
-    x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
-    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-    for _ in range(TAB_STEPS):
-        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
     view3d.spaces.active.region_3d.view_perspective = "CAMERA"
     with bpy.context.temp_override(window=win, area=view3d, region=region):
         bpy.ops.view3d.view_center_camera()
@@ -85,7 +81,29 @@ def open_tab():
     with bpy.context.temp_override(window=win, area=view3d, region=region):
         bpy.ops.object.mode_set(mode="PAINT_GPENCIL")
     bpy.context.scene.frame_set(1)
-    _next(shoot_painting, 1.0)
+    _next(wheel_tabs, 1.0)
+
+
+def wheel_tabs():
+    """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
+    win = _window()
+    view3d, region, sidebar = _view3d()
+    x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
+    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+    for _ in range(TAB_STEPS):
+        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
+    _next(scroll_to_paint_panels, 0.5)
+
+
+def scroll_to_paint_panels():
+    """Scroll the sidebar past the main panel to the Grease Pencil panels."""
+    win = _window()
+    view3d, region, sidebar = _view3d()
+    x, y = sidebar.x + sidebar.width // 2, sidebar.y + sidebar.height // 2
+    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+    for _ in range(40):
+        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y)
+    _next(shoot_painting, 1.5)
 
 
 def shoot_painting():

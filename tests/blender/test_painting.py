@@ -109,7 +109,8 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
     for i in range(len(names)):  # the swatches fill closed shapes too: these lines are open
         obj.material_slots[i].material.grease_pencil.show_fill = False
     drawn = {}
-    width_px = 6.0
+    width_px = 12.0  # thick enough that a 25 % error in the line width is more than the 1 px tolerance
+    obj.data.pixel_factor = 4.0  # "Thickness Scale": this demo's world is large for GP's 1000-unit line widths
     ortho_px_per_unit = SIZE / scene.camera.data.ortho_scale
     for l, name in enumerate(names):
         layer = obj.data.layers[name]
@@ -120,11 +121,12 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
             tri_px = np.array([[80.0, 20 + 7 * l], [110.0, 22 + 7 * l], [95.0, 30 + 7 * l]])
             line_w = [_plane_point(obj, p, scene) for p in line_px]
             tri_w = [_plane_point(obj, p, scene) for p in tri_px]
-            # line_width: GP thickness units, pixel_factor / 1000 world units each side of the line.
-            lw = int(round(width_px / 2 / ortho_px_per_unit * 1000.0))
+            # line_width: GP thickness units (at most 1000), pixel_factor / 1000 world units each side.
+            lw = int(round(width_px / 2 / ortho_px_per_unit * 1000.0 / obj.data.pixel_factor))
+            assert lw < 1000
             _stroke(frame, obj, l, line_w, lw)
             _stroke(frame, obj, fi, tri_w, 1, cyclic=True)
-            drawn[(tf - 1, name)] = (line_w, tri_w, lw / 1000.0 * ortho_px_per_unit)
+            drawn[(tf - 1, name)] = (line_w, tri_w, lw * obj.data.pixel_factor / 1000.0 * ortho_px_per_unit)
     render = {k: getattr(scene.render, k) for k in ("engine", "filepath", "resolution_x", "resolution_y",
                                                     "film_transparent", "use_compositing", "use_sequencer")}
     image_settings = (scene.render.image_settings.file_format, scene.render.image_settings.color_mode)
@@ -149,7 +151,8 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
         stray = covered & ~((d_line <= radius + 1.0) | (inside_tri >= -1.0))
         assert not stray.any(), (i, name, radius, centres[stray][:5], d_line[stray][:5], inside_tri[stray][:5], line, tri)
         # ... and coverage: everything deeper than 1 px inside the line or the triangle is covered.
-        assert covered[(d_line <= radius - 1.0) | (inside_tri >= 1.0)].all(), (i, name)
+        missed = ~covered & ((d_line <= radius - 1.0) | (inside_tri >= 1.0))
+        assert not missed.any(), (i, name, radius, centres[missed][:5], d_line[missed][:5], a[missed][:5])
         # Colour: the line is its layer's swatch, the triangle the fill material's, in sRGB.
         mat = obj.material_slots[names.index(name)].material.grease_pencil
         mid = np.round(line[1]).astype(int)
