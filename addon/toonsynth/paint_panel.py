@@ -55,7 +55,9 @@ class TOONSYNTH_PT_review(_ToonSynthTab, bpy.types.Panel):
                 for c in cells[1:]:
                     row.label(text=c)
             for line in report["bad"] or ["every layer fits"]:
-                col.label(text=line, icon="ERROR" if report["bad"] else "CHECKMARK")
+                # "frame NNNN layer: why" -> "layer: why" (the frame is in the header above)
+                text = line.split(" ", 2)[2] if line.startswith("frame ") else line
+                col.label(text=text, icon="ERROR" if report["bad"] else "CHECKMARK")
         col.separator()
         col.prop(rs, "pin_layer")
         row = col.row(align=True)

@@ -173,7 +173,6 @@ def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
     with a fill material per layer of the layer's mean colour; returns {frame: {layer: alpha}}."""
     from toonsynth import painting
     from toonsynth.core.puppet_file import read_rgba
-    from toonsynth.core.stroke_raster import linear_to_srgb  # noqa: F401
     truth = {}
     for l, name in enumerate(names):
         layer = obj.data.layers[name]
