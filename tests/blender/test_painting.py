@@ -21,7 +21,15 @@ def _pixel(scene, cam, world):
     return np.array([p.x * scene.render.resolution_x, (1.0 - p.y) * scene.render.resolution_y])
 
 
+def _enable_addon():
+    """Another module's read_factory_settings disables add-ons for the rest of the session: enable it again."""
+    import addon_utils
+    if not hasattr(bpy.types.Scene, "toonsynth"):
+        assert addon_utils.enable("toonsynth", default_set=True, handle_error=None) is not None
+
+
 def _setup_scene(tmp, data, manifest, out_name="out"):
+    _enable_addon()
     from toonsynth import bvh_import
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
