@@ -17,8 +17,8 @@ from toonsynth import painting, review  # noqa: E402
 
 scene = bpy.context.scene
 s = scene.toonsynth
-bpy.ops.object.armature_add()  # a source motion: a one-bone armature is not enough for the canonical map,
-# so the bench feeds the export its camera directly (what Set Up Painting would have made).
+# No source motion: the bench feeds the export a camera's projection directly (what Set Up Painting would
+# have made from the source skeleton) and times its two halves.
 cam = bpy.data.objects.new("BenchCam", bpy.data.cameras.new("BenchCam"))
 cam.data.type, cam.data.ortho_scale = "ORTHO", 2.0
 cam.location = (0, -10, 1)
