@@ -311,6 +311,11 @@ def missing_input(context, needs):
     return None
 
 
+def _settings_idle(context):
+    """No ToonSynth job runs in this session (the settings may change)."""
+    return background.running() is None
+
+
 def _poll_needing(*needs):
     def poll(cls, context):
         message = missing_input(context, needs)

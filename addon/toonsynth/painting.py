@@ -458,7 +458,7 @@ class TOONSYNTH_OT_setup_painting(operators._Reporting, bpy.types.Operator):
 
     def run(self, context):
         obj, names, origin, n = set_up_painting(context)
-        context.scene.toonsynth.status = "Painting: %d layers, frames 1-%d" % (len(names), n)
+        operators.STATE.status = "Painting: %d layers, frames 1-%d" % (len(names), n)
         self.report({"INFO"}, "Grease Pencil '%s': %d layers from %s, timeline frames 1-%d = source frames 0-%d"
                     % (obj.name, len(names), origin, n, n - 1))
         return {"FINISHED"}
@@ -477,7 +477,7 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
             self.report({"WARNING"}, w)
         return info, work
 
-    def done_message(self, info, written):
+    def done(self, context, info, written):
         s = bpy.context.scene.toonsynth
         s.exemplar_dir = info["exemplar"]
         return "Exported %d frames x %d layers = %d PNGs into %s" % (

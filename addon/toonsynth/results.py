@@ -121,7 +121,7 @@ class TOONSYNTH_OT_show_results(operators._Reporting, bpy.types.Operator):
     def run(self, context):
         shown = show_results(context)
         text = ", ".join("%s at frames %d-%d" % (n, st, st + k - 1) for n, st, k in shown)
-        context.scene.toonsynth.status = "In the scene: " + text
+        operators.STATE.status = "In the scene: " + text
         self.report({"INFO"}, "Results in the scene (camera plane + Alpha Over strip): " + text)
         return {"FINISHED"}
 

@@ -136,7 +136,7 @@ class TOONSYNTH_OT_review_registration(operators._Reporting, bpy.types.Operator)
         review, img, path = review_current(context)
         _show(context, img, path)
         n_bad = len(review["bad"])
-        context.scene.toonsynth.status = "Review of frame %04d: %d bad fits" % (review["frame"], n_bad)
+        operators.STATE.status = "Review of frame %04d: %d bad fits" % (review["frame"], n_bad)
         self.report({"WARNING"} if n_bad else {"INFO"},
                     "Frame %04d (%d of %d): %s" % (review["frame"], rs.frame_index + 1, len(st["style"].frames),
                                                   "; ".join(review["bad"]) if n_bad else "every layer fits"))
@@ -274,7 +274,7 @@ class TOONSYNTH_OT_reanalyze_frame(operators._BackgroundOperator, bpy.types.Oper
         return job, lambda progress, cancel: pipeline.analyze(job, frames=str(frame), progress=progress,
                                                               cancel=cancel.native)
 
-    def done_message(self, job, result):
+    def done(self, context, job, result):
         review, img, path = review_current(bpy.context)
         _show(bpy.context, img, path)
         return "Re-analysed frame %04d with %d pins: %d bad fits" % (job["_toonsynth_frame"], job["_toonsynth_pins"],
