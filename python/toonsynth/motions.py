@@ -8,9 +8,11 @@ an NPZ into the job's cache. Only armatures in a .blend and the scene camera nee
 module runs the add-on inside `blender --background` (addon/toonsynth/headless.py), which samples
 through Blender and calls the same `project_motions`.
 """
+import json
 import os
 import shutil
 import subprocess
+import sys
 from dataclasses import dataclass
 
 import numpy as np

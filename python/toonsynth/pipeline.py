@@ -197,7 +197,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     frame_range, or all frames): a chunk never replaces them with its own frames; `finalize` writes
     them after the chunks."""
     session = _Session(job, cancel=cancel)
-    renderer, style = session.renderer, session.style
+    renderer = session.renderer
     wanted = session.targets(targets)
     out_cfg = job["output"]
     keys_dir = os.path.join(job["cache"], "frame_keys")
