@@ -62,18 +62,99 @@ def cli(*args, **kw):
     return subprocess.run([sys.executable, "-m", "toonsynth", *args], capture_output=True, text=True, env=env, **kw)
 
 
-def test_synthesized_frames_follow_the_target_and_keep_the_texture(demo_job):
-    job = load_job(variant(demo_job, "look", frame_range="1-3"))
-    written = pipeline.synthesize(job, targets=["run"])
-    frames = [_native.read_image(p) for p in written["run"]]
-    assert len(frames) == 3 and all(f.shape == (SIZE, SIZE, 4) for f in frames)
+def _iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+def test_frame_k_shows_target_pose_k_through_the_last_frame_and_keeps_the_texture(demo_job):
+    """Every frame of the run (two cycles), checked against the projected target pose it should show: the
+    template posed rigidly on T_o(k) by the demo's own skeleton-only renderer (an independent
+    implementation) overlaps frame k more than it overlaps the frames before and after it (the style's
+    exaggeration moves the limbs, so the margin is an average over all frames: measured 0.055 IoU, a
+    frame-index shift by one turns it negative)."""
+    from toonsynth.demo import build_puppet, render_skeleton_only
+    from toonsynth.skeleton_file import load_skeleton
+    root = os.path.dirname(demo_job)
+    job = load_job(variant(demo_job, "look", output={"contact_sheet": True}))
+    written = pipeline.synthesize(job, targets=["run"])["run"]
+    target = load_skeleton(os.path.join(root, "data", "targets", "run.npz")).joints
+    n = len(target)
+    assert written == [os.path.join(root, "look", "run", "%04d.png" % f) for f in range(1, n + 1)]
+    frames = [_native.read_image(p) for p in written]
+    assert all(f.shape == (SIZE, SIZE, 4) for f in frames)
     for f in frames:
         fg = f[..., 3] > 128
         assert 0.03 < fg.mean() < 0.6                       # a character, not an empty or full frame
         rgb = f[..., :3][fg].astype(np.float32)
         assert rgb.std(axis=0).mean() > 10                  # painted colours, not a flat fill
-    sheet = os.path.join(os.path.dirname(written["run"][0]), "contact_sheet.png")
-    assert os.path.isfile(sheet)
+    template, _ = build_puppet(SIZE, 3)
+    posed = [render_skeleton_only(template, target[k], SIZE)[..., 3] > 0.5 for k in range(n)]
+    iou = np.array([[_iou(f[..., 3] > 128, posed[k]) for k in range(n)] for f in frames])
+    own = np.mean([iou[k, k] for k in range(n)])
+    after = np.mean([iou[k, k + 1] for k in range(n - 1)])
+    before = np.mean([iou[k, k - 1] for k in range(1, n)])
+    print("IoU with target pose k: %.3f, k+1: %.3f, k-1: %.3f" % (own, after, before))
+    assert own > 0.65 and own > after + 0.025 and own > before + 0.025
+    assert os.path.isfile(os.path.join(root, "look", "run", "contact_sheet.png"))
+
+
+@pytest.fixture(scope="module", params=[2, 3])
+def on_twos_job(request, tmp_path_factory):
+    """The demo painted on twos / threes (every 2nd / 3rd source frame), its job's one target the source
+    walk itself: the motion stage then votes source frame k for target frame k, and an unpainted frame
+    is the painted neighbours mixed by their distance."""
+    every = request.param
+    out = str(tmp_path_factory.mktemp("every%d" % every))
+    write_demo(os.path.join(out, "data"), size=SIZE, seed=3, frames=12, every=every, workers=1)
+    manifest = make_puppet(os.path.join(out, "data"), os.path.join(out, "puppet"))
+    with open(write_job(out, manifest, SIZE)) as f:
+        data = json.load(f)
+    data["targets"] = [{"skeleton": data["source"]["skeleton"], "name": "walk"}]
+    data["output"] = {"pattern": "out/{target}/####.png", "preview": False, "contact_sheet": False}
+    path = os.path.join(out, "walk.json")
+    with open(path, "w") as f:
+        json.dump(data, f)
+    return path, manifest["exemplar"]["frames"]
+
+
+def test_on_twos_an_unpainted_frame_is_its_neighbours_mixed_by_distance(on_twos_job, demo_job):
+    """End to end on twos and threes: each unpainted frame between two painted ones has the silhouette
+    of that frame as the demo paints it (the every-frame demo of the same seed: its ground truth),
+    clearly more than that of its mirror frame a + b - k (on threes: weights 2/3, 1/3 swapped point
+    there). Measured at 128²: own 0.83-0.89 IoU, mirror and neighbours <= 0.81 (0.75 on threes)."""
+    path, painted = on_twos_job
+    written = pipeline.synthesize(load_job(path))["walk"]
+    truth_dir = os.path.join(os.path.dirname(demo_job), "data", "exemplar", "color")
+    truth = [_native.read_image(os.path.join(truth_dir, "%04d.png" % k))[..., 3] > 128 for k in range(12)]
+    checked = []
+    for k in range(painted[0] + 1, painted[-1]):
+        if k in painted:
+            continue
+        a, b = max(p for p in painted if p < k), min(p for p in painted if p > k)
+        fg = _native.read_image(written[k])[..., 3] > 128
+        own = _iou(fg, truth[k])
+        others = {j: _iou(fg, truth[j]) for j in {a + b - k, k - 1, k + 1} - {k}}
+        checked.append((k, round(own, 3), {j: round(v, 3) for j, v in others.items()}))
+        assert own >= 0.8 and own >= max(others.values()) + 0.03, checked
+    assert len(checked) == {2: 5, 3: 6}[painted[1] - painted[0]]
+
+
+def test_exemplar_composite_is_the_demos_own_composite_in_depth_order(demo_job):
+    """The style images TargetRenderer composites from the painted layers (in the puppet's depth order)
+    equal the demo generator's own composite of the same layers (exemplar/color, composited back to front
+    by the generator: an independent implementation), every pixel, the anti-aliased rim included."""
+    from toonsynth import analysis, transfer
+    root = os.path.dirname(demo_job)
+    job = load_job(demo_job)
+    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
+    painted = analysis.exemplar_frames(job["exemplar"], an.layer_names, 12)
+    r = transfer.TargetRenderer(an, style, painted)
+    for k, (frame, _) in enumerate(painted):
+        rgba = r.exemplar(k)[0]
+        truth = _native.read_image(os.path.join(root, "data", "exemplar", "color", "%04d.png" % frame))
+        assert rgba.dtype == truth.dtype == np.uint8
+        assert np.array_equal(rgba, truth), "frame %d: %d pixels differ" % (frame, (rgba != truth).any(axis=2).sum())
 
 
 def test_same_job_twice_and_with_one_or_two_workers_is_byte_identical(demo_job):
@@ -239,9 +320,26 @@ def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):
         an.load_pins(fake)
 
 
+def _demo_labels_as_puppet_labels(manifest, labels):
+    """The demo's label map (ids from its label_table) in the renderer's numbering: 1 + 16 * layer + sub-label."""
+    names = [l["name"] for l in manifest["template"]["layers"]]
+    lut = np.zeros(256, np.int32)
+    for t in manifest["exemplar"]["label_table"]:
+        layer = next(l for l in manifest["template"]["layers"] if l["name"] == t["layer"])
+        sub = 0 if t["sublabel"] is None else layer["sublabels"]["labels"][t["sublabel"]]
+        lut[t["id"]] = 1 + 16 * names.index(t["layer"]) + sub
+    return lut[labels]
+
+
 def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job):
-    """The puppet with frame k's own P_d, P_r, P_t posed on S_p(k) gives back the painted frame k."""
+    """The puppet with frame k's own P_d, P_r, P_t posed on S_p(k) gives back the painted frame k: against
+    the demo's own composite and label map of that frame (exemplar/color, exemplar/labels, made by the
+    generator, not by the renderer), premultiplied colour over every pixel either image covers, the
+    anti-aliased rim and partly transparent overlaps included."""
     from toonsynth import analysis, transfer
+    root = os.path.dirname(demo_job)
+    with open(os.path.join(root, "data", "manifest.json")) as f:
+        manifest = json.load(f)
     job = load_job(demo_job)
     an = analysis.Analyzer(job["puppet"], registration=job["registration"])
     style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
@@ -250,19 +348,17 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
     psnrs, agree = [], []
     for k in (0, 5, 9):
         g = r.guides([(k, 1.0)], style.stylized_joints[k])
-        rgba, seg, _ = r.exemplar(k)
-        truth = rgba.astype(np.float64) / 255.0
-        inside = (truth[..., 3] > 0.99) & (g["rgba"][..., 3] > 0.99)
-        # colours of fully painted pixels (the anti-aliased rim is where registration error shows most)
-        mse = ((g["rgba"][..., :3][inside] - truth[..., :3][inside]) ** 2).mean()
+        truth = _native.read_image(os.path.join(root, "data", "exemplar", "color", "%04d.png" % k)) / 255.0
+        labels = _demo_labels_as_puppet_labels(
+            manifest, _native.read_image(os.path.join(root, "data", "exemplar", "labels", "%04d.png" % k)))
+        ours = np.asarray(g["rgba"], np.float64)
+        covered = (truth[..., 3] > 0) | (ours[..., 3] > 0)
+        mse = ((ours[..., :3] * ours[..., 3:] - truth[..., :3] * truth[..., 3:])[covered] ** 2).mean()
         psnrs.append(10 * np.log10(1.0 / mse))
-        fg = (g["labels"] > 0) | (seg.sum(axis=2) > 0)
-        agree.append((g["seg"][fg] == seg[fg]).all(axis=1).mean())
+        fg = (g["labels"] > 0) | (labels > 0)
+        agree.append((g["labels"][fg] == labels[fg]).mean())
     print("reproduction PSNR %s dB, label agreement %s" % (np.round(psnrs, 1), np.round(agree, 4)))
-    # Issue 5's bar. Measured at 128²: 88-101 dB, 99.7-100 % labels: posing keeps each layer's own offsets
-    # from the joints (PoseOffsets) and P_t is sampled from the painted layer through the same composed map
-    # that placed it (one resampling; the P_t-image round trip gave 28 dB / 95 %).
-    assert min(psnrs) >= 35.0 and min(agree) >= 0.99
+    assert min(psnrs) >= 40.0 and min(agree) >= 0.99  # measured at 128²: 88-101 dB, 100 % labels
 
 
 def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):
