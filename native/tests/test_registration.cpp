@@ -223,3 +223,69 @@ TEST(Registration, AffineStartFindsAStretchedLayerFarFromItsSkeleton) {
     EXPECT_NEAR(svd.singularValues()[1], 1.0, 0.05);
   }
 }
+
+namespace {
+
+// A textured bar (x in [x0, x1], centred on y = yc) bent into an arc of `angle` radians, curling up: the
+// template point (x, y) goes to C + (R + v) (sin phi, cos phi), phi = (x - x0) / R, v = y - yc,
+// C = (x0, yc - R), R = (x1 - x0) / angle. Every cell turns by its own angle (0 at x0, `angle` at x1):
+// no affine start can express it, the shape matching's per-cell rotation has to.
+struct BentBar {
+  double x0 = 48, x1 = 208, yc = 128, half = 16, angle = 60 * CV_PI / 180, radius = (208 - 48) / (60 * CV_PI / 180);
+  Eigen::Vector2d bend(double x, double y) const {
+    const double phi = (x - x0) / radius, v = y - yc;
+    return {x0 + (radius + v) * std::sin(phi), yc - radius + (radius + v) * std::cos(phi)};
+  }
+  Eigen::Vector2d unbend(double px, double py) const {  // the inverse, on the bar's side of C
+    const double dx = px - x0, dy = py - (yc - radius);
+    return {x0 + radius * std::atan2(dx, dy), yc + std::hypot(dx, dy) - radius};
+  }
+};
+
+}  // namespace
+
+TEST(Registration, ShapeMatchingFollowsABendWhoseRotationChangesAlongTheLayer) {
+  const BentBar bar;
+  Puppet p;
+  p.width = p.height = 256;
+  Layer layer;
+  layer.name = "bar";
+  layer.rgba = cv::Mat(256, 256, CV_8UC4, cv::Scalar::all(0));
+  for (int y = int(bar.yc - bar.half); y < int(bar.yc + bar.half); ++y)
+    for (int x = int(bar.x0); x < int(bar.x1); ++x) {
+      const double s = 0.65 + 0.35 * std::sin(0.45 * x) * std::sin(0.35 * y);
+      layer.rgba.at<cv::Vec4b>(y, x) = cv::Vec4b(cv::saturate_cast<uchar>(210 * s), cv::saturate_cast<uchar>(140 * s),
+                                                 cv::saturate_cast<uchar>(70 * s), 255);
+    }
+  const Eigen::Vector2d ends[2] = {{bar.x0 + 8, bar.yc}, {bar.x1 - 8, bar.yc}};
+  for (int e = 0; e < 2; ++e) layer.attachments.push_back({e, ends[e]});
+  p.layers.push_back(layer);
+  const PreparedPuppet pp = prepare_puppet(p);
+  // The painted frame: the template resampled through the inverse bend (pixel centres at +0.5).
+  cv::Mat map_x(256, 256, CV_32FC1), map_y(256, 256, CV_32FC1);
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x) {
+      const Eigen::Vector2d t = bar.unbend(x + 0.5, y + 0.5);
+      map_x.at<float>(y, x) = float(t.x() - 0.5);
+      map_y.at<float>(y, x) = float(t.y() - 0.5);
+    }
+  cv::Mat frame;
+  cv::remap(layer.rgba, frame, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+  Joints source = Joints::Constant(18, 2, std::numeric_limits<double>::quiet_NaN());
+  for (int e = 0; e < 2; ++e) source.row(e) = bar.bend(ends[e].x(), ends[e].y()).transpose();  // the true joints
+  const FrameRegistration r = register_frame(pp, {frame}, {}, source, {});
+  // Endpoint error of the dense map against the analytic bend over the bar's pixels.
+  const cv::Mat map = dense_map(pp.meshes[0], r.deformed[0]);
+  double sum = 0, worst = 0;
+  int n = 0;
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x) {
+      if (layer.rgba.at<cv::Vec4b>(y, x)[3] < 128) continue;
+      const cv::Vec2f q = map.at<cv::Vec2f>(y, x);
+      const double e = (Eigen::Vector2d(q[0], q[1]) - bar.bend(x + 0.5, y + 0.5)).norm();
+      sum += e, worst = std::max(worst, e), ++n;
+    }
+  std::cout << "[ bent bar ] EPE mean " << sum / n << " px, worst " << worst << " px over " << n << " px\n";
+  EXPECT_LT(sum / n, 1.0);
+  EXPECT_LT(worst, 4.0);
+}

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <iostream>
 #include <opencv2/imgproc.hpp>
@@ -380,6 +381,50 @@ TEST(RenderLayers, LaterLayersAreDrawnOnTop) {
   EXPECT_FLOAT_EQ(out.rgba.at<cv::Vec4f>(50, 80)[2], 0.0f);
 }
 
+// Two flat-coloured layers with soft edges (alpha ramps across x for the back one, across y for the
+// front one) at their rest pose: every output pixel is the analytic straight-alpha "over" of the two,
+// the partly transparent rim and overlap included (an opaque-only comparison cannot see premultiplied
+// colour left in the output, nor a wrong depth order where the front layer is partly transparent).
+TEST(RenderLayers, SoftEdgesGiveTheAnalyticStraightAlphaOver) {
+  const cv::Size size(60, 40);
+  const Lattice grid = lattice(0, 0, 60, 40, 5);
+  const cv::Vec3f back_colour(0.9f, 0.5f, 0.2f), front_colour(0.1f, 0.3f, 0.8f);
+  auto back_alpha = [](int c) { return std::clamp((c - 5) / 30.0f, 0.0f, 1.0f); };
+  auto front_alpha = [](int r) { return r < 20 ? 0.0f : std::min(0.15f * (r - 19), 0.9f); };  // never opaque
+  cv::Mat back(size, CV_32FC4), front(size, CV_32FC4);
+  for (int r = 0; r < size.height; ++r)
+    for (int c = 0; c < size.width; ++c) {
+      back.at<cv::Vec4f>(r, c) = cv::Vec4f(back_colour[0], back_colour[1], back_colour[2], back_alpha(c));
+      front.at<cv::Vec4f>(r, c) = cv::Vec4f(front_colour[0], front_colour[1], front_colour[2], front_alpha(r));
+    }
+  std::vector<LayerDraw> draws(2);
+  for (int l = 0; l < 2; ++l) {
+    draws[l].rest = &grid.v;
+    draws[l].triangles = &grid.t;
+    draws[l].posed = grid.v;
+    draws[l].texture = l ? front : back;
+    draws[l].layer_index = l;
+  }
+  const RenderResult out = render_layers(draws, size);  // draws[1] (front) last: on top
+  int partial = 0;
+  double worst_colour = 0, worst_alpha = 0;
+  for (int r = 0; r < size.height; ++r)
+    for (int c = 0; c < size.width; ++c) {
+      const float ab = back_alpha(c), af = front_alpha(r), a = af + ab * (1 - af);
+      const cv::Vec4f o = out.rgba.at<cv::Vec4f>(r, c);
+      worst_alpha = std::max(worst_alpha, double(std::abs(o[3] - a)));
+      if (a <= 0) continue;
+      partial += a < 1;
+      for (int ch = 0; ch < 3; ++ch) {
+        const float want = (front_colour[ch] * af + back_colour[ch] * ab * (1 - af)) / a;
+        worst_colour = std::max(worst_colour, double(std::abs(o[ch] - want)));
+      }
+    }
+  EXPECT_GT(partial, 1000);
+  EXPECT_LT(worst_alpha, 1e-5);
+  EXPECT_LT(worst_colour, 1e-4);
+}
+
 TEST(SegmentationGuide, PaletteColoursAreFarApart) {
   cv::Mat labels(1, 512, CV_32SC1);
   for (int n = 0; n < 512; ++n) labels.at<int>(0, n) = n;
@@ -545,6 +590,23 @@ TEST(CompositeLayers, TopLayerWithAlphaAtLeastHalfLabelsThePixel) {
   EXPECT_EQ(out.labels.at<int>(0, 3), label_id(0, 0));
   EXPECT_NEAR(out.rgba.at<cv::Vec4f>(0, 0)[0], 127.0 / 255.0, 1e-3);  // half red under half blue
   EXPECT_NEAR(out.rgba.at<cv::Vec4f>(0, 0)[3], 1.0, 1e-6);
+}
+
+TEST(CompositeLayers, PartlyTransparentLayersGiveTheAnalyticStraightAlphaOver) {
+  // Nothing opaque anywhere: the straight colour of the composite is (sum of premultiplied) / alpha.
+  cv::Mat back(1, 3, CV_8UC4, cv::Scalar(200, 100, 40, 102)), front(1, 3, CV_8UC4, cv::Scalar(20, 60, 220, 0));
+  front.at<cv::Vec4b>(0, 1) = cv::Vec4b(20, 60, 220, 51);
+  front.at<cv::Vec4b>(0, 2) = cv::Vec4b(20, 60, 220, 153);
+  const RenderResult out = composite_layers({back, front}, {});
+  const double ab = 102 / 255.0;
+  for (int c = 0; c < 3; ++c) {
+    const double af = front.at<cv::Vec4b>(0, c)[3] / 255.0, a = af + ab * (1 - af);
+    const cv::Vec4f o = out.rgba.at<cv::Vec4f>(0, c);
+    EXPECT_NEAR(o[3], a, 1e-6) << c;
+    for (int ch = 0; ch < 3; ++ch)
+      EXPECT_NEAR(o[ch], (front.at<cv::Vec4b>(0, c)[ch] * af + back.at<cv::Vec4b>(0, c)[ch] * ab * (1 - af)) / (255.0 * a),
+                  1e-5) << c << " " << ch;
+  }
 }
 
 }  // namespace
