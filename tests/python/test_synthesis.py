@@ -62,6 +62,32 @@ def test_same_result_for_any_thread_count():
     assert np.array_equal(a, b)
 
 
+def patch_usage(nnf, source_shape):
+    """How many target patches the NNF points at each source pixel (their centres)."""
+    use = np.zeros(source_shape, np.int64)
+    np.add.at(use, (nnf[..., 2].ravel(), nnf[..., 1].ravel()), 1)
+    return use
+
+
+def test_uniformity_spreads_patch_usage_over_the_exemplar():
+    """Guides that say nothing (flat, the same on both sides): only the uniformity term spreads the
+    target's 64 x 64 patches over the exemplar's 64 x 64 pixels (ideal: each used once). Measured from
+    the NNF: EbSynth's weight 3500 (the default) uses 76 % of the source pixels, at most 17 times; a tenth
+    of it 53 %, at most 78; none 24 %."""
+    style = texture(64, 64, 11)
+    flat = np.zeros((64, 64), np.float32)
+    usage = {}
+    for name, kw in (("default", {}), ("tenth", {"uniformity": 350.0}), ("none", {"uniformity": 0.0})):
+        _, nnf = _native.synthesize(style, [flat], [flat], seed=1, **kw)
+        use = patch_usage(nnf, (64, 64))
+        assert use.sum() == 64 * 64
+        usage[name] = ((use > 0).mean(), use.max())
+    print("source pixels used, most uses: %s" % usage)
+    assert usage["default"][0] >= 0.68 and usage["default"][1] <= 40
+    assert usage["tenth"][0] <= usage["default"][0] - 0.1 and usage["none"][0] <= usage["tenth"][0] - 0.1
+    assert usage["tenth"][1] >= 2 * usage["default"][1]
+
+
 def test_bad_arguments_raise_value_error():
     style, guide = texture(32, 32, 5), ramp(32, 32)
     with pytest.raises(ValueError, match="target_guides: at least one guide"):
@@ -91,6 +117,7 @@ def cli_case(tmp_path):
         pytest.skip("toonsynth-synth not built")
     paths = {}
     for name, img in {"style": texture(40, 40, 8), "src": ramp(40, 40), "tgt": ramp(40, 40)[::-1],
+                      "shifted": np.ascontiguousarray(ramp(40, 40)[:, 8:]),
                       "small": ramp(30, 40), "mask": np.full((20, 20), 255, np.uint8)}.items():
         paths[name] = str(tmp_path / f"{name}.png")
         cv2.imwrite(paths[name], img)
@@ -102,14 +129,19 @@ def run_cli(*args):
     return subprocess.run([CLI, *args], capture_output=True, text=True, timeout=120)
 
 
-def test_cli_runs_with_ebsynth_arguments(cli_case):
+def test_cli_with_ebsynth_arguments_follows_its_guide(cli_case):
+    """The target guide is the source's position ramp moved 8 columns: the output must be the style moved
+    the same way (ground truth by construction: each target pixel's guide names its source pixel)."""
     c = cli_case
-    r = run_cli("-style", c["style"], "-guide", c["src"], c["tgt"], "-weight", "2", "-output", c["out"],
+    r = run_cli("-style", c["style"], "-guide", c["src"], c["shifted"], "-weight", "2", "-output", c["out"],
                 "-uniformity", "3500", "-patchsize", "5", "-pyramidlevels", "3", "-searchvoteiters", "4",
                 "-patchmatchiters", "3", "-extrapass3x3", "-seed", "1", "-threads", "2")
     assert r.returncode == 0, r.stderr
     out = cv2.imread(c["out"], cv2.IMREAD_UNCHANGED)
-    assert out.shape == (40, 40, 3)
+    assert out.shape == (40, 32, 3)
+    want = cv2.imread(c["style"], cv2.IMREAD_UNCHANGED)[:, 8:]
+    mse = np.mean((out.astype(float) - want) ** 2)
+    assert mse == 0 or 10 * np.log10(255 ** 2 / mse) >= 40  # measured: identical
 
 
 @pytest.mark.parametrize("args, message", [
