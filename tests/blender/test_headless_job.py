@@ -35,7 +35,7 @@ def _camera_from_projection(scene, P, width, height):
     return cam
 
 
-def test_headless_run_from_bvh_through_the_scene_camera(tmp_path, addon):
+def test_headless_run_from_bvh_through_the_scene_camera(tmp_path, clean_scene):
     from toonsynth.core.demo import write_demo
     from toonsynth.core.demo.job import make_puppet
     from toonsynth.core.skeleton_file import load_skeleton
@@ -43,8 +43,7 @@ def test_headless_run_from_bvh_through_the_scene_camera(tmp_path, addon):
     data = str(tmp_path / "data")
     manifest = write_demo(data, size=SIZE, seed=5, frames=12, workers=1)
     make_puppet(data, str(tmp_path / "puppet"))
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    _camera_from_projection(bpy.context.scene, manifest["projection"], SIZE, SIZE)
+    _camera_from_projection(clean_scene, manifest["projection"], SIZE, SIZE)
     blend = str(tmp_path / "scene.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     job = {

@@ -19,9 +19,6 @@ RES = 1024
 @pytest.fixture
 def ts(addon, clean_scene):
     """The add-on's modules (imported after enabling) and the bpy-free core."""
-    import addon_utils
-    if "toonsynth" not in bpy.context.preferences.addons:  # read_factory_settings disabled it
-        addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     from toonsynth import bvh_import, export, projection, sampling
     from toonsynth.core import bvh_fk, bvh_writer, canonical
     return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,

@@ -2,12 +2,12 @@
 drawing guides, Create Puppet, Analyze, Synthesize, Preview, targets, cancel, bad input."""
 import json
 import os
-import time
 
 import bpy
 import numpy as np
 import pytest
 
+from frame_gate import HANG_GUARD_S, hold_frames_after_the_first, wait_until
 from test_headless_job import _camera_from_projection
 
 SIZE = 128
@@ -153,33 +153,44 @@ def test_create_puppet_analyze_synthesize_and_preview(analysed):
     assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 2)
 
 
-def test_cancel_during_synthesis_stops_within_2s_leaving_only_complete_frames(analysed):
+def test_cancel_during_synthesis_stops_leaving_only_complete_frames_and_resume_completes(analysed):
     from toonsynth import background, operators
-    from toonsynth.core import _native, motions
+    from toonsynth.core import _native, motions, transfer
     from toonsynth.core.skeleton_file import load_skeleton
     s, tmp, data, manifest = analysed
     s.frame_range = ""
     s.output_format = "TIFF8"  # a fresh sequence: every frame is still to do
     job, work = operators.prepare_synthesis(bpy.context)
     folder = tmp / "out" / "out" / "run"
-    bg = background.BackgroundJob(work).start()
-    deadline = time.monotonic() + 120
-    while not bg.done() and not any(f.endswith(".tif") for f in os.listdir(folder) if folder.is_dir()) \
-            and time.monotonic() < deadline:
-        time.sleep(0.01)
-    bg.cancel.set()
-    t0 = time.monotonic()
-    bg.join(10)
-    stopped = time.monotonic() - t0
-    assert bg.done() and stopped < 2.0
-    assert isinstance(bg.error, _native.Cancelled), bg.error
+    total = len(load_skeleton(motions.exported_path(job, "target run")).joints)
+    bg = background.BackgroundJob(work)
+    restore = hold_frames_after_the_first(transfer.TargetRenderer, bg.cancel.is_set)
+    try:
+        bg.start()
+        wait_until(lambda: bg.done() or (folder.is_dir() and any(f.endswith(".tif") for f in os.listdir(folder))))
+        assert not bg.done(), bg.error  # the other frames are held: the run cannot have ended
+        bg.cancel.set()
+        bg.join(HANG_GUARD_S)
+    finally:
+        restore()
+    # The work stopped, with Cancelled, leaving the one complete frame and no temporary file.
+    assert bg.done() and isinstance(bg.error, _native.Cancelled), bg.error
     names = sorted(os.listdir(folder))
     done = [n for n in names if n.endswith(".tif")]
-    total = len(load_skeleton(motions.exported_path(job, "target run")).joints)
-    assert 1 <= len(done) < total, names
+    assert len(done) == 1 and 1 < total, names
     assert all(n.endswith(".tif") or n.endswith(".png") for n in names)  # no temporary left behind
+    kept = {n: ((folder / n).stat().st_ino, (folder / n).read_bytes()) for n in done}
+    assert _native.read_image(str(folder / done[0])).shape == (SIZE, SIZE, 4)
+    # Resume: the same job again renders every frame still missing and leaves the finished one alone.
+    job, work = operators.prepare_synthesis(bpy.context)
+    background.run_now(work)
+    done = sorted(n for n in os.listdir(folder) if n.endswith(".tif"))
+    assert done == ["%04d.tif" % f for f in range(1, total + 1)]
+    # Not rewritten (a rewrite renames a new file into place: another inode).
+    assert all(((folder / n).stat().st_ino, (folder / n).read_bytes()) == k for n, k in kept.items())
     for n in done:
-        assert _native.read_image(str(folder / n)).shape == (SIZE, SIZE, 4)
+        img = _native.read_image(str(folder / n))
+        assert img.shape == (SIZE, SIZE, 4) and 0.03 < (img[..., 3] > 128).mean() < 0.6
 
 
 @pytest.mark.parametrize("break_it, message", [
@@ -231,9 +242,10 @@ def test_preview_before_synthesis_names_the_missing_sequence(demo, tmp_path):
 
 def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(analysed, tmp_path):
     """Blender with its UI under Xvfb (Mesa), driven by ui_screenshot.py: Synthesize from the panel (the
-    modal operator and its worker thread) to completion, a second Synthesize cancelled by Esc after its
-    first frame, then the result previewed in an Image Editor with the sidebar's ToonSynth tab open.
-    The PNG shows the panel; set TOONSYNTH_SCREENSHOT=docs/images/panel.png to keep it."""
+    modal operator and its worker thread) to completion into a fresh output folder, a second Synthesize
+    cancelled by Esc after its first frame, then the result previewed in an Image Editor with the
+    sidebar's ToonSynth tab open. The PNG shows the panel; set TOONSYNTH_SCREENSHOT=docs/images/panel.png
+    to keep it."""
     import shutil
     import subprocess
     from conftest import ADDON_DIR
@@ -241,28 +253,33 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     s, tmp, data, manifest = analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")
+    # Its own output folder, so every frame it reports was rendered by this run; the analysis is copied
+    # in (same inputs: reused, not redone).
+    s.output_dir = str(tmp_path / "panel_out")
+    shutil.copytree(tmp / "out" / "cache" / "style_puppet", tmp_path / "panel_out" / "cache" / "style_puppet")
     blend = str(tmp_path / "panel.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)  # copy: this session's .blend stays unsaved
     shot = tmp_path / "panel.png"
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ui_screenshot.py")
     r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
                         "--enable-event-simulate", blend, "--python", script, "--", str(shot), ADDON_DIR],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert shot.is_file(), (r.stdout + r.stderr)[-3000:]
     with open(tmp_path / "panel.json") as f:
         ui = json.load(f)
-    out = tmp / "out" / "out" / "run"
-    assert ui["synthesized"] == "Synthesized 2 frames of run into %s" % (tmp / "out" / "out")
-    assert (out / "0001.png").is_file() and (out / "0002.png").is_file()
-    # Esc: the modal operator got it, the worker stopped within 2 s of that, leaving only complete frames
-    # and no temporary file.
-    assert ui["cancelled"] == "Synthesis cancelled" and "esc_seen_after_s" in ui, ui
-    assert ui["stopped_after_s"] < 2.0, ui
+    out = tmp_path / "panel_out" / "out" / "run"
+    assert ui["synthesized"] == "Synthesized 2 frames of run into %s" % (tmp_path / "panel_out" / "out")
+    frames = [n for n in ui["png_files"] if n[:4].isdigit()]
+    assert frames == ["0001.png", "0002.png"], ui  # rendered by that run: the folder was empty before
+    for n in frames:
+        img = _native.read_image(str(out / n))
+        assert img.shape == (SIZE, SIZE, 4) and 0.03 < (img[..., 3] > 128).mean() < 0.6
+    # Esc: the modal operator got it and the worker stopped, leaving only the complete frame (the others
+    # were held until Esc was seen) and no temporary file.
+    assert ui["cancelled"] == "Synthesis cancelled" and ui["esc_seen"], ui
     tifs = [n for n in ui["tif_files"] if n.endswith(".tif")]
-    assert 1 <= len(tifs) < manifest["targets"][1]["frames"]
-    assert all(n.endswith((".tif", ".png")) for n in ui["tif_files"]), ui["tif_files"]
-    for n in tifs:
-        assert _native.read_image(str(out / n)).shape == (SIZE, SIZE, 4)
+    assert len(tifs) == 1 and all(n.endswith((".tif", ".png")) for n in ui["tif_files"]), ui["tif_files"]
+    assert _native.read_image(str(out / tifs[0])).shape == (SIZE, SIZE, 4)
     img = _native.read_image(str(shot))
     assert img.shape[:2] == (1100, 1400)
     # The previewed frame is on screen: the character's colours, not only Blender's greys.

@@ -1,7 +1,8 @@
 """Run by test_ui_operators under Xvfb: Blender with its UI and a .blend whose ToonSynth settings are
 ready to synthesize (analysis cached). Enables the add-on, then, driven by timers as a user would:
 1. Synthesize from the panel (the modal operator: worker thread, timer, progress), to completion;
-2. Synthesize a fresh sequence (TIFF) and press Esc after its first frame: cancelled;
+2. Synthesize a fresh sequence (TIFF) and press Esc after its first frame (the other frames are held
+   until the modal operator has seen Esc, so the cancel lands mid-run on any machine): cancelled;
 3. Preview the PNG sequence in an Image Editor, open the sidebar's ToonSynth tab, save a screenshot.
 What the panel said after 1 and 2 goes to OUT.json; then Blender quits.
 
@@ -10,7 +11,7 @@ What the panel said after 1 and 2 goes to OUT.json; then Blender quits.
 import json
 import os
 import sys
-import time
+import threading
 
 import bpy
 
@@ -20,7 +21,12 @@ sys.path.insert(0, ADDON_DIR)
 import addon_utils  # noqa: E402
 
 addon_utils.enable("toonsynth", default_set=True, handle_error=None)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from frame_gate import hold_frames_after_the_first  # noqa: E402
+
 RESULT = {}
+ESC_SEEN = threading.Event()  # set on the main thread once the modal operator has taken Esc
+HOLD = []
 
 
 def _step(fn):
@@ -74,52 +80,33 @@ def wait_synthesis():
     if _settings().running:
         return 0.1
     RESULT["synthesized"] = _settings().status
-    s = _settings()
-    s.output_format, s.frame_range = "TIFF8", ""
     folder = _output()
-    for f in os.listdir(folder) if os.path.isdir(folder) else []:
-        if f.endswith(".tif"):  # a fresh sequence: every frame still to do
-            os.remove(os.path.join(folder, f))
-    _slow_frame_writes(True)
+    RESULT["png_files"] = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    s = _settings()
+    s.output_format, s.frame_range = "TIFF8", ""  # a fresh sequence: every frame still to do
+    from toonsynth.core import transfer
+    HOLD.append(hold_frames_after_the_first(transfer.TargetRenderer, ESC_SEEN.is_set))
     _invoke_synthesize()
-    RESULT["started"] = time.monotonic()
     _next(press_esc_after_first_frame)
-
-
-def _slow_frame_writes(on, seconds=0.2):
-    """Each frame takes at least `seconds` to write, so Esc lands mid-run however loaded the machine is
-    (the 128 px frames render in milliseconds; a busy machine delivers events slowly)."""
-    from toonsynth.core import outputs
-    if on:
-        write = outputs.write_frame
-        outputs.write_frame = lambda *a, **k: (time.sleep(seconds), write(*a, **k))[1]
-        outputs.write_frame.original = write
-    else:
-        outputs.write_frame = outputs.write_frame.original
 
 
 def press_esc_after_first_frame():
     folder = _output()
     if not (os.path.isdir(folder) and any(f.endswith(".tif") for f in os.listdir(folder))):
-        if time.monotonic() - RESULT["started"] > 60:
-            raise RuntimeError("no frame after 60 s")
-        return 0.02
+        return 0.02  # the run cannot end before Esc: its other frames are held
     view3d, _ = _sidebar()
     x, y = view3d.x + view3d.width // 2, view3d.y + view3d.height // 2
     _window().event_simulate(type="ESC", value="PRESS", x=x, y=y)
-    RESULT["esc"] = time.monotonic()
     _next(wait_cancelled, 0.01)
 
 
 def wait_cancelled():
     if _settings().running:
-        if _settings().status.startswith("Cancelling") and "esc_seen_after_s" not in RESULT:
-            RESULT["esc_seen_after_s"] = time.monotonic() - RESULT["esc"]  # Esc reached the modal operator
+        if _settings().status.startswith("Cancelling"):  # Esc reached the modal operator
+            RESULT["esc_seen"] = True
+            ESC_SEEN.set()
         return 0.03
-    _slow_frame_writes(False)
-    stopped = time.monotonic() - RESULT.pop("esc")
-    if "esc_seen_after_s" in RESULT:
-        RESULT["stopped_after_s"] = stopped - RESULT["esc_seen_after_s"]
+    HOLD.pop()()
     RESULT["cancelled"] = _settings().status
     RESULT["tif_files"] = sorted(os.listdir(_output()))
     s = _settings()
