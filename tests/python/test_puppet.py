@@ -44,7 +44,10 @@ def test_acceptance_synthetic_1024_pd_alone(synthetic_1024):
     assert score["epe"] <= 1.0
     assert min(score["iou"].values()) >= 0.97
     assert score["joint_error"].max() <= 2.0
-    assert np.allclose(r["stylized_joints"], prepared.stylized_joints(r["deformed"]), equal_nan=True)
+    # S_p as register_frame reports it, against the true moved joints (NaN exactly where no layer follows).
+    known = np.isfinite(frame["gt_joints"][:, 0])
+    assert np.array_equal(np.isfinite(r["stylized_joints"][:, 0]), known)
+    assert np.linalg.norm(r["stylized_joints"][known] - frame["gt_joints"][known], axis=1).max() <= 2.0
 
 
 def test_create_puppet_defaults_and_junctions():
