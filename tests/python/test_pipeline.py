@@ -174,22 +174,34 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_result(demo_job):
     assert cli("synthesize", ref, "--target", "sneak", "--quiet").returncode == 0
     killed = variant(demo_job, "killed", frame_range="1-6", workers=1)
     env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
-    proc = subprocess.Popen([sys.executable, "-m", "toonsynth", "synthesize", killed, "--target", "sneak", "--quiet"],
-                            stdout=subprocess.PIPE, text=True, env=env)
-    saved = 0
+    # The command line as it is, except that its third frame write leaves a partial temporary (as a kill
+    # mid-write does) and never returns: the kill lands after exactly two frames however slowly this
+    # process reads their Saved lines on a loaded machine.
+    hold_third_write = ("import sys, threading\n"
+                        "from toonsynth import cli, outputs\n"
+                        "write, count = outputs.write_frame, [0]\n"
+                        "def held(*a, **k):\n"
+                        "    count[0] += 1\n"
+                        "    if count[0] > 2:\n"
+                        "        open(a[0] + '.tmp-partial', 'wb').write(b'\\x89PNG')\n"
+                        "        print('held', flush=True)\n"
+                        "        threading.Event().wait()\n"
+                        "    return write(*a, **k)\n"
+                        "outputs.write_frame = held\n"
+                        "sys.exit(cli.main(sys.argv[1:]))\n")
+    proc = subprocess.Popen([sys.executable, "-c", hold_third_write, "synthesize", killed, "--target", "sneak",
+                             "--quiet"], stdout=subprocess.PIPE, text=True, env=env)
     for line in proc.stdout:
-        if line.startswith("Saved: "):
-            saved += 1
-            if saved == 2:
-                proc.send_signal(signal.SIGKILL)
-                break
+        if line.startswith("held"):  # two frames saved, the third one half written
+            proc.send_signal(signal.SIGKILL)
+            break
     proc.wait()
     out_dir = os.path.join(os.path.dirname(killed), "killed", "sneak")
     for name in os.listdir(out_dir):   # whatever is under a final name is a complete image
         if name[:4].isdigit() and name.endswith(".png") and ".tmp" not in name:
             assert _native.read_image(os.path.join(out_dir, name)).shape == (SIZE, SIZE, 4)
     done_before = sorted(n for n in os.listdir(out_dir) if n.endswith(".png") and n[:4].isdigit() and ".tmp" not in n)
-    assert 2 <= len(done_before) < 6
+    assert len(done_before) == 2 and os.path.exists(os.path.join(out_dir, "0003.png.tmp-partial"))
     r = cli("synthesize", killed, "--target", "sneak")
     assert r.returncode == 0
     resaved = [ln for ln in r.stdout.splitlines() if ln.startswith("Saved: ")]
