@@ -56,6 +56,9 @@ def frame_seed(seed, target_name, frame):
 
 def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     """Render the job's targets (all, or those named); returns {target name: [written frame paths]}."""
+    if not job["targets"]:
+        raise PipelineError("%s: 'targets' is empty or missing: nothing to synthesize (analyze needs none)"
+                            % (job["_path"] or "job"))
     # One prepared puppet and one read of the motions serve both the analysis check and the rendering.
     skels = _prepare_motions(job)
     analyzer = analysis.Analyzer(job["puppet"], registration=job["registration"])
