@@ -282,3 +282,19 @@ def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):
     said.clear()
     pipeline.analyze(job, frames="3", progress=lambda f, text="": said.append(text))
     assert [t for t in said if t.startswith("analysed")] == ["analysed exemplar frame 3"]
+
+
+def test_analyze_needs_no_targets_and_synthesize_says_it_has_none(demo_job, tmp_path):
+    """A job without targets analyses (painting and analysing come before any target motion); synthesize
+    on it is one line naming 'targets', exit 1."""
+    with open(demo_job) as f:
+        data = json.load(f)
+    data.pop("targets")
+    p = os.path.join(os.path.dirname(demo_job), "analyse_only.json")
+    with open(p, "w") as f:
+        json.dump(data, f)
+    r = cli("analyze", p, "--quiet")
+    assert r.returncode == 0, r.stderr
+    r = cli("synthesize", p, "--quiet")
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 1 and len(err) == 1 and "'targets'" in err[0], r.stderr
