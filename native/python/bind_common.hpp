@@ -7,7 +7,9 @@
 #include <pybind11/pybind11.h>
 
 #include <atomic>
+#include <cmath>
 #include <memory>
+#include <Eigen/Core>
 #include <opencv2/core.hpp>
 #include <string>
 
@@ -113,6 +115,28 @@ inline py::array_t<double, py::array::c_style> checked_f64(const py::array& a, c
       !py::isinstance<py::array_t<int32_t>>(a) && !py::isinstance<py::array_t<int64_t>>(a))
     fail(name, "expected a numeric array, got dtype " + std::string(py::str(a.dtype())));
   return py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(a);
+}
+
+// Pixel coordinates beyond this are a broken input, never a picture: canvases are at most 16384 px,
+// and integer pixel lookups of larger values overflow.
+constexpr double kMaxCoordinate = 1e6;
+
+inline bool is_coordinate(double v) { return std::isfinite(v) && std::abs(v) <= kMaxCoordinate; }
+
+// One (x, y) point a caller hands in: finite and within kMaxCoordinate.
+inline Eigen::Vector2d checked_point(double x, double y, const std::string& name) {
+  if (!is_coordinate(x) || !is_coordinate(y))
+    fail(name, "point (" + std::to_string(x) + ", " + std::to_string(y) + ") is not finite or beyond +-1e6 px");
+  return Eigen::Vector2d(x, y);
+}
+
+// Every value of a coordinate array finite and within kMaxCoordinate; with allow_nan, NaN marks a
+// missing point (a joint the frame lacks) and only infinities and huge values are refused.
+inline void check_coordinates(const double* v, py::ssize_t n, const std::string& name, bool allow_nan = false) {
+  for (py::ssize_t i = 0; i < n; ++i)
+    if (!is_coordinate(v[i]) && !(allow_nan && std::isnan(v[i])))
+      fail(name, "value " + std::to_string(v[i]) + " at flat index " + std::to_string(i) +
+                     (allow_nan ? " is infinite or beyond +-1e6 px" : " is not finite or beyond +-1e6 px"));
 }
 
 }  // namespace toonsynth::bind

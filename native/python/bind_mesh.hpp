@@ -11,6 +11,7 @@ inline MeshVertices vertices_from_array(const py::array& a, const std::string& n
   auto v = checked_f64(a, name, {-1, 2});
   MeshVertices out(v.shape(0), 2);
   std::memcpy(out.data(), v.data(), sizeof(double) * 2 * v.shape(0));
+  check_coordinates(out.data(), out.size(), name);
   return out;
 }
 

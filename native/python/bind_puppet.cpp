@@ -17,7 +17,7 @@ Vertices vertices_from_array(const py::array& a, const std::string& name, py::ss
   auto arr = checked_f64(a, name, {rows, 2});
   Vertices v(arr.shape(0), 2);
   std::memcpy(v.data(), arr.data(), sizeof(double) * v.size());
-  if (!v.allFinite()) fail(name, "contains NaN or infinite values");
+  check_coordinates(v.data(), v.size(), name);
   return v;
 }
 
@@ -47,7 +47,8 @@ Puppet puppet_from_python(int height, int width, const py::list& layers, const p
       for (auto item : d["attachments"].cast<py::list>()) {
         auto t = item.cast<py::tuple>();
         if (t.size() != 3) fail("layer '" + l.name + "'", "an attachment must be (joint, x, y)");
-        l.attachments.push_back({t[0].cast<int>(), Eigen::Vector2d(t[1].cast<double>(), t[2].cast<double>())});
+        l.attachments.push_back({t[0].cast<int>(), checked_point(t[1].cast<double>(), t[2].cast<double>(),
+                                                                 "layer '" + l.name + "' attachment")});
       }
     p.layers.push_back(std::move(l));
   }
@@ -55,8 +56,8 @@ Puppet puppet_from_python(int height, int width, const py::list& layers, const p
     auto t = item.cast<py::tuple>();
     if (t.size() != 4) fail("junctions", "each junction must be (layer_a, layer_b, (xa, ya), (xb, yb))");
     auto pa = t[2].cast<std::pair<double, double>>(), pb = t[3].cast<std::pair<double, double>>();
-    p.junctions.push_back({t[0].cast<int>(), t[1].cast<int>(), Eigen::Vector2d(pa.first, pa.second),
-                           Eigen::Vector2d(pb.first, pb.second)});
+    p.junctions.push_back({t[0].cast<int>(), t[1].cast<int>(), checked_point(pa.first, pa.second, "junctions"),
+                           checked_point(pb.first, pb.second, "junctions")});
   }
   try {
     validate_puppet(p);

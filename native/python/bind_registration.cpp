@@ -13,6 +13,7 @@ Joints joints_from_array(const py::array& a, const std::string& name, int joint_
   auto arr = checked_f64(a, name, {joint_count, 2});
   Joints j(joint_count, 2);
   std::memcpy(j.data(), arr.data(), sizeof(double) * j.size());
+  check_coordinates(j.data(), j.size(), name, /*allow_nan=*/true);
   return j;  // NaN rows are allowed: a joint the frame lacks
 }
 
@@ -118,7 +119,7 @@ void bind_registration(py::module_& m) {
               auto t = item.cast<py::tuple>();
               if (t.size() != 3) fail("pins", "each pin must be (layer, vertex, (x, y))");
               auto pos = t[2].cast<std::pair<double, double>>();
-              pin_list.push_back({t[0].cast<int>(), t[1].cast<int>(), Eigen::Vector2d(pos.first, pos.second)});
+              pin_list.push_back({t[0].cast<int>(), t[1].cast<int>(), checked_point(pos.first, pos.second, "pins")});
             }
             const Joints so = joints_from_array(source_joints, "source_joints", pp.puppet.joint_count);
             std::vector<Vertices> start;

@@ -11,8 +11,7 @@ namespace {
 
 Eigen::Vector2d point_from(const py::handle& h, const std::string& name) {
   auto p = h.cast<std::pair<double, double>>();
-  if (!std::isfinite(p.first) || !std::isfinite(p.second)) fail(name, "point must be finite");
-  return Eigen::Vector2d(p.first, p.second);
+  return checked_point(p.first, p.second, name);
 }
 
 PuppetLayer layer_from_dict(const py::dict& d, const std::string& name) {

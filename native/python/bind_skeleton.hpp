@@ -19,6 +19,7 @@ inline Frames frames_from_array(const py::array& a, const std::string& name) {
     fail(name, "expected an F x J x 2 array of joint positions, got shape " + shape_str(a));
   if (a.shape(0) < 1 || a.shape(1) < 1) fail(name, "no frames or no joints, shape " + shape_str(a));
   auto c = checked_f64(a, name, {-1, -1, 2});
+  check_coordinates(c.data(), c.size(), name);
   return Eigen::Map<const Frames>(c.data(), a.shape(0), 2 * a.shape(1));
 }
 

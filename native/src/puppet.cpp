@@ -13,6 +13,15 @@ namespace {
 
 [[noreturn]] void bad(const std::string& what) { throw std::invalid_argument(what); }
 
+// A template point must be finite and near the canvas: a joint may sit a little off it, but a point
+// one canvas size or more away is a broken file (and would overflow the pixel lookups).
+void check_template_point(const Eigen::Vector2d& q, int width, int height, const std::string& who) {
+  const double mx = width, my = height;
+  if (!q.allFinite() || q.x() < -mx || q.x() > 2 * mx || q.y() < -my || q.y() > 2 * my)
+    bad(who + " (" + std::to_string(q.x()) + ", " + std::to_string(q.y()) + ") is not finite or lies more than a "
+        "canvas size off the " + std::to_string(width) + "x" + std::to_string(height) + " canvas");
+}
+
 int find_root(std::vector<int>& parent, int i) {
   while (parent[i] != i) {
     parent[i] = parent[parent[i]];
@@ -63,12 +72,18 @@ void validate_puppet(const Puppet& p) {
       if (a.joint < 0 || a.joint >= p.joint_count)
         bad(who + ": attachment to joint " + std::to_string(a.joint) + ", the rig has joints 0.." +
             std::to_string(p.joint_count - 1));
+      else
+        check_template_point(a.point, p.width, p.height, who + ": attachment to joint " + std::to_string(a.joint));
   }
   for (const Junction& j : p.junctions) {
     const int n = static_cast<int>(p.layers.size());
     if (j.layer_a < 0 || j.layer_a >= n || j.layer_b < 0 || j.layer_b >= n || j.layer_a == j.layer_b)
       bad("puppet: junction between layers " + std::to_string(j.layer_a) + " and " +
           std::to_string(j.layer_b) + " names a missing layer");
+    const std::string who = "puppet: junction between layers " + std::to_string(j.layer_a) + " and " +
+                            std::to_string(j.layer_b) + ": point";
+    check_template_point(j.point_a, p.width, p.height, who);
+    check_template_point(j.point_b, p.width, p.height, who);
   }
 }
 
@@ -154,6 +169,10 @@ LatticeMesh build_lattice_mesh(const cv::Mat& rgba, int cell_size, int dilate_px
 }
 
 CellPoint locate(const LatticeMesh& mesh, const Eigen::Vector2d& p) {
+  // NaN or a huge value would make the pixel index undefined and leave no nearest cell.
+  if (!p.allFinite() || std::abs(p.x()) > 1e9 || std::abs(p.y()) > 1e9)
+    bad("locate: point (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ") is not a finite canvas point");
+  if (mesh.cells.rows() == 0) bad("locate: the mesh has no cells");
   const int px = static_cast<int>(std::floor(p.x())), py = static_cast<int>(std::floor(p.y()));
   const cv::Mat& cp = mesh.cell_of_pixel;
   CellPoint at;

@@ -1,9 +1,11 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <limits>
 #include <opencv2/imgproc.hpp>
 
 #include "toonsynth/puppet.hpp"
+#include "toonsynth/registration.hpp"
 
 using namespace toonsynth;
 
@@ -122,4 +124,38 @@ TEST(Puppet, ValidationNamesTheProblem) {
   EXPECT_NO_THROW(validate_puppet(p));
   p.layers[0].rgba = blank(32, 31);
   EXPECT_THROW(validate_puppet(p), std::invalid_argument);
+}
+
+TEST(Puppet, PointsThatAreNotFiniteOrFarOffTheCanvasAreRefused) {
+  // NaN and 1e30 attachment or junction points used to reach the pixel lookups (a segfault).
+  Puppet p;
+  p.height = p.width = 32;
+  for (const char* name : {"a", "b"}) {
+    Layer l;
+    l.name = name;
+    l.rgba = blank(32, 32);
+    l.rgba(cv::Rect(4, 4, 20, 20)).setTo(cv::Scalar::all(255));
+    l.attachments.push_back({0, Eigen::Vector2d(10, 10)});
+    p.layers.push_back(l);
+  }
+  p.junctions.push_back({0, 1, Eigen::Vector2d(12, 12), Eigen::Vector2d(12, 12)});
+  EXPECT_NO_THROW(validate_puppet(p));
+  const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  for (const Eigen::Vector2d bad : {Eigen::Vector2d(nan, 5), Eigen::Vector2d(1e30, 5), Eigen::Vector2d(5, -inf),
+                                    Eigen::Vector2d(5, 2 * 32 + 1)}) {
+    Puppet q = p;
+    q.layers[1].attachments[0].point = bad;
+    EXPECT_THROW(validate_puppet(q), std::invalid_argument);
+    EXPECT_THROW(prepare_puppet(q, 0, 1), std::invalid_argument);
+    q = p;
+    q.junctions[0].point_b = bad;
+    EXPECT_THROW(prepare_puppet(q, 0, 1), std::invalid_argument);
+  }
+  // A joint a little off the canvas is a real pose, not an error.
+  p.layers[0].attachments[0].point = Eigen::Vector2d(-20, 40);
+  EXPECT_NO_THROW(prepare_puppet(p, 0, 1));
+  const LatticeMesh mesh = build_lattice_mesh(p.layers[0].rgba, 0, 2, "a");
+  EXPECT_THROW(locate(mesh, Eigen::Vector2d(nan, 1)), std::invalid_argument);
+  EXPECT_THROW(locate(mesh, Eigen::Vector2d(1e30, 1)), std::invalid_argument);
+  EXPECT_GE(locate(mesh, Eigen::Vector2d(-20, 40)).cell, 0);  // off the mesh: the nearest cell
 }

@@ -42,7 +42,8 @@ struct Puppet {
 };
 
 // Throws std::invalid_argument naming the layer and the problem: wrong image size or type, empty
-// layer, attachment to a joint outside [0, joint_count), junction to a missing layer.
+// layer, attachment to a joint outside [0, joint_count), junction to a missing layer, an attachment or
+// junction point that is not finite or lies a canvas size or more off the canvas.
 void validate_puppet(const Puppet& puppet);
 
 // Lattice mesh of one layer. Cells are axis-aligned squares of side cell_size in template space;
