@@ -1,10 +1,14 @@
 #include "toonsynth/image_io.hpp"
 
 #include <OpenImageIO/imageio.h>
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <stdexcept>
 
 namespace toonsynth {
@@ -93,23 +97,43 @@ void write_image(const std::string& path, const cv::Mat& image, int bits) {
     pixels = clamped;
   }
 
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid()) + "." + ext;
+  // A unique temporary beside the final file (threads and processes may write neighbours at once).
+  std::string tmp = path + ".tmpXXXXXX." + ext;
+  const int fd = ::mkstemps(tmp.data(), static_cast<int>(ext.size()) + 1);
+  if (fd < 0) throw std::runtime_error(path + ": cannot write (" + std::strerror(errno) + ")");
+  ::close(fd);
+  auto fail = [&](const std::string& why) {
+    std::remove(tmp.c_str());
+    throw std::runtime_error(path + ": write failed (" + why + ")");
+  };
   OIIO::ImageSpec spec(pixels.cols, pixels.rows, pixels.channels(), file_type);
   if (pixels.channels() == 4) spec.alpha_channel = 3;
   spec.attribute("oiio:UnassociatedAlpha", 1);  // pixels are straight alpha: store them as they are
   if (ext == "exr") spec.attribute("compression", "zip");
   auto out = OIIO::ImageOutput::create(tmp);
-  if (!out || !out->open(tmp, spec)) {
-    std::string err = out ? out->geterror() : OIIO::geterror();
-    throw std::runtime_error(path + ": cannot write (" + err + ")");
-  }
+  if (!out || !out->open(tmp, spec)) fail(out ? out->geterror() : OIIO::geterror());
   bool ok = out->write_image(oiio_type_for(pixels.depth()), pixels.data);
   std::string err = out->geterror();
   ok = out->close() && ok;
-  if (!ok) {
-    std::remove(tmp.c_str());
-    throw std::runtime_error(path + ": write failed (" + err + ")");
+  if (!ok) fail(err);
+  // The encoders do not all report a failed write (a full disk left truncated PNGs behind): flush the
+  // file to the disk, then decode it whole before it may take the final name.
+  const int rfd = ::open(tmp.c_str(), O_RDONLY);
+  if (rfd < 0 || ::fsync(rfd) != 0) {
+    const std::string why = std::strerror(errno);
+    if (rfd >= 0) ::close(rfd);
+    fail(why);
   }
+  ::close(rfd);
+  cv::Mat back;
+  try {
+    back = read_image(tmp);
+  } catch (const std::runtime_error&) {
+    fail("the written file does not decode: disk full or I/O error?");
+  }
+  if (back.cols != pixels.cols || back.rows != pixels.rows || back.channels() != pixels.channels())
+    fail("the written file reads back as " + std::to_string(back.cols) + "x" + std::to_string(back.rows) + "x" +
+         std::to_string(back.channels()));
   if (std::rename(tmp.c_str(), path.c_str()) != 0) {
     std::remove(tmp.c_str());
     throw std::runtime_error(path + ": cannot rename temporary file into place");

@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <sys/resource.h>
+
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -87,5 +90,33 @@ TEST(ImageIO, FailedWriteLeavesNoFile) {
   EXPECT_THROW(write_image((dir / "x.bmp2").string(), gradient(4, 4, 3, CV_8U)), std::invalid_argument);
   EXPECT_THROW(write_image((dir / "no_such_dir" / "x.png").string(), gradient(4, 4, 3, CV_8U)), std::runtime_error);
   EXPECT_TRUE(fs::is_empty(dir));
+  fs::remove_all(dir);
+}
+
+TEST(ImageIO, AWriteTheDiskRefusesPartWayLeavesNoFile) {
+  // RLIMIT_FSIZE makes the kernel refuse writes past a size, as a full disk does; PNG encoders do not
+  // all report that, so write_image must find the truncated file itself and keep it off the final name.
+  auto dir = temp_dir();
+  cv::Mat noise(128, 128, CV_8UC4);
+  cv::randu(noise, 0, 256);  // incompressible: the PNG is ~64 KiB
+  rlimit saved{};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &saved), 0);
+  auto previous = std::signal(SIGXFSZ, SIG_IGN);
+  rlimit small = saved;
+  small.rlim_cur = 4096;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  const std::string path = (dir / "0003.png").string();
+  std::string message;
+  try {
+    write_image(path, noise);
+  } catch (const std::runtime_error& e) {
+    message = e.what();
+  }
+  setrlimit(RLIMIT_FSIZE, &saved);
+  std::signal(SIGXFSZ, previous);
+  EXPECT_NE(message.find("0003.png"), std::string::npos) << message;
+  EXPECT_TRUE(fs::is_empty(dir));  // neither the frame nor its temporary
+  write_image(path, noise);          // with room again the same call succeeds
+  EXPECT_EQ(cv::norm(read_image(path), noise, cv::NORM_INF), 0);
   fs::remove_all(dir);
 }
