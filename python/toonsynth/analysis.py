@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from . import _native
+from .json_input import expect, expect_point, read_json
 from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
@@ -167,7 +168,10 @@ class Analyzer:
     def __init__(self, puppet_dir, cell_size=0, registration=None):
         self.puppet = load_puppet(puppet_dir)
         self.layer_names = [l["name"] for l in self.puppet["layers"]]
-        self.prepared = prepared_puppet(self.puppet, cell_size=cell_size)
+        try:
+            self.prepared = prepared_puppet(self.puppet, cell_size=cell_size)
+        except ValueError as exc:  # the native checks (sizes, points off the canvas) do not know the file
+            raise PuppetError("%s: %s" % (os.path.join(puppet_dir, "puppet.json"), exc)) from None
         self.meshes = self.prepared.meshes
         self.params = _native.RegistrationParams()
         for key, value in (registration or {}).items():
@@ -185,32 +189,48 @@ class Analyzer:
         labels = []
         for name in self.layer_names:
             lp = _labels_path(paths[name])
-            labels.append(read_labels(lp, "exemplar layer '%s' labels" % name) if os.path.isfile(lp) else None)
+            lab = read_labels(lp, "exemplar layer '%s' labels" % name) if os.path.isfile(lp) else None
+            if lab is not None and lab.shape != layers[name].shape[:2]:
+                raise AnalysisError("exemplar layer '%s' labels: '%s' is %dx%d, the layer '%s' is %dx%d" % (
+                    name, lp, lab.shape[1], lab.shape[0], paths[name], layers[name].shape[1], layers[name].shape[0]))
+            labels.append(lab)
         return [layers[n] for n in self.layer_names], labels
 
     def load_pins(self, paths):
         """pins.json of a frame: [{"layer": name, "template": [x, y], "frame": [x, y]}, ...] -> native pins.
-        The lattice vertex nearest to the template point is held at the frame point."""
+        The lattice vertex nearest to the template point is held at the frame point. Points must lie
+        within a canvas size of the canvas (a pin far off it is a typo, not a drag)."""
         p = pins_path(paths)
         if not os.path.isfile(p):
             return []
-        try:
-            with open(p) as f:
-                items = json.load(f)
-            pins = []
-            for n, it in enumerate(items):
-                layer = self.layer_names.index(it["layer"]) if it["layer"] in self.layer_names else None
-                if layer is None:
-                    raise AnalysisError("%s: pin %d names layer '%s', which the puppet lacks" % (p, n, it["layer"]))
-                rest = np.asarray(self.meshes[layer].rest)
-                vertex = int(np.argmin(((rest - np.asarray(it["template"], np.float64)) ** 2).sum(axis=1)))
-                pins.append((layer, vertex, tuple(float(v) for v in it["frame"])))
-            return pins
-        except (ValueError, KeyError, TypeError) as exc:
-            if isinstance(exc, AnalysisError):
-                raise
-            raise AnalysisError("%s: malformed pins file (%s); expected a list of "
-                                "{\"layer\", \"template\": [x, y], \"frame\": [x, y]}" % (p, exc)) from None
+        items = expect(read_json(p, AnalysisError, "pins file"), list, "pins", AnalysisError, p)
+        h, w = self.puppet["height"], self.puppet["width"]
+        pins = []
+        for n, it in enumerate(items):
+            where = "pins[%d]" % n
+            expect(it, dict, where, AnalysisError, p)
+            unknown = sorted(set(it) - {"layer", "template", "frame"})
+            missing = [k for k in ("layer", "template", "frame") if k not in it]
+            if unknown or missing:
+                raise AnalysisError("%s: '%s' %s; a pin is {\"layer\": name, \"template\": [x, y], \"frame\": [x, y]}"
+                                    % (p, where, ("has an unknown key '%s'" % unknown[0]) if unknown
+                                       else ("lacks '%s'" % missing[0])))
+            expect(it["layer"], str, where + ".layer", AnalysisError, p)
+            if it["layer"] not in self.layer_names:
+                raise AnalysisError("%s: '%s.layer' names layer '%s', which the puppet lacks (layers: %s)"
+                                    % (p, where, it["layer"], ", ".join(self.layer_names)))
+            layer = self.layer_names.index(it["layer"])
+            points = {}
+            for key in ("template", "frame"):
+                x, y = expect_point(it[key], "%s.%s" % (where, key), AnalysisError, p)
+                if not (-w <= x <= 2 * w and -h <= y <= 2 * h):
+                    raise AnalysisError("%s: '%s.%s' (%g, %g) lies more than a canvas size off the %dx%d canvas"
+                                        % (p, where, key, x, y, w, h))
+                points[key] = (x, y)
+            rest = np.asarray(self.meshes[layer].rest)
+            vertex = int(np.argmin(((rest - np.asarray(points["template"], np.float64)) ** 2).sum(axis=1)))
+            pins.append((layer, vertex, points["frame"]))
+        return pins
 
     def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
@@ -343,11 +363,18 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
 
     n_workers = workers or os.cpu_count() or 1
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(n_workers, len(todo) or 1))) as pool:
-        for i, r in pool.map(run, todo):
-            results[i] = r
-            done[0] += 1
-            if progress:
-                progress(done[0] / max(1, len(todo)), "analysed exemplar frame %d" % i)
+        futures = [pool.submit(run, item) for item in todo]
+        try:
+            for fut in futures:
+                i, r = fut.result()
+                results[i] = r
+                done[0] += 1
+                if progress:
+                    progress(done[0] / max(1, len(todo)), "analysed exemplar frame %d" % i)
+        except BaseException:
+            for fut in futures:  # a bad frame stops the run now, not after every other frame
+                fut.cancel()
+            raise
 
     order = [i for i, _ in frames]
     _save(cache_dir, analyzer, order, results, source_joints, digest)

@@ -157,8 +157,8 @@ def read_bvh(path):
         _fail(path, "MOTION header values are not numbers")
     if frames <= 0:
         _fail(path, "no frames (Frames: %d)" % frames)
-    if not frame_time > 0.0:
-        _fail(path, "Frame Time must be positive, got %g" % frame_time)
+    if not 0.0 < frame_time < float("inf"):
+        _fail(path, "Frame Time must be a positive finite number, got %g" % frame_time)
     n_ch = sum(len(c) for c in channels)
     data = lines[2:]
     if len(data) < frames:
@@ -172,6 +172,15 @@ def read_bvh(path):
         motion = np.array(data, dtype=np.float64)
     except ValueError:
         _fail(path, "non-numeric value in MOTION data")
+    # float() takes "nan" and "inf" (and 1e999 overflows to inf): a pose from those is no pose.
+    if not np.isfinite(motion).all():
+        k, c = np.argwhere(~np.isfinite(motion))[0]
+        owner = np.repeat(np.arange(len(names)), [len(ch) for ch in channels])[c]
+        _fail(path, "frame %d: channel %s of joint '%s' is %s, not a finite number"
+              % (k, channels[owner][c - sum(len(ch) for ch in channels[:owner])], names[owner], data[k][c]))
+    for j, v in [(j, v) for j, v in enumerate(offsets)] + [(j, v) for j, v in end_sites.items()]:
+        if not np.isfinite(v).all():
+            _fail(path, "OFFSET of joint '%s' is not finite (%s)" % (names[j], " ".join(map(str, v))))
     return BVH(path=path, names=names, parents=parents, offsets=np.array(offsets, dtype=np.float64),
                channels=channels, end_sites=end_sites, frame_time=frame_time, motion=motion)
 

@@ -7,6 +7,8 @@ See docs/job-format.md for the reference.
 import json
 import os
 
+from .json_input import read_json
+
 FORMAT_VERSION = 1
 
 
@@ -169,6 +171,7 @@ def parse_job(data, path="<job>"):
     job["exemplar"] = _resolve(base, job["exemplar"])
     job["puppet"] = _resolve(base, job["puppet"])
     out = job["output"]
+    _check_pattern(out["pattern"], path)
     out["pattern"] = _resolve(base, out["pattern"])
     ext = os.path.splitext(out["pattern"])[1].lower()
     if ext not in IMAGE_FORMATS:
@@ -191,13 +194,27 @@ def parse_job(data, path="<job>"):
 
 def load_job(path):
     """Read and validate a job file; JobError (one line, naming the file and field) on any problem."""
+    return parse_job(read_json(path, JobError, "job file"), path)
+
+
+def override(job, key, value, setting):
+    """Set a top-level job field from the command line (e.g. --workers), checked by the job's own rule;
+    JobError naming the setting when the value is out of range."""
+    types, _, check = _SCHEMA[key]
+    verdict = check(value) if isinstance(value, types) else "has the wrong type"
+    if verdict is not True:
+        raise JobError("%s %s: %s" % (setting, json.dumps(value), verdict))
+    job[key] = value
+
+
+def _check_pattern(pattern, path):
+    """The output pattern fills only {target} (and a #### frame number): anything else is a typo."""
+    from .frames import frame_path
     try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as e:
-        raise JobError("%s: cannot read job file (%s)" % (path, e.strerror)) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise JobError("%s: not valid JSON (line %d, column %d: %s)" % (path, e.lineno, e.colno, e.msg)) from None
-    return parse_job(data, path)
+        frame_path(pattern, 1, target="t")
+    except KeyError as exc:
+        raise JobError("%s: 'output.pattern' %r has an unknown field {%s} (known: {target})"
+                       % (path, pattern, exc.args[0])) from None
+    except (ValueError, IndexError, AttributeError) as exc:
+        raise JobError("%s: 'output.pattern' %r is not a valid pattern (%s; write braces as {{ }})"
+                       % (path, pattern, exc)) from None

@@ -13,6 +13,8 @@ import os
 import cv2
 import numpy as np
 
+from .atomic_file import write_atomic
+from .json_input import expect, expect_point, read_json
 from .puppet_create import PuppetError
 
 PUPPET_FORMAT = "toonsynth-puppet"
@@ -20,10 +22,7 @@ ANALYSIS_FORMAT = "toonsynth-style-aware-puppet"
 FORMAT_VERSION = 1
 
 
-def _write_atomic(path, write):
-    tmp = f"{path}.tmp{os.getpid()}"
-    write(tmp)
-    os.replace(tmp, path)
+_write_atomic = write_atomic  # analysis.py writes its cache files through the same path
 
 
 def _write_png(path, image):
@@ -39,7 +38,7 @@ def _write_png(path, image):
 def _write_json(path, obj):
     def write(tmp):
         with open(tmp, "w") as f:
-            json.dump(obj, f, indent=1)
+            json.dump(obj, f, indent=1, allow_nan=False)  # never write what read_json refuses
     _write_atomic(path, write)
 
 
@@ -115,10 +114,77 @@ def _read_meta(path, fmt, missing):
     """The JSON document at path, checked to be of format fmt; PuppetError(missing) when absent."""
     if not os.path.isfile(path):
         raise PuppetError(missing)
-    with open(path) as f:
-        meta = json.load(f)
+    meta = read_json(path, PuppetError, fmt + " file")
+    if not isinstance(meta, dict):
+        raise PuppetError(f"{path}: must be a JSON object, got {type(meta).__name__}")
     _check_format(meta, path, fmt)
     return meta
+
+
+def _check_puppet_meta(meta, path):
+    """puppet.json's fields, each checked where it is read so a broken file is one line naming the field:
+    canvas, unique joint names, layers (unique names, images inside the puppet folder, known joints),
+    junctions between two different named layers at finite points."""
+    def need(obj, key, kinds, where):
+        if key not in obj:
+            raise PuppetError(f"{path}: '{where}' is required")
+        return expect(obj[key], kinds, where, PuppetError, path)
+
+    canvas = need(meta, "canvas", dict, "canvas")
+    for k in ("width", "height"):
+        v = need(canvas, k, int, "canvas." + k)
+        if not 1 <= v <= 16384:
+            raise PuppetError(f"{path}: 'canvas.{k}' must be 1..16384, got {v}")
+    joints = need(meta, "joint_names", list, "joint_names")
+    for i, j in enumerate(joints):
+        expect(j, str, f"joint_names[{i}]", PuppetError, path)
+    if len(set(joints)) != len(joints):
+        raise PuppetError(f"{path}: 'joint_names' names a joint twice")
+    layers = need(meta, "layers", list, "layers")
+    if not layers:
+        raise PuppetError(f"{path}: 'layers' is empty")
+    names = []
+    for i, layer in enumerate(layers):
+        w = f"layers[{i}]"
+        expect(layer, dict, w, PuppetError, path)
+        name = need(layer, "name", str, w + ".name")
+        if name in names:
+            raise PuppetError(f"{path}: '{w}.name': two layers are named '{name}' (layer names must be unique)")
+        names.append(name)
+        for key in ("image", "labels"):
+            if key == "labels" and layer.get(key) is None:
+                continue
+            rel = need(layer, key, str, f"{w}.{key}")
+            if os.path.isabs(rel) or os.path.normpath(rel).startswith(".."):
+                raise PuppetError(f"{path}: '{w}.{key}' {rel!r} must be a path inside the puppet folder")
+        need(layer, "depth", (int, float), w + ".depth")
+        follows = need(layer, "follows", list, w + ".follows")
+        for k, j in enumerate(follows):
+            expect(j, str, f"{w}.follows[{k}]", PuppetError, path)
+            if j not in joints:
+                raise PuppetError(f"{path}: '{w}.follows': layer '{name}' follows joint '{j}', which the rig "
+                                  f"lacks (joint_names: {', '.join(joints)})")
+        for j, p in need(layer, "attachments", dict, w + ".attachments").items():
+            if j not in joints:
+                raise PuppetError(f"{path}: '{w}.attachments': layer '{name}' is attached to joint '{j}', "
+                                  "which the rig lacks")
+            expect_point(p, f"{w}.attachments.{j}", PuppetError, path)
+    for i, jn in enumerate(expect(meta.get("junctions", []), list, "junctions", PuppetError, path)):
+        w = f"junctions[{i}]"
+        expect(jn, dict, w, PuppetError, path)
+        pair = need(jn, "layers", list, w + ".layers")
+        if len(pair) != 2 or pair[0] == pair[1]:
+            raise PuppetError(f"{path}: '{w}.layers' must name two different layers, got {json.dumps(pair)}")
+        for k, n in enumerate(pair):
+            expect(n, str, f"{w}.layers[{k}]", PuppetError, path)
+            if n not in names:
+                raise PuppetError(f"{path}: '{w}.layers' names layer '{n}', which the puppet lacks "
+                                  f"(layers: {', '.join(names)})")
+        points = need(jn, "points", list, w + ".points")
+        if len(points) != 2:
+            raise PuppetError(f"{path}: '{w}.points' must be two points [[x, y], [x, y]]")
+        for k, p in enumerate(points):
+            expect_point(p, f"{w}.points[{k}]", PuppetError, path)
 
 
 def _check_format(meta, path, fmt):
@@ -133,6 +199,7 @@ def load_puppet(directory):
     """Read a puppet directory back into the dict save_puppet wrote (images bit-exact)."""
     path = os.path.join(directory, "puppet.json")
     meta = _read_meta(path, PUPPET_FORMAT, f"puppet: '{path}' does not exist")
+    _check_puppet_meta(meta, path)
     h, w = meta["canvas"]["height"], meta["canvas"]["width"]
     layers = []
     for layer in meta["layers"]:
@@ -142,7 +209,11 @@ def load_puppet(directory):
                               f"the puppet canvas is {w}x{h}")
         labels = None
         if layer.get("labels"):
-            labels = read_labels(os.path.join(directory, layer["labels"]), f"layer '{layer['name']}' labels")
+            lp = os.path.join(directory, layer["labels"])
+            labels = read_labels(lp, f"layer '{layer['name']}' labels")
+            if labels.shape != (h, w):
+                raise PuppetError(f"layer '{layer['name']}' labels: '{lp}' is {labels.shape[1]}x{labels.shape[0]}, "
+                                  f"the puppet canvas is {w}x{h}")
         layers.append({"name": layer["name"], "rgba": rgba, "labels": labels, "depth": layer["depth"],
                        "follows": list(layer["follows"]),
                        "attachments": {j: tuple(p) for j, p in layer["attachments"].items()}})

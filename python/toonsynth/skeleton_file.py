@@ -1,8 +1,12 @@
 """The 2D skeletal animation file (NPZ) the rest of the pipeline reads; see docs/skeleton-format.md."""
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .atomic_file import write_atomic
 
 FORMAT = "toonsynth.skeleton2d"
 VERSION = 1
@@ -29,9 +33,15 @@ class Skeleton2D:
     in_place: bool = False                 # the pelvis' horizontal travel was removed before projecting
 
     def __post_init__(self):
-        self.joints = np.asarray(self.joints, dtype=np.float64)
+        try:
+            self.joints = np.asarray(self.joints, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise SkeletonFileError("joints: must be numbers") from None
         self.names = [str(n) for n in self.names]
-        self.parents = [int(p) for p in self.parents]
+        try:
+            self.parents = [int(p) for p in self.parents]
+        except (TypeError, ValueError):
+            raise SkeletonFileError("parents: must be integer joint indices") from None
         if self.joints.ndim != 3 or self.joints.shape[2] != 2:
             raise SkeletonFileError("joints: shape %s, expected (F, J, 2)" % (self.joints.shape,))
         f, j = self.joints.shape[:2]
@@ -41,7 +51,9 @@ class Skeleton2D:
         if any(not (-1 <= p < k) for k, p in enumerate(self.parents)):
             raise SkeletonFileError("parents: each parent must come before its joint (or be -1)")
         if not np.all(np.isfinite(self.joints)):
-            raise SkeletonFileError("joints: not all finite")
+            k, jj = np.argwhere(~np.isfinite(self.joints).all(axis=2))[0]
+            raise SkeletonFileError("joints: frame %d, joint '%s' is not finite (%s)"
+                                    % (k, self.names[jj], self.joints[k, jj].tolist()))
         if not self.fps > 0 or int(self.width) < 1 or int(self.height) < 1:
             raise SkeletonFileError("fps/width/height: must be positive")
         self.width, self.height, self.fps = int(self.width), int(self.height), float(self.fps)
@@ -54,15 +66,17 @@ class Skeleton2D:
 def save_skeleton(path, skel):
     """Write atomically (temporary file, then rename): a reader never sees half a file."""
     path = os.fspath(path)
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, format=np.array(FORMAT), version=np.array(VERSION), joints=skel.joints,
+    arrays = dict(format=np.array(FORMAT), version=np.array(VERSION), joints=skel.joints,
                         names=np.array(skel.names, dtype=str), parents=np.array(skel.parents, dtype=np.int32),
                         fps=np.array(skel.fps), width=np.array(skel.width), height=np.array(skel.height),
                         source_file=np.array(skel.source_file), frame_range=np.array(skel.frame_range),
                         source_frames=skel.source_frames, source_fps=np.array(float(skel.source_fps)),
                         projection=skel.projection, in_place=np.array(bool(skel.in_place)))
-    os.replace(tmp, path)
-    return path
+
+    def write(tmp):
+        with open(tmp, "wb") as f:  # a file object: np.savez adds no suffix
+            np.savez_compressed(f, **arrays)
+    return write_atomic(path, write, verify=load_skeleton)
 
 
 def load_skeleton(path):
@@ -70,12 +84,15 @@ def load_skeleton(path):
     try:
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise SkeletonFileError("skeleton file '%s': cannot be read (%s)" % (path, exc)) from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # truncated or not an NPZ
+        raise SkeletonFileError("skeleton file '%s': cannot be read (%s)" % (
+            path, str(exc).splitlines()[0] if str(exc) else "truncated or not an NPZ file")) from None
     missing = [k for k in ("format", "version", "joints", "names", "parents", "fps", "width", "height", "source_file",
                            "frame_range", "source_frames", "source_fps", "projection", "in_place") if k not in d]
     if str(d.get("format", "")) != FORMAT:
         raise SkeletonFileError("skeleton file '%s': not a %s file" % (path, FORMAT))
+    if "version" not in d or d["version"].shape != () or d["version"].dtype.kind not in "iu":
+        raise SkeletonFileError("skeleton file '%s': 'version' must be an integer" % path)
     if int(d["version"]) > VERSION:
         raise SkeletonFileError("skeleton file '%s': version %d is newer than this reader (%d)"
                                 % (path, int(d["version"]), VERSION))
@@ -89,3 +106,5 @@ def load_skeleton(path):
                           projection=d["projection"], in_place=bool(d["in_place"]))
     except SkeletonFileError as exc:
         raise SkeletonFileError("skeleton file '%s': %s" % (path, exc)) from None
+    except (TypeError, ValueError) as exc:  # a field of the wrong kind: text where numbers belong, ...
+        raise SkeletonFileError("skeleton file '%s': a field has the wrong type or shape (%s)" % (path, exc)) from None
