@@ -55,6 +55,20 @@ def frame_path(pattern, frame, **fields):
 
 
 def frames_to_do(pattern, frames, **fields):
-    """The frames whose final file does not exist yet (written files are complete: they are renamed
-    into place), so an interrupted run resumes where it stopped."""
-    return [f for f in frames if not os.path.exists(frame_path(pattern, f, **fields))]
+    """The frames whose final file does not exist yet or does not decode, so an interrupted run resumes
+    where it stopped. Files this project writes are complete (verified, then renamed into place); a
+    file that does not decode was left by something else (an older build on a full disk, a copy
+    that broke off) and is rendered again."""
+    return [f for f in frames if not frame_is_complete(frame_path(pattern, f, **fields))]
+
+
+def frame_is_complete(path):
+    """True when the image at path exists and decodes whole."""
+    if not os.path.exists(path):
+        return False
+    from . import _native
+    try:
+        _native.read_image(path)
+    except (RuntimeError, ValueError):
+        return False
+    return True

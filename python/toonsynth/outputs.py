@@ -1,7 +1,8 @@
 """Writing what a job produces: frames (PNG 8/16-bit, EXR, TIFF), contact sheets, preview movies.
 
-Every file is written under a temporary name and renamed, so a killed run never leaves a broken
-file under its final name; `Saved: '<path>'` is printed per frame (the line render-farm managers
+Every file is written under a unique temporary name, flushed, read back and renamed (atomic_file.py,
+and the native write_image for images), so neither a killed run nor a full disk leaves a broken file
+under its final name; `Saved: '<path>'` is printed per frame (the line render-farm managers
 such as Flamenco parse).
 """
 import os
@@ -13,6 +14,7 @@ import threading
 import numpy as np
 
 from . import _native
+from .atomic_file import WriteError, write_atomic
 
 
 def to_float(image):
@@ -93,25 +95,24 @@ def contact_sheet(rows, path, cell=256, background=(250, 248, 242)):
 
 
 def preview_movie(frame_paths, path, fps):
-    """An animated preview (MP4 via Debian's ffmpeg, when installed). Returns the path or None."""
+    """An animated preview (MP4 via Debian's ffmpeg, when installed). Returns the path, or None without
+    ffmpeg; WriteError naming the file when ffmpeg fails (a full disk must not pass for success)."""
     ffmpeg = shutil.which("ffmpeg")
     if not ffmpeg or not frame_paths:
         return None
     import tempfile
-    tmp = path + ".tmp" + os.path.splitext(path)[1]
-    with tempfile.TemporaryDirectory() as d:
-        lst = os.path.join(d, "frames.txt")
-        with open(lst, "w") as f:
-            for p in frame_paths:
-                f.write("file '%s'\nduration %f\n" % (os.path.abspath(p).replace("'", r"'\''"), 1.0 / fps))
-        cmd = [ffmpeg, "-v", "error", "-y", "-f", "concat", "-safe", "0", "-i", lst,
-               "-vf", "format=yuv420p,pad=ceil(iw/2)*2:ceil(ih/2)*2:color=white", "-r", str(fps),
-               "-c:v", "libx264", "-preset", "veryfast", "-crf", "20", tmp]
-        r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        print("preview: ffmpeg failed: %s" % r.stderr.strip().splitlines()[-1:], file=sys.stderr)
-        return None
-    os.replace(tmp, path)
-    return path
+
+    def encode(tmp):
+        with tempfile.TemporaryDirectory() as d:
+            lst = os.path.join(d, "frames.txt")
+            with open(lst, "w") as f:
+                for p in frame_paths:
+                    f.write("file '%s'\nduration %f\n" % (os.path.abspath(p).replace("'", r"'\''"), 1.0 / fps))
+            cmd = [ffmpeg, "-v", "error", "-y", "-f", "concat", "-safe", "0", "-i", lst,
+                   "-vf", "format=yuv420p,pad=ceil(iw/2)*2:ceil(ih/2)*2:color=white", "-r", str(fps),
+                   "-c:v", "libx264", "-preset", "veryfast", "-crf", "20", tmp]
+            r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            last = (r.stderr.strip().splitlines() or ["exit %d" % r.returncode])[-1]
+            raise WriteError("%s: ffmpeg failed (%s)" % (path, last))
+    return write_atomic(path, encode)

@@ -1,0 +1,38 @@
+"""Writes that cannot lie: every file goes to a unique temporary name beside its final one, is flushed
+to the disk (a full disk or an I/O error shows here, not after the rename), optionally checked by
+reading it back, and only then renamed into place. On any failure the temporary is removed and a
+WriteError names the final file: a reader never finds a half-written file under a final name.
+"""
+import os
+import tempfile
+
+
+class WriteError(OSError):
+    """A file could not be written completely; the message names it."""
+
+
+def write_atomic(path, write, verify=None):
+    """write(tmp) fills a temporary file; verify(tmp) (optional) raises when it does not read back."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    # The final file's extension last: writers that pick the format by name see the right one.
+    fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".tmp", suffix=os.path.splitext(path)[1], dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        if os.path.getsize(tmp) == 0:
+            raise WriteError("%s: cannot write (nothing was written)" % path)
+        if verify is not None:
+            verify(tmp)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
+            raise WriteError("%s: cannot write (%s)" % (path, exc.strerror or exc)) from None
+        raise
+    return path
