@@ -72,6 +72,8 @@ def export_motions(job, scene=None):
 
 
 def main(argv):
+    """The job's verb inside Blender: the same exit statuses and last stderr line as `toonsynth`
+    (python/toonsynth/cli.py), which this calls with the motion export as its first step."""
     import argparse
     ap = argparse.ArgumentParser(prog="headless.py")
     ap.add_argument("verb", choices=["analyze", "synthesize", "run", "export-motions"])
@@ -80,35 +82,39 @@ def main(argv):
     ap.add_argument("--target", action="append")
     ap.add_argument("--workers", type=int)
     ap.add_argument("--force", action="store_true")
-    args = ap.parse_args(argv)
-    from .core import _native, pipeline
-    from .core.job import JobError, load_job
+    ap.add_argument("--quiet", action="store_true")
     try:
-        job = load_job(args.job)
-        if args.workers is not None:
-            job["workers"] = args.workers
-        export_motions(job)
-        if args.verb in ("analyze", "run"):
-            pipeline.analyze(job, force=args.force, progress=_progress)
-        if args.verb in ("synthesize", "run"):
-            pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=_progress)
-    except _native.Cancelled:
-        print("toonsynth: cancelled", file=sys.stderr)
-        return 130
-    except (JobError, ValueError, RuntimeError, OSError) as exc:
-        print("toonsynth: error: %s" % (str(exc).strip().splitlines() or [type(exc).__name__])[0],
-              file=sys.stderr, flush=True)
-        return 1
-    return 0
+        args = ap.parse_args(argv)
+    except SystemExit as exc:  # argparse printed its usage line
+        return exc.code or 2
+    from .core import cli
+    return cli.run_job(args, prepare=export_motions)
 
 
 def _progress(fraction, text=""):
     print("progress: %3d%% %s" % (int(fraction * 100), text), file=sys.stderr, flush=True)
 
 
+def _exit(code):
+    """Leave Blender with this status now. A raised SystemExit would be caught by Blender's script
+    runner, which goes on and exits 0 without --python-exit-code; a farm would take that for done."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    mod = _bootstrap()
-    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
-    code = mod.main(argv)
+    try:
+        mod = _bootstrap()
+        argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+        code = mod.main(argv)
+    except SystemExit as exc:
+        if isinstance(exc.code, str):
+            print(exc.code, file=sys.stderr)
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException as exc:  # whatever escaped: one line and a failed exit, never a success
+        print("toonsynth: error: internal error (%s: %s)" % (type(exc).__name__, str(exc).strip()[:200]),
+              file=sys.stderr)
+        code = 1
     if code:
-        sys.exit(code)
+        _exit(code)

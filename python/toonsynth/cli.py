@@ -15,7 +15,8 @@ def _parser():
 
     def common(sp):
         sp.add_argument("job", help="job file (JSON, docs/job-format.md)")
-        sp.add_argument("--workers", type=int, default=None, help="frames at once (default: the job's, 0 = all cores)")
+        sp.add_argument("--workers", type=int, default=None,
+                        help="frames at once, >= 0 (default: the job's, 0 = all cores)")
         sp.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
     a = sub.add_parser("analyze", help="build (or reuse) the style-aware puppet of the job's exemplar")
@@ -80,14 +81,26 @@ class _QuietNativeStderr:
 def main(argv=None):
     args = _parser().parse_args(argv)
     with _QuietNativeStderr() as quiet:
-        code = _run(args)
+        code = run_job(args)
         quiet.failed = code != 0
     return code
 
 
-def _run(args):
+CANCELLED = "toonsynth: cancelled; frames written so far are complete, re-run to resume"
+
+
+def error_line(exc):
+    """The one line a failed run ends with."""
+    text = str(exc).strip()
+    return "toonsynth: error: %s" % (text.splitlines()[0] if text else type(exc).__name__)
+
+
+def run_job(args, prepare=None):
+    """Run args.verb (analyze, synthesize, run; or only prepare(job)) on args.job: the exit status and the
+    last line on stderr are the same from the shell and from the headless Blender entry. prepare(job),
+    when given, runs first (the Blender entry exports the job's BVH motions there)."""
     from . import _native, pipeline
-    from .job import JobError, load_job
+    from .job import JobError, load_job, override
 
     cancel = _native.CancelFlag()
     # SIGTERM/SIGINT stop between frames and inside native loops; written frames stay complete.
@@ -95,25 +108,34 @@ def _run(args):
         cancel.set()
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    verb = args.verb
     try:
         job = load_job(args.job)
         if args.workers is not None:
-            job["workers"] = args.workers
-        progress = _progress(args.quiet)
-        if args.verb in ("analyze", "run"):
+            override(job, "workers", args.workers, "--workers")
+        if prepare is not None:
+            prepare(job)
+        progress = _progress(getattr(args, "quiet", False))
+        if verb in ("analyze", "run"):
             pipeline.analyze(job, force=getattr(args, "force", False),
-                             frames=args.frames if args.verb == "analyze" else None,
+                             frames=args.frames if verb == "analyze" else None,
                              progress=progress, cancel=cancel)
-        if args.verb in ("synthesize", "run"):
+        if verb in ("synthesize", "run"):
             pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=progress, cancel=cancel)
     except _native.Cancelled:
-        print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
+        print(CANCELLED, file=sys.stderr, flush=True)
         return 130
     except (JobError, pipeline.PipelineError, ValueError, RuntimeError, OSError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print("toonsynth: error: %s" % msg, file=sys.stderr)
+        print(error_line(exc), file=sys.stderr, flush=True)
+        return 1
+    except Exception as exc:  # a bug, not bad input: still one line and a failed exit, never a success
+        if os.environ.get("TOONSYNTH_DEBUG"):
+            raise
+        print("toonsynth: error: internal error (%s: %s); TOONSYNTH_DEBUG=1 shows the traceback"
+              % (type(exc).__name__, str(exc).strip().splitlines()[0] if str(exc).strip() else ""),
+              file=sys.stderr, flush=True)
         return 1
     if cancel.is_set():
-        print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
+        print(CANCELLED, file=sys.stderr, flush=True)
         return 130
     return 0
