@@ -91,19 +91,9 @@ def main(argv):
     return cli.run_job(args, prepare=export_motions)
 
 
-def _progress(fraction, text=""):
-    print("progress: %3d%% %s" % (int(fraction * 100), text), file=sys.stderr, flush=True)
-
-
-def _exit(code):
-    """Leave Blender with this status now. A raised SystemExit would be caught by Blender's script
-    runner, which goes on and exits 0 without --python-exit-code; a farm would take that for done."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
-
-
 if __name__ == "__main__":
+    # Nothing may escape as an exception: Blender prints its traceback and, without --python-exit-code
+    # (a farm's usual command line), exits 0, and the farm takes the task for done.
     try:
         mod = _bootstrap()
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
@@ -117,4 +107,4 @@ if __name__ == "__main__":
               file=sys.stderr)
         code = 1
     if code:
-        _exit(code)
+        sys.exit(code)

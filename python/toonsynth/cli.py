@@ -1,7 +1,8 @@
 """The `toonsynth` command: analyze a style exemplar once, synthesize target motions from it.
 
-Exit status 0 on success, 1 on bad input (one line on stderr naming the file or field), 2 on bad
-usage, 130 when interrupted. Frames are announced on stdout as `Saved: '<path>'`.
+Exit status 0 on success, 1 on bad input or a failed write (one line on stderr naming the file or
+setting), 2 on bad usage, 130 when interrupted (SIGINT, SIGTERM). Frames are announced on stdout as
+`Saved: '<path>'`. The headless Blender entry (addon/toonsynth/headless.py) runs run_job too.
 """
 import argparse
 import os
