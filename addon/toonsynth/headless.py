@@ -91,6 +91,11 @@ def main(argv):
     return cli.run_job(args, prepare=export_motions)
 
 
+def _progress(fraction, text=""):
+    """Progress lines on stderr (the panel's operators use it when they run without a UI)."""
+    print("progress: %3d%% %s" % (int(fraction * 100), text), file=sys.stderr, flush=True)
+
+
 if __name__ == "__main__":
     # Nothing may escape as an exception: Blender prints its traceback and, without --python-exit-code
     # (a farm's usual command line), exits 0, and the farm takes the task for done.

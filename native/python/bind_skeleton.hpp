@@ -19,7 +19,13 @@ inline Frames frames_from_array(const py::array& a, const std::string& name) {
     fail(name, "expected an F x J x 2 array of joint positions, got shape " + shape_str(a));
   if (a.shape(0) < 1 || a.shape(1) < 1) fail(name, "no frames or no joints, shape " + shape_str(a));
   auto c = checked_f64(a, name, {-1, -1, 2});
-  check_coordinates(c.data(), c.size(), name);
+  // NaN and infinities are reported by the stages' own checks, which name the joint; a finite value
+  // far off any canvas is refused here.
+  const double* v = c.data();
+  for (py::ssize_t i = 0; i < c.size(); ++i)
+    if (std::isfinite(v[i]) && std::abs(v[i]) > kMaxCoordinate)
+      fail(name, "frame " + std::to_string(i / (2 * a.shape(1))) + " joint " + std::to_string(i / 2 % a.shape(1)) +
+                     ": coordinate " + std::to_string(v[i]) + " is beyond +-1e6 px");
   return Eigen::Map<const Frames>(c.data(), a.shape(0), 2 * a.shape(1));
 }
 
