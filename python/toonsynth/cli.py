@@ -1,7 +1,8 @@
 """The `toonsynth` command: analyze a style exemplar once, synthesize target motions from it.
 
-Exit status 0 on success, 1 on bad input (one line on stderr naming the file or field), 2 on bad
-usage, 130 when interrupted. Frames are announced on stdout as `Saved: '<path>'`.
+Exit status 0 on success, 1 on bad input or a failed write (one line on stderr naming the file or
+setting), 2 on bad usage, 130 when interrupted (SIGINT, SIGTERM). Frames are announced on stdout as
+`Saved: '<path>'`. The headless Blender entry (addon/toonsynth/headless.py) runs run_job too.
 """
 import argparse
 import os
@@ -15,7 +16,8 @@ def _parser():
 
     def common(sp):
         sp.add_argument("job", help="job file (JSON, docs/job-format.md)")
-        sp.add_argument("--workers", type=int, default=None, help="frames at once (default: the job's, 0 = all cores)")
+        sp.add_argument("--workers", type=int, default=None,
+                        help="frames at once, >= 0 (default: the job's, 0 = all cores)")
         sp.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
     a = sub.add_parser("analyze", help="build (or reuse) the style-aware puppet of the job's exemplar")
@@ -121,17 +123,28 @@ class _QuietNativeStderr:
 def main(argv=None):
     args = _parser().parse_args(argv)
     with _QuietNativeStderr() as quiet:
-        code = _run(args)
+        code = run_job(args)
         quiet.failed = code != 0
     return code
 
 
-def _run(args):
+CANCELLED = "toonsynth: cancelled; frames written so far are complete, re-run to resume"
+
+
+def error_line(exc):
+    """The one line a failed run ends with."""
+    text = str(exc).strip()
+    return "toonsynth: error: %s" % (text.splitlines()[0] if text else type(exc).__name__)
+
+
+def run_job(args, prepare=None):
+    """Run args.verb (analyze, synthesize, run, finalize, export-motions; farm) on args.job: the exit
+    status and the last line on stderr are the same from the shell and from the headless Blender entry.
+    prepare(job), when given, runs first (the Blender entry exports the job's BVH motions there)."""
     if args.verb == "farm":
         return _farm(args)
-    from . import _native, pipeline
-    from . import motions
-    from .job import JobError, load_job
+    from . import _native, motions, pipeline
+    from .job import JobError, load_job, override
 
     cancel = _native.CancelFlag()
     # SIGTERM/SIGINT stop between frames and inside native loops; written frames stay complete.
@@ -139,36 +152,45 @@ def _run(args):
         cancel.set()
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    verb = args.verb
     try:
         job = load_job(args.job)
         if args.workers is not None:
-            job["workers"] = args.workers
+            override(job, "workers", args.workers, "--workers")
         if getattr(args, "existing", None):
             job["output"]["existing"] = args.existing
-        progress = _progress(args.quiet)
-        if args.verb == "export-motions":
-            if motions.needs_blender(job):
+        if prepare is not None:
+            prepare(job)
+        progress = _progress(getattr(args, "quiet", False))
+        if verb == "export-motions":
+            if prepare is None and motions.needs_blender(job):
                 motions.export_with_blender(job, job["_path"])
             motions.load_motions(job)  # what was written is checked here, not by the first chunk
-        if args.verb in ("analyze", "run"):
+        if verb in ("analyze", "run"):
             pipeline.analyze(job, force=getattr(args, "force", False),
-                             frames=args.frames if args.verb == "analyze" else None,
+                             frames=args.frames if verb == "analyze" else None,
                              progress=progress, cancel=cancel)
-        if args.verb == "analyze" and args.motion_stage:
+        if verb == "analyze" and getattr(args, "motion_stage", False):
             pipeline.prepare_targets(job, cancel=cancel)
-        if args.verb == "finalize":
+        if verb == "finalize":
             pipeline.finalize(job, targets=args.target, cancel=cancel)
-        if args.verb in ("synthesize", "run"):
+        if verb in ("synthesize", "run"):
             pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=progress, cancel=cancel)
     except _native.Cancelled:
-        print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
+        print(CANCELLED, file=sys.stderr, flush=True)
         return 130
     except (JobError, pipeline.PipelineError, ValueError, RuntimeError, OSError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print("toonsynth: error: %s" % msg, file=sys.stderr)
+        print(error_line(exc), file=sys.stderr, flush=True)
+        return 1
+    except Exception as exc:  # a bug, not bad input: still one line and a failed exit, never a success
+        if os.environ.get("TOONSYNTH_DEBUG"):
+            raise
+        print("toonsynth: error: internal error (%s: %s); TOONSYNTH_DEBUG=1 shows the traceback"
+              % (type(exc).__name__, str(exc).strip().splitlines()[0] if str(exc).strip() else ""),
+              file=sys.stderr, flush=True)
         return 1
     if cancel.is_set():
-        print("toonsynth: cancelled; frames written so far are complete, re-run to resume", file=sys.stderr)
+        print(CANCELLED, file=sys.stderr, flush=True)
         return 130
     return 0
 
@@ -179,7 +201,7 @@ def _farm(args):
     try:
         return slurm_main(args)
     except (FarmError, JobError, ValueError, OSError) as exc:
-        print("toonsynth: error: %s" % (str(exc).strip().splitlines() or [type(exc).__name__])[0], file=sys.stderr)
+        print(error_line(exc), file=sys.stderr, flush=True)
         return 1
     except KeyboardInterrupt:
         print("toonsynth: farm: stopped waiting; the submitted jobs keep running (squeue)", file=sys.stderr)

@@ -89,8 +89,9 @@ def write_frame_key(path, key, keys_dir):
 
 
 def frames_to_do(pattern, frames, key_of=None, existing="changed", keys_dir=None, **fields):
-    """The frames to render: those whose final file does not exist yet (written files are complete:
-    they are renamed into place), so an interrupted run resumes where it stopped; with `key_of(frame)`
+    """The frames to render: those whose final file does not exist yet or does not decode (files this
+    project writes are verified, then renamed into place; one that does not decode was left by
+    something else, e.g. a copy that broke off), so an interrupted run resumes where it stopped; with `key_of(frame)`
     (keys in `keys_dir`) and existing='changed' also those rendered with other settings;
     existing='overwrite': all."""
     if existing not in EXISTING_FRAMES:
@@ -100,7 +101,7 @@ def frames_to_do(pattern, frames, key_of=None, existing="changed", keys_dir=None
     todo = []
     for f in frames:
         path = frame_path(pattern, f, **fields)
-        if not os.path.exists(path):
+        if not frame_is_complete(path):
             todo.append(f)
         elif existing == "changed" and key_of is not None and read_frame_key(path, keys_dir) != key_of(f):
             todo.append(f)
@@ -132,3 +133,15 @@ def abandoned_temporary(name):
     except (PermissionError, OverflowError):
         return False
     return False
+
+
+def frame_is_complete(path):
+    """True when the image at path exists and decodes whole."""
+    if not os.path.exists(path):
+        return False
+    from . import _native
+    try:
+        _native.read_image(path)
+    except (RuntimeError, ValueError):
+        return False
+    return True
