@@ -11,7 +11,15 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
-option(TOONSYNTH_NATIVE_ARCH "Tune for this machine's CPU (-march=native); turn off for redistributable builds" ON)
+# The instruction set the build targets. A fixed baseline gives the same bytes on every CPU that runs the
+# build (the AVX2 EPYC and the AVX-512 Xeon alike): vector widths, and so the order of every vectorised sum,
+# are fixed at compile time. "native" tunes for the building CPU: faster on some, but frames are then
+# byte-identical only on that CPU model, and the binary may not start on an older one.
+set(TOONSYNTH_ARCH "x86-64-v3" CACHE STRING "x86-64-v2, x86-64-v3 (default; portable, CPU-independent results) or native (this CPU only)")
+set_property(CACHE TOONSYNTH_ARCH PROPERTY STRINGS x86-64-v2 x86-64-v3 native)
+if(NOT TOONSYNTH_ARCH MATCHES "^(x86-64-v2|x86-64-v3|native)$")
+  message(FATAL_ERROR "TOONSYNTH_ARCH: '${TOONSYNTH_ARCH}' is not one of x86-64-v2, x86-64-v3, native")
+endif()
 option(TOONSYNTH_BUILD_TESTS "Build GoogleTest unit tests" ON)
 option(TOONSYNTH_BUILD_BENCH "Build Google Benchmark targets" ON)
 
@@ -30,10 +38,10 @@ find_package(OpenMP REQUIRED)
 add_compile_options(-Wall -Wextra -Wno-unused-parameter
                     # no fused multiply-add contraction: frames stay byte-identical across builds
                     -ffp-contract=off)
-if(TOONSYNTH_NATIVE_ARCH)
-  add_compile_options(-march=native)
-else()
-  add_compile_options(-march=x86-64-v2)
+# -mtune=generic: tuning changes instruction choice and scheduling, never results, but keep it fixed too.
+add_compile_options(-march=${TOONSYNTH_ARCH})
+if(NOT TOONSYNTH_ARCH STREQUAL "native")
+  add_compile_options(-mtune=generic)
 endif()
 
 if(TOONSYNTH_BUILD_TESTS)

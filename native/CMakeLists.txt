@@ -1,17 +1,31 @@
 # One stage, one header, one source, one test, one bench: files are picked up by name.
 file(GLOB TOONSYNTH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+list(REMOVE_ITEM TOONSYNTH_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/cpu_pins.cpp)
 add_library(toonsynth_core STATIC ${TOONSYNTH_SOURCES})
+# Compiled into every program and module that links the core (not archived: its static initializer
+# must run in each of them, whichever of the core's objects they pull in).
+target_sources(toonsynth_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src/cpu_pins.cpp)
 target_include_directories(toonsynth_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(toonsynth_core PUBLIC Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::OIIO OpenMP::OpenMP_CXX)
 target_include_directories(toonsynth_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
-# Python module toonsynth._native, written straight into python/toonsynth so the checkout is importable.
+# Python module toonsynth._native, written into BUILD/python/toonsynth (TOONSYNTH_BUILD_DIR=BUILD loads it).
 file(GLOB TOONSYNTH_BINDINGS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/*.cpp)
 # NO_EXTRAS: no LTO (it tripled link time on 2 cores for no measured gain; hot loops live in toonsynth_core).
 pybind11_add_module(_native NO_EXTRAS ${TOONSYNTH_BINDINGS})
 target_link_libraries(_native PRIVATE toonsynth_core)
 set_target_properties(_native PROPERTIES
-  LIBRARY_OUTPUT_DIRECTORY ${PROJECT_SOURCE_DIR}/python/toonsynth)
+  LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/python/toonsynth)
+# The checkout's own build folder (./build) also publishes it into python/toonsynth, so the checkout
+# imports as it is (scripts/link_addon, scripts/toonsynth); other build folders leave the source tree alone.
+# Copied under a temporary name and renamed: a running process that has the old file mapped keeps it.
+if(PROJECT_BINARY_DIR STREQUAL "${PROJECT_SOURCE_DIR}/build")
+  add_custom_command(TARGET _native POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:_native> ${PROJECT_SOURCE_DIR}/python/toonsynth/$<TARGET_FILE_NAME:_native>.tmp
+    COMMAND ${CMAKE_COMMAND} -E rename ${PROJECT_SOURCE_DIR}/python/toonsynth/$<TARGET_FILE_NAME:_native>.tmp
+                                       ${PROJECT_SOURCE_DIR}/python/toonsynth/$<TARGET_FILE_NAME:_native>
+    VERBATIM)
+endif()
 target_compile_definitions(_native PRIVATE TOONSYNTH_VERSION="${PROJECT_VERSION}")
 
 # Command-line programs: native/tools/<name>.cpp -> build/bin/<name>

@@ -9,6 +9,11 @@ import os as _os
 # spinning barriers of one frame's stage would steal the cores the other frame needs.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+# numpy and OpenBLAS pick their kernels by CPU when they load: pinned before anything imports numpy.
+from . import cpu_pins as _cpu_pins  # noqa: E402
+
+_cpu_pins.pin()
+
 from ._loader import NativeModuleError, load_native  # noqa: E402
 
 __version__ = "0.1.0"

@@ -1,5 +1,7 @@
 """Loads the compiled core with a message a user can act on when it is missing or mismatched."""
 import glob
+import importlib.machinery
+import importlib.util
 import os
 import sys
 
@@ -11,7 +13,27 @@ class NativeModuleError(ImportError):
     pass
 
 
+def _from_build(build):
+    """The module a build folder made (it writes it to BUILD/python/toonsynth): the one to test."""
+    folder = os.path.join(os.path.abspath(build), "python", "toonsynth")
+    paths = [os.path.join(folder, "_native" + s) for s in importlib.machinery.EXTENSION_SUFFIXES]
+    path = next((p for p in paths if os.path.isfile(p)), None)
+    if path is None:
+        raise NativeModuleError("TOONSYNTH_BUILD_DIR=%s: no compiled module for Python %d.%d in %s (build it: "
+                                "cmake --build %s)" % (build, sys.version_info[0], sys.version_info[1], folder, build))
+    name = __package__ + "._native"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    sys.modules[name] = module  # `from . import _native` elsewhere in the package finds this one
+    return module
+
+
 def load_native():
+    """The package's compiled module; with TOONSYNTH_BUILD_DIR set, the one that build folder made."""
+    build = os.environ.get("TOONSYNTH_BUILD_DIR")
+    if build:
+        return _from_build(build)
     try:
         from . import _native  # noqa: F401  (relative: works as toonsynth or inside the add-on)
         return _native

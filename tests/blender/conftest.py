@@ -7,6 +7,8 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ADDON_DIR = os.path.join(ROOT, "addon")
 SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
+# The add-on loads the module of the build under test (scripts/test sets it; else the checkout's ./build).
+os.environ.setdefault("TOONSYNTH_BUILD_DIR", os.path.join(ROOT, "build"))
 if ADDON_DIR not in sys.path:
     sys.path.insert(0, ADDON_DIR)
 # The bpy-free test helpers (procedural BVH writer etc.) are importable as plain `toonsynth` too.

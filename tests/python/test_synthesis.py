@@ -5,10 +5,10 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import BUILD
 from toonsynth import _native
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-CLI = os.path.join(ROOT, "build", "bin", "toonsynth-synth")
+CLI = os.path.join(BUILD, "bin", "toonsynth-synth")  # the program of the build under test, never another's
 
 
 def texture(h, w, seed):
@@ -87,8 +87,7 @@ def test_cancel_raises_cancelled():
 
 @pytest.fixture
 def cli_case(tmp_path):
-    if not os.path.exists(CLI):
-        pytest.skip("toonsynth-synth not built")
+    assert os.path.exists(CLI), "toonsynth-synth is missing from the build under test (%s)" % CLI
     paths = {}
     for name, img in {"style": texture(40, 40, 8), "src": ramp(40, 40), "tgt": ramp(40, 40)[::-1],
                       "small": ramp(30, 40), "mask": np.full((20, 20), 255, np.uint8)}.items():
