@@ -111,6 +111,10 @@ def test_pepper_artwork_with_the_residual():
         # Issue 4's bars. Measured: seed 3 0.87 -> 0.55 px, joints 1.65 px; seed 4 0.48 -> 0.40 px, 1.14 px
         # (with the rigid skeleton start and rigid shape matching it was 1.13 -> 0.74 and 1.28 -> 1.22 px:
         # the flat arm slid along its axis; the per-layer affine start fixed that, docs/puppet.md).
+        # Those joint figures came from one CPU's OpenCV kernels; with the portable build (OpenCV on its
+        # baseline kernels, the same on every CPU) the joints are 1.53 px (seed 3) and 1.14 px (seed 4). The
+        # seed-3 figure is chaotic in the input (the middle level's push never settles: a +-0.001 px change
+        # of S_o spreads it over 1.41-2.37 px), docs/determinism.md.
         assert epe < epe_pd and epe <= 1.0 and joint_err <= 2.0
 
 
