@@ -1,4 +1,4 @@
-// Residual elastic registration: our B-spline FFD on SDFs against the DESIGN.md 4.5 baselines (DIS and
+// Residual elastic registration: our B-spline FFD on SDFs against the optical-flow-on-SDF baselines (DIS and
 // DeepFlow on signed-distance images), on the synthetic blobs of the tests. CPU is process CPU time (all
 // threads: OpenCV runs some filters on its own pool), the load-independent measure of work on this
 // shared machine; Time is wall time. Each benchmark reports the
@@ -30,7 +30,7 @@ const std::vector<syn::Case>& cases(int size, double width) {
   return v;
 }
 
-// The DESIGN.md recipe: 8-bit SDF images (4 grey levels per px), flow, zero outside the dilated mask,
+// The baseline recipe: 8-bit SDF images (4 grey levels per px), flow, zero outside the dilated mask,
 // 3x3 median.
 cv::Mat sdf8(const cv::Mat& mask) {
   cv::Mat inside, outside, out;

@@ -97,8 +97,15 @@ void write_image(const std::string& path, const cv::Mat& image, int bits) {
     pixels = clamped;
   }
 
-  // A unique temporary beside the final file (threads and processes may write neighbours at once).
-  std::string tmp = path + ".tmpXXXXXX." + ext;
+  // A unique temporary beside the final file (threads and processes may write neighbours at once),
+  // named <file>.tmp<host>-<pid>-<random>.<ext> as the Python writers name theirs: a render-farm chunk
+  // clearing a gone writer's leftovers then knows a live writer's (or another host's) file by its name.
+  char host_buf[256] = {0};
+  std::string host = ::gethostname(host_buf, sizeof host_buf - 1) == 0 ? host_buf : "";
+  host = host.substr(0, host.find('.'));
+  std::replace(host.begin(), host.end(), '-', '_');
+  if (host.empty()) host = "host";
+  std::string tmp = path + ".tmp" + host + "-" + std::to_string(::getpid()) + "-XXXXXX." + ext;
   const int fd = ::mkstemps(tmp.data(), static_cast<int>(ext.size()) + 1);
   if (fd < 0) throw std::runtime_error(path + ": cannot write (" + std::strerror(errno) + ")");
   ::close(fd);

@@ -112,19 +112,25 @@ def temporary_name(path, ext=""):
     """A temporary name beside `path` that no other writer uses at the same time (host and process in
     it, as render-farm chunks on a shared folder may write one file at once); `ext` keeps an extension
     a writer needs (ffmpeg, numpy)."""
-    return "%s.tmp%s-%d-%s%s" % (path, socket.gethostname().split(".")[0], os.getpid(), uuid.uuid4().hex[:8], ext)
+    return "%s.tmp%s-%d-%s%s" % (path, _host(), os.getpid(), uuid.uuid4().hex[:8], ext)
+
+
+def _host():
+    """This host's short name as it stands in temporary names ('-' would be read as the separator)."""
+    return socket.gethostname().split(".")[0].replace("-", "_") or "host"
 
 
 _TEMP = re.compile(r"\.tmp(?:(?P<host>[^-./]+)-)?(?P<pid>\d+)")
 
 
 def abandoned_temporary(name):
-    """Whether a temporary file (ours, or the native writer's `.tmp<pid>`) was left by a writer that is
-    gone: one of this host whose process no longer runs. Another host's, or a live one's, is kept."""
+    """Whether a temporary file (`.tmp<host>-<pid>-<random>`, the Python and the native writers alike)
+    was left by a writer that is gone: one of this host whose process no longer runs. Another host's,
+    or a live one's, is kept."""
     m = _TEMP.search(os.path.basename(name))
     if not m:
         return True
-    if m.group("host") and m.group("host") != socket.gethostname().split(".")[0]:
+    if m.group("host") and m.group("host") != _host():
         return False
     try:
         os.kill(int(m.group("pid")), 0)

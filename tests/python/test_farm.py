@@ -210,3 +210,23 @@ def test_submit_without_slurm_is_one_line_and_nothing_is_half_done(demo, tmp_pat
         "toonsynth: error: sbatch: not found on PATH (install Debian's slurm-client, docs/farm.md)"]
     r = cli("farm", "slurm", job, "--chunk", "0")
     assert r.returncode == 1 and r.stderr.strip() == "toonsynth: error: --chunk: must be at least 1, got 0"
+
+
+def test_a_live_writers_temporary_is_kept_whatever_the_host_name(tmp_path, monkeypatch):
+    """A chunk clears only temporaries whose writer is gone: its own (live) process's are kept, also on a
+    host whose name has hyphens (render-node-7), and so are the native writer's, which use the same
+    <host>-<pid>- stem; a dead process's are cleared, another host's kept."""
+    import socket
+    import subprocess
+    import sys
+    from toonsynth import frames
+    monkeypatch.setattr(socket, "gethostname", lambda: "render-node-7.farm.example")
+    path = str(tmp_path / "0001.png")
+    mine = frames.temporary_name(path, ".png")
+    assert not frames.abandoned_temporary(mine)
+    native_style = "%s.tmp%s-%d-Ab3xYz.png" % (path, "render_node_7", os.getpid())
+    assert not frames.abandoned_temporary(native_style)
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = "%s.tmp%s-%s-Ab3xYz.png" % (path, "render_node_7", gone.stdout.strip())
+    assert frames.abandoned_temporary(dead)
+    assert not frames.abandoned_temporary("%s.tmpother_host-%s-Ab3xYz.png" % (path, gone.stdout.strip()))

@@ -1,4 +1,4 @@
-// Blending the voted source frames of one target frame (paper 3.2, DESIGN.md 4.6):
+// Blending the voted source frames of one target frame (paper 3.2):
 // N-way ARAP interpolation of the coarse layer meshes P_d (Baxter et al. 2009), linear blend of the
 // residual fields P_r and of the rectified textures P_t (premultiplied alpha).
 //

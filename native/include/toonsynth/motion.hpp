@@ -1,4 +1,4 @@
-// Motion style transfer (paper 3.2, Fig. 6-7; DESIGN.md 4.2): window search, vote, applying the
+// Motion style transfer (paper 3.2, Fig. 6-7): window search, vote, applying the
 // voted pose differences P_p to the target, plus two extensions the paper lists as limitations
 // (section 5): keeping planted feet planted, and separate upper/lower body matches.
 #pragma once

@@ -1,4 +1,4 @@
-// Template puppet P (paper 3.1, DESIGN.md 4.3): layers in a shared template canvas, their
+// Template puppet P (paper 3.1): layers in a shared template canvas, their
 // attachments to canonical joints, junctions between layers, and one lattice mesh per layer.
 #pragma once
 

@@ -1,6 +1,6 @@
 // Layered ARAP registration of the template puppet to one segmented exemplar frame -> P_d(i), and the
-// stylized skeleton S_p(i) (paper 3.1 "Registration", Sýkora et al. 2009 with one mesh per layer;
-// DESIGN.md 4.4). Frames are independent: register_frame is a pure function of (prepared puppet,
+// stylized skeleton S_p(i) (paper 3.1 "Registration", Sýkora et al. 2009 with one mesh per layer).
+// Frames are independent: register_frame is a pure function of (prepared puppet,
 // frame layers, S_o(i), pins), so frames run in parallel and one frame can be re-run alone.
 #pragma once
 

@@ -1,5 +1,5 @@
 // Posing the blended puppet on the stylized target skeleton, rendering its layers, and the two
-// synthesis guides G_seg and G_app (paper 3.2 "Synthesis of Appearance", DESIGN.md 4.7).
+// synthesis guides G_seg and G_app (paper 3.2 "Synthesis of Appearance").
 //
 // Plain arrays only: meshes as in blend.hpp, images as cv::Mat, skeletons as J x 2 joint positions
 // (output pixels, y down; NaN = joint absent) + parent indices (-1 = root).

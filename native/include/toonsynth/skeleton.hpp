@@ -1,4 +1,4 @@
-// 2D skeleton and its pose representation (paper 3.1, Fig. 7; DESIGN.md 4.1).
+// 2D skeleton and its pose representation (paper 3.1, Fig. 7).
 //
 // A pose is stored as joint positions (J x 2, output pixels, x right, y down) or, equivalently, as
 //   root position r, per-joint bone length l_j = |x_j - x_parent(j)| and per-joint angle a_j.

@@ -1,4 +1,4 @@
-// Guided patch-based appearance synthesis, StyLit class (paper section 3.2; DESIGN.md 4.8).
+// Guided patch-based appearance synthesis, StyLit class (paper section 3.2).
 //
 // The output takes the style of one or more exemplars (source frames) and is arranged so that its guides
 // match the target guides: multi-scale PatchMatch over patches of style + weighted guide channels, with
