@@ -172,12 +172,11 @@ def test_resynthesizing_follows_changed_settings(analysed, tmp_path):
     assert _same(_frames(folder), deep)
 
 
-@pytest.mark.parametrize("change, expected", [
-    ("scale", r"Target 'run' is (\d\.\d)× the source's height on screen"),
-    ("away", r"Target 'run' leaves the frame in (\d+) of (\d+) frames"),
-])
-def test_a_target_out_of_the_frame_or_at_another_scale_is_warned(analysed, change, expected, tmp_path):
-    import re
+@pytest.mark.parametrize("change", ["scale", "away"])
+def test_a_target_at_another_scale_or_place_is_retargeted_not_warned(analysed, change, tmp_path):
+    """A rig in other units (4.3x) or far from the source (1000 units up) is retargeted onto the source
+    character: the run gives no framing warning (the framing checks' own numbers are in
+    tests/python/test_framing.py) and the target row shows how it was fitted."""
     from toonsynth.background import STATE
     s, tmp, data, manifest = analysed
     _output_with_analysis(s, tmp, tmp_path / "framing")
@@ -186,14 +185,11 @@ def test_a_target_out_of_the_frame_or_at_another_scale_is_warned(analysed, chang
         target.scale = (4.3, 4.3, 4.3)  # a rig in other units
     else:
         target.location.z += 1000.0  # far above the scene camera's view
-    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}  # a warning, not a failure
-    found = [m for m in (re.search(expected, w) for w in STATE.warnings) if m]
-    assert len(found) == 1, STATE.warnings
-    n = manifest["targets"][1]["frames"]
+    assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
+    assert not [w for w in STATE.warnings if "leaves the frame" in w or "height on screen" in w], STATE.warnings
+    t = s.targets[0]
     if change == "scale":
-        # Orthographic camera: the figure's height on screen scales with the rig (the run and the walk
-        # differ a little in height themselves).
-        assert 3.8 <= float(found[0].group(1)) <= 4.8
+        assert abs(t.retarget_scale * 4.3 - 1.0) < 0.05, t.retarget_scale  # source legs / this rig's legs
     else:
-        assert found[0].groups() == (str(n), str(n))
-        assert "Target 'run': 2 of 2 frames are empty (nothing of the character in the frame)" in STATE.warnings
+        assert abs(t.retarget_scale - 1.0) < 0.05 and abs(t.retarget_offset[2] + 1000.0) < 50.0, \
+            (t.retarget_scale, tuple(t.retarget_offset))

@@ -4,15 +4,17 @@ import os
 
 import pytest
 
-from toonsynth import frames
+import numpy as np
+
+from toonsynth import _native, frames
 from toonsynth.job import load_job
 
 from test_pipeline import cli, demo_job, tree_digest, variant  # noqa: F401 (fixture)
 
 
 def _touch(path, keys_dir, key=None):
-    with open(path, "w") as f:
-        f.write("frame")
+    # A real (tiny) frame: the resume rule also re-renders files that do not decode.
+    _native.write_image(path, np.zeros((2, 2, 4), np.uint8))
     if key is not None:
         frames.write_frame_key(path, key, keys_dir)
 
