@@ -15,6 +15,7 @@ frame number, so the same job gives byte-identical frames whatever the number of
 """
 import concurrent.futures
 import hashlib
+import io
 import json
 import os
 import re
@@ -23,6 +24,7 @@ import sys
 import numpy as np
 
 from . import _native, analysis, frames as frame_ranges, motions, outputs, transfer
+from .atomic_file import write_atomic
 from .cpus import worker_count
 from .drawing_guides import render_guide
 
@@ -149,16 +151,20 @@ def stylized_motion(job, renderer, source, target_name, target_joints, ground_tr
         pass
     stylized, votes = renderer.stylize_motion(arrays[0], arrays[3], ground_travel=ground_travel, **params)
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = frame_ranges.temporary_name(path, ".npz")
     per_part = {}
     for part, (vs, vw) in votes.items():
         per_part["vote_source_" + part], per_part["vote_weight_" + part] = vs, vw
+    # Made in memory first: a disk that refuses the write then fails one plain file write (numpy's zip
+    # writer left half-closed on a failed write reports a second error when it is collected).
+    data = io.BytesIO()
+    np.savez(data, key=np.array(key), stylized=stylized, vote_parts=np.array(sorted(votes)), **per_part)
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            f.write(data.getvalue())
     try:
-        np.savez(tmp, key=np.array(key), stylized=stylized, vote_parts=np.array(sorted(votes)), **per_part)
-        os.replace(tmp, path)
+        write_atomic(path, write)
     except OSError as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
         raise PipelineError("cache: cannot write the motion stage of target '%s' to '%s' (%s)"
                             % (target_name, path, exc.strerror or exc)) from None
     return stylized, votes

@@ -295,6 +295,8 @@ def test_a_failing_disk_stops_the_run_and_leaves_no_undecodable_frame(demo, tmp_
     case = str(tmp_path / "case")
     shutil.copytree(demo, case)
     job = os.path.join(case, "job.json")
+    # The target's motion stage (cached, and larger than the limit) first: the refused writes are frames.
+    assert cli("analyze", job, "--quiet", "--motion-stage").returncode == 0
     r = cli("synthesize", job, "--quiet", "--frames", "1-3", "--target", "run", preexec_fn=_limit_file_size(1500))
     assert r.returncode == 1, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
