@@ -47,7 +47,8 @@ def test_a_bvh_job_exports_once_and_its_chunks_are_sized_from_the_bvh(tmp_path, 
     job = load_job(path)
     bound = {t["name"]: farm.target_length(job, t) for t in job["targets"]}   # from the BVH headers
     stages = farm.write_slurm_scripts(job, chunk=8)
-    assert [s["name"] for s in stages][:2] == ["export", "analyze"] and stages[1]["after"] == ["export"]
+    # BVH files are read by the core itself (no Blender): the farm needs no export stage for them.
+    assert [s["name"] for s in stages][0] == "analyze" and not stages[0]["after"]
     assert headless.main(["export-motions", path]) == 0
     exact = {t["name"]: load_skeleton(motions.exported_path(job, "target " + t["name"])).joints.shape[0]
              for t in job["targets"]}
