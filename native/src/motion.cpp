@@ -168,14 +168,11 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
       const int r0 = std::max(0, k0 - N), r1 = std::min(FT, k1 + N);
       G.noalias() = Tw.middleRows(r0, r1 - r0) * Sext.transpose();
 
-      // Any (k, i), truncated windows included, offset by offset.
-      auto general = [&](int k, int i) {
+      // D(k, i) over the offsets [o_lo, o_hi] (all inside both sequences, or wrapped), term by term.
+      auto window_distance = [&](int k, int i, int o_lo, int o_hi) {
         double sw = 0, sa = 0, smx = 0, smy = 0;
-        for (int o = -N; o <= N; ++o) {
+        for (int o = o_lo; o <= o_hi; ++o) {
           const int f = k + o, g = i + o;
-          if (f < 0 || f >= FT) continue;
-          // The source window must cover every offset the target window has (motion.hpp).
-          if (!cyclic && (g < 0 || g >= FS)) return std::numeric_limits<double>::infinity();
           const int gs = cyclic ? wrap_index(g, FS) : g;
           const double w = wo[o + N];
           sw += w;
@@ -184,8 +181,37 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
           smy += w * (mT(f, 1) - mS(gs, 1));
         }
         const double W = sw * sum_wj;
-        if (!(W > 0)) return std::numeric_limits<double>::infinity();  // all overlapping offsets weigh 0
+        if (!(W > 0)) return std::numeric_limits<double>::infinity();  // all these offsets weigh 0
         return (sa - (smx * smx + smy * smy) / W) / W;
+      };
+      // The target window's offsets, cut short at the target's ends.
+      auto target_offsets = [&](int k) { return std::pair{std::max(-N, -k), std::min(N, FT - 1 - k)}; };
+      // A source window that cannot cover the target window (i near the source's ends) is scored on
+      // the offsets it has, against every covering window scored on the same offsets: it takes the
+      // place of the best covering window `champion` only if it is closer than all of them there, by
+      // the largest factor among such challengers (motion.hpp).
+      auto challenge_at_the_ends = [&](int k, int champion, double champion_d) -> std::pair<int, double> {
+        if (cyclic) return {champion, champion_d};
+        const auto [t_lo, t_hi] = target_offsets(k);
+        const int c_lo = -t_lo, c_hi = FS - t_hi;  // covering windows: i in [c_lo, c_hi)
+        int winner = champion;
+        double winner_d = champion_d, best_ratio = 1.0;
+        auto challenge = [&](int i) {
+          const int o_lo = std::max(t_lo, -i), o_hi = std::min(t_hi, FS - 1 - i);
+          // Clamped: the expanded sums can round a little below 0.
+          const double di = std::max(0.0, window_distance(k, i, o_lo, o_hi));
+          double best_covering = std::max(0.0, window_distance(k, champion, o_lo, o_hi));
+          if (!(di < best_ratio * best_covering)) return;  // cheap first test: the champion is as close
+          for (int c = c_lo; c < c_hi; ++c) {
+            if (c == champion) continue;
+            best_covering = std::min(best_covering, std::max(0.0, window_distance(k, c, o_lo, o_hi)));
+            if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+          }
+          best_ratio = di / best_covering, winner = i, winner_d = di;
+        };
+        for (int i = 0; i < c_lo; ++i) challenge(i);                       // cut short at the start
+        for (int i = std::max(c_lo, c_hi); i < FS; ++i) challenge(i);     // ... at the end
+        return {winner, winner_d};
       };
 
       // C_k(i) = sum_o w_o G(k+o, i+o) for the full windows, stored along diagonals of G so that
@@ -222,16 +248,20 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
             const double dx = mxk - mx[i], dy = myk - my[i];
             d[i] = (ntk + ns[i] - 2 * c[i] - (dx * dx + dy * dy) * inv_W) * inv_W;
           }
-          // A full target window is compared with full source windows only.
+          // Only covering (here: full) source windows are candidates; the ends challenge the best below.
           for (int i = 0; i < i_lo; ++i) D[i] = std::numeric_limits<double>::infinity();
           for (int i = i_hi; i < FS; ++i) D[i] = std::numeric_limits<double>::infinity();
         } else {
           have_previous = false;
-          for (int i = 0; i < FS; ++i) D[i] = general(k, i);
+          const auto [t_lo, t_hi] = target_offsets(k);
+          for (int i = 0; i < FS; ++i)
+            D[i] = cyclic || (i + t_lo >= 0 && i + t_hi < FS) ? window_distance(k, i, t_lo, t_hi)
+                                                              : std::numeric_limits<double>::infinity();
         }
-        const int best = first_argmin(D);
+        const int champion = first_argmin(D);
+        const auto [best, best_d] = challenge_at_the_ends(k, champion, D[champion]);
         result.best_source[k] = best;
-        result.distance[k] = std::max(0.0, D[best]);
+        result.distance[k] = std::max(0.0, best_d);
       }
       const int done = ++blocks_done;
       if (omp_get_thread_num() == 0) progress.report(static_cast<double>(done) / blocks);

@@ -18,17 +18,18 @@ using test::Gait;
 namespace {
 constexpr double kPi = 3.14159265358979323846;
 
-// The distance straight from its definition: explicit window centroids, no expansion.
-double reference_distance(const Frames& T, const Frames& S, int k, int i, const SearchOptions& opt) {
+// The distance straight from its definition over target offsets [o_lo, o_hi]: explicit window
+// centroids, no expansion; infinite where the source window lacks one of the offsets.
+double reference_distance_on(const Frames& T, const Frames& S, int k, int i, int o_lo, int o_hi,
+                             const SearchOptions& opt) {
   const int N = opt.window_radius, J = static_cast<int>(T.cols() / 2);
-  const int FT = static_cast<int>(T.rows()), FS = static_cast<int>(S.rows());
+  const int FS = static_cast<int>(S.rows());
   std::vector<int> fs, gs;
   std::vector<double> ws;
-  for (int o = -N; o <= N; ++o) {
+  for (int o = o_lo; o <= o_hi; ++o) {
     int f = k + o, g = i + o;
     if (opt.cyclic_source) g = ((g % FS) + FS) % FS;
-    if (f < 0 || f >= FT) continue;
-    if (g < 0 || g >= FS) return std::numeric_limits<double>::infinity();  // must cover the target window
+    if (g < 0 || g >= FS) return std::numeric_limits<double>::infinity();
     fs.push_back(f);
     gs.push_back(g);
     ws.push_back(opt.window_weights.size() ? opt.window_weights[o + N] : 1.0);
@@ -55,6 +56,34 @@ double reference_distance(const Frames& T, const Frames& S, int k, int i, const 
         D += ws[n] * opt.joint_weights[j] * d * d;
       }
   return D / W;
+}
+
+// The rule at the ends written out plainly (motion.hpp): the best source window covering the target
+// window; a window cut short at the source's ends replaces it only if, on the offsets it has, it is
+// closer than every covering window, by the largest factor. Returns {frame, distance}.
+std::pair<int, double> reference_match(const Frames& T, const Frames& S, int k, const SearchOptions& opt) {
+  const int N = opt.window_radius, FT = static_cast<int>(T.rows()), FS = static_cast<int>(S.rows());
+  const int t_lo = std::max(-N, -k), t_hi = std::min(N, FT - 1 - k);
+  int best = 0;
+  double best_d = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < FS; ++i) {
+    const double d = reference_distance_on(T, S, k, i, t_lo, t_hi, opt);
+    if (d < best_d) best_d = d, best = i;
+  }
+  if (opt.cyclic_source) return {best, best_d};
+  int winner = best;
+  double winner_d = best_d, best_ratio = 1;
+  for (int i = 0; i < FS; ++i) {
+    if (std::isfinite(reference_distance_on(T, S, k, i, t_lo, t_hi, opt))) continue;  // covering
+    const int o_lo = std::max(t_lo, -i), o_hi = std::min(t_hi, FS - 1 - i);
+    const double di = reference_distance_on(T, S, k, i, o_lo, o_hi, opt);
+    double covering = std::numeric_limits<double>::infinity();
+    for (int c = 0; c < FS; ++c)
+      if (std::isfinite(reference_distance_on(T, S, k, c, t_lo, t_hi, opt)))
+        covering = std::min(covering, reference_distance_on(T, S, k, c, o_lo, o_hi, opt));
+    if (di < best_ratio * covering) best_ratio = di / covering, winner = i, winner_d = di;
+  }
+  return {winner, winner_d};
 }
 
 Frames random_frames(std::mt19937& rng, int F, int J, double spread) {
@@ -122,15 +151,11 @@ void expect_search_equals_brute_force(std::mt19937& rng, bool cyclic, int N, boo
     for (int o = 0; o <= 2 * N; ++o) opt.window_weights[o] = u(rng);
   const SearchResult r = search_windows(s, S, s, T, opt);
   for (int k = 0; k < T.rows(); ++k) {
-    int best = 0;
-    double best_d = std::numeric_limits<double>::infinity();
-    for (int i = 0; i < S.rows(); ++i) {
-      const double d = reference_distance(T, S, k, i, opt);
-      if (d < best_d) best_d = d, best = i;
-    }
-    const double found_d = reference_distance(T, S, k, r.best_source[k], opt);
+    const auto [best, best_d] = reference_match(T, S, k, opt);
     // Ties aside: a different frame is only acceptable at the same distance.
-    if (r.best_source[k] != best) EXPECT_NEAR(found_d, best_d, 1e-9 * best_d) << "k=" << k;
+    if (r.best_source[k] != best) {
+      EXPECT_NEAR(r.distance[k], best_d, 1e-9 * best_d) << "k=" << k;
+    }
     EXPECT_NEAR(r.distance[k], best_d, 1e-8 * best_d + 1e-9)
         << "cyclic=" << cyclic << " N=" << N << " uniform=" << uniform_window << " k=" << k;
   }
@@ -143,21 +168,39 @@ TEST(Motion, SearchEqualsBruteForceOnRandomData) {
       for (bool uniform : {false, true}) expect_search_equals_brute_force(rng, cyclic, N, uniform);
 }
 
-TEST(Motion, SourceWindowsCoverTheTargetWindow) {
-  // Random data, where a short window (fewer terms) would often score lowest: full target windows
-  // only meet full source windows, a target window cut short at the start by t frames only source
-  // windows with those t frames (i >= k), likewise at the end.
+TEST(Motion, EndWindowsWinAtTheirShare) {
+  // Independent random frames: every source frame is equally likely to be the best, so windows cut
+  // short at the source's ends (2N of FS) should win about 2N / FS of the full target windows. Scoring
+  // them on fewer terms (normalised) made them win far more often; barring them, never.
   std::mt19937 rng(19);
-  const Skeleton2D s = star(4);
-  const int N = 4, FS = 30, FT = 40;
-  const Frames S = random_frames(rng, FS, 4, 25), T = random_frames(rng, FT, 4, 25);
-  const SearchResult r = search_windows(s, S, s, T);
-  for (int k = 0; k < FT; ++k) {
-    const int i = r.best_source[k];
-    EXPECT_GE(i, std::min(k, N)) << "k=" << k;
-    EXPECT_LT(i, FS - std::min(N, FT - 1 - k)) << "k=" << k;
-    EXPECT_TRUE(std::isfinite(r.distance[k]));
+  const Skeleton2D s = star(5);
+  const int N = 4, FS = 40, FT = 400, sources = 20;
+  int at_end = 0, total = 0;
+  for (int rep = 0; rep < sources; ++rep) {
+    const Frames S = random_frames(rng, FS, 5, 20), T = random_frames(rng, FT, 5, 20);
+    const SearchResult r = search_windows(s, S, s, T);
+    for (int k = N; k < FT - N; ++k, ++total) at_end += r.best_source[k] < N || r.best_source[k] >= FS - N;
   }
+  const double share = 2.0 * N / FS, rate = static_cast<double>(at_end) / total;  // measured 0.21 for 0.20
+  EXPECT_NEAR(rate, share, 0.05);
+}
+
+TEST(Motion, AnEndWindowThatMatchesIsFound) {
+  // A full target window whose frames are source frames 0..N+1 around source frame 1 (the rest of the
+  // window noise): it matches source frame 1 exactly on the offsets that frame's window has.
+  std::mt19937 rng(23);
+  const Skeleton2D s = star(4);
+  const int N = 4, FS = 30, FT = 40, k = 20;
+  const Frames S = random_frames(rng, FS, 4, 25);
+  Frames T = random_frames(rng, FT, 4, 25);
+  for (int o = -1; o <= N; ++o) T.row(k + o) = S.row(1 + o);
+  const SearchResult r = search_windows(s, S, s, T);
+  EXPECT_EQ(r.best_source[k], 1);
+  EXPECT_NEAR(r.distance[k], 0.0, 1e-9);
+  // The same window at the source's other end.
+  Frames T2 = random_frames(rng, FT, 4, 25);
+  for (int o = -N; o <= 2; ++o) T2.row(k + o) = S.row(FS - 3 + o);
+  EXPECT_EQ(search_windows(s, S, s, T2).best_source[k], FS - 3);
 }
 
 TEST(Motion, SearchIsIdenticalOnOneAndTwoThreads) {

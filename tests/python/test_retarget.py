@@ -212,21 +212,20 @@ PAIRS = ["cmu_09_01_run.bvh", "cmu_07_04_slow_walk.bvh", "cmu_07_12_brisk_walk.b
 
 
 @needs_data
-def test_end_windows_win_no_more_often_than_their_share(tmp_path):
-    """Real pairs (retargeted, projected): the share of target frames matched to a source window cut
-    short at the source's ends is at most the share of such windows among the source's (2N / F_S) plus
-    5 points; a full target window never takes one."""
+def test_end_windows_win_at_their_share(tmp_path):
+    """Real pairs (retargeted, projected): over the pairs, the share of target frames matched to a source
+    window cut short at the source's ends is the share of such windows among the source's (2N / F_S)
+    within 5 points. Measured: 11.2 % for 11.6 % (per pair 0-52 %: the sneak matches the walk's start);
+    barring end windows from full target windows gave 0 %, scoring them on their fewer terms 28-100 %."""
     from toonsynth import motion
     n = motion.WINDOW_RADIUS
     source, targets = _exported_pairs(tmp_path, PAIRS)
     fs = len(source)
-    for name, target in zip(PAIRS, targets):
+    rates = []
+    for target in targets:
         best, _ = motion.search(source, target)
-        at_end = (best < n) | (best >= fs - n)
-        full = np.arange(len(target))
-        full = (full >= n) & (full < len(target) - n)
-        assert not at_end[full].any(), name
-        assert at_end.mean() <= 2 * n / fs + 0.05, (name, at_end.mean(), 2 * n / fs)
+        rates.append(np.mean((best < n) | (best >= fs - n)))
+    assert abs(np.mean(rates) - 2 * n / fs) <= 0.05, (rates, 2 * n / fs)
 
 
 @needs_data

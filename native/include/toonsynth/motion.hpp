@@ -15,12 +15,13 @@ namespace toonsynth {
 // Window distance of Kovar et al. 2002 with translation only. For target frame k, source frame i:
 //   D(k,i) = sum_{o=-N..N} sum_j w_o w_j |(T_{k+o,j} - c_T) - (S_{i+o,j} - c_S)|^2 / sum w_o w_j
 // with c the weighted centroid of each window's point cloud. Offsets outside the target are left out
-// (truncated windows at the target's ends), and a source window must cover every offset the target
-// window has: a full target window is compared with full source windows only, one cut short by t
-// frames with source windows that have at least those frames. Every candidate of a target frame is
-// thus scored over the same offsets, so a short source window (fewer terms, a smaller sum) can no
-// longer win by being short (on real pairs 28-100 % of target frames went to the source's ends).
-// A cyclic source wraps and has no ends.
+// (truncated windows at the target's ends). The candidates are the source windows that cover every
+// offset the target window has; the best is the champion. A source window cut short at the source's
+// ends is scored on the offsets it has against every candidate scored on the same offsets, and takes
+// the champion's place only if it is closer than all of them (several: the one closer by the largest
+// factor). Every comparison thus has equal terms, so a short window (fewer terms, a smaller sum) no
+// longer wins by being short (on real pairs 28-100 % of target frames went to the source's ends), nor
+// is it barred: it wins at about its share of the windows. A cyclic source wraps and has no ends.
 struct SearchOptions {
   int window_radius = 4;           // N [paper]; the source needs at least 2N+1 frames
   bool cyclic_source = false;      // source frame indices wrap (a walk cycle)
