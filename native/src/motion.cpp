@@ -149,6 +149,14 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
   window_sums(nS, mS, FS, cyclic, NS, MS);
   const int i_lo = cyclic ? 0 : N, i_hi = cyclic ? FS : FS - N;  // source frames with full windows
   const bool uniform_window = (wo.array() == wo[0]).all();
+  // Prefix sums over source frames of n and m: window sums over any offsets in O(1), for the end
+  // windows' challenge below.
+  Eigen::VectorXd PnS = Eigen::VectorXd::Zero(FS + 1);
+  Eigen::MatrixX2d PmS = Eigen::MatrixX2d::Zero(FS + 1, 2);
+  for (int g = 0; g < FS; ++g) {
+    PnS[g + 1] = PnS[g] + nS[g];
+    PmS.row(g + 1) = PmS.row(g) + mS.row(g);
+  }
 
   SearchResult result;
   result.best_source.resize(FT);
@@ -159,7 +167,8 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
 
 #pragma omp parallel
   {
-    Frames G;
+    Frames G, Gdiag;  // Gdiag: G summed along its diagonals from the block's edge (made when needed)
+    bool have_gdiag = false;
     Eigen::VectorXd C(FS + kBlock + 1), D(FS);
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < blocks; ++b) {
@@ -167,6 +176,7 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
       const int k0 = b * kBlock, k1 = std::min(FT, k0 + kBlock);
       const int r0 = std::max(0, k0 - N), r1 = std::min(FT, k1 + N);
       G.noalias() = Tw.middleRows(r0, r1 - r0) * Sext.transpose();
+      have_gdiag = false;
 
       // D(k, i) over the offsets [o_lo, o_hi] (all inside both sequences, or wrapped), term by term.
       auto window_distance = [&](int k, int i, int o_lo, int o_hi) {
@@ -202,10 +212,33 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
           const double di = std::max(0.0, window_distance(k, i, o_lo, o_hi));
           double best_covering = std::max(0.0, window_distance(k, champion, o_lo, o_hi));
           if (!(di < best_ratio * best_covering)) return;  // cheap first test: the champion is as close
-          for (int c = c_lo; c < c_hi; ++c) {
-            if (c == champion) continue;
-            best_covering = std::min(best_covering, std::max(0.0, window_distance(k, c, o_lo, o_hi)));
-            if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+          if (uniform_window) {
+            // Every covering window on [o_lo, o_hi] in O(1) each: sums along G's diagonals and over
+            // the source's n and m by prefix sums (the same terms as window_distance).
+            if (!have_gdiag) {
+              Gdiag = G;
+              for (Eigen::Index r = 1; r < Gdiag.rows(); ++r)
+                for (Eigen::Index c = 1; c < Gdiag.cols(); ++c) Gdiag(r, c) += Gdiag(r - 1, c - 1);
+              have_gdiag = true;
+            }
+            const double w = wo[0], W = w * (o_hi - o_lo + 1) * sum_wj;
+            double nt = 0, mtx = 0, mty = 0;
+            for (int o = o_lo; o <= o_hi; ++o) nt += nT[k + o], mtx += mT(k + o, 0), mty += mT(k + o, 1);
+            const int r_hi = k + o_hi - r0, r_lo = k + o_lo - 1 - r0;  // r_lo >= -1
+            for (int c = c_lo; c < c_hi; ++c) {
+              const int g_hi = c + o_hi, g_lo = c + o_lo - 1;
+              const double gsum = Gdiag(r_hi, g_hi) - (r_lo >= 0 && g_lo >= 0 ? Gdiag(r_lo, g_lo) : 0.0);
+              const double sa = w * (nt + PnS[g_hi + 1] - PnS[g_lo + 1] - 2 * gsum);
+              const double dx = w * (mtx - PmS(g_hi + 1, 0) + PmS(g_lo + 1, 0));
+              const double dy = w * (mty - PmS(g_hi + 1, 1) + PmS(g_lo + 1, 1));
+              best_covering = std::min(best_covering, std::max(0.0, (sa - (dx * dx + dy * dy) / W) / W));
+              if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+            }
+          } else {
+            for (int c = c_lo; c < c_hi; ++c) {
+              best_covering = std::min(best_covering, std::max(0.0, window_distance(k, c, o_lo, o_hi)));
+              if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+            }
           }
           best_ratio = di / best_covering, winner = i, winner_d = di;
         };
