@@ -43,15 +43,18 @@ py::array_t<int32_t> array_from_phases(const std::vector<ContactPhase>& phases) 
 }
 
 FootContactOptions feet_arg(const py::array& legs, double max_speed, double max_height, int min_frames,
-                            int blend_frames) {
+                            double ground_radius, double max_stretch) {
   FootContactOptions o;
   o.legs = legs_arg(legs);
   if (!(max_speed >= 0)) fail("max_speed", "must be >= 0");
   if (!(max_height >= 0)) fail("max_height", "must be >= 0");
+  if (!(ground_radius >= 0)) fail("ground_radius", "must be >= 0");
+  if (!(max_stretch >= 0)) fail("max_stretch", "must be >= 0");
   o.max_speed = max_speed;
   o.max_height = max_height;
   o.min_frames = min_frames;
-  o.blend_frames = blend_frames;
+  o.ground_radius = ground_radius;
+  o.max_stretch = max_stretch;
   return o;
 }
 
@@ -121,29 +124,44 @@ void bind_motion(py::module_& m) {
   m.def(
       "detect_foot_contacts",
       [](const py::array& frames, const std::vector<int>& parents, const py::array& legs, double max_speed,
-         double max_height, int min_frames) {
+         double max_height, int min_frames, double ground_radius) {
         const Skeleton2D s = make_skeleton(parents, std::nullopt, "parents");
-        return array_from_phases(
-            detect_foot_contacts(s, frames_from_array(frames, "frames"), feet_arg(legs, max_speed, max_height, min_frames, 0)));
+        return array_from_phases(detect_foot_contacts(
+            s, frames_from_array(frames, "frames"), feet_arg(legs, max_speed, max_height, min_frames, ground_radius, 0)));
       },
       py::arg("frames"), py::arg("parents"), py::arg("legs"), py::kw_only(), py::arg("max_speed") = 0.03,
-      py::arg("max_height") = 0.1, py::arg("min_frames") = 2,
+      py::arg("max_height") = 0.1, py::arg("min_frames") = 2, py::arg("ground_radius") = 0.5,
       "Planted-foot phases (P, 3) int32 rows (leg, first frame, last frame). legs: (L, 4) joint indices\n"
       "hip, knee, ankle, toe. Planted: ankle and toe slower than max_speed * leg length per frame and\n"
-      "within max_height * leg length of the ground line (the lowest ankle/toe of the sequence).");
+      "within max_height * leg length of the local ground (the lowest foot point of the sequence within\n"
+      "ground_radius * leg length horizontally).");
   m.def(
       "keep_feet_planted",
-      [](const py::array& stylized, const std::vector<int>& parents, const py::array& contacts, const py::array& legs,
-         int blend_frames) {
+      [](const py::array& stylized, const py::array& target, const std::vector<int>& parents,
+         const py::array& contacts, const py::array& legs, double max_stretch) {
         const Skeleton2D s = make_skeleton(parents, std::nullopt, "parents");
         Frames x = frames_from_array(stylized, "stylized");
-        keep_feet_planted(s, x, phases_arg(contacts), feet_arg(legs, 0, 0, 0, blend_frames));
-        return array_from_frames(x);
+        const FootGoals goals = keep_feet_planted(s, x, frames_from_array(target, "target"), phases_arg(contacts),
+                                                  feet_arg(legs, 0, 0, 0, 0, max_stretch));
+        const Eigen::Index F = goals.ankle.rows(), L = goals.pinned.cols();
+        py::array_t<double> ankle({F, L, Eigen::Index(2)});
+        py::array_t<bool> pinned({F, L});
+        auto a = ankle.mutable_unchecked<3>();
+        auto p = pinned.mutable_unchecked<2>();
+        for (Eigen::Index f = 0; f < F; ++f)
+          for (Eigen::Index l = 0; l < L; ++l) {
+            a(f, l, 0) = goals.ankle(f, 2 * l);
+            a(f, l, 1) = goals.ankle(f, 2 * l + 1);
+            p(f, l) = goals.pinned(f, l);
+          }
+        return py::make_tuple(array_from_frames(x), ankle, pinned);
       },
-      py::arg("stylized"), py::arg("parents"), py::arg("contacts"), py::arg("legs"), py::kw_only(),
-      py::arg("blend_frames") = 2,
-      "Copy of stylized with each foot pinned over each contact phase by two-bone IK (hip-knee-ankle),\n"
-      "the toe pointing at its mean position; blend_frames frames either side ease in and out.");
+      py::arg("stylized"), py::arg("target"), py::arg("parents"), py::arg("contacts"), py::arg("legs"),
+      py::kw_only(), py::arg("max_stretch") = 0.05,
+      "(planted (F,J,2), ankle goals (F,L,2), pinned (F,L) bool): a copy of stylized with each foot pinned\n"
+      "over each contact phase by two-bone IK (hip-knee-ankle, the leg lengthened by up to max_stretch to\n"
+      "reach), the toe pointing at its mean position; around a phase the foot eases to its stylized path\n"
+      "no faster than the target's own foot moves.");
   m.def(
       "foot_drift",
       [](const py::array& frames, const py::array& contacts, const py::array& legs) {
@@ -159,7 +177,7 @@ void bind_motion(py::module_& m) {
          const Names& target_names, int window_radius, bool cyclic_source, const OptArray& joint_weights,
          const OptArray& window_weights, bool taper, const std::string& length_mode, double root_scale,
          double min_length, bool foot_contacts, const py::array& legs, double max_speed, double max_height,
-         int min_frames, int blend_frames, bool split_body, const std::vector<int>& upper_joints,
+         int min_frames, double ground_radius, double max_stretch, bool split_body, const std::vector<int>& upper_joints,
          const std::vector<int>& lower_joints, const py::object& progress, CancelFlag* cancel) {
         const Skeleton2D ss = make_skeleton(source_parents, source_names, "source_parents");
         const Skeleton2D ts = make_skeleton(target_parents, target_names, "target_parents");
@@ -170,7 +188,7 @@ void bind_motion(py::module_& m) {
         o.vote_weights = taper ? VoteWeights::Taper : VoteWeights::Uniform;
         o.apply = apply_options_arg(length_mode, root_scale, min_length);
         o.foot_contacts = foot_contacts;
-        o.feet = feet_arg(legs, max_speed, max_height, min_frames, blend_frames);
+        o.feet = feet_arg(legs, max_speed, max_height, min_frames, ground_radius, max_stretch);
         o.split_body = split_body;
         o.upper_joints = upper_joints;
         o.lower_joints = lower_joints;
@@ -202,7 +220,7 @@ void bind_motion(py::module_& m) {
       py::arg("length_mode") = "difference", py::arg("root_scale") = 1.0, py::arg("min_length") = 1e-6,
       py::arg("foot_contacts") = true, py::arg("legs") = py::array_t<int32_t>(std::vector<py::ssize_t>{0, 4}),
       py::arg("max_speed") = 0.03, py::arg("max_height") = 0.1, py::arg("min_frames") = 2,
-      py::arg("blend_frames") = 2, py::arg("split_body") = false, py::arg("upper_joints") = std::vector<int>{},
+      py::arg("ground_radius") = 0.5, py::arg("max_stretch") = 0.05, py::arg("split_body") = false, py::arg("upper_joints") = std::vector<int>{},
       py::arg("lower_joints") = std::vector<int>{}, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Search, vote, blend P_p = S_p - S_o and apply it to the target (paper 3.2, Fig. 7), then keep planted\n"
       "feet planted. Returns a dict: stylized (T,J,2), best_source (T,), distance (T,), vote_source (T,2N+1),\n"

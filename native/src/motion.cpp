@@ -411,20 +411,39 @@ void check_legs(const Skeleton2D& skeleton, const std::vector<Leg>& legs) {
 double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a.x() * b.y() - a.y() * b.x(); }
 
 // Two-bone IK in the plane: the knee for hip h reaching `goal` with thigh a and shin b, bending to
-// side `bend` (+1/-1: sign of cross(ankle - hip, knee - hip)). Returns {knee, ankle}; an
-// unreachable goal stretches (or folds) the leg along the hip-goal line.
+// side `bend` (+1/-1: sign of cross(ankle - hip, knee - hip)). A goal beyond a + b lengthens both
+// bones alike by up to the factor 1 + max_stretch; one still out of reach (or too near to fold to)
+// leaves the leg pointing at it. Returns {knee, ankle}.
 std::pair<Eigen::Vector2d, Eigen::Vector2d> two_bone_ik(const Eigen::Vector2d& h, const Eigen::Vector2d& goal,
                                                        double a, double b, double bend,
-                                                       const Eigen::Vector2d& fallback_dir) {
+                                                       const Eigen::Vector2d& fallback_dir, double max_stretch) {
   Eigen::Vector2d to_goal = goal - h;
   double d = to_goal.norm();
   const Eigen::Vector2d u = d > 1e-12 ? Eigen::Vector2d(to_goal / d) : fallback_dir;
+  if (d > a + b && a + b > 0) {
+    const double k = std::min(d / (a + b), 1.0 + std::max(0.0, max_stretch));
+    a *= k;
+    b *= k;
+  }
   d = std::clamp(d, std::abs(a - b), a + b);
   const double cos_hip = a > 0 && d > 0 ? std::clamp((a * a + d * d - b * b) / (2 * a * d), -1.0, 1.0) : 1.0;
   const double sin_hip = bend * std::sqrt(std::max(0.0, 1 - cos_hip * cos_hip));
   // Rotating u by +angle turns towards +cross (y down: clockwise on screen).
   const Eigen::Vector2d thigh_dir(u.x() * cos_hip - u.y() * sin_hip, u.x() * sin_hip + u.y() * cos_hip);
   return {h + a * thigh_dir, h + d * u};
+}
+
+double mean_leg_length(const Frames& frames, const Leg& g) {
+  double sum = 0;
+  for (int f = 0; f < frames.rows(); ++f)
+    sum += (joint_at(frames, f, g.knee) - joint_at(frames, f, g.hip)).norm() +
+           (joint_at(frames, f, g.ankle) - joint_at(frames, f, g.knee)).norm();
+  return frames.rows() > 0 ? sum / static_cast<double>(frames.rows()) : 0.0;
+}
+
+double smoothstep(double v) {
+  v = std::clamp(v, 0.0, 1.0);
+  return v * v * (3 - 2 * v);
 }
 
 }  // namespace
@@ -437,24 +456,49 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
   const int F = static_cast<int>(frames.rows());
   std::vector<ContactPhase> phases;
   if (F < 2) return phases;
-  double ground = -std::numeric_limits<double>::infinity();  // y down: the ground is the largest y
-  for (const Leg& g : options.legs)
-    for (int f = 0; f < F; ++f) ground = std::max({ground, frames(f, 2 * g.ankle + 1), frames(f, 2 * g.toe + 1)});
-  for (size_t l = 0; l < options.legs.size(); ++l) {
-    const Leg& g = options.legs[l];
-    double leg_length = 0;
+  const int L = static_cast<int>(options.legs.size());
+  std::vector<double> leg_lengths(L);
+  double mean_leg = 0;
+  for (int l = 0; l < L; ++l) mean_leg += (leg_lengths[l] = mean_leg_length(frames, options.legs[l])) / L;
+  // Local ground (motion.hpp): every ankle/toe point sorted by x; under each, the largest y within
+  // the radius, by a sliding-window maximum (a deque of points with decreasing y).
+  const double radius = options.ground_radius * mean_leg;
+  struct Point { double x, y; int f, l, which; };
+  std::vector<Point> points;
+  for (int l = 0; l < L; ++l)
     for (int f = 0; f < F; ++f)
-      leg_length += (joint_at(frames, f, g.knee) - joint_at(frames, f, g.hip)).norm() +
-                    (joint_at(frames, f, g.ankle) - joint_at(frames, f, g.knee)).norm();
-    leg_length /= F;
+      for (int which = 0; which < 2; ++which) {
+        const int j = which == 0 ? options.legs[l].ankle : options.legs[l].toe;
+        points.push_back({frames(f, 2 * j), frames(f, 2 * j + 1), f, l, which});
+      }
+  std::sort(points.begin(), points.end(), [](const Point& a, const Point& b) {
+    return std::tie(a.x, a.f, a.l, a.which) < std::tie(b.x, b.f, b.l, b.which);
+  });
+  // height[(l * F + f) * 2 + which]: how far that point is above the ground under it.
+  std::vector<double> height(points.size());
+  std::vector<size_t> window;  // indices into points, y decreasing
+  size_t head = 0, next = 0;
+  for (const Point& p : points) {
+    while (next < points.size() && points[next].x <= p.x + radius) {
+      while (window.size() > head && points[window.back()].y <= points[next].y) window.pop_back();
+      window.push_back(next++);
+      head = std::min(head, window.size() - 1);
+    }
+    while (points[window[head]].x < p.x - radius) ++head;
+    height[(static_cast<size_t>(p.l) * F + p.f) * 2 + p.which] = points[window[head]].y - p.y;
+  }
+  for (int l = 0; l < L; ++l) {
+    const Leg& g = options.legs[l];
+    const double leg_length = leg_lengths[l];
     auto planted = [&](int f) {
       const int fa = std::max(0, f - 1), fb = std::min(F - 1, f + 1);
       const double dt = fb - fa;
       double speed = 0;
       for (int j : {g.ankle, g.toe})
         speed = std::max(speed, (joint_at(frames, fb, j) - joint_at(frames, fa, j)).norm() / dt);
-      const double height = ground - std::max(frames(f, 2 * g.ankle + 1), frames(f, 2 * g.toe + 1));
-      return speed <= options.max_speed * leg_length && height <= options.max_height * leg_length;
+      const size_t at = (static_cast<size_t>(l) * F + f) * 2;
+      const double above = std::min(height[at], height[at + 1]);  // the foot's lower point
+      return speed <= options.max_speed * leg_length && above <= options.max_height * leg_length;
     };
     for (int f = 0; f < F;) {
       if (!planted(f)) { ++f; continue; }
@@ -467,55 +511,98 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
   return phases;
 }
 
-void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::vector<ContactPhase>& phases,
-                       const FootContactOptions& options) {
+FootGoals keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const Frames& target,
+                            const std::vector<ContactPhase>& phases, const FootContactOptions& options) {
   skeleton.validate();
   check_frames(skeleton, stylized, "stylized");
+  check_frames(skeleton, target, "target");
   check_legs(skeleton, options.legs);
   const int F = static_cast<int>(stylized.rows());
   const int L = static_cast<int>(options.legs.size());
-  const int m = std::max(0, options.blend_frames);
-  // Per leg and frame: how strongly the foot is pulled to which pin (the strongest phase wins).
-  std::vector<std::vector<double>> pull(L, std::vector<double>(F, 0.0));
-  std::vector<std::vector<Eigen::Vector2d>> pin_ankle(L, std::vector<Eigen::Vector2d>(F)), pin_toe = pin_ankle;
+  if (target.rows() != F)
+    invalid("target", std::to_string(target.rows()) + " frames, stylized has " + std::to_string(F));
+  std::vector<std::vector<ContactPhase>> per_leg(L);
   for (const ContactPhase& p : phases) {
     if (p.leg < 0 || p.leg >= L || p.first < 0 || p.last >= F || p.first > p.last)
       invalid("phases", "contact phase (leg " + std::to_string(p.leg) + ", frames " + std::to_string(p.first) +
                             ".." + std::to_string(p.last) + ") does not fit " + std::to_string(L) + " legs and " +
                             std::to_string(F) + " frames");
-    const Leg& g = options.legs[p.leg];
-    Eigen::Vector2d ankle = Eigen::Vector2d::Zero(), toe = Eigen::Vector2d::Zero();
-    for (int f = p.first; f <= p.last; ++f) {
-      ankle += joint_at(stylized, f, g.ankle);
-      toe += joint_at(stylized, f, g.toe);
+    per_leg[p.leg].push_back(p);
+  }
+  // Per leg and frame: where ankle and toe should be (the stylized position where nothing pulls).
+  std::vector<std::vector<Eigen::Vector2d>> goal(2 * L, std::vector<Eigen::Vector2d>(F));
+  std::vector<std::vector<bool>> pinned(L, std::vector<bool>(F, false));
+  for (int l = 0; l < L; ++l) {
+    auto& mine = per_leg[l];
+    std::sort(mine.begin(), mine.end(), [](const ContactPhase& a, const ContactPhase& b) { return a.first < b.first; });
+    const Leg& g = options.legs[l];
+    // Pins: each phase's mean stylized ankle and toe.
+    std::vector<Eigen::Vector2d> pin_ankle(mine.size(), Eigen::Vector2d::Zero()), pin_toe = pin_ankle;
+    for (size_t q = 0; q < mine.size(); ++q) {
+      for (int f = mine[q].first; f <= mine[q].last; ++f)
+        pin_ankle[q] += joint_at(stylized, f, g.ankle), pin_toe[q] += joint_at(stylized, f, g.toe);
+      pin_ankle[q] /= mine[q].last - mine[q].first + 1;
+      pin_toe[q] /= mine[q].last - mine[q].first + 1;
     }
-    ankle /= p.last - p.first + 1;
-    toe /= p.last - p.first + 1;
-    for (int f = std::max(0, p.first - m); f <= std::min(F - 1, p.last + m); ++f) {
-      const int outside = f < p.first ? p.first - f : (f > p.last ? f - p.last : 0);
-      const double s = 1.0 - outside / (m + 1.0);
-      if (s > pull[p.leg][f]) {
-        pull[p.leg][f] = s;
-        pin_ankle[p.leg][f] = ankle;
-        pin_toe[p.leg][f] = toe;
+    std::vector<Eigen::Vector2d>& ankle_goal = goal[2 * l];
+    std::vector<Eigen::Vector2d>& toe_goal = goal[2 * l + 1];
+    for (int f = 0; f < F; ++f) ankle_goal[f] = joint_at(stylized, f, g.ankle), toe_goal[f] = joint_at(stylized, f, g.toe);
+    // A pinned ankle or toe carried along as the target's own one moves from frame `from` to f.
+    auto carried = [&](size_t q, int from, int f) {
+      return std::pair{Eigen::Vector2d(pin_ankle[q] + joint_at(target, f, g.ankle) - joint_at(target, from, g.ankle)),
+                       Eigen::Vector2d(pin_toe[q] + joint_at(target, f, g.toe) - joint_at(target, from, g.toe))};
+    };
+    // Each swing between phases (and before the first, after the last), motion.hpp: the foot leaves
+    // its pin (and comes down on the next) moving exactly as the target's foot does for
+    // `follow_frames` frames; in between it hands over from one pin's frame to the other's and
+    // blends into its stylized path.
+    const int K = std::max(0, options.follow_frames);
+    for (size_t q = 0; q <= mine.size(); ++q) {
+      const bool from_pin = q > 0, to_pin = q < mine.size();
+      const int a = from_pin ? mine[q - 1].last : -1, b = to_pin ? mine[q].first : F;
+      for (int f = a + 1; f < b; ++f) {
+        double u = from_pin ? 0.0 : 1.0;  // weight of the landing pin's frame
+        if (from_pin && to_pin)
+          u = b - a > 2 * K + 1 ? smoothstep(static_cast<double>(f - a - K) / (b - a - 2 * K))
+                                : smoothstep(static_cast<double>(f - a) / (b - a));
+        const int away = std::min(from_pin ? f - a : F, to_pin ? b - f : F);  // frames to the nearest pin
+        // The stylized path's weight: 0 over the follow frames, 1 from mid-swing on (from 2K frames
+        // away where there is no other pin), so the catching up is spread as far as it can be.
+        const int ramp = std::max(1, (from_pin && to_pin ? (b - a) / 2 : 2 * K) - K);
+        const double w = smoothstep(static_cast<double>(away - K) / ramp);
+        if (w >= 1.0) continue;
+        Eigen::Vector2d ankle = Eigen::Vector2d::Zero(), toe = Eigen::Vector2d::Zero();
+        if (from_pin) {
+          const auto [pa, pt] = carried(q - 1, a, f);
+          ankle += (1 - u) * pa, toe += (1 - u) * pt;
+        }
+        if (to_pin) {
+          const auto [pa, pt] = carried(q, b, f);
+          ankle += u * pa, toe += u * pt;
+        }
+        ankle_goal[f] = (1 - w) * ankle + w * ankle_goal[f];
+        toe_goal[f] = (1 - w) * toe + w * toe_goal[f];
+        pinned[l][f] = true;
       }
     }
+    for (size_t q = 0; q < mine.size(); ++q)
+      for (int f = mine[q].first; f <= mine[q].last; ++f)
+        ankle_goal[f] = pin_ankle[q], toe_goal[f] = pin_toe[q], pinned[l][f] = true;
   }
   for (int f = 0; f < F; ++f) {
     const JointPositions before = frame_positions(stylized, f);
     JointPositions x = before;
     std::vector<bool> moved(skeleton.joint_count(), false);
     for (int l = 0; l < L; ++l) {
-      const double s = pull[l][f];
-      if (s <= 0) continue;
+      if (!pinned[l][f]) continue;
       const Leg& g = options.legs[l];
       const Eigen::Vector2d h = x.row(g.hip), k = x.row(g.knee), a = x.row(g.ankle), t = x.row(g.toe);
-      const Eigen::Vector2d goal = (1 - s) * a + s * pin_ankle[l][f];
       const double bend = cross(a - h, k - h) < 0 ? -1.0 : 1.0;
       const Eigen::Vector2d leg_dir = (a - h).norm() > 1e-12 ? Eigen::Vector2d((a - h).normalized()) : Eigen::Vector2d(0, 1);
-      const auto [knee, ankle] = two_bone_ik(h, goal, (k - h).norm(), (a - k).norm(), bend, leg_dir);
+      const auto [knee, ankle] = two_bone_ik(h, goal[2 * l][f], (k - h).norm(), (a - k).norm(), bend, leg_dir,
+                                             options.max_stretch);
       const double foot = (t - a).norm();
-      const Eigen::Vector2d toe_goal = (1 - s) * t + s * pin_toe[l][f] - ankle;
+      const Eigen::Vector2d toe_goal = goal[2 * l + 1][f] - ankle;
       const Eigen::Vector2d toe_dir = toe_goal.norm() > 1e-12 ? Eigen::Vector2d(toe_goal.normalized()) : Eigen::Vector2d(1, 0);
       x.row(g.knee) = knee;
       x.row(g.ankle) = ankle;
@@ -532,6 +619,15 @@ void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::
       }
     set_frame_positions(stylized, f, forward_kinematics(skeleton, pose));
   }
+  FootGoals out;
+  out.ankle.resize(F, 2 * L);
+  out.pinned.resize(F, L);
+  for (int l = 0; l < L; ++l)
+    for (int f = 0; f < F; ++f) {
+      out.ankle.row(f).segment<2>(2 * l) = goal[2 * l][f];
+      out.pinned(f, l) = pinned[l][f];
+    }
+  return out;
 }
 
 Eigen::VectorXd foot_drift(const Frames& frames, const std::vector<ContactPhase>& phases, const std::vector<Leg>& legs) {
@@ -592,7 +688,7 @@ StyleTransferResult transfer_motion_style(const Skeleton2D& source_skeleton, con
   r.stylized = apply_pose_differences(target_skeleton, target, diffs, options.apply);
   if (options.foot_contacts) {
     r.contacts = detect_foot_contacts(target_skeleton, target, options.feet);
-    keep_feet_planted(target_skeleton, r.stylized, r.contacts, options.feet);
+    keep_feet_planted(target_skeleton, r.stylized, target, r.contacts, options.feet);
   }
   progress.report(1.0);
   return r;

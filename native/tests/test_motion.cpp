@@ -359,6 +359,70 @@ TEST(Motion, FootContactsKeepStylizedFeetPlanted) {
     EXPECT_LT((on.stylized.middleCols(2 * j, 2) - off.stylized.middleCols(2 * j, 2)).cwiseAbs().maxCoeff(), 1e-9);
 }
 
+TEST(Motion, ContactsAreFoundAboveTheLocalGround) {
+  // The same walk on flat ground and up a slope (every point raised by 0.25 px per px of x; 150 frames
+  // climb 150 px, more than the 0.1 leg lengths = 20 px that a contact may be off the ground): above
+  // the local ground the slope has the flat walk's contacts; above one ground line for the sequence
+  // (a radius covering the whole walk) the uphill ones are lost.
+  const Skeleton2D s = canonical_skeleton();
+  const Frames flat = gait_frames(Gait{}, 150);
+  Frames slope = flat;
+  for (int f = 0; f < slope.rows(); ++f)
+    for (int j = 0; j < s.joint_count(); ++j) slope(f, 2 * j + 1) -= 0.25 * (slope(f, 2 * j) - flat(0, 0));
+  FootContactOptions o = canonical_feet();
+  const auto on_flat = detect_foot_contacts(s, flat, o), on_slope = detect_foot_contacts(s, slope, o);
+  ASSERT_GE(on_flat.size(), 8u);
+  ASSERT_EQ(on_slope.size(), on_flat.size());
+  for (size_t p = 0; p < on_flat.size(); ++p) {
+    EXPECT_EQ(on_slope[p].leg, on_flat[p].leg);
+    EXPECT_NEAR(on_slope[p].first, on_flat[p].first, 1);
+    EXPECT_NEAR(on_slope[p].last, on_flat[p].last, 1);
+  }
+  o.ground_radius = 1e6;
+  EXPECT_LT(detect_foot_contacts(s, slope, o).size(), on_flat.size() / 2);
+}
+
+TEST(Motion, AnOutOfReachPinStretchesTheLegByAtMostMaxStretch) {
+  // A standing frame and the same pose raised by dy, planted over both frames: the pin is the mean
+  // ankle, dy / 2 below the raised frame's ankle. Raised so far that the pin lies 3 % beyond the leg
+  // (thigh + shin), the leg stretches to reach it; 20 % beyond, it stretches by exactly 5 % towards
+  // it. Oracle: the geometry of pin and hip.
+  const Skeleton2D s = canonical_skeleton();
+  const Leg g{10, 11, 12, 13};
+  auto at = [](const Frames& m, int f, int j) { return Eigen::Vector2d(m(f, 2 * j), m(f, 2 * j + 1)); };
+  const Frames stand = gait_frames(Gait{}, 1);
+  const double leg = (at(stand, 0, g.knee) - at(stand, 0, g.hip)).norm() +
+                     (at(stand, 0, g.ankle) - at(stand, 0, g.knee)).norm();
+  FootContactOptions o;
+  o.legs = {g};
+  for (double beyond : {1.03, 1.20}) {
+    // dy such that |pin - hip| = beyond * leg on the raised frame (pin = ankle + dy / 2 down there).
+    const Eigen::Vector2d d = at(stand, 0, g.ankle) - at(stand, 0, g.hip);  // hip -> ankle, standing
+    double lo = 0, hi = 4 * leg;
+    for (int it = 0; it < 200; ++it) {
+      const double mid = 0.5 * (lo + hi);
+      ((d + Eigen::Vector2d(0, mid / 2)).norm() < beyond * leg ? lo : hi) = mid;
+    }
+    const double dy = lo;
+    Frames x(2, stand.cols());
+    x.row(0) = stand.row(0);
+    x.row(1) = stand.row(0);
+    for (int j = 0; j < s.joint_count(); ++j) x(1, 2 * j + 1) -= dy;
+    const Eigen::Vector2d pin = 0.5 * (at(x, 0, g.ankle) + at(x, 1, g.ankle)), hip = at(x, 1, g.hip);
+    ASSERT_NEAR((pin - hip).norm(), beyond * leg, 1e-6);
+    Frames planted = x;
+    keep_feet_planted(s, planted, x, {{0, 0, 1}}, o);
+    const Eigen::Vector2d ankle = at(planted, 1, g.ankle);
+    if (beyond < 1 + o.max_stretch) {
+      EXPECT_LT((ankle - pin).norm(), 1e-9) << beyond;
+    } else {
+      EXPECT_NEAR((ankle - hip).norm(), (1 + o.max_stretch) * leg, 1e-9) << beyond;
+      EXPECT_LT(((ankle - hip).normalized() - (pin - hip).normalized()).norm(), 1e-9);  // pointing at it
+    }
+    EXPECT_LT((at(planted, 0, g.ankle) - pin).norm(), 1e-9);  // the standing frame reaches it bent
+  }
+}
+
 TEST(Motion, SplitBodyMatchesUpperAndLowerBodySeparately) {
   // Target frame k: legs (and pelvis) of source frame k+10, upper body of source frame k+40.
   const Skeleton2D s = canonical_skeleton();

@@ -72,12 +72,14 @@ def pose_differences(stylized, original, *, parents=None):
 
 
 def detect_foot_contacts(frames, *, parents=None, names=None, legs=None, max_speed=0.03, max_height=0.1,
-                         min_frames=2):
-    """Planted-foot phases ``(P, 3)`` int32 rows ``(leg, first, last)``; ``legs`` (L, 4) hip, knee, ankle, toe."""
+                         min_frames=2, ground_radius=0.5):
+    """Planted-foot phases ``(P, 3)`` int32 rows ``(leg, first, last)``; ``legs`` (L, 4) hip, knee, ankle, toe.
+    Heights are taken above the local ground: the lowest foot point within ``ground_radius`` leg lengths
+    horizontally."""
     parents, names = _skeleton(parents, names)
     legs = _legs(legs, names)
     return _native.detect_foot_contacts(frames, parents, legs, max_speed=max_speed, max_height=max_height,
-                                        min_frames=min_frames)
+                                        min_frames=min_frames, ground_radius=ground_radius)
 
 
 def foot_drift(frames, contacts, *, legs=None, names=CANONICAL_JOINTS):
@@ -95,7 +97,7 @@ def transfer_style(source, source_stylized, target, *, parents=None, names=None,
                    target_names=None, window_radius=WINDOW_RADIUS, cyclic_source=False, joint_weights=None,
                    window_weights=None, taper=False, length_mode="difference", root_scale=1.0,
                    min_length=1e-6, foot_contacts=True, legs=None, max_speed=0.03, max_height=0.1,
-                   min_frames=2, blend_frames=2, split_body=False, upper_joints=None, lower_joints=None,
+                   min_frames=2, ground_radius=0.5, max_stretch=0.05, split_body=False, upper_joints=None, lower_joints=None,
                    progress=None, cancel=None):
     """Stylize the target motion T_o with the source pair S_o (``source``), S_p (``source_stylized``).
 
@@ -118,52 +120,52 @@ def transfer_style(source, source_stylized, target, *, parents=None, names=None,
         window_radius=window_radius, cyclic_source=cyclic_source, joint_weights=joint_weights,
         window_weights=window_weights, taper=taper, length_mode=length_mode, root_scale=root_scale,
         min_length=min_length, foot_contacts=foot_contacts, legs=legs, max_speed=max_speed,
-        max_height=max_height, min_frames=min_frames, blend_frames=blend_frames, split_body=split_body,
+        max_height=max_height, min_frames=min_frames, ground_radius=ground_radius, max_stretch=max_stretch,
+        split_body=split_body,
         upper_joints=list(upper_joints or []), lower_joints=list(lower_joints or []), progress=progress,
         cancel=cancel)
 
 
 def plant_feet(target, stylized, *, ground_travel=None, parents=None, names=None, legs=None, max_speed=0.03,
-               max_height=0.1, min_frames=2, blend_frames=2, reach_tolerance=0.25, reach_passes=12):
+               max_height=0.1, min_frames=2, ground_radius=0.5, max_stretch=0.05, blend_frames=2,
+               reach_tolerance=0.25, reach_passes=12):
     """Feet planted in the target stay planted in the stylized result, in the ground frame:
     ``(stylized (T, J, 2), contacts (P, 3))``.
 
     ground_travel (T, 2) px: how far the ground has moved under the figure by each frame (an in-place
-    motion: the pelvis travel that was removed). Contacts are found on the target and pinned on the
-    stylized motion with that travel added back, so on a treadmill a planted foot moves with the ground,
-    exactly at its speed (in screen space a fast in-place walk has no slow feet to find). Where the leg
-    cannot reach its pin (two-bone IK with the hip fixed leaves it short), the pelvis, and the body
-    with it, moves by the shortfall (mean over the planted feet of that frame) and the IK runs again;
-    the native solve eases each pin in and out over `blend_frames` frames."""
+    motion: the pelvis travel that was removed). Contacts are found on the target (height above the
+    local ground, speed, per foot) and pinned on the stylized motion with that travel added back, so on
+    a treadmill a planted foot moves with the ground, exactly at its speed (in screen space a fast
+    in-place walk has no slow feet to find). The native solve reaches each pin by two-bone IK, the leg
+    lengthened by up to `max_stretch` (a fraction of thigh + shin), and eases the foot from its pin to
+    its stylized path and back no faster than the target's own foot moves. Where the leg still cannot
+    reach, the pelvis, and the body with it, moves by the shortfall (mean over the planted feet of that
+    frame, eased in and out over `blend_frames` frames) and the IK runs again."""
     parents, names = _skeleton(parents, names)
     legs = _legs(legs, names)
     target = np.asarray(target, np.float64)
     stylized = np.asarray(stylized, np.float64)
     travel = np.zeros((len(target), 1, 2)) if ground_travel is None else np.asarray(ground_travel, np.float64)[:, None, :]
-    contacts = _native.detect_foot_contacts(target + travel, parents, legs, max_speed=max_speed,
-                                            max_height=max_height, min_frames=min_frames)
+    grounded_target = target + travel
+    contacts = _native.detect_foot_contacts(grounded_target, parents, legs, max_speed=max_speed,
+                                            max_height=max_height, min_frames=min_frames, ground_radius=ground_radius)
     grounded = stylized + travel
     if len(contacts) == 0:
         return stylized.copy(), contacts
-    # The pins as the native solve sets them: each phase's mean stylized ankle, full pull inside the phase.
-    pins = []
-    for leg, first, last in contacts:
-        pins.append((legs[leg][2], first, last, grounded[first:last + 1, legs[leg][2]].mean(axis=0)))
     planted = grounded
+    ankles = legs[:, 2]
     for _ in range(reach_passes):
-        planted = _native.keep_feet_planted(grounded, parents, contacts, legs, blend_frames=blend_frames)
-        short = np.zeros((len(grounded), 2))
-        count = np.zeros(len(grounded))
-        for ankle, first, last, pin in pins:
-            miss = pin - planted[first:last + 1, ankle]
-            short[first:last + 1] += miss
-            count[first:last + 1] += 1
-        short /= np.maximum(count, 1)[:, None]
-        for _, first, last, _ in pins:  # eased in and out like the pins: no jump of the body at a phase's ends
-            for d in range(1, blend_frames + 1):
-                for f, edge in ((first - d, first), (last + d, last)):
-                    if 0 <= f < len(short) and count[f] == 0:
-                        short[f] = (1 - d / (blend_frames + 1.0)) * short[edge]
+        planted, goal, pinned = _native.keep_feet_planted(grounded, grounded_target, parents, contacts, legs,
+                                                          max_stretch=max_stretch)
+        # What the legs still miss where they are posed (planted or easing), mean over the legs.
+        miss = np.where(pinned[:, :, None], goal - planted[:, ankles], 0.0)
+        count = pinned.sum(axis=1)
+        short = miss.sum(axis=1) / np.maximum(count, 1)[:, None]
+        held = np.flatnonzero(count)
+        for f in range(len(short)):  # eased in and out: no jump of the body where the legs let go
+            if count[f] == 0 and len(held):
+                near = held[np.argmin(np.abs(held - f))]
+                short[f] = max(0.0, 1 - abs(f - near) / (blend_frames + 1.0)) * short[near]
         if np.abs(short).max() <= reach_tolerance:
             break
         grounded = grounded + short[:, None, :]  # move the pelvis (and the body above the legs) to reach

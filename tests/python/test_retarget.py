@@ -270,7 +270,10 @@ def _stylized_legs(source):
 @pytest.mark.parametrize("in_place", [False, True])
 def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
     """Real walks onto a stylized CMU walk: on every planted span the stylized ankle and toe move at most
-    1 px relative to the ground (in place: the ground moves with the removed travel, the foot with it)."""
+    1 px relative to the ground (in place: the ground moves with the removed travel, the foot with it),
+    and for 3 frames after lift-off and before touch-down the ankle moves as fast as the target's own
+    ankle (within 0.25 px/frame), the toe within 2 px/frame of the target's toe (measured +1.9 in place).
+    Easing the pins over 2 frames, as before, made them up to 5 (travelling) and 29 px/frame faster."""
     from toonsynth import motion
     names = ["cmu_07_04_slow_walk.bvh", "xia_neutral_01_000.bvh", "bandai1_walk_normal_001.bvh",
              "cmu_07_12_brisk_walk.bvh"]
@@ -290,6 +293,12 @@ def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
         on = motion.foot_drift(planted + ground, contacts)
         off = motion.foot_drift(free + ground, contacts)
         assert on.max() <= 1.0 and off.max() > 5.0, (name, on.max(), off.max())
+        speed = lambda x, j: np.linalg.norm(np.diff(x[:, j], axis=0), axis=-1)  # speed[f - 1]: frame f - 1 -> f
+        for leg, first, last in contacts:
+            frames = [f for f in list(range(last + 1, last + 4)) + list(range(first - 2, first + 1)) if 1 <= f < len(free)]
+            for j, slack in zip(motion.CANONICAL_LEGS[leg][2:], (0.25, 2.0)):
+                excess = speed(planted + ground, j)[np.array(frames) - 1] - speed(target.joints + ground, j)[np.array(frames) - 1]
+                assert excess.max() <= slack, (name, leg, first, last, j, excess.max())
         if in_place:  # the ground moves under an in-place figure: screen-space pins would slide on it
             screen = motion.transfer_style(source, stylized_source, target.joints)["stylized"]
             assert motion.foot_drift(screen + ground, contacts).max() > 5.0, name

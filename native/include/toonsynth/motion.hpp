@@ -78,12 +78,16 @@ struct Leg {
 struct FootContactOptions {
   std::vector<Leg> legs;
   // A foot is planted while both its ankle and toe move less than max_speed * leg length per frame
-  // (central difference) and its lower point is within max_height * leg length of the ground
-  // line (the lowest ankle/toe y of the whole sequence). Leg length = mean thigh + shin.
+  // (central difference) and its lower point is within max_height * leg length of the local ground:
+  // under a foot point at x, the lowest ankle/toe point (largest y) of the whole sequence, of either
+  // foot, within ground_radius * leg length horizontally (a ground profile from where the feet have
+  // been; a slope or a step keeps its contacts). Leg length = mean thigh + shin.
   double max_speed = 0.03;
   double max_height = 0.1;
-  int min_frames = 2;    // shorter planted runs are not contacts
-  int blend_frames = 2;  // frames before/after a phase eased towards the planted foot position
+  double ground_radius = 0.5;
+  int min_frames = 2;        // shorter planted runs are not contacts
+  double max_stretch = 0.05;  // a leg may lengthen by this fraction (thigh and shin alike) to reach its pin
+  int follow_frames = 3;     // frames after lift-off / before touch-down the foot moves as the target's does
 };
 
 // One contact phase: frames [first, last] of leg `leg` (index into FootContactOptions::legs).
@@ -96,11 +100,24 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
                                                const FootContactOptions& options);
 
 // Keeps each foot of `stylized` planted over each phase: the ankle is pinned at its mean stylized
-// position over the phase by two-bone IK (hip fixed, thigh and shin lengths kept, knee bending to
-// the side it bends in the stylized pose), the toe points at its mean stylized position; joints
-// below the knee follow rigidly. A pin out of the leg's reach leaves the leg stretched towards it.
-void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::vector<ContactPhase>& phases,
-                       const FootContactOptions& options);
+// position over the phase by two-bone IK (hip fixed, knee bending to the side it bends in the
+// stylized pose, thigh and shin lengthened by up to max_stretch where the pin is out of reach), the
+// toe points at its mean stylized position; joints below the knee follow rigidly. For
+// follow_frames frames after lift-off (and before touch-down) the foot moves exactly as the
+// target's own foot does (`target`, in the same frame as `stylized`), from its pin; then it blends
+// into its stylized path (smoothstep, complete at mid-swing, or follow_frames later where no other
+// pin follows), and across the swing the reference hands over from the last pin to the next one
+// (smoothstep, between the follow frames). So the foot leaves and lands at the target's speed, and
+// the catching up is done mid-swing.
+// Where each planted foot was put: per frame and leg, the ankle's goal and whether the leg was
+// posed to reach it (inside a phase, or easing around one). A goal the leg could not reach even
+// stretched is a shortfall for the caller to close (motion.plant_feet moves the pelvis).
+struct FootGoals {
+  Eigen::MatrixXd ankle;  // F x 2L: goal of leg l's ankle in columns 2l, 2l + 1
+  Eigen::Matrix<bool, Eigen::Dynamic, Eigen::Dynamic> pinned;  // F x L
+};
+FootGoals keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const Frames& target,
+                            const std::vector<ContactPhase>& phases, const FootContactOptions& options);
 
 // Per phase: the largest distance of the ankle or toe from its position at the phase's first frame.
 Eigen::VectorXd foot_drift(const Frames& frames, const std::vector<ContactPhase>& phases,
