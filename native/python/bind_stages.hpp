@@ -12,7 +12,10 @@ void bind_puppet(pybind11::module_& m);
 void bind_registration(pybind11::module_& m);
 void bind_elastic(pybind11::module_& m);
 void bind_blend(pybind11::module_& m);
-void bind_render(pybind11::module_& m);
+void bind_posing(pybind11::module_& m);
+void bind_raster(pybind11::module_& m);
+void bind_guides(pybind11::module_& m);
+void bind_target_frame(pybind11::module_& m);
 void bind_synthesis(pybind11::module_& m);
 
 inline void bind_all_stages(pybind11::module_& m) {
@@ -22,7 +25,10 @@ inline void bind_all_stages(pybind11::module_& m) {
   bind_registration(m);
   bind_elastic(m);
   bind_blend(m);
-  bind_render(m);
+  bind_posing(m);
+  bind_raster(m);
+  bind_guides(m);
+  bind_target_frame(m);
   bind_synthesis(m);
 }
 

@@ -1,4 +1,4 @@
-// Test fixture shared by the blend and render tests: a regular triangle lattice.
+// Test fixture shared by the blend, posing, raster and target-frame tests: a regular triangle lattice.
 #pragma once
 
 #include "toonsynth/blend.hpp"
