@@ -174,14 +174,18 @@ def test_skeleton_file_source_lends_its_camera_to_bvh_targets(tmp_path):
     np.testing.assert_allclose(flat_world_joints(painted.joints, painted.projection) @ painted.projection[:, :3].T
                                + painted.projection[:, 3], np.concatenate(
                                    [painted.joints, np.ones(painted.joints.shape[:2] + (1,))], axis=2), atol=1e-9)
-    job2 = _job(tmp_path / "b", {"skeleton": src_path}, [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}])
-    motions.export_without_blender(job2)
-    skels = motions.load_motions(job2)
-    tgt = skels["target bandai1_walk_normal_001"]
-    np.testing.assert_array_equal(tgt.projection, painted.projection)
-    (g0, h0), (g1, h1) = _figure(skels["source"]), _figure(tgt)
-    assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= 0.03
-    assert tgt.joints.min() >= 0 and tgt.joints.max() <= 512
+    # Measured height ratios: Xia 1.002, CMU 07_12 0.988, Bandai 0.975 (its own posture: 0.981 under
+    # the BVH source too, plus the drawn bones' foreshortening).
+    for name, tolerance in (("xia_neutral_01_000", 0.02), ("cmu_07_12_brisk_walk", 0.02),
+                            ("bandai1_walk_normal_001", 0.03)):
+        job2 = _job(tmp_path / name, {"skeleton": src_path}, [{"bvh": _bvh(name + ".bvh")}])
+        motions.export_without_blender(job2)
+        skels = motions.load_motions(job2)
+        tgt = skels["target " + name]
+        np.testing.assert_array_equal(tgt.projection, painted.projection)
+        (g0, h0), (g1, h1) = _figure(skels["source"]), _figure(tgt)
+        assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= tolerance, (name, g1 - g0, h1 / h0)
+        assert tgt.joints.min() >= 0 and tgt.joints.max() <= 512, name
 
 
 @needs_data
