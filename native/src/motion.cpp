@@ -547,41 +547,45 @@ FootGoals keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const 
     std::vector<Eigen::Vector2d>& ankle_goal = goal[2 * l];
     std::vector<Eigen::Vector2d>& toe_goal = goal[2 * l + 1];
     for (int f = 0; f < F; ++f) ankle_goal[f] = joint_at(stylized, f, g.ankle), toe_goal[f] = joint_at(stylized, f, g.toe);
-    // A pinned ankle or toe carried along as the target's own one moves from frame `from` to f.
-    auto carried = [&](size_t q, int from, int f) {
-      return std::pair{Eigen::Vector2d(pin_ankle[q] + joint_at(target, f, g.ankle) - joint_at(target, from, g.ankle)),
-                       Eigen::Vector2d(pin_toe[q] + joint_at(target, f, g.toe) - joint_at(target, from, g.toe))};
-    };
-    // Each swing between phases (and before the first, after the last), motion.hpp: the foot leaves
-    // its pin (and comes down on the next) moving exactly as the target's foot does for
-    // `follow_frames` frames; in between it hands over from one pin's frame to the other's and
-    // blends into its stylized path.
+    // Each swing between phases (and before the first, after the last), motion.hpp. Seen from one pin
+    // (phase q, its frame `at`), the foot either follows the target's own foot from the pin, or its
+    // stylized path moved by the pin's gap (pin - stylized foot at `at`), so it keeps the stylized
+    // swing's shape and speed; w blends from the first to the second after the follow frames, and u
+    // hands over from the lift-off pin's view to the landing pin's view across the swing.
     const int K = std::max(0, options.follow_frames);
+    auto seen_from = [&](size_t q, int at, int f, double w, int j, const Eigen::Vector2d& pin) {
+      const Eigen::Vector2d follow = pin + joint_at(target, f, j) - joint_at(target, at, j);
+      const Eigen::Vector2d styled = joint_at(stylized, f, j) + pin - joint_at(stylized, at, j);
+      return Eigen::Vector2d((1 - w) * follow + w * styled);
+    };
     for (size_t q = 0; q <= mine.size(); ++q) {
       const bool from_pin = q > 0, to_pin = q < mine.size();
       const int a = from_pin ? mine[q - 1].last : -1, b = to_pin ? mine[q].first : F;
       for (int f = a + 1; f < b; ++f) {
-        double u = from_pin ? 0.0 : 1.0;  // weight of the landing pin's frame
-        if (from_pin && to_pin)
+        // u: weight of the landing pin's view. With no pin on one side, the other view hands over to
+        // the plain stylized path (gap 0) from 2K frames away on.
+        double u, u_plain = 0;
+        if (from_pin && to_pin) {
           u = b - a > 2 * K + 1 ? smoothstep(static_cast<double>(f - a - K) / (b - a - 2 * K))
                                 : smoothstep(static_cast<double>(f - a) / (b - a));
+        } else {
+          u = from_pin ? 0.0 : 1.0;
+          u_plain = smoothstep(static_cast<double>((from_pin ? f - a : b - f) - 2 * K) / std::max(1, 2 * K));
+        }
+        if (u_plain >= 1.0) continue;
         const int away = std::min(from_pin ? f - a : F, to_pin ? b - f : F);  // frames to the nearest pin
-        // The stylized path's weight: 0 over the follow frames, 1 from mid-swing on (from 2K frames
-        // away where there is no other pin), so the catching up is spread as far as it can be.
-        const int ramp = std::max(1, (from_pin && to_pin ? (b - a) / 2 : 2 * K) - K);
-        const double w = smoothstep(static_cast<double>(away - K) / ramp);
-        if (w >= 1.0) continue;
+        const double w = smoothstep(static_cast<double>(away - K) / std::max(1, K));
         Eigen::Vector2d ankle = Eigen::Vector2d::Zero(), toe = Eigen::Vector2d::Zero();
         if (from_pin) {
-          const auto [pa, pt] = carried(q - 1, a, f);
-          ankle += (1 - u) * pa, toe += (1 - u) * pt;
+          ankle += (1 - u) * seen_from(q - 1, a, f, w, g.ankle, pin_ankle[q - 1]);
+          toe += (1 - u) * seen_from(q - 1, a, f, w, g.toe, pin_toe[q - 1]);
         }
         if (to_pin) {
-          const auto [pa, pt] = carried(q, b, f);
-          ankle += u * pa, toe += u * pt;
+          ankle += u * seen_from(q, b, f, w, g.ankle, pin_ankle[q]);
+          toe += u * seen_from(q, b, f, w, g.toe, pin_toe[q]);
         }
-        ankle_goal[f] = (1 - w) * ankle + w * ankle_goal[f];
-        toe_goal[f] = (1 - w) * toe + w * toe_goal[f];
+        ankle_goal[f] = (1 - u_plain) * ankle + u_plain * ankle_goal[f];
+        toe_goal[f] = (1 - u_plain) * toe + u_plain * toe_goal[f];
         pinned[l][f] = true;
       }
     }

@@ -104,11 +104,11 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
 // stylized pose, thigh and shin lengthened by up to max_stretch where the pin is out of reach), the
 // toe points at its mean stylized position; joints below the knee follow rigidly. For
 // follow_frames frames after lift-off (and before touch-down) the foot moves exactly as the
-// target's own foot does (`target`, in the same frame as `stylized`), from its pin; then it blends
-// into its stylized path (smoothstep, complete at mid-swing, or follow_frames later where no other
-// pin follows), and across the swing the reference hands over from the last pin to the next one
-// (smoothstep, between the follow frames). So the foot leaves and lands at the target's speed, and
-// the catching up is done mid-swing.
+// target's own foot does (`target`, in the same frame as `stylized`), from its pin; over the next
+// follow_frames frames it blends (smoothstep) into its stylized path moved by the pin's gap (pin -
+// stylized foot at lift-off), keeping the stylized swing's shape, and across the swing the gap
+// hands over from the lift-off pin's to the landing pin's (smoothstep, between the follow frames;
+// with no further pin, to none). So the foot leaves and lands at the target's speed.
 // Where each planted foot was put: per frame and leg, the ankle's goal and whether the leg was
 // posed to reach it (inside a phase, or easing around one). A goal the leg could not reach even
 // stretched is a shortfall for the caller to close (motion.plant_feet moves the pelvis).
