@@ -169,7 +169,7 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
   {
     Frames G, Gdiag;  // Gdiag: G summed along its diagonals from the block's edge (made when needed)
     bool have_gdiag = false;
-    Eigen::VectorXd C(FS + kBlock + 1), D(FS);
+    Eigen::VectorXd C(FS + kBlock + 1), D(FS), Dend(FS);
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < blocks; ++b) {
       if (progress.cancelled()) continue;  // finish quickly; thrown below
@@ -225,15 +225,39 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
             double nt = 0, mtx = 0, mty = 0;
             for (int o = o_lo; o <= o_hi; ++o) nt += nT[k + o], mtx += mT(k + o, 0), mty += mT(k + o, 1);
             const int r_hi = k + o_hi - r0, r_lo = k + o_lo - 1 - r0;  // r_lo >= -1
-            for (int c = c_lo; c < c_hi; ++c) {
-              const int g_hi = c + o_hi, g_lo = c + o_lo - 1;
-              const double gsum = Gdiag(r_hi, g_hi) - (r_lo >= 0 && g_lo >= 0 ? Gdiag(r_lo, g_lo) : 0.0);
-              const double sa = w * (nt + PnS[g_hi + 1] - PnS[g_lo + 1] - 2 * gsum);
-              const double dx = w * (mtx - PmS(g_hi + 1, 0) + PmS(g_lo + 1, 0));
-              const double dy = w * (mty - PmS(g_hi + 1, 1) + PmS(g_lo + 1, 1));
-              best_covering = std::min(best_covering, std::max(0.0, (sa - (dx * dx + dy * dy) / W) / W));
-              if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+            // All covering windows at once, branch-free (vectorised), then their minimum lane-wise.
+            const double* gh = Gdiag.row(r_hi).data() + o_hi;
+            const double* gl = r_lo >= 0 ? Gdiag.row(r_lo).data() + o_lo - 1 : nullptr;
+            const double *nh = PnS.data() + o_hi + 1, *nl = PnS.data() + o_lo;
+            const double *xh = PmS.col(0).data() + o_hi + 1, *xl = PmS.col(0).data() + o_lo;
+            const double *yh = PmS.col(1).data() + o_hi + 1, *yl = PmS.col(1).data() + o_lo;
+            int c0 = c_lo;
+            double* d = Dend.data();
+            const double inv_W = 1.0 / W;
+            auto one = [&](int c, double below) {
+              const double sa = w * (nt + nh[c] - nl[c] - 2 * (gh[c] - below));
+              const double dx = w * (mtx - xh[c] + xl[c]), dy = w * (mty - yh[c] + yl[c]);
+              return (sa - (dx * dx + dy * dy) * inv_W) * inv_W;
+            };
+            if (r_lo < 0) {
+              for (int c = c0; c < c_hi; ++c) d[c] = one(c, 0.0);
+            } else {
+              if (c0 + o_lo - 1 < 0) d[c0] = one(c0, 0.0), ++c0;  // its diagonal starts in column 0
+              for (int c = c0; c < c_hi; ++c) {
+                const double sa = w * (nt + nh[c] - nl[c] - 2 * (gh[c] - gl[c]));
+                const double dx = w * (mtx - xh[c] + xl[c]), dy = w * (mty - yh[c] + yl[c]);
+                d[c] = (sa - (dx * dx + dy * dy) * inv_W) * inv_W;
+              }
             }
+            constexpr int kLanes = 8;
+            double lane[kLanes];
+            std::fill(lane, lane + kLanes, best_covering);
+            int c = c_lo;
+            for (; c + kLanes <= c_hi; c += kLanes)
+              for (int q = 0; q < kLanes; ++q) lane[q] = std::min(lane[q], d[c + q]);
+            for (; c < c_hi; ++c) lane[0] = std::min(lane[0], d[c]);
+            best_covering = std::max(0.0, *std::min_element(lane, lane + kLanes));
+            if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
           } else {
             for (int c = c_lo; c < c_hi; ++c) {
               best_covering = std::min(best_covering, std::max(0.0, window_distance(k, c, o_lo, o_hi)));
