@@ -1,6 +1,8 @@
 """Long work off the UI thread: a worker thread that never touches bpy, polled by a modal operator.
 
-The worker runs a bpy-free callable(progress, cancel) -> result. `progress(fraction, text)` and the
+The worker runs a bpy-free callable(progress, cancel) -> result. Analysis and synthesis from the panel
+go one step further: the worker only follows a child process running the job (core job_process), so
+none of the job's Python holds Blender's interpreter lock while the UI waits for it. `progress(fraction, text)` and the
 cancel flag are the only shared state; the modal operator reads the progress on a timer and sets the
 flag on Esc. Under --background there is no event loop, so `run_now` runs the same callable
 synchronously.
@@ -55,7 +57,7 @@ class BackgroundJob:
             self.fraction, self.text = float(fraction), text
 
     def _run(self):
-        _low_priority()
+        low_priority()
         try:
             self.result = self.work(self._progress, self.cancel)
         except Exception as exc:  # reported in the UI by the modal operator
@@ -84,9 +86,11 @@ class BackgroundJob:
             self._thread.join(timeout)
 
 
-def _low_priority():
-    tid = threading.get_native_id()
-    try:  # per-thread on Linux: the calling thread's own policy and nice value
+def low_priority(tid=None):
+    """Batch policy and WORKER_NICE for a thread (default: the calling one) or a child process' main
+    thread (its pid; the threads it starts later inherit both)."""
+    tid = threading.get_native_id() if tid is None else tid
+    try:  # per-thread on Linux: that thread's own policy and nice value
         os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
         os.setpriority(os.PRIO_PROCESS, tid, WORKER_NICE)
     except (AttributeError, OSError):

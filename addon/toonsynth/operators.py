@@ -23,7 +23,7 @@ from bpy.props import EnumProperty
 
 from . import background, headless
 from .background import STATE
-from .core import _native, framing, motions, pipeline
+from .core import _native, framing, job_process, motions, pipeline
 from .core.drawing_guides import write_guides
 from .core.job import parse_job
 from .core.puppet_create import create_puppet
@@ -242,26 +242,14 @@ def prepare_synthesis(context):
     def work(progress, cancel):
         started = time.time()
         written = pipeline.synthesize(job, progress=progress, cancel=cancel.native)
-        # Rendered now = written since the start; the others were kept (rendered with these settings).
-        rendered = sum(1 for paths in written.values() for p in paths
-                       if os.path.isfile(p) and os.path.getmtime(p) >= started - 1e-3)
-        return written, rendered, empty_frames(written, cancel)
+        return synthesis_result(job_process.synthesis_summary(written, started, cancel))
     return job, work
 
 
-def empty_frames(written, cancel=None):
-    """{target: number of its frames with no painted pixel} for targets that have such frames."""
-    empty = {}
-    for name, paths in written.items():
-        n = 0
-        for p in paths:
-            if cancel is not None and cancel.is_set():
-                raise _native.Cancelled("cancelled")
-            if os.path.isfile(p) and not (_native.read_image(p)[..., 3] > 0).any():
-                n += 1
-        if n:
-            empty[name] = (n, len(paths))
-    return empty
+def synthesis_result(summary):
+    """(frames per target, frames rendered now, {target: (empty frames, frames)}) of a synthesis summary."""
+    return (summary["written"], summary["rendered"],
+            {name: tuple(counts) for name, counts in summary["empty"].items()})
 
 
 def guides_drift(out, skel):
@@ -405,7 +393,7 @@ class _BackgroundOperator(_Reporting):
                 return {"CANCELLED"}
             print("toonsynth: %s: reading the armatures took %.2f s (UI thread)" % (self.verb, time.monotonic() - t0))
             _report_warnings(self)
-            bg.run(work)
+            bg.run(self.child_work(self._toonsynth_job) if self.child_verb else work)
             STATE.status = "%s…" % self.verb
         fraction, text = bg.snapshot()
         if not bg.cancel.is_set():
@@ -459,6 +447,24 @@ class _BackgroundOperator(_Reporting):
 
     def result_warnings(self, job, result):
         return []
+
+    # From the UI, Analyze and Synthesize run the job file in a child process (core job_process): the
+    # job's Python then never holds Blender's interpreter lock, which made the interface stall for
+    # seconds when it ran on a thread here. The worker thread only follows the child (progress lines,
+    # Esc = SIGTERM). The synchronous path (scripts, --background) runs the same job in this process.
+    child_verb = None
+
+    def child_result(self, summary):
+        return summary
+
+    def child_work(self, job):
+        verb = self.child_verb
+
+        def work(progress, cancel):
+            summary = job_process.run(verb, job["_path"], progress, cancel.native,
+                                      on_start=background.low_priority)
+            return self.child_result(summary)
+        return work
 
     def _prepare(self, context):
         job, work = self.prepare(context)
@@ -622,8 +628,13 @@ class TOONSYNTH_OT_analyze(_BackgroundOperator, bpy.types.Operator):
     verb = "Analysis"
     poll = _poll_needing("source", "output", "exemplar", "targets")
 
+    child_verb = "analyze"
+
     def prepare(self, context):
         return prepare_analysis(context)
+
+    def child_result(self, summary):
+        return summary["analysis"]
 
     def done(self, context, job, result):
         return "Analysed the exemplar into %s" % result
@@ -637,8 +648,13 @@ class TOONSYNTH_OT_synthesize(_BackgroundOperator, bpy.types.Operator):
     verb = "Synthesis"
     poll = _poll_needing("source", "output", "exemplar", "targets")
 
+    child_verb = "synthesize"
+
     def prepare(self, context):
         return prepare_synthesis(context)
+
+    def child_result(self, summary):
+        return synthesis_result(summary)
 
     def done(self, context, job, result):
         written, rendered, _ = result

@@ -137,10 +137,12 @@ def error_line(exc):
     return "toonsynth: error: %s" % (text.splitlines()[0] if text else type(exc).__name__)
 
 
-def run_job(args, prepare=None):
+def run_job(args, prepare=None, results=None):
     """Run args.verb (analyze, synthesize, run, finalize, export-motions; farm) on args.job: the exit
     status and the last line on stderr are the same from the shell and from the headless Blender entry.
-    prepare(job), when given, runs first (the Blender entry exports the job's BVH motions there)."""
+    prepare(job), when given, runs first (the Blender entry exports the job's BVH motions there).
+    results, a dict, receives the analysis folder ("analysis") and the synthesized frames ("written")."""
+    results = {} if results is None else results
     if args.verb == "farm":
         return _farm(args)
     from . import _native, motions, pipeline
@@ -167,15 +169,16 @@ def run_job(args, prepare=None):
                 motions.export_with_blender(job, job["_path"])
             motions.load_motions(job)  # what was written is checked here, not by the first chunk
         if verb in ("analyze", "run"):
-            pipeline.analyze(job, force=getattr(args, "force", False),
-                             frames=args.frames if verb == "analyze" else None,
-                             progress=progress, cancel=cancel)
+            results["analysis"] = pipeline.analyze(job, force=getattr(args, "force", False),
+                                                   frames=args.frames if verb == "analyze" else None,
+                                                   progress=progress, cancel=cancel)
         if verb == "analyze" and getattr(args, "motion_stage", False):
             pipeline.prepare_targets(job, cancel=cancel)
         if verb == "finalize":
             pipeline.finalize(job, targets=args.target, cancel=cancel)
         if verb in ("synthesize", "run"):
-            pipeline.synthesize(job, frames=args.frames, targets=args.target, progress=progress, cancel=cancel)
+            results["written"] = pipeline.synthesize(job, frames=args.frames, targets=args.target,
+                                                     progress=progress, cancel=cancel)
     except _native.Cancelled:
         print(CANCELLED, file=sys.stderr, flush=True)
         return 130
