@@ -55,14 +55,21 @@ for l, n in enumerate(names):
             co = np.array([list(inv @ Vector(review.world_at_pixel(P, plane, p))) for p in pts])
             st.points.foreach_set("co", co.ravel())
             st.points.foreach_set("pressure", rng.uniform(0.5, 1.0, len(pts)))
-t0, c0 = time.monotonic(), time.process_time()
+def cpu():  # this process and its finished children (the rasterizing processes)
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+workers = int(os.environ.get("BENCH_GP_WORKERS", "0"))  # rasterizing processes (0 = one per core)
+t0, c0 = time.monotonic(), cpu()
 data, warnings = painting.collect_painting(bpy.context, obj, names, P, frames)
 t1 = time.monotonic()
-written = painting.write_exemplar(data, names, os.path.join(work, "exemplar"), size, size)
-t2, c2 = time.monotonic(), time.process_time()
+written = painting.write_exemplar(data, names, os.path.join(work, "exemplar"), size, size, workers=workers)
+t2, c2 = time.monotonic(), cpu()
 n_png = sum(1 for d in os.listdir(os.path.join(work, "exemplar")) if d.isdigit()
             for _ in os.listdir(os.path.join(work, "exemplar", d)))
 print("bench gp export: %d frames x %d layers at %d²: %d PNGs, read strokes %.2f s, rasterize + write %.2f s, "
-      "total %.2f s wall, %.2f s CPU (%d CPUs, load average %.1f)" % (frames, layers, size, n_png, t1 - t0, t2 - t1,
-                                                                 t2 - t0, c2 - c0, os.cpu_count(), os.getloadavg()[0]),
+      "total %.2f s wall, %.2f s CPU (%d CPUs, %s rasterizing processes, load average %.1f)"
+      % (frames, layers, size, n_png, t1 - t0, t2 - t1, t2 - t0, c2 - c0, os.cpu_count(), workers or "one per core",
+         os.getloadavg()[0]),
       flush=True)

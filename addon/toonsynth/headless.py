@@ -34,25 +34,13 @@ def export_motions(job, scene=None):
 
     from . import bvh_import, projection, sampling
     from .core import motions
-    from .core.frames import parse_frame_range
     scene = scene or bpy.context.scene
     sampled = {}
     for role, m in motions.motion_list(job):
         if m["skeleton"]:
             continue
-        if m["bvh"]:
-            arm = bvh_import.import_bvh(m["bvh"], context=bpy.context)
-        else:
-            arm = bpy.data.objects.get(m["armature"])
-            if arm is None or arm.type != "ARMATURE":
-                raise ValueError("%s: '%s' is not an armature in this .blend" % (role, m["armature"]))
-        action = bpy.data.actions.get(m["action"]) if m["action"] else None
-        if m["action"] and action is None:
-            raise ValueError("%s: no action named '%s'" % (role, m["action"]))
-        rng = None
-        if m["frames"]:
-            fr = parse_frame_range(m["frames"])
-            rng = (fr[0], fr[-1])
+        arm = bvh_import.import_bvh(m["bvh"], context=bpy.context) if m["bvh"] else _armature(role, m)
+        action, rng = _action_and_range(role, m)
         joints, _, motion = sampling.sample_joints(arm, action, rng, job["fps"], m["skip_tpose"], scene)
         sampled[role] = motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
                                               motion.source_fps, motion.fps)
@@ -64,6 +52,39 @@ def export_motions(job, scene=None):
             raise ValueError("camera: scene '%s' has no camera" % scene.name)
         camera = projection.camera_projection(scene.camera, job["resolution"][0], job["resolution"][1], scene)
     return motions.save_exported(job, motions.project_motions(job, sampled, camera))
+
+
+def _armature(role, m):
+    import bpy
+    arm = bpy.data.objects.get(m["armature"])
+    if arm is None or arm.type != "ARMATURE":
+        raise ValueError("%s: '%s' is not an armature in this .blend" % (role, m["armature"]))
+    return arm
+
+
+def _action_and_range(role, m):
+    import bpy
+
+    from .core.frames import parse_frame_range
+    action = bpy.data.actions.get(m["action"]) if m["action"] else None
+    if m["action"] and action is None:
+        raise ValueError("%s: no action named '%s'" % (role, m["action"]))
+    rng = None
+    if m["frames"]:
+        fr = parse_frame_range(m["frames"])
+        rng = (fr[0], fr[-1])
+    return action, rng
+
+
+def sampling_requests(job):
+    """What export_motions samples for the job's armature motions: [(armature, action, frame range, fps,
+    skip_tpose)] (sampling.presample takes these); ValueError for a motion it would refuse."""
+    from .core import motions
+    out = []
+    for role, m in motions.motion_list(job):
+        if m["armature"] and not m["skeleton"] and not m["bvh"]:
+            out.append((_armature(role, m),) + _action_and_range(role, m) + (job["fps"], m["skip_tpose"]))
+    return out
 
 
 def main(argv):

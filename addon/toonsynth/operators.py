@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background, headless
+from . import background, headless, sampling
 from .background import STATE
 from .core import _native, framing, job_process, motions, pipeline
 from .core.drawing_guides import write_guides
@@ -342,6 +342,7 @@ class _BackgroundOperator(_Reporting):
     --background, or called from a script) the same steps run synchronously."""
     _timer = None
     _bg = None
+    _presampling = None
     poll = _poll_needing("source", "output")
 
     def invoke(self, context, event):
@@ -382,6 +383,15 @@ class _BackgroundOperator(_Reporting):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if not bg.started():
+            # The armatures are sampled a few frames per timer tick (the interface goes on between them),
+            # then the preparation, taking those samples, runs at once.
+            if self._presampling is None:
+                self._presampling, self._presampling_s = _presample_steps(context), 0.0
+            t0 = time.monotonic()
+            ended = sampling.step(self._presampling)
+            self._presampling_s += time.monotonic() - t0
+            if not ended:
+                return {"RUNNING_MODAL"}
             t0 = time.monotonic()
             try:
                 self._toonsynth_job, work = self._prepare(context)
@@ -391,7 +401,10 @@ class _BackgroundOperator(_Reporting):
                 STATE.status = "%s failed" % self.verb
                 self.report({"ERROR"}, error_line(exc))
                 return {"CANCELLED"}
-            print("toonsynth: %s: reading the armatures took %.2f s (UI thread)" % (self.verb, time.monotonic() - t0))
+            finally:
+                sampling.clear_presampled()
+            print("toonsynth: %s: sampling the armatures took %.2f s in steps, the rest of the preparation %.2f s "
+                  "(UI thread)" % (self.verb, self._presampling_s, time.monotonic() - t0))
             _report_warnings(self)
             bg.run(self.child_work(self._toonsynth_job) if self.child_verb else work)
             STATE.status = "%s…" % self.verb
@@ -419,6 +432,9 @@ class _BackgroundOperator(_Reporting):
         return result
 
     def _end(self, context):
+        if self._presampling is not None:
+            self._presampling.close()  # Esc while sampling: the scene's frame and actions restored
+            sampling.clear_presampled()
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
@@ -490,6 +506,16 @@ class _BackgroundOperator(_Reporting):
             return self._finish(context, job, result, None)
         finally:
             background.finish(bg)
+
+
+def _presample_steps(context):
+    """Generator: samples the armatures the preparation will sample (sampling.presample), yielding after
+    each frame; settings it cannot make sense of are left for the preparation to report."""
+    try:
+        requests = headless.sampling_requests(_motions_job(context.scene.toonsynth, "", targets_required=False))
+        yield from sampling.presample(requests, context.scene)
+    except (ValueError, RuntimeError):
+        return
 
 
 TIMER_STEP_S = 0.1
@@ -596,20 +622,28 @@ class TOONSYNTH_OT_create_puppet(_BackgroundOperator, bpy.types.Operator):
         s_frame = s.puppet_frame
 
         def work(progress, cancel):
-            progress(0.0, "reading the layers of frame %d" % s_frame)
-            layers = [(n, read_rgba(os.path.join(frame_dir, n + ".png"), "exemplar layer '%s'" % n)) for n in names]
-            labels = {n: read_labels(os.path.join(frame_dir, n + ".labels.png"), "layer '%s' labels" % n)
-                      for n in names if os.path.isfile(os.path.join(frame_dir, n + ".labels.png"))}
+            def part(lo, hi, check_cancel=True):
+                """Progress of one part mapped onto [lo, hi] of the whole; Esc stops it before writing."""
+                def report(fraction, text):
+                    if check_cancel and cancel.is_set():
+                        raise _native.Cancelled("cancelled")
+                    progress(lo + (hi - lo) * fraction, text)
+                return report
+            reading = part(0.0, 0.3)
+            layers, labels = [], {}
+            for i, n in enumerate(names):
+                reading(i / len(names), "reading layer %d of %d of frame %d (%s)" % (i + 1, len(names), s_frame, n))
+                layers.append((n, read_rgba(os.path.join(frame_dir, n + ".png"), "exemplar layer '%s'" % n)))
+                if os.path.isfile(os.path.join(frame_dir, n + ".labels.png")):
+                    labels[n] = read_labels(os.path.join(frame_dir, n + ".labels.png"), "layer '%s' labels" % n)
             h, w = layers[0][1].shape[:2]
             if (w, h) != resolution:
                 raise PanelError("Exemplar frame '%s' is %dx%d, the output resolution is %dx%d"
                                  % (frame_dir, w, h, resolution[0], resolution[1]))
-            progress(0.2, "meshing %d layers" % len(layers))
-            puppet = create_puppet(layers, skel.joints[s_frame], labels=labels or None)
+            puppet = create_puppet(layers, skel.joints[s_frame], labels=labels or None, progress=part(0.3, 0.8))
             if cancel.is_set():
                 raise _native.Cancelled("cancelled")
-            progress(0.9, "writing the puppet")
-            save_puppet(folder, puppet)
+            save_puppet(folder, puppet, progress=part(0.8, 1.0, check_cancel=False))  # no half-written puppet
             return len(layers)
         return {"_folder": folder, "_frame": s_frame}, work
 

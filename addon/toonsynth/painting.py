@@ -8,12 +8,12 @@ guide_000f.png) and onion skinning on.
 
 Export reads every stroke of every layer at every keyed frame on the main thread (points, pressure,
 strength, vertex colours, materials, layer opacity and tint, after the object's modifiers), projects them
-through the source skeleton's own projection and hands plain arrays to a worker thread, which
-rasterizes each layer alone (core.stroke_raster) into exemplar/NNNN/<layer>.png: full frame, straight
-alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
-and it runs under --background without a GPU. What it does not reproduce: textured or gradient
-materials (their base colour is used, with a warning), shader effects, layer blend modes other than
-Regular, brush textures.
+through the source skeleton's own projection and hands plain arrays to a worker thread, which has
+child processes (one per core) rasterize each layer alone (core.stroke_raster) into
+exemplar/NNNN/<layer>.png: full frame, straight alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
+and it runs under --background without a GPU. What it does not reproduce, each named in a one-line
+warning: texture, gradient and pattern strokes and fills (drawn as solid in their Base Color), holdout
+materials, shader effects, layer blend modes other than Regular.
 
 Grease Pencil API: everything version-specific is in the "GPv2" section below (Blender 3.4-4.2).
 Blender 4.3+ (GPv3) replaced it: object type 'GREASEPENCIL', data with layers[].frames[].drawing whose
@@ -29,11 +29,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import operators
+from . import background, operators
 from .core.drawing_guides import guide_path, write_guides
 from .core.puppet_file import load_puppet, write_rgba
 from .core.skeleton_file import save_skeleton
-from .core.stroke_raster import Stroke, linear_to_srgb, rasterize_layer
+from .core.stroke_raster import Stroke, linear_to_srgb, rasterize_files
 
 GP_OBJECT = "ToonSynth Painting"
 CAMERA_OBJECT = "ToonSynth Camera"
@@ -139,15 +139,35 @@ def _layer_strokes(obj, layer, matrix, warnings):
             rgb = base[:3] * (1 - vcol[:, 3:]) + vcol[:, :3] * vcol[:, 3:]
             line = np.concatenate([rgb, (base[3] * strength)[:, None]], axis=1)
             if gs.stroke_style != "SOLID":
-                warnings.add("material '%s': its stroke texture is exported in its base colour" % mat.name)
+                warnings.add(_unsupported_style(mat, "stroke", gs.stroke_style, gs.stroke_image))
         if gs.show_fill and n >= 3:
             base = np.array(gs.fill_color, np.float64)
             vf = np.array(st.vertex_color_fill, np.float64)
             fill = np.concatenate([base[:3] * (1 - vf[3]) + vf[:3] * vf[3], base[3:]])
             if gs.fill_style != "SOLID":
-                warnings.add("material '%s': its %s fill is exported in its base colour"
-                             % (mat.name, gs.fill_style.lower()))
+                warnings.add(_unsupported_style(mat, "fill", gs.fill_style, gs.fill_image))
+        if gs.use_stroke_holdout or gs.use_fill_holdout:
+            warnings.add("material '%s': holdout (erasing what is under it) is not reproduced: its strokes are "
+                         "exported in their colour" % mat.name)
         out.append((co, radii, line, fill, gs.mode != "LINE", screen_space))
+    return out
+
+
+def _unsupported_style(mat, part, style, image):
+    """The one-line warning for a stroke or fill style the export does not draw (only Solid is drawn)."""
+    what = {"TEXTURE": "texture%s" % (" '%s'" % image.name if image is not None else ""),
+            "GRADIENT": "gradient", "PATTERN": "pattern"}.get(style, style.lower())
+    return ("material '%s': its %s %s is not reproduced: exported as solid %s in the %s's Base Color (only Solid "
+            "strokes and fills are drawn as they look)" % (mat.name, what, part, part, part))
+
+
+def unsupported_look(obj):
+    """One-line warnings for what the export of `obj` does not draw at all: shader effects, layer blend
+    modes other than Regular (the export draws every layer alone, as the exemplar needs)."""
+    out = ["object '%s': shader effect '%s' (%s) is not reproduced" % (obj.name, fx.name, fx.type.lower())
+           for fx in obj.shader_effects if fx.show_render or fx.show_viewport]
+    out += ["layer '%s': blend mode %s is not reproduced (exported as Regular)" % (layer.info, layer.blend_mode.title())
+            for layer in obj.data.layers if layer.blend_mode != "REGULAR"]
     return out
 
 
@@ -355,15 +375,16 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
                              for name in layer_names}
     finally:
         scene.frame_set(current)
-    return frames, sorted(warnings)
+    return frames, sorted(warnings) + unsupported_look(obj)
 
 
-def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=None, cancel=None, workers=0):
-    """Worker thread (no bpy): rasterize every layer of every frame into exemplar_dir/NNNN/<layer>.png and
-    write layers.txt. Each frame folder is written under a temporary name and renamed, so a cancelled
-    export leaves only complete frames; frames the previous export wrote and that are no longer keyed
-    are removed (other folders are left alone). Returns the frame numbers written."""
-    import concurrent.futures
+def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=None, cancel=None, workers=0,
+                   on_start=None):
+    """Worker thread (no bpy): rasterize every layer of every frame into exemplar_dir/NNNN/<layer>.png (in
+    child processes, one per core: stroke_raster.rasterize_files) and write layers.txt. Each frame folder
+    is written under a temporary name and renamed, so a cancelled export leaves only complete frames;
+    frames the previous export wrote and that are no longer keyed are removed (other folders are left
+    alone). Returns the frame numbers written."""
     os.makedirs(exemplar_dir, exist_ok=True)
     marker = os.path.join(exemplar_dir, EXPORT_MARKER)
     previous = []
@@ -377,41 +398,33 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
     with open(order + ".tmp", "w", encoding="utf-8") as fh:
         fh.write("\n".join(layer_names) + "\n")
     os.replace(order + ".tmp", order)
-    items = [(i, name) for i in sorted(frames) for name in layer_names]
     pid = os.getpid()
-    done = [0]
-
-    def one(item):
-        if cancel is not None and cancel.is_set():
-            from .core import _native
-            raise _native.Cancelled("cancelled")
-        i, name = item
-        rgba = rasterize_layer(frames[i][name], width, height)
-        write_rgba(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid), name + ".png"), rgba)
-        return item
-
-    for i in frames:
-        tmp = os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid))
-        shutil.rmtree(tmp, ignore_errors=True)
-        os.makedirs(tmp)
+    tmp = {i: os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)) for i in frames}
+    items = [(os.path.join(tmp[i], name + ".png"), frames[i][name]) for i in sorted(frames) for name in layer_names]
+    frame_of = {os.path.join(tmp[i], name + ".png"): (i, name) for i in frames for name in layer_names}
+    remaining = {i: len(layer_names) for i in frames}
     written = []
+
+    def on_written(path):
+        i, name = frame_of[path]
+        remaining[i] -= 1
+        if remaining[i] == 0:  # the frame is complete: in place in one rename
+            final = os.path.join(exemplar_dir, "%04d" % i)
+            if os.path.isdir(final):
+                shutil.rmtree(final)
+            os.replace(tmp[i], final)
+            written.append(i)
+        if progress:
+            progress((len(items) - sum(remaining.values())) / len(items), "frame %04d, layer %s" % (i, name))
+
+    for folder in tmp.values():
+        shutil.rmtree(folder, ignore_errors=True)
+        os.makedirs(folder)
     try:
-        with concurrent.futures.ThreadPoolExecutor(max_workers=workers or min(4, os.cpu_count() or 1)) as pool:
-            remaining = {i: len(layer_names) for i in frames}
-            for i, name in pool.map(one, items):
-                done[0] += 1
-                remaining[i] -= 1
-                if remaining[i] == 0:
-                    final = os.path.join(exemplar_dir, "%04d" % i)
-                    if os.path.isdir(final):
-                        shutil.rmtree(final)
-                    os.replace(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)), final)
-                    written.append(i)
-                if progress:
-                    progress(done[0] / len(items), "frame %04d, layer %s" % (i, name))
+        rasterize_files(items, width, height, workers, on_written, cancel, on_start)
     finally:
-        for i in frames:
-            shutil.rmtree(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)), ignore_errors=True)
+        for folder in tmp.values():
+            shutil.rmtree(folder, ignore_errors=True)
     for i in previous:
         if i not in frames and os.path.isdir(os.path.join(exemplar_dir, "%04d" % i)):
             shutil.rmtree(os.path.join(exemplar_dir, "%04d" % i))
@@ -442,7 +455,8 @@ def prepare_export(context):
             "collect_s": time.monotonic() - t0}
 
     def work(progress, cancel):
-        return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel)
+        return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel,
+                              workers=operators._workers(), on_start=background.low_priority)
     return info, work
 
 

@@ -88,7 +88,8 @@ class _PoseReader:
         self.arm.animation_data.action = self.prev_action
         self.scene.frame_set(self.prev_frame[0], subframe=self.prev_frame[1])
 
-    def read(self, frames):
+    def read_steps(self, frames):
+        """Generator: yields after each frame evaluated; returns (heads, tails) in world space."""
         heads = np.empty((len(frames), self.n * 3), dtype=np.float64)
         tails = np.empty_like(heads)
         buf = np.empty(self.n * 3, dtype=np.float32)
@@ -98,9 +99,19 @@ class _PoseReader:
             heads[i] = buf
             self.arm.pose.bones.foreach_get("tail", buf)
             tails[i] = buf
+            yield
         m = np.array(self.arm.matrix_world, dtype=np.float64)
         to_world = lambda p: p.reshape(len(frames), self.n, 3) @ m[:3, :3].T + m[:3, 3]
         return to_world(heads), to_world(tails)
+
+
+def _drain(steps):
+    """Run a step generator to its end; its return value."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
 
 
 def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=True, scene=None):
@@ -109,8 +120,56 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
     frame_range: (first, last) action frames, inclusive (default: the action's range).
     fps: output frame rate (default: the source's). skip_tpose: True = skip detected leading
     reference frames (T-pose, all-zero frames), False = none, an int = exactly that many.
+    A motion sampled just before by presample() with the same arguments is that result.
     """
     scene = scene or _scene()
+    done = _PRESAMPLED.get(_key(armature, action, frame_range, fps, skip_tpose, scene))
+    if done is not None:
+        return done
+    return _drain(_sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene))
+
+
+# The panel samples the armatures from its modal timer in steps, a few frames per tick (Blender data is
+# read only on the UI thread, and a whole run's sampling at once stalled the interface for up to 1.6 s);
+# the synchronous preparation after it then takes the results from here (the operator clears them).
+_PRESAMPLED = {}
+STEP_BUDGET_S = 0.03
+
+
+def _key(armature, action, frame_range, fps, skip_tpose, scene):
+    action = action if action is not None else (armature.animation_data.action if armature.animation_data else None)
+    return (armature.name, getattr(action, "name", None), None if frame_range is None else tuple(frame_range),
+            None if fps is None else float(fps), skip_tpose, scene.name)
+
+
+def presample(requests, scene=None):
+    """Generator: samples each (armature, action, frame_range, fps, skip_tpose) of `requests` for the
+    next sample_bones calls, yielding after each evaluated frame. Closing it restores the scene."""
+    scene = scene or _scene()
+    for armature, action, frame_range, fps, skip_tpose in requests:
+        key = _key(armature, action, frame_range, fps, skip_tpose, scene)
+        if key not in _PRESAMPLED:
+            _PRESAMPLED[key] = yield from _sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene)
+
+
+def step(steps, budget_s=STEP_BUDGET_S):
+    """Advance a step generator by at least one step and for about budget_s; True when it has ended."""
+    import time
+    t_end = time.monotonic() + budget_s
+    while True:
+        try:
+            next(steps)
+        except StopIteration:
+            return True
+        if time.monotonic() >= t_end:
+            return False
+
+
+def clear_presampled():
+    _PRESAMPLED.clear()
+
+
+def _sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene):
     action = _action_of(armature, action)
     first, last = _check_range(action, frame_range)
     src_fps = source_fps(armature, action, scene)
@@ -121,7 +180,7 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
     with _PoseReader(armature, action, scene) as reader:
         if skip_tpose is True:
             probe = np.arange(int(np.ceil(first)), min(int(np.floor(last)), int(np.ceil(first)) + TPOSE_PROBE) + 1)
-            skipped = leading_reference_frames(reader.read(probe)[0])
+            skipped = leading_reference_frames((yield from reader.read_steps(probe))[0])
         else:
             skipped = int(skip_tpose or 0)
         if first + skipped > last:
@@ -129,7 +188,7 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
                                 % (skipped, first, last))
         positions = source_positions(first + skipped, last, src_fps, out_fps)
         frames = needed_frames(positions)
-        heads, tails = reader.read(frames)
+        heads, tails = yield from reader.read_steps(frames)
     index = {n: i for i, n in enumerate(names)}
     parents = [index[b.parent.name] if b.parent else -1 for b in armature.pose.bones]
     heads, tails = interpolate_bones(frames, heads, tails, parents, positions)

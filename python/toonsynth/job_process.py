@@ -4,7 +4,7 @@ interpreter (and its global lock) with the interface, so the UI thread never wai
 The panel samples the armatures into the job's cache and writes the job file on its own thread; then
 run() starts
 
-    <python> -c <bootstrap> <core package> VERB JOB
+    <python> -c <bootstrap> <core package> job_process VERB JOB
 
 which is the command line's run_job (cli.py) on that job with the motions read from the cache (no
 Blender needed). The child reports on stderr: the command line's `progress:` lines, its one
@@ -26,8 +26,10 @@ import time
 from . import _native, cli, motions
 
 CANCELLED_EXIT = 130
+# argv: the folder holding the core package, its name (as installed: 'toonsynth', or the add-on's 'core'),
+# the module whose main(argv) runs, its arguments.
 _BOOTSTRAP = ("import importlib, sys; sys.path.insert(0, sys.argv[1]); "
-              "sys.exit(importlib.import_module(sys.argv[2] + '.job_process').main(sys.argv[3:]))")
+              "sys.exit(importlib.import_module(sys.argv[2] + '.' + sys.argv[3]).main(sys.argv[4:]))")
 
 
 class JobFailed(RuntimeError):
@@ -47,50 +49,76 @@ def _package():
     return os.path.dirname(here), os.path.basename(here)
 
 
+def spawn(module, args, cwd=None, stdin=None):
+    """Start `python -c <bootstrap> ... <module>.main(args)` of this core package (module: a name in it);
+    stdin, bytes, is written to the child's standard input. Its stderr is a pipe for follow()."""
+    folder, package = _package()
+    proc = subprocess.Popen([interpreter(), "-c", _BOOTSTRAP, folder, package, module] + list(args),
+                            stdin=subprocess.DEVNULL if stdin is None else subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=cwd)
+    if stdin is not None:
+        with proc.stdin:
+            proc.stdin.write(stdin)
+    return proc
+
+
+def follow(procs, on_line, cancel=None, poll_s=0.1):
+    """Wait for the child processes, calling on_line(proc, line) for every line they write on stderr;
+    when cancel.is_set(), each is sent SIGTERM (once). Returns (exit statuses, whether they were signalled).
+    A child still running when this is left by an exception is killed."""
+    pending = {p.stderr.fileno(): [p, b""] for p in procs}
+    signalled = False
+    try:
+        while pending:
+            if cancel is not None and cancel.is_set() and not signalled:
+                for p in procs:
+                    if p.poll() is None:
+                        p.send_signal(signal.SIGTERM)
+                signalled = True
+            for fd in select.select(list(pending), [], [], poll_s)[0]:
+                proc, buf = pending[fd]
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    del pending[fd]
+                    lines = [buf] if buf else []
+                else:
+                    *lines, pending[fd][1] = (buf + chunk).split(b"\n")
+                for raw in lines:
+                    on_line(proc, raw.decode(errors="replace"))
+        return [p.wait() for p in procs], signalled
+    finally:
+        for p in procs:
+            if p.poll() is None:  # only when the parent itself failed: never leave a child writing
+                p.kill()
+                p.wait()
+            p.stderr.close()
+
+
 def run(verb, job_path, progress=None, cancel=None, on_start=None, poll_s=0.1):
     """Run `verb` ('analyze' or 'synthesize') on the job file in a child process; returns its result
     dict. Raises _native.Cancelled when it was cancelled (cancel.is_set()) and JobFailed on an error.
     on_start(pid) runs once the child exists (the panel lowers its priority there)."""
-    folder, package = _package()
-    proc = subprocess.Popen([interpreter(), "-c", _BOOTSTRAP, folder, package, verb, job_path],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            cwd=os.path.dirname(os.path.abspath(job_path)))
-    try:
-        if on_start is not None:
-            on_start(proc.pid)
-        return _follow(proc, progress, cancel, poll_s)
-    finally:
-        if proc.poll() is None:  # only when the parent itself failed: never leave the child writing
-            proc.kill()
-            proc.wait()
-        proc.stderr.close()
+    proc = spawn("job_process", [verb, job_path], cwd=os.path.dirname(os.path.abspath(job_path)))
+    if on_start is not None:
+        on_start(proc.pid)
+    seen = {"error": None, "result": None}
 
-
-def _follow(proc, progress, cancel, poll_s):
-    fd = proc.stderr.fileno()
-    pending, error, result, signalled = b"", None, None, False
-    while True:
-        if cancel is not None and cancel.is_set() and not signalled:
-            proc.send_signal(signal.SIGTERM)
-            signalled = True
-        if not select.select([fd], [], [], poll_s)[0]:
-            continue
-        chunk = os.read(fd, 65536)
-        if not chunk:
-            break
-        *lines, pending = (pending + chunk).split(b"\n")
-        for raw in lines:
-            line = raw.decode(errors="replace")
-            if line.startswith("progress:") and progress is not None:
+    def on_line(_proc, line):
+        if line.startswith("progress:"):
+            if progress is not None:
                 pct, _, text = line[len("progress:"):].strip().partition("%")
                 progress(int(pct) / 100.0, text.strip())
-            elif line.startswith("result: "):
-                result = json.loads(line[len("result: "):])
-            elif line.startswith("toonsynth: error: "):
-                error = line[len("toonsynth: error: "):]
-            elif line and not line.startswith("progress:") and line != cli.CANCELLED:
-                print(line, file=sys.stderr, flush=True)  # the child's other messages, for the console
-    code = proc.wait()
+        elif line.startswith("result: "):
+            seen["result"] = json.loads(line[len("result: "):])
+        elif line.startswith("toonsynth: error: "):
+            seen["error"] = line[len("toonsynth: error: "):]
+        elif line and line != cli.CANCELLED:
+            print(line, file=sys.stderr, flush=True)  # the child's other messages, for the console
+    (code,), signalled = follow([proc], on_line, cancel, poll_s)
+    return _outcome(code, signalled, seen["error"], seen["result"])
+
+
+def _outcome(code, signalled, error, result):
     if code == CANCELLED_EXIT or (signalled and code != 0):
         raise _native.Cancelled("cancelled")
     if code != 0 or result is None:
@@ -126,7 +154,7 @@ def motions_from_cache(job):
             m["skeleton"], m["armature"] = motions.exported_path(job, role), None
 
 
-def _stop_when_orphaned():
+def stop_when_orphaned():
     parent = os.getppid()
 
     def watch():
@@ -139,7 +167,7 @@ def _stop_when_orphaned():
 def main(argv):
     verb, job_path = argv
     args = cli._parser().parse_args([verb, job_path])
-    _stop_when_orphaned()
+    stop_when_orphaned()
     results, started = {}, time.time()
     code = cli.run_job(args, prepare=motions_from_cache, results=results)
     if code == 0:

@@ -67,7 +67,7 @@ def _covers(mask, p):
     return 0 <= y < mask.shape[0] and 0 <= x < mask.shape[1] and bool(mask[y, x])
 
 
-def find_junctions(layers, follows, joints, radius=None, grow_px=3, parents=CANONICAL_PARENTS):
+def find_junctions(layers, follows, joints, radius=None, grow_px=3, parents=CANONICAL_PARENTS, progress=None):
     """Junctions between layers that meet near a joint they share: a joint both follow, or the root
     joint (first named) of a child layer lying within radius/2 of its parent layer, one that follows
     an ancestor of that joint (the upper arm's shoulder at the torso's edge).
@@ -76,13 +76,20 @@ def find_junctions(layers, follows, joints, radius=None, grow_px=3, parents=CANO
     Returns [(layer_a, layer_b, (x, y), (x, y))]: the point is the joint itself when it lies where
     both (slightly grown) masks meet, else the meeting pixel nearest to it within `radius` px
     (default 2.5 % of the canvas size: parts scale with the canvas).
+    progress(fraction, text), when given, is called after each layer's masks and each layer's pairs.
     """
     if radius is None:
         radius = 0.025 * max(layers[0][1].shape[:2])
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
-    grown = [cv2.dilate(_alpha_mask(rgba).astype(np.uint8), kernel) > 0 for _, rgba in layers]
-    # Distance of every pixel to each layer's mask.
-    dist = [cv2.distanceTransform((~_alpha_mask(rgba)).astype(np.uint8), cv2.DIST_L2, 5) for _, rgba in layers]
+    steps = 2 * len(layers)
+    grown, dist = [], []
+    for i, (name, rgba) in enumerate(layers):
+        mask = _alpha_mask(rgba)
+        grown.append(cv2.dilate(mask.astype(np.uint8), kernel) > 0)
+        # Distance of every pixel to the layer's mask.
+        dist.append(cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 5))
+        if progress:
+            progress((i + 1) / steps, "outline of layer %d of %d (%s)" % (i + 1, len(layers), name))
 
     def near(layer, p):
         x, y = int(np.floor(p[0])), int(np.floor(p[1]))
@@ -123,10 +130,13 @@ def find_junctions(layers, follows, joints, radius=None, grow_px=3, parents=CANO
                     continue
                 point = (float(p[0]), float(p[1])) if _covers(meet, p) else (float(xs[i] + 0.5), float(ys[i] + 0.5))
                 junctions.append((a, b, point, point))
+        if progress:
+            progress((len(layers) + a + 1) / steps, "junctions of layer %d of %d" % (a + 1, len(layers)))
     return junctions
 
 
-def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONICAL_JOINTS, junction_radius=None):
+def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONICAL_JOINTS, junction_radius=None,
+                  progress=None):
     """Template puppet description from one exemplar frame.
 
     layers: list of (name, (H, W, 4) uint8 RGBA), back to front (depth = position from the front).
@@ -134,6 +144,7 @@ def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONIC
     follows: optional name -> joint names; layers missing from it use default_follows(name).
     labels: optional name -> (H, W) int32 sub-label map.
     Returns the puppet dict puppet_file.save_puppet writes and PreparedPuppet reads.
+    progress(fraction, text), when given, follows the junction search (the long part).
     """
     if not layers:
         raise PuppetError("layers: no layers given")
@@ -173,7 +184,7 @@ def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONIC
         out_layers.append({"name": name, "rgba": rgba, "labels": lab, "depth": float(depth),
                            "follows": list(follows[name]), "attachments": attachments})
     out_layers.reverse()  # back to front again; depth counts from the front
-    junctions = find_junctions(layers, follows, joints, junction_radius)
+    junctions = find_junctions(layers, follows, joints, junction_radius, progress=progress)
     return {"height": h, "width": w, "joint_names": list(joint_names), "layers": out_layers,
             "junctions": [{"layers": [names[a], names[b]], "points": [list(pa), list(pb)]}
                           for a, b, pa, pb in junctions]}

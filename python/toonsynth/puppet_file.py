@@ -84,11 +84,14 @@ def read_labels(path, what="labels"):
 
 # ---- template puppet -------------------------------------------------------------------------
 
-def save_puppet(directory, puppet):
-    """Write a puppet dict (as puppet_create.create_puppet makes it) to a puppet directory."""
+def save_puppet(directory, puppet, progress=None):
+    """Write a puppet dict (as puppet_create.create_puppet makes it) to a puppet directory;
+    progress(fraction, text), when given, after each layer written."""
     os.makedirs(os.path.join(directory, "layers"), exist_ok=True)
     layers_json = []
     for i, layer in enumerate(puppet["layers"]):
+        if progress:
+            progress(i / len(puppet["layers"]), "writing layer %d of %d" % (i + 1, len(puppet["layers"])))
         image = f"layers/{i:03d}.png"
         write_rgba(os.path.join(directory, image), layer["rgba"])
         labels = None

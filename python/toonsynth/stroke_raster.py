@@ -154,3 +154,71 @@ def linear_to_srgb(c):
     rgb = np.clip(c[..., :3], 0.0, None)
     c[..., :3] = np.where(rgb <= 0.0031308, rgb * 12.92, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
     return c
+
+
+# ---- every core: the layers rasterized in child processes ----------------------------------------
+# The rasterizing is numpy driven by Python loops (one capsule per segment): on threads it would run one
+# at a time under the interpreter lock (in Blender, the lock its interface needs), so the layers are
+# spread over child processes, one per core, each writing its PNGs and naming each one on stderr.
+
+def rasterize_files(items, width, height, workers=0, on_written=None, cancel=None, on_start=None):
+    """items: [(PNG path, [Stroke])]: every layer rasterized (rasterize_layer) and written (straight
+    alpha) by `workers` child processes (0 = one per core), each taking a run of consecutive items, so
+    frames complete in order within each run. on_written(path) after each file; on_start(pid) per child.
+    Raises _native.Cancelled when cancelled (cancel.is_set(): the children stop after the file in hand)
+    and RuntimeError naming a child's error."""
+    import pickle
+
+    from . import _native, job_process
+    from .cpus import worker_count
+    if not items:
+        return
+    k = max(1, min(worker_count(workers), len(items)))
+    bounds = [len(items) * i // k for i in range(k + 1)]
+    procs = []
+    for a, b in zip(bounds, bounds[1:]):
+        chunk = [(path, [(s.points, s.radii, s.color, s.fill) for s in strokes]) for path, strokes in items[a:b]]
+        procs.append(job_process.spawn("stroke_raster", [str(width), str(height)],
+                                       stdin=pickle.dumps(chunk, protocol=pickle.HIGHEST_PROTOCOL)))
+        if on_start is not None:
+            on_start(procs[-1].pid)
+    errors = []
+
+    def on_line(_proc, line):
+        if line.startswith("written: "):
+            if on_written is not None:
+                on_written(line[len("written: "):])
+        elif line.startswith("toonsynth: error: "):
+            errors.append(line[len("toonsynth: error: "):])
+    codes, signalled = job_process.follow(procs, on_line, cancel)
+    if signalled or job_process.CANCELLED_EXIT in codes:
+        raise _native.Cancelled("cancelled")
+    if any(codes):
+        raise RuntimeError(errors[0] if errors else "rasterizing: a child process ended with exit status %d"
+                           % next(c for c in codes if c))
+
+
+def main(argv):
+    """The child of rasterize_files: WIDTH HEIGHT, the pickled items on stdin."""
+    import pickle
+    import signal
+    import sys
+
+    from .job_process import CANCELLED_EXIT, stop_when_orphaned
+    from .puppet_file import write_rgba
+    width, height = int(argv[0]), int(argv[1])
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    stop_when_orphaned()
+    items = pickle.load(sys.stdin.buffer)
+    for path, strokes in items:
+        if stop:
+            return CANCELLED_EXIT
+        try:
+            write_rgba(path, rasterize_layer([Stroke(*s) for s in strokes], width, height))
+        except Exception as exc:  # noqa: BLE001 -- one line for the parent, naming the file
+            print("toonsynth: error: %s: %s" % (path, str(exc).strip().splitlines()[0] if str(exc).strip()
+                                                else type(exc).__name__), file=sys.stderr, flush=True)
+            return 1
+        print("written: " + path, file=sys.stderr, flush=True)
+    return 0

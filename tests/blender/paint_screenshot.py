@@ -111,9 +111,14 @@ def shoot_painting():
     with bpy.context.temp_override(window=_window(), area=_view3d()[0]):
         bpy.ops.object.mode_set(mode="OBJECT")
     from toonsynth import painting
-    raster = painting.rasterize_layer
-    painting.rasterize_layer = lambda *a, **k: (time.sleep(0.5), raster(*a, **k))[1]  # Esc must land mid-export on a busy machine
-    painting.rasterize_layer.original = raster
+    raster = painting.rasterize_files
+
+    def slow(items, width, height, workers, on_written, cancel, *a):
+        # Esc must land mid-export on a busy machine: each written file is taken in slowly until then.
+        held = lambda path: (time.sleep(0.5) if not cancel.is_set() else None, on_written(path))
+        return raster(items, width, height, workers, held, cancel, *a)
+    painting.rasterize_files = slow
+    painting.rasterize_files.original = raster
     _invoke_export()
     RESULT["started"] = time.monotonic()
     _next(press_esc_after_first_frame, 0.05)
@@ -152,7 +157,7 @@ def wait_cancelled():
             raise RuntimeError("export still running 30 s after Esc")
         return 0.03
     from toonsynth import painting
-    painting.rasterize_layer = painting.rasterize_layer.original
+    painting.rasterize_files = painting.rasterize_files.original
     RESULT["cancelled"] = _settings().status
     RESULT["cancel_s"] = time.monotonic() - RESULT["esc"]
     RESULT["after_cancel"] = sorted(os.listdir(_exemplar()))

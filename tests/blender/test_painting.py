@@ -361,3 +361,41 @@ def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error
     assert "keyframe at frame 40 is outside the source frames 1-12" in str(err.value)
     assert len([ln for ln in str(err.value).splitlines() if ln.strip()]) == 1
     assert not (tmp / "bad" / "exemplar").exists()
+
+
+def test_what_the_export_does_not_draw_is_one_warning_line_each(demo):
+    from toonsynth import painting
+    tmp, data, manifest = demo
+    _setup_scene(tmp, data, manifest, "looks")
+    scene = bpy.context.scene
+    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
+    obj = bpy.data.objects[painting.GP_OBJECT]
+    names = [l.info for l in obj.data.layers]
+    image = bpy.data.images.new("Paper", 8, 8)
+    looks = [("TEXTURE", "GRADIENT", False), ("SOLID", "SOLID", True)]
+    for l, (stroke_style, fill_style, holdout) in enumerate(looks):
+        gs = obj.material_slots[l].material.grease_pencil
+        gs.show_fill = True
+        if stroke_style == "TEXTURE":
+            gs.stroke_style, gs.stroke_image = "TEXTURE", image
+        gs.fill_style = fill_style
+        gs.use_fill_holdout = holdout
+        frame = obj.data.layers[names[l]].frames.new(1)
+        tri = [_plane_point(obj, p, scene) for p in ([20.0, 20 + 30 * l], [60.0, 24 + 30 * l], [40.0, 40 + 30 * l])]
+        _stroke(frame, obj, l, tri, 20, cyclic=True)
+    obj.data.layers[names[1]].blend_mode = "MULTIPLY"
+    obj.shader_effects.new("Glow", "FX_GLOW")
+    skel = painting.operators.source_skeleton(bpy.context, str(tmp / "looks"))
+    frames, warnings = painting.collect_painting(bpy.context, obj, names, skel.projection, len(skel.joints))
+    m0, m1 = obj.material_slots[0].material.name, obj.material_slots[1].material.name
+    assert warnings == sorted([
+        "material '%s': its gradient fill is not reproduced: exported as solid fill in the fill's Base Color (only "
+        "Solid strokes and fills are drawn as they look)" % m0,
+        "material '%s': its texture 'Paper' stroke is not reproduced: exported as solid stroke in the stroke's Base "
+        "Color (only Solid strokes and fills are drawn as they look)" % m0,
+        "material '%s': holdout (erasing what is under it) is not reproduced: its strokes are exported in their "
+        "colour" % m1,
+    ]) + ["object '%s': shader effect 'Glow' (fx_glow) is not reproduced" % obj.name,
+          "layer '%s': blend mode Multiply is not reproduced (exported as Regular)" % names[1]]
+    assert all("\n" not in w for w in warnings)
+    assert len(frames[0][names[0]]) == 1 and frames[0][names[0]][0].fill is not None  # still drawn, solid

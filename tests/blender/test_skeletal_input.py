@@ -265,3 +265,36 @@ def test_import_operator(ts, tmp_path):
     bad.write_text(ts.bvh_writer.bvh_text("walk", frames=10)[:-100])
     with pytest.raises(RuntimeError, match="bad.bvh': truncated"):  # an ERROR report raises under bpy.ops
         bpy.ops.toonsynth.import_bvh(filepath=str(bad))
+
+
+def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_path):
+    path = ts.bvh_writer.write_bvh(str(tmp_path / "walk.bvh"), "walk", frames=60, fps=30, tpose_first=True)
+    arm = ts.bvh_import.import_bvh(path)
+    scene = bpy.context.scene
+    scene.frame_set(7)
+    action = arm.animation_data.action
+    direct = ts.sampling.sample_bones(arm, fps=24.0)
+    request = (arm, None, None, 24.0, True)
+    # Stopped half-way (Esc while sampling): the scene's frame and the action are as they were.
+    steps = ts.sampling.presample([request])
+    for _ in range(5):
+        next(steps)
+    assert scene.frame_current != 7
+    steps.close()
+    ts.sampling.clear_presampled()
+    assert scene.frame_current == 7 and arm.animation_data.action == action
+    # To the end, one frame per step: the next sample_bones call takes that result, equal to the direct one.
+    steps = ts.sampling.presample([request])
+    n = 0
+    while not ts.sampling.step(steps, budget_s=0.0):
+        n += 1
+    assert n > len(direct.source_frames) // 2  # many steps, not one
+    assert scene.frame_current == 7 and arm.animation_data.action == action
+    stepped = ts.sampling.sample_bones(arm, fps=24.0)
+    assert [stepped] == list(ts.sampling._PRESAMPLED.values())  # taken, not sampled again
+    np.testing.assert_array_equal(stepped.heads, direct.heads)
+    np.testing.assert_array_equal(stepped.tails, direct.tails)
+    np.testing.assert_array_equal(stepped.source_frames, direct.source_frames)
+    assert stepped.skipped == direct.skipped == 1
+    ts.sampling.clear_presampled()
+    assert ts.sampling.sample_bones(arm, fps=24.0) is not stepped

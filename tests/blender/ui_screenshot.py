@@ -1,8 +1,9 @@
 """Run by test_ui_operators under Xvfb: Blender with its UI and a .blend whose ToonSynth settings are
 ready to synthesize (analysis cached). Enables the add-on, then, driven by timers as a user would:
-1. Synthesize from the panel (the modal operator: worker thread, timer, progress), to completion;
-2. Synthesize a fresh sequence (TIFF) and press Esc after its first frame (the other frames are held
-   until the modal operator has seen Esc, so the cancel lands mid-run on any machine): cancelled;
+1. Synthesize from the panel (the modal operator: the job's child process, timer, progress), to completion;
+2. Synthesize a fresh sequence (TIFF) and press Esc after its first frame (the other frames are held in
+   the child process until the modal operator has seen Esc, so the cancel lands mid-run on any machine):
+   cancelled;
 3. Preview the PNG sequence in an Image Editor, open the sidebar's ToonSynth tab, save a screenshot.
 What the panel said after 1 and 2 goes to OUT.json; then Blender quits.
 
@@ -22,7 +23,6 @@ import addon_utils  # noqa: E402
 
 addon_utils.enable("toonsynth", default_set=True, handle_error=None)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from frame_gate import hold_frames_after_the_first  # noqa: E402
 
 RESULT = {}
 ESC_SEEN = threading.Event()  # set on the main thread once the modal operator has taken Esc
@@ -84,10 +84,31 @@ def wait_synthesis():
     RESULT["png_files"] = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
     s = _settings()
     s.output_format, s.frame_range = "TIFF8", ""  # a fresh sequence: every frame still to do
-    from toonsynth.core import transfer
-    HOLD.append(hold_frames_after_the_first(transfer.TargetRenderer, ESC_SEEN.is_set))
+    # The run's frames are made in the job's child process: the same hold there (child_gate), released
+    # by a file made when the modal operator has taken Esc.
+    HOLD.append(_hold_in_the_child())
     _invoke_synthesize()
     _next(press_esc_after_first_frame)
+
+
+def _hold_in_the_child():
+    import tempfile
+    here = os.path.dirname(os.path.abspath(__file__))
+    flag = os.path.join(tempfile.mkdtemp(), "esc-seen")
+    from toonsynth.core import job_process
+    core = job_process._package()[0]  # the folder the child imports the core package from
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "TOONSYNTH_TEST_HOLD_UNTIL")}
+    os.environ["PYTHONPATH"] = os.pathsep.join([os.path.join(here, "child_gate"), core])
+    os.environ["TOONSYNTH_TEST_HOLD_UNTIL"] = flag
+    RESULT["_flag"] = flag
+
+    def undo():
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return undo
 
 
 def press_esc_after_first_frame():
@@ -105,6 +126,7 @@ def wait_cancelled():
         if _settings().status.startswith("Cancelling"):  # Esc reached the modal operator
             RESULT["esc_seen"] = True
             ESC_SEEN.set()
+            open(RESULT["_flag"], "w").close()
         return 0.03
     HOLD.pop()()
     RESULT["cancelled"] = _settings().status

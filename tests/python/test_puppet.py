@@ -67,6 +67,22 @@ def test_create_puppet_defaults_and_junctions():
     assert by_name["r_shin"]["depth"] == 0 and by_name["torso"]["depth"] == len(layers) - 1
 
 
+def test_create_and_save_puppet_report_progress_per_layer_and_make_the_same_puppet(tmp_path):
+    layers, joints, plain = _puppet(128)
+    seen = []
+    puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows(),
+                              progress=lambda f, t: seen.append((f, t)))
+    n = len(layers)
+    # One call after each layer's outline and one after each layer's pairs, in order, ending at 1.
+    assert [f for f, _ in seen] == [pytest.approx((i + 1) / (2 * n)) for i in range(2 * n)]
+    assert seen[0][1] == "outline of layer 1 of %d (%s)" % (n, next(iter(layers)))
+    assert puppet["junctions"] == plain["junctions"]
+    written = []
+    pf.save_puppet(str(tmp_path), puppet, progress=lambda f, t: written.append((f, t)))
+    assert written == [(i / n, "writing layer %d of %d" % (i + 1, n)) for i in range(n)]
+    assert len(os.listdir(tmp_path / "layers")) == n
+
+
 def test_lattice_expansion_keeps_strands_apart():
     rgba = np.zeros((64, 64, 4), np.uint8)
     rgba[8:56, 10:14, 3] = 255   # two thin strands 8 px apart: they share grid squares

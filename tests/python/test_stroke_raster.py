@@ -41,3 +41,43 @@ def test_linear_to_srgb_matches_the_standard_curve():
     c = linear_to_srgb(np.array([0.0, 0.0031308, 0.18, 1.0, 0.5]))
     np.testing.assert_allclose(c[:4], [0.0, 0.04045, 0.4614, 1.0], atol=2e-4)
     assert c[4] == 0.5  # alpha is kept
+
+
+def _layers(n):
+    rng = np.random.default_rng(1)
+    items = []
+    for i in range(n):
+        c = rng.uniform(10, 50, 2)
+        ring = c + np.stack([np.cos(np.arange(12) / 2), np.sin(np.arange(12) / 2)], 1) * 8
+        items.append([Stroke(ring, radii=rng.uniform(1, 3, 12), color=[[1, 0, 0, 1]] * 6 + [[0, 0, 1, 0.5]] * 6,
+                             fill=[0, 1, 0, 0.7])])
+    return items
+
+
+def test_layers_rasterized_by_child_processes_are_the_ones_this_process_makes(tmp_path):
+    from toonsynth.puppet_file import read_rgba
+    from toonsynth.stroke_raster import rasterize_files
+    layers = _layers(7)
+    items = [(str(tmp_path / ("%d.png" % i)), strokes) for i, strokes in enumerate(layers)]
+    seen, pids = [], []
+    rasterize_files(items, 64, 56, workers=3, on_written=seen.append, on_start=pids.append)
+    assert sorted(seen) == sorted(p for p, _ in items) and len(pids) == 3
+    for (path, strokes) in items:
+        assert np.array_equal(read_rgba(path, "layer"), rasterize_layer(strokes, 64, 56))
+
+
+def test_cancelled_or_failing_children_raise_and_name_the_file(tmp_path):
+    import pytest
+
+    from toonsynth import _native
+    from toonsynth.stroke_raster import rasterize_files
+    layers = _layers(4)
+    cancel = _native.CancelFlag()
+    cancel.set()
+    seen = []
+    with pytest.raises(_native.Cancelled):
+        rasterize_files([(str(tmp_path / ("%d.png" % i)), s) for i, s in enumerate(layers)], 64, 56, workers=2,
+                        on_written=seen.append, cancel=cancel)
+    bad = str(tmp_path / "no folder" / "0.png")
+    with pytest.raises(RuntimeError, match="no folder/0.png"):
+        rasterize_files([(bad, layers[0])], 64, 56, workers=1)
