@@ -125,6 +125,9 @@ def drive(work):
     import addon_utils
     addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     bpy.utils.register_class(BENCH_OT_neutral)
+    if os.environ.get("BENCH_UI_CHILD_NICE"):  # the job process' nice value (background.CHILD_NICE)
+        from toonsynth import background
+        background.CHILD_NICE = int(os.environ["BENCH_UI_CHILD_NICE"])
     if os.environ.get("BENCH_UI_WORKERS"):  # the add-on preference "Frames at Once"
         bpy.context.preferences.addons["toonsynth"].preferences.workers = int(os.environ["BENCH_UI_WORKERS"])
     bpy.app.timers.register(probe, first_interval=PROBE_S, persistent=True)

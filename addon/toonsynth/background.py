@@ -86,15 +86,41 @@ class BackgroundJob:
             self._thread.join(timeout)
 
 
-def low_priority(tid=None):
-    """Batch policy and WORKER_NICE for a thread (default: the calling one) or a child process' main
-    thread (its pid; the threads it starts later inherit both)."""
+# The job's child processes hold no lock the interface needs, so they are not niced: at nice 10 they got a
+# tenth of the share of Blender's own threads (its software-GL drawing included) and a busy machine left them
+# starving, a cancelled one taking seconds to stop. Batch policy alone keeps them from preempting the UI
+# thread when they wake.
+CHILD_NICE = 0
+
+
+def low_priority(tid=None, nice=WORKER_NICE):
+    """Batch policy and `nice` for a thread (default: the calling one)."""
     tid = threading.get_native_id() if tid is None else tid
     try:  # per-thread on Linux: that thread's own policy and nice value
         os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
-        os.setpriority(os.PRIO_PROCESS, tid, WORKER_NICE)
+        os.setpriority(os.PRIO_PROCESS, tid, nice)
     except (AttributeError, OSError):
         pass
+
+
+def child_priority(pid):
+    """Batch policy and CHILD_NICE for a child process' main thread (the threads it starts inherit both)."""
+    low_priority(pid, CHILD_NICE)
+
+
+def normal_priority(pid):
+    """Every thread of a child process back at the normal policy and nice 0 (where this process may raise
+    priorities): a cancelled job stops within its share of a busy machine's CPU, not a nice-10 share."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/%d/task" % pid)]
+    except OSError:
+        return
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            os.setpriority(os.PRIO_PROCESS, tid, 0)
+        except (AttributeError, OSError):
+            pass
 
 
 def run_now(work, report=None):

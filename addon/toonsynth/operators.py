@@ -343,6 +343,7 @@ class _BackgroundOperator(_Reporting):
     _timer = None
     _bg = None
     _presampling = None
+    _preparing = None
     poll = _poll_needing("source", "output")
 
     def invoke(self, context, event):
@@ -394,7 +395,9 @@ class _BackgroundOperator(_Reporting):
                 return {"RUNNING_MODAL"}
             t0 = time.monotonic()
             try:
-                self._toonsynth_job, work = self._prepare(context)
+                if self._preparing is None:
+                    self._preparing, self._preparing_s = self._prepare_steps(context), 0.0
+                prepared = sampling.step_result(self._preparing)
             except (ValueError, RuntimeError, OSError) as exc:
                 self._end(context)
                 background.finish(bg)
@@ -402,9 +405,13 @@ class _BackgroundOperator(_Reporting):
                 self.report({"ERROR"}, error_line(exc))
                 return {"CANCELLED"}
             finally:
-                sampling.clear_presampled()
+                self._preparing_s += time.monotonic() - t0
+            if prepared is None:
+                return {"RUNNING_MODAL"}
+            sampling.clear_presampled()
+            self._toonsynth_job, work = prepared
             print("toonsynth: %s: sampling the armatures took %.2f s in steps, the rest of the preparation %.2f s "
-                  "(UI thread)" % (self.verb, self._presampling_s, time.monotonic() - t0))
+                  "(UI thread)" % (self.verb, self._presampling_s, self._preparing_s))
             _report_warnings(self)
             bg.run(self.child_work(self._toonsynth_job) if self.child_verb else work)
             STATE.status = "%s…" % self.verb
@@ -432,9 +439,10 @@ class _BackgroundOperator(_Reporting):
         return result
 
     def _end(self, context):
-        if self._presampling is not None:
-            self._presampling.close()  # Esc while sampling: the scene's frame and actions restored
-            sampling.clear_presampled()
+        for steps in (self._presampling, self._preparing):
+            if steps is not None:
+                steps.close()  # Esc while reading Blender data: the scene's frame and actions restored
+        sampling.clear_presampled()
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
@@ -478,9 +486,15 @@ class _BackgroundOperator(_Reporting):
 
         def work(progress, cancel):
             summary = job_process.run(verb, job["_path"], progress, cancel.native,
-                                      on_start=background.low_priority)
+                                      on_start=background.child_priority, on_cancel=background.normal_priority)
             return self.child_result(summary)
         return work
+
+    def _prepare_steps(self, context):
+        """Generator returning _prepare's (job, work); an operator whose preparation reads much Blender data
+        yields between parts of it (from the modal timer, the interface goes on between them)."""
+        return self._prepare(context)
+        yield  # noqa: unreachable -- makes this a generator
 
     def _prepare(self, context):
         job, work = self.prepare(context)

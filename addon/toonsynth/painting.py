@@ -29,7 +29,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import background, operators
+from . import background, operators, sampling
 from .core.drawing_guides import guide_path, write_guides
 from .core.puppet_file import load_puppet, write_rgba
 from .core.skeleton_file import save_skeleton
@@ -351,6 +351,12 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
     """Main thread: every keyed frame's strokes per layer in pixels: {exemplar frame: {layer: [Stroke]}},
     plus warnings. The scene frame is stepped through the keyed frames (modifiers, animated object) and
     restored."""
+    return sampling.drain(collect_painting_steps(context, obj, layer_names, projection, n_frames))
+
+
+def collect_painting_steps(context, obj, layer_names, projection, n_frames):
+    """collect_painting as a generator yielding after each keyed frame (the modal operator reads a few per
+    timer tick); closed early, it restores the scene frame."""
     missing = [n for n in layer_names if obj.data.layers.get(n) is None]
     if missing:
         raise operators.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
@@ -373,13 +379,14 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
             frames[f - 1] = {name: _pixel_strokes(_layer_strokes(ev, ev.data.layers[name], ev.matrix_world, warnings),
                                                   projection, _layer_look(ev.data.layers[name]))
                              for name in layer_names}
+            yield
     finally:
         scene.frame_set(current)
     return frames, sorted(warnings) + unsupported_look(obj)
 
 
 def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=None, cancel=None, workers=0,
-                   on_start=None):
+                   on_start=None, on_cancel=None):
     """Worker thread (no bpy): rasterize every layer of every frame into exemplar_dir/NNNN/<layer>.png (in
     child processes, one per core: stroke_raster.rasterize_files) and write layers.txt. Each frame folder
     is written under a temporary name and renamed, so a cancelled export leaves only complete frames;
@@ -421,7 +428,7 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
         shutil.rmtree(folder, ignore_errors=True)
         os.makedirs(folder)
     try:
-        rasterize_files(items, width, height, workers, on_written, cancel, on_start)
+        rasterize_files(items, width, height, workers, on_written, cancel, on_start, on_cancel)
     finally:
         for folder in tmp.values():
             shutil.rmtree(folder, ignore_errors=True)
@@ -436,6 +443,11 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
 
 def prepare_export(context):
     """Main thread: checks, strokes in pixels; returns (info, work(progress, cancel))."""
+    return sampling.drain(prepare_export_steps(context))
+
+
+def prepare_export_steps(context):
+    """prepare_export as a generator yielding after each keyed frame read."""
     check_gp_api()
     s = context.scene.toonsynth
     out = operators._folder(s.output_dir, "Output", must_exist=False)
@@ -448,7 +460,7 @@ def prepare_export(context):
     if set(wanted) <= set(names):
         names = wanted
     t0 = time.monotonic()
-    frames, warnings = collect_painting(context, obj, names, skel.projection, len(skel.joints))
+    frames, warnings = yield from collect_painting_steps(context, obj, names, skel.projection, len(skel.joints))
     exemplar = operators._folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
         else os.path.join(out, "exemplar")
     info = {"exemplar": exemplar, "frames": sorted(frames), "layers": names, "warnings": warnings,
@@ -456,7 +468,8 @@ def prepare_export(context):
 
     def work(progress, cancel):
         return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel,
-                              workers=operators._workers(), on_start=background.low_priority)
+                              workers=operators._workers(), on_start=background.child_priority,
+                              on_cancel=background.normal_priority)
     return info, work
 
 
@@ -485,11 +498,14 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
     bl_label = "Export Exemplar from Grease Pencil"
     verb = "Export"
 
-    def _prepare(self, context):
-        info, work = prepare_export(context)
+    def _prepare_steps(self, context):
+        info, work = yield from prepare_export_steps(context)
         for w in info["warnings"]:
             self.report({"WARNING"}, w)
         return info, work
+
+    def _prepare(self, context):
+        return sampling.drain(self._prepare_steps(context))
 
     def done(self, context, info, written):
         s = bpy.context.scene.toonsynth

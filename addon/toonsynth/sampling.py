@@ -105,7 +105,7 @@ class _PoseReader:
         return to_world(heads), to_world(tails)
 
 
-def _drain(steps):
+def drain(steps):
     """Run a step generator to its end; its return value."""
     while True:
         try:
@@ -126,7 +126,7 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
     done = _PRESAMPLED.get(_key(armature, action, frame_range, fps, skip_tpose, scene))
     if done is not None:
         return done
-    return _drain(_sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene))
+    return drain(_sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene))
 
 
 # The panel samples the armatures from its modal timer in steps, a few frames per tick (Blender data is
@@ -163,6 +163,19 @@ def step(steps, budget_s=STEP_BUDGET_S):
             return True
         if time.monotonic() >= t_end:
             return False
+
+
+def step_result(steps, budget_s=STEP_BUDGET_S):
+    """As step(), for a generator with a result: its return value once it has ended, else None."""
+    import time
+    t_end = time.monotonic() + budget_s
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+        if time.monotonic() >= t_end:
+            return None
 
 
 def clear_presampled():

@@ -62,10 +62,11 @@ def spawn(module, args, cwd=None, stdin=None):
     return proc
 
 
-def follow(procs, on_line, cancel=None, poll_s=0.1):
+def follow(procs, on_line, cancel=None, poll_s=0.1, on_cancel=None):
     """Wait for the child processes, calling on_line(proc, line) for every line they write on stderr;
-    when cancel.is_set(), each is sent SIGTERM (once). Returns (exit statuses, whether they were signalled).
-    A child still running when this is left by an exception is killed."""
+    when cancel.is_set(), each is sent SIGTERM (once), after on_cancel(pid) when given. Returns (exit
+    statuses, whether they were signalled). A child still running when this is left by an exception is
+    killed."""
     pending = {p.stderr.fileno(): [p, b""] for p in procs}
     signalled = False
     try:
@@ -73,6 +74,8 @@ def follow(procs, on_line, cancel=None, poll_s=0.1):
             if cancel is not None and cancel.is_set() and not signalled:
                 for p in procs:
                     if p.poll() is None:
+                        if on_cancel is not None:
+                            on_cancel(p.pid)
                         p.send_signal(signal.SIGTERM)
                 signalled = True
             for fd in select.select(list(pending), [], [], poll_s)[0]:
@@ -94,10 +97,11 @@ def follow(procs, on_line, cancel=None, poll_s=0.1):
             p.stderr.close()
 
 
-def run(verb, job_path, progress=None, cancel=None, on_start=None, poll_s=0.1):
+def run(verb, job_path, progress=None, cancel=None, on_start=None, poll_s=0.1, on_cancel=None):
     """Run `verb` ('analyze' or 'synthesize') on the job file in a child process; returns its result
     dict. Raises _native.Cancelled when it was cancelled (cancel.is_set()) and JobFailed on an error.
-    on_start(pid) runs once the child exists (the panel lowers its priority there)."""
+    on_start(pid) runs once the child exists (the panel lowers its priority there), on_cancel(pid) before
+    it is told to stop (the panel gives it its priority back, so that it stops quickly on a busy machine)."""
     proc = spawn("job_process", [verb, job_path], cwd=os.path.dirname(os.path.abspath(job_path)))
     if on_start is not None:
         on_start(proc.pid)
@@ -114,7 +118,7 @@ def run(verb, job_path, progress=None, cancel=None, on_start=None, poll_s=0.1):
             seen["error"] = line[len("toonsynth: error: "):]
         elif line and line != cli.CANCELLED:
             print(line, file=sys.stderr, flush=True)  # the child's other messages, for the console
-    (code,), signalled = follow([proc], on_line, cancel, poll_s)
+    (code,), signalled = follow([proc], on_line, cancel, poll_s, on_cancel)
     return _outcome(code, signalled, seen["error"], seen["result"])
 
 

@@ -161,10 +161,11 @@ def linear_to_srgb(c):
 # at a time under the interpreter lock (in Blender, the lock its interface needs), so the layers are
 # spread over child processes, one per core, each writing its PNGs and naming each one on stderr.
 
-def rasterize_files(items, width, height, workers=0, on_written=None, cancel=None, on_start=None):
+def rasterize_files(items, width, height, workers=0, on_written=None, cancel=None, on_start=None, on_cancel=None):
     """items: [(PNG path, [Stroke])]: every layer rasterized (rasterize_layer) and written (straight
     alpha) by `workers` child processes (0 = one per core), each taking a run of consecutive items, so
-    frames complete in order within each run. on_written(path) after each file; on_start(pid) per child.
+    frames complete in order within each run. on_written(path) after each file; on_start(pid) per child,
+    on_cancel(pid) per child before it is told to stop.
     Raises _native.Cancelled when cancelled (cancel.is_set(): the children stop after the file in hand)
     and RuntimeError naming a child's error."""
     import pickle
@@ -190,7 +191,7 @@ def rasterize_files(items, width, height, workers=0, on_written=None, cancel=Non
                 on_written(line[len("written: "):])
         elif line.startswith("toonsynth: error: "):
             errors.append(line[len("toonsynth: error: "):])
-    codes, signalled = job_process.follow(procs, on_line, cancel)
+    codes, signalled = job_process.follow(procs, on_line, cancel, on_cancel=on_cancel)
     if signalled or job_process.CANCELLED_EXIT in codes:
         raise _native.Cancelled("cancelled")
     if any(codes):
