@@ -48,7 +48,9 @@ void bind_registration(py::module_& m) {
       .def_readwrite("edge_threshold", &RegistrationParams::edge_threshold)
       .def_readwrite("affine_start", &RegistrationParams::affine_start)
       .def_readwrite("affine_reference", &RegistrationParams::affine_reference)
-      .def_readwrite("affine_max_stretch", &RegistrationParams::affine_max_stretch);
+      .def_readwrite("affine_max_stretch", &RegistrationParams::affine_max_stretch)
+      .def_readwrite("aperture_damping", &RegistrationParams::aperture_damping)
+      .def_readwrite("junction_tolerance", &RegistrationParams::junction_tolerance);
 
   py::class_<PreparedPuppet>(m, "PreparedPuppet",
                              "A validated template puppet with its lattice meshes, ready to register frames.")
@@ -71,6 +73,8 @@ void bind_registration(py::module_& m) {
                                return names;
                              })
       .def_property_readonly("joint_count", [](const PreparedPuppet& pp) { return pp.puppet.joint_count; })
+      .def_property_readonly("attachment_weights", [](const PreparedPuppet& pp) { return pp.attachment_weight; },
+                             "Per layer, per attachment (puppet order): its weight in S_p (1 on the layer, less far off it)")
       .def(
           "initial_deformation",
           [](const PreparedPuppet& pp, const py::array& source_joints) {
@@ -136,6 +140,7 @@ void bind_registration(py::module_& m) {
             out["iterations"] = r.iterations;
             out["level_iterations"] = r.level_iterations;
             out["final_mean_push"] = r.final_mean_push;
+            out["junction_held"] = r.junction_held;
             return out;
           },
           py::arg("frame_layers"), py::arg("source_joints"), py::arg("pins") = py::list(),
@@ -143,7 +148,7 @@ void bind_registration(py::module_& m) {
           py::arg("params") = RegistrationParams(), py::arg("progress") = py::none(),
           py::arg("cancel") = nullptr,
           "Register the puppet to one frame -> {deformed: [(V,2)] per layer (P_d), stylized_joints (J,2)\n"
-          "(S_p), iterations, level_iterations (per level, coarsest first), final_mean_push}. pins: [(layer, vertex, (x, y))] held fixed.");
+          "(S_p), iterations, level_iterations (per level, coarsest first), final_mean_push, junction_held (per junction)}. pins: [(layer, vertex, (x, y))] held fixed.");
 }
 
 }  // namespace toonsynth::bind

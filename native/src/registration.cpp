@@ -1,5 +1,6 @@
 #include "toonsynth/registration.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -17,14 +18,18 @@ namespace {
 
 constexpr int kTemplatePad = 24;  // template ROI margin: the widest block reaches 16 px past a vertex
 constexpr int kFramePad = 40;     // frame ROI margin: block reach + search range + blur support
+constexpr float kHiddenCost = 0.5f;  // push cost of a sample on a hidden frame pixel: half an alpha mismatch
 
 double level_sigma(int level) { return level == 0 ? 0.0 : 0.5 * (1 << level); }
 
-// Feature image of a layer: alpha, premultiplied luminance, sub-label code, all in [0, 1].
-cv::Mat layer_features(const cv::Mat& rgba, const cv::Mat& labels, double sigma) {
+// Feature image of a layer: alpha, premultiplied luminance, sub-label code, all in [0, 1], and (frames
+// only) how much of the pixel is hidden: not painted on this layer but covered by a layer in front,
+// so the layer's absence there says nothing (0 = seen; `hidden`: CV_8U of the image's size or empty).
+cv::Mat layer_features(const cv::Mat& rgba, const cv::Mat& labels, double sigma, const cv::Mat& hidden = cv::Mat()) {
   cv::Mat f(rgba.size(), CV_32FC4);
   for (int y = 0; y < rgba.rows; ++y) {
     const cv::Vec4b* src = rgba.ptr<cv::Vec4b>(y);
+    const uchar* hid = hidden.empty() ? nullptr : hidden.ptr<uchar>(y);
     const int* lab = labels.empty() ? nullptr : labels.ptr<int>(y);
     cv::Vec4f* dst = f.ptr<cv::Vec4f>(y);
     for (int x = 0; x < rgba.cols; ++x) {
@@ -32,7 +37,7 @@ cv::Mat layer_features(const cv::Mat& rgba, const cv::Mat& labels, double sigma)
       const float lum = (0.299f * src[x][0] + 0.587f * src[x][1] + 0.114f * src[x][2]) / 255.f;
       // Distinct codes so different labels disagree; 0 = no label.
       const float code = lab && lab[x] > 0 ? 0.25f + 0.75f * static_cast<float>((lab[x] * 37) % 16) / 15.f : 0.f;
-      dst[x] = cv::Vec4f(a, lum * a, code, 0.f);
+      dst[x] = cv::Vec4f(a, lum * a, code, hid ? hid[x] / 255.f : 0.f);
     }
   }
   if (sigma > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), sigma, sigma, cv::BORDER_CONSTANT);
@@ -88,6 +93,7 @@ bool fit_similarity(const std::vector<Eigen::Vector2d>& src, const std::vector<E
 struct Block {  // one vertex's template block at one level
   int vertex;
   std::vector<cv::Vec4f> values;
+  Eigen::Matrix2d tensor = Eigen::Matrix2d::Zero();  // structure tensor of the block (template space)
 };
 
 struct LevelGeometry {
@@ -118,11 +124,20 @@ std::vector<Block> edge_blocks(const PreparedPuppet& pp, int layer, int level, c
     Block b{v, {}};
     b.values.reserve(g.offsets.size());
     cv::Vec4f lo(1e9f, 1e9f, 1e9f, 0), hi(-1e9f, -1e9f, -1e9f, 0);
+    const double h = std::max(1.0, 0.5 * g.step);  // gradient step: the level's blur scale
+    const double cw[3] = {1.0, params.color_weight, params.label_weight};
     for (const Eigen::Vector2d& off : g.offsets) {
       const Eigen::Vector2d x = mesh.rest.row(v).transpose() + off;
-      const cv::Vec4f f = bilinear(feat, x.x() - 0.5 - o.x, x.y() - 0.5 - o.y);
+      const double fx = x.x() - 0.5 - o.x, fy = x.y() - 0.5 - o.y;
+      const cv::Vec4f f = bilinear(feat, fx, fy);
       b.values.push_back(f);
       for (int c = 0; c < 3; ++c) lo[c] = std::min(lo[c], f[c]), hi[c] = std::max(hi[c], f[c]);
+      const cv::Vec4f gx = (bilinear(feat, fx + h, fy) - bilinear(feat, fx - h, fy)) / static_cast<float>(2 * h);
+      const cv::Vec4f gy = (bilinear(feat, fx, fy + h) - bilinear(feat, fx, fy - h)) / static_cast<float>(2 * h);
+      for (int c = 0; c < 3; ++c) {
+        const Eigen::Vector2d gr(cw[c] * gx[c], cw[c] * gy[c]);
+        b.tensor += gr * gr.transpose();
+      }
     }
     const double range = std::max({static_cast<double>(hi[0] - lo[0]), params.color_weight * (hi[1] - lo[1]),
                                    params.label_weight * (hi[2] - lo[2])});
@@ -189,13 +204,15 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
       const float* p1 = p0 + row;
       const V4 f4 = (load4(p0) * (1 - fx) + load4(p0 + 4) * fx) * (1 - fy) + (load4(p1) * (1 - fx) + load4(p1 + 4) * fx) * fy;
       const V4 d = abs4(load4(b.values[k].val) - f4) * wv;
-      return d[0] + d[1] + d[2];
+      // A hidden frame pixel (4th channel) costs a fixed kHiddenCost whatever the block holds.
+      return (d[0] + d[1] + d[2]) * (1 - f4[3]) + f4[3] * kHiddenCost;
     } else {
       f = (at_or_zero(ff.feat, y, x) * (1 - fx) + at_or_zero(ff.feat, y, x + 1) * fx) * (1 - fy) +
           (at_or_zero(ff.feat, y + 1, x) * (1 - fx) + at_or_zero(ff.feat, y + 1, x + 1) * fx) * fy;
     }
     const cv::Vec4f& t = b.values[k];
-    return w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2]);
+    return (w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2])) * (1 - f[3]) +
+           f[3] * kHiddenCost;
   };
   // Exact early abandoning: SAD terms are >= 0, so a candidate whose partial sum already costs more
   // than the best so far cannot win. The candidate at no shift (usually near the best once a level
@@ -243,6 +260,26 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
     }
   }
   return t;
+}
+
+// The push weighted by how well the block sees each direction (RegistrationParams::aperture_damping):
+// the template structure tensor T carried into the frame by the vertex's Jacobian J (a gradient g
+// becomes J^-T g), then t along each eigenvector scaled by lambda / (lambda + damping lambda_max).
+Eigen::Vector2d confident_push(const Eigen::Vector2d& t, const Eigen::Matrix2d& tensor, const Eigen::Matrix2d& jac,
+                               double damping) {
+  if (damping <= 0 || t.isZero()) return t;
+  const double det = jac.determinant();
+  if (!(std::abs(det) > 1e-12)) return t;
+  const Eigen::Matrix2d jinv = jac.inverse();
+  const Eigen::Matrix2d tf = jinv.transpose() * tensor * jinv;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(tf);
+  const Eigen::Vector2d lam = es.eigenvalues().cwiseMax(0.0);
+  const double top = lam.maxCoeff();
+  if (!(top > 0)) return Eigen::Vector2d::Zero();
+  const Eigen::Matrix2d v = es.eigenvectors();
+  const Eigen::Vector2d along = v.transpose() * t;
+  const Eigen::Vector2d c(lam[0] / (lam[0] + damping * top), lam[1] / (lam[1] + damping * top));
+  return v * along.cwiseProduct(c);
 }
 
 void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
@@ -355,12 +392,13 @@ Affine fit_affine(const Vertices& rest, const Vertices& v) {
 }
 
 // Zero-mean normalised correlation of two float images of one size (ECC's criterion).
-double correlation(const cv::Mat& a, const cv::Mat& b) {
+double correlation(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask = cv::Mat()) {  // mask: CV_8U, where to compare
   cv::Scalar ma, sa, mb, sb;
-  cv::meanStdDev(a, ma, sa);
-  cv::meanStdDev(b, mb, sb);
+  cv::meanStdDev(a, ma, sa, mask);
+  cv::meanStdDev(b, mb, sb, mask);
   if (sa[0] <= 0 || sb[0] <= 0) return -1;
   cv::Mat za = a - ma[0], zb = b - mb[0];
+  if (!mask.empty()) za.setTo(0, mask == 0), zb.setTo(0, mask == 0);
   return za.dot(zb) / (std::sqrt(za.dot(za)) * std::sqrt(zb.dot(zb)));
 }
 
@@ -368,6 +406,7 @@ double correlation(const cv::Mat& a, const cv::Mat& b) {
 // sits at position (i + 0.5) f + origin in the project's pixel convention.
 struct AlphaView {
   cv::Mat img;
+  cv::Mat seen;  // frames with hidden pixels: CV_8U, nonzero where the view may be compared (else empty)
   Eigen::Vector2d origin;
   int f = 1;
 };
@@ -413,16 +452,24 @@ double view_correlation(const Affine& p, const AlphaView& t, const AlphaView& fr
   cv::Mat warped;
   cv::warpAffine(t.img, warped, to_warp(p, t, fr), fr.img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
                  cv::BORDER_CONSTANT, 0);
-  return correlation(fr.img, warped);
+  return correlation(fr.img, warped, fr.seen);
 }
 
 // ECC (affine motion) from p; false when it fails or gives a non-finite warp.
 bool ecc(const AlphaView& t, const AlphaView& fr, Affine& p, double& rho, int iterations) {
   cv::Mat w = to_warp(p, t, fr);
+  const cv::TermCriteria stop(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, iterations, 1e-5);
   try {
-    rho = cv::findTransformECC(fr.img, t.img, w, cv::MOTION_AFFINE,
-                               cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, iterations, 1e-5),
-                               cv::noArray(), 1);
+    if (fr.seen.empty()) {
+      rho = cv::findTransformECC(fr.img, t.img, w, cv::MOTION_AFFINE, stop, cv::noArray(), 1);
+    } else {
+      // ECC masks its moving image only: with hidden frame pixels the frame moves (inverse warp) and
+      // its seen pixels are the mask, so the template is compared where the frame shows the layer.
+      cv::Mat inv;
+      cv::invertAffineTransform(w, inv);
+      rho = cv::findTransformECC(t.img, fr.img, inv, cv::MOTION_AFFINE, stop, fr.seen, 1);
+      cv::invertAffineTransform(inv, w);
+    }
   } catch (const cv::Exception&) {
     return false;
   }
@@ -457,8 +504,8 @@ double wrap_angle(double a) { return std::remainder(a, 2 * 3.1415926535897932384
 // skeleton S_o can be far from the painted pose when the artist exaggerates -- compared coarse, the
 // best refined. Returns false (keep the start) when nothing beats the start's correlation or the
 // fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the start's scale is clamped).
-bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const Affine& start, double max_stretch,
-                      Affine& out) {
+bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& start,
+                      double max_stretch, Affine& out) {
   constexpr int kPad = 12;
   // The alpha channel over the painted box + margin only (no full-canvas copies: fresh pages are slow).
   auto alpha_box = [](const cv::Mat& rgba, cv::Mat& alpha) {
@@ -480,8 +527,23 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   if (rt.area() == 0 || rf.area() == 0) return false;
   const int side = std::max({rt.width, rt.height, rf.width, rf.height});
   const int coarse = std::max(1, side / 64), fine = std::max(1, side / 192);
-  const AlphaView tc = alpha_view(ta, rt, coarse), fc = alpha_view(fa, rf, coarse);
-  const AlphaView tf = alpha_view(ta, rt, fine), ff = alpha_view(fa, rf, fine);
+  // Frame pixels seen: not hidden behind a layer in front (a view pixel counts when mostly seen).
+  cv::Mat hid;
+  if (!hidden.empty()) {
+    const cv::Rect grown = cv::Rect(rf.x - 3 * kPad, rf.y - 3 * kPad, rf.width + 6 * kPad, rf.height + 6 * kPad) &
+                           cv::Rect(cv::Point(0, 0), hidden.size());
+    if (cv::countNonZero(hidden(grown)) > 0) hid = hidden(rf);
+  }
+  auto frame_view = [&](int f) {
+    AlphaView v = alpha_view(fa, rf, f);
+    if (!hid.empty()) {
+      const AlphaView h = alpha_view(hid, rf, f);
+      v.seen = h.img < 0.25f;
+    }
+    return v;
+  };
+  const AlphaView tc = alpha_view(ta, rt, coarse), fc = frame_view(coarse);
+  const AlphaView tf = alpha_view(ta, rt, fine), ff = frame_view(fine);
   if (tf.img.rows < 8 || tf.img.cols < 8 || ff.img.rows < 8 || ff.img.cols < 8) return false;
 
   // Starts: the skeleton's; the same moved so the centroids meet; and turned so the principal axes
@@ -522,7 +584,7 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   // Refined in two steps (half the fine resolution first): the full-resolution pass then starts close.
   const int mid = std::max(1, side / 96);
   if (mid > fine) {
-    const AlphaView tm = alpha_view(ta, rt, mid), fm = alpha_view(fa, rf, mid);
+    const AlphaView tm = alpha_view(ta, rt, mid), fm = frame_view(mid);
     Affine p = best;
     if (ecc(tm, fm, p, rho, 30)) best = p;
   }
@@ -540,8 +602,40 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   return true;
 }
 
-void stitch(const PreparedPuppet& pp, std::vector<Vertices>& d) {
+// Per layer: min(alpha of the layers in front of it, 255 - its own alpha), CV_8U over the frame, for a
+// layer the frame shows cut where those cover it; an empty Mat for a layer painted whole (or uncovered).
+// Layers of equal depth do not hide each other.
+std::vector<cv::Mat> hidden_masks(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_layers) {
+  const int nl = static_cast<int>(frame_layers.size());
+  std::vector<int> order(nl);
+  for (int l = 0; l < nl; ++l) order[l] = l;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return pp.puppet.layers[a].depth < pp.puppet.layers[b].depth; });
+  std::vector<cv::Mat> out(nl);
+  cv::Mat front = cv::Mat::zeros(frame_layers[0].size(), CV_8U), pending = front.clone(), alpha;
+  for (int k = 0; k < nl; ++k) {
+    const int l = order[k];
+    if (k > 0 && pp.puppet.layers[order[k - 1]].depth != pp.puppet.layers[l].depth) front = cv::max(front, pending);
+    cv::extractChannel(frame_layers[l], alpha, 3);
+    if (cv::countNonZero(front) > 0) {
+      // Only a layer painted up to what covers it is cut: one painted on underneath the layers in
+      // front (the usual cut-out part) shows its own outline there, and nothing of it is hidden.
+      const cv::Mat covered = front >= 128;
+      const double under = cv::countNonZero(covered & (alpha >= 128));
+      cv::Mat near;
+      cv::dilate(alpha >= 128, near, cv::Mat(), cv::Point(-1, -1), 4);
+      const double touching = cv::countNonZero(covered & near);
+      cv::Mat h = cv::min(front, 255 - alpha);
+      if (touching > 0 && under < 0.25 * touching && cv::countNonZero(h) > 0) out[l] = h;
+    }
+    pending = cv::max(pending, alpha);
+  }
+  return out;
+}
+
+void stitch(const PreparedPuppet& pp, std::vector<Vertices>& d, const std::vector<bool>& held) {
   for (size_t i = 0; i < pp.puppet.junctions.size(); ++i) {
+    if (!held[i]) continue;
     const Junction& j = pp.puppet.junctions[i];
     const auto& [at_a, at_b] = pp.junction_at[i];
     const Eigen::Vector2d qa = deform_point(pp.meshes[j.layer_a], d[j.layer_a], at_a);
@@ -565,6 +659,7 @@ PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
   pp.features.resize(nl);
   pp.roi_origin.resize(nl);
   pp.attachment_at.resize(nl);
+  pp.attachment_weight.resize(nl);
   pp.vertex_cells.resize(nl);
 #pragma omp parallel for schedule(dynamic)
   for (int l = 0; l < static_cast<int>(nl); ++l) {
@@ -579,6 +674,20 @@ PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
     const cv::Mat labels = layer.labels.empty() ? cv::Mat() : layer.labels(roi);
     for (int lv = 0; lv < levels; ++lv) pp.features[l].push_back(layer_features(layer.rgba(roi), labels, level_sigma(lv)));
     for (const Attachment& a : layer.attachments) pp.attachment_at[l].push_back(locate(mesh, a.point));
+    {
+      // Distance of each attachment from the layer's painted pixels (0 on them).
+      cv::Mat alpha, outside, dist;
+      cv::extractChannel(layer.rgba, alpha, 3);
+      outside = alpha < 128;
+      cv::distanceTransform(outside, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+      const double s = std::max<double>(mesh.cell_size, 0.02 * std::max(puppet.width, puppet.height));
+      for (const Attachment& a : layer.attachments) {
+        const int x = std::clamp(static_cast<int>(std::floor(a.point.x())), 0, dist.cols - 1);
+        const int y = std::clamp(static_cast<int>(std::floor(a.point.y())), 0, dist.rows - 1);
+        const double dd = dist.at<float>(y, x);
+        pp.attachment_weight[l].push_back(1.0 / (1.0 + (dd / s) * (dd / s)));
+      }
+    }
     pp.vertex_cells[l].resize(mesh.rest.rows());
     for (int c = 0; c < mesh.cells.rows(); ++c)
       for (int k = 0; k < 4; ++k) pp.vertex_cells[l][mesh.cells(c, k)].emplace_back(c, k);
@@ -616,16 +725,17 @@ std::vector<Vertices> initial_deformation(const PreparedPuppet& pp, const Joints
 Joints stylized_joints(const PreparedPuppet& pp, const std::vector<Vertices>& d) {
   const int nj = pp.puppet.joint_count;
   Joints sum = Joints::Zero(nj, 2);
-  std::vector<int> count(nj, 0);
+  std::vector<double> count(nj, 0);
   for (size_t l = 0; l < pp.puppet.layers.size(); ++l) {
     const auto& atts = pp.puppet.layers[l].attachments;
     for (size_t a = 0; a < atts.size(); ++a) {
-      sum.row(atts[a].joint) += deform_point(pp.meshes[l], d[l], pp.attachment_at[l][a]).transpose();
-      ++count[atts[a].joint];
+      const double w = pp.attachment_weight[l][a];
+      sum.row(atts[a].joint) += w * deform_point(pp.meshes[l], d[l], pp.attachment_at[l][a]).transpose();
+      count[atts[a].joint] += w;
     }
   }
   for (int j = 0; j < nj; ++j)
-    sum.row(j) = count[j] ? (sum.row(j) / count[j]).eval()
+    sum.row(j) = count[j] > 0 ? (sum.row(j) / count[j]).eval()
                           : Eigen::RowVector2d::Constant(std::numeric_limits<double>::quiet_NaN());
   return sum;
 }
@@ -671,17 +781,32 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   }
   std::vector<Vertices>& d = out.deformed;
   out.reference.assign(nl, Eigen::Matrix2d::Identity());
+  // Per layer, the frame pixels it does not show but a layer in front covers (empty: none).
+  const std::vector<cv::Mat> hidden = hidden_masks(pp, frame_layers);
+  std::vector<char> fitted_alone(nl, 0);  // the layer's start came from its own painted alpha
   if (init.empty() && params.affine_start) {
     // Each layer's affine start from its own alpha, kept as its reference shape (see RegistrationParams).
 #pragma omp parallel for schedule(dynamic)
     for (int l = 0; l < nl; ++l) {
       Affine fitted;
       const Affine start = fit_affine(pp.meshes[l].rest, d[l]);
-      if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], start, params.affine_max_stretch, fitted)) continue;
+      if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], hidden[l], start, params.affine_max_stretch, fitted))
+        continue;
       d[l] = (pp.meshes[l].rest * fitted.a.transpose()).rowwise() + fitted.t.transpose();
       if (params.affine_reference) out.reference[l] = fitted.a;
+      fitted_alone[l] = 1;
     }
   }
+  // Junctions the frame shows joined: both layers placed by their own alpha put the two points together.
+  out.junction_held.assign(pp.puppet.junctions.size(), true);
+  if (params.junction_tolerance > 0)
+    for (size_t i = 0; i < pp.puppet.junctions.size(); ++i) {
+      const Junction& j = pp.puppet.junctions[i];
+      if (!fitted_alone[j.layer_a] || !fitted_alone[j.layer_b]) continue;
+      const Eigen::Vector2d qa = deform_point(pp.meshes[j.layer_a], d[j.layer_a], pp.junction_at[i].first);
+      const Eigen::Vector2d qb = deform_point(pp.meshes[j.layer_b], d[j.layer_b], pp.junction_at[i].second);
+      out.junction_held[i] = (qa - qb).norm() <= params.junction_tolerance;
+    }
   apply_pins(d, pins);
 
   const cv::Size fsize = frame_layers[0].size();
@@ -698,7 +823,8 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       const cv::Rect roi = cv::Rect(box.x - kFramePad, box.y - kFramePad, box.width + 2 * kFramePad,
                                     box.height + 2 * kFramePad) & cv::Rect(cv::Point(0, 0), fsize);
       const bool has_labels = !frame_labels.empty() && !frame_labels[l].empty() && !pp.puppet.layers[l].labels.empty();
-      ff[l].feat = layer_features(frame_layers[l](roi), has_labels ? frame_labels[l](roi) : cv::Mat(), level_sigma(level));
+      ff[l].feat = layer_features(frame_layers[l](roi), has_labels ? frame_labels[l](roi) : cv::Mat(), level_sigma(level),
+                                  hidden[l].empty() ? cv::Mat() : hidden[l](roi));
       ff[l].origin = roi.tl();
       ff[l].empty = false;
       ff[l].labels = has_labels;
@@ -729,7 +855,8 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
         jac /= static_cast<double>(pp.vertex_cells[l][blk.vertex].size());
         const cv::Vec4f wts(1.f, static_cast<float>(params.color_weight),
                             ff[l].labels ? static_cast<float>(params.label_weight) : 0.f, 0.f);
-        shift[w] = push_vertex(blk, geom[l], radius, d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params);
+        shift[w] = confident_push(push_vertex(blk, geom[l], radius, d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params),
+                                  blk.tensor, jac, params.aperture_damping);
       }
       const std::vector<Vertices> before = d;
       for (size_t w = 0; w < work.size(); ++w) {
@@ -739,7 +866,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       apply_pins(d, pins);
       for (int pass = 0; pass < params.regularize_passes; ++pass) {
         for (int l = 0; l < nl; ++l) regularize(pp.meshes[l], pp.vertex_cells[l].data(), out.reference[l], d[l]);
-        stitch(pp, d);
+        stitch(pp, d, out.junction_held);
         apply_pins(d, pins);
       }
       // The push that survives regularisation (sub-pixel block matches jitter, the mesh settles),

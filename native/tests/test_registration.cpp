@@ -215,7 +215,10 @@ TEST(Registration, AffineStartFindsAStretchedLayerFarFromItsSkeleton) {
   for (int l = 0; l < 2; ++l) {
     const double e0 = layer_epe(c, r0, l), e1 = layer_epe(c, r1, l);
     std::cout << "[ layer " << l << " ] EPE rigid start " << e0 << " px, affine start " << e1 << " px\n";
-    EXPECT_GT(e0, 3.0);
+    // Rigid start: 3.6 px before the confidence-weighted push, 2.4 / 1.1 px with it (the flat ellipses no
+    // longer slide, but the template length still pulls them back); the affine start is 25-50 x better.
+    EXPECT_GT(e0, 1.0);
+    EXPECT_LT(e1, 0.1 * e0);
     EXPECT_LT(e1, 1.0);
     // The kept reference: about the true linear part (up to rotation, which the shape matching finds).
     const Eigen::JacobiSVD<Eigen::Matrix2d> svd(r1.reference[l]);

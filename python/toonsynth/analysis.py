@@ -27,7 +27,7 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 
@@ -263,7 +263,7 @@ class Analyzer:
                                 "frame, docs/user-guide.md)" % self.layer_names[int(m.group(1))]) from None
         t2 = time.perf_counter()
         stylized = stylized_joints(self.puppet, self.meshes, reg["deformed"], [r["map"] for r in res],
-                                   [r["crop"] for r in res])
+                                   [r["crop"] for r in res], self.prepared.attachment_weights)
         missing = ~np.isfinite(stylized).all(axis=1)
         stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
         return {"deformed": reg["deformed"], "stylized_joints": stylized,
@@ -276,22 +276,25 @@ class Analyzer:
                 "seconds": {"registration": t1 - t0, "residual": t2 - t1}}  # wall time of the two stages
 
 
-def stylized_joints(puppet, meshes, deformed, maps, crops):
+def stylized_joints(puppet, meshes, deformed, maps, crops, weights=None):
     """S_p: every joint at the mean of the attachment points on it, each carried into the frame by its
     layer's full map P_d(x + P_r(x)) (the residual corrects P_d's ends, which is where joints sit: on
     the Pepper artwork the worst joint goes from 3.6 px with P_d alone to 1.7 px); an attachment the
-    composed map does not reach (NaN there) falls back to its P_d position. NaN rows: no layer."""
+    composed map does not reach (NaN there) falls back to its P_d position. NaN rows: no layer.
+    weights: per layer, per attachment (PreparedPuppet.attachment_weights: less for a point far off
+    its layer); None = all 1."""
     names = puppet["joint_names"]
     total, count = np.zeros((len(names), 2)), np.zeros(len(names))
-    for layer, mesh, d, m, (x0, y0, w, h) in zip(puppet["layers"], meshes, deformed, maps, crops):
+    for l, (layer, mesh, d, m, (x0, y0, w, h)) in enumerate(zip(puppet["layers"], meshes, deformed, maps, crops)):
         m = np.asarray(m)
-        for joint, (px, py) in layer["attachments"].items():
+        for a, (joint, (px, py)) in enumerate(layer["attachments"].items()):
+            wt = 1.0 if weights is None else weights[l][a]
             q = _bilinear(m, px - x0 - 0.5, py - y0 - 0.5)
             if q is None:
                 q = np.asarray(mesh.deform_points(d, np.array([[px, py]], np.float64)))[0]
             j = names.index(joint)
-            total[j] += q
-            count[j] += 1
+            total[j] += wt * q
+            count[j] += wt
     with np.errstate(invalid="ignore", divide="ignore"):
         return total / count[:, None]
 

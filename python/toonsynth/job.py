@@ -156,9 +156,11 @@ def parse_job(data, path="<job>"):
     """Validate a job dict, fill defaults, resolve paths against the job file's folder."""
     job = _check(data, _SCHEMA, "", path)
     base = os.path.dirname(os.path.abspath(path)) if path != "<job>" else os.getcwd()
-    for field in ("source", "exemplar", "puppet", "targets"):
+    for field in ("source", "exemplar", "puppet"):
         if job[field] is None:
             raise JobError("%s: '%s' is required" % (path, field))
+    if job["targets"] is None:
+        job["targets"] = []  # analysing alone needs no target; synthesize says so when there are none
     motions = [("source", job["source"])] + [("targets[%d]" % i, t) for i, t in enumerate(job["targets"])]
     for where, m in motions:
         given = [k for k in ("bvh", "skeleton", "armature") if m[k]]

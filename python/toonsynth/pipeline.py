@@ -202,6 +202,9 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     preview movie are written only by a run that covers the target's whole range (the job's
     frame_range, or all frames): a chunk never replaces them with its own frames; `finalize` writes
     them after the chunks."""
+    if not job["targets"]:
+        raise PipelineError("%s: 'targets' is empty or missing: nothing to synthesize (analyze needs none)"
+                            % (job["_path"] or "job"))
     session = _Session(job, cancel=cancel)
     renderer = session.renderer
     wanted = session.targets(targets)

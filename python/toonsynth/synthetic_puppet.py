@@ -61,8 +61,9 @@ def template_skeleton(size):
     return joints
 
 
-def make_synthetic_layers(size=1024, seed=0):
-    """Ten textured capsule layers (dict name -> (H, W, 4) uint8, back to front) and their skeleton."""
+def make_synthetic_layers(size=1024, seed=0, flat=()):
+    """Ten textured capsule layers (dict name -> (H, W, 4) uint8, back to front) and their skeleton.
+    Layers named in `flat` are painted in one colour (nothing inside them to match, only the outline)."""
     rng = np.random.default_rng(seed)
     joints = template_skeleton(size)
     layers = {}
@@ -75,7 +76,7 @@ def make_synthetic_layers(size=1024, seed=0):
         shade = (0.55 + 0.3 * tex + 0.15 * stripes)[..., None]
         rgb = np.clip(np.asarray(colour, np.float32)[None, None, :] * shade, 0, 255)
         rgba = np.zeros((size, size, 4), np.uint8)
-        rgba[..., :3] = rgb.astype(np.uint8)
+        rgba[..., :3] = np.asarray(colour, np.uint8) if name in flat else rgb.astype(np.uint8)
         rgba[..., 3] = np.round(alpha * 255).astype(np.uint8)
         rgba[alpha == 0, :3] = 0
         layers[name] = rgba
@@ -127,9 +128,10 @@ def synthetic_bones(joints):
             for name, j0, j1, _, _ in _LAYERS}
 
 
-def _rigid_motions(bones, rng, max_angle, max_stretch, max_shift):
+def _rigid_motions(bones, rng, max_angle, max_stretch, max_shift, gaps=None):
     """Per layer a 2x3 affine M_l: rotation about its proximal point, stretch along the bone; a layer
-    with a parent keeps its proximal point where the parent's motion takes it (joined layers stay joined)."""
+    with a parent keeps its proximal point where the parent's motion takes it (joined layers stay joined)
+    plus gaps[name] (px), when given: the artist moved the part away from its parent."""
     motions = {}
     pending = dict(bones)
     while pending:
@@ -144,6 +146,8 @@ def _rigid_motions(bones, rng, max_angle, max_stretch, max_shift):
             lin = rot @ (np.eye(2) + (k - 1) * np.outer(axis, axis))
             if parent is not None:
                 a_new = motions[parent][:, :2] @ a + motions[parent][:, 2]
+                if gaps is not None:
+                    a_new = a_new + gaps.get(name, 0.0)
             else:
                 a_new = a + rng.uniform(-max_shift, max_shift, 2)
             motions[name] = np.hstack([lin, (a_new - lin @ a)[:, None]])
@@ -266,3 +270,170 @@ def pepper_puppet(pepper_dir, size=1024):
         {"name": p, "rgba": layers[p], "attachments": [(j, x, y) for j, (x, y) in atts[p].items()]}
         for p in PEPPER_PARTS])
     return list(PEPPER_PARTS), layers, bones, atts, prepared
+
+
+class LayerWarp:
+    """A smooth elastic warp of one layer in template space, x -> x + w(x), on the scale of the layer
+    itself: a bend across the bone (anchor -> tip) that varies along it (0.25-0.75 waves over the layer:
+    a limb bent into a C or an S) plus a quarter as much of a free 2D warp; max |w| ~= amplitude over
+    the layer, w = 0 at `anchor` (the proximal joint: a bent limb stays on its joint)."""
+
+    def __init__(self, rgba, amplitude, rng, anchor, tip, waves=4):
+        ys, xs = np.nonzero(rgba[..., 3])
+        self.origin = np.array([xs.min(), ys.min()], np.float64)
+        extent = float(max(xs.max() - xs.min(), ys.max() - ys.min(), 8))
+        self.k = rng.uniform(0.25, 0.75, (2, waves, 2)) * (2 * np.pi / extent) * rng.choice([-1, 1], (2, waves, 2))
+        self.phase = rng.uniform(0, 2 * np.pi, (2, waves))
+        self.weight = rng.uniform(0.5, 1.0, (2, waves))
+        self.bend_k = rng.uniform(0.25, 0.75, waves) * (2 * np.pi / extent)
+        self.bend_phase = rng.uniform(0, 2 * np.pi, waves)
+        self.bend_weight = rng.uniform(0.5, 1.0, waves) * rng.choice([-1, 1], waves)
+        self.anchor = np.asarray(anchor, np.float64)
+        axis = np.asarray(tip, np.float64) - self.anchor
+        self.axis = axis / max(np.linalg.norm(axis), 1e-9)
+        self.scale = 1.0
+        self.at_anchor = np.zeros(2)
+        self.at_anchor = self._unscaled(self.anchor)
+        pts = np.stack([xs[::7], ys[::7]], -1) + 0.5
+        self.scale = amplitude / max(np.max(np.linalg.norm(self.offset(pts), axis=-1)), 1e-9)
+
+    _raw = ElasticWarp._raw
+
+    def _unscaled(self, p):
+        p = np.asarray(p, np.float64)
+        wx, wy = self._raw(p - self.origin)
+        s = (p - self.anchor) @ self.axis
+        bend = (self.bend_weight * np.sin(s[..., None] * self.bend_k + self.bend_phase)).sum(-1)
+        normal = np.array([-self.axis[1], self.axis[0]])
+        return bend[..., None] * normal + 0.25 * np.stack([wx, wy], -1)
+
+    def offset(self, p):
+        return (self._unscaled(p) - self.at_anchor) * self.scale
+
+    def apply(self, p):
+        return p + self.offset(p)
+
+    def invert(self, y, iterations=30):
+        z = y.copy()
+        for _ in range(iterations):  # fixed point z = y - w(z); |dw| < 1 at these wavelengths
+            z = y - self.offset(z)
+        return z
+
+
+def _hide_behind(frame_layers):
+    """Each frame layer loses what the layers in front of it cover (dict order = back to front): the
+    artist paints only what shows, so a part behind the torso is cut where the torso is."""
+    names = list(frame_layers)
+    out = {}
+    for i, name in enumerate(names):
+        img = frame_layers[name].copy()
+        for front in names[i + 1:]:
+            covered = frame_layers[front][..., 3] >= 128
+            img[covered] = 0
+        out[name] = img
+    return out
+
+
+def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=8.0, gap_px=24.0, hidden=True,
+               max_angle=30.0, max_stretch=0.10, max_shift=20.0, joint_count=18, gap_share=0.5):
+    """One ground-truth frame made to look like what artists paint (issue 15's generator): per-layer rigid
+    motion as deform_frame, but every child part moved `gap_px` away from its parent in a random direction
+    (a `gap_share` of them; joints drawn apart), an elastic warp per layer on the scale of the layer (C/S bends of
+    up to `elastic_px`), S_o off by up to `skeleton_noise` px, and with `hidden` each layer cut where the
+    layers in front cover it. The true map of layer l is G_l(x) = M_l(E_l(x)) (gt_maps: over the layer's box,
+    NaN elsewhere).
+
+    Returns deform_frame's dict plus gaps (name -> the 2-vector a part was moved off its parent), whole_layers (the frame layers before hiding), gt_attachments:
+    name -> {joint: true frame position of that layer's attachment}, and visible: name -> template pixels (alpha >= 0.5) that still show in the frame."""
+    rng = np.random.default_rng(seed)
+    side = np.random.default_rng([seed, 15])  # gaps and warps: their own stream
+    size = next(iter(layers.values())).shape[0]
+    gaps = {}
+    for name, (_, _, parent) in bones.items():
+        if parent is not None and side.random() < gap_share:
+            phi = side.uniform(0, 2 * np.pi)
+            gaps[name] = gap_px * np.array([np.cos(phi), np.sin(phi)])
+    motions = _rigid_motions(bones, rng, max_angle, max_stretch, max_shift, gaps)
+    centres = pixel_centres(size, size)
+    frame_layers, gt_maps, warps = {}, {}, {}
+    for name, rgba in layers.items():
+        m = motions[name]
+        warp = LayerWarp(rgba, elastic_px, side, anchor=bones[name][0], tip=bones[name][1])
+        warps[name] = warp
+        # The layer's box in the template, and where it lands in the frame (+ the warp's reach): only
+        # those frame pixels are pulled back (the fixed point costs 30 warp evaluations per pixel).
+        ys, xs = np.nonzero(rgba[..., 3])
+        pad = 2 + 2 * elastic_px
+        corners = np.array([[xs.min() - pad, ys.min() - pad], [xs.max() + 1 + pad, ys.min() - pad],
+                            [xs.min() - pad, ys.max() + 1 + pad], [xs.max() + 1 + pad, ys.max() + 1 + pad]], np.float64)
+        landed = corners @ m[:, :2].T + m[:, 2]
+        x0, y0 = np.clip(np.floor(landed.min(0)).astype(int) - 2, 0, size)
+        x1, y1 = np.clip(np.ceil(landed.max(0)).astype(int) + 2, 0, size)
+        frame = np.zeros((size, size, 4), np.uint8)
+        if x1 > x0 and y1 > y0:
+            z = (centres[y0:y1, x0:x1] - m[:, 2]) @ np.linalg.inv(m[:, :2]).T  # M^-1 of each frame pixel
+            src = warp.invert(z) - 0.5
+            premul = rgba.astype(np.float32) / 255.0
+            premul[..., :3] *= premul[..., 3:4]
+            out = cv2.remap(premul, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            a = out[..., 3:4]
+            rgb = np.where(a > 1e-6, out[..., :3] / np.maximum(a, 1e-6), 0)
+            frame[y0:y1, x0:x1] = np.round(np.concatenate([rgb, a], -1).clip(0, 1) * 255).astype(np.uint8)
+        frame_layers[name] = frame
+        gt = np.full((size, size, 2), np.nan, np.float32)  # the true map over the layer's box
+        bx0, by0 = max(0, xs.min() - 2), max(0, ys.min() - 2)
+        bx1, by1 = min(size, xs.max() + 3), min(size, ys.max() + 3)
+        gt[by0:by1, bx0:bx1] = warp.apply(centres[by0:by1, bx0:bx1]) @ m[:, :2].T + m[:, 2]
+        gt_maps[name] = gt
+    shown = _hide_behind(frame_layers) if hidden else frame_layers
+    visible = {}
+    for name, rgba in layers.items():
+        g = gt_maps[name] - 0.5
+        g = np.nan_to_num(g, nan=-10.0)
+        seen = cv2.remap((shown[name][..., 3] >= 128).astype(np.float32), g[..., 0], g[..., 1], cv2.INTER_NEAREST,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        visible[name] = (rgba[..., 3] >= 128) & (seen > 0.5)
+    gt_att, moved_sum, count = {}, np.zeros((joint_count, 2)), np.zeros(joint_count)
+    for name, atts in attachments.items():
+        m = motions[name]
+        gt_att[name] = {}
+        for j, p in atts.items():
+            q = warps[name].apply(np.asarray(p, np.float64)) @ m[:, :2].T + m[:, 2]
+            gt_att[name][j] = q
+            moved_sum[j] += m[:, :2] @ np.asarray(p, np.float64) + m[:, 2]
+            count[j] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        moved = moved_sum / count[:, None]
+    gt_joints = np.full((joint_count, 2), np.nan)
+    for j in range(joint_count):
+        pts = [gt_att[n][j] for n in gt_att if j in gt_att[n]]
+        if pts:
+            gt_joints[j] = np.mean(pts, 0)
+    source = moved + rng.uniform(-skeleton_noise, skeleton_noise, moved.shape)
+    return {"frame_layers": shown, "whole_layers": frame_layers, "gt_maps": gt_maps, "gt_joints": gt_joints,
+            "source_joints": source, "gt_attachments": gt_att, "visible": visible, "gaps": gaps}
+
+
+def best_affine_epe(layers, frame, names):
+    """The oracle's reference: per layer the least-squares affine map of the template pixels (alpha >= 0.5)
+    onto their true positions, and its endpoint errors (no elastic recovery at all). name -> errors."""
+    out = {}
+    for name in names:
+        inside = layers[name][..., 3] >= 128
+        ys, xs = np.nonzero(inside)
+        x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
+        y = frame["gt_maps"][name][inside].astype(np.float64)
+        coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+        out[name] = np.linalg.norm(x @ coef - y, axis=1)
+    return out
+
+
+def map_errors(layers, frame, name, full_map):
+    """Endpoint errors of a template -> frame map (H, W, 2, NaN = not reached; counted as missing) over
+    the layer's pixels (alpha >= 0.5) against the truth; unreached pixels take the largest error seen."""
+    inside = layers[name][..., 3] >= 128
+    e = np.linalg.norm(full_map[inside] - frame["gt_maps"][name][inside], axis=1)
+    if np.isnan(e).any():
+        e[np.isnan(e)] = np.nanmax(e) if np.isfinite(e).any() else 1e3
+    return e

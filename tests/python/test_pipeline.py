@@ -444,3 +444,19 @@ def test_layer_weights_blend_each_layer_from_its_own_vote(demo_job):
     assert moved[low].min() > 1.0 and moved[~low].max() < 0.25, dict(zip(an.layer_names, moved.round(4)))
     with pytest.raises(ValueError, match="layer_weights"):
         r.guides(voted, joints, mode="arap", layer_weights=[[1.0, 0.0]])
+
+
+def test_analyze_needs_no_targets_and_synthesize_says_it_has_none(demo_job, tmp_path):
+    """A job without targets analyses (painting and analysing come before any target motion); synthesize
+    on it is one line naming 'targets', exit 1."""
+    with open(demo_job) as f:
+        data = json.load(f)
+    data.pop("targets")
+    p = os.path.join(os.path.dirname(demo_job), "analyse_only.json")
+    with open(p, "w") as f:
+        json.dump(data, f)
+    r = cli("analyze", p, "--quiet")
+    assert r.returncode == 0, r.stderr
+    r = cli("synthesize", p, "--quiet")
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 1 and len(err) == 1 and "'targets'" in err[0], r.stderr

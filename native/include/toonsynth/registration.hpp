@@ -32,6 +32,16 @@ struct RegistrationParams {
   double color_weight = 0.5;      // weight of the premultiplied-luminance SAD next to alpha SAD
   double label_weight = 1.0;      // weight of the sub-label mismatch (used when both sides have labels)
   double edge_threshold = 0.05;   // blocks whose features vary less than this are skipped
+  // Confidence of a push by direction (the aperture problem): a block sees a shift only across the
+  // structure it holds. With the block's structure tensor (feature gradients, mapped into the frame)
+  // having eigenvalues l_max >= l, the push along each eigenvector is scaled by l / (l + damping l_max):
+  // a block on a straight outline or a flat stripe keeps its push across it and loses the one along
+  // it (where its cost is flat and the match a coin toss that accumulates into a slide). 0 = off.
+  double aperture_damping = 0.1;
+  // A junction holds in a frame only where the frame shows the two parts joined: after the affine
+  // start (each layer fitted to its own painted alpha), its two points must lie within this many
+  // pixels. Parts the artist moved apart are left apart. <= 0: every junction always holds.
+  double junction_tolerance = 8.0;
   // Per-layer affine pre-alignment of the template layer's alpha onto the frame layer's (ECC, from the
   // skeleton's start), kept as the layer's reference shape for the shape matching: a layer painted
   // stretched or squashed as a whole is then not pulled back to its template proportions, and a long
@@ -52,6 +62,10 @@ struct PreparedPuppet {
   Puppet puppet;
   std::vector<LatticeMesh> meshes;
   std::vector<std::vector<CellPoint>> attachment_at;        // per layer, per attachment
+  // Per layer, per attachment: its weight in S_p, 1 / (1 + (d / s)^2) with d its distance (px) from the
+  // layer's painted pixels and s = max(cell, 2 % of the canvas): a point far outside a layer (a skirt's
+  // "neck") says little about where that joint is.
+  std::vector<std::vector<double>> attachment_weight;
   std::vector<std::pair<CellPoint, CellPoint>> junction_at;  // per junction (on layer_a, on layer_b)
   // Per layer and level: template features (alpha, premultiplied luminance, label code) over a
   // region of interest of the canvas starting at roi_origin.
@@ -71,6 +85,7 @@ struct FrameRegistration {
   double final_mean_push = 0;      // px, the push measure of the last iteration (see stop_push)
   std::vector<int> level_iterations;  // pushes per level, coarsest first
   std::vector<Eigen::Matrix2d> reference;  // per layer, the shape matching's reference linear part (identity = rigid)
+  std::vector<bool> junction_held;         // per junction: whether the frame showed its parts joined
 };
 
 // Registers the puppet to one frame. frame_layers: one H' x W' CV_8UC4 image per puppet layer (same
@@ -87,7 +102,8 @@ FrameRegistration register_frame(const PreparedPuppet& prepared, const std::vect
 // attachments onto source_joints (layers without usable attachments use the fit of all of them).
 std::vector<Vertices> initial_deformation(const PreparedPuppet& prepared, const Joints& source_joints);
 
-// S_p from deformed vertices: every joint is the mean of the deformed attachment points on it.
+// S_p from deformed vertices: every joint is the mean of the deformed attachment points on it, weighted
+// by PreparedPuppet::attachment_weight.
 Joints stylized_joints(const PreparedPuppet& prepared, const std::vector<Vertices>& deformed);
 
 }  // namespace toonsynth
