@@ -603,8 +603,8 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
 }
 
 // Per layer: min(alpha of the layers in front of it, 255 - its own alpha), CV_8U over the frame, for a
-// layer the frame shows cut where those cover it; an empty Mat for a layer painted whole (or uncovered).
-// Layers of equal depth do not hide each other.
+// layer the frame shows cut where those cover it, kept only over the covered regions its outline meets;
+// an empty Mat for a layer painted whole (or uncovered). Layers of equal depth do not hide each other.
 std::vector<cv::Mat> hidden_masks(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_layers) {
   const int nl = static_cast<int>(frame_layers.size());
   std::vector<int> order(nl);
@@ -613,22 +613,44 @@ std::vector<cv::Mat> hidden_masks(const PreparedPuppet& pp, const std::vector<cv
                    [&](int a, int b) { return pp.puppet.layers[a].depth < pp.puppet.layers[b].depth; });
   std::vector<cv::Mat> out(nl);
   cv::Mat front = cv::Mat::zeros(frame_layers[0].size(), CV_8U), pending = front.clone(), alpha;
+  const cv::Mat cross = cv::getStructuringElement(cv::MORPH_CROSS, cv::Size(3, 3));
   for (int k = 0; k < nl; ++k) {
     const int l = order[k];
     if (k > 0 && pp.puppet.layers[order[k - 1]].depth != pp.puppet.layers[l].depth) front = cv::max(front, pending);
     cv::extractChannel(frame_layers[l], alpha, 3);
-    if (cv::countNonZero(front) > 0) {
-      // Only a layer painted up to what covers it is cut: one painted on underneath the layers in
-      // front (the usual cut-out part) shows its own outline there, and nothing of it is hidden.
-      const cv::Mat covered = front >= 128;
-      const double under = cv::countNonZero(covered & (alpha >= 128));
-      cv::Mat near;
-      cv::dilate(alpha >= 128, near, cv::Mat(), cv::Point(-1, -1), 4);
-      const double touching = cv::countNonZero(covered & near);
-      cv::Mat h = cv::min(front, 255 - alpha);
-      if (touching > 0 && under < 0.25 * touching && cv::countNonZero(h) > 0) out[l] = h;
-    }
     pending = cv::max(pending, alpha);
+    if (cv::countNonZero(front) == 0) continue;
+    // Cut = painted up to what covers it: the covered pixels just outside its outline (contact) and
+    // none of its paint under them. A layer painted on underneath (the usual cut-out part) has paint
+    // under the front wherever they overlap -- an area, against contact's line -- and is left alone.
+    // Both counts are in pixels of the same outline, so the rule holds at any canvas size.
+    const cv::Mat painted = alpha >= 128, covered = front >= 128;
+    cv::Mat ring;
+    cv::dilate(painted, ring, cross);
+    ring &= ~painted;
+    const int contact = cv::countNonZero(ring & covered);
+    const int under = cv::countNonZero(painted & covered);
+    if (contact < 3 || under > 0.05 * contact) continue;
+    // Hidden: the covered regions (8-connected, off its paint) that its outline meets, and their soft edge.
+    cv::Mat comp;
+    const int n = cv::connectedComponents(covered & ~painted, comp, 8, CV_32S);
+    std::vector<char> meets(n, 0);
+    for (int y = 0; y < ring.rows; ++y) {
+      const uchar* r = ring.ptr<uchar>(y);
+      const int* c = comp.ptr<int>(y);
+      for (int x = 0; x < ring.cols; ++x)
+        if (r[x] && c[x] > 0) meets[c[x]] = 1;
+    }
+    cv::Mat keep = cv::Mat::zeros(comp.size(), CV_8U);
+    for (int y = 0; y < comp.rows; ++y) {
+      const int* c = comp.ptr<int>(y);
+      uchar* kp = keep.ptr<uchar>(y);
+      for (int x = 0; x < comp.cols; ++x) kp[x] = c[x] > 0 && meets[c[x]] ? 255 : 0;
+    }
+    cv::dilate(keep, keep, cv::Mat());
+    cv::Mat h = cv::min(front, 255 - alpha);
+    h.setTo(0, keep == 0);
+    if (cv::countNonZero(h) > 0) out[l] = h;
   }
   return out;
 }
