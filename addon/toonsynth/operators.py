@@ -29,7 +29,7 @@ from .core.job import parse_job
 from .core.puppet_create import create_puppet
 from .core.puppet_file import read_labels, read_rgba, save_puppet
 from .core.skeleton_file import load_skeleton, save_skeleton
-from .properties import FORMAT_EXT_BITS, effective_fps, effective_resolution
+from .properties import FORMAT_EXT_BITS, JOB_KEYS, effective_fps, effective_resolution
 
 JOB_FILE = "job.json"
 GUIDES_DIR = "guides"
@@ -170,15 +170,18 @@ def job_data(s, out):
     ext, bits = FORMAT_EXT_BITS[s.output_format]
     data = _motions_job(s, out)
     data.update({
-        "version": 1, "exemplar": exemplar, "puppet": puppet, "cache": "cache", "N": s.window_n,
-        "guide_weights": {"seg": s.weight_seg, "app": s.weight_app},
-        "smoothing": {"sigma_space": s.boiling, "sigma_intensity": s.sigma_intensity},
-        "foot_contacts": s.foot_contacts, "seed": s.seed, "cyclic_source": s.cyclic_source,
-        "split_body": s.split_body,
+        "version": 1, "exemplar": exemplar, "puppet": puppet, "cache": "cache",
         "output": {"pattern": "out/{target}/####" + ext, "bits": bits, "preview": False,
                    "existing": s.existing_frames.lower()},
         "workers": _workers(),
     })
+    for prop, key in JOB_KEYS.items():
+        if not key.startswith("source."):  # the motions carry skip_tpose themselves
+            *parents, leaf = key.split(".")
+            node = data
+            for p in parents:
+                node = node.setdefault(p, {})
+            node[leaf] = getattr(s, prop)
     if s.frame_range.strip():
         data["frame_range"] = s.frame_range.strip()
     for m in [data["source"]] + data["targets"]:

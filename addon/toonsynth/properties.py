@@ -10,8 +10,41 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 from . import background
+from .core.job import field as job_field
 
 DOCS_PAGE = "docs/user-guide.md"
+
+
+# Panel property -> the job key it sets, value for value (operators.job_data): each takes its default and
+# range from that key's one definition in the job schema (job.py); the panel may narrow the range.
+JOB_KEYS = {
+    "skip_tpose": "source.skip_tpose",
+    "in_place": "in_place",
+    "window_n": "N",
+    "weight_seg": "guide_weights.seg",
+    "weight_app": "guide_weights.app",
+    "boiling": "smoothing.sigma_space",
+    "foot_contacts": "foot_contacts",
+    "cyclic_source": "cyclic_source",
+    "split_body": "split_body",
+    "seed": "seed",
+}
+
+
+def from_job(key, item=None, **narrower):
+    """default (and min/max where the job has a range) of the property setting job `key`; `item`: one
+    element of a list default (resolution); `narrower`: a tighter min/max of the panel's own."""
+    f = job_field(key)
+    default = f.default if item is None else f.default[item]
+    if isinstance(f.types, tuple) and float in f.types:
+        default = float(default)
+    out = {"default": default}
+    if f.lo is not None:
+        out["min"] = f.lo
+    if f.hi is not None:
+        out["max"] = f.hi
+    out.update(narrower)
+    return out
 
 
 def _is_armature(self, obj):
@@ -103,7 +136,7 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                                     description="First frame of the source action to use")
     source_frame_end: IntProperty(name="End", default=0,
                                   description="Last frame of the source action to use (0: to its end)")
-    skip_tpose: BoolProperty(name="Skip T-Pose", default=True,
+    skip_tpose: BoolProperty(name="Skip T-Pose", **from_job("source.skip_tpose"),
                              description="Leave out the T-pose reference frames motion-capture files often "
                                          "start with")
     exemplar_dir: StringProperty(name="Exemplar", subtype="DIR_PATH",
@@ -127,19 +160,19 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
     camera_mode: EnumProperty(name="Camera", items=[
         ("AUTO", "Automatic Side View", "A side view framing the source and every target together"),
         ("SCENE", "Scene Camera", "Look through the scene's active camera"),
-    ], default="AUTO", description="How the motions are seen: the drawing guides and the painted frames must "
+    ], default=job_field("camera").default.upper(), description="How the motions are seen: the drawing guides and the painted frames must "
                                    "use the same view")
-    in_place: BoolProperty(name="Walk in Place", default=True,
+    in_place: BoolProperty(name="Walk in Place", **from_job("in_place"),
                            description="Keep the character where it starts (it walks on the spot), so it can "
                                        "be drawn larger")
     use_scene_format: BoolProperty(name="Scene Resolution and Frame Rate", default=True,
                                    description="Make the frames at the scene's render resolution and frame "
                                                "rate (Output Properties); untick to set them here")
-    resolution_x: IntProperty(name="Width", default=1024, min=16, max=16384, subtype="PIXEL", update=_own_format,
+    resolution_x: IntProperty(name="Width", **from_job("resolution", 0), subtype="PIXEL", update=_own_format,
                               description="Width of the drawing guides and of the painted frames, in pixels")
-    resolution_y: IntProperty(name="Height", default=1024, min=16, max=16384, subtype="PIXEL", update=_own_format,
+    resolution_y: IntProperty(name="Height", **from_job("resolution", 1), subtype="PIXEL", update=_own_format,
                               description="Height of the drawing guides and of the painted frames, in pixels")
-    fps: FloatProperty(name="Frame Rate", default=24.0, min=1.0, max=240.0, update=_own_format,
+    fps: FloatProperty(name="Frame Rate", **from_job("fps", min=1.0), update=_own_format,
                        description="Frames per second of the guides and the painted sequences (motions are "
                                    "resampled to it)")
     output_dir: StringProperty(name="Output", subtype="DIR_PATH", default="//toonsynth/",
@@ -147,36 +180,35 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                                            "painted sequences")
     output_format: EnumProperty(name="Format", items=OUTPUT_FORMATS, default="PNG8",
                                 description="File format of the painted frames")
-    existing_frames: EnumProperty(name="Existing Frames", items=EXISTING_FRAMES, default="CHANGED",
+    existing_frames: EnumProperty(name="Existing Frames", items=EXISTING_FRAMES,
+                                  default=job_field("output.existing").default.upper(),
                                   description="What to do with frames already in the Output folder")
     frame_range: StringProperty(name="Frames", default="",
                                 description="Which target frames to make, e.g. 1-100,120 (empty: all)")
 
     # Style transfer parameters.
-    window_n: IntProperty(name="Motion Window", default=4, min=1, max=50,
+    window_n: IntProperty(name="Motion Window", **from_job("N"),
                           description="How many frames before and after each target frame are matched "
                                       "against the source motion: more follows the painted timing more "
                                       "closely, fewer follows the target motion")
-    weight_seg: FloatProperty(name="Shape Guide", default=2.0, min=0.0,
+    weight_seg: FloatProperty(name="Shape Guide", **from_job("guide_weights.seg"),
                               description="How strongly each body part keeps to its shape and place (more: "
                                           "cleaner parts, less painterly texture)")
-    weight_app: FloatProperty(name="Paint Guide", default=1.0, min=0.0,
+    weight_app: FloatProperty(name="Paint Guide", **from_job("guide_weights.app"),
                               description="How strongly the painting follows the exemplar's colours at the "
                                           "same place of the body")
-    boiling: FloatProperty(name="Boiling", default=5.0, min=0.0, max=100.0,
+    boiling: FloatProperty(name="Boiling", **from_job("smoothing.sigma_space"),
                            description="Blur of the colour guide in pixels: more lets the paint change more "
                                        "from frame to frame, as in hand-painted animation")
-    sigma_intensity: FloatProperty(name="Edge Softness", default=1.0, min=0.01, max=255.0,
-                                   description="How much the colour guide's blur keeps to edges between colours")
-    foot_contacts: BoolProperty(name="Keep Feet Planted", default=True,
+    foot_contacts: BoolProperty(name="Keep Feet Planted", **from_job("foot_contacts"),
                                 description="Feet that touch the ground in the target motion stay still there "
                                             "(no sliding)")
-    cyclic_source: BoolProperty(name="Looping Source", default=False,
+    cyclic_source: BoolProperty(name="Looping Source", **from_job("cyclic_source"),
                                 description="The source motion is a loop: the motion search wraps around its ends")
-    split_body: BoolProperty(name="Split Body", default=False,
+    split_body: BoolProperty(name="Split Body", **from_job("split_body"),
                              description="Match the upper and the lower body separately against the source (each "
                                          "body part follows its own half)")
-    seed: IntProperty(name="Seed", default=0, min=0,
+    seed: IntProperty(name="Seed", **from_job("seed"),
                       description="Variation of the painting: the same settings and seed always give the same "
                                   "frames")
 
@@ -203,7 +235,7 @@ def docs_path():
 class ToonSynthPreferences(bpy.types.AddonPreferences):
     bl_idname = __package__
 
-    workers: IntProperty(name="Frames at Once", default=0, min=0, max=256,
+    workers: IntProperty(name="Frames at Once", **from_job("workers", max=256),
                          description="How many frames are analysed or painted at the same time (0: one per CPU "
                                      "core). The work always gives way to Blender's interface")
 

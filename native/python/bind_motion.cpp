@@ -80,6 +80,25 @@ py::array_t<double> array_from_vector(const Eigen::VectorXd& v) {
 }  // namespace
 
 void bind_motion(py::module_& m) {
+  // The structs' own defaults are the keyword defaults below: each is written once, in motion.hpp.
+  const SearchOptions search_defaults;
+  const FootContactOptions feet_defaults;
+  const StyleTransferOptions transfer_defaults;
+  const ApplyOptions apply_defaults;
+  py::class_<SearchOptions>(m, "SearchOptions", "Motion window search defaults (N = window_radius) [paper 3.2]")
+      .def(py::init<>())
+      .def_readwrite("window_radius", &SearchOptions::window_radius)
+      .def_readwrite("cyclic_source", &SearchOptions::cyclic_source);
+  py::class_<FootContactOptions>(m, "FootContactOptions", "Planted-foot detection and pinning defaults")
+      .def(py::init<>())
+      .def_readwrite("max_speed", &FootContactOptions::max_speed)
+      .def_readwrite("max_height", &FootContactOptions::max_height)
+      .def_readwrite("min_frames", &FootContactOptions::min_frames)
+      .def_readwrite("blend_frames", &FootContactOptions::blend_frames);
+  py::class_<StyleTransferOptions>(m, "StyleTransferOptions", "Motion style transfer switches")
+      .def(py::init<>())
+      .def_readwrite("foot_contacts", &StyleTransferOptions::foot_contacts)
+      .def_readwrite("split_body", &StyleTransferOptions::split_body);
   m.def(
       "motion_search",
       [](const py::array& source, const std::vector<int>& source_parents, const py::array& target,
@@ -99,8 +118,8 @@ void bind_motion(py::module_& m) {
         return py::make_tuple(array_from_indices(r.best_source), array_from_vector(r.distance));
       },
       py::arg("source"), py::arg("source_parents"), py::arg("target"), py::arg("target_parents"), py::kw_only(),
-      py::arg("source_names") = py::none(), py::arg("target_names") = py::none(), py::arg("window_radius") = 4,
-      py::arg("cyclic_source") = false, py::arg("joint_weights") = py::none(), py::arg("window_weights") = py::none(),
+      py::arg("source_names") = py::none(), py::arg("target_names") = py::none(), py::arg("window_radius") = search_defaults.window_radius,
+      py::arg("cyclic_source") = search_defaults.cyclic_source, py::arg("joint_weights") = py::none(), py::arg("window_weights") = py::none(),
       py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Best source frame i*(k) for every target frame: (best_source (T,) int32, distance (T,) float64 px^2).\n"
       "Window distance of Kovar et al. 2002 with translation only over 2N+1 frames (N = window_radius),\n"
@@ -113,8 +132,8 @@ void bind_motion(py::module_& m) {
                                     taper ? VoteWeights::Taper : VoteWeights::Uniform);
         return py::make_tuple(array_from_int_matrix(v.source), array_from_matrix(v.weight));
       },
-      py::arg("best_source"), py::arg("source_frames"), py::kw_only(), py::arg("window_radius") = 4,
-      py::arg("cyclic_source") = false, py::arg("taper") = false,
+      py::arg("best_source"), py::arg("source_frames"), py::kw_only(), py::arg("window_radius") = search_defaults.window_radius,
+      py::arg("cyclic_source") = search_defaults.cyclic_source, py::arg("taper") = transfer_defaults.vote_weights == VoteWeights::Taper,
       "(source (T, 2N+1) int32, weight (T, 2N+1) float64): frame k gathers i*(k') + (k - k') for k' in\n"
       "[k-N, k+N]; duplicates summed, weights normalised, sorted by weight; padding source -1, weight 0.\n"
       "taper=False: uniform weights [paper]; taper=True: (N+1-|k-k'|)/(N+1).");
@@ -126,8 +145,8 @@ void bind_motion(py::module_& m) {
         return array_from_phases(
             detect_foot_contacts(s, frames_from_array(frames, "frames"), feet_arg(legs, max_speed, max_height, min_frames, 0)));
       },
-      py::arg("frames"), py::arg("parents"), py::arg("legs"), py::kw_only(), py::arg("max_speed") = 0.03,
-      py::arg("max_height") = 0.1, py::arg("min_frames") = 2,
+      py::arg("frames"), py::arg("parents"), py::arg("legs"), py::kw_only(), py::arg("max_speed") = feet_defaults.max_speed,
+      py::arg("max_height") = feet_defaults.max_height, py::arg("min_frames") = feet_defaults.min_frames,
       "Planted-foot phases (P, 3) int32 rows (leg, first frame, last frame). legs: (L, 4) joint indices\n"
       "hip, knee, ankle, toe. Planted: ankle and toe slower than max_speed * leg length per frame and\n"
       "within max_height * leg length of the ground line (the lowest ankle/toe of the sequence).");
@@ -141,7 +160,7 @@ void bind_motion(py::module_& m) {
         return array_from_frames(x);
       },
       py::arg("stylized"), py::arg("parents"), py::arg("contacts"), py::arg("legs"), py::kw_only(),
-      py::arg("blend_frames") = 2,
+      py::arg("blend_frames") = feet_defaults.blend_frames,
       "Copy of stylized with each foot pinned over each contact phase by two-bone IK (hip-knee-ankle),\n"
       "the toe pointing at its mean position; blend_frames frames either side ease in and out.");
   m.def(
@@ -197,12 +216,12 @@ void bind_motion(py::module_& m) {
       },
       py::arg("source"), py::arg("source_stylized"), py::arg("source_parents"), py::arg("target"),
       py::arg("target_parents"), py::kw_only(), py::arg("source_names") = py::none(),
-      py::arg("target_names") = py::none(), py::arg("window_radius") = 4, py::arg("cyclic_source") = false,
-      py::arg("joint_weights") = py::none(), py::arg("window_weights") = py::none(), py::arg("taper") = false,
-      py::arg("length_mode") = "difference", py::arg("root_scale") = 1.0, py::arg("min_length") = 1e-6,
-      py::arg("foot_contacts") = true, py::arg("legs") = py::array_t<int32_t>(std::vector<py::ssize_t>{0, 4}),
-      py::arg("max_speed") = 0.03, py::arg("max_height") = 0.1, py::arg("min_frames") = 2,
-      py::arg("blend_frames") = 2, py::arg("split_body") = false, py::arg("upper_joints") = std::vector<int>{},
+      py::arg("target_names") = py::none(), py::arg("window_radius") = search_defaults.window_radius, py::arg("cyclic_source") = search_defaults.cyclic_source,
+      py::arg("joint_weights") = py::none(), py::arg("window_weights") = py::none(), py::arg("taper") = transfer_defaults.vote_weights == VoteWeights::Taper,
+      py::arg("length_mode") = "difference", py::arg("root_scale") = apply_defaults.root_scale, py::arg("min_length") = apply_defaults.min_length,
+      py::arg("foot_contacts") = transfer_defaults.foot_contacts, py::arg("legs") = py::array_t<int32_t>(std::vector<py::ssize_t>{0, 4}),
+      py::arg("max_speed") = feet_defaults.max_speed, py::arg("max_height") = feet_defaults.max_height, py::arg("min_frames") = feet_defaults.min_frames,
+      py::arg("blend_frames") = feet_defaults.blend_frames, py::arg("split_body") = transfer_defaults.split_body, py::arg("upper_joints") = std::vector<int>{},
       py::arg("lower_joints") = std::vector<int>{}, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Search, vote, blend P_p = S_p - S_o and apply it to the target (paper 3.2, Fig. 7), then keep planted\n"
       "feet planted. Returns a dict: stylized (T,J,2), best_source (T,), distance (T,), vote_source (T,2N+1),\n"

@@ -52,6 +52,10 @@ void bind_render(py::module_& m) {
       .value("ARAP_BLEND", BlendMode::ArapBlend)
       .value("ARAP_BLEND_RESIDUAL", BlendMode::ArapBlendResidual)
       .value("FULL", BlendMode::Full);
+  py::class_<GuideOptions>(m, "GuideOptions", "Target guide defaults: the ablation mode and G_app's sigma_space (boiling)")
+      .def(py::init<>())
+      .def_readwrite("mode", &GuideOptions::mode)
+      .def_readwrite("sigma_space", &GuideOptions::sigma_space);
 
   m.def("label_id", &label_id, py::arg("layer"), py::arg("sublabel") = 0,
         "Label id 1 + 16 * layer + sublabel (layer 0..31, sublabel 0..14) used in label images.");
@@ -265,7 +269,7 @@ void bind_render(py::module_& m) {
       py::arg("poser"), py::arg("weights"), py::arg("source_joints"), py::arg("meshes"),
       py::arg("residuals") = py::none(), py::arg("textures") = py::none(), py::arg("crops") = py::none(),
       py::arg("painted") = py::none(), py::arg("target_joints"),
-      py::arg("size"), py::arg("mode") = BlendMode::Full, py::arg("sigma_space") = 5.0,
+      py::arg("size"), py::arg("mode") = GuideOptions{}.mode, py::arg("sigma_space") = GuideOptions{}.sigma_space,
       py::arg("draw_order") = std::vector<int>{}, py::arg("layer_weights") = py::none(), py::arg("progress") = py::none(),
       py::arg("cancel") = nullptr,
       "Blend the voted frames (weights (K,), source_joints K x (J, 2), meshes [layer][k] (V, 2),\n"
@@ -291,7 +295,7 @@ void bind_render(py::module_& m) {
         }
         return array_from_mat(out);
       },
-      py::arg("rgba"), py::arg("labels"), py::arg("sigma_space") = 5.0,
+      py::arg("rgba"), py::arg("labels"), py::arg("sigma_space") = GuideOptions{}.sigma_space,
       "G_app: joint bilateral smoothing of rgba (H, W, 4) with joint image G_seg, per label (layers never\n"
       "mix). Returns (H, W, 4) float32 straight alpha, zero on the background.");
   m.def(

@@ -78,7 +78,7 @@ void bind_skeleton(py::module_& m) {
         return array_from_frames(apply_pose_differences(s, t, differences_from_dict(diffs, "diffs", s.joint_count()), o));
       },
       py::arg("target"), py::arg("parents"), py::arg("diffs"), py::arg("length_mode") = "difference",
-      py::arg("root_scale") = 1.0, py::arg("min_length") = 1e-6,
+      py::arg("root_scale") = ApplyOptions{}.root_scale, py::arg("min_length") = ApplyOptions{}.min_length,
       "Stylized F x J x 2 target: angle = wrap(angle^T + d_angle), length = max(min_length,\n"
       "length^T + d_length) or, with length_mode='ratio', length^T * length_ratio; root + root_scale * d_root.");
 }

@@ -27,6 +27,20 @@ std::vector<cv::Mat> mats_from_list(const py::handle& seq, const std::string& na
 }  // namespace
 
 void bind_synthesis(py::module_& m) {
+  // The struct's defaults (EbSynth's, synthesis.hpp) are the keyword defaults below: written once.
+  const SynthesisParams d;
+  py::class_<SynthesisParams>(m, "SynthesisParams", "Guided synthesis parameters; defaults are EbSynth's")
+      .def(py::init<>())
+      .def_readwrite("style_weight", &SynthesisParams::style_weight)
+      .def_readwrite("uniformity", &SynthesisParams::uniformity)
+      .def_readwrite("patch_size", &SynthesisParams::patch_size)
+      .def_readwrite("pyramid_levels", &SynthesisParams::pyramid_levels)
+      .def_readwrite("search_vote_iters", &SynthesisParams::search_vote_iters)
+      .def_readwrite("patchmatch_iters", &SynthesisParams::patchmatch_iters)
+      .def_readwrite("stop_threshold", &SynthesisParams::stop_threshold)
+      .def_readwrite("extra_pass_3x3", &SynthesisParams::extra_pass_3x3)
+      .def_readwrite("seed", &SynthesisParams::seed)
+      .def_readwrite("threads", &SynthesisParams::threads);
   m.def(
       "synthesize",
       [](const py::object& style, const py::object& source_guides, const py::object& target_guides,
@@ -79,10 +93,11 @@ void bind_synthesis(py::module_& m) {
         return py::make_tuple(array_from_mat(res.image), array_from_mat(res.nnf));
       },
       py::arg("style"), py::arg("source_guides"), py::arg("target_guides"), py::arg("guide_weights") = py::none(),
-      py::arg("style_weight") = 1.0f, py::arg("mask") = py::none(), py::arg("uniformity") = 3500.0f,
-      py::arg("patch_size") = 5, py::arg("pyramid_levels") = -1, py::arg("search_vote_iters") = 6,
-      py::arg("patchmatch_iters") = 4, py::arg("stop_threshold") = 5, py::arg("extra_pass_3x3") = false,
-      py::arg("seed") = 0, py::arg("threads") = 0, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
+      py::arg("style_weight") = d.style_weight, py::arg("mask") = py::none(), py::arg("uniformity") = d.uniformity,
+      py::arg("patch_size") = d.patch_size, py::arg("pyramid_levels") = d.pyramid_levels,
+      py::arg("search_vote_iters") = d.search_vote_iters, py::arg("patchmatch_iters") = d.patchmatch_iters,
+      py::arg("stop_threshold") = d.stop_threshold, py::arg("extra_pass_3x3") = d.extra_pass_3x3,
+      py::arg("seed") = d.seed, py::arg("threads") = d.threads, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Guided patch-based synthesis (StyLit class) with EbSynth's cost and defaults.\n\n"
       "style: H x W x C array (uint8/uint16/float32 in [0,1], 1..4 channels), or a list of them (several\n"
       "  exemplars, e.g. the voted source frames). source_guides: list of guide arrays for the style (or one\n"

@@ -68,10 +68,10 @@ def _file_digest(path, h):
             h.update(chunk)
 
 
-def fingerprint(puppet_dir, frames, source_joints, params):
-    """Hash of every input the analysis reads: puppet files, exemplar files, S_o, parameters."""
-    puppet_digest = _puppet_digest(puppet_dir, params)
-    return _combined(puppet_digest, [(i, _frame_key(puppet_digest, i, p, source_joints[i])) for i, p in frames])
+def fingerprint(puppet_dir, frames, source_joints, analyzer):
+    """Hash of every input the analysis reads: puppet files, exemplar files, S_o and every setting of
+    the analyzer."""
+    return _cache_keys(puppet_dir, frames, np.asarray(source_joints, np.float64), analyzer)[1]
 
 
 def _combined(puppet_digest, frame_keys):
@@ -174,6 +174,7 @@ class Analyzer:
         except ValueError as exc:  # the native checks (sizes, points off the canvas) do not know the file
             raise PuppetError("%s: %s" % (os.path.join(puppet_dir, "puppet.json"), exc)) from None
         self.meshes = self.prepared.meshes
+        self.cell_size = cell_size
         self.params = _native.RegistrationParams()
         for key, value in (registration or {}).items():
             setattr(self.params, key, value)
@@ -183,6 +184,12 @@ class Analyzer:
         self.map_crops = [tuple(_native.layer_crop(a, RESIDUAL_CROP_MARGIN)) for a in self.template_alpha]
         self.template_labels = [None if l.get("labels") is None else np.asarray(l["labels"], np.int32)
                                 for l in self.puppet["layers"]]
+
+    def settings(self):
+        """Every setting a frame's analysis reads (the cache key's parameters): the lattice cell size, the
+        residual crop margin and every field of the registration parameters, set or left at its default."""
+        reg = {k: getattr(self.params, k) for k, v in vars(type(self.params)).items() if isinstance(v, property)}
+        return {"cell_size": self.cell_size, "residual_crop_margin": RESIDUAL_CROP_MARGIN, "registration": reg}
 
     def load_frame(self, paths):
         """The frame's layers (puppet order) and optional sub-label maps; sizes checked against the canvas."""
@@ -314,30 +321,47 @@ def _to_rgba8(img):
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
+def _cache_keys(puppet_dir, frames, source_joints, analyzer):
+    """({frame: checkpoint key}, fingerprint): every input file hashed once, with every setting of the
+    analyzer (Analyzer.settings); the frames' keys make up the fingerprint."""
+    puppet_digest = _puppet_digest(puppet_dir, analyzer.settings())
+    keys = {i: _frame_key(puppet_digest, i, p, source_joints[i]) for i, p in frames}
+    return keys, _combined(puppet_digest, [(i, keys[i]) for i, _ in frames])
+
+
+def _stamp_matches(cache_dir, digest):
+    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
+    if not os.path.isfile(stamp):
+        return False
+    with open(stamp) as f:
+        return f.read() == digest
+
+
+def is_up_to_date(puppet_dir, exemplar_dir, source_joints, cache_dir, analyzer):
+    """Whether analyze() with this analyzer would reuse the cache as it is (nothing to recompute)."""
+    source_joints = np.asarray(source_joints, np.float64)
+    frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
+    return _stamp_matches(cache_dir, _cache_keys(puppet_dir, frames, source_joints, analyzer)[1])
+
+
 def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force=False, only_frames=None,
-            registration=None, analyzer=None, progress=None, cancel=None):
+            analyzer=None, progress=None, cancel=None):
     """Build (or reuse) the style-aware puppet in cache_dir; returns the cache folder.
 
     source_joints: (F, J, 2) S_o. only_frames: re-run these painted frames even when their inputs did
     not change. Frames whose inputs did not change since they were analysed are taken from their
     checkpoints (an interrupted run resumes). The cache files are written atomically at the end.
-    analyzer: a prepared Analyzer of this puppet to reuse (the caller's, when it renders next)."""
-    analyzer = analyzer or Analyzer(puppet_dir, registration=registration)
+    analyzer: the prepared Analyzer of this puppet, which carries the registration settings (the
+    caller's, when it renders next); default: one with the native defaults. The cache key covers every
+    setting it holds (Analyzer.settings)."""
+    analyzer = analyzer or Analyzer(puppet_dir)
     source_joints = np.asarray(source_joints, np.float64)
     frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
-    params = {"cell_size": 0, "registration": registration or {}}
-    # Every input file is hashed once: the frames' keys (for the checkpoints) make up the fingerprint.
-    puppet_digest = _puppet_digest(puppet_dir, params)
-    keys = {i: _frame_key(puppet_digest, i, p, source_joints[i]) for i, p in frames}
-    digest = _combined(puppet_digest, [(i, keys[i]) for i, _ in frames])
-    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
-    if not force and only_frames is None and os.path.isfile(stamp):
-        with open(stamp) as f:
-            up_to_date = f.read() == digest
-        if up_to_date:
-            if progress:
-                progress(1.0, "analysis up to date")
-            return cache_dir
+    keys, digest = _cache_keys(puppet_dir, frames, source_joints, analyzer)
+    if not force and only_frames is None and _stamp_matches(cache_dir, digest):
+        if progress:
+            progress(1.0, "analysis up to date")
+        return cache_dir
 
     checkpoints = _Checkpoints(cache_dir, len(analyzer.layer_names))
     results = {}

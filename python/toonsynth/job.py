@@ -4,8 +4,10 @@ Every field is checked on load: an unknown key, a wrong type or a bad value is o
 file and the field (JobError). Relative paths are resolved against the job file's folder.
 See docs/job-format.md for the reference.
 """
+import copy
 import json
 import os
+import sys
 
 from .json_input import read_json
 
@@ -16,78 +18,169 @@ class JobError(ValueError):
     """A malformed job: the message names the file and the field."""
 
 
-# field -> (type(s), default, validator or None). A nested dict is a sub-schema.
+class Field:
+    """One job key: its type(s), default, allowed values and meaning -- the one definition of a user
+    parameter. The panel's properties take their defaults and ranges from here (checked by the tests),
+    and `native` names the compiled struct field whose default must agree (or `native_differs` says why
+    the job's default is another on purpose)."""
+
+    def __init__(self, types, default=None, check=None, *, lo=None, hi=None, lo_open=False, note="",
+                 choices=None, doc="", native=None, native_differs=None):
+        self.types, self.default, self.doc = types, default, doc
+        self.lo, self.hi, self.lo_open, self.choices = lo, hi, lo_open, choices
+        self.native, self.native_differs = native, native_differs
+        self.schema = check if isinstance(check, dict) else None
+        self._check = None if isinstance(check, dict) else check
+        self._rule = _rule_text(lo, hi, lo_open, note, choices)
+
+    def check(self, v):
+        """True, or the reason the value is refused ("must be 1..50")."""
+        if self._check is not None:
+            verdict = self._check(v)
+            if verdict is not True:
+                return verdict
+        if self.choices is not None and v not in self.choices:
+            return self._rule
+        if self.lo is not None and not isinstance(v, list):
+            low_ok = v > self.lo if self.lo_open else v >= self.lo
+            if not low_ok or (self.hi is not None and v > self.hi):
+                return self._rule
+        return True
+
+
+def _rule_text(lo, hi, lo_open, note, choices):
+    if choices is not None:
+        quoted = ["'%s'" % c if isinstance(c, str) else str(c) for c in choices]
+        return "must be " + (", ".join(quoted[:-1]) + " or " + quoted[-1] if len(quoted) > 1 else quoted[0])
+    if lo is None:
+        return ""
+    if hi is None:
+        text = "must be >= %g" % lo
+    elif lo_open:
+        text = "must be in (%g, %g]" % (lo, hi)
+    else:
+        text = "must be %g..%g" % (lo, hi)
+    return text + (" (%s)" % note if note else "")
+
+
 _MOTION = {
-    "bvh": (str, None, None),            # a BVH file (imported through Blender)
-    "skeleton": (str, None, None),       # or a 2D skeleton NPZ (docs/skeleton-format.md)
-    "armature": (str, None, None),       # an armature in the open .blend (UI / headless with a .blend)
-    "action": (str, None, None),
-    "frames": (str, None, None),         # frame range in the motion's own frames, e.g. "1-64"
-    "skip_tpose": (bool, True, None),
-    "name": (str, None, None),
+    "bvh": Field(str, doc="a BVH file (read with numpy by toonsynth, through Blender by the add-on)"),
+    "skeleton": Field(str, doc="or a 2D skeleton NPZ (docs/skeleton-format.md)"),
+    "armature": Field(str, doc="or an armature in the open .blend (the panel, headless with a .blend)"),
+    "action": Field(str, doc="the armature's action (default: its current one)"),
+    "frames": Field(str, doc="frame range in the motion's own frames, e.g. 1-64"),
+    "skip_tpose": Field(bool, True, doc="drop the leading T-pose reference frames"),
+    "name": Field(str, doc="used in {target}; default: the file name"),
 }
 
 _SCHEMA = {
-    "version": (int, FORMAT_VERSION, lambda v: v == FORMAT_VERSION or "must be %d" % FORMAT_VERSION),
-    "source": (dict, None, _MOTION),
-    "targets": (list, None, _MOTION),
-    "exemplar": (str, None, None),
-    "puppet": (str, None, None),
-    "camera": (str, "auto", lambda v: v in ("auto", "scene") or "must be 'auto' or 'scene'"),
-    "in_place": (bool, True, None),      # remove the pelvis' travel: the character walks on the spot
-    "resolution": (list, [1024, 1024], lambda v: (len(v) == 2 and all(isinstance(x, int) and 16 <= x <= 16384 for x in v))
-                   or "must be [width, height], integers 16..16384"),
-    "fps": ((int, float), 24, lambda v: 0 < v <= 240 or "must be in (0, 240]"),
-    "frame_range": (str, None, None),    # target frames to synthesize, e.g. "1-100,120"; default all
-    "N": (int, 4, lambda v: 1 <= v <= 50 or "must be 1..50"),
-    "cyclic_source": (bool, False, None),  # the source is a loop: windows wrap around its ends
-    "split_body": (bool, False, None),     # upper and lower body matched (and their layers blended) separately
-    "guide_weights": (dict, None, {
-        "seg": ((int, float), 2.0, lambda v: v >= 0 or "must be >= 0"),
-        "app": ((int, float), 1.0, lambda v: v >= 0 or "must be >= 0"),
+    "version": Field(int, FORMAT_VERSION, choices=(FORMAT_VERSION,), doc="format version of this file"),
+    "source": Field(dict, None, _MOTION, doc="the source motion S_o the exemplar frames were painted over"),
+    "targets": Field(list, None, _MOTION, doc="target motions T_o to synthesize"),
+    "exemplar": Field(str, doc="folder of painted, segmented source frames S_s"),
+    "puppet": Field(str, doc="the template puppet P folder"),
+    "camera": Field(str, "auto", choices=("auto", "scene"),
+                    doc="automatic orthographic side view framing all motions, or the .blend's scene camera"),
+    "in_place": Field(bool, True, doc="remove the pelvis' travel: the character walks on the spot"),
+    "resolution": Field(list, [1024, 1024], lambda v: (len(v) == 2 and all(isinstance(x, int) and 16 <= x <= 16384
+                                                                           for x in v))
+                        or "must be [width, height], integers 16..16384", lo=16, hi=16384, doc="output pixels"),
+    "fps": Field((int, float), 24, lo=0, hi=240, lo_open=True, doc="output frame rate; mocap is resampled to it"),
+    "frame_range": Field(str, doc="target frames to synthesize, e.g. 1-100,120; default all"),
+    "N": Field(int, 4, lo=1, hi=50, native=("SearchOptions", "window_radius"),
+               doc="half window of the motion search: sub-sequences of 2N+1 poses (paper: 4)"),
+    "cyclic_source": Field(bool, False, native=("SearchOptions", "cyclic_source"),
+                           doc="the source is a loop: windows wrap around its ends"),
+    "split_body": Field(bool, False, native=("StyleTransferOptions", "split_body"),
+                        doc="upper and lower body matched (and their layers blended) separately"),
+    "guide_weights": Field(dict, None, {
+        "seg": Field((int, float), 2.0, lo=0, doc="weight of G_seg in the synthesis (paper: 2)"),
+        "app": Field((int, float), 1.0, lo=0, doc="weight of G_app in the synthesis (paper: 1)"),
     }),
-    "smoothing": (dict, None, {
-        "sigma_space": ((int, float), 5.0, lambda v: 0 <= v <= 100 or "must be 0..100"),
-        "sigma_intensity": ((int, float), 1.0, lambda v: 0 < v <= 255 or "must be in (0, 255]"),
+    "smoothing": Field(dict, None, {
+        "sigma_space": Field((int, float), 5.0, lo=0, hi=100, native=("GuideOptions", "sigma_space"),
+                             doc="blur of G_app in pixels within each body part: more = more boiling"),
     }),
-    "foot_contacts": (bool, True, None),
+    "foot_contacts": Field(bool, True, native=("StyleTransferOptions", "foot_contacts"),
+                           doc="keep planted feet planted after stylization"),
     # What the target frames' puppet is made of (the paper's ablation, docs/blend-render.md): the template
     # posed by the skeleton, + ARAP blend of P_d, + residual P_r, + the painted texture P_t (full).
-    "blend": (str, "full", lambda v: v in ("skeleton", "arap", "residual", "full")
-              or "must be 'skeleton', 'arap', 'residual' or 'full'"),
-    # Layered ARAP registration (docs/puppet.md): pushes per pyramid level. 20 instead of the native 50:
-    # measured at 1024² it halves the time with the endpoint error still under 1 px (docs/benchmarks.md).
-    "registration": (dict, None, {
-        "max_iterations": (int, 20, lambda v: 1 <= v <= 500 or "must be 1..500"),
+    "blend": Field(str, "full", choices=("skeleton", "arap", "residual", "full"),
+                   doc="what the new frames' guides are made of (the paper's ablation)"),
+    "registration": Field(dict, None, {
+        # Layered ARAP registration (docs/puppet.md): pushes per pyramid level. Measured at 1024² 20
+        # halves the time of the native 50 with the endpoint error still under 1 px (docs/benchmarks.md).
+        "max_iterations": Field(int, 20, lo=1, hi=500, native=("RegistrationParams", "max_iterations"),
+                                native_differs="half the analysis time, endpoint error still under 1 px",
+                                doc="layered-ARAP pushes per pyramid level at most"),
         # Each layer first fitted to its painted layer as a whole (affine), kept as its reference shape
         # (docs/puppet.md). Off: the skeleton's start and rigid shape matching only.
-        "affine_start": (bool, True, None),
+        "affine_start": Field(bool, True, native=("RegistrationParams", "affine_start"),
+                              doc="fit each layer to its painted layer as a whole first"),
     }),
-    # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds (3, EbSynth 6) and PatchMatch
-    # passes (2, EbSynth 4) than EbSynth: ToonSynth's two guides pin the texture, and frames made so look
-    # the same side by side at a third of the time (docs/benchmarks.md, End to end).
-    "synthesis": (dict, None, {
-        "patch_size": (int, 5, lambda v: v >= 3 and v % 2 == 1 or "must be odd and >= 3"),
-        "uniformity": ((int, float), 3500.0, lambda v: v >= 0 or "must be >= 0"),
-        "search_vote_iters": (int, 3, lambda v: 1 <= v <= 50 or "must be 1..50"),
-        "patchmatch_iters": (int, 2, lambda v: 1 <= v <= 50 or "must be 1..50"),
-        "max_voted_frames": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all 2N+1)"),
+    # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds and PatchMatch passes than
+    # EbSynth: ToonSynth's two guides pin the texture, and frames made so look the same side by side
+    # at a third of the time (docs/benchmarks.md, End to end).
+    "synthesis": Field(dict, None, {
+        "patch_size": Field(int, 5, lambda v: v >= 3 and v % 2 == 1 or "must be odd and >= 3",
+                            native=("SynthesisParams", "patch_size"), doc="patch side of the guided synthesis"),
+        "uniformity": Field((int, float), 3500.0, lo=0, native=("SynthesisParams", "uniformity"),
+                            doc="how evenly the exemplar's texture is used (EbSynth's scale)"),
+        "search_vote_iters": Field(int, 3, lo=1, hi=50, native=("SynthesisParams", "search_vote_iters"),
+                                   native_differs="EbSynth's 6; two guides look the same at 3 in under half "
+                                                  "the time",
+                                   doc="search/vote rounds per pyramid level"),
+        "patchmatch_iters": Field(int, 2, lo=1, hi=50, native=("SynthesisParams", "patchmatch_iters"),
+                                  native_differs="EbSynth's 4", doc="PatchMatch passes per search"),
+        "max_voted_frames": Field(int, 0, lo=0, note="0 = all 2N+1",
+                                  doc="use only the heaviest voted exemplar frames (0 = all)"),
     }),
-    "seed": (int, 0, lambda v: v >= 0 or "must be >= 0"),
-    "workers": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all cores)"),
-    "cache": (str, None, None),
-    "output": (dict, None, {
-        "pattern": (str, "out/{target}/####.png", lambda v: "#" in v or "needs a #### frame number"),
-        "bits": (int, 8, lambda v: v in (8, 16, 32) or "must be 8, 16 or 32"),
-        "guides": (bool, False, None),
-        "overlay": (bool, False, None),
-        "contact_sheet": (bool, True, None),
-        "preview": (bool, True, None),
+    "seed": Field(int, 0, lo=0, doc="every random choice derives from it"),
+    "workers": Field(int, 0, lo=0, note="0 = all cores", doc="frames rendered at once (0 = one per CPU)"),
+    "cache": Field(str, doc="where the analysed style-aware puppet is kept (default: cache/)"),
+    "output": Field(dict, None, {
+        "pattern": Field(str, "out/{target}/####.png", lambda v: "#" in v or "needs a #### frame number",
+                         doc="{target} = target name, #### = zero-padded frame"),
+        "bits": Field(int, 8, choices=(8, 16, 32), doc="PNG/TIFF 8 or 16; EXR 16 (half) or 32"),
+        "guides": Field(bool, False, doc="also write G_seg and G_app per frame"),
+        "overlay": Field(bool, False, doc="also write the stylized skeleton drawn over each frame"),
+        "contact_sheet": Field(bool, True, doc="a PNG comparing target skeleton, baseline and result"),
+        "preview": Field(bool, True, doc="an MP4 preview (needs ffmpeg)"),
         # Frames already on disk: re-render those rendered with other settings, all, or none.
-        "existing": (str, "changed", lambda v: v in ("changed", "overwrite", "keep")
-                     or "must be 'changed', 'overwrite' or 'keep'"),
+        "existing": Field(str, "changed", choices=("changed", "overwrite", "keep"),
+                          doc="frames already on disk: re-render changed ones, all, or none"),
     }),
 }
+
+# Keys that once were settings and no longer are: an old job file that sets one loads, with one warning
+# naming the key. sigma_intensity: G_app blurs each body part with the others masked out, so the joint
+# bilateral range sigma weighs only pixels of one G_seg colour (range kernel 1) and changes nothing.
+RETIRED = {
+    "smoothing.sigma_intensity": "no longer used: G_app blurs within each body part, where the range sigma "
+                                 "has no effect; remove it",
+}
+
+
+def field(dotted):
+    """The Field of a dotted job key ("N", "smoothing.sigma_space")."""
+    schema, f = _SCHEMA, None
+    for part in dotted.split("."):
+        f = schema[part]
+        schema = f.schema
+    return f
+
+
+def fields(schema=None, where=""):
+    """(dotted key, Field) of every leaf key of the job (motions' keys under "source.")."""
+    for key, f in (schema or _SCHEMA).items():
+        name = where + key
+        if f.schema is not None and f.types is dict:
+            yield from fields(f.schema, name + ".")
+        elif f.schema is not None:
+            yield from fields(f.schema, name + "[].")
+        else:
+            yield name, f
+
 
 IMAGE_FORMATS = {".png": (8, 16), ".tif": (8, 16), ".tiff": (8, 16), ".exr": (16, 32)}
 
@@ -102,35 +195,40 @@ def _type_name(t):
 def _check(value, schema, where, path):
     if not isinstance(value, dict):
         raise JobError("%s: %s must be an object" % (path, where or "the job"))
-    unknown = sorted(set(value) - set(schema))
+    prefix = where + "." if where else ""
+    for key in sorted(value):
+        if prefix + key in RETIRED and key not in schema:
+            print("toonsynth: %s: '%s%s' is %s" % (path, prefix, key, RETIRED[prefix + key]), file=sys.stderr,
+                  flush=True)
+    unknown = sorted(k for k in set(value) - set(schema) if prefix + k not in RETIRED)
     if unknown:
         raise JobError("%s: unknown key '%s%s' (known: %s)" % (
-            path, where + "." if where else "", unknown[0], ", ".join(sorted(schema))))
+            path, prefix, unknown[0], ", ".join(sorted(schema))))
     out = {}
-    for key, (types, default, check) in schema.items():
-        name = (where + "." if where else "") + key
+    for key, f in schema.items():
+        name = prefix + key
+        types = f.types
         if key not in value:
-            if isinstance(check, dict) and types is dict:
-                out[key] = _check({}, check, name, path)
+            if f.schema is not None and types is dict:
+                out[key] = _check({}, f.schema, name, path)
             else:
-                out[key] = default
+                out[key] = copy.deepcopy(f.default)
             continue
         v = value[key]
         ok = isinstance(v, types) and not (isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,)))
         if not ok:
             raise JobError("%s: '%s' must be %s, got %s" % (path, name, _type_name(types), json.dumps(v)))
-        if isinstance(check, dict):
+        if f.schema is not None:
             if types is list:
                 if not v:
                     raise JobError("%s: '%s' is empty" % (path, name))
-                out[key] = [_check(item, check, "%s[%d]" % (name, i), path) for i, item in enumerate(v)]
+                out[key] = [_check(item, f.schema, "%s[%d]" % (name, i), path) for i, item in enumerate(v)]
             else:
-                out[key] = _check(v, check, name, path)
+                out[key] = _check(v, f.schema, name, path)
         else:
-            if check is not None:
-                verdict = check(v)
-                if verdict is not True:
-                    raise JobError("%s: '%s' %s, got %s" % (path, name, verdict, json.dumps(v)))
+            verdict = f.check(v)
+            if verdict is not True:
+                raise JobError("%s: '%s' %s, got %s" % (path, name, verdict, json.dumps(v)))
             out[key] = v
     return out
 
@@ -205,8 +303,8 @@ def load_job(path):
 def override(job, key, value, setting):
     """Set a top-level job field from the command line (e.g. --workers), checked by the job's own rule;
     JobError naming the setting when the value is out of range."""
-    types, _, check = _SCHEMA[key]
-    verdict = check(value) if isinstance(value, types) else "has the wrong type"
+    f = _SCHEMA[key]
+    verdict = f.check(value) if isinstance(value, f.types) else "has the wrong type"
     if verdict is not True:
         raise JobError("%s %s: %s" % (setting, json.dumps(value), verdict))
     job[key] = value

@@ -9,7 +9,9 @@ import numpy as np
 from . import _native
 from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 
-WINDOW_RADIUS = 4  # N [paper]
+# The native structs' defaults (motion.hpp), read once: N [paper] and the planted-foot thresholds.
+_SEARCH, _FEET, _TRANSFER = _native.SearchOptions(), _native.FootContactOptions(), _native.StyleTransferOptions()
+WINDOW_RADIUS = _SEARCH.window_radius
 
 _LEG_NAMES = (("l_hip", "l_knee", "l_ankle", "l_toe"), ("r_hip", "r_knee", "r_ankle", "r_toe"))
 # Sub-skeleton matching: the halves share pelvis and spine, where their differences are blended.
@@ -41,7 +43,7 @@ def _indices_by_name(names, wanted, what):
 
 
 def search(source, target, *, parents=None, names=None, target_parents=None, target_names=None,
-           window_radius=WINDOW_RADIUS, cyclic_source=False, joint_weights=None, window_weights=None,
+           window_radius=WINDOW_RADIUS, cyclic_source=_SEARCH.cyclic_source, joint_weights=None, window_weights=None,
            progress=None, cancel=None):
     """Best source frame for every target frame: ``(best_source (T,) int32, distance (T,) px^2)``.
 
@@ -57,7 +59,7 @@ def search(source, target, *, parents=None, names=None, target_parents=None, tar
                                  window_weights=window_weights, progress=progress, cancel=cancel)
 
 
-def vote(best_source, source_frames, *, window_radius=WINDOW_RADIUS, cyclic_source=False, taper=False):
+def vote(best_source, source_frames, *, window_radius=WINDOW_RADIUS, cyclic_source=_SEARCH.cyclic_source, taper=False):
     """Weighted source frames per target frame: ``(source (T, 2N+1) int32, weight (T, 2N+1))``.
 
     Rows are sorted by weight (descending), padded with source -1 and weight 0; weights sum to 1.
@@ -71,8 +73,8 @@ def pose_differences(stylized, original, *, parents=None):
     return _native.pose_differences(stylized, original, _skeleton(parents, None)[0])
 
 
-def detect_foot_contacts(frames, *, parents=None, names=None, legs=None, max_speed=0.03, max_height=0.1,
-                         min_frames=2):
+def detect_foot_contacts(frames, *, parents=None, names=None, legs=None, max_speed=_FEET.max_speed,
+                         max_height=_FEET.max_height, min_frames=_FEET.min_frames):
     """Planted-foot phases ``(P, 3)`` int32 rows ``(leg, first, last)``; ``legs`` (L, 4) hip, knee, ankle, toe."""
     parents, names = _skeleton(parents, names)
     legs = _legs(legs, names)
@@ -92,10 +94,11 @@ def _legs(legs, names):
 
 
 def transfer_style(source, source_stylized, target, *, parents=None, names=None, target_parents=None,
-                   target_names=None, window_radius=WINDOW_RADIUS, cyclic_source=False, joint_weights=None,
-                   window_weights=None, taper=False, length_mode="difference", root_scale=1.0,
-                   min_length=1e-6, foot_contacts=True, legs=None, max_speed=0.03, max_height=0.1,
-                   min_frames=2, blend_frames=2, split_body=False, upper_joints=None, lower_joints=None,
+                   target_names=None, window_radius=WINDOW_RADIUS, cyclic_source=_SEARCH.cyclic_source,
+                   joint_weights=None, window_weights=None, taper=False, length_mode="difference", root_scale=1.0,
+                   min_length=1e-6, foot_contacts=_TRANSFER.foot_contacts, legs=None, max_speed=_FEET.max_speed,
+                   max_height=_FEET.max_height, min_frames=_FEET.min_frames, blend_frames=_FEET.blend_frames,
+                   split_body=_TRANSFER.split_body, upper_joints=None, lower_joints=None,
                    progress=None, cancel=None):
     """Stylize the target motion T_o with the source pair S_o (``source``), S_p (``source_stylized``).
 
@@ -123,8 +126,9 @@ def transfer_style(source, source_stylized, target, *, parents=None, names=None,
         cancel=cancel)
 
 
-def plant_feet(target, stylized, *, ground_travel=None, parents=None, names=None, legs=None, max_speed=0.03,
-               max_height=0.1, min_frames=2, blend_frames=2, reach_tolerance=0.25, reach_passes=12):
+def plant_feet(target, stylized, *, ground_travel=None, parents=None, names=None, legs=None,
+               max_speed=_FEET.max_speed, max_height=_FEET.max_height, min_frames=_FEET.min_frames,
+               blend_frames=_FEET.blend_frames, reach_tolerance=0.25, reach_passes=12):
     """Feet planted in the target stay planted in the stylized result, in the ground frame:
     ``(stylized (T, J, 2), contacts (P, 3))``.
 

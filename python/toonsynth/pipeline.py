@@ -57,8 +57,7 @@ def _analyze(job, skels, analyzer, force=False, frames=None, progress=None, canc
     only = set(frame_ranges.parse_frame_range(frames)) if frames else None
     cache = os.path.join(job["cache"], "style_puppet")
     return analysis.analyze(job["puppet"], job["exemplar"], skels["source"].joints, cache,
-                            workers=job["workers"], force=force, only_frames=only,
-                            registration=job["registration"], analyzer=analyzer,
+                            workers=job["workers"], force=force, only_frames=only, analyzer=analyzer,
                             progress=progress, cancel=cancel)
 
 

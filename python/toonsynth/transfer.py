@@ -13,6 +13,7 @@ import numpy as np
 
 from . import _native, motion
 from .canonical import CANONICAL_PARENTS
+from .job import field as job_field
 
 MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
 
@@ -75,11 +76,14 @@ def full_stylized_source(source, painted, stylized_painted):
 class TargetRenderer:
     """Everything per puppet and exemplar that every target frame reuses."""
 
-    def __init__(self, analyzer, style, exemplar_paths, sigma_space=5.0, guide_weights=(2.0, 1.0), seed=0,
+    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, guide_weights=None, seed=0,
                  max_voted=None):
+        """sigma_space (G_app blur) and guide_weights (seg, app) default to the job's defaults."""
         self.analyzer = analyzer
         self.style = style
-        self.sigma_space = float(sigma_space)
+        self.sigma_space = float(job_field("smoothing.sigma_space").default if sigma_space is None else sigma_space)
+        if guide_weights is None:
+            guide_weights = (job_field("guide_weights.seg").default, job_field("guide_weights.app").default)
         self.guide_weights = [float(w) for w in guide_weights]
         self.seed = int(seed)
         self.max_voted = max_voted
@@ -117,8 +121,8 @@ class TargetRenderer:
 
     # -- motion ---------------------------------------------------------------------------------
 
-    def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False,
-                       split_body=False, ground_travel=None):
+    def stylize_motion(self, source, target, *, window_radius, foot_contacts, cyclic_source, split_body,
+                       ground_travel=None):
         """T_o -> (stylized T_p (T, J, 2), votes) via search + vote over S_o. votes: {"body": (vote_source,
         vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches).
         foot_contacts: planted feet stay planted in the ground frame (motion.plant_feet; ground_travel

@@ -149,3 +149,56 @@ def test_native_stages_read_frame_arrays_in_place_whatever_their_layout(register
         np.testing.assert_array_equal(again["deformed"][l], r["deformed"][l])
         np.testing.assert_array_equal(again["textures"][l], r["textures"][l])
     np.testing.assert_array_equal(wide, before)
+
+
+@pytest.fixture(scope="module")
+def small_cache(tmp_path_factory):
+    """A 256² synthetic puppet, one painted frame of it, analysed once into a cache."""
+    tmp = tmp_path_factory.mktemp("cache_key")
+    layers, joints = sp.make_synthetic_layers(256, 0)
+    puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows())
+    pdir = str(tmp / "puppet")
+    pf.save_puppet(pdir, puppet)
+    attach = {l["name"]: {puppet["joint_names"].index(j): p for j, p in l["attachments"].items()}
+              for l in puppet["layers"]}
+    frame = sp.deform_frame(layers, sp.synthetic_bones(joints), attach, seed=2)
+    os.makedirs(tmp / "exemplar" / "0000")
+    for name, rgba in frame["frame_layers"].items():
+        pf.write_rgba(str(tmp / "exemplar" / "0000" / (name + ".png")), rgba)
+    source = np.where(np.isfinite(frame["source_joints"]), frame["source_joints"], joints)[None]
+    exemplar, cache = str(tmp / "exemplar"), str(tmp / "cache")
+    analysis.analyze(pdir, exemplar, source, cache, workers=1, analyzer=analysis.Analyzer(pdir))
+    return pdir, exemplar, source, cache
+
+
+def _changed(value):
+    return (not value) if isinstance(value, bool) else value + 1 if isinstance(value, int) else value * 1.5 + 0.01
+
+
+def test_every_registration_setting_is_in_the_cache_key(small_cache):
+    pdir, exemplar, source, cache = small_cache
+    assert analysis.is_up_to_date(pdir, exemplar, source, cache, analysis.Analyzer(pdir))
+    fields = [k for k, v in vars(_native.RegistrationParams).items() if isinstance(v, property)]
+    assert len(fields) >= 16 and "max_iterations" in fields and "affine_max_stretch" in fields
+    stale = []
+    for key in fields:
+        an = analysis.Analyzer(pdir)
+        setattr(an.params, key, _changed(getattr(an.params, key)))  # set on the object the analysis reads
+        if analysis.is_up_to_date(pdir, exemplar, source, cache, an):
+            stale.append(key)
+    assert stale == [], "a changed registration setting left the cache 'up to date': %s" % stale
+    assert not analysis.is_up_to_date(pdir, exemplar, source, cache, analysis.Analyzer(pdir, cell_size=7))
+
+
+def test_a_changed_registration_setting_analyses_again(small_cache, tmp_path):
+    import shutil
+    pdir, exemplar, source, cache = small_cache
+    mine = str(tmp_path / "cache")
+    shutil.copytree(cache, mine)
+    said = []
+    an = analysis.Analyzer(pdir, registration={"max_iterations": 7})
+    analysis.analyze(pdir, exemplar, source, mine, workers=1, analyzer=an, progress=lambda f, t="": said.append(t))
+    assert said == ["analysed exemplar frame 0"]
+    said.clear()
+    analysis.analyze(pdir, exemplar, source, mine, workers=1, analyzer=an, progress=lambda f, t="": said.append(t))
+    assert said == ["analysis up to date"]

@@ -20,7 +20,7 @@ def write_job(tmp_path, **over):
 def test_defaults_filled_and_paths_resolved(tmp_path):
     j = job.load_job(write_job(tmp_path))
     assert j["N"] == 4 and j["guide_weights"] == {"seg": 2.0, "app": 1.0}
-    assert j["smoothing"]["sigma_space"] == 5.0 and j["smoothing"]["sigma_intensity"] == 1.0
+    assert j["smoothing"] == {"sigma_space": 5.0}
     assert j["source"]["skeleton"] == str(tmp_path / "in" / "src.npz")
     assert j["targets"][0]["name"] == "run"
     assert j["output"]["pattern"] == str(tmp_path / "out" / "{target}" / "####.png")
@@ -41,6 +41,13 @@ def test_defaults_filled_and_paths_resolved(tmp_path):
     ({"output": {"pattern": "in/exemplar/####.png"}}, "overlaps the input 'exemplar'"),
     ({"cache": "in/puppet/cache"}, "'cache'"),
     ({"blend": "fancy"}, "'blend' must be 'skeleton', 'arap', 'residual' or 'full'"),
+    ({"N": 0}, "'N' must be 1..50, got 0"),
+    ({"fps": 0}, "'fps' must be in (0, 240], got 0"),
+    ({"workers": -1}, "'workers' must be >= 0 (0 = all cores), got -1"),
+    ({"version": 2}, "'version' must be 1, got 2"),
+    ({"camera": "top"}, "'camera' must be 'auto' or 'scene', got \"top\""),
+    ({"output": {"pattern": "out/####.png", "bits": 12}}, "'output.bits' must be 8, 16 or 32, got 12"),
+    ({"smoothing": {"sigma_intensity": "x", "sigma": 1}}, "unknown key 'smoothing.sigma'"),
 ])
 def test_bad_jobs_name_the_field(tmp_path, over, needle):
     path = write_job(tmp_path, **over)
@@ -48,6 +55,16 @@ def test_bad_jobs_name_the_field(tmp_path, over, needle):
         job.load_job(path)
     msg = str(e.value)
     assert needle in msg and path in msg and "\n" not in msg
+
+
+def test_retired_sigma_intensity_loads_with_one_warning(tmp_path, capsys):
+    # A job written before smoothing.sigma_intensity was retired: it loads, says once that the key is
+    # ignored (naming the file and the key), and its other settings stand.
+    path = write_job(tmp_path, smoothing={"sigma_space": 3.0, "sigma_intensity": 1.0})
+    j = job.load_job(path)
+    assert j["smoothing"] == {"sigma_space": 3.0}
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and path in err[0] and "'smoothing.sigma_intensity'" in err[0] and "no longer used" in err[0]
 
 
 def test_unreadable_and_malformed_job_files(tmp_path):

@@ -295,14 +295,14 @@ def test_analysis_cache_is_reused_until_an_input_changes(demo_job, tmp_path):
     an = analysis.Analyzer(os.path.join(dst, "puppet"))
     frames = analysis.exemplar_frames(os.path.join(dst, "data", "exemplar", "layers"), an.layer_names, 12)
     joints = np.zeros((12, 18, 2))
-    before = analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {})
+    before = analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, an)
     p = frames[3][1][an.layer_names[0]]
     img = _native.read_image(p)
     img[0, 0, 0] ^= 1
     _native.write_image(p, img)
-    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {}) != before
-    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints + 1e-9, {}) != \
-        analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {})
+    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, an) != before
+    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints + 1e-9, an) != \
+        analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, an)
 
 
 def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):

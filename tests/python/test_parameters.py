@@ -1,0 +1,90 @@
+"""Every user parameter is defined once, in the job schema: its native struct's default agrees with it
+(or the schema says why it differs on purpose), the Python wrappers take the native defaults, and the
+job reference documents the schema's defaults. The panel's side is tests/blender/test_parameters_agree.py."""
+import os
+import re
+
+import pytest
+
+from toonsynth import _native, job, motion
+
+DOC = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "job-format.md")
+LINKED = [(key, f) for key, f in job.fields() if f.native is not None]
+
+
+def native_default(f):
+    cls, attr = f.native
+    return getattr(getattr(_native, cls)(), attr)
+
+
+def test_the_native_links_cover_the_style_parameters():
+    # The parameters the native stages read, each linked to its struct field (a link dropped from the
+    # schema would silently stop being checked).
+    assert {k for k, _ in LINKED} == {
+        "N", "cyclic_source", "split_body", "smoothing.sigma_space", "foot_contacts",
+        "registration.max_iterations", "registration.affine_start", "synthesis.patch_size",
+        "synthesis.uniformity", "synthesis.search_vote_iters", "synthesis.patchmatch_iters"}
+
+
+@pytest.mark.parametrize("key,f", LINKED, ids=[k for k, _ in LINKED])
+def test_job_default_agrees_with_the_native_struct(key, f):
+    native = native_default(f)
+    if f.native_differs:
+        # A deliberate difference (the job's default is measured to be the better one for its use):
+        # it must still be a difference, else the note is stale.
+        assert native != f.default, "%s: the native default is now the job's; drop native_differs" % key
+    else:
+        assert type(native) is type(f.default) or isinstance(f.default, float), key
+        assert native == f.default, "%s: job %r, native %s.%s %r" % (key, f.default, *f.native, native)
+
+
+def test_python_wrappers_take_the_native_defaults():
+    # The wrappers' own keyword defaults are the structs' (read once from the compiled module).
+    assert motion.WINDOW_RADIUS == _native.SearchOptions().window_radius == job.field("N").default
+    feet = _native.FootContactOptions()
+    for fn in (motion.detect_foot_contacts, motion.plant_feet):
+        kw = fn.__kwdefaults__
+        assert (kw["max_speed"], kw["max_height"], kw["min_frames"]) == (feet.max_speed, feet.max_height,
+                                                                         feet.min_frames)
+    kw = motion.transfer_style.__kwdefaults__
+    assert kw["window_radius"] == job.field("N").default
+    assert kw["foot_contacts"] == job.field("foot_contacts").default
+    assert kw["split_body"] == job.field("split_body").default
+    assert kw["cyclic_source"] == job.field("cyclic_source").default
+
+
+def _doc_defaults():
+    """{key: default text} from the reference table of docs/job-format.md."""
+    rows = {}
+    with open(DOC, encoding="utf-8") as f:
+        for line in f:
+            m = re.match(r"\| `([^`]+)`(?: / `\.(\w+)`)? \| [^|]+ \| ([^|]+) \|", line)
+            if m:
+                rows[m.group(1)] = m.group(3).strip()
+                if m.group(2):  # guide_weights.seg / .app: "2 / 1"
+                    first, second = rows[m.group(1)].split(" / ")
+                    rows[m.group(1)] = first
+                    rows[m.group(1).rsplit(".", 1)[0] + "." + m.group(2)] = second
+    return rows
+
+
+def _as_doc(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    if isinstance(value, list):
+        return "[%s]" % ", ".join(str(v) for v in value)
+    return str(value)
+
+
+def test_the_job_reference_documents_every_key_with_its_default():
+    rows = _doc_defaults()
+    top = [(k, f) for k, f in job.fields() if not k.startswith(("source.", "targets[]."))]
+    assert {k for k, _ in top} - set(rows) == set(), "keys the reference table lacks"
+    assert set(rows) - {k for k, _ in top} - {"source", "targets"} == set(), "documented keys the job lacks"
+    for key, f in top:
+        if f.default is None:
+            continue
+        text = rows[key].strip("`\"")
+        assert text == _as_doc(f.default), "%s: docs say %s, the schema %r" % (key, rows[key], f.default)
