@@ -821,11 +821,4 @@ _classes = (TOONSYNTH_OT_export_guides, TOONSYNTH_OT_create_puppet, TOONSYNTH_OT
             TOONSYNTH_OT_target_remove)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)

@@ -3,42 +3,27 @@ import json
 
 import bpy
 
-from . import native_status
+from .panel import SidebarPanel
 
 
-class _ToonSynthTab:
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "ToonSynth"
-
-    @classmethod
-    def poll(cls, context):
-        return native_status.native_error() is None
-
-
-class TOONSYNTH_PT_paint(_ToonSynthTab, bpy.types.Panel):
+class TOONSYNTH_PT_paint(SidebarPanel, bpy.types.Panel):
     bl_label = "Paint in Grease Pencil"
-    bl_idname = "TOONSYNTH_PT_paint"
     bl_order = 10
 
     def draw(self, context):
-        col = self.layout.column()
-        running = context.scene.toonsynth.running
-        col.enabled = not running
+        col = self._column(context)
         col.operator("toonsynth.setup_painting", icon="OUTLINER_OB_GREASEPENCIL")
         col.label(text="Draw each body part on its layer; key frame f = source frame f-1", icon="INFO")
         col.operator("toonsynth.export_gp_exemplar", icon="EXPORT")
 
 
-class TOONSYNTH_PT_review(_ToonSynthTab, bpy.types.Panel):
+class TOONSYNTH_PT_review(SidebarPanel, bpy.types.Panel):
     bl_label = "Review Registration"
-    bl_idname = "TOONSYNTH_PT_review"
     bl_order = 11
 
     def draw(self, context):
         rs = context.scene.toonsynth_review
-        col = self.layout.column()
-        col.enabled = not context.scene.toonsynth.running
+        col = self._column(context)
         row = col.row(align=True)
         row.operator("toonsynth.review_registration", text="", icon="TRIA_LEFT").step = -1
         row.operator("toonsynth.review_registration", icon="HIDE_OFF").step = 0
@@ -65,25 +50,16 @@ class TOONSYNTH_PT_review(_ToonSynthTab, bpy.types.Panel):
         row.operator("toonsynth.reanalyze_frame", icon="FILE_REFRESH")
 
 
-class TOONSYNTH_PT_results(_ToonSynthTab, bpy.types.Panel):
+class TOONSYNTH_PT_results(SidebarPanel, bpy.types.Panel):
     bl_label = "Results in Scene"
-    bl_idname = "TOONSYNTH_PT_results"
     bl_order = 12
 
     def draw(self, context):
-        col = self.layout.column()
-        col.enabled = not context.scene.toonsynth.running
+        col = self._column(context)
         col.operator("toonsynth.show_results", icon="IMAGE_DATA")
 
 
 _classes = (TOONSYNTH_PT_paint, TOONSYNTH_PT_review, TOONSYNTH_PT_results)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)

@@ -487,11 +487,4 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
 _classes = (TOONSYNTH_OT_setup_painting, TOONSYNTH_OT_export_gp_exemplar)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)

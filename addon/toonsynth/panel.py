@@ -28,15 +28,29 @@ class TOONSYNTH_UL_targets(bpy.types.UIList):
         split.prop(item, "enabled", text="")
 
 
-class _Sub:
+class SidebarPanel:
+    """A panel of the ToonSynth tab in the 3D Viewport sidebar, shown once the compiled module loads."""
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "ToonSynth"
-    bl_parent_id = "TOONSYNTH_PT_main"
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.bl_idname = cls.__name__  # a panel's id is its class name, written once
 
     @classmethod
     def poll(cls, context):
         return native_status.native_error() is None
+
+    def _column(self, context):
+        """The panel's column, disabled while a job runs: settings stay put while a job uses them."""
+        col = self.layout.column()
+        col.enabled = background.running() is None
+        return col
+
+
+class _Sub(SidebarPanel):
+    bl_parent_id = "TOONSYNTH_PT_main"
 
     def _layout(self, context):
         layout = self.layout
@@ -81,7 +95,6 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
 
 class TOONSYNTH_PT_source(_Sub, bpy.types.Panel):
     bl_label = "Source"
-    bl_idname = "TOONSYNTH_PT_source"
 
     def draw(self, context):
         layout, s = self._layout(context)
@@ -96,7 +109,6 @@ class TOONSYNTH_PT_source(_Sub, bpy.types.Panel):
 
 class TOONSYNTH_PT_camera_output(_Sub, bpy.types.Panel):
     bl_label = "Camera & Output"
-    bl_idname = "TOONSYNTH_PT_camera_output"
 
     def draw(self, context):
         layout, s = self._layout(context)
@@ -122,7 +134,6 @@ class TOONSYNTH_PT_camera_output(_Sub, bpy.types.Panel):
 
 class TOONSYNTH_PT_exemplar(_Sub, bpy.types.Panel):
     bl_label = "Exemplar & Puppet"
-    bl_idname = "TOONSYNTH_PT_exemplar"
 
     def draw(self, context):
         layout, s = self._layout(context)
@@ -137,7 +148,6 @@ class TOONSYNTH_PT_exemplar(_Sub, bpy.types.Panel):
 
 class TOONSYNTH_PT_targets(_Sub, bpy.types.Panel):
     bl_label = "Targets"
-    bl_idname = "TOONSYNTH_PT_targets"
 
     def draw(self, context):
         layout, s = self._layout(context)
@@ -161,7 +171,6 @@ class TOONSYNTH_PT_targets(_Sub, bpy.types.Panel):
 
 class TOONSYNTH_PT_style(_Sub, bpy.types.Panel):
     bl_label = "Style"
-    bl_idname = "TOONSYNTH_PT_style"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
@@ -180,7 +189,6 @@ class TOONSYNTH_PT_style(_Sub, bpy.types.Panel):
 
 class TOONSYNTH_PT_render(_Sub, bpy.types.Panel):
     bl_label = "Render"
-    bl_idname = "TOONSYNTH_PT_render"
 
     def draw(self, context):
         layout, s = self._layout(context)
@@ -229,13 +237,14 @@ _classes = (TOONSYNTH_UL_targets, TOONSYNTH_PT_main, TOONSYNTH_PT_source, TOONSY
             TOONSYNTH_PT_exemplar, TOONSYNTH_PT_targets, TOONSYNTH_PT_style, TOONSYNTH_PT_render)
 
 
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
+
+
 def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
+    _register_classes()
     bpy.types.STATUSBAR_HT_header.append(draw_status_bar)
 
 
 def unregister():
     bpy.types.STATUSBAR_HT_header.remove(draw_status_bar)
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+    _unregister_classes()

@@ -253,9 +253,11 @@ class ToonSynthPreferences(bpy.types.AddonPreferences):
 _classes = (ToonSynthTarget, ToonSynthSettings, ToonSynthPreferences)
 
 
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
+
+
 def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
+    _register_classes()
     bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
     # Written (rarely) only to have Blender redraw the window, the status bar included: Python cannot tag
     # the status bar (a global area) for redraw by itself.
@@ -265,5 +267,4 @@ def register():
 def unregister():
     del bpy.types.WindowManager.toonsynth_redraw
     del bpy.types.Scene.toonsynth
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+    _unregister_classes()

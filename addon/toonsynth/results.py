@@ -129,11 +129,4 @@ class TOONSYNTH_OT_show_results(operators._Reporting, bpy.types.Operator):
 _classes = (TOONSYNTH_OT_show_results,)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)

@@ -285,13 +285,14 @@ _classes = (ToonSynthReviewSettings, TOONSYNTH_OT_review_registration, TOONSYNTH
             TOONSYNTH_OT_reanalyze_frame)
 
 
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
+
+
 def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
+    _register_classes()
     bpy.types.Scene.toonsynth_review = PointerProperty(type=ToonSynthReviewSettings)
 
 
 def unregister():
     del bpy.types.Scene.toonsynth_review
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+    _unregister_classes()

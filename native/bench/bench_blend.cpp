@@ -21,7 +21,7 @@ struct Scene {
   cv::Size size{kSize, kSize};
 };
 
-// Canonical joints (DESIGN/common brief order) of a standing figure in a 1024 x 1024 template.
+// Canonical joints (the order of python/toonsynth/canonical.py) of a standing figure in a 1024 x 1024 template.
 MeshVertices template_skeleton() {
   MeshVertices j(18, 2);
   j << 512, 560, 512, 420, 512, 280, 512, 170,  // pelvis spine neck head

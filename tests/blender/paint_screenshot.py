@@ -16,48 +16,17 @@ import time
 
 import bpy
 
-TAB_STEPS = 3  # Ctrl+wheel steps from the sidebar's first tab: Item, Tool, View, ToonSynth
 OUT_DIR, ADDON_DIR = sys.argv[sys.argv.index("--") + 1:][:2]
-sys.path.insert(0, ADDON_DIR)
-import addon_utils  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from ui_driver import (after as _next, enable_addon, open_toonsynth_tab, screenshot,  # noqa: E402
+                       settings as _settings, view3d as _view3d, window as _window)
 
-addon_utils.enable("toonsynth", default_set=True, handle_error=None)
+enable_addon(ADDON_DIR)
 RESULT = {}
 
 
-def _step(fn):
-    def run():
-        try:
-            return fn()
-        except Exception:
-            import traceback
-            traceback.print_exc()
-            sys.stdout.flush()
-            os._exit(1)
-    return run
-
-
-def _next(fn, delay=0.2):
-    bpy.app.timers.register(_step(fn), first_interval=delay)
-
-
-def _window():
-    return bpy.context.window_manager.windows[0]
-
-
-def _view3d():
-    view3d = max((a for a in _window().screen.areas if a.type == "VIEW_3D"), key=lambda a: a.width * a.height)
-    return view3d, next(r for r in view3d.regions if r.type == "WINDOW"), next(r for r in view3d.regions if r.type == "UI")
-
-
-def _settings():
-    return bpy.context.scene.toonsynth
-
-
 def _shoot(name):
-    win = _window()
-    with bpy.context.temp_override(window=win, area=win.screen.areas[0]):
-        bpy.ops.screen.screenshot(filepath=os.path.join(OUT_DIR, name))
+    screenshot(os.path.join(OUT_DIR, name))
 
 
 def show_sidebar():
@@ -85,13 +54,7 @@ def open_tab():
 
 
 def wheel_tabs():
-    """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
-    win = _window()
-    view3d, region, sidebar = _view3d()
-    x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
-    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-    for _ in range(TAB_STEPS):
-        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
+    open_toonsynth_tab()
     _next(scroll_to_paint_panels, 0.5)
 
 

@@ -10,7 +10,8 @@ import pytest
 from bpy_extras.object_utils import world_to_camera_view
 from mathutils import Vector
 
-from test_headless_job import _camera_from_projection
+from conftest import enable_addon
+from test_ui_operators import _setup_scene, demo  # noqa: F401 (demo: the fixture)
 
 SIZE = 128
 
@@ -21,46 +22,22 @@ def _pixel(scene, cam, world):
     return np.array([p.x * scene.render.resolution_x, (1.0 - p.y) * scene.render.resolution_y])
 
 
-def _enable_addon():
-    """Another module's read_factory_settings disables add-ons for the rest of the session: enable it again."""
-    import addon_utils
-    if not hasattr(bpy.types.Scene, "toonsynth"):
-        assert addon_utils.enable("toonsynth", default_set=True, handle_error=None) is not None
+def _unpainted_scene(demo, out_name):
+    """The demo scene with no exemplar yet, output into tmp/out_name: its settings."""
+    if not hasattr(bpy.types.Scene, "toonsynth"):  # another module's read_factory_settings disabled it
+        enable_addon()
+    return _setup_scene(*demo, out_name, exemplar=False)
 
 
-def _setup_scene(tmp, data, manifest, out_name="out"):
-    _enable_addon()
-    from toonsynth import bvh_import
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    _camera_from_projection(scene, manifest["projection"], SIZE, SIZE)
-    source = bvh_import.import_bvh(os.path.join(data, manifest["source"]["bvh"]))
-    source.name = "Walk"
-    target = bvh_import.import_bvh(os.path.join(data, manifest["targets"][1]["bvh"]))
-    target.name = "Run"
-    target.animation_data.action.name = "run"
-    s = scene.toonsynth
-    s.source_armature, s.source_action = source, source.animation_data.action
-    s.skip_tpose, s.camera_mode, s.in_place = False, "SCENE", False
-    s.resolution_x = s.resolution_y = SIZE
-    s.fps = manifest["fps"]
-    s.output_dir = str(tmp / out_name)
-    s.exemplar_dir = ""
-    s.puppet_dir = ""
-    s.puppet_layers = ",".join(l["name"] for l in manifest["template"]["layers"])
-    bpy.context.view_layer.objects.active = target
-    assert bpy.ops.toonsynth.target_add() == {"FINISHED"}
-    s.frame_range = "1-2"
-    return s
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory, addon):
-    from toonsynth.core.demo import write_demo
-    tmp = tmp_path_factory.mktemp("paint")
-    data = str(tmp / "data")
-    manifest = write_demo(data, size=SIZE, seed=5, frames=12, every=3, workers=1)
-    return tmp, data, manifest
+def _painting_scene(demo, out_name):
+    """The demo scene with no exemplar yet, set up for painting: (settings, scene, Grease Pencil object,
+    layer names back to front)."""
+    from toonsynth import painting
+    manifest = demo[2]
+    s = _unpainted_scene(demo, out_name)
+    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
+    return (s, bpy.context.scene, bpy.data.objects[painting.GP_OBJECT],
+            [l["name"] for l in manifest["template"]["layers"]])
 
 
 def _plane_point(obj, px, scene):
@@ -98,11 +75,7 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
     from toonsynth.core.puppet_file import read_rgba
     from toonsynth.core.stroke_raster import linear_to_srgb
     tmp, data, manifest = demo
-    s = _setup_scene(tmp, data, manifest, "strokes")
-    scene = bpy.context.scene
-    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
-    obj = bpy.data.objects[painting.GP_OBJECT]
-    names = [l["name"] for l in manifest["template"]["layers"]]
+    s, scene, obj, names = _painting_scene(demo, "strokes")
     assert [l.info for l in obj.data.layers] == names  # back to front, as the puppet stacks them
     assert obj.data.use_onion_skinning and (scene.frame_start, scene.frame_end) == (1, manifest["source"]["frames"])
     bg = scene.camera.data.background_images[0]
@@ -207,13 +180,8 @@ def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
 @pytest.fixture(scope="module")
 def gp_analysed(demo):
     """The demo exemplar redrawn in Grease Pencil, exported, made into a puppet and analysed."""
-    from toonsynth import painting
     tmp, data, manifest = demo
-    s = _setup_scene(tmp, data, manifest, "gp")
-    scene = bpy.context.scene
-    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
-    obj = bpy.data.objects[painting.GP_OBJECT]
-    names = [l["name"] for l in manifest["template"]["layers"]]
+    s, scene, obj, names = _painting_scene(demo, "gp")
     painted = sorted(int(d) for d in os.listdir(os.path.join(data, "exemplar", "layers")) if d.isdigit())
     truth = _paint_demo_frames_in_gp(obj, scene, data, names, painted)
     assert bpy.ops.toonsynth.export_gp_exemplar() == {"FINISHED"}
@@ -348,7 +316,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
 def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error(demo):
     from toonsynth import painting
     tmp, data, manifest = demo
-    _setup_scene(tmp, data, manifest, "bad")
+    _unpainted_scene(demo, "bad")
     with pytest.raises(RuntimeError, match=r"Grease Pencil: no 'ToonSynth Painting' object: use Set Up Painting first"):
         bpy.ops.toonsynth.export_gp_exemplar()
     assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}

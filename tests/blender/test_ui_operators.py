@@ -13,9 +13,10 @@ from test_headless_job import _camera_from_projection
 SIZE = 128
 
 
-def _setup_scene(tmp, data, manifest):
+def _setup_scene(tmp, data, manifest, out_name="out", exemplar=True):
     """Source walk and target run imported from the demo BVHs, a scene camera seeing them as the
-    exemplar was painted, and the panel settings pointing at the demo's exemplar."""
+    exemplar was painted, and the panel settings pointing at the demo's exemplar (or at none) and at
+    the output folder tmp/out_name."""
     from toonsynth import bvh_import
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -30,8 +31,8 @@ def _setup_scene(tmp, data, manifest):
     s.skip_tpose, s.camera_mode, s.in_place = False, "SCENE", False
     s.resolution_x = s.resolution_y = SIZE
     s.fps = manifest["fps"]
-    s.exemplar_dir = os.path.join(data, "exemplar", "layers")
-    s.output_dir = str(tmp / "out")
+    s.exemplar_dir = os.path.join(data, "exemplar", "layers") if exemplar else ""
+    s.output_dir = str(tmp / out_name)
     s.puppet_dir = ""
     s.puppet_layers = ",".join(l["name"] for l in manifest["template"]["layers"])
     bpy.context.view_layer.objects.active = target

@@ -15,48 +15,16 @@ import threading
 
 import bpy
 
-TAB_STEPS = 3  # Ctrl+wheel steps from the sidebar's first tab: Item, Tool, View, ToonSynth
 OUT, ADDON_DIR = sys.argv[sys.argv.index("--") + 1:][:2]
-sys.path.insert(0, ADDON_DIR)
-import addon_utils  # noqa: E402
-
-addon_utils.enable("toonsynth", default_set=True, handle_error=None)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from frame_gate import hold_frames_after_the_first  # noqa: E402
+from ui_driver import (after as _next, enable_addon, open_toonsynth_tab, screenshot,  # noqa: E402
+                       settings as _settings, view3d as _view3d, window as _window)
 
+enable_addon(ADDON_DIR)
 RESULT = {}
 ESC_SEEN = threading.Event()  # set on the main thread once the modal operator has taken Esc
 HOLD = []
-
-
-def _step(fn):
-    """A timer callback that, when it fails, prints the error and exits 1 instead of hanging."""
-    def run():
-        try:
-            return fn()
-        except Exception:
-            import traceback
-            traceback.print_exc()
-            sys.stdout.flush()
-            os._exit(1)
-    return run
-
-
-def _next(fn, delay=0.2):
-    bpy.app.timers.register(_step(fn), first_interval=delay)
-
-
-def _window():
-    return bpy.context.window_manager.windows[0]
-
-
-def _sidebar():
-    view3d = max((a for a in _window().screen.areas if a.type == "VIEW_3D"), key=lambda a: a.width * a.height)
-    return view3d, next(r for r in view3d.regions if r.type == "UI")
-
-
-def _settings():
-    return bpy.context.scene.toonsynth
 
 
 def _output():
@@ -65,7 +33,7 @@ def _output():
 
 
 def _invoke_synthesize():
-    view3d, _ = _sidebar()
+    view3d = _view3d()[0]
     with bpy.context.temp_override(window=_window(), area=view3d):
         assert bpy.ops.toonsynth.synthesize("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
     assert _settings().running
@@ -94,7 +62,7 @@ def press_esc_after_first_frame():
     folder = _output()
     if not (os.path.isdir(folder) and any(f.endswith(".tif") for f in os.listdir(folder))):
         return 0.02  # the run cannot end before Esc: its other frames are held
-    view3d, _ = _sidebar()
+    view3d = _view3d()[0]
     x, y = view3d.x + view3d.width // 2, view3d.y + view3d.height // 2
     _window().event_simulate(type="ESC", value="PRESS", x=x, y=y)
     _next(wait_cancelled, 0.01)
@@ -115,7 +83,7 @@ def wait_cancelled():
 
 
 def preview():
-    view3d, _ = _sidebar()
+    view3d = _view3d()[0]
     view3d.spaces.active.show_region_ui = True
     with bpy.context.temp_override(window=_window(), area=view3d):
         bpy.ops.toonsynth.preview(show_in="BOTH")
@@ -123,15 +91,10 @@ def preview():
 
 
 def open_tab():
-    """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
+    """The sidebar's ToonSynth tab, the armatures framed, the preview zoomed in; then the screenshot."""
     win = _window()
-    view3d, sidebar = _sidebar()
-    # Over the tab strip at the sidebar's right edge (over a field, Ctrl+wheel would change its value).
-    x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
-    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-    for _ in range(TAB_STEPS):
-        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
-    region = next(r for r in view3d.regions if r.type == "WINDOW")
+    open_toonsynth_tab()
+    view3d, region, _ = _view3d()
     for obj in bpy.context.view_layer.objects:
         obj.select_set(obj.type == "ARMATURE")
     with bpy.context.temp_override(window=win, area=view3d, region=region):
@@ -145,9 +108,7 @@ def open_tab():
 
 
 def shoot():
-    win = _window()
-    with bpy.context.temp_override(window=win, area=win.screen.areas[0]):
-        bpy.ops.screen.screenshot(filepath=OUT)
+    screenshot(OUT)
     with open(os.path.splitext(OUT)[0] + ".json", "w") as f:
         json.dump(RESULT, f)
     bpy.ops.wm.quit_blender()

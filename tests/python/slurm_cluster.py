@@ -6,7 +6,7 @@ import socket
 import subprocess
 import time
 
-from farm_demo import cli_env
+from demo_jobs import cli_env
 
 
 def _free_port():

@@ -16,9 +16,8 @@ import sys
 import numpy as np
 import pytest
 
+from demo_jobs import make_demo_job
 from toonsynth import _native, pipeline
-from toonsynth.demo import write_demo
-from toonsynth.demo.job import make_puppet, write_job
 from toonsynth.job import load_job
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -29,16 +28,8 @@ SIZE = 64
 def demo(tmp_path_factory):
     """The good inputs: a 64² demo (8-frame walk), analysed once (its cache is copied into each case)."""
     out = str(tmp_path_factory.mktemp("good"))
-    write_demo(os.path.join(out, "data"), size=SIZE, seed=2, frames=8, workers=1)
-    manifest = make_puppet(os.path.join(out, "data"), os.path.join(out, "puppet"))
-    path = write_job(out, manifest, SIZE)
-    with open(path) as f:
-        job = json.load(f)
-    job["workers"] = 1
-    job["N"] = 2          # windows of 2N+1 = 5 frames fit the 8-frame walk
-    job["output"].update(preview=False, contact_sheet=False)
-    with open(path, "w") as f:
-        json.dump(job, f)
+    # N = 2: windows of 2N+1 = 5 frames fit the 8-frame walk.
+    path = make_demo_job(out, SIZE, 2, 8, workers=1, N=2, output={"preview": False, "contact_sheet": False})
     pipeline.analyze(load_job(path))
     return out
 

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from farm_demo import ROOT, cli, cli_cmd, cli_env, digests, make_demo, movie_frames, out_dir, variant
+from demo_jobs import ROOT, cli, cli_cmd, cli_env, digests, movie_frames, out_dir, reference_demo, variant
 from toonsynth import farm, motions, pipeline, transfer
 from toonsynth.job import load_job
 
@@ -18,10 +18,7 @@ HAS_FFMPEG = shutil.which("ffmpeg") is not None and shutil.which("ffprobe") is n
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     """The tiny demo job, analysed, and its frames 1-8 rendered by one process: the reference."""
-    job = make_demo(str(tmp_path_factory.mktemp("farm")))
-    r = cli("run", variant(job, "ref"), "--quiet")
-    assert r.returncode == 0, r.stderr
-    return job
+    return reference_demo(str(tmp_path_factory.mktemp("farm")))
 
 
 def _run_at_once(*arg_lists):

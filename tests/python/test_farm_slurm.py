@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from farm_demo import cli, cli_cmd, digests, make_demo, movie_frames, out_dir, variant
+from demo_jobs import cli, cli_cmd, digests, movie_frames, out_dir, reference_demo, variant
 from slurm_cluster import Cluster
 
 BINARIES = ("munged", "slurmctld", "slurmd", "sbatch", "squeue", "scancel", "sinfo")
@@ -29,10 +29,7 @@ def cluster(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    job = make_demo(str(tmp_path_factory.mktemp("farm_slurm")))
-    r = cli("run", variant(job, "ref"), "--quiet")
-    assert r.returncode == 0, r.stderr
-    return job
+    return reference_demo(str(tmp_path_factory.mktemp("farm_slurm")))
 
 
 def test_a_farm_run_gives_the_one_process_frames_and_whole_previews(cluster, demo):

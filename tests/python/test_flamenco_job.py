@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from farm_demo import ROOT, cli, digests, make_demo, movie_frames, out_dir, variant
+from demo_jobs import ROOT, cli, digests, movie_frames, out_dir, reference_demo, variant
 from toonsynth import farm
 from toonsynth.job import load_job
 
@@ -59,8 +59,7 @@ def test_bad_settings_stop_the_compile_with_one_line(settings, needle):
 
 
 def test_the_tasks_run_in_dependency_order_give_the_one_process_frames(tmp_path):
-    job = make_demo(str(tmp_path))
-    assert cli("run", variant(job, "ref"), "--quiet").returncode == 0
+    job = reference_demo(str(tmp_path))
     flam = variant(job, "flamenco", cache="flamenco_cache")
     code, out = compile_job(job_file=flam, targets="sneak,run", frames="1-8", chunk_size=3,
                             toonsynth=os.path.join(ROOT, "scripts", "toonsynth"))

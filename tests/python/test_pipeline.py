@@ -10,6 +10,8 @@ import sys
 import numpy as np
 import pytest
 
+import demo_jobs
+from demo_jobs import make_demo_job
 from toonsynth import _native, pipeline
 from toonsynth.demo import write_demo
 from toonsynth.demo.job import make_puppet, write_job
@@ -22,29 +24,16 @@ SIZE = 128
 @pytest.fixture(scope="module")
 def demo_job(tmp_path_factory):
     """A small demo job (128², 12-frame walk) analysed once; tests copy the job file and vary outputs."""
-    out = str(tmp_path_factory.mktemp("demo"))
-    write_demo(os.path.join(out, "data"), size=SIZE, seed=3, frames=12, workers=1)
-    manifest = make_puppet(os.path.join(out, "data"), os.path.join(out, "puppet"))
-    path = write_job(out, manifest, SIZE)
+    path = make_demo_job(str(tmp_path_factory.mktemp("demo")), SIZE, 3, 12)
     pipeline.analyze(load_job(path))
     return path
 
 
 def variant(job_path, name, **changes):
-    """A copy of the demo job beside it with some keys changed (output pattern per variant)."""
-    with open(job_path) as f:
-        data = json.load(f)
-    data["output"]["pattern"] = "%s/{target}/####.png" % name
-    data["output"]["preview"] = False
-    for k, v in changes.items():
-        if isinstance(v, dict) and isinstance(data.get(k), dict):
-            data[k].update(v)
-        else:
-            data[k] = v
-    p = os.path.join(os.path.dirname(job_path), name + ".json")
-    with open(p, "w") as f:
-        json.dump(data, f)
-    return p
+    """A copy of the demo job beside it with some keys changed (output pattern per variant, no preview
+    unless the caller's output asks for one)."""
+    output = dict({"preview": False}, **(changes.pop("output", None) or {}))
+    return demo_jobs.variant(job_path, name, output=output, **changes)
 
 
 def tree_digest(folder):

@@ -46,29 +46,35 @@ class BoneWarp:
     def _across(self, u):
         return self.cross * (1.0 + self.bulge * np.sin(np.pi * np.clip(u, 0.0, 1.0)))
 
+    @staticmethod
+    def _local(frame, x, y):
+        """(u along the bone in bone lengths, v across it in px) of points in a bone frame."""
+        root, e, n, length = frame[:4]
+        dx, dy = x - root[0], y - root[1]
+        return (dx * e[0] + dy * e[1]) / length, dx * n[0] + dy * n[1]
+
+    @staticmethod
+    def _point(frame, u, v):
+        """The points at (u, v) of a bone frame."""
+        root, e, n, length = frame[:4]
+        return (root[0] + u * length * e[0] + v * n[0],
+                root[1] + u * length * e[1] + v * n[1])
+
     def inverse(self, x, y):
         """Template coordinates of posed points (arrays of any shape)."""
-        root_t, e_t, n_t, len_t, beta_t, _ = self.t
-        root_p, e_p, n_p, len_p, _, _ = self.p
-        dx, dy = x - root_p[0], y - root_p[1]
-        u = (dx * e_p[0] + dy * e_p[1]) / len_p
-        v_p = dx * n_p[0] + dy * n_p[1]
+        len_t, beta_t, len_p = self.t[3], self.t[4], self.p[3]
+        u, v_p = self._local(self.p, x, y)
         f = self._bump(u)
         v = (v_p - self.beta_p * len_p * f) / self._across(u) + beta_t * len_t * f
-        return (root_t[0] + u * len_t * e_t[0] + v * n_t[0],
-                root_t[1] + u * len_t * e_t[1] + v * n_t[1])
+        return self._point(self.t, u, v)
 
     def forward(self, x, y):
         """Posed coordinates of template points."""
-        root_t, e_t, n_t, len_t, beta_t, _ = self.t
-        root_p, e_p, n_p, len_p, _, _ = self.p
-        dx, dy = x - root_t[0], y - root_t[1]
-        u = (dx * e_t[0] + dy * e_t[1]) / len_t
-        v = dx * n_t[0] + dy * n_t[1]
+        len_t, beta_t, len_p = self.t[3], self.t[4], self.p[3]
+        u, v = self._local(self.t, x, y)
         f = self._bump(u)
         v_p = (v - beta_t * len_t * f) * self._across(u) + self.beta_p * len_p * f
-        return (root_p[0] + u * len_p * e_p[0] + v_p * n_p[0],
-                root_p[1] + u * len_p * e_p[1] + v_p * n_p[1])
+        return self._point(self.p, u, v_p)
 
 
 def posed_bbox(warp, coverage, x0, y0, size, margin):
