@@ -15,20 +15,36 @@ from .core.job import field as job_field
 DOCS_PAGE = "docs/user-guide.md"
 
 
-# Panel property -> the job key it sets, value for value (operators.job_data): each takes its default and
-# range from that key's one definition in the job schema (job.py); the panel may narrow the range.
-JOB_KEYS = {
-    "skip_tpose": "source.skip_tpose",
-    "in_place": "in_place",
-    "window_n": "N",
-    "weight_seg": "guide_weights.seg",
-    "weight_app": "guide_weights.app",
-    "boiling": "smoothing.sigma_space",
-    "foot_contacts": "foot_contacts",
-    "cyclic_source": "cyclic_source",
-    "split_body": "split_body",
-    "seed": "seed",
+# The panel's settings that are job parameters, value for value: property -> (job key, label, tooltip).
+# Each takes its type, default and range from that key's one definition in the job schema (job.py);
+# operators.job_data writes them into the job by these keys.
+JOB_SETTINGS = {
+    "skip_tpose": ("source.skip_tpose", "Skip T-Pose",
+                   "Leave out the T-pose reference frames motion-capture files often start with"),
+    "in_place": ("in_place", "Walk in Place",
+                 "Keep the character where it starts (it walks on the spot), so it can be drawn larger"),
+    "window_n": ("N", "Motion Window",
+                 "How many frames before and after each target frame are matched against the source motion: "
+                 "more follows the painted timing more closely, fewer follows the target motion"),
+    "weight_seg": ("guide_weights.seg", "Shape Guide",
+                   "How strongly each body part keeps to its shape and place (more: cleaner parts, less "
+                   "painterly texture)"),
+    "weight_app": ("guide_weights.app", "Paint Guide",
+                   "How strongly the painting follows the exemplar's colours at the same place of the body"),
+    "boiling": ("smoothing.sigma_space", "Boiling",
+                "Blur of the colour guide in pixels: more lets the paint change more from frame to frame, "
+                "as in hand-painted animation"),
+    "foot_contacts": ("foot_contacts", "Keep Feet Planted",
+                      "Feet that touch the ground in the target motion stay still there (no sliding)"),
+    "cyclic_source": ("cyclic_source", "Looping Source",
+                      "The source motion is a loop: the motion search wraps around its ends"),
+    "split_body": ("split_body", "Split Body",
+                   "Match the upper and the lower body separately against the source (each body part "
+                   "follows its own half)"),
+    "seed": ("seed", "Seed",
+             "Variation of the painting: the same settings and seed always give the same frames"),
 }
+JOB_KEYS = {prop: entry[0] for prop, entry in JOB_SETTINGS.items()}
 
 
 def from_job(key, item=None, **narrower):
@@ -44,6 +60,16 @@ def from_job(key, item=None, **narrower):
     if f.hi is not None:
         out["max"] = f.hi
     out.update(narrower)
+    return out
+
+
+def _job_setting_properties():
+    """The properties of JOB_SETTINGS: a bool, int or float property as the job key's type is."""
+    out = {}
+    for prop, (key, label, tooltip) in JOB_SETTINGS.items():
+        types = job_field(key).types
+        kind = BoolProperty if types is bool else IntProperty if types is int else FloatProperty
+        out[prop] = kind(name=label, description=tooltip, **from_job(key))
     return out
 
 
@@ -136,9 +162,6 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                                     description="First frame of the source action to use")
     source_frame_end: IntProperty(name="End", default=0,
                                   description="Last frame of the source action to use (0: to its end)")
-    skip_tpose: BoolProperty(name="Skip T-Pose", **from_job("source.skip_tpose"),
-                             description="Leave out the T-pose reference frames motion-capture files often "
-                                         "start with")
     exemplar_dir: StringProperty(name="Exemplar", subtype="DIR_PATH",
                                  description="Folder of the painted frames: one folder per painted frame "
                                              "(0000, 0003, ...), one image per body part in each")
@@ -160,11 +183,8 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
     camera_mode: EnumProperty(name="Camera", items=[
         ("AUTO", "Automatic Side View", "A side view framing the source and every target together"),
         ("SCENE", "Scene Camera", "Look through the scene's active camera"),
-    ], default=job_field("camera").default.upper(), description="How the motions are seen: the drawing guides and the painted frames must "
-                                   "use the same view")
-    in_place: BoolProperty(name="Walk in Place", **from_job("in_place"),
-                           description="Keep the character where it starts (it walks on the spot), so it can "
-                                       "be drawn larger")
+    ], default=job_field("camera").default.upper(),
+        description="How the motions are seen: the drawing guides and the painted frames must use the same view")
     use_scene_format: BoolProperty(name="Scene Resolution and Frame Rate", default=True,
                                    description="Make the frames at the scene's render resolution and frame "
                                                "rate (Output Properties); untick to set them here")
@@ -186,31 +206,7 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
     frame_range: StringProperty(name="Frames", default="",
                                 description="Which target frames to make, e.g. 1-100,120 (empty: all)")
 
-    # Style transfer parameters.
-    window_n: IntProperty(name="Motion Window", **from_job("N"),
-                          description="How many frames before and after each target frame are matched "
-                                      "against the source motion: more follows the painted timing more "
-                                      "closely, fewer follows the target motion")
-    weight_seg: FloatProperty(name="Shape Guide", **from_job("guide_weights.seg"),
-                              description="How strongly each body part keeps to its shape and place (more: "
-                                          "cleaner parts, less painterly texture)")
-    weight_app: FloatProperty(name="Paint Guide", **from_job("guide_weights.app"),
-                              description="How strongly the painting follows the exemplar's colours at the "
-                                          "same place of the body")
-    boiling: FloatProperty(name="Boiling", **from_job("smoothing.sigma_space"),
-                           description="Blur of the colour guide in pixels: more lets the paint change more "
-                                       "from frame to frame, as in hand-painted animation")
-    foot_contacts: BoolProperty(name="Keep Feet Planted", **from_job("foot_contacts"),
-                                description="Feet that touch the ground in the target motion stay still there "
-                                            "(no sliding)")
-    cyclic_source: BoolProperty(name="Looping Source", **from_job("cyclic_source"),
-                                description="The source motion is a loop: the motion search wraps around its ends")
-    split_body: BoolProperty(name="Split Body", **from_job("split_body"),
-                             description="Match the upper and the lower body separately against the source (each "
-                                         "body part follows its own half)")
-    seed: IntProperty(name="Seed", **from_job("seed"),
-                      description="Variation of the painting: the same settings and seed always give the same "
-                                  "frames")
+    # The job parameters (skip T-pose, walk in place, the style transfer settings): JOB_SETTINGS, added below.
 
     # The session's run state, read-only and never saved (background.STATE).
     running: BoolProperty(get=_running, description="A ToonSynth job runs in this session")
@@ -250,6 +246,7 @@ class ToonSynthPreferences(bpy.types.AddonPreferences):
             row.label(text="The user guide (docs/user-guide.md) is not installed with this copy", icon="HELP")
 
 
+ToonSynthSettings.__annotations__.update(_job_setting_properties())
 _classes = (ToonSynthTarget, ToonSynthSettings, ToonSynthPreferences)
 
 

@@ -59,7 +59,7 @@ void bind_registration(py::module_& m) {
              return prepare_puppet(p, cell_size, levels);
            }),
            py::arg("height"), py::arg("width"), py::arg("layers"), py::arg("junctions") = py::list(),
-           py::arg("joint_count") = 18, py::arg("cell_size") = 0, py::arg("levels") = 3,
+           py::arg("joint_count") = 18, py::arg("cell_size") = 0, py::arg("levels") = RegistrationParams{}.levels,
            "layers: list of dicts {name, rgba (H,W,4) uint8, labels (H,W) int32 or None, depth,\n"
            "attachments [(joint, x, y)]}; junctions: [(layer_a, layer_b, (xa, ya), (xb, yb))].")
       .def_property_readonly("meshes", [](const PreparedPuppet& pp) { return pp.meshes; },

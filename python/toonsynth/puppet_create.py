@@ -179,7 +179,7 @@ def create_puppet(layers, joints, follows=None, labels=None, joint_names=CANONIC
                           for a, b, pa, pb in junctions]}
 
 
-def prepared_puppet(puppet, cell_size=0, levels=3):
+def prepared_puppet(puppet, cell_size=0):
     """The native PreparedPuppet of a puppet dict (validated natively: sizes, empty layers, joints)."""
     from . import _native
     names = [l["name"] for l in puppet["layers"]]
@@ -190,7 +190,7 @@ def prepared_puppet(puppet, cell_size=0, levels=3):
     junctions = [(names.index(j["layers"][0]), names.index(j["layers"][1]), tuple(j["points"][0]),
                   tuple(j["points"][1])) for j in puppet["junctions"]]
     return _native.PreparedPuppet(puppet["height"], puppet["width"], layers, junctions, len(joint_names),
-                                  cell_size, levels)
+                                  cell_size)  # pyramid levels: the native default (RegistrationParams)
 
 
 def register_exemplar_frame(prepared, frame_layers, source_joints, pins=(), params=None, init=None, frame_labels=None,

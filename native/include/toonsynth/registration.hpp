@@ -62,7 +62,7 @@ struct PreparedPuppet {
 };
 
 // Validates the puppet (see validate_puppet) and builds its meshes; cell_size <= 0 = automatic.
-PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size = 0, int levels = 3);
+PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size = 0, int levels = RegistrationParams{}.levels);
 
 struct FrameRegistration {
   std::vector<Vertices> deformed;  // P_d(i): per layer, deformed lattice vertices in frame pixels
