@@ -13,7 +13,7 @@ sys.path.insert(0, addon_dir)
 import addon_utils  # noqa: E402
 
 addon_utils.enable("toonsynth", default_set=True, handle_error=None)
-from toonsynth import painting, review  # noqa: E402
+from toonsynth.blender import painting, review  # noqa: E402
 
 scene = bpy.context.scene
 s = scene.toonsynth
@@ -27,7 +27,7 @@ scene.collection.objects.link(cam)
 scene.camera = cam
 scene.render.resolution_x = scene.render.resolution_y = size
 bpy.context.view_layer.update()
-from toonsynth.projection import camera_projection  # noqa: E402
+from toonsynth.blender.projection import camera_projection  # noqa: E402
 P = camera_projection(cam, size, size, scene).matrix
 obj = painting.gp_painting_object(bpy.context)
 obj.matrix_world = cam.matrix_world @ __import__("mathutils").Matrix.Translation((0, 0, -5))

@@ -11,7 +11,8 @@ import bpy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARGS = sys.argv[sys.argv.index("--") + 1:]
-sys.path[:0] = [os.path.join(ROOT, "addon"), os.path.join(ROOT, "tests", "blender"), os.path.join(ROOT, "python")]
+sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
+import conftest  # noqa: E402,F401  (the add-on assembled from this checkout, on sys.path)
 PROBE_S = 0.01
 NEUTRAL_S = 8.0
 
@@ -22,7 +23,7 @@ def setup(work, size, frames):
     import addon_utils
     addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     import test_ui_operators
-    from toonsynth.core.demo import write_demo
+    from toonsynth.demo import write_demo
     test_ui_operators.SIZE = size
     data = os.path.join(work, "data")
     manifest = write_demo(data, size=size, seed=5, frames=frames, every=3, workers=1)
@@ -46,7 +47,7 @@ class BENCH_OT_neutral(bpy.types.Operator):
     def modal(self, context, event):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        from toonsynth import operators
+        from toonsynth.blender import operators
         operators._redraw(context)
         if time.monotonic() - self.t0 < NEUTRAL_S:
             return {"RUNNING_MODAL"}
@@ -100,7 +101,7 @@ def _invoke(op):
 
 
 def _running():
-    from toonsynth import background
+    from toonsynth.blender import background
     return background.running() is not None
 
 
@@ -195,7 +196,7 @@ def drive(work):
 def _shot(path, rect_of):
     """A crop of a window screenshot: rect_of(window) -> (x, y, width, height) in window pixels."""
     import numpy as np
-    from toonsynth.core import _native
+    from toonsynth import _native
     win = bpy.context.window_manager.windows[0]
     full = path + ".window.png"
     with bpy.context.temp_override(window=win, area=win.screen.areas[0]):

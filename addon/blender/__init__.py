@@ -1,19 +1,13 @@
-"""ToonSynth for Blender: hand-colored cartoon animation from mocap and a few painted frames.
+"""The Blender part of the ToonSynth add-on: everything that needs bpy (operators, panel, painting,
+BVH import through Blender, the headless entry point).
 
-The add-on holds everything that needs bpy; the pipeline itself is the bpy-free package bundled
-as `core` (python/toonsynth in the checkout) with its compiled module.
+Installed as the sub-package `toonsynth.blender` of the pipeline package `toonsynth` (python/toonsynth
+in the checkout), whose register()/unregister() call the ones here; scripts/assemble_addon puts the two
+together. The pipeline is imported relatively (`from ..job import ...`): it is `toonsynth.job` here as
+outside Blender, and the imports still hold where Blender names the add-on package otherwise (4.2+
+extensions load it as bl_ext.<repository>.toonsynth).
 """
-bl_info = {
-    "name": "ToonSynth",
-    "author": "ToonSynth developers",
-    "version": (0, 1, 0),
-    "blender": (3, 4, 0),
-    "location": "3D Viewport > Sidebar > ToonSynth",
-    "description": "Example-based synthesis of hand-colored cartoon animation from skeletal motion",
-    "category": "Animation",
-}
-
-from . import native_status  # noqa: E402
+from . import native_status  # noqa: F401
 
 _modules = []
 

@@ -25,7 +25,7 @@ class CancelToken:
     """Shared by the worker and the UI; `native` is handed to long native calls."""
 
     def __init__(self):
-        from .core import _native
+        from .. import _native
         self.native = _native.CancelFlag()
 
     def set(self):

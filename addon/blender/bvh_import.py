@@ -19,7 +19,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from .core.bvh_fk import BVHError, read_bvh
+from ..bvh_fk import BVHError, read_bvh
 
 SOURCE_FPS = "toonsynth_source_fps"
 SOURCE_FILE = "toonsynth_source_file"

@@ -5,9 +5,9 @@ Everything is sampled, mapped and projected before the first file is written, so
 """
 import os
 
-from .core.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
-from .core.drawing_guides import write_guides
-from .core.skeleton_file import Skeleton2D, save_skeleton
+from ..canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
+from ..drawing_guides import write_guides
+from ..skeleton_file import Skeleton2D, save_skeleton
 from .projection import Projection, auto_side_projection, camera_projection, remove_travel
 from .sampling import sample_joints
 

@@ -1,10 +1,10 @@
 """Headless entry point: run a ToonSynth job inside Blender, for scripts and render farms.
 
-    blender --background --factory-startup --python addon/toonsynth/headless.py -- VERB JOB [options]
+    blender --background --factory-startup --python addon/blender/headless.py -- VERB JOB [options]
 
-VERB is analyze, synthesize or run (as `python3 -m toonsynth`), or export-motions (only turn the
-job's BVH files / armatures into skeleton files in its cache; reused while its inputs are unchanged),
-or `farm slurm JOB ...` (render-farm scripts, docs/farm.md). BVH files are imported with the
+The verbs and options are the `toonsynth` command's (python/toonsynth/cli.py, the same parser): analyze,
+synthesize, run, finalize, export-motions (only turn the job's BVH files / armatures into skeleton files
+in its cache; reused while its inputs are unchanged), `farm slurm JOB ...` (docs/farm.md). BVH files are imported with the
 add-on's importer (which works on Debian's Blender 3.4.1 too), sampled at the job's frame rate,
 mapped to canonical joints, retargeted onto the source and projected under one camera shared by source
 and targets (the bpy-free `toonsynth` command does the same for BVH files without Blender).
@@ -15,26 +15,38 @@ import sys
 
 
 def _bootstrap():
-    """Make the add-on importable as `toonsynth` when this file is run as a script."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    if os.path.dirname(here) not in sys.path:
-        sys.path.insert(0, os.path.dirname(here))
+    """Enable the add-on this file belongs to when it is run as a script, and return this module in it:
+    toonsynth/blender/headless.py of an installed or assembled add-on, or, run from a checkout
+    (addon/blender/headless.py), the checkout assembled with links into a temporary folder."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if not os.path.isfile(os.path.join(package, "__init__.py")):  # the checkout's addon/
+        import atexit
+        import shutil
+        import subprocess
+        import tempfile
+        root = os.path.dirname(package)
+        folder = tempfile.mkdtemp(prefix="toonsynth-addon-")
+        atexit.register(shutil.rmtree, folder, True)
+        subprocess.run([os.path.join(root, "scripts", "assemble_addon"), "--link", folder], check=True)
+        package = os.path.join(folder, "toonsynth")
+    parent, name = os.path.split(package)
+    if parent not in sys.path:
+        sys.path.insert(0, parent)
     import addon_utils
-    name = os.path.basename(here)
     if addon_utils.enable(name, default_set=False, handle_error=None) is None:
         raise SystemExit("toonsynth: error: the ToonSynth add-on failed to load")
     import importlib
-    return importlib.import_module(name + ".headless")
+    return importlib.import_module(name + ".blender.headless")
 
 
 def export_motions(job, scene=None):
     """Sample every BVH or armature motion of the job through Blender, retarget them onto the source and
-    project them under one camera (core motions.project_motions) into the job's cache."""
+    project them under one camera (the pipeline's motions.project_motions) into the job's cache."""
     import bpy
 
     from . import bvh_import, projection, sampling
-    from .core import motions
-    from .core.frames import parse_frame_range
+    from .. import motions
+    from ..frames import parse_frame_range
     scene = scene or bpy.context.scene
     sampled = {}
     for role, m in motions.motion_list(job):
@@ -67,36 +79,16 @@ def export_motions(job, scene=None):
 
 
 def main(argv):
-    """The job's verb inside Blender: the same exit statuses and last stderr line as `toonsynth`
-    (python/toonsynth/cli.py), which this calls with the motion export as its first step."""
-    if argv[:1] == ["farm"]:  # the farm front end needs no Blender: the core's command line
-        from .core import cli
-        return cli.main(argv)
-    import argparse
-    ap = argparse.ArgumentParser(prog="headless.py")
-    ap.add_argument("verb", choices=["analyze", "synthesize", "run", "export-motions"])
-    ap.add_argument("job")
-    ap.add_argument("--frames")
-    ap.add_argument("--target", action="append")
-    ap.add_argument("--workers", type=int)
-    ap.add_argument("--force", action="store_true")
-    ap.add_argument("--quiet", action="store_true")
-    try:
-        args = ap.parse_args(argv)
-    except SystemExit as exc:  # argparse printed its usage line
-        return exc.code or 2
-    from .core import cli, motions
+    """The `toonsynth` command line inside Blender: the same parser, verbs, exit statuses and last stderr
+    line (python/toonsynth/cli.py), with the job's BVH and armature motions exported through Blender as
+    the first step."""
+    from .. import cli, motions
 
     def prepare(job):
         if not motions.export_is_current(job):  # every farm chunk reuses the first export
             export_motions(job)
             motions.mark_exported(job)
-    return cli.run_job(args, prepare=prepare)
-
-
-def _progress(fraction, text=""):
-    """Progress lines on stderr (the panel's operators use it when they run without a UI)."""
-    print("progress: %3d%% %s" % (int(fraction * 100), text), file=sys.stderr, flush=True)
+    return cli.main(argv, prepare=prepare)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@
 def native_error():
     """None when the compiled module loads, otherwise a one-line explanation for the user."""
     try:
-        from .core import _native  # noqa: F401
+        from .. import _native  # noqa: F401
     except ImportError as exc:  # NativeModuleError is an ImportError with a readable message
         return str(exc)
     return None

@@ -21,14 +21,14 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background, headless
+from . import background, headless, properties
 from .background import STATE
-from .core import _native, framing, motions, pipeline
-from .core.drawing_guides import write_guides
-from .core.job import parse_job
-from .core.puppet_create import create_puppet
-from .core.puppet_file import read_labels, read_rgba, save_puppet
-from .core.skeleton_file import load_skeleton, save_skeleton
+from .. import _native, cli, framing, motions, pipeline
+from ..drawing_guides import write_guides
+from ..job import parse_job
+from ..puppet_create import create_puppet
+from ..puppet_file import read_labels, read_rgba, save_puppet
+from ..skeleton_file import load_skeleton, save_skeleton
 from .properties import FORMAT_EXT_BITS, effective_fps, effective_resolution
 
 JOB_FILE = "job.json"
@@ -189,7 +189,7 @@ def job_data(s, out):
 
 def _workers():
     """Frames at once: the add-on preference (0 = every core)."""
-    prefs = bpy.context.preferences.addons.get(__package__)
+    prefs = bpy.context.preferences.addons.get(properties.ADDON_NAME)
     return int(getattr(prefs.preferences, "workers", 0)) if prefs is not None else 0
 
 
@@ -477,7 +477,7 @@ class _BackgroundOperator(_Reporting):
             _report_warnings(self)
             t0 = time.monotonic()
             try:
-                result = background.run_now(work, headless._progress)
+                result = background.run_now(work, cli.progress_printer())
             except _native.Cancelled as exc:
                 return self._finish(context, job, None, exc)
             print("toonsynth: %s took %.1f s" % (self.verb.lower(), time.monotonic() - t0))

@@ -30,10 +30,10 @@ import numpy as np
 from mathutils import Matrix
 
 from . import operators
-from .core.drawing_guides import guide_path, write_guides
-from .core.puppet_file import load_puppet, write_rgba
-from .core.skeleton_file import save_skeleton
-from .core.stroke_raster import Stroke, linear_to_srgb, rasterize_layer
+from ..drawing_guides import guide_path, write_guides
+from ..puppet_file import load_puppet, write_rgba
+from ..skeleton_file import save_skeleton
+from ..stroke_raster import Stroke, linear_to_srgb, rasterize_layer
 
 GP_OBJECT = "ToonSynth Painting"
 CAMERA_OBJECT = "ToonSynth Camera"
@@ -383,7 +383,7 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
 
     def one(item):
         if cancel is not None and cancel.is_set():
-            from .core import _native
+            from .. import _native
             raise _native.Cancelled("cancelled")
         i, name = item
         rgba = rasterize_layer(frames[i][name], width, height)

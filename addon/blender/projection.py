@@ -7,7 +7,7 @@ A projection is a 3x4 homogeneous matrix: [x w, y w, w] = P [p, 1].
 """
 import numpy as np
 
-from .core.projection import (Projection, ProjectionError, check_resolution,  # noqa: F401 (re-exported)
+from ..projection import (Projection, ProjectionError, check_resolution,  # noqa: F401 (re-exported)
                               auto_side_projection, remove_travel, side_view_axis)
 
 

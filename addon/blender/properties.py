@@ -12,6 +12,8 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 from . import background
 
 DOCS_PAGE = "docs/user-guide.md"
+# The add-on's name in Blender's preferences: the package above this one (toonsynth), as saved settings know it.
+ADDON_NAME = __package__.rpartition(".")[0]
 
 
 def _is_armature(self, obj):
@@ -192,8 +194,9 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
 def docs_path():
     """The user guide: in the installed add-on, else in the checkout the add-on is linked from."""
     import os
-    here = os.path.dirname(os.path.abspath(__file__))
-    for root in (here, os.path.dirname(os.path.dirname(os.path.realpath(here)))):
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the add-on: toonsynth/
+    checkout = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))  # linked files
+    for root in (package, checkout):
         p = os.path.join(root, DOCS_PAGE)
         if os.path.isfile(p):
             return p
@@ -201,7 +204,7 @@ def docs_path():
 
 
 class ToonSynthPreferences(bpy.types.AddonPreferences):
-    bl_idname = __package__
+    bl_idname = ADDON_NAME
 
     workers: IntProperty(name="Frames at Once", default=0, min=0, max=256,
                          description="How many frames are analysed or painted at the same time (0: one per CPU "

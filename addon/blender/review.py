@@ -21,8 +21,8 @@ import numpy as np
 from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from . import operators, painting
-from .core import analysis, pipeline, review_overlay
-from .core.puppet_file import write_rgba
+from .. import analysis, pipeline, review_overlay
+from ..puppet_file import write_rgba
 
 REVIEW_IMAGE = "ToonSynth Review"
 PIN_PREFIX = "ToonSynth Pin"

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh_import import SOURCE_FPS
-from .core.canonical import map_rig
-from .core.bvh_fk import TPOSE_PROBE
-from .core.resample import interpolate_bones, leading_reference_frames, needed_frames, source_positions
+from ..canonical import map_rig
+from ..bvh_fk import TPOSE_PROBE
+from ..resample import interpolate_bones, leading_reference_frames, needed_frames, source_positions
 
 class SamplingError(ValueError):
     """Bad sampling input; the message is one line naming the armature, action or range."""

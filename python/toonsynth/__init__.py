@@ -1,9 +1,21 @@
 """ToonSynth: example-based synthesis of hand-colored cartoon animation (Dvorožňák et al. 2018).
 
-The bpy-free core: job files, puppet files, orchestration of the native stages, CLI
-(`python3 -m toonsynth`). Blender code lives in the add-on, never here.
+The bpy-free pipeline: job files, puppet files, orchestration of the native stages, CLI
+(`python3 -m toonsynth`). This package is also the Blender add-on: bl_info and register() below load
+the Blender part, the sub-package `toonsynth.blender` (source in addon/blender, put in place by
+scripts/assemble_addon), only when Blender enables the add-on. Code that needs bpy lives there, never here.
 """
 import os as _os
+
+bl_info = {
+    "name": "ToonSynth",
+    "author": "ToonSynth developers",
+    "version": (0, 1, 0),
+    "blender": (3, 4, 0),
+    "location": "3D Viewport > Sidebar > ToonSynth",
+    "description": "Example-based synthesis of hand-colored cartoon animation from skeletal motion",
+    "category": "Animation",
+}
 
 # Idle OpenMP threads sleep instead of spinning: frames render on worker threads side by side, and
 # spinning barriers of one frame's stage would steal the cores the other frame needs.
@@ -18,4 +30,24 @@ from ._loader import NativeModuleError, load_native  # noqa: E402
 
 __version__ = "0.1.0"
 
-_native = load_native()
+try:
+    _native = load_native()
+except NativeModuleError as _native_error:
+    # The package still imports, so the add-on registers and shows the message (blender/native_status.py);
+    # whatever needs the module (`from . import _native`) gets the same error.
+    _missing = str(_native_error)
+
+    def __getattr__(name):
+        if name == "_native":
+            raise NativeModuleError(_missing)
+        raise AttributeError("module %r has no attribute %r" % (__name__, name))
+
+
+def register():
+    from . import blender
+    blender.register()
+
+
+def unregister():
+    from . import blender
+    blender.unregister()

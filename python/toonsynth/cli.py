@@ -2,7 +2,8 @@
 
 Exit status 0 on success, 1 on bad input or a failed write (one line on stderr naming the file or
 setting), 2 on bad usage, 130 when interrupted (SIGINT, SIGTERM). Frames are announced on stdout as
-`Saved: '<path>'`. The headless Blender entry (addon/toonsynth/headless.py) runs run_job too.
+`Saved: '<path>'`. The headless Blender entry (addon/blender/headless.py) is this command line too,
+with the job's motions exported through Blender first.
 """
 import argparse
 import os
@@ -76,7 +77,9 @@ def _farm_parser(sub):
     s.add_argument("--quiet", action="store_true", help=argparse.SUPPRESS)
 
 
-def _progress(quiet):
+def progress_printer(quiet=False):
+    """progress(fraction, text) printing a `progress:` line on stderr per whole percent (None when quiet);
+    the panel's operators use it too when they run without a UI."""
     if quiet:
         return None
     last = [-1]
@@ -120,10 +123,11 @@ class _QuietNativeStderr:
     failed = False
 
 
-def main(argv=None):
+def main(argv=None, prepare=None):
+    """The command line; the headless Blender entry calls it too, with prepare (see run_job)."""
     args = _parser().parse_args(argv)
     with _QuietNativeStderr() as quiet:
-        code = run_job(args)
+        code = run_job(args, prepare=prepare)
         quiet.failed = code != 0
     return code
 
@@ -161,7 +165,7 @@ def run_job(args, prepare=None):
             job["output"]["existing"] = args.existing
         if prepare is not None:
             prepare(job)
-        progress = _progress(getattr(args, "quiet", False))
+        progress = progress_printer(getattr(args, "quiet", False))
         if verb == "export-motions":
             if prepare is None and motions.needs_blender(job):
                 motions.export_with_blender(job, job["_path"])

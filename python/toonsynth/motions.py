@@ -5,7 +5,7 @@ rate and mapped to canonical joints here, without Blender (bvh_fk.sample_bvh rep
 Blender's importer and the add-on's sampling make of it). Every sampled motion is then retargeted
 onto the source character and projected through one camera (retarget.frame_motions) and written as
 an NPZ into the job's cache. Only armatures in a .blend and the scene camera need Blender: then this
-module runs the add-on inside `blender --background` (addon/toonsynth/headless.py), which samples
+module runs the add-on inside `blender --background` (addon/blender/headless.py), which samples
 through Blender and calls the same `project_motions`.
 """
 import json
@@ -147,6 +147,13 @@ EXPORT_CACHE_VERSION = 1
 _EXPORT_CODE = ("bvh_import.py", "sampling.py", "projection.py", "export.py", "headless.py")
 
 
+def _blender_part():
+    """The add-on's Blender part: toonsynth/blender beside this file in an installed or assembled add-on,
+    addon/blender in the checkout."""
+    inside = os.path.join(os.path.dirname(os.path.abspath(__file__)), "blender")
+    return inside if os.path.isdir(inside) else os.path.join(ROOT, "addon", "blender")
+
+
 def _export_stamp_path(job):
     return os.path.join(job["cache"], "motions", "fingerprint.txt")
 
@@ -164,9 +171,7 @@ def export_fingerprint(job):
         "resolution": list(job["resolution"]), "fps": job["fps"],
         "motions": [[role, os.path.abspath(m["bvh"]), m["action"], m["frames"], m["skip_tpose"]] for role, m in todo],
     }, sort_keys=True).encode())
-    addon = os.path.join(ROOT, "addon", "toonsynth")
-    if not os.path.isdir(addon):  # inside an installed add-on: the core package sits in it
-        addon = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    addon = _blender_part()
     for path in [m["bvh"] for _, m in todo] + [os.path.join(addon, f) for f in _EXPORT_CODE]:
         try:
             with open(path, "rb") as f:
@@ -212,9 +217,7 @@ def export_with_blender(job, job_path):
     if not blender:
         raise MotionError("%s: BVH motions need Blender (apt-get install blender), or give skeleton NPZ files"
                           % job_path)
-    headless = os.path.join(ROOT, "addon", "toonsynth", "headless.py")
-    if not os.path.isfile(headless):  # inside an installed add-on: the script sits beside the core package
-        headless = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "headless.py")
+    headless = os.path.join(_blender_part(), "headless.py")
     cmd = [blender, "--background", "--factory-startup", "--python-exit-code", "1", "--python", headless,
            "--", "export-motions", job_path]
     r = subprocess.run(cmd, capture_output=True, text=True)

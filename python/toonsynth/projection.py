@@ -2,7 +2,7 @@
 
 A projection is a 3x4 homogeneous matrix: [x w, y w, w] = P [p, 1]. `auto_side_projection` is the
 automatic orthographic side view that frames every given motion at once, so a source and its targets
-share one camera; the add-on adds projection through a scene camera (addon/toonsynth/projection.py).
+share one camera; the add-on adds projection through a scene camera (addon/blender/projection.py).
 """
 import numpy as np
 

@@ -3,7 +3,7 @@
 For painted frame k of the style-aware puppet: every layer's template outline and lattice carried into
 the frame by its registration P_d(k), the stylized skeleton S_p(k) (and the source skeleton S_o(k)
 faintly), over the painted layers; plus per-layer fit numbers and the list of bad fits. The Blender
-add-on shows the image (addon/toonsynth/review.py); the numbers are plain data for tests and scripts.
+add-on shows the image (addon/blender/review.py); the numbers are plain data for tests and scripts.
 
 Fit numbers per layer: `iou` (intersection over union of the registered template's pixels and the
 painted layer's, alpha > 0.5), `flipped` (lattice triangles turned over by P_d), `turn_deg` (angle between

@@ -1,6 +1,6 @@
 """Strokes and fills of one drawing layer -> a straight-alpha RGBA image (the exemplar-layer PNG).
 
-The Grease Pencil export (addon/toonsynth/painting.py) reads every stroke of a layer in Blender, projects
+The Grease Pencil export (addon/blender/painting.py) reads every stroke of a layer in Blender, projects
 it through the ToonSynth camera and hands it here as plain arrays, so the rasterizing runs on a worker
 thread, headless, without Blender's renderer or the user's render settings. A stroke is what Grease
 Pencil draws for a solid material: a line of round-capped, round-joined segments whose width varies

@@ -1,19 +1,34 @@
 """Add-on tests run inside Blender (scripts/test starts blender -b --factory-startup)."""
+import atexit
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-ADDON_DIR = os.path.join(ROOT, "addon")
 SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
 # The add-on loads the module of the build under test (scripts/test sets it; else the checkout's ./build).
 os.environ.setdefault("TOONSYNTH_BUILD_DIR", os.path.join(ROOT, "build"))
+
+
+def _assemble_addon():
+    """The add-on laid out as Blender loads it (scripts/assemble_addon, the layout scripts/package_addon
+    zips), linked to this checkout in a temporary folder: the folder that holds the package toonsynth/."""
+    folder = tempfile.mkdtemp(prefix="toonsynth-addon-")
+    atexit.register(shutil.rmtree, folder, True)
+    subprocess.run([os.path.join(ROOT, "scripts", "assemble_addon"), "--link", folder], check=True)
+    return folder
+
+
+# One assembly per process (the pytest session, or a script that imports this); the Blenders a test
+# starts get ADDON_DIR or HEADLESS.
+ADDON_DIR = _assemble_addon()
+HEADLESS = os.path.join(ADDON_DIR, "toonsynth", "blender", "headless.py")
 if ADDON_DIR not in sys.path:
     sys.path.insert(0, ADDON_DIR)
-# The bpy-free test helpers (procedural BVH writer etc.) are importable as plain `toonsynth` too.
-if os.path.join(ROOT, "python") not in sys.path:
-    sys.path.append(os.path.join(ROOT, "python"))
 
 
 def enable_addon():

@@ -110,7 +110,7 @@ def shoot_painting():
     _shoot("painting.png")
     with bpy.context.temp_override(window=_window(), area=_view3d()[0]):
         bpy.ops.object.mode_set(mode="OBJECT")
-    from toonsynth import painting
+    from toonsynth.blender import painting
     raster = painting.rasterize_layer
     painting.rasterize_layer = lambda *a, **k: (time.sleep(0.5), raster(*a, **k))[1]  # Esc must land mid-export on a busy machine
     painting.rasterize_layer.original = raster
@@ -151,7 +151,7 @@ def wait_cancelled():
         if time.monotonic() - RESULT["esc"] > 30:
             raise RuntimeError("export still running 30 s after Esc")
         return 0.03
-    from toonsynth import painting
+    from toonsynth.blender import painting
     painting.rasterize_layer = painting.rasterize_layer.original
     RESULT["cancelled"] = _settings().status
     RESULT["cancel_s"] = time.monotonic() - RESULT["esc"]

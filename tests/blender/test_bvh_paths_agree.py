@@ -13,10 +13,10 @@ pytestmark = pytest.mark.skipif(not os.path.isdir(BVH_DIR), reason="../shared/da
 
 @pytest.mark.parametrize("in_place", [True, False])
 def test_numpy_and_blender_paths_give_the_same_joints(addon, clean_scene, tmp_path, in_place):
-    from toonsynth import headless
-    from toonsynth.core import motions
-    from toonsynth.core.job import parse_job
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.blender import headless
+    from toonsynth import motions
+    from toonsynth.job import parse_job
+    from toonsynth.skeleton_file import load_skeleton
 
     def job(cache):
         return parse_job({

@@ -1,4 +1,4 @@
-"""The demo generator runs inside Blender (as the add-on's bundled core) and writes the same bytes
+"""The demo generator runs inside Blender (as the add-on package's toonsynth.demo) and writes the same bytes
 as Debian's python3 does, one process here against two workers there."""
 import os
 import subprocess
@@ -11,7 +11,7 @@ def _files(root):
 
 
 def test_demo_in_blender_matches_system_python(addon, tmp_path):
-    from toonsynth.core.demo import write_demo
+    from toonsynth.demo import write_demo
     write_demo(str(tmp_path / "blender"), 128, seed=1, frames=8, every=2, workers=1)
     env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
     subprocess.run(["/usr/bin/python3", "-m", "toonsynth.demo", str(tmp_path / "python"), "--size", "128",
@@ -27,10 +27,10 @@ def test_demo_bvh_imports_and_projects_onto_its_2d_motion(addon, clean_scene, tm
     walk and run under the manifest's camera give back the demo's 2D joints; the auto side camera
     sees the walk from the right, as the painted character is drawn."""
     import numpy as np
-    from toonsynth import bvh_import, export
-    from toonsynth.core.demo import write_demo
-    from toonsynth.core.skeleton_file import load_skeleton
-    from toonsynth.projection import Projection
+    from toonsynth.blender import bvh_import, export
+    from toonsynth.demo import write_demo
+    from toonsynth.skeleton_file import load_skeleton
+    from toonsynth.blender.projection import Projection
     size = 128
     manifest = write_demo(str(tmp_path), size, seed=0, frames=12, every=6, workers=1)
     camera = Projection(manifest["projection"], size, size, "orthographic")

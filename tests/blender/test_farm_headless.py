@@ -6,9 +6,9 @@ import subprocess
 
 
 def test_farm_scripts_from_the_headless_entry_run_on_debians_python(tmp_path, addon):
-    from toonsynth import headless
-    from toonsynth.core.demo import write_demo
-    from toonsynth.core.demo.job import make_puppet, write_job
+    from toonsynth.blender import headless
+    from toonsynth.demo import write_demo
+    from toonsynth.demo.job import make_puppet, write_job
     write_demo(str(tmp_path / "data"), size=64, seed=3, frames=8, workers=1)
     path = write_job(str(tmp_path), make_puppet(str(tmp_path / "data"), str(tmp_path / "puppet")), 64)
     with open(path) as f:
@@ -29,12 +29,12 @@ def test_farm_scripts_from_the_headless_entry_run_on_debians_python(tmp_path, ad
 
 
 def test_a_bvh_job_exports_once_and_its_chunks_are_sized_from_the_bvh(tmp_path, addon, monkeypatch):
-    from toonsynth import headless
-    from toonsynth.core import farm, motions
-    from toonsynth.core.demo import write_demo
-    from toonsynth.core.demo.job import make_puppet
-    from toonsynth.core.job import load_job
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.blender import headless
+    from toonsynth import farm, motions
+    from toonsynth.demo import write_demo
+    from toonsynth.demo.job import make_puppet
+    from toonsynth.job import load_job
+    from toonsynth.skeleton_file import load_skeleton
     data = str(tmp_path / "data")
     manifest = write_demo(data, size=64, seed=3, frames=8, workers=1)
     make_puppet(data, str(tmp_path / "puppet"))

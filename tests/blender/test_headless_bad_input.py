@@ -10,16 +10,15 @@ import subprocess
 import bpy
 import pytest
 
-from conftest import ADDON_DIR, ROOT
+from conftest import HEADLESS, ROOT
 
 SIZE = 64
-HEADLESS = os.path.join(ADDON_DIR, "toonsynth", "headless.py")
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory, addon):
-    from toonsynth.core.demo import write_demo
-    from toonsynth.core.demo.job import make_puppet, write_job
+    from toonsynth.demo import write_demo
+    from toonsynth.demo.job import make_puppet, write_job
     out = str(tmp_path_factory.mktemp("good"))
     manifest = write_demo(os.path.join(out, "data"), size=SIZE, seed=2, frames=8, workers=1)
     write_job(out, make_puppet(os.path.join(out, "data"), os.path.join(out, "puppet")), SIZE)
@@ -118,9 +117,52 @@ def test_headless_sigterm_stops_with_the_cancel_line_and_complete_frames(demo, t
     assert proc.returncode == 130, rest[-2000:]
     lines = [ln for ln in rest.splitlines() if ln.startswith("toonsynth: ")]
     assert lines == ["toonsynth: cancelled; frames written so far are complete, re-run to resume"], rest[-2000:]
-    from toonsynth.core import _native
+    from toonsynth import _native
     out = os.path.join(case, "out")
     for root, _, files in os.walk(out):
         for f in files:
             assert ".tmp" not in f
             _native.read_image(os.path.join(root, f))
+
+
+@pytest.fixture(scope="module")
+def analysed(demo, tmp_path_factory):
+    """The demo job with its exemplar analysed once (by the command line)."""
+    case = str(tmp_path_factory.mktemp("analysed") / "case")
+    shutil.copytree(demo[0], case)
+    r = command_line("analyze", os.path.join(case, "job.json"), "--quiet")
+    assert r.returncode == 0, r.stderr[-2000:]
+    return case
+
+
+def _answer(r, case):
+    """What an entry said, in the lines both print: status, errors, usage, progress, frames written."""
+    keep = ("toonsynth", "usage:", "progress:", "Saved:")
+    return r.returncode, [ln.replace(case, "CASE") for ln in (r.stdout + r.stderr).splitlines() if ln.startswith(keep)]
+
+
+@pytest.mark.parametrize("args", [
+    ["analyze", "--frames", "2"],              # re-analyses painted frame 2, not "up to date"
+    ["analyze", "--frames", "2", "--quiet"],
+    ["run", "--frames", "1-2", "--quiet"],
+    ["analyze", "--target", "walk"],           # usage errors: each verb takes its own options
+    ["synthesize", "--force"],
+    ["frobnicate"],
+])
+def test_both_entries_answer_the_same_arguments_alike(analysed, tmp_path, args):
+    """`toonsynth` and the headless Blender entry are one command line: the same status and lines."""
+    answers = []
+    for entry in (command_line, headless):
+        case = str(tmp_path / entry.__name__)
+        shutil.copytree(analysed, case)
+        answers.append(_answer(entry(args[0], os.path.join(case, "job.json"), *args[1:]), case))
+    assert answers[1] == answers[0]
+    status, lines = answers[0]
+    if args[0] == "analyze" and status == 0:
+        assert [ln for ln in lines if ln.startswith("progress:")] == \
+            ([] if "--quiet" in args else ["progress: 100% analysed exemplar frame 2"])
+    if args[0] == "run":
+        assert status == 0 and [ln for ln in lines if ln.startswith("Saved:")] and \
+            not [ln for ln in lines if ln.startswith("progress:")]
+    if args[0] in ("synthesize", "frobnicate") or "--target" in args:
+        assert status == 2

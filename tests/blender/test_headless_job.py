@@ -1,4 +1,4 @@
-"""The headless entry point: `blender -b scene.blend --python addon/toonsynth/headless.py -- run job.json`
+"""The headless entry point: `blender -b scene.blend --python addon/blender/headless.py -- run job.json`
 imports the job's BVH files, samples and projects them through the scene camera, analyses and
 synthesizes, printing Saved: lines."""
 import json
@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from conftest import ADDON_DIR, ROOT
+from conftest import HEADLESS
 
 SIZE = 128
 
@@ -36,9 +36,9 @@ def _camera_from_projection(scene, P, width, height):
 
 
 def test_headless_run_from_bvh_through_the_scene_camera(tmp_path, clean_scene):
-    from toonsynth.core.demo import write_demo
-    from toonsynth.core.demo.job import make_puppet
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.demo import write_demo
+    from toonsynth.demo.job import make_puppet
+    from toonsynth.skeleton_file import load_skeleton
 
     data = str(tmp_path / "data")
     manifest = write_demo(data, size=SIZE, seed=5, frames=12, workers=1)
@@ -57,7 +57,7 @@ def test_headless_run_from_bvh_through_the_scene_camera(tmp_path, clean_scene):
     with open(job_path, "w") as f:
         json.dump(job, f)
     r = subprocess.run([bpy.app.binary_path, "--background", "--factory-startup", blend, "--python-exit-code", "1",
-                        "--python", os.path.join(ADDON_DIR, "toonsynth", "headless.py"), "--", "run", job_path],
+                        "--python", HEADLESS, "--", "run", job_path],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     saved = [ln for ln in r.stdout.splitlines() if ln.startswith("Saved: ")]
@@ -77,7 +77,7 @@ def test_headless_bad_job_is_one_error_line(tmp_path, addon):
         json.dump({"source": {"bvh": "missing.bvh"}, "targets": [{"bvh": "missing2.bvh"}],
                    "exemplar": "e", "puppet": "p", "smoothness": 3}, f)
     r = subprocess.run([bpy.app.binary_path, "--background", "--factory-startup", "--python-exit-code", "1",
-                        "--python", os.path.join(ADDON_DIR, "toonsynth", "headless.py"), "--", "run", job_path],
+                        "--python", HEADLESS, "--", "run", job_path],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode != 0
     errors = [ln for ln in r.stderr.splitlines() if ln.startswith("toonsynth: error:")]

@@ -2,9 +2,9 @@ import numpy as np
 
 
 def test_motion_transfer_runs_from_the_bundled_core(addon):
-    # The add-on's core (toonsynth.core = python/toonsynth) with Blender's own numpy.
-    from toonsynth.core import motion
-    from toonsynth.core.canonical import CANONICAL_PARENTS
+    # The pipeline (toonsynth = python/toonsynth) inside Blender, with Blender's own numpy.
+    from toonsynth import motion
+    from toonsynth.canonical import CANONICAL_PARENTS
     rng = np.random.default_rng(0)
     source = np.cumsum(rng.normal(0, 1, (30, len(CANONICAL_PARENTS), 2)), axis=0) + 300
     r = motion.transfer_style(source, source + 1.0, source, foot_contacts=False)

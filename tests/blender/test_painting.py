@@ -30,7 +30,7 @@ def _enable_addon():
 
 def _setup_scene(tmp, data, manifest, out_name="out"):
     _enable_addon()
-    from toonsynth import bvh_import
+    from toonsynth.blender import bvh_import
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     _camera_from_projection(scene, manifest["projection"], SIZE, SIZE)
@@ -56,7 +56,7 @@ def _setup_scene(tmp, data, manifest, out_name="out"):
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory, addon):
-    from toonsynth.core.demo import write_demo
+    from toonsynth.demo import write_demo
     tmp = tmp_path_factory.mktemp("paint")
     data = str(tmp / "data")
     manifest = write_demo(data, size=SIZE, seed=5, frames=12, every=3, workers=1)
@@ -65,8 +65,8 @@ def demo(tmp_path_factory, addon):
 
 def _plane_point(obj, px, scene):
     """The world point of the painting object's XY plane seen at output pixel px (Blender's camera)."""
-    from toonsynth import review
-    from toonsynth.projection import camera_projection
+    from toonsynth.blender import review
+    from toonsynth.blender.projection import camera_projection
     P = camera_projection(scene.camera, SIZE, SIZE, scene).matrix
     m = np.array(obj.matrix_world)
     return review.world_at_pixel(P, (m[:3, 3], m[:3, 0], m[:3, 1]), np.asarray(px, np.float64))
@@ -94,9 +94,9 @@ def _distance_to_polyline(px, poly):
 
 
 def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_them(demo):
-    from toonsynth import painting
-    from toonsynth.core.puppet_file import read_rgba
-    from toonsynth.core.stroke_raster import linear_to_srgb
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
+    from toonsynth.stroke_raster import linear_to_srgb
     tmp, data, manifest = demo
     s = _setup_scene(tmp, data, manifest, "strokes")
     scene = bpy.context.scene
@@ -179,8 +179,8 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
 def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
     """The demo's painted exemplar layers redrawn as filled Grease Pencil strokes (their outer contours),
     with a fill material per layer of the layer's mean colour; returns {frame: {layer: alpha}}."""
-    from toonsynth import painting
-    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
     truth = {}
     for l, name in enumerate(names):
         layer = obj.data.layers[name]
@@ -207,7 +207,7 @@ def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
 @pytest.fixture(scope="module")
 def gp_analysed(demo):
     """The demo exemplar redrawn in Grease Pencil, exported, made into a puppet and analysed."""
-    from toonsynth import painting
+    from toonsynth.blender import painting
     tmp, data, manifest = demo
     s = _setup_scene(tmp, data, manifest, "gp")
     scene = bpy.context.scene
@@ -224,8 +224,8 @@ def gp_analysed(demo):
 
 
 def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
-    from toonsynth.core import _native
-    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth import _native
+    from toonsynth.puppet_file import read_rgba
     s, tmp, data, manifest, truth, painted = gp_analysed
     ex = tmp / "gp" / "exemplar"
     ious = []
@@ -240,8 +240,8 @@ def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
 
 
 def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_reanalyses_only_that_frame(gp_analysed):
-    from toonsynth import painting, review
-    from toonsynth.core import analysis
+    from toonsynth.blender import painting, review
+    from toonsynth import analysis
     s, tmp, data, manifest, truth, painted = gp_analysed
     scene = bpy.context.scene
     rs = scene.toonsynth_review
@@ -310,7 +310,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
     import shutil
     import subprocess
     from conftest import ADDON_DIR
-    from toonsynth.core import _native
+    from toonsynth import _native
     s, tmp, data, manifest, truth, painted = gp_analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")
@@ -346,7 +346,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
 
 
 def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error(demo):
-    from toonsynth import painting
+    from toonsynth.blender import painting
     tmp, data, manifest = demo
     _setup_scene(tmp, data, manifest, "bad")
     with pytest.raises(RuntimeError, match=r"Grease Pencil: no 'ToonSynth Painting' object: use Set Up Painting first"):

@@ -15,14 +15,14 @@ def _wait_for_cancel(progress, cancel):
     """Work that runs until cancelled, as a long synthesis does."""
     while not cancel.is_set():
         time.sleep(0.01)
-    from toonsynth.core import _native
+    from toonsynth import _native
     raise _native.Cancelled("cancelled")
 
 
 @pytest.fixture
 def idle():
     """No job left running by a failed test."""
-    from toonsynth import background
+    from toonsynth.blender import background
     yield background
     job = background.cancel(wait=10)
     if job is not None:
@@ -66,8 +66,8 @@ def test_undo_during_a_run_keeps_the_panel_locked_and_esc_reaches_the_job(demo, 
 
 @pytest.mark.parametrize("open_other", ["new", "open"])
 def test_opening_another_file_during_a_run_stops_it(analysed, idle, open_other, tmp_path):
-    from toonsynth import operators
-    from toonsynth.core import _native, outputs
+    from toonsynth.blender import operators
+    from toonsynth import _native, outputs
     s, tmp, data, manifest = analysed
     _output_with_analysis(s, tmp, tmp_path / "out")
     s.frame_range = ""
@@ -128,7 +128,7 @@ def test_a_deleted_armature_is_an_error_naming_it(analysed, which, message):
 
 
 def _frames(folder):
-    from toonsynth.core import _native
+    from toonsynth import _native
     return {f: _native.read_image(str(folder / f)) for f in sorted(os.listdir(folder)) if f[:4].isdigit() and f.endswith(".png")}
 
 
@@ -177,7 +177,7 @@ def test_a_target_at_another_scale_or_place_is_retargeted_not_warned(analysed, c
     """A rig in other units (4.3x) or far from the source (1000 units up) is retargeted onto the source
     character: the run gives no framing warning (the framing checks' own numbers are in
     tests/python/test_framing.py) and the target row shows how it was fitted."""
-    from toonsynth.background import STATE
+    from toonsynth.blender.background import STATE
     s, tmp, data, manifest = analysed
     _output_with_analysis(s, tmp, tmp_path / "framing")
     target = s.targets[0].armature

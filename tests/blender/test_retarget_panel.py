@@ -7,9 +7,9 @@ def test_targets_show_their_retarget_scale_and_offset(addon, clean_scene, tmp_pa
     import addon_utils
     if "toonsynth" not in bpy.context.preferences.addons:
         addon_utils.enable("toonsynth", default_set=True, handle_error=None)
-    from toonsynth import bvh_import, operators
-    from toonsynth.core import bvh_writer, motions
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.blender import bvh_import, operators
+    from toonsynth import bvh_writer, motions
+    from toonsynth.skeleton_file import load_skeleton
     src = bvh_import.import_bvh(bvh_writer.write_bvh(str(tmp_path / "walk.bvh"), "walk", frames=96))
     tgt = bvh_import.import_bvh(bvh_writer.write_bvh(str(tmp_path / "run.bvh"), "run", frames=96))
     tgt.scale = (2.5, 2.5, 2.5)  # a target rig 2.5 times the source's size: retargeting undoes it

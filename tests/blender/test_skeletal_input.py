@@ -19,8 +19,8 @@ RES = 1024
 @pytest.fixture
 def ts(addon, clean_scene):
     """The add-on's modules (imported after enabling) and the bpy-free core."""
-    from toonsynth import bvh_import, export, projection, sampling
-    from toonsynth.core import bvh_fk, bvh_writer, canonical
+    from toonsynth.blender import bvh_import, export, projection, sampling
+    from toonsynth import bvh_fk, bvh_writer, canonical
     return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,
                                bvh_fk=bvh_fk, bvh_writer=bvh_writer, canonical=canonical))
 
@@ -137,7 +137,7 @@ def test_auto_side_camera_frames_source_and_target_together(ts, tmp_path):
 
 
 def test_export_writes_npz_and_guides(ts, tmp_path):
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.skeleton_file import load_skeleton
     arm = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "w.bvh"), "walk", frames=60,
                                                            tpose_first=True))
     out = str(tmp_path / "out")
@@ -147,7 +147,7 @@ def test_export_writes_npz_and_guides(ts, tmp_path):
     np.testing.assert_array_equal(back.joints, skel.joints)
     assert back.fps == 12.0 and back.source_fps == 120.0 and (back.width, back.height) == (256, 192)
     assert back.source_file.endswith("w.bvh") and back.frame_range == (2.0, 52.0)
-    from toonsynth.core import _native
+    from toonsynth import _native
     img = _native.read_image(guides[0])
     assert img.shape == (192, 256, 3) and (img < 128).any()
 

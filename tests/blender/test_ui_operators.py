@@ -16,7 +16,7 @@ SIZE = 128
 def _setup_scene(tmp, data, manifest):
     """Source walk and target run imported from the demo BVHs, a scene camera seeing them as the
     exemplar was painted, and the panel settings pointing at the demo's exemplar."""
-    from toonsynth import bvh_import
+    from toonsynth.blender import bvh_import
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     _camera_from_projection(scene, manifest["projection"], SIZE, SIZE)
@@ -42,7 +42,7 @@ def _setup_scene(tmp, data, manifest):
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory, addon):
-    from toonsynth.core.demo import write_demo
+    from toonsynth.demo import write_demo
     tmp = tmp_path_factory.mktemp("ui")
     data = str(tmp / "data")
     manifest = write_demo(data, size=SIZE, seed=5, frames=12, every=3, workers=1)
@@ -78,8 +78,8 @@ def test_target_add_takes_the_active_armature_and_remove_drops_it(demo):
 
 
 def test_export_guides_one_png_per_source_frame_under_the_camera_shared_with_targets(demo):
-    from toonsynth.core.drawing_guides import guide_path
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.drawing_guides import guide_path
+    from toonsynth.skeleton_file import load_skeleton
     tmp, data, manifest = demo
     s = _setup_scene(*demo)
     s.camera_mode = "AUTO"
@@ -102,7 +102,7 @@ def test_export_guides_one_png_per_source_frame_under_the_camera_shared_with_tar
 
 
 def test_a_source_skeleton_that_moved_since_the_guides_were_exported_is_flagged(demo):
-    from toonsynth import operators
+    from toonsynth.blender import operators
     tmp, data, manifest = demo
     s = _setup_scene(*demo)
     s.output_dir = out = str(tmp / "guides_drift")
@@ -118,10 +118,10 @@ def test_a_source_skeleton_that_moved_since_the_guides_were_exported_is_flagged(
 
 
 def test_create_puppet_analyze_synthesize_and_preview(analysed):
-    from toonsynth.core import _native
-    from toonsynth.core.job import load_job
-    from toonsynth.core.puppet_file import load_puppet
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth import _native
+    from toonsynth.job import load_job
+    from toonsynth.puppet_file import load_puppet
+    from toonsynth.skeleton_file import load_skeleton
     s, tmp, data, manifest = analysed
     out = tmp / "out"
     # Create Puppet: the exemplar frame's layers, attached at the source skeleton of frame 0.
@@ -154,9 +154,9 @@ def test_create_puppet_analyze_synthesize_and_preview(analysed):
 
 
 def test_cancel_during_synthesis_stops_leaving_only_complete_frames_and_resume_completes(analysed):
-    from toonsynth import background, operators
-    from toonsynth.core import _native, motions, transfer
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.blender import background, operators
+    from toonsynth import _native, motions, transfer
+    from toonsynth.skeleton_file import load_skeleton
     s, tmp, data, manifest = analysed
     s.frame_range = ""
     s.output_format = "TIFF8"  # a fresh sequence: every frame is still to do
@@ -249,7 +249,7 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     import shutil
     import subprocess
     from conftest import ADDON_DIR
-    from toonsynth.core import _native
+    from toonsynth import _native
     s, tmp, data, manifest = analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")

@@ -84,7 +84,7 @@ def wait_synthesis():
     RESULT["png_files"] = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
     s = _settings()
     s.output_format, s.frame_range = "TIFF8", ""  # a fresh sequence: every frame still to do
-    from toonsynth.core import transfer
+    from toonsynth import transfer
     HOLD.append(hold_frames_after_the_first(transfer.TargetRenderer, ESC_SEEN.is_set))
     _invoke_synthesize()
     _next(press_esc_after_first_frame)
