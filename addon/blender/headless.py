@@ -41,15 +41,15 @@ def _bootstrap():
 
 def export_motions(job, scene=None):
     """Sample every BVH or armature motion of the job through Blender, retarget them onto the source and
-    project them under one camera (the pipeline's motions.project_motions) into the job's cache."""
+    project them under one camera (the pipeline's job_motions.project_motions) into the job's cache."""
     import bpy
 
     from . import bvh_import, projection, sampling
-    from .. import motions
-    from ..frames import parse_frame_range
+    from .. import job_motions
+    from ..frame_files import parse_frame_range
     scene = scene or bpy.context.scene
     sampled = {}
-    for role, m in motions.motion_list(job):
+    for role, m in job_motions.motion_list(job):
         if m["skeleton"]:
             continue
         if m["bvh"]:
@@ -66,7 +66,7 @@ def export_motions(job, scene=None):
             fr = parse_frame_range(m["frames"])
             rng = (fr[0], fr[-1])
         joints, _, motion = sampling.sample_joints(arm, action, rng, job["fps"], m["skip_tpose"], scene)
-        sampled[role] = motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
+        sampled[role] = job_motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
                                               motion.source_fps, motion.fps)
     if not sampled:
         return []
@@ -75,19 +75,19 @@ def export_motions(job, scene=None):
         if scene.camera is None:
             raise ValueError("camera: scene '%s' has no camera" % scene.name)
         camera = projection.camera_projection(scene.camera, job["resolution"][0], job["resolution"][1], scene)
-    return motions.save_exported(job, motions.project_motions(job, sampled, camera))
+    return job_motions.save_exported(job, job_motions.project_motions(job, sampled, camera))
 
 
 def main(argv):
     """The `toonsynth` command line inside Blender: the same parser, verbs, exit statuses and last stderr
     line (python/toonsynth/cli.py), with the job's BVH and armature motions exported through Blender as
     the first step."""
-    from .. import cli, motions
+    from .. import cli, job_motions
 
     def prepare(job):
-        if not motions.export_is_current(job):  # every farm chunk reuses the first export
+        if not job_motions.export_is_current(job):  # every farm chunk reuses the first export
             export_motions(job)
-            motions.mark_exported(job)
+            job_motions.mark_exported(job)
     return cli.main(argv, prepare=prepare)
 
 

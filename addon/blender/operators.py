@@ -1,8 +1,8 @@
 """Operators of the ToonSynth panel: drawing guides, puppet creation, analysis, synthesis, preview.
 
-Every operator turns the panel settings (scene.toonsynth) into a job (docs/job-format.md) and uses
-the same core as the command line. Blender data is read on the main thread only: the source and
-target armatures are sampled and projected (one shared camera) into the output folder's cache and
+Every operator turns the panel settings (scene.toonsynth) into a job (docs/job-format.md; panel_job.py)
+and uses the same pipeline as the command line. Blender data is read on the main thread only: the source
+and target armatures are sampled and projected (one shared camera) into the output folder's cache and
 the job is written there as job.json, so the same job also runs headless or on a farm. The long
 work (analysis, synthesis) then runs on a worker thread (background.BackgroundJob) that a modal
 operator polls on a timer; Esc sets the cancel flag, which the pipeline checks between frames and
@@ -11,7 +11,6 @@ inside native loops, so only complete frames are left behind. Without an event l
 
 Bad settings are reported as one-line Blender errors naming the setting, like the command line's.
 """
-import json
 import os
 import re
 import time
@@ -21,214 +20,21 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background, headless, properties
+from . import background
 from .background import STATE
-from .. import _native, cli, framing, motions, pipeline
+from .panel_job import (PanelError, error_line, exemplar_folder, output_folder, prepare_job, puppet_folder,
+                        settings_folder, source_skeleton, target_motions)
+from .. import _native, cli, job_motions, pipeline
 from ..drawing_guides import write_guides
-from ..job import parse_job
 from ..puppet_create import create_puppet
 from ..puppet_file import read_labels, read_rgba, save_puppet
 from ..skeleton_file import load_skeleton, save_skeleton
-from .properties import FORMAT_EXT_BITS, effective_fps, effective_resolution
+from .properties import FORMAT_EXT_BITS, effective_resolution
 
-JOB_FILE = "job.json"
 GUIDES_DIR = "guides"
 GUIDES_SKELETON = "skeleton.npz"  # beside the guides: the source skeleton they show
 GUIDES_TOLERANCE_PX = 0.5
 LAYER_ORDER_FILE = "layers.txt"  # optional, in the exemplar folder: layer names back to front
-_BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]')
-
-
-class PanelError(ValueError):
-    """A bad panel setting; the message is one line naming the setting."""
-
-
-def error_line(exc):
-    """The one-line message the command line prints for an exception."""
-    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-
-
-# ---- panel settings -> checked motions and job -------------------------------------------------
-
-def _folder(path, setting, must_exist=True):
-    if not path.strip():
-        raise PanelError("%s: no folder chosen" % setting)
-    if path.startswith("//") and not bpy.data.filepath:
-        raise PanelError("%s: '%s' is relative to the .blend file: save the .blend first or choose an "
-                         "absolute folder" % (setting, path))
-    folder = os.path.abspath(bpy.path.abspath(path))
-    if must_exist and not os.path.isdir(folder):
-        raise PanelError("%s: folder '%s' does not exist" % (setting, folder))
-    return folder
-
-
-def check_motion(armature, action, what):
-    """The action to sample for `armature`, checked: an armature is chosen, it has an action, and the
-    action animates bones the armature has (its F-curves address no bone it lacks)."""
-    if armature is None:
-        raise PanelError("%s: no armature chosen" % what)
-    if armature.type != "ARMATURE":
-        raise PanelError("%s: '%s' is not an armature" % (what, armature.name))
-    if bpy.context.scene.objects.get(armature.name) != armature:
-        # Deleted in the viewport the object lives on unlinked: sampled, it would stand still.
-        raise PanelError("%s: armature '%s' is not in the scene (deleted?): pick another armature or remove "
-                         "it" % (what, armature.name))
-    if action is None:
-        action = armature.animation_data.action if armature.animation_data else None
-        if action is None:
-            raise PanelError("%s: armature '%s' has no action: choose one" % (what, armature.name))
-    bones = {m.group(1).replace('\\"', '"') for m in (_BONE_PATH.match(fc.data_path) for fc in action.fcurves) if m}
-    missing = sorted(bones - set(armature.pose.bones.keys()))
-    if not bones or missing:
-        detail = ("it animates bones the armature lacks (%s%s)" % (", ".join(missing[:3]),
-                                                                  ", ..." if len(missing) > 3 else "")
-                  if missing else "it animates no bones")
-        raise PanelError("%s: action '%s' does not belong to armature '%s': %s"
-                         % (what, action.name, armature.name, detail))
-    return action
-
-
-def _motion(armature, action, frames, skip_tpose, name):
-    return {"bvh": None, "skeleton": None, "armature": armature.name, "action": action.name,
-            "frames": frames, "skip_tpose": skip_tpose, "name": name}
-
-
-def _source_motion(s):
-    action = check_motion(s.source_armature, s.source_action, "Source")
-    a0, a1 = (int(round(f)) for f in action.frame_range)
-    end = s.source_frame_end or a1
-    if end < s.source_frame_start:
-        raise PanelError("Source: frame range %d-%d ends before it starts" % (s.source_frame_start, end))
-    if s.source_frame_start < a0 or end > a1:
-        raise PanelError("Source: frames %d-%d are outside action '%s' (frames %d-%d)"
-                         % (s.source_frame_start, end, action.name, a0, a1))
-    return _motion(s.source_armature, action, "%d-%d" % (s.source_frame_start, end), s.skip_tpose, "source")
-
-
-def _target_motions(s, required=True):
-    out, names = [], set()
-    for i, t in enumerate(s.targets):
-        if not t.enabled:
-            continue
-        action = check_motion(t.armature, t.action, "Target %d" % (i + 1))
-        name = base = bpy.path.clean_name(action.name)
-        k = 2
-        while name in names:  # the name is the output folder: keep it unique
-            name, k = "%s_%d" % (base, k), k + 1
-        names.add(name)
-        out.append(_motion(t.armature, action, None, s.skip_tpose, name))
-    if required and not out:
-        raise PanelError("Targets: add a target armature with an action (or enable one)")
-    return out
-
-
-def _motions_job(s, out, targets_required=True):
-    """The part of a job export_motions needs: motions, camera, resolution, frame rate, cache."""
-    return {"source": _source_motion(s), "targets": _target_motions(s, targets_required),
-            "camera": s.camera_mode.lower(), "in_place": s.in_place,
-            "resolution": list(effective_resolution(s)), "fps": effective_fps(s),
-            "cache": os.path.join(out, "cache")}
-
-
-def _export_motions(context, job):
-    """Sample and project the job's armatures (main thread, one shared camera) into its cache."""
-    try:
-        headless.export_motions(job, context.scene)
-    except ValueError as exc:
-        raise PanelError(error_line(exc)) from None
-    # Show each target's retargeting onto the source (job targets are the enabled ones, in order).
-    enabled = [t for t in context.scene.toonsynth.targets if t.enabled]
-    for t, m in zip(enabled, job["targets"]):
-        path = motions.exported_path(job, "target " + m["name"])
-        if os.path.isfile(path):
-            skel = load_skeleton(path)
-            t.retarget_scale, t.retarget_offset = skel.retarget_scale, tuple(skel.retarget_offset)
-
-
-def exemplar_folder(s):
-    folder = _folder(s.exemplar_dir, "Exemplar")
-    if not any(d.isdigit() and os.path.isdir(os.path.join(folder, d)) for d in os.listdir(folder)):
-        raise PanelError("Exemplar: '%s' holds no painted frames (expected folders 0000, 0001, ... with one "
-                         "PNG per layer)" % folder)
-    return folder
-
-
-def puppet_folder(s, out=None):
-    """The puppet folder; empty = <output>/puppet when `out` is given (Create Puppet's default)."""
-    if not s.puppet_dir.strip() and out:
-        return os.path.join(out, "puppet")
-    return _folder(s.puppet_dir, "Puppet", must_exist=False)
-
-
-def job_data(s, out):
-    """The job dict (job.json) of the panel settings; motions are armatures in this .blend."""
-    exemplar = exemplar_folder(s)
-    puppet = puppet_folder(s)
-    if not os.path.isfile(os.path.join(puppet, "puppet.json")):
-        raise PanelError("Puppet: no puppet in '%s' (puppet.json missing): use Create Puppet "
-                         "first" % puppet)
-    ext, bits = FORMAT_EXT_BITS[s.output_format]
-    data = _motions_job(s, out)
-    data.update({
-        "version": 1, "exemplar": exemplar, "puppet": puppet, "cache": "cache", "N": s.window_n,
-        "guide_weights": {"seg": s.weight_seg, "app": s.weight_app},
-        "smoothing": {"sigma_space": s.boiling, "sigma_intensity": s.sigma_intensity},
-        "foot_contacts": s.foot_contacts, "seed": s.seed, "cyclic_source": s.cyclic_source,
-        "split_body": s.split_body,
-        "output": {"pattern": "out/{target}/####" + ext, "bits": bits, "preview": False,
-                   "existing": s.existing_frames.lower()},
-        "workers": _workers(),
-    })
-    if s.frame_range.strip():
-        data["frame_range"] = s.frame_range.strip()
-    for m in [data["source"]] + data["targets"]:
-        for k in [k for k, v in m.items() if v is None]:
-            del m[k]
-    return data
-
-
-def _workers():
-    """Frames at once: the add-on preference (0 = every core)."""
-    prefs = bpy.context.preferences.addons.get(properties.ADDON_NAME)
-    return int(getattr(prefs.preferences, "workers", 0)) if prefs is not None else 0
-
-
-def output_folder(s):
-    """The Output folder, created; an unwritable one is one error naming the setting."""
-    out = _folder(s.output_dir, "Output", must_exist=False)
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise PanelError("Output: cannot create folder '%s' (%s)" % (out, exc.strerror or exc)) from None
-    if not os.access(out, os.W_OK):
-        raise PanelError("Output: folder '%s' is not writable" % out)
-    return out
-
-
-def prepare_job(context):
-    """Check the settings, write <output>/job.json, export the motions into its cache; returns the job.
-    The checks' warnings (targets leaving the frame, another scale) go to the run state."""
-    s = context.scene.toonsynth
-    out = output_folder(s)
-    data = job_data(s, out)
-    path = os.path.join(out, JOB_FILE)
-    job = parse_job(json.loads(json.dumps(data)), path)  # validated exactly as the command line does
-    try:
-        with open(path + ".tmp", "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=2)
-        os.replace(path + ".tmp", path)
-    except OSError as exc:
-        raise PanelError("Output: cannot write '%s' (%s)" % (path, exc.strerror or exc)) from None
-    _export_motions(context, job)
-    STATE.warnings = framing_warnings(job)
-    return job
-
-
-def framing_warnings(job):
-    """Warnings about the exported motions: targets outside the frame or at another scale than the source."""
-    skels = dict(motions.load_motions(job))
-    source = skels.pop("source")
-    return framing.framing_warnings(source, {role[len("target "):]: sk for role, sk in skels.items()})
 
 
 def prepare_analysis(context, force=False):
@@ -279,14 +85,6 @@ def guides_drift(out, skel):
         return ("the source skeleton moved by up to %.1f px since the drawing guides were exported (camera, "
                 "resolution or targets changed?): the painted exemplar frames may no longer fit it" % moved)
     return None
-
-
-def source_skeleton(context, out):
-    """The source motion as the job sees it (projected under the camera shared with the targets)."""
-    s = context.scene.toonsynth
-    job = _motions_job(s, out, targets_required=False)
-    _export_motions(context, job)
-    return load_skeleton(motions.exported_path(job, "source"))
 
 
 # ---- what is missing: greyed buttons say it in their tooltip ----------------------------------------
@@ -464,7 +262,7 @@ class _BackgroundOperator(_Reporting):
         job, work = self.prepare(context)
         if job.get("_path"):
             drift = guides_drift(os.path.dirname(job["_path"]),
-                                 load_skeleton(motions.exported_path(job, "source")))
+                                 load_skeleton(job_motions.exported_path(job, "source")))
             if drift:
                 STATE.warnings.append(drift)
         return job, work
@@ -671,8 +469,8 @@ class TOONSYNTH_OT_cancel(bpy.types.Operator):
 def target_sequence(context):
     """(name, sorted existing frame paths) of the active target's (else the first enabled one's) output."""
     s = context.scene.toonsynth
-    out = _folder(s.output_dir, "Output", must_exist=False)
-    targets = _target_motions(s)
+    out = settings_folder(s.output_dir, "Output", must_exist=False)
+    targets = target_motions(s)
     active = s.targets[s.active_target] if 0 <= s.active_target < len(s.targets) else None
     pick = next((t for t in targets if active is not None and active.armature is not None
                  and t["armature"] == active.armature.name and active.enabled), targets[0])

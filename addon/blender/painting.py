@@ -29,7 +29,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import operators
+from . import operators, panel_job
 from ..drawing_guides import guide_path, write_guides
 from ..puppet_file import load_puppet, write_rgba
 from ..skeleton_file import save_skeleton
@@ -48,7 +48,7 @@ DEFAULT_LAYERS = ["l_upper_arm", "l_forearm", "l_thigh", "l_shin", "l_foot", "to
 
 def check_gp_api():
     if bpy.app.version >= (4, 3, 0):
-        raise operators.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
+        raise panel_job.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
                                    "support yet (tested on 3.4): paint outside Blender and use Exemplar"
                                    % bpy.app.version_string)
 
@@ -186,10 +186,10 @@ def toonsynth_camera(context, skel):
     s, scene = context.scene.toonsynth, context.scene
     if s.camera_mode == "SCENE":
         if scene.camera is None:
-            raise operators.PanelError("Camera: scene '%s' has no camera" % scene.name)
+            raise panel_job.PanelError("Camera: scene '%s' has no camera" % scene.name)
         return scene.camera
     if abs(skel.projection[2, :3]).max() > 1e-12:
-        raise operators.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
+        raise panel_job.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
     cam = camera_from_projection(scene, skel.projection, skel.width, skel.height)
     scene.camera = cam
     return cam
@@ -231,11 +231,11 @@ def set_up_painting(context):
     returns (object, layer names, where the names came from, number of source frames)."""
     check_gp_api()
     s, scene = context.scene.toonsynth, context.scene
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
-    skel = operators.source_skeleton(context, out)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
+    skel = panel_job.source_skeleton(context, out)
     names, origin = painting_layers(s)
     if len(set(names)) != len(names) or not names:
-        raise operators.PanelError("Layer Order: layer names must be unique and not empty")
+        raise panel_job.PanelError("Layer Order: layer names must be unique and not empty")
     cam = toonsynth_camera(context, skel)
     guides = os.path.join(out, operators.GUIDES_DIR)
     if operators.guides_drift(out, skel) is not None or not os.path.isfile(guide_path(guides, 0)):
@@ -333,15 +333,15 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
     restored."""
     missing = [n for n in layer_names if obj.data.layers.get(n) is None]
     if missing:
-        raise operators.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
+        raise panel_job.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
                                    "puppet layer)" % (obj.name, missing[0]))
     keyed = gp_keyed_frames(obj)
     if not keyed:
-        raise operators.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
+        raise panel_job.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
                                    % obj.name)
     outside = [f for f in keyed if not 1 <= f <= n_frames]
     if outside:
-        raise operators.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
+        raise panel_job.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
                                    "(timeline frame f is source frame f - 1)" % (outside[0], n_frames))
     scene = context.scene
     current = scene.frame_current
@@ -425,18 +425,18 @@ def prepare_export(context):
     """Main thread: checks, strokes in pixels; returns (info, work(progress, cancel))."""
     check_gp_api()
     s = context.scene.toonsynth
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
     obj = gp_painting_object(context, create=False)
     if obj is None:
-        raise operators.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
-    skel = operators.source_skeleton(context, out)
+        raise panel_job.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
+    skel = panel_job.source_skeleton(context, out)
     names = [l.info for l in obj.data.layers]
     wanted, _ = painting_layers(s)
     if set(wanted) <= set(names):
         names = wanted
     t0 = time.monotonic()
     frames, warnings = collect_painting(context, obj, names, skel.projection, len(skel.joints))
-    exemplar = operators._folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
+    exemplar = panel_job.settings_folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
         else os.path.join(out, "exemplar")
     info = {"exemplar": exemplar, "frames": sorted(frames), "layers": names, "warnings": warnings,
             "collect_s": time.monotonic() - t0}

@@ -11,7 +11,7 @@ import os
 import bpy
 import numpy as np
 
-from . import operators, painting
+from . import operators, painting, panel_job
 from .review import world_at_pixel
 
 RESULT_DISTANCE = 0.5 * painting.PAINT_DISTANCE  # in front of the drawing plane
@@ -21,11 +21,11 @@ STRIP_CHANNEL = 2
 def target_sequences(context):
     """[(target motion, action, sorted frame paths)] of the enabled targets that have frames."""
     s = context.scene.toonsynth
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
     ext = operators.FORMAT_EXT_BITS[s.output_format][0]
     found = []
     enabled = [t for t in s.targets if t.enabled]
-    for motion, t in zip(operators._target_motions(s), enabled):
+    for motion, t in zip(panel_job.target_motions(s), enabled):
         folder = os.path.join(out, "out", motion["name"])
         names = sorted(f for f in os.listdir(folder) if f[:-len(ext)].isdigit() and f.endswith(ext)) \
             if os.path.isdir(folder) else []
@@ -33,7 +33,7 @@ def target_sequences(context):
             action = t.action or t.armature.animation_data.action
             found.append((motion, action, [os.path.join(folder, f) for f in names]))
     if not found:
-        raise operators.PanelError("Results: no synthesized frames of any enabled target in '%s': synthesize first"
+        raise panel_job.PanelError("Results: no synthesized frames of any enabled target in '%s': synthesize first"
                                    % os.path.join(out, "out"))
     return found
 
@@ -76,9 +76,9 @@ def show_results(context):
     """The planes and strips of every synthesized target; returns [(name, start, frame count)]."""
     from .operators import add_sequencer_strip, load_image_sequence
     s, scene = context.scene.toonsynth, context.scene
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
     found = target_sequences(context)
-    skel = operators.source_skeleton(context, out)  # the projection the targets share
+    skel = panel_job.source_skeleton(context, out)  # the projection the targets share
     cam = painting.toonsynth_camera(context, skel)
     m = np.array(cam.matrix_world)
     fwd = -m[:3, 2] / np.linalg.norm(m[:3, 2])

@@ -20,7 +20,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import operators, painting
+from . import operators, painting, panel_job
 from .. import analysis, pipeline, review_overlay
 from ..puppet_file import write_rgba
 
@@ -50,15 +50,15 @@ class ToonSynthReviewSettings(bpy.types.PropertyGroup):
 
 def _paths(context):
     s = context.scene.toonsynth
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
-    puppet = operators.puppet_folder(s)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
+    puppet = panel_job.puppet_folder(s)
     if not os.path.isfile(os.path.join(puppet, "puppet.json")):
-        raise operators.PanelError("Puppet: no puppet in '%s' (puppet.json missing): use Create Puppet from "
+        raise panel_job.PanelError("Puppet: no puppet in '%s' (puppet.json missing): use Create Puppet from "
                                    "Exemplar Frame first" % puppet)
     cache = os.path.join(out, "cache", "style_puppet")
     if not os.path.isfile(os.path.join(cache, "analysis", "analysis.json")):
-        raise operators.PanelError("Review: no analysis in '%s': use Analyze Exemplar first" % cache)
-    return out, puppet, cache, operators.exemplar_folder(s)
+        raise panel_job.PanelError("Review: no analysis in '%s': use Analyze Exemplar first" % cache)
+    return out, puppet, cache, panel_job.exemplar_folder(s)
 
 
 def load_review_state(context, reload=False):
@@ -70,7 +70,7 @@ def load_review_state(context, reload=False):
     if reload or st is None or st["key"] != key:
         an = st["analyzer"] if st and st["key"][0] == puppet else analysis.Analyzer(puppet)
         style = analysis.StylePuppet(cache, an)
-        skel = operators.source_skeleton(context, out)
+        skel = panel_job.source_skeleton(context, out)
         frames = dict(analysis.exemplar_frames(exemplar, an.layer_names, len(skel.joints)))
         st = {"key": key, "analyzer": an, "style": style, "skel": skel, "frames": frames, "out": out,
               "exemplar": exemplar}
@@ -153,7 +153,7 @@ def _plane(context):
     if m is None:
         cam = context.scene.camera
         if cam is None:
-            raise operators.PanelError("Camera: scene '%s' has no camera: use Set Up Painting first" % context.scene.name)
+            raise panel_job.PanelError("Camera: scene '%s' has no camera: use Set Up Painting first" % context.scene.name)
         m = np.array(cam.matrix_world)
         m[:3, 3] = m[:3, 3] - m[:3, 2] / np.linalg.norm(m[:3, 2]) * painting.PAINT_DISTANCE
     return m[:3, 3], m[:3, 0], m[:3, 1]
@@ -193,7 +193,7 @@ def add_pin(context, layer_name=""):
         if best is None or dist < best[0]:
             best = (dist, l, v, d[v])
     if best is None:
-        raise operators.PanelError("Add Pin: the puppet has no layer '%s'" % layer_name)
+        raise panel_job.PanelError("Add Pin: the puppet has no layer '%s'" % layer_name)
     _, l, v, at = best
     frame = style.frames[k]
     obj = bpy.data.objects.new("%s %04d %s" % (PIN_PREFIX, frame, an.layer_names[l]), None)
@@ -222,7 +222,7 @@ def write_frame_pins(context, frame):
     P = st["skel"].projection
     paths = st["frames"].get(frame)
     if paths is None:
-        raise operators.PanelError("Re-analyze Frame: exemplar frame %04d is not painted" % frame)
+        raise panel_job.PanelError("Re-analyze Frame: exemplar frame %04d is not painted" % frame)
     path = analysis.pins_path(paths)
     pins = []
     for o in pin_empties(frame):
@@ -269,7 +269,7 @@ class TOONSYNTH_OT_reanalyze_frame(operators._BackgroundOperator, bpy.types.Oper
         rs = context.scene.toonsynth_review
         frame = st["style"].frames[min(rs.frame_index, len(st["style"].frames) - 1)]
         path, pins = write_frame_pins(context, frame)
-        job = operators.prepare_job(context)
+        job = panel_job.prepare_job(context)
         job["_toonsynth_frame"], job["_toonsynth_pins"] = frame, len(pins)
         return job, lambda progress, cancel: pipeline.analyze(job, frames=str(frame), progress=progress,
                                                               cancel=cancel.native)

@@ -17,7 +17,7 @@ struct Bone {
   int j0, j1, parent;  // canonical joints, parent layer
   double radius;       // canvas fraction
 };
-// The synthetic figure of python/toonsynth/synthetic_puppet.py (canvas fractions, same layers).
+// The synthetic figure of tests/testdata/synthetic_puppet.py (canvas fractions, same layers).
 const double kJoints[18][2] = {{0.50, 0.53}, {0.50, 0.40}, {0.50, 0.26}, {0.50, 0.13}, {0.42, 0.28}, {0.33, 0.38},
                                {0.26, 0.49}, {0.58, 0.28}, {0.67, 0.38}, {0.74, 0.49}, {0.455, 0.55}, {0.44, 0.72},
                                {0.435, 0.89}, {0.40, 0.92}, {0.545, 0.55}, {0.56, 0.72}, {0.565, 0.89}, {0.60, 0.92}};

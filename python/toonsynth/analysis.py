@@ -164,7 +164,7 @@ def pins_path(paths):
 
 
 class Analyzer:
-    """The template puppet prepared once; analyse(frame) is then independent per frame."""
+    """The template puppet prepared once; analyze_frame(frame) is then independent per frame."""
 
     def __init__(self, puppet_dir, cell_size=0, registration=None):
         self.puppet = load_puppet(puppet_dir)
@@ -233,7 +233,7 @@ class Analyzer:
             pins.append((layer, vertex, points["frame"]))
         return pins
 
-    def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
+    def analyze_frame(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
         crops (x, y, w, h per layer), textures (P_t crops, RGBA uint8)."""
         t0 = time.perf_counter()
@@ -356,7 +356,7 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
             raise _native.Cancelled("cancelled")
         layers, labels = analyzer.load_frame(paths)
         try:
-            r = analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
+            r = analyzer.analyze_frame(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
         except AnalysisError as exc:
             raise AnalysisError("exemplar frame %04d: %s" % (i, exc)) from None
         checkpoints.save(i, keys[i], r)

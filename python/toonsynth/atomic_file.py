@@ -5,7 +5,7 @@ WriteError names the final file: a reader never finds a half-written file under 
 """
 import os
 
-from .frames import temporary_name
+from .frame_files import temporary_name
 
 
 class WriteError(OSError):

@@ -147,7 +147,7 @@ def run_job(args, prepare=None):
     prepare(job), when given, runs first (the Blender entry exports the job's BVH motions there)."""
     if args.verb == "farm":
         return _farm(args)
-    from . import _native, motions, pipeline
+    from . import _native, job_motions, pipeline
     from .job import JobError, load_job, override
 
     cancel = _native.CancelFlag()
@@ -167,9 +167,9 @@ def run_job(args, prepare=None):
             prepare(job)
         progress = progress_printer(getattr(args, "quiet", False))
         if verb == "export-motions":
-            if prepare is None and motions.needs_blender(job):
-                motions.export_with_blender(job, job["_path"])
-            motions.load_motions(job)  # what was written is checked here, not by the first chunk
+            if prepare is None and job_motions.needs_blender(job):
+                job_motions.export_with_blender(job, job["_path"])
+            job_motions.load_motions(job)  # what was written is checked here, not by the first chunk
         if verb in ("analyze", "run"):
             pipeline.analyze(job, force=getattr(args, "force", False),
                              frames=args.frames if verb == "analyze" else None,

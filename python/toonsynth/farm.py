@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from . import frames as frame_ranges
+from . import frame_files
 from .job import output_root
 
 FAILED_STATES = {"FAILED", "CANCELLED", "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY", "BOOT_FAIL", "DEADLINE",
@@ -43,11 +43,11 @@ def launcher():
 def target_length(job, target):
     """A target's frame count (exact when its skeleton is on disk; for a BVH not exported yet, an upper
     bound from the file's header: chunks past the real end render nothing)."""
-    from . import motions
+    from . import job_motions
     from .bvh_fk import read_bvh
     from .skeleton_file import load_skeleton
     role = "target " + target["name"]
-    path = target["skeleton"] or (motions.exported_path(job, role) if motions.export_is_current(job) else None)
+    path = target["skeleton"] or (job_motions.exported_path(job, role) if job_motions.export_is_current(job) else None)
     try:
         if path:
             return int(load_skeleton(path).joints.shape[0])
@@ -55,7 +55,7 @@ def target_length(job, target):
             bvh = read_bvh(target["bvh"])
             span = bvh.frame_count - 1
             if target["frames"]:
-                fr = frame_ranges.parse_frame_range(target["frames"])
+                fr = frame_files.parse_frame_range(target["frames"])
                 span = fr[-1] - fr[0]
             return int(math.ceil(span * bvh.frame_time * job["fps"] - 1e-9)) + 1
     except (OSError, ValueError) as exc:
@@ -73,7 +73,7 @@ def chunk_plan(job, chunk):
     plan = []
     for t in job["targets"]:
         whole = target_frames(job["frame_range"], target_length(job, t), t["name"], "frame_range")
-        plan.append((t["name"], [frame_ranges._compact(whole[i:i + chunk]) for i in range(0, len(whole), chunk)]))
+        plan.append((t["name"], [frame_files._compact(whole[i:i + chunk]) for i in range(0, len(whole), chunk)]))
     return plan
 
 
@@ -92,7 +92,7 @@ def _script(path, stage, log, command, env, array=None, setup=""):
     if setup:
         lines.append(setup)
     lines.append("exec " + command)
-    tmp = frame_ranges.temporary_name(path)
+    tmp = frame_files.temporary_name(path)
     with open(tmp, "w") as f:
         f.write("\n".join(lines) + "\n")
     os.chmod(tmp, 0o755)
@@ -109,7 +109,7 @@ def write_slurm_scripts(job, chunk=10):
     """One sbatch script per stage in farm_folder(job). Returns [stage dict]: name, script, log
     (with %a for an array's task), chunks (frame ranges of an array's tasks, else None), after
     (names of the stages it waits for)."""
-    from . import motions
+    from . import job_motions
     if not job["_path"]:
         raise FarmError("farm: the job must be a file (its path goes into the scripts)")
     plan = chunk_plan(job, chunk)
@@ -136,7 +136,7 @@ def write_slurm_scripts(job, chunk=10):
         stages.append({"name": name, "script": base + ".sbatch", "log": log, "chunks": chunks, "after": after})
 
     first = []
-    if motions.needs_blender(job):
+    if job_motions.needs_blender(job):
         add("export", "export-motions %s --quiet" % jobq, [])
         first = ["export"]
     # --workers 0: every stage uses exactly the CPUs Slurm gave it (the frames do not depend on it).

@@ -214,7 +214,7 @@ def override(job, key, value, setting):
 
 def _check_pattern(pattern, path):
     """The output pattern fills only {target} (and a #### frame number): anything else is a typo."""
-    from .frames import frame_path
+    from .frame_files import frame_path
     try:
         frame_path(pattern, 1, target="t")
     except KeyError as exc:

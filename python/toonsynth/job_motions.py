@@ -54,7 +54,7 @@ class SampledJoints:
 def sample_bvh_motion(m, fps):
     """A job motion given as BVH, sampled without Blender."""
     from .bvh_fk import read_bvh, sample_bvh
-    from .frames import parse_frame_range
+    from .frame_files import parse_frame_range
     rng = None
     if m["frames"]:
         fr = parse_frame_range(m["frames"])
@@ -196,7 +196,7 @@ def export_is_current(job):
 
 def mark_exported(job):
     """Record the inputs of the export just written, so the next run (every farm chunk) reuses it."""
-    from .frames import temporary_name
+    from .frame_files import temporary_name
     digest = export_fingerprint(job)
     if digest is None:
         return

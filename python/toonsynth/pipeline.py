@@ -23,7 +23,7 @@ import sys
 
 import numpy as np
 
-from . import _native, analysis, frames as frame_ranges, motions, outputs, transfer
+from . import _native, analysis, frame_files, job_motions, outputs, transfer
 from .atomic_file import write_atomic
 from .cpus import worker_count
 from .drawing_guides import render_guide
@@ -40,11 +40,11 @@ def _cancelled(cancel):
 def _prepare_motions(job):
     # Inside Blender the headless entry point has exported the motions already.
     if "bpy" not in sys.modules:
-        if motions.needs_blender(job):
-            motions.export_with_blender(job, job["_path"])
-        elif motions.needs_export(job):
-            motions.export_without_blender(job)
-    return motions.load_motions(job)
+        if job_motions.needs_blender(job):
+            job_motions.export_with_blender(job, job["_path"])
+        elif job_motions.needs_export(job):
+            job_motions.export_without_blender(job)
+    return job_motions.load_motions(job)
 
 
 def analyze(job, force=False, frames=None, progress=None, cancel=None):
@@ -54,7 +54,7 @@ def analyze(job, force=False, frames=None, progress=None, cancel=None):
 
 
 def _analyze(job, skels, analyzer, force=False, frames=None, progress=None, cancel=None):
-    only = set(frame_ranges.parse_frame_range(frames)) if frames else None
+    only = set(frame_files.parse_frame_range(frames)) if frames else None
     cache = os.path.join(job["cache"], "style_puppet")
     return analysis.analyze(job["puppet"], job["exemplar"], skels["source"].joints, cache,
                             workers=job["workers"], force=force, only_frames=only,
@@ -100,7 +100,7 @@ class _Session:
         of the target reads what the first run computed."""
         tskel = self.skels["target " + target["name"]]
         return stylized_motion(self.job, self.renderer, self.skels["source"].joints, target["name"], tskel.joints,
-                               motions.ground_travel(tskel))
+                               job_motions.ground_travel(tskel))
 
 
 MOTION_CACHE_VERSION = 2
@@ -185,13 +185,13 @@ def target_frames(requested, count, target, setting):
     target's frames 1..count, so one range (or one farm chunk) can span targets of different lengths.
     Frames before the first are an error naming the target and the setting."""
     try:
-        wanted = frame_ranges.parse_frame_range(requested) if requested else list(range(1, count + 1))
-    except frame_ranges.FrameRangeError as exc:
+        wanted = frame_files.parse_frame_range(requested) if requested else list(range(1, count + 1))
+    except frame_files.FrameRangeError as exc:
         raise PipelineError("%s: %s" % (setting, exc)) from None
     early = [f for f in wanted if f < 1]
     if early:
         raise PipelineError("%s: target '%s': frames %s are before its first frame 1 (frames 1-%d)"
-                            % (setting, target, frame_ranges._compact(early), count))
+                            % (setting, target, frame_files._compact(early), count))
     return [f for f in wanted if f <= count]
 
 
@@ -222,7 +222,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
         stylized, votes = session.motion(t)
         target_key = _target_key(job, session.cache, session.skels["source"].joints, tskel.joints, t["name"])
         key_of = lambda f, tk=target_key: frame_key(tk, f)
-        todo = frame_ranges.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of, existing=out_cfg["existing"],
+        todo = frame_files.frames_to_do(out_cfg["pattern"], chosen, key_of=key_of, existing=out_cfg["existing"],
                                          keys_dir=keys_dir, target=t["name"])
         _prepare_output_folder(out_cfg["pattern"], t["name"], todo)
         done = [0]
@@ -234,7 +234,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
             voted, layer_weights = renderer.frame_vote(votes, k)
             g = renderer.guides(voted, stylized[k], mode=job["blend"], layer_weights=layer_weights)
             image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
-            path = frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"])
+            path = frame_files.frame_path(out_cfg["pattern"], f, target=t["name"])
             extra = {}
             if out_cfg["guides"]:
                 extra["seg"] = g["seg"]
@@ -246,7 +246,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 outputs.write_frame("%s.%s%s" % (base, name, ext), img, out_cfg["bits"], announce=False)
             # The key before the announcement: a frame reported saved is known to match these settings.
             outputs.write_frame(path, image, out_cfg["bits"], announce=False)
-            frame_ranges.write_frame_key(path, key_of(f), keys_dir)
+            frame_files.write_frame_key(path, key_of(f), keys_dir)
             outputs.announce_saved(path)
             return f
 
@@ -267,7 +267,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 for fu in futures:
                     fu.cancel()
                 raise
-        paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in chosen]
+        paths = [frame_files.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in chosen]
         written[t["name"]] = paths
         if set(chosen) >= set(whole):
             _target_summary(session, t, whole, votes)
@@ -283,10 +283,10 @@ def finalize(job, targets=None, cancel=None):
     for t in wanted:
         n = len(session.skels["target " + t["name"]].joints)
         whole = target_frames(job["frame_range"], n, t["name"], "frame_range")
-        missing = frame_ranges.frames_to_do(pattern, whole, target=t["name"])
+        missing = frame_files.frames_to_do(pattern, whole, target=t["name"])
         if missing:
             raise PipelineError("target '%s': frames %s are not rendered yet (of %s); render them, then finalize"
-                                % (t["name"], frame_ranges._compact(missing), frame_ranges._compact(whole)))
+                                % (t["name"], frame_files._compact(missing), frame_files._compact(whole)))
     for t in wanted:
         n = len(session.skels["target " + t["name"]].joints)
         _target_summary(session, t, target_frames(job["frame_range"], n, t["name"], "frame_range"), session.motion(t)[1])
@@ -296,7 +296,7 @@ def finalize(job, targets=None, cancel=None):
 def _target_summary(session, t, whole, votes):
     """The contact sheet and the preview movie of one target's whole range (every frame on disk)."""
     job, out_cfg = session.job, session.job["output"]
-    paths = [frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in whole]
+    paths = [frame_files.frame_path(out_cfg["pattern"], f, target=t["name"]) for f in whole]
     if not whole:
         return
     if out_cfg["contact_sheet"]:
@@ -337,7 +337,7 @@ def _prepare_output_folder(pattern, target, todo):
     """Create the target's output folder (a clear error when it cannot be) and clear temporaries a
     killed run left behind for the frames about to be rendered."""
     import glob
-    folder = os.path.dirname(frame_ranges.frame_path(pattern, 1, target=target))
+    folder = os.path.dirname(frame_files.frame_path(pattern, 1, target=target))
     try:
         os.makedirs(folder, exist_ok=True)
     except OSError as exc:
@@ -346,9 +346,9 @@ def _prepare_output_folder(pattern, target, todo):
     if not os.access(folder, os.W_OK):
         raise PipelineError("output.pattern: the output folder '%s' is not writable" % folder)
     for f in todo:
-        for stale in glob.glob(glob.escape(frame_ranges.frame_path(pattern, f, target=target)) + ".tmp*"):
+        for stale in glob.glob(glob.escape(frame_files.frame_path(pattern, f, target=target)) + ".tmp*"):
             # Another chunk may be writing the same frame right now: only a gone writer's file goes.
-            if frame_ranges.abandoned_temporary(stale):
+            if frame_files.abandoned_temporary(stale):
                 try:
                     os.remove(stale)
                 except FileNotFoundError:

@@ -11,7 +11,7 @@ import threading
 
 import numpy as np
 
-from . import _native, motion
+from . import _native, motion_style
 from .canonical import CANONICAL_PARENTS
 
 MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
@@ -103,8 +103,8 @@ class TargetRenderer:
                       tuple(j["points"][1])) for j in puppet["junctions"]]
         self.poser = _native.PuppetPoser(layers, junctions, template_joints(puppet, names), CANONICAL_PARENTS)
         # Split body: layers pinned to lower-body joints only follow the lower body's vote.
-        lower = set(motion.CANONICAL_LOWER_JOINTS) - set(motion.CANONICAL_UPPER_JOINTS)
-        lower_names = {names[j] for j in lower} if list(names) == list(motion.CANONICAL_JOINTS) else set()
+        lower = set(motion_style.CANONICAL_LOWER_JOINTS) - set(motion_style.CANONICAL_UPPER_JOINTS)
+        lower_names = {names[j] for j in lower} if list(names) == list(motion_style.CANONICAL_JOINTS) else set()
         self.lower_layers = [bool(layer["attachments"]) and set(layer["attachments"]) <= lower_names | {"pelvis"}
                              for layer in puppet["layers"]]
         # Layers back to front: larger depth = further back.
@@ -121,14 +121,14 @@ class TargetRenderer:
                        split_body=False, ground_travel=None):
         """T_o -> (stylized T_p (T, J, 2), votes) via search + vote over S_o. votes: {"body": (vote_source,
         vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches).
-        foot_contacts: planted feet stay planted in the ground frame (motion.plant_feet; ground_travel
+        foot_contacts: planted feet stay planted in the ground frame (motion_style.plant_feet; ground_travel
         (T, 2) px for an in-place target: the travel removed from it)."""
         s_p = full_stylized_source(source, self.style.frames, self.style.stylized_joints)
-        r = motion.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
+        r = motion_style.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
                                   window_radius=window_radius, foot_contacts=False,
                                   cyclic_source=cyclic_source, split_body=split_body)
         if foot_contacts:
-            r["stylized"], r["contacts"] = motion.plant_feet(target, r["stylized"], ground_travel=ground_travel)
+            r["stylized"], r["contacts"] = motion_style.plant_feet(target, r["stylized"], ground_travel=ground_travel)
         if split_body:
             return r["stylized"], {"upper": (r["vote_source"], r["vote_weight"]),
                                    "lower": (r["vote_source_lower"], r["vote_weight_lower"])}

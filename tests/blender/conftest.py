@@ -29,6 +29,7 @@ ADDON_DIR = _assemble_addon()
 HEADLESS = os.path.join(ADDON_DIR, "toonsynth", "blender", "headless.py")
 if ADDON_DIR not in sys.path:
     sys.path.insert(0, ADDON_DIR)
+sys.path.append(os.path.join(ROOT, "tests"))  # the test data generators, `testdata`
 
 
 def enable_addon():

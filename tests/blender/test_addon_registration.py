@@ -28,9 +28,9 @@ def test_the_pipeline_has_one_name_inside_blender_and_outside(addon):
     import toonsynth
     import toonsynth.job
     from conftest import ROOT
-    from toonsynth.blender import operators
+    from toonsynth.blender import panel_job
     assert addon is toonsynth
-    assert operators.parse_job is toonsynth.job.parse_job
+    assert panel_job.parse_job is toonsynth.job.parse_job
     outside = subprocess.run(["/usr/bin/python3", "-c", "import toonsynth.job; print(toonsynth.job.__file__)"],
                              env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python")),
                              capture_output=True, text=True, check=True).stdout.strip()

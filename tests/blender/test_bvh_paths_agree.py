@@ -14,7 +14,7 @@ pytestmark = pytest.mark.skipif(not os.path.isdir(BVH_DIR), reason="../shared/da
 @pytest.mark.parametrize("in_place", [True, False])
 def test_numpy_and_blender_paths_give_the_same_joints(addon, clean_scene, tmp_path, in_place):
     from toonsynth.blender import headless
-    from toonsynth import motions
+    from toonsynth import job_motions
     from toonsynth.job import parse_job
     from toonsynth.skeleton_file import load_skeleton
 
@@ -30,10 +30,10 @@ def test_numpy_and_blender_paths_give_the_same_joints(addon, clean_scene, tmp_pa
 
     blender_job, numpy_job = job("blender"), job("numpy")
     headless.export_motions(blender_job, clean_scene)
-    motions.export_without_blender(numpy_job)
-    for role, _ in motions.motion_list(blender_job):
-        a = load_skeleton(motions.exported_path(blender_job, role))
-        b = load_skeleton(motions.exported_path(numpy_job, role))
+    job_motions.export_without_blender(numpy_job)
+    for role, _ in job_motions.motion_list(blender_job):
+        a = load_skeleton(job_motions.exported_path(blender_job, role))
+        b = load_skeleton(job_motions.exported_path(numpy_job, role))
         assert a.joints.shape == b.joints.shape and len(a.joints) > 20, role
         np.testing.assert_allclose(b.source_frames, a.source_frames, err_msg=role)
         err = np.abs(a.joints - b.joints).max(axis=(1, 2))

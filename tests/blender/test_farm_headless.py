@@ -30,7 +30,7 @@ def test_farm_scripts_from_the_headless_entry_run_on_debians_python(tmp_path, ad
 
 def test_a_bvh_job_exports_once_and_its_chunks_are_sized_from_the_bvh(tmp_path, addon, monkeypatch):
     from toonsynth.blender import headless
-    from toonsynth import farm, motions
+    from toonsynth import farm, job_motions
     from toonsynth.demo import write_demo
     from toonsynth.demo.job import make_puppet
     from toonsynth.job import load_job
@@ -50,11 +50,11 @@ def test_a_bvh_job_exports_once_and_its_chunks_are_sized_from_the_bvh(tmp_path, 
     # BVH files are read by the core itself (no Blender): the farm needs no export stage for them.
     assert [s["name"] for s in stages][0] == "analyze" and not stages[0]["after"]
     assert headless.main(["export-motions", path]) == 0
-    exact = {t["name"]: load_skeleton(motions.exported_path(job, "target " + t["name"])).joints.shape[0]
+    exact = {t["name"]: load_skeleton(job_motions.exported_path(job, "target " + t["name"])).joints.shape[0]
              for t in job["targets"]}
     for name in exact:            # an upper bound at most one frame over: a last chunk may find nothing
         assert exact[name] <= bound[name] <= exact[name] + 1, (name, exact[name], bound[name])
-    assert motions.export_is_current(load_job(path))
+    assert job_motions.export_is_current(load_job(path))
     assert {t["name"]: farm.target_length(load_job(path), t) for t in job["targets"]} == exact
 
     def no_second_export(*a, **kw):

@@ -101,13 +101,17 @@ def test_headless_bvh_with_a_nan_rotation_names_the_file(demo, tmp_path):
     assert not os.path.exists(os.path.join(case, "cache", "motions"))
 
 
-def test_headless_sigterm_stops_with_the_cancel_line_and_complete_frames(demo, tmp_path):
+@pytest.mark.parametrize("entry", ["command line", "headless"])
+def test_sigterm_stops_either_entry_with_the_cancel_line_and_complete_frames(demo, tmp_path, entry):
     case = str(tmp_path / "case")
     shutil.copytree(demo[0], case)
     shutil.rmtree(os.path.join(case, "cache"), ignore_errors=True)
-    proc = subprocess.Popen([bpy.app.binary_path, "--background", "--factory-startup", "--python", HEADLESS, "--",
-                             "run", os.path.join(case, "job.json"), "--frames", "1-8"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    args = ["run", os.path.join(case, "job.json"), "--frames", "1-8"]
+    if entry == "headless":
+        cmd, env = [bpy.app.binary_path, "--background", "--factory-startup", "--python", HEADLESS, "--"], None
+    else:
+        cmd, env = ["/usr/bin/python3", "-m", "toonsynth"], dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
+    proc = subprocess.Popen(cmd + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     for line in proc.stderr:                      # stop it while it works
         if line.startswith("progress:"):
             proc.send_signal(signal.SIGTERM)

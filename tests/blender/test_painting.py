@@ -266,12 +266,12 @@ def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_rean
     cache = tmp / "gp" / "cache" / "style_puppet" / "frames"
     others = {f: os.stat(cache / f).st_mtime_ns for f in os.listdir(cache) if f != "%04d.npz" % painted[1]}
     calls = []
-    original = analysis.Analyzer.analyse
-    analysis.Analyzer.analyse = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
+    original = analysis.Analyzer.analyze_frame
+    analysis.Analyzer.analyze_frame = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
     try:
         assert bpy.ops.toonsynth.reanalyze_frame() == {"FINISHED"}
     finally:
-        analysis.Analyzer.analyse = original
+        analysis.Analyzer.analyze_frame = original
     assert len(calls) == 1  # only the pinned frame was registered again ...
     assert {f: os.stat(cache / f).st_mtime_ns for f in others} == others  # ... the others kept their checkpoints
     import json

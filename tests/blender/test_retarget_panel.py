@@ -7,8 +7,9 @@ def test_targets_show_their_retarget_scale_and_offset(addon, clean_scene, tmp_pa
     import addon_utils
     if "toonsynth" not in bpy.context.preferences.addons:
         addon_utils.enable("toonsynth", default_set=True, handle_error=None)
-    from toonsynth.blender import bvh_import, operators
-    from toonsynth import bvh_writer, motions
+    from toonsynth.blender import bvh_import, panel_job
+    from toonsynth import job_motions
+    from testdata import bvh_writer
     from toonsynth.skeleton_file import load_skeleton
     src = bvh_import.import_bvh(bvh_writer.write_bvh(str(tmp_path / "walk.bvh"), "walk", frames=96))
     tgt = bvh_import.import_bvh(bvh_writer.write_bvh(str(tmp_path / "run.bvh"), "run", frames=96))
@@ -21,8 +22,8 @@ def test_targets_show_their_retarget_scale_and_offset(addon, clean_scene, tmp_pa
     assert bpy.ops.toonsynth.target_add() == {"FINISHED"}
     t = s.targets[0]
     assert t.retarget_scale == 0.0  # nothing exported yet: the panel shows no row
-    job = operators._motions_job(s, str(tmp_path / "out"))
-    operators._export_motions(bpy.context, job)
-    skel = load_skeleton(motions.exported_path(job, "target " + job["targets"][0]["name"]))
+    job = panel_job.motions_job(s, str(tmp_path / "out"))
+    panel_job.export_job_motions(bpy.context, job)
+    skel = load_skeleton(job_motions.exported_path(job, "target " + job["targets"][0]["name"]))
     assert abs(t.retarget_scale - skel.retarget_scale) < 1e-6 and abs(t.retarget_scale - 1 / 2.5) < 0.01
     np.testing.assert_allclose(tuple(t.retarget_offset), skel.retarget_offset, rtol=1e-6, atol=1e-5)

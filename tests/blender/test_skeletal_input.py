@@ -20,7 +20,8 @@ RES = 1024
 def ts(addon, clean_scene):
     """The add-on's modules (imported after enabling) and the bpy-free core."""
     from toonsynth.blender import bvh_import, export, projection, sampling
-    from toonsynth import bvh_fk, bvh_writer, canonical
+    from toonsynth import bvh_fk, canonical
+    from testdata import bvh_writer
     return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,
                                bvh_fk=bvh_fk, bvh_writer=bvh_writer, canonical=canonical))
 

@@ -102,19 +102,19 @@ def test_export_guides_one_png_per_source_frame_under_the_camera_shared_with_tar
 
 
 def test_a_source_skeleton_that_moved_since_the_guides_were_exported_is_flagged(demo):
-    from toonsynth.blender import operators
+    from toonsynth.blender import operators, panel_job
     tmp, data, manifest = demo
     s = _setup_scene(*demo)
     s.output_dir = out = str(tmp / "guides_drift")
     assert bpy.ops.toonsynth.export_guides() == {"FINISHED"}
     assert os.path.isfile(os.path.join(out, "guides", "skeleton.npz"))
-    assert operators.guides_drift(out, operators.source_skeleton(bpy.context, out)) is None
+    assert operators.guides_drift(out, panel_job.source_skeleton(bpy.context, out)) is None
     s.camera_mode = "AUTO"  # another camera: the painted frames no longer fit the skeleton
-    warning = operators.guides_drift(out, operators.source_skeleton(bpy.context, out))
+    warning = operators.guides_drift(out, panel_job.source_skeleton(bpy.context, out))
     assert warning.startswith("the source skeleton moved by up to ")
     s.camera_mode, s.source_frame_end = "SCENE", 6
     assert "the source motion has 6 frames, the drawing guides" in operators.guides_drift(
-        out, operators.source_skeleton(bpy.context, out))
+        out, panel_job.source_skeleton(bpy.context, out))
 
 
 def test_create_puppet_analyze_synthesize_and_preview(analysed):
@@ -155,14 +155,14 @@ def test_create_puppet_analyze_synthesize_and_preview(analysed):
 
 def test_cancel_during_synthesis_stops_leaving_only_complete_frames_and_resume_completes(analysed):
     from toonsynth.blender import background, operators
-    from toonsynth import _native, motions, transfer
+    from toonsynth import _native, job_motions, transfer
     from toonsynth.skeleton_file import load_skeleton
     s, tmp, data, manifest = analysed
     s.frame_range = ""
     s.output_format = "TIFF8"  # a fresh sequence: every frame is still to do
     job, work = operators.prepare_synthesis(bpy.context)
     folder = tmp / "out" / "out" / "run"
-    total = len(load_skeleton(motions.exported_path(job, "target run")).joints)
+    total = len(load_skeleton(job_motions.exported_path(job, "target run")).joints)
     bg = background.BackgroundJob(work)
     restore = hold_frames_after_the_first(transfer.TargetRenderer, bg.cancel.is_set)
     try:

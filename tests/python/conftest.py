@@ -6,6 +6,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 # made): TOONSYNTH_BUILD_DIR, else the checkout's ./build. toonsynth's loader reads the same variable.
 BUILD = os.path.abspath(os.environ.setdefault("TOONSYNTH_BUILD_DIR", os.path.join(ROOT, "build")))
 sys.path.insert(0, os.path.join(ROOT, "python"))
+sys.path.insert(1, os.path.join(ROOT, "tests"))  # the test data generators, `testdata`
 SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
 
 # Imported before any test module imports numpy: toonsynth pins numpy's and OpenBLAS's CPU-dependent

@@ -9,7 +9,7 @@ from conftest import SHARED_DATA
 from toonsynth import _native, analysis
 from toonsynth import puppet_create as pc
 from toonsynth import puppet_file as pf
-from toonsynth import synthetic_puppet as sp
+from testdata import synthetic_puppet as sp
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def registered(tmp_path_factory):
               for l in puppet["layers"]}
     frame = sp.deform_frame(layers, sp.synthetic_bones(joints), attach, seed=1)
     frame_layers = [frame["frame_layers"][n] for n in an.layer_names]
-    result = an.analyse(frame_layers, [None] * len(frame_layers), frame["source_joints"])
+    result = an.analyze_frame(frame_layers, [None] * len(frame_layers), frame["source_joints"])
     return an, layers, frame, result
 
 
@@ -119,7 +119,7 @@ def test_pepper_artwork_with_the_residual():
 
 
 def test_dense_maps_are_made_over_each_layers_crop_only(registered):
-    """analyse() builds P_d's dense map over the residual's crop alone: the same values as the full map."""
+    """analyze_frame() builds P_d's dense map over the residual's crop alone: the same values as the full map."""
     an, layers, frame, r = registered
     for l, mesh in enumerate(an.meshes):
         crop = an.map_crops[l]
@@ -144,7 +144,7 @@ def test_native_stages_read_frame_arrays_in_place_whatever_their_layout(register
         views.append(wide[..., 4 * l + 1:4 * l + 5])
     assert not views[0].flags["C_CONTIGUOUS"]
     before = wide.copy()
-    again = an.analyse(views, [None] * len(views), frame["source_joints"])
+    again = an.analyze_frame(views, [None] * len(views), frame["source_joints"])
     for l in range(len(flat)):
         np.testing.assert_array_equal(again["deformed"][l], r["deformed"][l])
         np.testing.assert_array_equal(again["textures"][l], r["textures"][l])

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import SHARED_DATA
 from toonsynth.bvh_fk import BVHError, bvh_to_blender, forward_kinematics, fps_from_frame_time, read_bvh
-from toonsynth.bvh_writer import bvh_text, make_motion, matrix_to_euler, rot, write_bvh
+from testdata.bvh_writer import bvh_text, make_motion, matrix_to_euler, rot, write_bvh
 from toonsynth.canonical import CANONICAL_JOINTS, map_rig
 
 BVH_DIR = os.path.join(SHARED_DATA, "bvh")

@@ -21,7 +21,8 @@ CASE = r"""
 import hashlib, sys, tempfile
 import toonsynth
 import numpy as np
-from toonsynth import _native, analysis, puppet_create as pc, puppet_file as pf, synthetic_puppet as sp
+from toonsynth import _native, analysis, puppet_create as pc, puppet_file as pf
+from testdata import synthetic_puppet as sp
 if "--opencv-dispatch" in sys.argv:  # the mutant: OpenCV's run-time dispatch back on
     import cv2
     cv2.setUseOptimized(True)
@@ -35,7 +36,7 @@ attach = {l["name"]: {puppet["joint_names"].index(j): p for j, p in l["attachmen
 frame = sp.deform_frame(layers, sp.synthetic_bones(joints), attach, seed=2)
 for n in an.layer_names:
     digest.update(frame["frame_layers"][n].tobytes())
-r = an.analyse([frame["frame_layers"][n] for n in an.layer_names], [None] * len(an.layer_names), frame["source_joints"])
+r = an.analyze_frame([frame["frame_layers"][n] for n in an.layer_names], [None] * len(an.layer_names), frame["source_joints"])
 for key in ("deformed", "maps", "textures"):
     for a in r[key]:
         digest.update(np.ascontiguousarray(a).tobytes())
@@ -57,7 +58,8 @@ KERNEL_CHOICES = {
 
 
 def _digest(extra_env, *args):
-    env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"), OMP_NUM_THREADS="2", **extra_env)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.path.join(ROOT, "python"), os.path.join(ROOT, "tests")]),
+               OMP_NUM_THREADS="2", **extra_env)
     r = subprocess.run([sys.executable, "-c", CASE, *args], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     return r.stdout.strip()

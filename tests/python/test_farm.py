@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from farm_demo import ROOT, cli, cli_cmd, cli_env, digests, make_demo, movie_frames, out_dir, variant
-from toonsynth import farm, motions, pipeline, transfer
+from toonsynth import farm, job_motions, pipeline, transfer
 from toonsynth.job import load_job
 
 HAS_FFMPEG = shutil.which("ffmpeg") is not None and shutil.which("ffprobe") is not None
@@ -147,7 +147,7 @@ echo run >> "$FAKE_BLENDER_LOG"
 mkdir -p "$FAKE_CACHE/motions"
 cp "$FAKE_SRC/source/walk.npz" "$FAKE_CACHE/motions/source.npz"
 cp "$FAKE_SRC/targets/sneak.npz" "$FAKE_CACHE/motions/target_sneak.npz"
-/usr/bin/python3 -c 'import sys; sys.path.insert(0, sys.argv[1]); from toonsynth import motions; from toonsynth.job import load_job; motions.mark_exported(load_job(sys.argv[2]))' "$FAKE_PYTHON" "$FAKE_JOB"
+/usr/bin/python3 -c 'import sys; sys.path.insert(0, sys.argv[1]); from toonsynth import job_motions; from toonsynth.job import load_job; job_motions.mark_exported(load_job(sys.argv[2]))' "$FAKE_PYTHON" "$FAKE_JOB"
 """
 
 
@@ -173,13 +173,13 @@ def test_the_bvh_export_runs_once_and_is_reused_until_a_bvh_changes(demo, tmp_pa
         monkeypatch.setenv(k, v)
     for _ in range(3):
         job = load_job(str(job_path))
-        motions.export_with_blender(job, str(job_path))
-        assert sorted(motions.load_motions(job)) == ["source", "target sneak"]
+        job_motions.export_with_blender(job, str(job_path))
+        assert sorted(job_motions.load_motions(job)) == ["source", "target sneak"]
     assert log.read_text().count("run") == 1
-    assert motions.export_is_current(load_job(str(job_path)))
+    assert job_motions.export_is_current(load_job(str(job_path)))
     bvh.write_text("HIERARCHY\nchanged\n")
-    assert not motions.export_is_current(load_job(str(job_path)))
-    motions.export_with_blender(load_job(str(job_path)), str(job_path))
+    assert not job_motions.export_is_current(load_job(str(job_path)))
+    job_motions.export_with_blender(load_job(str(job_path)), str(job_path))
     assert log.read_text().count("run") == 2
 
 
@@ -219,14 +219,14 @@ def test_a_live_writers_temporary_is_kept_whatever_the_host_name(tmp_path, monke
     import socket
     import subprocess
     import sys
-    from toonsynth import frames
+    from toonsynth import frame_files
     monkeypatch.setattr(socket, "gethostname", lambda: "render-node-7.farm.example")
     path = str(tmp_path / "0001.png")
-    mine = frames.temporary_name(path, ".png")
-    assert not frames.abandoned_temporary(mine)
+    mine = frame_files.temporary_name(path, ".png")
+    assert not frame_files.abandoned_temporary(mine)
     native_style = "%s.tmp%s-%d-Ab3xYz.png" % (path, "render_node_7", os.getpid())
-    assert not frames.abandoned_temporary(native_style)
+    assert not frame_files.abandoned_temporary(native_style)
     gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     dead = "%s.tmp%s-%s-Ab3xYz.png" % (path, "render_node_7", gone.stdout.strip())
-    assert frames.abandoned_temporary(dead)
-    assert not frames.abandoned_temporary("%s.tmpother_host-%s-Ab3xYz.png" % (path, gone.stdout.strip()))
+    assert frame_files.abandoned_temporary(dead)
+    assert not frame_files.abandoned_temporary("%s.tmpother_host-%s-Ab3xYz.png" % (path, gone.stdout.strip()))

@@ -6,7 +6,7 @@ import pytest
 
 import numpy as np
 
-from toonsynth import _native, frames
+from toonsynth import _native, frame_files
 from toonsynth.job import load_job
 
 from test_pipeline import cli, demo_job, tree_digest, variant  # noqa: F401 (fixture)
@@ -16,7 +16,7 @@ def _touch(path, keys_dir, key=None):
     # A real (tiny) frame: the resume rule also re-renders files that do not decode.
     _native.write_image(path, np.zeros((2, 2, 4), np.uint8))
     if key is not None:
-        frames.write_frame_key(path, key, keys_dir)
+        frame_files.write_frame_key(path, key, keys_dir)
 
 
 def test_frames_to_do_by_key_and_policy(tmp_path):
@@ -24,23 +24,23 @@ def test_frames_to_do_by_key_and_policy(tmp_path):
     pattern = str(tmp_path / "out" / "####.png")
     keys = str(tmp_path / "keys")
     key_of = lambda f: "k%d" % f
-    _touch(frames.frame_path(pattern, 1), keys, "k1")      # made with these settings
-    _touch(frames.frame_path(pattern, 2), keys, "other")   # made with other settings
-    _touch(frames.frame_path(pattern, 3), keys)            # no key (an older run, or killed before its key)
+    _touch(frame_files.frame_path(pattern, 1), keys, "k1")      # made with these settings
+    _touch(frame_files.frame_path(pattern, 2), keys, "other")   # made with other settings
+    _touch(frame_files.frame_path(pattern, 3), keys)            # no key (an older run, or killed before its key)
     wanted = [1, 2, 3, 4]
-    todo = lambda **kw: frames.frames_to_do(pattern, wanted, key_of=key_of, keys_dir=keys, **kw)
+    todo = lambda **kw: frame_files.frames_to_do(pattern, wanted, key_of=key_of, keys_dir=keys, **kw)
     assert todo() == [2, 3, 4]
     assert todo(existing="keep") == [4]
     assert todo(existing="overwrite") == wanted
-    assert frames.frames_to_do(pattern, wanted) == [4]  # no key given: only what is missing
+    assert frame_files.frames_to_do(pattern, wanted) == [4]  # no key given: only what is missing
     assert sorted(os.listdir(tmp_path / "out")) == ["0001.png", "0002.png", "0003.png"]  # images only
     # The same file names in another folder have keys of their own.
     other = str(tmp_path / "other" / "####.png")
     os.makedirs(os.path.dirname(other))
-    _touch(frames.frame_path(other, 1), keys)
-    assert frames.frames_to_do(other, [1], key_of=key_of, keys_dir=keys) == [1]
+    _touch(frame_files.frame_path(other, 1), keys)
+    assert frame_files.frames_to_do(other, [1], key_of=key_of, keys_dir=keys) == [1]
     with pytest.raises(ValueError, match="existing: must be one of changed, overwrite, keep"):
-        frames.frames_to_do(pattern, wanted, existing="sometimes")
+        frame_files.frames_to_do(pattern, wanted, existing="sometimes")
 
 
 def _saved(result):

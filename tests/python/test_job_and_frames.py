@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from toonsynth import frames, job, outputs, _native
+from toonsynth import frame_files, job, outputs, _native
 
 
 def write_job(tmp_path, **over):
@@ -60,25 +60,25 @@ def test_unreadable_and_malformed_job_files(tmp_path):
 
 
 def test_frame_ranges():
-    assert frames.parse_frame_range("1-3,7, 5") == [1, 2, 3, 5, 7]
-    assert frames.parse_frame_range("", range(1, 4)) == [1, 2, 3]
-    with pytest.raises(frames.FrameRangeError, match="outside"):
-        frames.parse_frame_range("1-10", range(1, 6))
-    with pytest.raises(frames.FrameRangeError, match="backwards"):
-        frames.parse_frame_range("5-2")
-    with pytest.raises(frames.FrameRangeError, match="bad frame range item"):
-        frames.parse_frame_range("1-2-3")
-    assert frames.frame_path("/o/{target}/f_####.png", 7, target="run") == "/o/run/f_0007.png"
+    assert frame_files.parse_frame_range("1-3,7, 5") == [1, 2, 3, 5, 7]
+    assert frame_files.parse_frame_range("", range(1, 4)) == [1, 2, 3]
+    with pytest.raises(frame_files.FrameRangeError, match="outside"):
+        frame_files.parse_frame_range("1-10", range(1, 6))
+    with pytest.raises(frame_files.FrameRangeError, match="backwards"):
+        frame_files.parse_frame_range("5-2")
+    with pytest.raises(frame_files.FrameRangeError, match="bad frame range item"):
+        frame_files.parse_frame_range("1-2-3")
+    assert frame_files.frame_path("/o/{target}/f_####.png", 7, target="run") == "/o/run/f_0007.png"
 
 
 def test_resume_skips_written_frames_and_atomic_write(tmp_path, capsys):
     pattern = str(tmp_path / "####.png")
     img = np.full((8, 8, 4), 0.5, np.float32)
-    outputs.write_frame(frames.frame_path(pattern, 2), img)
-    assert "Saved: '%s'" % frames.frame_path(pattern, 2) in capsys.readouterr().out
-    assert frames.frames_to_do(pattern, [1, 2, 3]) == [1, 3]
+    outputs.write_frame(frame_files.frame_path(pattern, 2), img)
+    assert "Saved: '%s'" % frame_files.frame_path(pattern, 2) in capsys.readouterr().out
+    assert frame_files.frames_to_do(pattern, [1, 2, 3]) == [1, 3]
     assert sorted(os.listdir(tmp_path)) == ["0002.png"]  # no temporary file left behind
-    back = _native.read_image(frames.frame_path(pattern, 2))
+    back = _native.read_image(frame_files.frame_path(pattern, 2))
     assert back.dtype == np.uint8 and back.shape == (8, 8, 4) and np.all(back == 128)
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from toonsynth import _native, motion
+from toonsynth import _native, motion_style
 from toonsynth.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 
 
@@ -30,7 +30,7 @@ def test_pose_representation_round_trips_and_wraps():
 def test_identity_transfer_reproduces_the_stylized_source():
     source = wiggle(60, 2)
     stylized = wiggle(60, 3)
-    r = motion.transfer_style(source, stylized, source, foot_contacts=False)
+    r = motion_style.transfer_style(source, stylized, source, foot_contacts=False)
     np.testing.assert_array_equal(r["best_source"], np.arange(60))
     assert r["vote_source"].shape == (60, 9) and r["vote_source"].dtype == np.int32
     np.testing.assert_array_equal(r["vote_source"][:, 0], np.arange(60))
@@ -41,13 +41,13 @@ def test_identity_transfer_reproduces_the_stylized_source():
 
 def test_search_and_vote_wrappers_agree_with_transfer():
     source, target = wiggle(50, 4), wiggle(40, 5)
-    best, dist = motion.search(source, target)
-    src, w = motion.vote(best, len(source))
+    best, dist = motion_style.search(source, target)
+    src, w = motion_style.vote(best, len(source))
     np.testing.assert_allclose(w.sum(axis=1), 1.0)
-    r = motion.transfer_style(source, wiggle(50, 6), target, foot_contacts=False)
+    r = motion_style.transfer_style(source, wiggle(50, 6), target, foot_contacts=False)
     np.testing.assert_array_equal(r["best_source"], best)
     np.testing.assert_array_equal(r["vote_source"], src)
-    diffs = motion.pose_differences(wiggle(50, 6), source)
+    diffs = motion_style.pose_differences(wiggle(50, 6), source)
     blended = _native.blend_voted_differences(diffs, src, w)
     np.testing.assert_allclose(_native.apply_pose_differences(target, CANONICAL_PARENTS, blended), r["stylized"],
                                atol=1e-9)
@@ -55,42 +55,42 @@ def test_search_and_vote_wrappers_agree_with_transfer():
 
 def test_split_body_and_foot_contacts_run_with_canonical_defaults():
     source, target = wiggle(50, 7), wiggle(40, 8)
-    r = motion.transfer_style(source, wiggle(50, 9), target, split_body=True)
+    r = motion_style.transfer_style(source, wiggle(50, 9), target, split_body=True)
     assert r["best_source_lower"].shape == (40,)
     assert r["contacts"].ndim == 2 and r["contacts"].shape[1] == 3
-    assert motion.CANONICAL_LEGS.tolist() == [[10, 11, 12, 13], [14, 15, 16, 17]]
-    drift = motion.foot_drift(r["stylized"], r["contacts"])
+    assert motion_style.CANONICAL_LEGS.tolist() == [[10, 11, 12, 13], [14, 15, 16, 17]]
+    drift = motion_style.foot_drift(r["stylized"], r["contacts"])
     assert drift.shape == (len(r["contacts"]),)
 
 
 def test_bad_input_raises_value_error_naming_the_argument():
     source = wiggle(20, 10)
     with pytest.raises(ValueError, match="17 joints"):
-        motion.search(source, source[:, :17], target_parents=CANONICAL_PARENTS[:17])
+        motion_style.search(source, source[:, :17], target_parents=CANONICAL_PARENTS[:17])
     rewired = list(CANONICAL_PARENTS)
     rewired[13] = 11
     with pytest.raises(ValueError, match="topology"):
-        motion.search(source, source, target_parents=rewired)
+        motion_style.search(source, source, target_parents=rewired)
     bad = source.copy()
     bad[4, 12, 1] = np.nan
     with pytest.raises(ValueError, match="target: frame 4 joint 12 \\(l_ankle\\) is not finite"):
-        motion.search(source, bad)
+        motion_style.search(source, bad)
     with pytest.raises(ValueError, match="window_radius"):
-        motion.search(source, source, window_radius=10)
+        motion_style.search(source, source, window_radius=10)
     with pytest.raises(ValueError, match="source"):
-        motion.search(source[:, :, :1], source)
+        motion_style.search(source[:, :, :1], source)
     with pytest.raises(ValueError, match="best_source"):
-        motion.vote(np.array([0, 99]), 20)
+        motion_style.vote(np.array([0, 99]), 20)
     with pytest.raises(ValueError, match="best_source"):
-        motion.vote(np.array([0.5, 1.0]), 20)
+        motion_style.vote(np.array([0.5, 1.0]), 20)
     with pytest.raises(ValueError, match="length_mode"):
-        motion.transfer_style(source, source, source, length_mode="scale")
+        motion_style.transfer_style(source, source, source, length_mode="scale")
     with pytest.raises(ValueError, match="legs"):
-        motion.transfer_style(source, source, source, legs=[[10, 12, 11, 13]])
+        motion_style.transfer_style(source, source, source, legs=[[10, 12, 11, 13]])
     with pytest.raises(ValueError, match="parents"):
-        motion.search(source, source, parents=[0] * 18)
+        motion_style.search(source, source, parents=[0] * 18)
     with pytest.raises(ValueError, match="legs: the skeleton has no joint names"):
-        motion.transfer_style(source, source, source, parents=CANONICAL_PARENTS)
+        motion_style.transfer_style(source, source, source, parents=CANONICAL_PARENTS)
 
 
 def test_cancel_flag_stops_the_search():
@@ -98,12 +98,12 @@ def test_cancel_flag_stops_the_search():
     flag = _native.CancelFlag()
     flag.set()
     with pytest.raises(_native.Cancelled):
-        motion.search(source, source, cancel=flag)
+        motion_style.search(source, source, cancel=flag)
 
 
 def test_progress_is_reported_up_to_one():
     source = wiggle(40, 12)
     seen = []
-    motion.search(source, wiggle(300, 13), progress=seen.append)
+    motion_style.search(source, wiggle(300, 13), progress=seen.append)
     assert seen and seen[-1] == 1.0 and all(0 <= f <= 1 for f in seen)
     assert seen == sorted(seen)

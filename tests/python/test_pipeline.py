@@ -314,12 +314,12 @@ def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):
     frames = analysis.exemplar_frames(os.path.join(root, "data", "exemplar", "layers"), an.layer_names, len(src))
     i, paths = frames[2]
     layers, labels = an.load_frame(paths)
-    free = an.analyse(layers, labels, src[i])
+    free = an.analyze_frame(layers, labels, src[i])
     layer = an.layer_names.index("head")
     rest = np.asarray(an.meshes[layer].rest)
     v = len(rest) // 2
     target = np.asarray(free["deformed"][layer][v]) + [4.0, -3.0]
-    pinned = an.analyse(layers, labels, src[i], pins=[(layer, v, tuple(target))])
+    pinned = an.analyze_frame(layers, labels, src[i], pins=[(layer, v, tuple(target))])
     assert np.abs(np.asarray(pinned["deformed"][layer][v]) - target).max() < 1e-9
     # The same pin from a pins.json file beside the frame's layers.
     with open(os.path.join(tmp_path, "pins.json"), "w") as f:

@@ -8,7 +8,7 @@ from conftest import SHARED_DATA
 from toonsynth import _native
 from toonsynth import puppet_create as pc
 from toonsynth import puppet_file as pf
-from toonsynth import synthetic_puppet as sp
+from testdata import synthetic_puppet as sp
 
 
 def _puppet(size, seed=0):
@@ -237,7 +237,8 @@ def test_pepper_artwork_registers_to_deformed_copies():
 
 _DETERMINISM_SCRIPT = """
 import hashlib, numpy as np
-from toonsynth import puppet_create as pc, synthetic_puppet as sp
+from toonsynth import puppet_create as pc
+from testdata import synthetic_puppet as sp
 layers, joints = sp.make_synthetic_layers(256, 0)
 puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows())
 names = puppet["joint_names"]
@@ -254,7 +255,8 @@ def test_registration_is_identical_for_any_thread_count():
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     digests = set()
     for threads in ("1", "3"):
-        env = dict(os.environ, OMP_NUM_THREADS=threads, PYTHONPATH=os.path.join(root, "python"))
+        env = dict(os.environ, OMP_NUM_THREADS=threads,
+                   PYTHONPATH=os.pathsep.join([os.path.join(root, "python"), os.path.join(root, "tests")]))
         out = subprocess.run([sys.executable, "-c", _DETERMINISM_SCRIPT], env=env, capture_output=True, text=True,
                              check=True)
         digests.add(out.stdout.strip())

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from toonsynth import motions, pipeline
+from toonsynth import job_motions, pipeline
 from toonsynth.bvh_fk import read_bvh, sample_bvh
 from toonsynth.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from toonsynth.job import parse_job
@@ -116,8 +116,8 @@ def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
                {"bvh": mixamo}, {"bvh": _bvh("cmu_07_12_brisk_walk.bvh")}]
     for in_place in (True, False):
         job = _job(tmp_path / str(in_place), {"bvh": _bvh("cmu_02_01_walk.bvh")}, targets, in_place=in_place)
-        motions.export_without_blender(job)
-        skels = motions.load_motions(job)
+        job_motions.export_without_blender(job)
+        skels = job_motions.load_motions(job)
         src_ground, src_height = _figure(skels["source"])
         assert src_height > 0.4 * 512 if in_place else src_height > 0.08 * 512
         for role, s in skels.items():
@@ -166,8 +166,8 @@ def test_skeleton_file_source_lends_its_camera_to_bvh_targets(tmp_path):
     """A painted source kept as a skeleton file (here one without world joints, as a painted file is)
     and a BVH target: the target is projected with the source's stored camera, on its ground line."""
     job = _job(tmp_path / "a", {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh("xia_neutral_01_000.bvh")}])
-    motions.export_without_blender(job)
-    exported = load_skeleton(motions.exported_path(job, "source"))
+    job_motions.export_without_blender(job)
+    exported = load_skeleton(job_motions.exported_path(job, "source"))
     painted = exported
     painted.world_joints = None  # what a painted source file has: 2D joints and its camera
     src_path = save_skeleton(str(tmp_path / "painted_source.npz"), painted)
@@ -175,8 +175,8 @@ def test_skeleton_file_source_lends_its_camera_to_bvh_targets(tmp_path):
                                + painted.projection[:, 3], np.concatenate(
                                    [painted.joints, np.ones(painted.joints.shape[:2] + (1,))], axis=2), atol=1e-9)
     job2 = _job(tmp_path / "b", {"skeleton": src_path}, [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}])
-    motions.export_without_blender(job2)
-    skels = motions.load_motions(job2)
+    job_motions.export_without_blender(job2)
+    skels = job_motions.load_motions(job2)
     tgt = skels["target bandai1_walk_normal_001"]
     np.testing.assert_array_equal(tgt.projection, painted.projection)
     (g0, h0), (g1, h1) = _figure(skels["source"]), _figure(tgt)
@@ -189,21 +189,21 @@ def test_bvh_job_runs_without_blender(tmp_path, monkeypatch):
     """The command line's motion step reads BVH with numpy: Blender is never looked for or started."""
     def no_blender(*a, **k):
         raise AssertionError("Blender was started")
-    monkeypatch.setattr(motions, "export_with_blender", no_blender)
+    monkeypatch.setattr(job_motions, "export_with_blender", no_blender)
     monkeypatch.setenv("PATH", str(tmp_path))  # no blender on the PATH either
     job = _job(tmp_path, {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}])
-    assert not motions.needs_blender(job)
+    assert not job_motions.needs_blender(job)
     skels = pipeline._prepare_motions(job)
     assert set(skels) == {"source", "target bandai1_walk_normal_001"}
     assert skels["source"].fps == 24 and len(skels["target bandai1_walk_normal_001"].joints) == 156
     job["camera"] = "scene"
-    assert motions.needs_blender(job)  # only the scene camera (or an armature) needs Blender
+    assert job_motions.needs_blender(job)  # only the scene camera (or an armature) needs Blender
 
 
 def _exported_pairs(tmp_path, targets):
     job = _job(tmp_path, {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh(t)} for t in targets])
-    motions.export_without_blender(job)
-    skels = motions.load_motions(job)
+    job_motions.export_without_blender(job)
+    skels = job_motions.load_motions(job)
     return skels["source"].joints, [skels["target " + os.path.splitext(t)[0]].joints for t in targets]
 
 
@@ -216,12 +216,12 @@ def test_end_windows_win_no_more_often_than_their_share(tmp_path):
     """Real pairs (retargeted, projected): the share of target frames matched to a source window cut
     short at the source's ends is at most the share of such windows among the source's (2N / F_S) plus
     5 points; a full target window never takes one."""
-    from toonsynth import motion
-    n = motion.WINDOW_RADIUS
+    from toonsynth import motion_style
+    n = motion_style.WINDOW_RADIUS
     source, targets = _exported_pairs(tmp_path, PAIRS)
     fs = len(source)
     for name, target in zip(PAIRS, targets):
-        best, _ = motion.search(source, target)
+        best, _ = motion_style.search(source, target)
         at_end = (best < n) | (best >= fs - n)
         full = np.arange(len(target))
         full = (full >= n) & (full < len(target) - n)
@@ -233,31 +233,31 @@ def test_end_windows_win_no_more_often_than_their_share(tmp_path):
 def test_split_body_matches_the_upper_body_on_its_own(tmp_path):
     """split_body: the upper body's match is the search with only upper-body joints weighted, and it
     picks other source frames than the whole-body match on real pairs."""
-    from toonsynth import motion
+    from toonsynth import motion_style
     source, targets = _exported_pairs(tmp_path, ["cmu_09_01_run.bvh", "bandai1_walk_normal_001.bvh"])
     stylized = source.copy()
     stylized[:, :, 1] -= 3.0  # any S_p; the matches do not depend on it
     changed = []
     for target in targets:
-        whole = motion.transfer_style(source, stylized, target, foot_contacts=False)
-        split = motion.transfer_style(source, stylized, target, foot_contacts=False, split_body=True)
+        whole = motion_style.transfer_style(source, stylized, target, foot_contacts=False)
+        split = motion_style.transfer_style(source, stylized, target, foot_contacts=False, split_body=True)
         upper = np.zeros(len(CANONICAL_JOINTS))
-        upper[motion.CANONICAL_UPPER_JOINTS] = 1.0
+        upper[motion_style.CANONICAL_UPPER_JOINTS] = 1.0
         lower = np.zeros(len(CANONICAL_JOINTS))
-        lower[motion.CANONICAL_LOWER_JOINTS] = 1.0
-        np.testing.assert_array_equal(split["best_source"], motion.search(source, target, joint_weights=upper)[0])
-        np.testing.assert_array_equal(split["best_source_lower"], motion.search(source, target, joint_weights=lower)[0])
-        np.testing.assert_array_equal(whole["best_source"], motion.search(source, target)[0])
+        lower[motion_style.CANONICAL_LOWER_JOINTS] = 1.0
+        np.testing.assert_array_equal(split["best_source"], motion_style.search(source, target, joint_weights=upper)[0])
+        np.testing.assert_array_equal(split["best_source_lower"], motion_style.search(source, target, joint_weights=lower)[0])
+        np.testing.assert_array_equal(whole["best_source"], motion_style.search(source, target)[0])
         changed.append(np.mean(split["best_source"] != whole["best_source"]))
     assert min(changed) > 0.1, changed
 
 
 def _stylized_legs(source):
     """A leg stylization of the source (S_p): legs swung 10 degrees further about the hips, the body bouncing."""
-    from toonsynth import motion
+    from toonsynth import motion_style
     out = source.copy()
     f = np.arange(len(source))
-    for leg, (hip, knee, ankle, toe) in enumerate(motion.CANONICAL_LEGS):
+    for leg, (hip, knee, ankle, toe) in enumerate(motion_style.CANONICAL_LEGS):
         a = np.radians(10) * np.sin(2 * np.pi * f / 32 + leg * np.pi)
         c, s = np.cos(a)[:, None], np.sin(a)[:, None]
         for j in (knee, ankle, toe):
@@ -272,28 +272,28 @@ def _stylized_legs(source):
 def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
     """Real walks onto a stylized CMU walk: on every planted span the stylized ankle and toe move at most
     1 px relative to the ground (in place: the ground moves with the removed travel, the foot with it)."""
-    from toonsynth import motion
+    from toonsynth import motion_style
     names = ["cmu_07_04_slow_walk.bvh", "xia_neutral_01_000.bvh", "bandai1_walk_normal_001.bvh",
              "cmu_07_12_brisk_walk.bvh"]
     job = _job(tmp_path, {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh(n)} for n in names], in_place=in_place)
-    motions.export_without_blender(job)
-    skels = motions.load_motions(job)
+    job_motions.export_without_blender(job)
+    skels = job_motions.load_motions(job)
     source = skels["source"].joints
     stylized_source = _stylized_legs(source)
     for name in names:
         target = skels["target " + os.path.splitext(name)[0]]
-        travel = motions.ground_travel(target)
+        travel = job_motions.ground_travel(target)
         assert (travel is not None) == in_place
         ground = np.zeros((len(target.joints), 1, 2)) if travel is None else travel[:, None, :]
-        free = motion.transfer_style(source, stylized_source, target.joints, foot_contacts=False)["stylized"]
-        planted, contacts = motion.plant_feet(target.joints, free, ground_travel=travel)
+        free = motion_style.transfer_style(source, stylized_source, target.joints, foot_contacts=False)["stylized"]
+        planted, contacts = motion_style.plant_feet(target.joints, free, ground_travel=travel)
         assert len(contacts) >= 4, name  # both feet, twice or more
-        on = motion.foot_drift(planted + ground, contacts)
-        off = motion.foot_drift(free + ground, contacts)
+        on = motion_style.foot_drift(planted + ground, contacts)
+        off = motion_style.foot_drift(free + ground, contacts)
         assert on.max() <= 1.0 and off.max() > 5.0, (name, on.max(), off.max())
         if in_place:  # the ground moves under an in-place figure: screen-space pins would slide on it
-            screen = motion.transfer_style(source, stylized_source, target.joints)["stylized"]
-            assert motion.foot_drift(screen + ground, contacts).max() > 5.0, name
+            screen = motion_style.transfer_style(source, stylized_source, target.joints)["stylized"]
+            assert motion_style.foot_drift(screen + ground, contacts).max() > 5.0, name
 
 
 def _sided(table):

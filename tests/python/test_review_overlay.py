@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from toonsynth import analysis, puppet_create as pc, puppet_file as pf, review_overlay as ro
-from toonsynth import synthetic_puppet as sp
+from testdata import synthetic_puppet as sp
 
 SIZE = 384
 

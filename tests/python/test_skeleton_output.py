@@ -4,7 +4,7 @@ import pytest
 
 from toonsynth import _native
 from toonsynth.bvh_fk import forward_kinematics, read_bvh
-from toonsynth.bvh_writer import write_bvh
+from testdata.bvh_writer import write_bvh
 from toonsynth.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from toonsynth.drawing_guides import COLORS, render_guide, write_guides
 from toonsynth.resample import interpolate, leading_reference_frames, needed_frames, source_positions

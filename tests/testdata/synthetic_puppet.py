@@ -9,7 +9,7 @@ with the true stylized joints E(M(joint)), so registration can be scored exactly
 import cv2
 import numpy as np
 
-from .puppet_create import joint_index
+from toonsynth.puppet_create import joint_index
 
 # name, proximal joint, distal joint, capsule radius (as a fraction of the canvas), colour (RGB)
 _LAYERS = [
@@ -247,7 +247,7 @@ def pepper_puppet(pepper_dir, size=1024):
     """The real Pepper cut-out parts (one layer each, laid out on a 3 x 3 grid of a size x size canvas),
     each pinned to two points on its principal axis. Returns (parts, layers, bones, attachments,
     PreparedPuppet) in the form deform_frame and score_registration take."""
-    from . import _native
+    from toonsynth import _native
     cell = size // 3
     layers, bones, atts = {}, {}, {}
     for k, part in enumerate(PEPPER_PARTS):
