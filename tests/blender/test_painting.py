@@ -32,7 +32,7 @@ def _unpainted_scene(demo, out_name):
 def _painting_scene(demo, out_name):
     """The demo scene with no exemplar yet, set up for painting: (settings, scene, Grease Pencil object,
     layer names back to front)."""
-    from toonsynth import painting
+    from toonsynth.blender import painting
     manifest = demo[2]
     s = _unpainted_scene(demo, out_name)
     assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
@@ -42,8 +42,8 @@ def _painting_scene(demo, out_name):
 
 def _plane_point(obj, px, scene):
     """The world point of the painting object's XY plane seen at output pixel px (Blender's camera)."""
-    from toonsynth import review
-    from toonsynth.projection import camera_projection
+    from toonsynth.blender import review
+    from toonsynth.blender.projection import camera_projection
     P = camera_projection(scene.camera, SIZE, SIZE, scene).matrix
     m = np.array(obj.matrix_world)
     return review.world_at_pixel(P, (m[:3, 3], m[:3, 0], m[:3, 1]), np.asarray(px, np.float64))
@@ -71,9 +71,9 @@ def _distance_to_polyline(px, poly):
 
 
 def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_them(demo):
-    from toonsynth import painting
-    from toonsynth.core.puppet_file import read_rgba
-    from toonsynth.core.stroke_raster import linear_to_srgb
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
+    from toonsynth.stroke_raster import linear_to_srgb
     tmp, data, manifest = demo
     s, scene, obj, names = _painting_scene(demo, "strokes")
     assert [l.info for l in obj.data.layers] == names  # back to front, as the puppet stacks them
@@ -152,8 +152,8 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
 def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
     """The demo's painted exemplar layers redrawn as filled Grease Pencil strokes (their outer contours),
     with a fill material per layer of the layer's mean colour; returns {frame: {layer: alpha}}."""
-    from toonsynth import painting
-    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
     truth = {}
     for l, name in enumerate(names):
         layer = obj.data.layers[name]
@@ -192,8 +192,8 @@ def gp_analysed(demo):
 
 
 def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
-    from toonsynth.core import _native
-    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth import _native
+    from toonsynth.puppet_file import read_rgba
     s, tmp, data, manifest, truth, painted = gp_analysed
     ex = tmp / "gp" / "exemplar"
     ious = []
@@ -208,8 +208,8 @@ def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
 
 
 def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_reanalyses_only_that_frame(gp_analysed):
-    from toonsynth import painting, review
-    from toonsynth.core import analysis
+    from toonsynth.blender import painting, review
+    from toonsynth import analysis
     s, tmp, data, manifest, truth, painted = gp_analysed
     scene = bpy.context.scene
     rs = scene.toonsynth_review
@@ -234,12 +234,12 @@ def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_rean
     cache = tmp / "gp" / "cache" / "style_puppet" / "frames"
     others = {f: os.stat(cache / f).st_mtime_ns for f in os.listdir(cache) if f != "%04d.npz" % painted[1]}
     calls = []
-    original = analysis.Analyzer.analyse
-    analysis.Analyzer.analyse = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
+    original = analysis.Analyzer.analyze_frame
+    analysis.Analyzer.analyze_frame = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
     try:
         assert bpy.ops.toonsynth.reanalyze_frame() == {"FINISHED"}
     finally:
-        analysis.Analyzer.analyse = original
+        analysis.Analyzer.analyze_frame = original
     assert len(calls) == 1  # only the pinned frame was registered again ...
     assert {f: os.stat(cache / f).st_mtime_ns for f in others} == others  # ... the others kept their checkpoints
     import json
@@ -278,7 +278,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
     import shutil
     import subprocess
     from conftest import ADDON_DIR
-    from toonsynth.core import _native
+    from toonsynth import _native
     s, tmp, data, manifest, truth, painted = gp_analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")
@@ -314,7 +314,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
 
 
 def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error(demo):
-    from toonsynth import painting
+    from toonsynth.blender import painting
     tmp, data, manifest = demo
     _unpainted_scene(demo, "bad")
     with pytest.raises(RuntimeError, match=r"Grease Pencil: no 'ToonSynth Painting' object: use Set Up Painting first"):
@@ -332,7 +332,7 @@ def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error
 
 
 def test_what_the_export_does_not_draw_is_one_warning_line_each(demo):
-    from toonsynth import painting
+    from toonsynth.blender import painting
     tmp, data, manifest = demo
     _setup_scene(tmp, data, manifest, "looks")
     scene = bpy.context.scene

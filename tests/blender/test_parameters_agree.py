@@ -11,8 +11,8 @@ def _rna(cls, name):
 
 
 def test_panel_job_and_native_defaults_agree(addon):
-    from toonsynth import properties
-    from toonsynth.core import _native, job
+    from toonsynth.blender import properties
+    from toonsynth import _native, job
     cls = properties.ToonSynthSettings
     checked = []
     for prop, key in properties.JOB_KEYS.items():
@@ -34,8 +34,8 @@ def test_panel_job_and_native_defaults_agree(addon):
 
 
 def test_panel_settings_that_are_not_one_to_one_agree_too(addon):
-    from toonsynth import properties
-    from toonsynth.core import job
+    from toonsynth.blender import properties
+    from toonsynth import job
     cls = properties.ToonSynthSettings
     res = job.field("resolution")
     for i, prop in enumerate(("resolution_x", "resolution_y")):

@@ -63,7 +63,7 @@ def _hold_in_the_child():
     import tempfile
     here = os.path.dirname(os.path.abspath(__file__))
     flag = os.path.join(tempfile.mkdtemp(), "esc-seen")
-    from toonsynth.core import job_process
+    from toonsynth import job_process
     core = job_process._package()[0]  # the folder the child imports the core package from
     saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "TOONSYNTH_TEST_HOLD_UNTIL")}
     os.environ["PYTHONPATH"] = os.pathsep.join([os.path.join(here, "child_gate"), core])

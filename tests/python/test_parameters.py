@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from toonsynth import _native, job, motion
+from toonsynth import _native, job, motion_style as motion
 
 DOC = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "job-format.md")
 LINKED = [(key, f) for key, f in job.fields() if f.native is not None]

@@ -10,14 +10,16 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 from . import background
-from .core.job import field as job_field
+from ..job import field as job_field
 
 DOCS_PAGE = "docs/user-guide.md"
+# The add-on's name in Blender's preferences: the package above this one (toonsynth), as saved settings know it.
+ADDON_NAME = __package__.rpartition(".")[0]
 
 
 # The panel's settings that are job parameters, value for value: property -> (job key, label, tooltip).
 # Each takes its type, default and range from that key's one definition in the job schema (job.py);
-# operators.job_data writes them into the job by these keys.
+# panel_job.job_data writes them into the job by these keys.
 JOB_SETTINGS = {
     "skip_tpose": ("source.skip_tpose", "Skip T-Pose",
                    "Leave out the T-pose reference frames motion-capture files often start with"),
@@ -220,8 +222,9 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
 def docs_path():
     """The user guide: in the installed add-on, else in the checkout the add-on is linked from."""
     import os
-    here = os.path.dirname(os.path.abspath(__file__))
-    for root in (here, os.path.dirname(os.path.dirname(os.path.realpath(here)))):
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the add-on: toonsynth/
+    checkout = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))  # linked files
+    for root in (package, checkout):
         p = os.path.join(root, DOCS_PAGE)
         if os.path.isfile(p):
             return p
@@ -229,7 +232,7 @@ def docs_path():
 
 
 class ToonSynthPreferences(bpy.types.AddonPreferences):
-    bl_idname = __package__
+    bl_idname = ADDON_NAME
 
     workers: IntProperty(name="Frames at Once", **from_job("workers", max=256),
                          description="How many frames are analysed or painted at the same time (0: one per CPU "

@@ -1,10 +1,10 @@
 """Headless entry point: run a ToonSynth job inside Blender, for scripts and render farms.
 
-    blender --background --factory-startup --python addon/toonsynth/headless.py -- VERB JOB [options]
+    blender --background --factory-startup --python addon/blender/headless.py -- VERB JOB [options]
 
-VERB is analyze, synthesize or run (as `python3 -m toonsynth`), or export-motions (only turn the
-job's BVH files / armatures into skeleton files in its cache; reused while its inputs are unchanged),
-or `farm slurm JOB ...` (render-farm scripts, docs/farm.md). BVH files are imported with the
+The verbs and options are the `toonsynth` command's (python/toonsynth/cli.py, the same parser): analyze,
+synthesize, run, finalize, export-motions (only turn the job's BVH files / armatures into skeleton files
+in its cache; reused while its inputs are unchanged), `farm slurm JOB ...` (docs/farm.md). BVH files are imported with the
 add-on's importer (which works on Debian's Blender 3.4.1 too), sampled at the job's frame rate,
 mapped to canonical joints, retargeted onto the source and projected under one camera shared by source
 and targets (the bpy-free `toonsynth` command does the same for BVH files without Blender).
@@ -15,34 +15,46 @@ import sys
 
 
 def _bootstrap():
-    """Make the add-on importable as `toonsynth` when this file is run as a script."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    if os.path.dirname(here) not in sys.path:
-        sys.path.insert(0, os.path.dirname(here))
+    """Enable the add-on this file belongs to when it is run as a script, and return this module in it:
+    toonsynth/blender/headless.py of an installed or assembled add-on, or, run from a checkout
+    (addon/blender/headless.py), the checkout assembled with links into a temporary folder."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if not os.path.isfile(os.path.join(package, "__init__.py")):  # the checkout's addon/
+        import atexit
+        import shutil
+        import subprocess
+        import tempfile
+        root = os.path.dirname(package)
+        folder = tempfile.mkdtemp(prefix="toonsynth-addon-")
+        atexit.register(shutil.rmtree, folder, True)
+        subprocess.run([os.path.join(root, "scripts", "assemble_addon"), "--link", folder], check=True)
+        package = os.path.join(folder, "toonsynth")
+    parent, name = os.path.split(package)
+    if parent not in sys.path:
+        sys.path.insert(0, parent)
     import addon_utils
-    name = os.path.basename(here)
     if addon_utils.enable(name, default_set=False, handle_error=None) is None:
         raise SystemExit("toonsynth: error: the ToonSynth add-on failed to load")
     import importlib
-    return importlib.import_module(name + ".headless")
+    return importlib.import_module(name + ".blender.headless")
 
 
 def export_motions(job, scene=None):
     """Sample every BVH or armature motion of the job through Blender, retarget them onto the source and
-    project them under one camera (core motions.project_motions) into the job's cache."""
+    project them under one camera (the pipeline's job_motions.project_motions) into the job's cache."""
     import bpy
 
     from . import bvh_import, projection, sampling
-    from .core import motions
+    from .. import job_motions
     scene = scene or bpy.context.scene
     sampled = {}
-    for role, m in motions.motion_list(job):
+    for role, m in job_motions.motion_list(job):
         if m["skeleton"]:
             continue
         arm = bvh_import.import_bvh(m["bvh"], context=bpy.context) if m["bvh"] else _armature(role, m)
         action, rng = _action_and_range(role, m)
         joints, _, motion = sampling.sample_joints(arm, action, rng, job["fps"], m["skip_tpose"], scene)
-        sampled[role] = motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
+        sampled[role] = job_motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
                                               motion.source_fps, motion.fps)
     if not sampled:
         return []
@@ -51,7 +63,7 @@ def export_motions(job, scene=None):
         if scene.camera is None:
             raise ValueError("camera: scene '%s' has no camera" % scene.name)
         camera = projection.camera_projection(scene.camera, job["resolution"][0], job["resolution"][1], scene)
-    return motions.save_exported(job, motions.project_motions(job, sampled, camera))
+    return job_motions.save_exported(job, job_motions.project_motions(job, sampled, camera))
 
 
 def _armature(role, m):
@@ -65,7 +77,7 @@ def _armature(role, m):
 def _action_and_range(role, m):
     import bpy
 
-    from .core.frames import parse_frame_range
+    from ..frame_files import parse_frame_range
     action = bpy.data.actions.get(m["action"]) if m["action"] else None
     if m["action"] and action is None:
         raise ValueError("%s: no action named '%s'" % (role, m["action"]))
@@ -79,45 +91,25 @@ def _action_and_range(role, m):
 def sampling_requests(job):
     """What export_motions samples for the job's armature motions: [(armature, action, frame range, fps,
     skip_tpose)] (sampling.presample takes these); ValueError for a motion it would refuse."""
-    from .core import motions
+    from .. import job_motions
     out = []
-    for role, m in motions.motion_list(job):
+    for role, m in job_motions.motion_list(job):
         if m["armature"] and not m["skeleton"] and not m["bvh"]:
             out.append((_armature(role, m),) + _action_and_range(role, m) + (job["fps"], m["skip_tpose"]))
     return out
 
 
 def main(argv):
-    """The job's verb inside Blender: the same exit statuses and last stderr line as `toonsynth`
-    (python/toonsynth/cli.py), which this calls with the motion export as its first step."""
-    if argv[:1] == ["farm"]:  # the farm front end needs no Blender: the core's command line
-        from .core import cli
-        return cli.main(argv)
-    import argparse
-    ap = argparse.ArgumentParser(prog="headless.py")
-    ap.add_argument("verb", choices=["analyze", "synthesize", "run", "export-motions"])
-    ap.add_argument("job")
-    ap.add_argument("--frames")
-    ap.add_argument("--target", action="append")
-    ap.add_argument("--workers", type=int)
-    ap.add_argument("--force", action="store_true")
-    ap.add_argument("--quiet", action="store_true")
-    try:
-        args = ap.parse_args(argv)
-    except SystemExit as exc:  # argparse printed its usage line
-        return exc.code or 2
-    from .core import cli, motions
+    """The `toonsynth` command line inside Blender: the same parser, verbs, exit statuses and last stderr
+    line (python/toonsynth/cli.py), with the job's BVH and armature motions exported through Blender as
+    the first step."""
+    from .. import cli, job_motions
 
     def prepare(job):
-        if not motions.export_is_current(job):  # every farm chunk reuses the first export
+        if not job_motions.export_is_current(job):  # every farm chunk reuses the first export
             export_motions(job)
-            motions.mark_exported(job)
-    return cli.run_job(args, prepare=prepare)
-
-
-def _progress(fraction, text=""):
-    """Progress lines on stderr (the panel's operators use it when they run without a UI)."""
-    print("progress: %3d%% %s" % (int(fraction * 100), text), file=sys.stderr, flush=True)
+            job_motions.mark_exported(job)
+    return cli.main(argv, prepare=prepare)
 
 
 if __name__ == "__main__":
