@@ -11,8 +11,9 @@ import threading
 
 import numpy as np
 
-from . import _native, motion
+from . import _native, motion_style
 from .canonical import CANONICAL_PARENTS
+from .job import field as job_field
 
 MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
 
@@ -75,11 +76,14 @@ def full_stylized_source(source, painted, stylized_painted):
 class TargetRenderer:
     """Everything per puppet and exemplar that every target frame reuses."""
 
-    def __init__(self, analyzer, style, exemplar_paths, sigma_space=5.0, guide_weights=(2.0, 1.0), seed=0,
+    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, guide_weights=None, seed=0,
                  max_voted=None):
+        """sigma_space (G_app blur) and guide_weights (seg, app) default to the job's defaults."""
         self.analyzer = analyzer
         self.style = style
-        self.sigma_space = float(sigma_space)
+        self.sigma_space = float(job_field("smoothing.sigma_space").default if sigma_space is None else sigma_space)
+        if guide_weights is None:
+            guide_weights = (job_field("guide_weights.seg").default, job_field("guide_weights.app").default)
         self.guide_weights = [float(w) for w in guide_weights]
         self.seed = int(seed)
         self.max_voted = max_voted
@@ -103,8 +107,8 @@ class TargetRenderer:
                       tuple(j["points"][1])) for j in puppet["junctions"]]
         self.poser = _native.PuppetPoser(layers, junctions, template_joints(puppet, names), CANONICAL_PARENTS)
         # Split body: layers pinned to lower-body joints only follow the lower body's vote.
-        lower = set(motion.CANONICAL_LOWER_JOINTS) - set(motion.CANONICAL_UPPER_JOINTS)
-        lower_names = {names[j] for j in lower} if list(names) == list(motion.CANONICAL_JOINTS) else set()
+        lower = set(motion_style.CANONICAL_LOWER_JOINTS) - set(motion_style.CANONICAL_UPPER_JOINTS)
+        lower_names = {names[j] for j in lower} if list(names) == list(motion_style.CANONICAL_JOINTS) else set()
         self.lower_layers = [bool(layer["attachments"]) and set(layer["attachments"]) <= lower_names | {"pelvis"}
                              for layer in puppet["layers"]]
         # Layers back to front: larger depth = further back.
@@ -117,18 +121,18 @@ class TargetRenderer:
 
     # -- motion ---------------------------------------------------------------------------------
 
-    def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False,
-                       split_body=False, ground_travel=None):
+    def stylize_motion(self, source, target, *, window_radius, foot_contacts, cyclic_source, split_body,
+                       ground_travel=None):
         """T_o -> (stylized T_p (T, J, 2), votes) via search + vote over S_o. votes: {"body": (vote_source,
         vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches).
-        foot_contacts: planted feet stay planted in the ground frame (motion.plant_feet; ground_travel
+        foot_contacts: planted feet stay planted in the ground frame (motion_style.plant_feet; ground_travel
         (T, 2) px for an in-place target: the travel removed from it)."""
         s_p = full_stylized_source(source, self.style.frames, self.style.stylized_joints)
-        r = motion.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
+        r = motion_style.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
                                   window_radius=window_radius, foot_contacts=False,
                                   cyclic_source=cyclic_source, split_body=split_body)
         if foot_contacts:
-            r["stylized"], r["contacts"] = motion.plant_feet(target, r["stylized"], ground_travel=ground_travel)
+            r["stylized"], r["contacts"] = motion_style.plant_feet(target, r["stylized"], ground_travel=ground_travel)
         if split_body:
             return r["stylized"], {"upper": (r["vote_source"], r["vote_weight"]),
                                    "lower": (r["vote_source_lower"], r["vote_weight_lower"])}

@@ -16,48 +16,17 @@ import time
 
 import bpy
 
-TAB_STEPS = 3  # Ctrl+wheel steps from the sidebar's first tab: Item, Tool, View, ToonSynth
 OUT_DIR, ADDON_DIR = sys.argv[sys.argv.index("--") + 1:][:2]
-sys.path.insert(0, ADDON_DIR)
-import addon_utils  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from ui_driver import (after as _next, enable_addon, open_toonsynth_tab, screenshot,  # noqa: E402
+                       settings as _settings, view3d as _view3d, window as _window)
 
-addon_utils.enable("toonsynth", default_set=True, handle_error=None)
+enable_addon(ADDON_DIR)
 RESULT = {}
 
 
-def _step(fn):
-    def run():
-        try:
-            return fn()
-        except Exception:
-            import traceback
-            traceback.print_exc()
-            sys.stdout.flush()
-            os._exit(1)
-    return run
-
-
-def _next(fn, delay=0.2):
-    bpy.app.timers.register(_step(fn), first_interval=delay)
-
-
-def _window():
-    return bpy.context.window_manager.windows[0]
-
-
-def _view3d():
-    view3d = max((a for a in _window().screen.areas if a.type == "VIEW_3D"), key=lambda a: a.width * a.height)
-    return view3d, next(r for r in view3d.regions if r.type == "WINDOW"), next(r for r in view3d.regions if r.type == "UI")
-
-
-def _settings():
-    return bpy.context.scene.toonsynth
-
-
 def _shoot(name):
-    win = _window()
-    with bpy.context.temp_override(window=win, area=win.screen.areas[0]):
-        bpy.ops.screen.screenshot(filepath=os.path.join(OUT_DIR, name))
+    screenshot(os.path.join(OUT_DIR, name))
 
 
 def show_sidebar():
@@ -85,13 +54,7 @@ def open_tab():
 
 
 def wheel_tabs():
-    """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
-    win = _window()
-    view3d, region, sidebar = _view3d()
-    x, y = sidebar.x + sidebar.width - 10, sidebar.y + sidebar.height - 60
-    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-    for _ in range(TAB_STEPS):
-        win.event_simulate(type="WHEELDOWNMOUSE", value="PRESS", x=x, y=y, ctrl=True)
+    open_toonsynth_tab()
     _next(scroll_to_paint_panels, 0.5)
 
 
@@ -110,10 +73,15 @@ def shoot_painting():
     _shoot("painting.png")
     with bpy.context.temp_override(window=_window(), area=_view3d()[0]):
         bpy.ops.object.mode_set(mode="OBJECT")
-    from toonsynth import painting
-    raster = painting.rasterize_layer
-    painting.rasterize_layer = lambda *a, **k: (time.sleep(0.5), raster(*a, **k))[1]  # Esc must land mid-export on a busy machine
-    painting.rasterize_layer.original = raster
+    from toonsynth.blender import painting
+    raster = painting.rasterize_files
+
+    def slow(items, width, height, workers, on_written, cancel, *a):
+        # Esc must land mid-export on a busy machine: each written file is taken in slowly until then.
+        held = lambda path: (time.sleep(0.5) if not cancel.is_set() else None, on_written(path))
+        return raster(items, width, height, workers, held, cancel, *a)
+    painting.rasterize_files = slow
+    painting.rasterize_files.original = raster
     _invoke_export()
     RESULT["started"] = time.monotonic()
     _next(press_esc_after_first_frame, 0.05)
@@ -151,8 +119,8 @@ def wait_cancelled():
         if time.monotonic() - RESULT["esc"] > 30:
             raise RuntimeError("export still running 30 s after Esc")
         return 0.03
-    from toonsynth import painting
-    painting.rasterize_layer = painting.rasterize_layer.original
+    from toonsynth.blender import painting
+    painting.rasterize_files = painting.rasterize_files.original
     RESULT["cancelled"] = _settings().status
     RESULT["cancel_s"] = time.monotonic() - RESULT["esc"]
     RESULT["after_cancel"] = sorted(os.listdir(_exemplar()))

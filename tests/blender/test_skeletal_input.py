@@ -19,8 +19,9 @@ RES = 1024
 @pytest.fixture
 def ts(addon, clean_scene):
     """The add-on's modules (imported after enabling) and the bpy-free core."""
-    from toonsynth import bvh_import, export, projection, sampling
-    from toonsynth.core import bvh_fk, bvh_writer, canonical
+    from toonsynth.blender import bvh_import, export, projection, sampling
+    from toonsynth import bvh_fk, canonical
+    from testdata import bvh_writer
     return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,
                                bvh_fk=bvh_fk, bvh_writer=bvh_writer, canonical=canonical))
 
@@ -137,7 +138,7 @@ def test_auto_side_camera_frames_source_and_target_together(ts, tmp_path):
 
 
 def test_export_writes_npz_and_guides(ts, tmp_path):
-    from toonsynth.core.skeleton_file import load_skeleton
+    from toonsynth.skeleton_file import load_skeleton
     arm = ts.bvh_import.import_bvh(ts.bvh_writer.write_bvh(str(tmp_path / "w.bvh"), "walk", frames=60,
                                                            tpose_first=True))
     out = str(tmp_path / "out")
@@ -147,7 +148,7 @@ def test_export_writes_npz_and_guides(ts, tmp_path):
     np.testing.assert_array_equal(back.joints, skel.joints)
     assert back.fps == 12.0 and back.source_fps == 120.0 and (back.width, back.height) == (256, 192)
     assert back.source_file.endswith("w.bvh") and back.frame_range == (2.0, 52.0)
-    from toonsynth.core import _native
+    from toonsynth import _native
     img = _native.read_image(guides[0])
     assert img.shape == (192, 256, 3) and (img < 128).any()
 
@@ -265,3 +266,36 @@ def test_import_operator(ts, tmp_path):
     bad.write_text(ts.bvh_writer.bvh_text("walk", frames=10)[:-100])
     with pytest.raises(RuntimeError, match="bad.bvh': truncated"):  # an ERROR report raises under bpy.ops
         bpy.ops.toonsynth.import_bvh(filepath=str(bad))
+
+
+def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_path):
+    path = ts.bvh_writer.write_bvh(str(tmp_path / "walk.bvh"), "walk", frames=60, fps=30, tpose_first=True)
+    arm = ts.bvh_import.import_bvh(path)
+    scene = bpy.context.scene
+    scene.frame_set(7)
+    action = arm.animation_data.action
+    direct = ts.sampling.sample_bones(arm, fps=24.0)
+    request = (arm, None, None, 24.0, True)
+    # Stopped half-way (Esc while sampling): the scene's frame and the action are as they were.
+    steps = ts.sampling.presample([request])
+    for _ in range(5):
+        next(steps)
+    assert scene.frame_current != 7
+    steps.close()
+    ts.sampling.clear_presampled()
+    assert scene.frame_current == 7 and arm.animation_data.action == action
+    # To the end, one frame per step: the next sample_bones call takes that result, equal to the direct one.
+    steps = ts.sampling.presample([request])
+    n = 0
+    while not ts.sampling.step(steps, budget_s=0.0):
+        n += 1
+    assert n > len(direct.source_frames) // 2  # many steps, not one
+    assert scene.frame_current == 7 and arm.animation_data.action == action
+    stepped = ts.sampling.sample_bones(arm, fps=24.0)
+    assert [stepped] == list(ts.sampling._PRESAMPLED.values())  # taken, not sampled again
+    np.testing.assert_array_equal(stepped.heads, direct.heads)
+    np.testing.assert_array_equal(stepped.tails, direct.tails)
+    np.testing.assert_array_equal(stepped.source_frames, direct.source_frames)
+    assert stepped.skipped == direct.skipped == 1
+    ts.sampling.clear_presampled()
+    assert ts.sampling.sample_bones(arm, fps=24.0) is not stepped

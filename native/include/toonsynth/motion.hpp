@@ -88,6 +88,7 @@ struct FootContactOptions {
   int min_frames = 2;        // shorter planted runs are not contacts
   double max_stretch = 0.05;  // a leg may lengthen by this fraction (thigh and shin alike) to reach its pin
   int follow_frames = 3;     // frames after lift-off / before touch-down the foot moves as the target's does
+  int blend_frames = 2;      // frames the pelvis shift of motion_style.plant_feet eases out over where no leg is posed
 };
 
 // One contact phase: frames [first, last] of leg `leg` (index into FootContactOptions::legs).
@@ -111,7 +112,7 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
 // with no further pin, to none). So the foot leaves and lands at the target's speed.
 // Where each planted foot was put: per frame and leg, the ankle's goal and whether the leg was
 // posed to reach it (inside a phase, or easing around one). A goal the leg could not reach even
-// stretched is a shortfall for the caller to close (motion.plant_feet moves the pelvis).
+// stretched is a shortfall for the caller to close (motion_style.plant_feet moves the pelvis).
 struct FootGoals {
   Eigen::MatrixXd ankle;  // F x 2L: goal of leg l's ankle in columns 2l, 2l + 1
   Eigen::Matrix<bool, Eigen::Dynamic, Eigen::Dynamic> pinned;  // F x L

@@ -43,7 +43,7 @@ struct VotedFrames {
 struct GuideOptions {
   BlendMode mode = BlendMode::Full;
   cv::Size size;                 // output frame size
-  double sigma_space = 5.0;      // G_app smoothing (the user's "boiling" control)
+  double sigma_space = kAppearanceSigmaSpace;  // G_app smoothing (the user's "boiling" control)
   std::vector<int> draw_order;   // back to front; empty = layer index order
 };
 

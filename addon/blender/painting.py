@@ -8,12 +8,12 @@ guide_000f.png) and onion skinning on.
 
 Export reads every stroke of every layer at every keyed frame on the main thread (points, pressure,
 strength, vertex colours, materials, layer opacity and tint, after the object's modifiers), projects them
-through the source skeleton's own projection and hands plain arrays to a worker thread, which
-rasterizes each layer alone (core.stroke_raster) into exemplar/NNNN/<layer>.png: full frame, straight
-alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
-and it runs under --background without a GPU. What it does not reproduce: textured or gradient
-materials (their base colour is used, with a warning), shader effects, layer blend modes other than
-Regular, brush textures.
+through the source skeleton's own projection and hands plain arrays to a worker thread, which has
+child processes (one per core) rasterize each layer alone (core.stroke_raster) into
+exemplar/NNNN/<layer>.png: full frame, straight alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
+and it runs under --background without a GPU. What it does not reproduce, each named in a one-line
+warning: texture, gradient and pattern strokes and fills (drawn as solid in their Base Color), holdout
+materials, shader effects, layer blend modes other than Regular.
 
 Grease Pencil API: everything version-specific is in the "GPv2" section below (Blender 3.4-4.2).
 Blender 4.3+ (GPv3) replaced it: object type 'GREASEPENCIL', data with layers[].frames[].drawing whose
@@ -29,11 +29,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import operators
-from .core.drawing_guides import guide_path, write_guides
-from .core.puppet_file import load_puppet, write_rgba
-from .core.skeleton_file import save_skeleton
-from .core.stroke_raster import Stroke, linear_to_srgb, rasterize_layer
+from . import background, operators, panel_job, sampling
+from ..drawing_guides import guide_path, write_guides
+from ..puppet_file import load_puppet
+from ..skeleton_file import save_skeleton
+from ..stroke_raster import Stroke, linear_to_srgb, rasterize_files
 
 GP_OBJECT = "ToonSynth Painting"
 CAMERA_OBJECT = "ToonSynth Camera"
@@ -48,7 +48,7 @@ DEFAULT_LAYERS = ["l_upper_arm", "l_forearm", "l_thigh", "l_shin", "l_foot", "to
 
 def check_gp_api():
     if bpy.app.version >= (4, 3, 0):
-        raise operators.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
+        raise panel_job.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
                                    "support yet (tested on 3.4): paint outside Blender and use Exemplar"
                                    % bpy.app.version_string)
 
@@ -139,15 +139,35 @@ def _layer_strokes(obj, layer, matrix, warnings):
             rgb = base[:3] * (1 - vcol[:, 3:]) + vcol[:, :3] * vcol[:, 3:]
             line = np.concatenate([rgb, (base[3] * strength)[:, None]], axis=1)
             if gs.stroke_style != "SOLID":
-                warnings.add("material '%s': its stroke texture is exported in its base colour" % mat.name)
+                warnings.add(_unsupported_style(mat, "stroke", gs.stroke_style, gs.stroke_image))
         if gs.show_fill and n >= 3:
             base = np.array(gs.fill_color, np.float64)
             vf = np.array(st.vertex_color_fill, np.float64)
             fill = np.concatenate([base[:3] * (1 - vf[3]) + vf[:3] * vf[3], base[3:]])
             if gs.fill_style != "SOLID":
-                warnings.add("material '%s': its %s fill is exported in its base colour"
-                             % (mat.name, gs.fill_style.lower()))
+                warnings.add(_unsupported_style(mat, "fill", gs.fill_style, gs.fill_image))
+        if gs.use_stroke_holdout or gs.use_fill_holdout:
+            warnings.add("material '%s': holdout (erasing what is under it) is not reproduced: its strokes are "
+                         "exported in their colour" % mat.name)
         out.append((co, radii, line, fill, gs.mode != "LINE", screen_space))
+    return out
+
+
+def _unsupported_style(mat, part, style, image):
+    """The one-line warning for a stroke or fill style the export does not draw (only Solid is drawn)."""
+    what = {"TEXTURE": "texture%s" % (" '%s'" % image.name if image is not None else ""),
+            "GRADIENT": "gradient", "PATTERN": "pattern"}.get(style, style.lower())
+    return ("material '%s': its %s %s is not reproduced: exported as solid %s in the %s's Base Color (only Solid "
+            "strokes and fills are drawn as they look)" % (mat.name, what, part, part, part))
+
+
+def unsupported_look(obj):
+    """One-line warnings for what the export of `obj` does not draw at all: shader effects, layer blend
+    modes other than Regular (the export draws every layer alone, as the exemplar needs)."""
+    out = ["object '%s': shader effect '%s' (%s) is not reproduced" % (obj.name, fx.name, fx.type.lower())
+           for fx in obj.shader_effects if fx.show_render or fx.show_viewport]
+    out += ["layer '%s': blend mode %s is not reproduced (exported as Regular)" % (layer.info, layer.blend_mode.title())
+            for layer in obj.data.layers if layer.blend_mode != "REGULAR"]
     return out
 
 
@@ -186,10 +206,10 @@ def toonsynth_camera(context, skel):
     s, scene = context.scene.toonsynth, context.scene
     if s.camera_mode == "SCENE":
         if scene.camera is None:
-            raise operators.PanelError("Camera: scene '%s' has no camera" % scene.name)
+            raise panel_job.PanelError("Camera: scene '%s' has no camera" % scene.name)
         return scene.camera
     if abs(skel.projection[2, :3]).max() > 1e-12:
-        raise operators.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
+        raise panel_job.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
     cam = camera_from_projection(scene, skel.projection, skel.width, skel.height)
     scene.camera = cam
     return cam
@@ -231,11 +251,11 @@ def set_up_painting(context):
     returns (object, layer names, where the names came from, number of source frames)."""
     check_gp_api()
     s, scene = context.scene.toonsynth, context.scene
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
-    skel = operators.source_skeleton(context, out)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
+    skel = panel_job.source_skeleton(context, out)
     names, origin = painting_layers(s)
     if len(set(names)) != len(names) or not names:
-        raise operators.PanelError("Layer Order: layer names must be unique and not empty")
+        raise panel_job.PanelError("Layer Order: layer names must be unique and not empty")
     cam = toonsynth_camera(context, skel)
     guides = os.path.join(out, operators.GUIDES_DIR)
     if operators.guides_drift(out, skel) is not None or not os.path.isfile(guide_path(guides, 0)):
@@ -331,17 +351,23 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
     """Main thread: every keyed frame's strokes per layer in pixels: {exemplar frame: {layer: [Stroke]}},
     plus warnings. The scene frame is stepped through the keyed frames (modifiers, animated object) and
     restored."""
+    return sampling.drain(collect_painting_steps(context, obj, layer_names, projection, n_frames))
+
+
+def collect_painting_steps(context, obj, layer_names, projection, n_frames):
+    """collect_painting as a generator yielding after each keyed frame (the modal operator reads a few per
+    timer tick); closed early, it restores the scene frame."""
     missing = [n for n in layer_names if obj.data.layers.get(n) is None]
     if missing:
-        raise operators.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
+        raise panel_job.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
                                    "puppet layer)" % (obj.name, missing[0]))
     keyed = gp_keyed_frames(obj)
     if not keyed:
-        raise operators.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
+        raise panel_job.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
                                    % obj.name)
     outside = [f for f in keyed if not 1 <= f <= n_frames]
     if outside:
-        raise operators.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
+        raise panel_job.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
                                    "(timeline frame f is source frame f - 1)" % (outside[0], n_frames))
     scene = context.scene
     current = scene.frame_current
@@ -353,17 +379,19 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
             frames[f - 1] = {name: _pixel_strokes(_layer_strokes(ev, ev.data.layers[name], ev.matrix_world, warnings),
                                                   projection, _layer_look(ev.data.layers[name]))
                              for name in layer_names}
+            yield
     finally:
         scene.frame_set(current)
-    return frames, sorted(warnings)
+    return frames, sorted(warnings) + unsupported_look(obj)
 
 
-def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=None, cancel=None, workers=0):
-    """Worker thread (no bpy): rasterize every layer of every frame into exemplar_dir/NNNN/<layer>.png and
-    write layers.txt. Each frame folder is written under a temporary name and renamed, so a cancelled
-    export leaves only complete frames; frames the previous export wrote and that are no longer keyed
-    are removed (other folders are left alone). Returns the frame numbers written."""
-    import concurrent.futures
+def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=None, cancel=None, workers=0,
+                   on_start=None, on_cancel=None):
+    """Worker thread (no bpy): rasterize every layer of every frame into exemplar_dir/NNNN/<layer>.png (in
+    child processes, one per core: stroke_raster.rasterize_files) and write layers.txt. Each frame folder
+    is written under a temporary name and renamed, so a cancelled export leaves only complete frames;
+    frames the previous export wrote and that are no longer keyed are removed (other folders are left
+    alone). Returns the frame numbers written."""
     os.makedirs(exemplar_dir, exist_ok=True)
     marker = os.path.join(exemplar_dir, EXPORT_MARKER)
     previous = []
@@ -377,41 +405,33 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
     with open(order + ".tmp", "w", encoding="utf-8") as fh:
         fh.write("\n".join(layer_names) + "\n")
     os.replace(order + ".tmp", order)
-    items = [(i, name) for i in sorted(frames) for name in layer_names]
     pid = os.getpid()
-    done = [0]
-
-    def one(item):
-        if cancel is not None and cancel.is_set():
-            from .core import _native
-            raise _native.Cancelled("cancelled")
-        i, name = item
-        rgba = rasterize_layer(frames[i][name], width, height)
-        write_rgba(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid), name + ".png"), rgba)
-        return item
-
-    for i in frames:
-        tmp = os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid))
-        shutil.rmtree(tmp, ignore_errors=True)
-        os.makedirs(tmp)
+    tmp = {i: os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)) for i in frames}
+    items = [(os.path.join(tmp[i], name + ".png"), frames[i][name]) for i in sorted(frames) for name in layer_names]
+    frame_of = {os.path.join(tmp[i], name + ".png"): (i, name) for i in frames for name in layer_names}
+    remaining = {i: len(layer_names) for i in frames}
     written = []
+
+    def on_written(path):
+        i, name = frame_of[path]
+        remaining[i] -= 1
+        if remaining[i] == 0:  # the frame is complete: in place in one rename
+            final = os.path.join(exemplar_dir, "%04d" % i)
+            if os.path.isdir(final):
+                shutil.rmtree(final)
+            os.replace(tmp[i], final)
+            written.append(i)
+        if progress:
+            progress((len(items) - sum(remaining.values())) / len(items), "frame %04d, layer %s" % (i, name))
+
+    for folder in tmp.values():
+        shutil.rmtree(folder, ignore_errors=True)
+        os.makedirs(folder)
     try:
-        with concurrent.futures.ThreadPoolExecutor(max_workers=workers or min(4, os.cpu_count() or 1)) as pool:
-            remaining = {i: len(layer_names) for i in frames}
-            for i, name in pool.map(one, items):
-                done[0] += 1
-                remaining[i] -= 1
-                if remaining[i] == 0:
-                    final = os.path.join(exemplar_dir, "%04d" % i)
-                    if os.path.isdir(final):
-                        shutil.rmtree(final)
-                    os.replace(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)), final)
-                    written.append(i)
-                if progress:
-                    progress(done[0] / len(items), "frame %04d, layer %s" % (i, name))
+        rasterize_files(items, width, height, workers, on_written, cancel, on_start, on_cancel)
     finally:
-        for i in frames:
-            shutil.rmtree(os.path.join(exemplar_dir, ".%04d.tmp%d" % (i, pid)), ignore_errors=True)
+        for folder in tmp.values():
+            shutil.rmtree(folder, ignore_errors=True)
     for i in previous:
         if i not in frames and os.path.isdir(os.path.join(exemplar_dir, "%04d" % i)):
             shutil.rmtree(os.path.join(exemplar_dir, "%04d" % i))
@@ -423,26 +443,33 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
 
 def prepare_export(context):
     """Main thread: checks, strokes in pixels; returns (info, work(progress, cancel))."""
+    return sampling.drain(prepare_export_steps(context))
+
+
+def prepare_export_steps(context):
+    """prepare_export as a generator yielding after each keyed frame read."""
     check_gp_api()
     s = context.scene.toonsynth
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
     obj = gp_painting_object(context, create=False)
     if obj is None:
-        raise operators.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
-    skel = operators.source_skeleton(context, out)
+        raise panel_job.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
+    skel = panel_job.source_skeleton(context, out)
     names = [l.info for l in obj.data.layers]
     wanted, _ = painting_layers(s)
     if set(wanted) <= set(names):
         names = wanted
     t0 = time.monotonic()
-    frames, warnings = collect_painting(context, obj, names, skel.projection, len(skel.joints))
-    exemplar = operators._folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
+    frames, warnings = yield from collect_painting_steps(context, obj, names, skel.projection, len(skel.joints))
+    exemplar = panel_job.settings_folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
         else os.path.join(out, "exemplar")
     info = {"exemplar": exemplar, "frames": sorted(frames), "layers": names, "warnings": warnings,
             "collect_s": time.monotonic() - t0}
 
     def work(progress, cancel):
-        return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel)
+        return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel,
+                              workers=panel_job._workers(), on_start=background.child_priority,
+                              on_cancel=background.normal_priority)
     return info, work
 
 
@@ -471,11 +498,14 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
     bl_label = "Export Exemplar from Grease Pencil"
     verb = "Export"
 
-    def _prepare(self, context):
-        info, work = prepare_export(context)
+    def _prepare_steps(self, context):
+        info, work = yield from prepare_export_steps(context)
         for w in info["warnings"]:
             self.report({"WARNING"}, w)
         return info, work
+
+    def _prepare(self, context):
+        return sampling.drain(self._prepare_steps(context))
 
     def done(self, context, info, written):
         s = bpy.context.scene.toonsynth
@@ -487,11 +517,4 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
 _classes = (TOONSYNTH_OT_setup_painting, TOONSYNTH_OT_export_gp_exemplar)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)
