@@ -37,7 +37,8 @@ void bind_elastic(py::module_& m) {
       .def_readwrite("robust", &ResidualParams::robust)
       .def_readwrite("sublabel_weight", &ResidualParams::sublabel_weight)
       .def_readwrite("sample_stride", &ResidualParams::sample_stride)
-      .def_readwrite("field_margin", &ResidualParams::field_margin);
+      .def_readwrite("field_margin", &ResidualParams::field_margin)
+      .def_readwrite("texture_weight", &ResidualParams::texture_weight);
 
   m.def(
       "rectify",
@@ -130,6 +131,7 @@ void bind_elastic(py::module_& m) {
           in.frame_layer = get("frame_layer", 1, 4, true);
           in.template_labels = get("template_labels", 1, 1, false);
           in.frame_labels = get("frame_labels", 1, 1, false);
+          in.template_layer = get("template_layer", 1, 4, false);
           inputs.push_back(std::move(in));
         }
         Progress p = make_progress(progress, cancel);
@@ -147,7 +149,8 @@ void bind_elastic(py::module_& m) {
       "Rectify, fit P_r and compose for every layer in parallel. layers: list of dicts with 'map' (D,\n"
       "H x W x 2 float32, NaN outside the layer; or a crop of it holding the layer's crop, with\n"
       "'map_origin' (x, y) its top-left template pixel), 'template_mask' (H x W), 'frame_layer' (frame\n"
-      "RGBA or gray+alpha) and optional 'template_labels' / 'frame_labels'. Returns per layer a dict with 'crop'\n"
+      "RGBA or gray+alpha), optional 'template_labels' / 'frame_labels' and 'template_layer' (the template\n"
+      "layer as the frame layer is typed: its interior texture is matched too). Returns per layer a dict with 'crop'\n"
       "(x, y, w, h in template space), 'field' (u), 'map' (D(x + u(x))) and 'texture' (rectified P_t).");
 }
 

@@ -136,6 +136,18 @@ cv::Mat coverage(const cv::Mat& alpha) {
   return c;
 }
 
+// Straight luminance in [0, 1] of an RGBA or gray + alpha image (any of rectify's dtypes), CV_32F.
+cv::Mat luminance(const cv::Mat& image) {
+  cv::Mat f, lum;
+  image.convertTo(f, CV_32F, image.depth() == CV_8U ? 1.0 / 255 : image.depth() == CV_16U ? 1.0 / 65535 : 1.0);
+  if (f.channels() == 4)
+    cv::transform(f, lum, cv::Matx14f(0.299f, 0.587f, 0.114f, 0.f));
+  else
+    cv::extractChannel(f, lum, 0);
+  cv::patchNaNs(lum, 0);
+  return lum;
+}
+
 // Signed distance (px) to the region boundary, negative inside. From the binary region alone the
 // boundary lies half-way between pixels; with anti-aliased coverage it is moved to where alpha crosses
 // one half between neighbouring pixel centres (linear interpolation), as a correction spread from the
@@ -194,10 +206,13 @@ cv::Mat signed_distance(const cv::Mat& inside8, const cv::Mat& cover = cv::Mat()
   return sdf;
 }
 
-// One region to match: template SDF, rectified SDF with its gradient, and its weight.
+// One image pair to match: template image (a region's SDF, or the interior texture), rectified image
+// with its gradient, and its weight. `where`: empty for an SDF (samples in the band around its zero
+// set), else CV_8U, the template pixels sampled (texture).
 struct Channel {
   cv::Mat sdf_template, sdf_rectified, grad_x, grad_y;
   double weight;
+  cv::Mat where;
 };
 
 // Coverages are optional (sub-label regions are hard-edged).
@@ -212,6 +227,51 @@ Channel make_channel(const cv::Mat& template_inside, const cv::Mat& rectified_in
   cv::Sobel(ch.sdf_rectified, ch.grad_x, CV_32F, 1, 0, 1, 0.5);
   cv::Sobel(ch.sdf_rectified, ch.grad_y, CV_32F, 0, 1, 1, 0.5);
   return ch;
+}
+
+// Luminance blurred by sigma inside its layer only (normalised convolution: the transparent outside,
+// whose straight colour means nothing, does not darken the edge).
+cv::Mat blurred_inside(const cv::Mat& lum, const cv::Mat& inside8, double sigma) {
+  cv::Mat in, num, den;
+  inside8.convertTo(in, CV_32F, 1.0 / 255);
+  cv::GaussianBlur(lum.mul(in), num, cv::Size(0, 0), sigma);
+  cv::GaussianBlur(in, den, cv::Size(0, 0), sigma);
+  cv::Mat out = num / cv::max(den, 1e-3);
+  out.setTo(0, den < 1e-3);
+  return out;
+}
+
+// The interior texture as a channel (ResidualParams::texture_weight): template and rectified luminance
+// blurred by sigma, scaled so the template's median gradient inside is 1 per px (a luminance residual
+// then reads as pixels of displacement, as an SDF's does, whatever the paint's contrast), sampled where
+// the template is textured (a gradient of half an 8-bit grey level per px) at least 2 sigma inside
+// both outlines' reach (the outline is the SDF's). False when the layer is flat (too few such pixels).
+bool texture_channel(const cv::Mat& t_lum, const cv::Mat& r_lum, const cv::Mat& t_inside, const cv::Mat& r_inside,
+                     double sigma, double weight, Channel& ch) {
+  const cv::Mat t = blurred_inside(t_lum, t_inside, sigma), r = blurred_inside(r_lum, r_inside, sigma);
+  cv::Mat gx, gy, mag, core;
+  cv::Sobel(t, gx, CV_32F, 1, 0, 1, 0.5);
+  cv::Sobel(t, gy, CV_32F, 0, 1, 1, 0.5);
+  cv::magnitude(gx, gy, mag);
+  const int k = 2 * static_cast<int>(std::ceil(2 * sigma)) + 1;
+  cv::erode(t_inside & r_inside, core, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(k, k)));
+  ch.where = core & (mag > 0.5f / 255);  // half an 8-bit grey level per px: paint, not quantisation
+  std::vector<float> g;
+  for (int i = 0; i < mag.rows; ++i) {
+    const float* m = mag.ptr<float>(i);
+    const uchar* w = ch.where.ptr<uchar>(i);
+    for (int j = 0; j < mag.cols; ++j)
+      if (w[j]) g.push_back(m[j]);
+  }
+  if (g.size() < 64) return false;
+  std::nth_element(g.begin(), g.begin() + g.size() / 2, g.end());
+  const double scale = 1.0 / g[g.size() / 2];
+  ch.sdf_template = t * scale;
+  ch.sdf_rectified = r * scale;
+  cv::Sobel(ch.sdf_rectified, ch.grad_x, CV_32F, 1, 0, 1, 0.5);
+  cv::Sobel(ch.sdf_rectified, ch.grad_y, CV_32F, 0, 1, 1, 0.5);
+  ch.weight = weight;
+  return true;
 }
 
 // Bilinear sample of a CV_32F image at array-index coordinates, clamped to the border.
@@ -328,12 +388,15 @@ void fit_level(const std::vector<Channel>& channels, const Grid& grid, double si
   std::vector<Sample> samples;
   for (int ch = 0; ch < static_cast<int>(channels.size()); ++ch) {
     const cv::Mat& st = channels[ch].sdf_template;
+    const cv::Mat& where = channels[ch].where;
     for (int i = stride / 2; i < rows; i += stride) {
       const float* s = st.ptr<float>(i);
+      const uchar* w = where.empty() ? nullptr : where.ptr<uchar>(i);
       for (int j = stride / 2; j < cols; j += stride)
-        if (std::abs(s[j]) < 3 * sigma)
+        if (w ? w[j] != 0 : std::abs(s[j]) < 3 * sigma)
           samples.push_back({ch, i, j, s[j],
-                             channels[ch].weight * stride * stride * std::exp(-s[j] * s[j] / (2 * sigma * sigma))});
+                             channels[ch].weight * stride * stride *
+                                 (w ? 1.0 : std::exp(-s[j] * s[j] / (2 * sigma * sigma)))});
     }
   }
   const int n_nodes = grid.nodes(), n_unknowns = 2 * n_nodes;
@@ -457,7 +520,8 @@ cv::Mat identity_map(int rows, int cols, int left, int top) {
 }
 
 cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_mask, const ResidualParams& params,
-                       const cv::Mat& template_labels, const cv::Mat& rectified_labels) {
+                       const cv::Mat& template_labels, const cv::Mat& rectified_labels, const cv::Mat& template_luminance,
+                       const cv::Mat& rectified_luminance) {
   const cv::Mat t_inside = binary_mask(template_mask, "template_mask");
   const cv::Mat r_inside = binary_mask(rectified_mask, "rectified_mask");
   check_same_size(template_mask, rectified_mask, "template_mask", "rectified_mask");
@@ -467,9 +531,19 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
     bad(template_labels.empty() ? "template_labels" : "rectified_labels",
         "sub-labels must be given for both the template and the rectified layer");
   if (params.cells <= 0 || params.min_spacing < 2 || params.levels < 1 || params.levels > 8 || params.iterations < 1 || params.band <= 0 ||
-      params.sample_stride < 1 || params.bending < 0 || params.robust <= 0 || params.field_margin < 0)
+      params.sample_stride < 1 || params.bending < 0 || params.robust <= 0 || params.field_margin < 0 ||
+      !(params.texture_weight >= 0))
     bad("params", "cells > 0, min_spacing >= 2, levels 1..8, iterations >= 1, band > 0, sample_stride >= 1, bending >= 0, "
-                  "robust > 0 and field_margin >= 0 are required");
+                  "robust > 0, field_margin >= 0 and texture_weight >= 0 are required");
+  if (template_luminance.empty() != rectified_luminance.empty())
+    bad(template_luminance.empty() ? "template_luminance" : "rectified_luminance",
+        "luminance must be given for both the template and the rectified layer");
+  if (!template_luminance.empty()) {
+    check_same_size(template_mask, template_luminance, "template_mask", "template_luminance");
+    check_same_size(template_mask, rectified_luminance, "template_mask", "rectified_luminance");
+    if (template_luminance.type() != CV_32F || rectified_luminance.type() != CV_32F)
+      bad("template_luminance", "luminance must be float32");
+  }
 
   std::vector<Channel> channels;
   channels.push_back(make_channel(t_inside, r_inside, 1.0, coverage(template_mask), coverage(rectified_mask)));
@@ -493,10 +567,17 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
   const double spacing =
       std::max(params.min_spacing, std::sqrt(static_cast<double>(box.width) * box.height) / params.cells);
   cv::Mat field = cv::Mat::zeros(template_mask.size(), CV_32FC2);
+  const bool textured = !template_luminance.empty() && params.texture_weight > 0;
   for (int level = params.levels - 1; level >= 0; --level) {
     const double scale = std::ldexp(1.0, level);
     const Grid grid(field.rows, field.cols, spacing * scale);
-    fit_level(channels, grid, params.band * scale, params.sample_stride * static_cast<int>(scale), params, field);
+    // The texture blurred as the band widens: a coarse grid's steps stay within the blur's reach.
+    std::vector<Channel> level_channels = channels;
+    Channel tex;
+    if (textured && texture_channel(template_luminance, rectified_luminance, t_inside, r_inside, 0.5 * params.band * scale,
+                                    params.texture_weight, tex))
+      level_channels.push_back(std::move(tex));
+    fit_level(level_channels, grid, params.band * scale, params.sample_stride * static_cast<int>(scale), params, field);
   }
 
   cv::Mat keep;
@@ -577,6 +658,11 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
         bad(name + "frame_layer", "expected an image with alpha (2 or 4 channels), got " + size_str(in.frame_layer));
       if (!in.template_labels.empty())
         check_same_size(in.template_mask, in.template_labels, name + "template_mask", name + "template_labels");
+      if (!in.template_layer.empty()) {
+        check_same_size(in.template_mask, in.template_layer, name + "template_mask", name + "template_layer");
+        if (in.template_layer.channels() != in.frame_layer.channels() || in.template_layer.depth() != in.frame_layer.depth())
+          bad(name + "template_layer", "must have the frame layer's channels and dtype, got " + size_str(in.template_layer));
+      }
       if (!in.frame_labels.empty())
         check_same_size(in.frame_layer, in.frame_labels, name + "frame_layer", name + "frame_labels");
       if (in.template_labels.empty() != in.frame_labels.empty())
@@ -600,8 +686,13 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
         t_labels = in.template_labels(out.crop);
         r_labels = rectify(in.frame_labels, map, Interp::Nearest);
       }
+      cv::Mat t_lum, r_lum;
+      if (!in.template_layer.empty() && params.texture_weight > 0) {
+        t_lum = luminance(in.template_layer(out.crop));
+        r_lum = luminance(rectified);
+      }
       try {
-        out.field = residual_field(in.template_mask(out.crop), rectified_alpha, params, t_labels, r_labels);
+        out.field = residual_field(in.template_mask(out.crop), rectified_alpha, params, t_labels, r_labels, t_lum, r_lum);
       } catch (const std::invalid_argument& e) {
         throw std::invalid_argument(name + e.what());
       }

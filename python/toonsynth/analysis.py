@@ -27,7 +27,7 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 
@@ -247,7 +247,8 @@ class Analyzer:
         for l, mesh in enumerate(self.meshes):
             crop = self.map_crops[l]
             d = {"map": mesh.dense_map(reg["deformed"][l], crop=crop), "map_origin": crop[:2],
-                 "template_mask": self.template_alpha[l], "frame_layer": frame_layers[l]}
+                 "template_mask": self.template_alpha[l], "frame_layer": frame_layers[l],
+                 "template_layer": self.puppet["layers"][l]["rgba"]}
             if self.template_labels[l] is not None and frame_labels[l] is not None:
                 d["template_labels"] = self.template_labels[l]
                 d["frame_labels"] = frame_labels[l]

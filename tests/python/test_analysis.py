@@ -61,11 +61,9 @@ def test_residual_on_top_of_arap_meets_the_bars_and_helps(registered):
           "joints max %.3f px" % (pd_alone, pd_pr, min(ious_pd), min(ious), np.mean(ious_pd), np.mean(ious),
                                   joint_err.max()))
     assert pd_pr <= 1.0 and min(ious) >= 0.97 and joint_err.max() <= 2.0
-    # The residual measurably helps the outline. Its endpoint error did improve too (0.718 -> 0.677 px)
-    # while P_d slid inside the parts; with the confidence-weighted push (issue 15) P_d no longer slides and
-    # the outline-only residual now costs a little inside (0.715 -> 0.755 px; on the hard ground truth it
-    # still helps: docs/benchmarks.md). A residual that uses the texture inside the parts is still to do.
-    assert pd_pr < 1.1 * pd_alone
+    # The residual measurably helps the outline and, matching the texture inside the parts too, the
+    # endpoint error (0.714 -> 0.064 px; from the outline alone it was 0.715 -> 0.755 px).
+    assert pd_pr < 0.5 * pd_alone
     assert 1 - np.mean(ious) < 0.5 * (1 - np.mean(ious_pd))  # at least half the outline disagreement gone
 
 

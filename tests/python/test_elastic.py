@@ -129,3 +129,35 @@ def test_batch_cancel():
     flag.set()
     with pytest.raises(_native.Cancelled):
         _native.residual_batch([layer(64, (1, 1), (0, 0))], cancel=flag)
+
+
+def test_residual_follows_the_texture_where_the_outline_cannot_tell():
+    """A textured disc turned 4 degrees about its centre: its outline is the same disc, so the outline
+    alone says nothing of the turn; the interior texture gives it. Oracle: the rotation itself."""
+    import cv2
+    size, c = 128, 64.0
+    y, x = np.mgrid[0:size, 0:size] + 0.5
+    disc = (x - c) ** 2 + (y - c) ** 2 < (0.3 * size) ** 2
+    lum = 0.5 + 0.4 * np.sin(2 * np.pi * x / 13) * np.sin(2 * np.pi * y / 11)
+    template = np.zeros((size, size, 4), np.uint8)
+    template[..., :3] = (lum * 255).astype(np.uint8)[..., None]
+    template[..., 3] = disc * 255
+    rot = cv2.getRotationMatrix2D((c - 0.5, c - 0.5), 4.0, 1.0)  # cv2's pixel centres are integers
+    frame = cv2.warpAffine(template, rot, (size, size), flags=cv2.INTER_LINEAR)
+    frame[..., 3] = template[..., 3]  # the same disc: a turned staircase would give the turn away
+    truth = np.stack([rot[0, 0] * x + rot[0, 1] * y + rot[0, 2] + 0.5 * (1 - rot[0, 0] - rot[0, 1]),
+                      rot[1, 0] * x + rot[1, 1] * y + rot[1, 2] + 0.5 * (1 - rot[1, 0] - rot[1, 1])], axis=-1)
+    inside = (x - c) ** 2 + (y - c) ** 2 < (0.3 * size - 3) ** 2
+    epe = {}
+    for weight in (0.0, 0.25):
+        p = _native.ResidualParams()
+        p.texture_weight = weight
+        r = _native.residual_batch([{"map": _native.identity_map(size, size), "template_mask": template[..., 3],
+                                     "frame_layer": frame, "template_layer": template}], params=p)[0]
+        bx, by, w, h = r["crop"]
+        full = np.full((size, size, 2), np.nan, np.float32)
+        full[by:by + h, bx:bx + w] = r["map"]
+        epe[weight] = float(np.linalg.norm(full[inside] - truth[inside], axis=1).mean())
+    print("turned disc: EPE outline only %.3f px, with the texture %.3f px" % (epe[0.0], epe[0.25]))
+    assert epe[0.0] > 1.0  # the turn moves the disc's pixels 1.5 px on average: the outline does not see it
+    assert epe[0.25] < 0.3

@@ -46,16 +46,23 @@ struct ResidualParams {
   double sublabel_weight = 1;   // weight of sub-label boundaries relative to the layer boundary
   int sample_stride = 2;        // samples every sample_stride pixels of the band (x2 per level)
   int field_margin = 4;         // the field is kept within the template mask dilated by this (px)
+  // Weight of the interior texture (luminance inside the layer, where the template is textured; see
+  // residual_field) against the outline; 0 = outlines (and sub-labels) only.
+  double texture_weight = 0.25;
 };
 
 // template_mask, rectified_mask: H x W alpha, uint8 / uint16 / float32, inside from half alpha up;
 // anti-aliased alpha places the boundary to a fraction of a pixel.
 // template_labels, rectified_labels: optional H x W sub-label maps (uint8/uint16/int32, 0 = none);
-// each label present in the template is matched as its own region. Returns H x W CV_32FC2 field u,
-// template(x) ~ rectified(x + u(x)), 0 outside the template mask dilated by field_margin.
+// each label present in the template is matched as its own region. template_luminance,
+// rectified_luminance: optional H x W float32 straight luminance in [0, 1]; with texture_weight > 0 the
+// interior is matched on them too, at textured template pixels away from the outline (a flat layer adds
+// nothing). Returns H x W CV_32FC2 field u, template(x) ~ rectified(x + u(x)), 0 outside the template
+// mask dilated by field_margin.
 cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_mask,
                        const ResidualParams& params = {}, const cv::Mat& template_labels = cv::Mat(),
-                       const cv::Mat& rectified_labels = cv::Mat());
+                       const cv::Mat& rectified_labels = cv::Mat(), const cv::Mat& template_luminance = cv::Mat(),
+                       const cv::Mat& rectified_luminance = cv::Mat());
 
 // map(x + field(x)), bilinear in map; NaN where the map is invalid near that position.
 cv::Mat compose(const cv::Mat& map, const cv::Mat& field);
@@ -70,6 +77,7 @@ struct LayerInput {
   cv::Mat frame_layer;       // H_f x W_f x (2 or 4): this layer of the exemplar frame, alpha last
   cv::Mat template_labels;   // optional H x W sub-labels of the template layer
   cv::Mat frame_labels;      // optional H_f x W_f sub-labels of the frame layer
+  cv::Mat template_layer;    // optional H x W template layer (the frame layer's channels and dtype): its texture
 };
 
 struct LayerResidual {
