@@ -11,7 +11,8 @@ import bpy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARGS = sys.argv[sys.argv.index("--") + 1:]
-sys.path[:0] = [os.path.join(ROOT, "addon"), os.path.join(ROOT, "tests", "blender"), os.path.join(ROOT, "python")]
+sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
+import conftest  # noqa: E402,F401  (the add-on assembled from this checkout, on sys.path)
 PROBE_S = 0.01
 NEUTRAL_S = 8.0
 
@@ -22,7 +23,7 @@ def setup(work, size, frames):
     import addon_utils
     addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     import test_ui_operators
-    from toonsynth.core.demo import write_demo
+    from toonsynth.demo import write_demo
     test_ui_operators.SIZE = size
     data = os.path.join(work, "data")
     manifest = write_demo(data, size=size, seed=5, frames=frames, every=3, workers=1)
@@ -46,7 +47,7 @@ class BENCH_OT_neutral(bpy.types.Operator):
     def modal(self, context, event):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        from toonsynth import operators
+        from toonsynth.blender import operators
         operators._redraw(context)
         if time.monotonic() - self.t0 < NEUTRAL_S:
             return {"RUNNING_MODAL"}
@@ -100,7 +101,7 @@ def _invoke(op):
 
 
 def _running():
-    from toonsynth import background
+    from toonsynth.blender import background
     return background.running() is not None
 
 
@@ -125,6 +126,9 @@ def drive(work):
     import addon_utils
     addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     bpy.utils.register_class(BENCH_OT_neutral)
+    if os.environ.get("BENCH_UI_CHILD_NICE"):  # the job process' nice value (background.CHILD_NICE)
+        from toonsynth.blender import background
+        background.CHILD_NICE = int(os.environ["BENCH_UI_CHILD_NICE"])
     if os.environ.get("BENCH_UI_WORKERS"):  # the add-on preference "Frames at Once"
         bpy.context.preferences.addons["toonsynth"].preferences.workers = int(os.environ["BENCH_UI_WORKERS"])
     bpy.app.timers.register(probe, first_interval=PROBE_S, persistent=True)
@@ -195,7 +199,7 @@ def drive(work):
 def _shot(path, rect_of):
     """A crop of a window screenshot: rect_of(window) -> (x, y, width, height) in window pixels."""
     import numpy as np
-    from toonsynth.core import _native
+    from toonsynth import _native
     win = bpy.context.window_manager.windows[0]
     full = path + ".window.png"
     with bpy.context.temp_override(window=win, area=win.screen.areas[0]):

@@ -8,7 +8,7 @@ from conftest import SHARED_DATA
 from toonsynth import _native
 from toonsynth import puppet_create as pc
 from toonsynth import puppet_file as pf
-from toonsynth import synthetic_puppet as sp
+from testdata import synthetic_puppet as sp
 
 
 def _puppet(size, seed=0):
@@ -65,6 +65,22 @@ def test_create_puppet_defaults_and_junctions():
                      ("l_thigh", "l_shin"), ("r_thigh", "r_shin")}
     # Depth counts from the front: the last layer given is in front.
     assert by_name["r_shin"]["depth"] == 0 and by_name["torso"]["depth"] == len(layers) - 1
+
+
+def test_create_and_save_puppet_report_progress_per_layer_and_make_the_same_puppet(tmp_path):
+    layers, joints, plain = _puppet(128)
+    seen = []
+    puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows(),
+                              progress=lambda f, t: seen.append((f, t)))
+    n = len(layers)
+    # One call after each layer's outline and one after each layer's pairs, in order, ending at 1.
+    assert [f for f, _ in seen] == [pytest.approx((i + 1) / (2 * n)) for i in range(2 * n)]
+    assert seen[0][1] == "outline of layer 1 of %d (%s)" % (n, next(iter(layers)))
+    assert puppet["junctions"] == plain["junctions"]
+    written = []
+    pf.save_puppet(str(tmp_path), puppet, progress=lambda f, t: written.append((f, t)))
+    assert written == [(i / n, "writing layer %d of %d" % (i + 1, n)) for i in range(n)]
+    assert len(os.listdir(tmp_path / "layers")) == n
 
 
 def test_lattice_expansion_keeps_strands_apart():
@@ -237,7 +253,8 @@ def test_pepper_artwork_registers_to_deformed_copies():
 
 _DETERMINISM_SCRIPT = """
 import hashlib, numpy as np
-from toonsynth import puppet_create as pc, synthetic_puppet as sp
+from toonsynth import puppet_create as pc
+from testdata import synthetic_puppet as sp
 layers, joints = sp.make_synthetic_layers(256, 0)
 puppet = pc.create_puppet(list(layers.items()), joints, sp.layer_follows())
 names = puppet["joint_names"]
@@ -254,7 +271,8 @@ def test_registration_is_identical_for_any_thread_count():
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     digests = set()
     for threads in ("1", "3"):
-        env = dict(os.environ, OMP_NUM_THREADS=threads, PYTHONPATH=os.path.join(root, "python"))
+        env = dict(os.environ, OMP_NUM_THREADS=threads,
+                   PYTHONPATH=os.pathsep.join([os.path.join(root, "python"), os.path.join(root, "tests")]))
         out = subprocess.run([sys.executable, "-c", _DETERMINISM_SCRIPT], env=env, capture_output=True, text=True,
                              check=True)
         digests.add(out.stdout.strip())

@@ -42,7 +42,7 @@ def test_every_layer_of_every_frame_registers_on_a_small_canvas(small_demo):
     ious, joint_err = {}, []
     for i, paths in frames:
         layers, labels = an.load_frame(paths)
-        r = an.analyse(layers, labels, source[i])  # raises AnalysisError when a layer lands off its paint
+        r = an.analyze_frame(layers, labels, source[i])  # raises AnalysisError when a layer lands off its paint
         for l, name in enumerate(an.layer_names):
             x, y, w, h = r["crops"][l]
             tmpl = an.template_alpha[l][y:y + h, x:x + w] >= 128
