@@ -3,11 +3,13 @@
 Every operator turns the panel settings (scene.toonsynth) into a job (docs/job-format.md) and uses
 the same core as the command line. Blender data is read on the main thread only: the source and
 target armatures are sampled and projected (one shared camera) into the output folder's cache and
-the job is written there as job.json, so the same job also runs headless or on a farm. The long
-work (analysis, synthesis) then runs on a worker thread (background.BackgroundJob) that a modal
-operator polls on a timer; Esc sets the cancel flag, which the pipeline checks between frames and
-inside native loops, so only complete frames are left behind. Without an event loop
-(blender --background, or an operator called from a script) the same work runs synchronously.
+the job is written there as job.json, so the same job also runs headless or on a farm. From the UI
+the armatures are sampled a few frames per timer tick, and the long work (analysis, synthesis) then
+runs that job.json in a child process (core job_process) followed by a worker thread
+(background.BackgroundJob) that a modal operator polls on a timer; Esc sets the cancel flag, which
+becomes SIGTERM for the child: the pipeline stops between frames and inside native loops, so only
+complete frames are left behind. Without an event loop (blender --background, or an operator called
+from a script) the same work runs synchronously in this process.
 
 Bad settings are reported as one-line Blender errors naming the setting, like the command line's.
 """

@@ -53,9 +53,11 @@ def spawn(module, args, cwd=None, stdin=None):
     """Start `python -c <bootstrap> ... <module>.main(args)` of this core package (module: a name in it);
     stdin, bytes, is written to the child's standard input. Its stderr is a pipe for follow()."""
     folder, package = _package()
+    # A session of its own: Linux's scheduler (autogroups) then shares the CPU between Blender's session and
+    # the job's as wholes, instead of the job's threads taking the share of Blender's interface thread.
     proc = subprocess.Popen([interpreter(), "-c", _BOOTSTRAP, folder, package, module] + list(args),
                             stdin=subprocess.DEVNULL if stdin is None else subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=cwd)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=cwd, start_new_session=True)
     if stdin is not None:
         with proc.stdin:
             proc.stdin.write(stdin)
