@@ -137,7 +137,7 @@ def _invoke_export():
 
 def press_esc_after_first_frame():
     s = _settings()
-    if s.status.startswith("Export: "):
+    if s.status.startswith("Export: frame "):  # progress, not the "reading" steps before it
         RESULT.setdefault("progress_seen", s.status)
     folder = _exemplar()
     fresh = [d for d in os.listdir(folder) if d.isdigit() and os.path.getmtime(os.path.join(folder, d)) > RESULT["t_stamp"]]
