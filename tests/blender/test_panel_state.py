@@ -98,6 +98,51 @@ def test_opening_another_file_during_a_run_stops_it(analysed, idle, open_other, 
         outputs.write_frame = write
 
 
+def test_a_synthesis_in_its_child_process_is_stopped_by_opening_another_file(analysed, idle, tmp_path):
+    """What the panel runs from the UI: the job file in a child process (its motions sampled here into the
+    cache) followed by the worker thread. File > New must stop the child too: its frames after the first
+    are held (tests/blender/child_gate) until the test says so, then it must have been told to stop."""
+    import types
+
+    from toonsynth import operators
+    from toonsynth.core import _native, job_process
+    s, tmp, data, manifest = analysed
+    _output_with_analysis(s, tmp, tmp_path / "out")
+    s.frame_range = ""
+    job, _ = operators.prepare_synthesis(bpy.context)
+    op = types.SimpleNamespace(child_verb="synthesize", child_result=operators.synthesis_result)
+    work = operators.TOONSYNTH_OT_synthesize.child_work(op, job)
+    flag = tmp_path / "release"
+    here = os.path.dirname(os.path.abspath(__file__))
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "TOONSYNTH_TEST_HOLD_UNTIL")}
+    os.environ["PYTHONPATH"] = os.pathsep.join([os.path.join(here, "child_gate"), job_process._package()[0]])
+    os.environ["TOONSYNTH_TEST_HOLD_UNTIL"] = str(flag)
+    folder = tmp_path / "out" / "out" / "run"
+    try:
+        bg = idle.start("Synthesis", work)
+        deadline = time.monotonic() + 300
+        while not (folder.is_dir() and any(f.endswith(".png") for f in os.listdir(folder))):
+            assert not bg.done() and time.monotonic() < deadline, bg.error
+            time.sleep(0.05)
+        # Released while File > New waits for the job, after it was told to stop: the held frames then go
+        # on into the native synthesis, which sees the cancel.
+        import threading
+        threading.Timer(1.0, flag.touch).start()
+        bpy.ops.wm.read_homefile(use_empty=True)
+        assert bg.done() and isinstance(bg.error, _native.Cancelled), bg.error
+        assert idle.STATE.status == "Synthesis cancelled: another file was opened"
+    finally:
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    frames = sorted(f for f in os.listdir(folder) if f.endswith(".png"))
+    time.sleep(0.5)
+    assert sorted(f for f in os.listdir(folder) if f.endswith(".png")) == frames  # nothing goes on writing
+    assert 1 <= len(frames) < manifest["targets"][1]["frames"]
+    assert not [f for f in os.listdir(folder) if ".tmp" in f]
+    for f in frames:
+        assert _native.read_image(str(folder / f)).shape[2] == 4
+
+
 def _output_with_analysis(s, tmp, folder):
     """A fresh Output folder holding a copy of the analysis (the cache is keyed by its inputs, so the
     copy is valid and the test needs no second analysis)."""
