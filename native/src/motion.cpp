@@ -149,6 +149,14 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
   window_sums(nS, mS, FS, cyclic, NS, MS);
   const int i_lo = cyclic ? 0 : N, i_hi = cyclic ? FS : FS - N;  // source frames with full windows
   const bool uniform_window = (wo.array() == wo[0]).all();
+  // Prefix sums over source frames of n and m: window sums over any offsets in O(1), for the end
+  // windows' challenge below.
+  Eigen::VectorXd PnS = Eigen::VectorXd::Zero(FS + 1);
+  Eigen::MatrixX2d PmS = Eigen::MatrixX2d::Zero(FS + 1, 2);
+  for (int g = 0; g < FS; ++g) {
+    PnS[g + 1] = PnS[g] + nS[g];
+    PmS.row(g + 1) = PmS.row(g) + mS.row(g);
+  }
 
   SearchResult result;
   result.best_source.resize(FT);
@@ -159,7 +167,8 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
 
 #pragma omp parallel
   {
-    Frames G;
+    Frames G, Gdiag;  // Gdiag: G summed along its diagonals from the block's edge (made when needed)
+    bool have_gdiag = false;
     Eigen::VectorXd C(FS + kBlock + 1), D(FS);
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < blocks; ++b) {
@@ -167,15 +176,13 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
       const int k0 = b * kBlock, k1 = std::min(FT, k0 + kBlock);
       const int r0 = std::max(0, k0 - N), r1 = std::min(FT, k1 + N);
       G.noalias() = Tw.middleRows(r0, r1 - r0) * Sext.transpose();
+      have_gdiag = false;
 
-      // Any (k, i), truncated windows included, offset by offset.
-      auto general = [&](int k, int i) {
+      // D(k, i) over the offsets [o_lo, o_hi] (all inside both sequences, or wrapped), term by term.
+      auto window_distance = [&](int k, int i, int o_lo, int o_hi) {
         double sw = 0, sa = 0, smx = 0, smy = 0;
-        for (int o = -N; o <= N; ++o) {
+        for (int o = o_lo; o <= o_hi; ++o) {
           const int f = k + o, g = i + o;
-          if (f < 0 || f >= FT) continue;
-          // The source window must cover every offset the target window has (motion.hpp).
-          if (!cyclic && (g < 0 || g >= FS)) return std::numeric_limits<double>::infinity();
           const int gs = cyclic ? wrap_index(g, FS) : g;
           const double w = wo[o + N];
           sw += w;
@@ -184,8 +191,60 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
           smy += w * (mT(f, 1) - mS(gs, 1));
         }
         const double W = sw * sum_wj;
-        if (!(W > 0)) return std::numeric_limits<double>::infinity();  // all overlapping offsets weigh 0
+        if (!(W > 0)) return std::numeric_limits<double>::infinity();  // all these offsets weigh 0
         return (sa - (smx * smx + smy * smy) / W) / W;
+      };
+      // The target window's offsets, cut short at the target's ends.
+      auto target_offsets = [&](int k) { return std::pair{std::max(-N, -k), std::min(N, FT - 1 - k)}; };
+      // A source window that cannot cover the target window (i near the source's ends) is scored on
+      // the offsets it has, against every covering window scored on the same offsets: it takes the
+      // place of the best covering window `champion` only if it is closer than all of them there, by
+      // the largest factor among such challengers (motion.hpp).
+      auto challenge_at_the_ends = [&](int k, int champion, double champion_d) -> std::pair<int, double> {
+        if (cyclic) return {champion, champion_d};
+        const auto [t_lo, t_hi] = target_offsets(k);
+        const int c_lo = -t_lo, c_hi = FS - t_hi;  // covering windows: i in [c_lo, c_hi)
+        int winner = champion;
+        double winner_d = champion_d, best_ratio = 1.0;
+        auto challenge = [&](int i) {
+          const int o_lo = std::max(t_lo, -i), o_hi = std::min(t_hi, FS - 1 - i);
+          // Clamped: the expanded sums can round a little below 0.
+          const double di = std::max(0.0, window_distance(k, i, o_lo, o_hi));
+          double best_covering = std::max(0.0, window_distance(k, champion, o_lo, o_hi));
+          if (!(di < best_ratio * best_covering)) return;  // cheap first test: the champion is as close
+          if (uniform_window) {
+            // Every covering window on [o_lo, o_hi] in O(1) each: sums along G's diagonals and over
+            // the source's n and m by prefix sums (the same terms as window_distance).
+            if (!have_gdiag) {
+              Gdiag = G;
+              for (Eigen::Index r = 1; r < Gdiag.rows(); ++r)
+                for (Eigen::Index c = 1; c < Gdiag.cols(); ++c) Gdiag(r, c) += Gdiag(r - 1, c - 1);
+              have_gdiag = true;
+            }
+            const double w = wo[0], W = w * (o_hi - o_lo + 1) * sum_wj;
+            double nt = 0, mtx = 0, mty = 0;
+            for (int o = o_lo; o <= o_hi; ++o) nt += nT[k + o], mtx += mT(k + o, 0), mty += mT(k + o, 1);
+            const int r_hi = k + o_hi - r0, r_lo = k + o_lo - 1 - r0;  // r_lo >= -1
+            for (int c = c_lo; c < c_hi; ++c) {
+              const int g_hi = c + o_hi, g_lo = c + o_lo - 1;
+              const double gsum = Gdiag(r_hi, g_hi) - (r_lo >= 0 && g_lo >= 0 ? Gdiag(r_lo, g_lo) : 0.0);
+              const double sa = w * (nt + PnS[g_hi + 1] - PnS[g_lo + 1] - 2 * gsum);
+              const double dx = w * (mtx - PmS(g_hi + 1, 0) + PmS(g_lo + 1, 0));
+              const double dy = w * (mty - PmS(g_hi + 1, 1) + PmS(g_lo + 1, 1));
+              best_covering = std::min(best_covering, std::max(0.0, (sa - (dx * dx + dy * dy) / W) / W));
+              if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+            }
+          } else {
+            for (int c = c_lo; c < c_hi; ++c) {
+              best_covering = std::min(best_covering, std::max(0.0, window_distance(k, c, o_lo, o_hi)));
+              if (!(di < best_ratio * best_covering)) return;  // a covering window is as close: no gain
+            }
+          }
+          best_ratio = di / best_covering, winner = i, winner_d = di;
+        };
+        for (int i = 0; i < c_lo; ++i) challenge(i);                       // cut short at the start
+        for (int i = std::max(c_lo, c_hi); i < FS; ++i) challenge(i);     // ... at the end
+        return {winner, winner_d};
       };
 
       // C_k(i) = sum_o w_o G(k+o, i+o) for the full windows, stored along diagonals of G so that
@@ -222,16 +281,20 @@ SearchResult search_windows(const Skeleton2D& source_skeleton, const Frames& sou
             const double dx = mxk - mx[i], dy = myk - my[i];
             d[i] = (ntk + ns[i] - 2 * c[i] - (dx * dx + dy * dy) * inv_W) * inv_W;
           }
-          // A full target window is compared with full source windows only.
+          // Only covering (here: full) source windows are candidates; the ends challenge the best below.
           for (int i = 0; i < i_lo; ++i) D[i] = std::numeric_limits<double>::infinity();
           for (int i = i_hi; i < FS; ++i) D[i] = std::numeric_limits<double>::infinity();
         } else {
           have_previous = false;
-          for (int i = 0; i < FS; ++i) D[i] = general(k, i);
+          const auto [t_lo, t_hi] = target_offsets(k);
+          for (int i = 0; i < FS; ++i)
+            D[i] = cyclic || (i + t_lo >= 0 && i + t_hi < FS) ? window_distance(k, i, t_lo, t_hi)
+                                                              : std::numeric_limits<double>::infinity();
         }
-        const int best = first_argmin(D);
+        const int champion = first_argmin(D);
+        const auto [best, best_d] = challenge_at_the_ends(k, champion, D[champion]);
         result.best_source[k] = best;
-        result.distance[k] = std::max(0.0, D[best]);
+        result.distance[k] = std::max(0.0, best_d);
       }
       const int done = ++blocks_done;
       if (omp_get_thread_num() == 0) progress.report(static_cast<double>(done) / blocks);

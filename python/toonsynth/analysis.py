@@ -27,7 +27,7 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 
@@ -68,10 +68,10 @@ def _file_digest(path, h):
             h.update(chunk)
 
 
-def fingerprint(puppet_dir, frames, source_joints, params):
-    """Hash of every input the analysis reads: puppet files, exemplar files, S_o, parameters."""
-    puppet_digest = _puppet_digest(puppet_dir, params)
-    return _combined(puppet_digest, [(i, _frame_key(puppet_digest, i, p, source_joints[i])) for i, p in frames])
+def fingerprint(puppet_dir, frames, source_joints, analyzer):
+    """Hash of every input the analysis reads: puppet files, exemplar files, S_o and every setting of
+    the analyzer."""
+    return _cache_keys(puppet_dir, frames, np.asarray(source_joints, np.float64), analyzer)[1]
 
 
 def _combined(puppet_digest, frame_keys):
@@ -164,7 +164,7 @@ def pins_path(paths):
 
 
 class Analyzer:
-    """The template puppet prepared once; analyse(frame) is then independent per frame."""
+    """The template puppet prepared once; analyze_frame(frame) is then independent per frame."""
 
     def __init__(self, puppet_dir, cell_size=0, registration=None):
         self.puppet = load_puppet(puppet_dir)
@@ -174,6 +174,7 @@ class Analyzer:
         except ValueError as exc:  # the native checks (sizes, points off the canvas) do not know the file
             raise PuppetError("%s: %s" % (os.path.join(puppet_dir, "puppet.json"), exc)) from None
         self.meshes = self.prepared.meshes
+        self.cell_size = cell_size
         self.params = _native.RegistrationParams()
         for key, value in (registration or {}).items():
             setattr(self.params, key, value)
@@ -183,6 +184,12 @@ class Analyzer:
         self.map_crops = [tuple(_native.layer_crop(a, RESIDUAL_CROP_MARGIN)) for a in self.template_alpha]
         self.template_labels = [None if l.get("labels") is None else np.asarray(l["labels"], np.int32)
                                 for l in self.puppet["layers"]]
+
+    def settings(self):
+        """Every setting a frame's analysis reads (the cache key's parameters): the lattice cell size, the
+        residual crop margin and every field of the registration parameters, set or left at its default."""
+        reg = {k: getattr(self.params, k) for k, v in vars(type(self.params)).items() if isinstance(v, property)}
+        return {"cell_size": self.cell_size, "residual_crop_margin": RESIDUAL_CROP_MARGIN, "registration": reg}
 
     def load_frame(self, paths):
         """The frame's layers (puppet order) and optional sub-label maps; sizes checked against the canvas."""
@@ -233,7 +240,7 @@ class Analyzer:
             pins.append((layer, vertex, points["frame"]))
         return pins
 
-    def analyse(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
+    def analyze_frame(self, frame_layers, frame_labels, source_joints, pins=(), cancel=None):
         """One painted frame -> dict deformed (P_d per layer), stylized_joints (S_p), residuals (P_r crops),
         crops (x, y, w, h per layer), textures (P_t crops, RGBA uint8)."""
         t0 = time.perf_counter()
@@ -263,7 +270,7 @@ class Analyzer:
                                 "frame, docs/user-guide.md)" % self.layer_names[int(m.group(1))]) from None
         t2 = time.perf_counter()
         stylized = stylized_joints(self.puppet, self.meshes, reg["deformed"], [r["map"] for r in res],
-                                   [r["crop"] for r in res])
+                                   [r["crop"] for r in res], self.prepared.attachment_weights)
         missing = ~np.isfinite(stylized).all(axis=1)
         stylized[missing] = np.asarray(source_joints)[missing]  # joints no layer follows keep the source pose
         return {"deformed": reg["deformed"], "stylized_joints": stylized,
@@ -276,22 +283,25 @@ class Analyzer:
                 "seconds": {"registration": t1 - t0, "residual": t2 - t1}}  # wall time of the two stages
 
 
-def stylized_joints(puppet, meshes, deformed, maps, crops):
+def stylized_joints(puppet, meshes, deformed, maps, crops, weights=None):
     """S_p: every joint at the mean of the attachment points on it, each carried into the frame by its
     layer's full map P_d(x + P_r(x)) (the residual corrects P_d's ends, which is where joints sit: on
     the Pepper artwork the worst joint goes from 3.6 px with P_d alone to 1.7 px); an attachment the
-    composed map does not reach (NaN there) falls back to its P_d position. NaN rows: no layer."""
+    composed map does not reach (NaN there) falls back to its P_d position. NaN rows: no layer.
+    weights: per layer, per attachment (PreparedPuppet.attachment_weights: less for a point far off
+    its layer); None = all 1."""
     names = puppet["joint_names"]
     total, count = np.zeros((len(names), 2)), np.zeros(len(names))
-    for layer, mesh, d, m, (x0, y0, w, h) in zip(puppet["layers"], meshes, deformed, maps, crops):
+    for l, (layer, mesh, d, m, (x0, y0, w, h)) in enumerate(zip(puppet["layers"], meshes, deformed, maps, crops)):
         m = np.asarray(m)
-        for joint, (px, py) in layer["attachments"].items():
+        for a, (joint, (px, py)) in enumerate(layer["attachments"].items()):
+            wt = 1.0 if weights is None else weights[l][a]
             q = _bilinear(m, px - x0 - 0.5, py - y0 - 0.5)
             if q is None:
                 q = np.asarray(mesh.deform_points(d, np.array([[px, py]], np.float64)))[0]
             j = names.index(joint)
-            total[j] += q
-            count[j] += 1
+            total[j] += wt * q
+            count[j] += wt
     with np.errstate(invalid="ignore", divide="ignore"):
         return total / count[:, None]
 
@@ -314,30 +324,47 @@ def _to_rgba8(img):
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
+def _cache_keys(puppet_dir, frames, source_joints, analyzer):
+    """({frame: checkpoint key}, fingerprint): every input file hashed once, with every setting of the
+    analyzer (Analyzer.settings); the frames' keys make up the fingerprint."""
+    puppet_digest = _puppet_digest(puppet_dir, analyzer.settings())
+    keys = {i: _frame_key(puppet_digest, i, p, source_joints[i]) for i, p in frames}
+    return keys, _combined(puppet_digest, [(i, keys[i]) for i, _ in frames])
+
+
+def _stamp_matches(cache_dir, digest):
+    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
+    if not os.path.isfile(stamp):
+        return False
+    with open(stamp) as f:
+        return f.read() == digest
+
+
+def is_up_to_date(puppet_dir, exemplar_dir, source_joints, cache_dir, analyzer):
+    """Whether analyze() with this analyzer would reuse the cache as it is (nothing to recompute)."""
+    source_joints = np.asarray(source_joints, np.float64)
+    frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
+    return _stamp_matches(cache_dir, _cache_keys(puppet_dir, frames, source_joints, analyzer)[1])
+
+
 def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force=False, only_frames=None,
-            registration=None, analyzer=None, progress=None, cancel=None):
+            analyzer=None, progress=None, cancel=None):
     """Build (or reuse) the style-aware puppet in cache_dir; returns the cache folder.
 
     source_joints: (F, J, 2) S_o. only_frames: re-run these painted frames even when their inputs did
     not change. Frames whose inputs did not change since they were analysed are taken from their
     checkpoints (an interrupted run resumes). The cache files are written atomically at the end.
-    analyzer: a prepared Analyzer of this puppet to reuse (the caller's, when it renders next)."""
-    analyzer = analyzer or Analyzer(puppet_dir, registration=registration)
+    analyzer: the prepared Analyzer of this puppet, which carries the registration settings (the
+    caller's, when it renders next); default: one with the native defaults. The cache key covers every
+    setting it holds (Analyzer.settings)."""
+    analyzer = analyzer or Analyzer(puppet_dir)
     source_joints = np.asarray(source_joints, np.float64)
     frames = exemplar_frames(exemplar_dir, analyzer.layer_names, len(source_joints))
-    params = {"cell_size": 0, "registration": registration or {}}
-    # Every input file is hashed once: the frames' keys (for the checkpoints) make up the fingerprint.
-    puppet_digest = _puppet_digest(puppet_dir, params)
-    keys = {i: _frame_key(puppet_digest, i, p, source_joints[i]) for i, p in frames}
-    digest = _combined(puppet_digest, [(i, keys[i]) for i, _ in frames])
-    stamp = os.path.join(cache_dir, "analysis", "fingerprint.txt")
-    if not force and only_frames is None and os.path.isfile(stamp):
-        with open(stamp) as f:
-            up_to_date = f.read() == digest
-        if up_to_date:
-            if progress:
-                progress(1.0, "analysis up to date")
-            return cache_dir
+    keys, digest = _cache_keys(puppet_dir, frames, source_joints, analyzer)
+    if not force and only_frames is None and _stamp_matches(cache_dir, digest):
+        if progress:
+            progress(1.0, "analysis up to date")
+        return cache_dir
 
     checkpoints = _Checkpoints(cache_dir, len(analyzer.layer_names))
     results = {}
@@ -356,7 +383,7 @@ def analyze(puppet_dir, exemplar_dir, source_joints, cache_dir, workers=0, force
             raise _native.Cancelled("cancelled")
         layers, labels = analyzer.load_frame(paths)
         try:
-            r = analyzer.analyse(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
+            r = analyzer.analyze_frame(layers, labels, source_joints[i], pins=analyzer.load_pins(paths), cancel=cancel)
         except AnalysisError as exc:
             raise AnalysisError("exemplar frame %04d: %s" % (i, exc)) from None
         checkpoints.save(i, keys[i], r)

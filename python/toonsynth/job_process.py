@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 
-from . import _native, cli, motions
+from . import _native, cli, job_motions
 
 CANCELLED_EXIT = 130
 # argv: the folder holding the core package, its name (as installed: 'toonsynth', or the add-on's 'core'),
@@ -155,9 +155,9 @@ def synthesis_summary(written, started, cancel=None):
 
 def motions_from_cache(job):
     """The armatures of the panel's job were sampled by the panel into the cache: read them there."""
-    for role, m in motions.motion_list(job):
+    for role, m in job_motions.motion_list(job):
         if m["armature"] and not m["skeleton"]:
-            m["skeleton"], m["armature"] = motions.exported_path(job, role), None
+            m["skeleton"], m["armature"] = job_motions.exported_path(job, role), None
 
 
 def stop_when_orphaned():

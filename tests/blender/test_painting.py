@@ -10,7 +10,8 @@ import pytest
 from bpy_extras.object_utils import world_to_camera_view
 from mathutils import Vector
 
-from test_headless_job import _camera_from_projection
+from conftest import enable_addon
+from test_ui_operators import _setup_scene, demo  # noqa: F401 (demo: the fixture)
 
 SIZE = 128
 
@@ -21,52 +22,28 @@ def _pixel(scene, cam, world):
     return np.array([p.x * scene.render.resolution_x, (1.0 - p.y) * scene.render.resolution_y])
 
 
-def _enable_addon():
-    """Another module's read_factory_settings disables add-ons for the rest of the session: enable it again."""
-    import addon_utils
-    if not hasattr(bpy.types.Scene, "toonsynth"):
-        assert addon_utils.enable("toonsynth", default_set=True, handle_error=None) is not None
+def _unpainted_scene(demo, out_name):
+    """The demo scene with no exemplar yet, output into tmp/out_name: its settings."""
+    if not hasattr(bpy.types.Scene, "toonsynth"):  # another module's read_factory_settings disabled it
+        enable_addon()
+    return _setup_scene(*demo, out_name, exemplar=False)
 
 
-def _setup_scene(tmp, data, manifest, out_name="out"):
-    _enable_addon()
-    from toonsynth import bvh_import
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    _camera_from_projection(scene, manifest["projection"], SIZE, SIZE)
-    source = bvh_import.import_bvh(os.path.join(data, manifest["source"]["bvh"]))
-    source.name = "Walk"
-    target = bvh_import.import_bvh(os.path.join(data, manifest["targets"][1]["bvh"]))
-    target.name = "Run"
-    target.animation_data.action.name = "run"
-    s = scene.toonsynth
-    s.source_armature, s.source_action = source, source.animation_data.action
-    s.skip_tpose, s.camera_mode, s.in_place = False, "SCENE", False
-    s.resolution_x = s.resolution_y = SIZE
-    s.fps = manifest["fps"]
-    s.output_dir = str(tmp / out_name)
-    s.exemplar_dir = ""
-    s.puppet_dir = ""
-    s.puppet_layers = ",".join(l["name"] for l in manifest["template"]["layers"])
-    bpy.context.view_layer.objects.active = target
-    assert bpy.ops.toonsynth.target_add() == {"FINISHED"}
-    s.frame_range = "1-2"
-    return s
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory, addon):
-    from toonsynth.core.demo import write_demo
-    tmp = tmp_path_factory.mktemp("paint")
-    data = str(tmp / "data")
-    manifest = write_demo(data, size=SIZE, seed=5, frames=12, every=3, workers=1)
-    return tmp, data, manifest
+def _painting_scene(demo, out_name):
+    """The demo scene with no exemplar yet, set up for painting: (settings, scene, Grease Pencil object,
+    layer names back to front)."""
+    from toonsynth.blender import painting
+    manifest = demo[2]
+    s = _unpainted_scene(demo, out_name)
+    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
+    return (s, bpy.context.scene, bpy.data.objects[painting.GP_OBJECT],
+            [l["name"] for l in manifest["template"]["layers"]])
 
 
 def _plane_point(obj, px, scene):
     """The world point of the painting object's XY plane seen at output pixel px (Blender's camera)."""
-    from toonsynth import review
-    from toonsynth.projection import camera_projection
+    from toonsynth.blender import review
+    from toonsynth.blender.projection import camera_projection
     P = camera_projection(scene.camera, SIZE, SIZE, scene).matrix
     m = np.array(obj.matrix_world)
     return review.world_at_pixel(P, (m[:3, 3], m[:3, 0], m[:3, 1]), np.asarray(px, np.float64))
@@ -94,15 +71,11 @@ def _distance_to_polyline(px, poly):
 
 
 def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_them(demo):
-    from toonsynth import painting
-    from toonsynth.core.puppet_file import read_rgba
-    from toonsynth.core.stroke_raster import linear_to_srgb
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
+    from toonsynth.stroke_raster import linear_to_srgb
     tmp, data, manifest = demo
-    s = _setup_scene(tmp, data, manifest, "strokes")
-    scene = bpy.context.scene
-    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
-    obj = bpy.data.objects[painting.GP_OBJECT]
-    names = [l["name"] for l in manifest["template"]["layers"]]
+    s, scene, obj, names = _painting_scene(demo, "strokes")
     assert [l.info for l in obj.data.layers] == names  # back to front, as the puppet stacks them
     assert obj.data.use_onion_skinning and (scene.frame_start, scene.frame_end) == (1, manifest["source"]["frames"])
     bg = scene.camera.data.background_images[0]
@@ -179,8 +152,8 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
 def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
     """The demo's painted exemplar layers redrawn as filled Grease Pencil strokes (their outer contours),
     with a fill material per layer of the layer's mean colour; returns {frame: {layer: alpha}}."""
-    from toonsynth import painting
-    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
     truth = {}
     for l, name in enumerate(names):
         layer = obj.data.layers[name]
@@ -207,13 +180,8 @@ def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
 @pytest.fixture(scope="module")
 def gp_analysed(demo):
     """The demo exemplar redrawn in Grease Pencil, exported, made into a puppet and analysed."""
-    from toonsynth import painting
     tmp, data, manifest = demo
-    s = _setup_scene(tmp, data, manifest, "gp")
-    scene = bpy.context.scene
-    assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
-    obj = bpy.data.objects[painting.GP_OBJECT]
-    names = [l["name"] for l in manifest["template"]["layers"]]
+    s, scene, obj, names = _painting_scene(demo, "gp")
     painted = sorted(int(d) for d in os.listdir(os.path.join(data, "exemplar", "layers")) if d.isdigit())
     truth = _paint_demo_frames_in_gp(obj, scene, data, names, painted)
     assert bpy.ops.toonsynth.export_gp_exemplar() == {"FINISHED"}
@@ -224,8 +192,8 @@ def gp_analysed(demo):
 
 
 def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
-    from toonsynth.core import _native
-    from toonsynth.core.puppet_file import read_rgba
+    from toonsynth import _native
+    from toonsynth.puppet_file import read_rgba
     s, tmp, data, manifest, truth, painted = gp_analysed
     ex = tmp / "gp" / "exemplar"
     ious = []
@@ -240,8 +208,8 @@ def test_a_grease_pencil_exemplar_exports_analyses_and_synthesizes(gp_analysed):
 
 
 def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_reanalyses_only_that_frame(gp_analysed):
-    from toonsynth import painting, review
-    from toonsynth.core import analysis
+    from toonsynth.blender import painting, review
+    from toonsynth import analysis
     s, tmp, data, manifest, truth, painted = gp_analysed
     scene = bpy.context.scene
     rs = scene.toonsynth_review
@@ -266,12 +234,12 @@ def test_review_and_a_pin_dragged_through_the_operators_moves_the_layer_and_rean
     cache = tmp / "gp" / "cache" / "style_puppet" / "frames"
     others = {f: os.stat(cache / f).st_mtime_ns for f in os.listdir(cache) if f != "%04d.npz" % painted[1]}
     calls = []
-    original = analysis.Analyzer.analyse
-    analysis.Analyzer.analyse = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
+    original = analysis.Analyzer.analyze_frame
+    analysis.Analyzer.analyze_frame = lambda self, *a, **kw: (calls.append(1), original(self, *a, **kw))[1]
     try:
         assert bpy.ops.toonsynth.reanalyze_frame() == {"FINISHED"}
     finally:
-        analysis.Analyzer.analyse = original
+        analysis.Analyzer.analyze_frame = original
     assert len(calls) == 1  # only the pinned frame was registered again ...
     assert {f: os.stat(cache / f).st_mtime_ns for f in others} == others  # ... the others kept their checkpoints
     import json
@@ -310,7 +278,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
     import shutil
     import subprocess
     from conftest import ADDON_DIR
-    from toonsynth.core import _native
+    from toonsynth import _native
     s, tmp, data, manifest, truth, painted = gp_analysed
     if not shutil.which("xvfb-run"):
         pytest.skip("xvfb-run is not installed")
@@ -346,9 +314,9 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
 
 
 def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error(demo):
-    from toonsynth import painting
+    from toonsynth.blender import painting
     tmp, data, manifest = demo
-    _setup_scene(tmp, data, manifest, "bad")
+    _unpainted_scene(demo, "bad")
     with pytest.raises(RuntimeError, match=r"Grease Pencil: no 'ToonSynth Painting' object: use Set Up Painting first"):
         bpy.ops.toonsynth.export_gp_exemplar()
     assert bpy.ops.toonsynth.setup_painting() == {"FINISHED"}
@@ -364,7 +332,7 @@ def test_export_without_a_painting_or_with_a_key_outside_the_source_is_one_error
 
 
 def test_what_the_export_does_not_draw_is_one_warning_line_each(demo):
-    from toonsynth import painting
+    from toonsynth.blender import painting
     tmp, data, manifest = demo
     _setup_scene(tmp, data, manifest, "looks")
     scene = bpy.context.scene

@@ -29,11 +29,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import background, operators, sampling
-from .core.drawing_guides import guide_path, write_guides
-from .core.puppet_file import load_puppet, write_rgba
-from .core.skeleton_file import save_skeleton
-from .core.stroke_raster import Stroke, linear_to_srgb, rasterize_files
+from . import background, operators, panel_job, sampling
+from ..drawing_guides import guide_path, write_guides
+from ..puppet_file import load_puppet
+from ..skeleton_file import save_skeleton
+from ..stroke_raster import Stroke, linear_to_srgb, rasterize_files
 
 GP_OBJECT = "ToonSynth Painting"
 CAMERA_OBJECT = "ToonSynth Camera"
@@ -48,7 +48,7 @@ DEFAULT_LAYERS = ["l_upper_arm", "l_forearm", "l_thigh", "l_shin", "l_foot", "to
 
 def check_gp_api():
     if bpy.app.version >= (4, 3, 0):
-        raise operators.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
+        raise panel_job.PanelError("Grease Pencil: Blender %s uses Grease Pencil v3, which ToonSynth does not "
                                    "support yet (tested on 3.4): paint outside Blender and use Exemplar"
                                    % bpy.app.version_string)
 
@@ -206,10 +206,10 @@ def toonsynth_camera(context, skel):
     s, scene = context.scene.toonsynth, context.scene
     if s.camera_mode == "SCENE":
         if scene.camera is None:
-            raise operators.PanelError("Camera: scene '%s' has no camera" % scene.name)
+            raise panel_job.PanelError("Camera: scene '%s' has no camera" % scene.name)
         return scene.camera
     if abs(skel.projection[2, :3]).max() > 1e-12:
-        raise operators.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
+        raise panel_job.PanelError("Camera: the automatic view is not orthographic")  # never: it is by construction
     cam = camera_from_projection(scene, skel.projection, skel.width, skel.height)
     scene.camera = cam
     return cam
@@ -251,11 +251,11 @@ def set_up_painting(context):
     returns (object, layer names, where the names came from, number of source frames)."""
     check_gp_api()
     s, scene = context.scene.toonsynth, context.scene
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
-    skel = operators.source_skeleton(context, out)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
+    skel = panel_job.source_skeleton(context, out)
     names, origin = painting_layers(s)
     if len(set(names)) != len(names) or not names:
-        raise operators.PanelError("Layer Order: layer names must be unique and not empty")
+        raise panel_job.PanelError("Layer Order: layer names must be unique and not empty")
     cam = toonsynth_camera(context, skel)
     guides = os.path.join(out, operators.GUIDES_DIR)
     if operators.guides_drift(out, skel) is not None or not os.path.isfile(guide_path(guides, 0)):
@@ -359,15 +359,15 @@ def collect_painting_steps(context, obj, layer_names, projection, n_frames):
     timer tick); closed early, it restores the scene frame."""
     missing = [n for n in layer_names if obj.data.layers.get(n) is None]
     if missing:
-        raise operators.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
+        raise panel_job.PanelError("Grease Pencil: object '%s' has no layer '%s' (Set Up Painting makes one per "
                                    "puppet layer)" % (obj.name, missing[0]))
     keyed = gp_keyed_frames(obj)
     if not keyed:
-        raise operators.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
+        raise panel_job.PanelError("Grease Pencil: object '%s' has no keyframes: draw the exemplar frames first"
                                    % obj.name)
     outside = [f for f in keyed if not 1 <= f <= n_frames]
     if outside:
-        raise operators.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
+        raise panel_job.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
                                    "(timeline frame f is source frame f - 1)" % (outside[0], n_frames))
     scene = context.scene
     current = scene.frame_current
@@ -450,25 +450,25 @@ def prepare_export_steps(context):
     """prepare_export as a generator yielding after each keyed frame read."""
     check_gp_api()
     s = context.scene.toonsynth
-    out = operators._folder(s.output_dir, "Output", must_exist=False)
+    out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
     obj = gp_painting_object(context, create=False)
     if obj is None:
-        raise operators.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
-    skel = operators.source_skeleton(context, out)
+        raise panel_job.PanelError("Grease Pencil: no '%s' object: use Set Up Painting first" % GP_OBJECT)
+    skel = panel_job.source_skeleton(context, out)
     names = [l.info for l in obj.data.layers]
     wanted, _ = painting_layers(s)
     if set(wanted) <= set(names):
         names = wanted
     t0 = time.monotonic()
     frames, warnings = yield from collect_painting_steps(context, obj, names, skel.projection, len(skel.joints))
-    exemplar = operators._folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
+    exemplar = panel_job.settings_folder(s.exemplar_dir, "Exemplar", must_exist=False) if s.exemplar_dir.strip() \
         else os.path.join(out, "exemplar")
     info = {"exemplar": exemplar, "frames": sorted(frames), "layers": names, "warnings": warnings,
             "collect_s": time.monotonic() - t0}
 
     def work(progress, cancel):
         return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel,
-                              workers=operators._workers(), on_start=background.child_priority,
+                              workers=panel_job._workers(), on_start=background.child_priority,
                               on_cancel=background.normal_priority)
     return info, work
 
@@ -517,11 +517,4 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
 _classes = (TOONSYNTH_OT_setup_painting, TOONSYNTH_OT_export_gp_exemplar)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)
