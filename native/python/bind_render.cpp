@@ -3,6 +3,7 @@
 
 #include "bind_common.hpp"
 #include "bind_mesh.hpp"
+#include "bind_render.hpp"
 #include "bind_stages.hpp"
 #include "toonsynth/render.hpp"
 
@@ -31,12 +32,6 @@ PuppetLayer layer_from_dict(const py::dict& d, const std::string& name) {
   return layer;
 }
 
-// One painted exemplar frame's layers as the renderer samples them (built once per frame, shared by
-// every target frame that votes for it: no per-frame copies).
-struct PaintedFrame {
-  std::vector<ExemplarLayer> layers;
-};
-
 py::dict result_dict(const RenderResult& r) {
   py::dict out;
   out["rgba"] = array_from_mat(r.rgba);
@@ -45,6 +40,39 @@ py::dict result_dict(const RenderResult& r) {
 }
 
 }  // namespace
+
+VotedFrames voted_frames_from_python(const PuppetPoser& p, const std::vector<double>& weights,
+                                     const py::sequence& source_joints, const py::sequence& meshes,
+                                     const py::object& residuals, const py::object& textures, const py::object& crops,
+                                     const py::object& painted, const py::object& layer_weights) {
+  VotedFrames vote;
+  if (!layer_weights.is_none()) vote.layer_weights = layer_weights.cast<std::vector<std::vector<double>>>();
+  if (!painted.is_none()) {
+    std::vector<std::shared_ptr<PaintedFrame>> frames;
+    for (auto f : painted.cast<py::sequence>()) frames.push_back(f.cast<std::shared_ptr<PaintedFrame>>());
+    if (frames.size() != weights.size()) fail("painted", "needs one PaintedFrame per weight");
+    vote.exemplars.resize(p.num_layers());
+    for (const auto& f : frames) {
+      if (f->layers.size() != vote.exemplars.size()) fail("painted", "a PaintedFrame of another puppet");
+      for (size_t l = 0; l < f->layers.size(); ++l) vote.exemplars[l].push_back(f->layers[l]);
+    }
+  }
+  if (!crops.is_none())
+    for (auto c : crops.cast<py::sequence>()) {
+      auto r = c.cast<std::vector<int>>();
+      if (r.size() != 4 || r[2] <= 0 || r[3] <= 0) fail("crops", "entries are (x, y, width, height), positive size");
+      vote.crops.emplace_back(r[0], r[1], r[2], r[3]);
+    }
+  vote.weights = weights;
+  vote.source_joints = vertices_list(source_joints, "source_joints");
+  for (size_t l = 0; l < meshes.size(); ++l)
+    vote.meshes.push_back(vertices_list(meshes[l].cast<py::sequence>(), "meshes[" + std::to_string(l) + "]"));
+  if (!residuals.is_none())
+    for (auto r : residuals.cast<py::sequence>()) vote.residuals.push_back(image_list(r.cast<py::sequence>(), "residuals", 2, 2));
+  if (!textures.is_none())
+    for (auto t : textures.cast<py::sequence>()) vote.textures.push_back(image_list(t.cast<py::sequence>(), "textures", 4, 4));
+  return vote;
+}
 
 void bind_render(py::module_& m) {
   py::enum_<BlendMode>(m, "BlendMode", "The paper's ablation: what a target frame's puppet is made of")
@@ -216,32 +244,8 @@ void bind_render(py::module_& m) {
          const py::object& crops, const py::object& painted, const py::array& target_joints, std::pair<int, int> size,
          BlendMode mode, double sigma_space, const std::vector<int>& draw_order, const py::object& layer_weights,
          const py::object& progress, CancelFlag* cancel) {
-        VotedFrames vote;
-        if (!layer_weights.is_none()) vote.layer_weights = layer_weights.cast<std::vector<std::vector<double>>>();
-        if (!painted.is_none()) {
-          std::vector<std::shared_ptr<PaintedFrame>> frames;
-          for (auto f : painted.cast<py::sequence>()) frames.push_back(f.cast<std::shared_ptr<PaintedFrame>>());
-          if (frames.size() != weights.size()) fail("painted", "needs one PaintedFrame per weight");
-          vote.exemplars.resize(p.num_layers());
-          for (const auto& f : frames) {
-            if (f->layers.size() != vote.exemplars.size()) fail("painted", "a PaintedFrame of another puppet");
-            for (size_t l = 0; l < f->layers.size(); ++l) vote.exemplars[l].push_back(f->layers[l]);
-          }
-        }
-        if (!crops.is_none())
-          for (auto c : crops.cast<py::sequence>()) {
-            auto r = c.cast<std::vector<int>>();
-            if (r.size() != 4 || r[2] <= 0 || r[3] <= 0) fail("crops", "entries are (x, y, width, height), positive size");
-            vote.crops.emplace_back(r[0], r[1], r[2], r[3]);
-          }
-        vote.weights = weights;
-        vote.source_joints = vertices_list(source_joints, "source_joints");
-        for (size_t l = 0; l < meshes.size(); ++l)
-          vote.meshes.push_back(vertices_list(meshes[l].cast<py::sequence>(), "meshes[" + std::to_string(l) + "]"));
-        if (!residuals.is_none())
-          for (auto r : residuals.cast<py::sequence>()) vote.residuals.push_back(image_list(r.cast<py::sequence>(), "residuals", 2, 2));
-        if (!textures.is_none())
-          for (auto t : textures.cast<py::sequence>()) vote.textures.push_back(image_list(t.cast<py::sequence>(), "textures", 4, 4));
+        VotedFrames vote = voted_frames_from_python(p, weights, source_joints, meshes, residuals, textures, crops,
+                                                    painted, layer_weights);
         GuideOptions o;
         o.mode = mode;
         o.size = cv::Size(size.first, size.second);

@@ -14,6 +14,7 @@ void bind_elastic(pybind11::module_& m);
 void bind_blend(pybind11::module_& m);
 void bind_render(pybind11::module_& m);
 void bind_synthesis(pybind11::module_& m);
+void bind_rectified_synthesis(pybind11::module_& m);
 
 inline void bind_all_stages(pybind11::module_& m) {
   bind_skeleton(m);
@@ -24,6 +25,7 @@ inline void bind_all_stages(pybind11::module_& m) {
   bind_blend(m);
   bind_render(m);
   bind_synthesis(m);
+  bind_rectified_synthesis(m);
 }
 
 }  // namespace toonsynth::bind

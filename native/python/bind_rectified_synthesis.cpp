@@ -1,0 +1,96 @@
+#include <stdexcept>
+
+#include <pybind11/stl.h>
+
+#include "bind_common.hpp"
+#include "bind_mesh.hpp"
+#include "bind_render.hpp"
+#include "bind_stages.hpp"
+#include "toonsynth/rectified_synthesis.hpp"
+
+namespace toonsynth::bind {
+namespace {
+
+// synthesize()'s keyword settings from a dict (a job's "synthesis" section); the rest keep SynthesisParams' defaults.
+SynthesisParams params_from_dict(const py::dict& d) {
+  SynthesisParams p;
+  for (auto item : d) {
+    const std::string key = item.first.cast<std::string>();
+    const py::handle v = item.second;
+    if (key == "style_weight") p.style_weight = v.cast<float>();
+    else if (key == "uniformity") p.uniformity = v.cast<float>();
+    else if (key == "patch_size") p.patch_size = v.cast<int>();
+    else if (key == "pyramid_levels") p.pyramid_levels = v.cast<int>();
+    else if (key == "search_vote_iters") p.search_vote_iters = v.cast<int>();
+    else if (key == "patchmatch_iters") p.patchmatch_iters = v.cast<int>();
+    else if (key == "stop_threshold") p.stop_threshold = v.cast<int>();
+    else if (key == "extra_pass_3x3") p.extra_pass_3x3 = v.cast<bool>();
+    else if (key == "threads") p.threads = v.cast<int>();
+    else fail("params", "unknown synthesis setting '" + key + "'");
+  }
+  return p;
+}
+
+}  // namespace
+
+void bind_rectified_synthesis(py::module_& m) {
+  m.def(
+      "synthesize_rectified",
+      [](const PuppetPoser& p, const std::vector<double>& weights, const py::sequence& source_joints,
+         const py::sequence& meshes, const py::object& residuals, const py::object& crops, const py::object& painted,
+         const py::array& target_joints, std::pair<int, int> size, double sigma_space, const std::vector<int>& draw_order,
+         const py::object& layer_weights, const py::object& guide_weights, uint64_t seed, const py::object& params,
+         const py::object& progress, CancelFlag* cancel) {
+        if (painted.is_none()) fail("painted", "rectified synthesis needs the voted PaintedFrames");
+        if (crops.is_none()) fail("crops", "rectified synthesis needs the layer crops");
+        VotedFrames vote = voted_frames_from_python(p, weights, source_joints, meshes, residuals, py::none(), crops,
+                                                    painted, layer_weights);
+        GuideOptions o;
+        o.mode = BlendMode::Full;
+        o.size = cv::Size(size.first, size.second);
+        o.sigma_space = sigma_space;
+        o.draw_order = draw_order;
+        SynthesisParams sp = params.is_none() ? SynthesisParams() : params_from_dict(params.cast<py::dict>());
+        if (!guide_weights.is_none()) sp.guide_weights = guide_weights.cast<std::vector<float>>();
+        sp.seed = seed;
+        MeshVertices target = vertices_from_array(target_joints, "target_joints");
+        Progress prog = make_progress(progress, cancel);
+        TargetGuides g;
+        RectifiedSynthesisResult r;
+        {
+          py::gil_scoped_release nogil;
+          try {
+            g = target_guides(p, vote, target, o, prog.sub(0.0, 0.1));
+            r = synthesize_rectified(p, vote, g, o, sp, prog.sub(0.1, 1.0));
+          } catch (const std::invalid_argument& e) {
+            py::gil_scoped_acquire gil;
+            throw py::value_error(e.what());
+          }
+        }
+        py::dict out;
+        out["image"] = array_from_mat(r.image);
+        out["labels"] = array_from_mat(r.labels);
+        out["rectified_frame"] = r.rectified_frame;
+        out["rgba"] = array_from_mat(g.render.rgba);
+        out["guide_labels"] = array_from_mat(g.render.labels);
+        out["seg"] = array_from_mat(g.seg);
+        out["app"] = array_from_mat(g.app);
+        py::list posed;
+        for (const auto& v : g.posed) posed.append(array_from_vertices(v));
+        out["posed"] = posed;
+        return out;
+      },
+      py::arg("poser"), py::arg("weights"), py::arg("source_joints"), py::arg("meshes"),
+      py::arg("residuals") = py::none(), py::arg("crops"), py::arg("painted"), py::arg("target_joints"), py::arg("size"),
+      py::arg("sigma_space") = 5.0, py::arg("draw_order") = std::vector<int>{}, py::arg("layer_weights") = py::none(),
+      py::arg("guide_weights") = py::none(), py::arg("seed") = 0, py::arg("params") = py::none(),
+      py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
+      "One target frame synthesised per layer in its heaviest voted painted frame's pixels and carried into the\n"
+      "target by the layer's composed maps (docs/synthesis.md, Rotation). The vote arguments are target_guides'\n"
+      "(FULL mode, painted and crops required); guide_weights (G_seg, G_app), seed and params (a dict of\n"
+      "synthesize()'s settings: uniformity, patch_size, search_vote_iters, ...) are the synthesis'.\n"
+      "Returns dict image (H, W, 4) uint8 straight RGBA, labels (H, W) int32, rectified_frame (per layer the\n"
+      "vote index it was synthesised in, -1 = not drawn), and target_guides' rgba, guide_labels, seg, app, posed.");
+}
+
+}  // namespace toonsynth::bind

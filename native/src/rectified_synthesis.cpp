@@ -1,0 +1,209 @@
+#include "toonsynth/rectified_synthesis.hpp"
+
+#include <cstdint>
+#include <cstdlib>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+#include <string>
+
+namespace toonsynth {
+namespace {
+
+// Background kept around a layer in the frame it is synthesised in: patches at its outline find
+// exemplar patches that show the background too, and a blended outline may pass the heaviest frame's.
+constexpr int kMargin = 8;
+
+std::invalid_argument bad(const std::string& name, const std::string& what) {
+  return std::invalid_argument(name + ": " + what);
+}
+
+cv::Mat as_float_rgba(const cv::Mat& rgba) {
+  if (rgba.depth() == CV_32F) return rgba;
+  cv::Mat out;
+  rgba.convertTo(out, CV_32F, 1.0 / 255.0);
+  return out;
+}
+
+// 8-bit straight RGBA with the colour of fully transparent pixels zeroed (painted files keep any colour
+// there; the synthesis must not copy it into a soft outline).
+cv::Mat style_of(const cv::Mat& rgba) {
+  cv::Mat out;
+  if (rgba.depth() == CV_8U) out = rgba.clone();
+  else rgba.convertTo(out, CV_8U, 255.0);
+  for (int r = 0; r < out.rows; ++r)
+    for (cv::Vec4b *p = out.ptr<cv::Vec4b>(r), *e = p + out.cols; p != e; ++p)
+      if ((*p)[3] == 0) *p = cv::Vec4b(0, 0, 0, 0);
+  return out;
+}
+
+// Labels of one layer's image: label_id(layer, sub-label) where alpha >= 0.5, as composite_layers
+// labels a frame.
+cv::Mat layer_labels(const cv::Mat& rgba_f32, const cv::Mat& sublabels, int layer) {
+  cv::Mat labels(rgba_f32.size(), CV_32SC1, cv::Scalar(0));
+  for (int r = 0; r < labels.rows; ++r) {
+    const cv::Vec4f* p = rgba_f32.ptr<cv::Vec4f>(r);
+    const uchar* s = sublabels.empty() ? nullptr : sublabels.ptr<uchar>(r);
+    int* l = labels.ptr<int>(r);
+    for (int c = 0; c < labels.cols; ++c)
+      if (p[c][3] >= 0.5f) l[c] = label_id(layer, s ? std::min<int>(s[c], 14) : 0);
+  }
+  return labels;
+}
+
+cv::Mat appearance_rgb8(const cv::Mat& rgba_f32, const cv::Mat& labels, double sigma_space) {
+  cv::Mat app, rgb;
+  appearance_guide(rgba_f32, labels, sigma_space, app);
+  cv::cvtColor(app, rgb, cv::COLOR_RGBA2RGB);
+  rgb.convertTo(rgb, CV_8U, 255.0);
+  return rgb;
+}
+
+bool has_paint(const ExemplarLayer& ex) {
+  if (ex.image.empty()) return false;
+  if (!ex.painted_sum.empty()) return ex.painted_sum.at<int>(ex.painted_sum.rows - 1, ex.painted_sum.cols - 1) > 0;
+  cv::Mat alpha;
+  cv::extractChannel(ex.image, alpha, 3);
+  return cv::countNonZero(alpha) > 0;
+}
+
+uint64_t layer_seed(uint64_t seed, int layer) {
+  uint64_t z = seed + 0x9E3779B97F4A7C15ull * uint64_t(layer + 1);  // splitmix64 step
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+}  // namespace
+
+RectifiedSynthesisResult synthesize_rectified(const PuppetPoser& poser, const VotedFrames& vote,
+                                              const TargetGuides& guides, const GuideOptions& options,
+                                              const SynthesisParams& params, const Progress& progress) {
+  const int atlas_frames = getenv("TS_ATLAS") ? atoi(getenv("TS_ATLAS")) : 0;
+  const int nl = poser.num_layers();
+  const int ne = static_cast<int>(vote.weights.size());
+  if (ne == 0) throw bad("vote", "empty vote (no source frames for this target frame)");
+  if (int(vote.exemplars.size()) != nl)
+    throw bad("vote.exemplars", "rectified synthesis needs the painted layers of every voted frame, per layer");
+  if (int(vote.crops.size()) != nl) throw bad("vote.crops", "rectified synthesis needs one layer crop per layer");
+  if (int(vote.meshes.size()) != nl) throw bad("vote.meshes", "needs one list of meshes per layer");
+  if (!vote.residuals.empty() && int(vote.residuals.size()) != nl) throw bad("vote.residuals", "needs one list per layer");
+  if (int(guides.posed.size()) != nl || int(guides.rois.size()) != nl || int(guides.residuals.size()) != nl)
+    throw bad("guides", "must be target_guides' result for this puppet and vote (Full mode)");
+  if (options.size.width <= 0 || options.size.height <= 0) throw bad("size", "output size must be positive");
+  for (int l = 0; l < nl; ++l) {
+    const std::string name = "vote.exemplars[" + std::to_string(l) + "]";
+    if (int(vote.exemplars[l].size()) != ne) throw bad(name, "needs one painted layer per voted frame");
+    if (int(vote.meshes[l].size()) != ne) throw bad("vote.meshes[" + std::to_string(l) + "]", "needs one mesh per voted frame");
+    if (!vote.residuals.empty() && int(vote.residuals[l].size()) != ne)
+      throw bad("vote.residuals[" + std::to_string(l) + "]", "needs one field per voted frame");
+    if (guides.rois[l] != vote.crops[l]) throw bad("guides", "rois differ from vote.crops (not this vote's target_guides)");
+    for (const ExemplarLayer& ex : vote.exemplars[l])
+      if (ex.map.type() != CV_32FC2 || ex.map.size() != vote.crops[l].size())
+        throw bad(name + ".map", "maps must be float32 (H, W, 2) of the layer crop's size");
+  }
+  std::vector<int> order = options.draw_order;
+  if (order.empty())
+    for (int l = 0; l < nl; ++l) order.push_back(l);
+  if (int(order.size()) != nl) throw bad("draw_order", "must list every layer once");
+  auto weights_of = [&](int l) -> const std::vector<double>& {
+    return vote.layer_weights.empty() ? vote.weights : vote.layer_weights[l];
+  };
+
+  RectifiedSynthesisResult result;
+  result.rectified_frame.assign(nl, -1);
+  std::vector<ExemplarLayer> synthesised(nl);
+  for (int l = 0; l < nl; ++l) {
+    progress.throw_if_cancelled();
+    const Progress layer_progress = progress.sub(double(l) / nl, double(l + 1) / nl);
+    const PuppetLayer& layer = poser.layer(l);
+    const std::vector<double>& w = weights_of(l);
+    // The heaviest voted frame that painted this layer (the first on a tie).
+    int h = -1;
+    for (int k = 0; k < ne; ++k)
+      if (w[k] > 0 && has_paint(vote.exemplars[l][k]) && (h < 0 || w[k] > w[h]))
+        h = k;
+    if (h < 0) continue;
+    const ExemplarLayer& home = vote.exemplars[l][h];
+    const cv::Rect box(home.origin - cv::Point(kMargin, kMargin), home.image.size() + cv::Size(2 * kMargin, 2 * kMargin));
+
+    // 1. The target layer's blended texture in frame h's pixels (box-local): h's P_d and P_r, the voted
+    //    painted layers sampled through their own maps, as target_guides renders them.
+    LayerDraw at_home;
+    at_home.rest = &layer.rest;
+    at_home.triangles = &layer.triangles;
+    at_home.posed = vote.meshes[l][h];
+    at_home.posed.col(0).array() -= box.x;
+    at_home.posed.col(1).array() -= box.y;
+    if (!vote.residuals.empty()) at_home.residual = vote.residuals[l][h];
+    at_home.residual_origin = vote.crops[l].tl();
+    at_home.grid = vote.crops[l];
+    at_home.layer_index = l;
+    for (int k = 0; k < ne; ++k)
+      if (w[k] > 0) {
+        at_home.exemplars.push_back(&vote.exemplars[l][k]);
+        at_home.exemplar_weights.push_back(w[k]);
+      }
+    const RenderResult target = render_layers({at_home}, box.size());
+    cv::Mat mask;
+    cv::extractChannel(target.rgba, mask, 3);
+    mask = mask > 0;
+    if (cv::countNonZero(mask) == 0) continue;
+
+    // 2. Guided synthesis of this layer alone from the voted frames' own pixels of it.
+    std::vector<SynthesisExemplar> exemplars;
+    for (int k = 0; k < ne; ++k) {
+      if (w[k] <= 0 || (atlas_frames == 1 && k != h)) continue;
+      const ExemplarLayer& ex = vote.exemplars[l][k];
+      cv::Mat rgba, sub;
+      cv::copyMakeBorder(as_float_rgba(ex.image), rgba, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+      if (!ex.sublabels.empty())
+        cv::copyMakeBorder(ex.sublabels, sub, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar(0));
+      const cv::Mat labels = layer_labels(rgba, sub, l);
+      exemplars.push_back({style_of(rgba), {segmentation_guide(labels), appearance_rgb8(rgba, labels, options.sigma_space)}});
+    }
+    SynthesisParams p = params;
+    p.seed = layer_seed(params.seed, l);
+    const SynthesisResult syn = synthesize(
+        exemplars, {segmentation_guide(target.labels), appearance_rgb8(target.rgba, target.labels, options.sigma_space)},
+        mask, p, layer_progress);
+
+    // 3. The synthesised layer as a painted layer of frame h: same map, its sub-labels re-cut to the box.
+    ExemplarLayer& out = synthesised[l];
+    out.image = syn.image;
+    out.origin = box.tl();
+    out.map = home.map;
+    if (!home.sublabels.empty())
+      cv::copyMakeBorder(home.sublabels, out.sublabels, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar(0));
+    result.rectified_frame[l] = h;
+  }
+
+  std::vector<LayerDraw> draws;
+  for (int l : order) {
+    if (l < 0 || l >= nl) throw bad("draw_order", "must list every layer once");
+    if (result.rectified_frame[l] < 0) continue;
+    LayerDraw d;
+    d.rest = &poser.layer(l).rest;
+    d.triangles = &poser.layer(l).triangles;
+    d.posed = guides.posed[l];
+    d.residual = guides.residuals[l];
+    d.residual_origin = guides.rois[l].tl();
+    d.grid = guides.rois[l];
+    d.layer_index = l;
+    d.exemplars = {&synthesised[l]};
+    d.exemplar_weights = {1.0};
+    draws.push_back(std::move(d));
+  }
+  RenderResult frame;
+  if (draws.empty()) {
+    frame.rgba = cv::Mat(options.size, CV_32FC4, cv::Scalar::all(0));
+    frame.labels = cv::Mat(options.size, CV_32SC1, cv::Scalar(0));
+  } else {
+    render_layers(draws, options.size, frame);
+  }
+  frame.rgba.convertTo(result.image, CV_8U, 255.0);
+  result.labels = frame.labels;
+  progress.report(1.0);
+  return result;
+}
+
+}  // namespace toonsynth
