@@ -1,7 +1,8 @@
 #include "toonsynth/rectified_synthesis.hpp"
 
+#include <algorithm>
 #include <cstdint>
-#include <cstdlib>
+#include <exception>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 #include <string>
@@ -73,12 +74,79 @@ uint64_t layer_seed(uint64_t seed, int layer) {
   return z ^ (z >> 31);
 }
 
+// Steps 1-3 of synthesize_rectified for layer l: `out` becomes the synthesised layer as a painted layer
+// of the frame it was synthesised in (`frame`, -1 when none painted it).
+void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const std::vector<double>& w, int l,
+                      const GuideOptions& options, const SynthesisParams& params, const Progress& progress,
+                      ExemplarLayer& out, int& frame) {
+  const int ne = static_cast<int>(vote.weights.size());
+  const PuppetLayer& layer = poser.layer(l);
+  // The heaviest voted frame that painted this layer (the first on a tie).
+  int h = -1;
+  for (int k = 0; k < ne; ++k)
+    if (w[k] > 0 && has_paint(vote.exemplars[l][k]) && (h < 0 || w[k] > w[h]))
+      h = k;
+  if (h < 0) return;
+  const ExemplarLayer& home = vote.exemplars[l][h];
+  const cv::Rect box(home.origin - cv::Point(kMargin, kMargin), home.image.size() + cv::Size(2 * kMargin, 2 * kMargin));
+
+  // 1. The target layer's blended texture in frame h's pixels (box-local): h's P_d and P_r, the voted
+  //    painted layers sampled through their own maps, as target_guides renders them.
+  LayerDraw at_home;
+  at_home.rest = &layer.rest;
+  at_home.triangles = &layer.triangles;
+  at_home.posed = vote.meshes[l][h];
+  at_home.posed.col(0).array() -= box.x;
+  at_home.posed.col(1).array() -= box.y;
+  if (!vote.residuals.empty()) at_home.residual = vote.residuals[l][h];
+  at_home.residual_origin = vote.crops[l].tl();
+  at_home.grid = vote.crops[l];
+  at_home.layer_index = l;
+  for (int k = 0; k < ne; ++k)
+    if (w[k] > 0) {
+      at_home.exemplars.push_back(&vote.exemplars[l][k]);
+      at_home.exemplar_weights.push_back(w[k]);
+    }
+  const RenderResult target = render_layers({at_home}, box.size());
+  cv::Mat mask;
+  cv::extractChannel(target.rgba, mask, 3);
+  mask = mask > 0;
+  if (cv::countNonZero(mask) == 0) return;
+
+  // 2. Guided synthesis of this layer alone from frame h's own pixels of it. Only h: with every voted
+  //    frame in the atlas the uniformity term spreads the patches over frames painted afresh, whose tints
+  //    and grain differ, and the vote of such a mix is a blur (Pepper case, docs/synthesis.md: colour error
+  //    0.0165 with both voted frames, 0.0038 with the heaviest alone; detail 0.44 vs 0.75 of the answer's).
+  cv::Mat rgba, sub;
+  cv::copyMakeBorder(as_float_rgba(home.image), rgba, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+  if (!home.sublabels.empty())
+    cv::copyMakeBorder(home.sublabels, sub, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar(0));
+  const cv::Mat labels = layer_labels(rgba, sub, l);
+  const SynthesisExemplar exemplar{style_of(rgba), {segmentation_guide(labels), appearance_rgb8(rgba, labels, options.sigma_space)}};
+  SynthesisParams p = params;
+  p.seed = layer_seed(params.seed, l);
+  // The uniformity term measures occupancy against every source pixel, and a layer's crop is mostly
+  // background that no patch inside the layer may use: measured against the painted pixels instead, its
+  // ideal is about one patch per painted pixel (detail 0.75 -> 0.88 of the answer's on the Pepper case).
+  p.uniformity = float(params.uniformity * cv::countNonZero(labels) / double(labels.total()));
+  const SynthesisResult syn = synthesize(
+      {exemplar}, {segmentation_guide(target.labels), appearance_rgb8(target.rgba, target.labels, options.sigma_space)},
+      mask, p, progress);
+
+  // 3. The synthesised layer as a painted layer of frame h: same map, its sub-labels re-cut to the box.
+  out.image = syn.image;
+  out.origin = box.tl();
+  out.map = home.map;
+  if (!home.sublabels.empty())
+    cv::copyMakeBorder(home.sublabels, out.sublabels, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar(0));
+  frame = h;
+}
+
 }  // namespace
 
 RectifiedSynthesisResult synthesize_rectified(const PuppetPoser& poser, const VotedFrames& vote,
                                               const TargetGuides& guides, const GuideOptions& options,
                                               const SynthesisParams& params, const Progress& progress) {
-  const int atlas_frames = getenv("TS_ATLAS") ? atoi(getenv("TS_ATLAS")) : 0;
   const int nl = poser.num_layers();
   const int ne = static_cast<int>(vote.weights.size());
   if (ne == 0) throw bad("vote", "empty vote (no source frames for this target frame)");
@@ -112,70 +180,28 @@ RectifiedSynthesisResult synthesize_rectified(const PuppetPoser& poser, const Vo
   RectifiedSynthesisResult result;
   result.rectified_frame.assign(nl, -1);
   std::vector<ExemplarLayer> synthesised(nl);
-  for (int l = 0; l < nl; ++l) {
-    progress.throw_if_cancelled();
-    const Progress layer_progress = progress.sub(double(l) / nl, double(l + 1) / nl);
-    const PuppetLayer& layer = poser.layer(l);
-    const std::vector<double>& w = weights_of(l);
-    // The heaviest voted frame that painted this layer (the first on a tie).
-    int h = -1;
-    for (int k = 0; k < ne; ++k)
-      if (w[k] > 0 && has_paint(vote.exemplars[l][k]) && (h < 0 || w[k] > w[h]))
-        h = k;
-    if (h < 0) continue;
-    const ExemplarLayer& home = vote.exemplars[l][h];
-    const cv::Rect box(home.origin - cv::Point(kMargin, kMargin), home.image.size() + cv::Size(2 * kMargin, 2 * kMargin));
-
-    // 1. The target layer's blended texture in frame h's pixels (box-local): h's P_d and P_r, the voted
-    //    painted layers sampled through their own maps, as target_guides renders them.
-    LayerDraw at_home;
-    at_home.rest = &layer.rest;
-    at_home.triangles = &layer.triangles;
-    at_home.posed = vote.meshes[l][h];
-    at_home.posed.col(0).array() -= box.x;
-    at_home.posed.col(1).array() -= box.y;
-    if (!vote.residuals.empty()) at_home.residual = vote.residuals[l][h];
-    at_home.residual_origin = vote.crops[l].tl();
-    at_home.grid = vote.crops[l];
-    at_home.layer_index = l;
-    for (int k = 0; k < ne; ++k)
-      if (w[k] > 0) {
-        at_home.exemplars.push_back(&vote.exemplars[l][k]);
-        at_home.exemplar_weights.push_back(w[k]);
-      }
-    const RenderResult target = render_layers({at_home}, box.size());
-    cv::Mat mask;
-    cv::extractChannel(target.rgba, mask, 3);
-    mask = mask > 0;
-    if (cv::countNonZero(mask) == 0) continue;
-
-    // 2. Guided synthesis of this layer alone from the voted frames' own pixels of it.
-    std::vector<SynthesisExemplar> exemplars;
-    for (int k = 0; k < ne; ++k) {
-      if (w[k] <= 0 || (atlas_frames == 1 && k != h)) continue;
-      const ExemplarLayer& ex = vote.exemplars[l][k];
-      cv::Mat rgba, sub;
-      cv::copyMakeBorder(as_float_rgba(ex.image), rgba, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar::all(0));
-      if (!ex.sublabels.empty())
-        cv::copyMakeBorder(ex.sublabels, sub, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar(0));
-      const cv::Mat labels = layer_labels(rgba, sub, l);
-      exemplars.push_back({style_of(rgba), {segmentation_guide(labels), appearance_rgb8(rgba, labels, options.sigma_space)}});
+  // Layers in parallel, largest first (each synthesis alone is serial inside the region; results do not
+  // depend on the thread count); the first error (a cancel included) is rethrown after the loop.
+  std::vector<std::pair<double, int>> by_size;
+  for (int l = 0; l < nl; ++l) by_size.push_back({-double(vote.crops[l].area()), l});
+  std::sort(by_size.begin(), by_size.end());
+  const Progress worker_progress = progress.cancel_only();
+  std::exception_ptr error;
+#pragma omp parallel for schedule(dynamic)
+  for (int n = 0; n < nl; ++n) {
+    const int l = by_size[n].second;
+    try {
+      if (!error) synthesise_layer(poser, vote, weights_of(l), l, options, params, worker_progress, synthesised[l],
+                                   result.rectified_frame[l]);
+    } catch (...) {
+#pragma omp critical
+      if (!error) error = std::current_exception();
     }
-    SynthesisParams p = params;
-    p.seed = layer_seed(params.seed, l);
-    const SynthesisResult syn = synthesize(
-        exemplars, {segmentation_guide(target.labels), appearance_rgb8(target.rgba, target.labels, options.sigma_space)},
-        mask, p, layer_progress);
-
-    // 3. The synthesised layer as a painted layer of frame h: same map, its sub-labels re-cut to the box.
-    ExemplarLayer& out = synthesised[l];
-    out.image = syn.image;
-    out.origin = box.tl();
-    out.map = home.map;
-    if (!home.sublabels.empty())
-      cv::copyMakeBorder(home.sublabels, out.sublabels, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar(0));
-    result.rectified_frame[l] = h;
   }
+  if (error) std::rethrow_exception(error);
+  progress.report(0.9);
+  progress.throw_if_cancelled();
+
 
   std::vector<LayerDraw> draws;
   for (int l : order) {

@@ -72,6 +72,10 @@ _SCHEMA = {
         "search_vote_iters": (int, 3, lambda v: 1 <= v <= 50 or "must be 1..50"),
         "patchmatch_iters": (int, 2, lambda v: 1 <= v <= 50 or "must be 1..50"),
         "max_voted_frames": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all 2N+1)"),
+        # Where each frame is synthesized: per layer in its voted painted frame's orientation, then carried
+        # into the target ("rectified"; paint survives rotated parts, no patch crosses layers), or the whole
+        # frame at once in the target's ("target"; the paper's). "rectified" needs blend "full".
+        "frame": (str, "rectified", lambda v: v in ("rectified", "target") or "must be 'rectified' or 'target'"),
     }),
     "seed": (int, 0, lambda v: v >= 0 or "must be >= 0"),
     "workers": (int, 0, lambda v: v >= 0 or "must be >= 0 (0 = all cores)"),

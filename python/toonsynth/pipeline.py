@@ -83,7 +83,7 @@ class _Session:
             analyzer, self.style, painted, sigma_space=job["smoothing"]["sigma_space"],
             guide_weights=(job["guide_weights"]["seg"], job["guide_weights"]["app"]), seed=job["seed"],
             max_voted=job["synthesis"]["max_voted_frames"] or None)
-        self.renderer.synthesis_params = {k: v for k, v in job["synthesis"].items() if k != "max_voted_frames"}
+        self.renderer.synthesis_params = {k: v for k, v in job["synthesis"].items() if k not in ("max_voted_frames", "frame")}
 
     def targets(self, names):
         """The job's targets, or those named (an error naming the unknown ones)."""
@@ -232,8 +232,13 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 raise _native.Cancelled("cancelled")
             k = f - 1
             voted, layer_weights = renderer.frame_vote(votes, k)
-            g = renderer.guides(voted, stylized[k], mode=job["blend"], layer_weights=layer_weights)
-            image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
+            if job["blend"] == "full" and job["synthesis"]["frame"] == "rectified":
+                g = renderer.synthesize_rectified(voted, stylized[k], frame_seed(job["seed"], t["name"], f),
+                                                  layer_weights=layer_weights, cancel=cancel)
+                image = g["image"]
+            else:
+                g = renderer.guides(voted, stylized[k], mode=job["blend"], layer_weights=layer_weights)
+                image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
             path = frame_ranges.frame_path(out_cfg["pattern"], f, target=t["name"])
             extra = {}
             if out_cfg["guides"]:

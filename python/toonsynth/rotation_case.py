@@ -44,7 +44,7 @@ def pepper_parts(pepper_dir, size=1024):
 
 
 def procedural_parts(size=256, seed=0):
-    """Three generated parts (no data files): a striped torso, a dotted thin forearm across it, and a hatched
+    """Three generated parts (no data files): a brown striped torso, a thin green dotted forearm across it, and a blue hatched
     leg, each a distinct palette, turned 30, 45 and 60 degrees. Same form as pepper_parts."""
     rng = np.random.default_rng(seed)
     h, w = size, size
@@ -52,7 +52,7 @@ def procedural_parts(size=256, seed=0):
     grain = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 0.8)
     specs = [  # name, box (x0, y0, x1, y1) in fractions, pattern, base colour, angle
         ("torso", (0.30, 0.20, 0.62, 0.75), "stripes", (0.55, 0.30, 0.15), 45),
-        ("forearm", (0.18, 0.42, 0.82, 0.50), "dots", (0.95, 0.75, 0.60), 30),
+        ("forearm", (0.18, 0.42, 0.82, 0.50), "dots", (0.25, 0.85, 0.35), 30),
         ("leg", (0.62, 0.30, 0.80, 0.85), "hatch", (0.20, 0.35, 0.75), 60),
     ]
     parts = []
@@ -88,7 +88,7 @@ def fresh_paint(rgba, frame, layer):
     tint = 1.0 + rng.uniform(-0.12, 0.12, 3)
     wash = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 12.0)
     wash *= 0.08 / max(1e-6, float(np.abs(wash).max()))
-    grain = cv2.GaussianBlur(rng.normal(0, 0.05, (h, w)).astype(np.float32), (0, 0), 0.7)
+    grain = cv2.GaussianBlur(rng.normal(0, 0.08, (h, w)).astype(np.float32), (0, 0), 1.0)  # ~2 px paper grain
     rgb = rgba[..., :3].astype(np.float32) / 255.0 * tint + (wash + grain)[..., None]
     out = rgba.copy()
     out[..., :3] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)

@@ -225,6 +225,23 @@ class TargetRenderer:
         return out
 
 
+    def synthesize_rectified(self, voted, target_joints, frame_seed, layer_weights=None, cancel=None):
+        """Guides and synthesis of one frame in one call, each layer synthesized in its heaviest voted painted
+        frame's own pixels (where its patches have the orientation the artist painted) and carried into the
+        target by its composed maps (docs/synthesis.md, Rotation). Returns guides()' dict with "image" (RGBA
+        uint8, full frame) and "labels" of the synthesized frame."""
+        ks = [k for k, _ in voted]
+        st = self.style
+        nl = len(st.layer_names)
+        return _native.synthesize_rectified(
+            self.poser, [w for _, w in voted], [st.stylized_joints[k] for k in ks],
+            [[st.deformed[k][l] for k in ks] for l in range(nl)],
+            residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)], crops=st.crops,
+            painted=[self.painted(k) for k in ks], target_joints=np.asarray(target_joints, np.float64), size=self.size,
+            sigma_space=self.sigma_space, draw_order=self.draw_order, layer_weights=layer_weights,
+            guide_weights=self.guide_weights, seed=frame_seed, params=self.synthesis_params, cancel=cancel)
+
+
 CROP_MARGIN = 16  # px around the foreground kept for the synthesis (patches and coarse levels see context)
 
 

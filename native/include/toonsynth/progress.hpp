@@ -30,6 +30,9 @@ class Progress {
     if (cancelled()) throw Cancelled();
   }
 
+  // The same cancel flag without reports: for work on OpenMP workers, which must not report.
+  Progress cancel_only() const { return Progress(nullptr, cancel_); }
+
   // A sub-range [lo, hi] of this progress, for a stage inside a larger call.
   Progress sub(double lo, double hi) const {
     if (!on_progress_) return Progress(nullptr, cancel_);

@@ -1,0 +1,95 @@
+"""Rectified synthesis (docs/synthesis.md, Rotation): parts the target turns 30-60 degrees keep the paint of the
+painted frame, on their own part, against the known answer (the painted frame carried by the rotation, composited
+in numpy: python/toonsynth/rotation_case.py)."""
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from toonsynth import _native, rotation_case as rc
+
+PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
+PARAMS = {"search_vote_iters": 3, "patchmatch_iters": 2}
+
+
+def rectified(case, seed=0):
+    return _native.synthesize_rectified(case["poser"], guide_weights=[2, 1], seed=seed, params=PARAMS,
+                                        **rc.vote_args(case))
+
+
+def skeleton_only(case):
+    va = rc.vote_args(case)
+    return _native.target_guides(case["poser"], va["weights"], va["source_joints"], va["meshes"],
+                                 target_joints=va["target_joints"], size=va["size"], draw_order=va["draw_order"],
+                                 mode=_native.BlendMode.SKELETON_ONLY)["rgba"]
+
+
+def palette_leakage(case, image):
+    """Per part: share of its pixels (where it is on top in the answer, 3 px inside) whose colour is nearer another
+    part's mean colour in painted frame A than its own (for parts of distinct palettes, as the generated ones)."""
+    img = image.astype(np.float32) / 255.0
+    means = []
+    for layer in case["frames"][0]:
+        f = layer.astype(np.float32) / 255.0
+        means.append(f[f[..., 3] >= 0.5][:, :3].mean(axis=0))
+    means = np.asarray(means)
+    out = {}
+    for l, name in enumerate(case["names"]):
+        d = np.linalg.norm(img[rc.interior(case["truth_top"] == l)][:, None, :3] - means[None], axis=2)
+        out[name] = float(np.mean(np.argmin(d, axis=1) != l))
+    return out
+
+
+def wrong_paint(case, image, tolerance=0.2):
+    """Per part: share of its pixels (where it is on top in the answer, 3 px inside) whose colour, averaged over
+    3 x 3, is off the answer's by more than `tolerance` (mean |RGB|, 0..1): paint that is not this part's there
+    (a patch of another part, or of the wrong place). No tint or grain of the fresh paint comes near it."""
+    blur = lambda x: cv2.blur(np.ascontiguousarray(x[..., :3] * x[..., 3:]), (3, 3))
+    out_img, truth = blur(image.astype(np.float32) / 255.0), blur(case["truth"])
+    err = np.abs(out_img - truth).mean(axis=2)
+    return {name: float(np.mean(err[rc.interior(case["truth_top"] == l)] > tolerance))
+            for l, name in enumerate(case["names"])}
+
+
+def test_turned_generated_parts_keep_their_paint():
+    """Three generated parts of distinct palettes (brown stripes, a thin green dotted forearm, blue hatching), turned 45, 30 and 60
+    degrees: each keeps its texture's detail and its own palette (the forearm's dots may shift in phase)."""
+    case = rc.build(*rc.procedural_parts(256), 256)
+    r = rectified(case)
+    s, answer = rc.scores(case, r["image"]), rc.scores(case, case["truth"])
+    leaks = palette_leakage(case, r["image"])
+    for name, p in s["parts"].items():
+        print("%s %d deg: detail %.2f of the answer's, colour error %.4f, leakage %.2f %%" % (
+            name, p["angle"], p["detail"] / answer["parts"][name]["detail"], p["colour_error"], 100 * leaks[name]))
+    for name, p in s["parts"].items():
+        assert 0.85 <= p["detail"] / answer["parts"][name]["detail"] <= 1.15
+        assert leaks[name] <= 0.01
+    assert r["rectified_frame"] == [0, 0, 0]  # painted frame A, the heavier
+    again = rectified(case)
+    assert np.array_equal(again["image"], r["image"]) and np.array_equal(again["labels"], r["labels"])
+
+
+def test_bad_input_names_the_argument():
+    case = rc.build(*rc.procedural_parts(128), 128)
+    va = rc.vote_args(case)
+    va["painted"] = None
+    with pytest.raises(ValueError, match="painted"):
+        _native.synthesize_rectified(case["poser"], **va)
+    with pytest.raises(ValueError, match="unknown synthesis setting 'bogus'"):
+        _native.synthesize_rectified(case["poser"], params={"bogus": 1}, **rc.vote_args(case))
+
+
+@pytest.mark.skipif(not os.path.isdir(PEPPER), reason="needs ../shared/data/style/pepper_puppet")
+def test_pepper_parts_turned_up_to_60_degrees():
+    """The 13 real Pepper cut-out parts, turned 30-60 degrees: colour error inside the character below the
+    skeleton-only puppet's, every part's paint on its own part."""
+    case = rc.build(*rc.pepper_parts(PEPPER, 384), 384)
+    r = rectified(case)
+    s, skel = rc.scores(case, r["image"]), rc.scores(case, skeleton_only(case))
+    leaks = wrong_paint(case, r["image"])
+    print("colour error: rectified %.4f, skeleton only %.4f; worst leakage %.2f %% (%s)" % (
+        s["colour_error"], skel["colour_error"], 100 * max(leaks.values()), max(leaks, key=leaks.get)))
+    assert s["colour_error"] <= skel["colour_error"]
+    assert max(leaks.values()) <= 0.01
