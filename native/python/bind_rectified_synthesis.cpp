@@ -4,8 +4,8 @@
 
 #include "bind_common.hpp"
 #include "bind_mesh.hpp"
-#include "bind_render.hpp"
 #include "bind_stages.hpp"
+#include "bind_target_frame.hpp"
 #include "toonsynth/rectified_synthesis.hpp"
 
 namespace toonsynth::bind {

@@ -185,13 +185,15 @@ RectifiedSynthesisResult synthesize_rectified(const PuppetPoser& poser, const Vo
   std::vector<std::pair<double, int>> by_size;
   for (int l = 0; l < nl; ++l) by_size.push_back({-double(vote.crops[l].area()), l});
   std::sort(by_size.begin(), by_size.end());
-  const Progress worker_progress = progress.cancel_only();
+  // Workers must not report: they get no progress, and a cancel is seen between layers (each takes well
+  // under a second), then rethrown below.
+  const Progress worker_progress;
   std::exception_ptr error;
 #pragma omp parallel for schedule(dynamic)
   for (int n = 0; n < nl; ++n) {
     const int l = by_size[n].second;
     try {
-      if (!error) synthesise_layer(poser, vote, weights_of(l), l, options, params, worker_progress, synthesised[l],
+      if (!error && !progress.cancelled()) synthesise_layer(poser, vote, weights_of(l), l, options, params, worker_progress, synthesised[l],
                                    result.rectified_frame[l]);
     } catch (...) {
 #pragma omp critical

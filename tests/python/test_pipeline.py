@@ -373,6 +373,36 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
     assert min(psnrs) >= 40.0 and min(agree) >= 0.99  # measured at 128²: 88-101 dB, 100 % labels
 
 
+def test_rectified_synthesis_of_a_painted_frame_at_its_own_pose_gives_it_back(demo_job):
+    """The default synthesis (synthesis.frame "rectified"): a target frame voting painted frame k alone, on its
+    own S_p(k), is synthesized layer by layer in frame k's pixels from frame k's layers and carried back: against
+    the demo's own composite of that frame (made by the generator), premultiplied colour over every pixel either
+    image covers, and its labels."""
+    from toonsynth import analysis, transfer
+    root = os.path.dirname(demo_job)
+    with open(os.path.join(root, "data", "manifest.json")) as f:
+        manifest = json.load(f)
+    job = load_job(demo_job)
+    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
+    r = transfer.TargetRenderer(an, style, analysis.exemplar_frames(job["exemplar"], an.layer_names, 12))
+    r.synthesis_params = {k: v for k, v in job["synthesis"].items() if k not in ("max_voted_frames", "frame")}
+    psnrs, agree = [], []
+    for k in (0, 5, 9):
+        g = r.synthesize_rectified([(k, 1.0)], style.stylized_joints[k], frame_seed=k)
+        truth = _native.read_image(os.path.join(root, "data", "exemplar", "color", "%04d.png" % k)) / 255.0
+        labels = _demo_labels_as_puppet_labels(
+            manifest, _native.read_image(os.path.join(root, "data", "exemplar", "labels", "%04d.png" % k)))
+        ours = g["image"] / 255.0
+        covered = (truth[..., 3] > 0) | (ours[..., 3] > 0)
+        mse = ((ours[..., :3] * ours[..., 3:] - truth[..., :3] * truth[..., 3:])[covered] ** 2).mean()
+        psnrs.append(10 * np.log10(1.0 / mse))
+        fg = (g["labels"] > 0) | (labels > 0)
+        agree.append((g["labels"][fg] == labels[fg]).mean())
+    print("rectified reproduction PSNR %s dB, label agreement %s" % (np.round(psnrs, 1), np.round(agree, 4)))
+    assert min(psnrs) >= 30.0 and min(agree) >= 0.98
+
+
 def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):
     job = load_job(demo_job)
     cache = os.path.join(job["cache"], "style_puppet")

@@ -9,8 +9,8 @@
 #include <vector>
 
 #include "toonsynth/progress.hpp"
-#include "toonsynth/render.hpp"
 #include "toonsynth/synthesis.hpp"
+#include "toonsynth/target_frame.hpp"
 
 namespace toonsynth {
 
