@@ -396,11 +396,11 @@ def test_rectified_synthesis_of_a_painted_frame_at_its_own_pose_gives_it_back(de
         ours = g["image"] / 255.0
         covered = (truth[..., 3] > 0) | (ours[..., 3] > 0)
         mse = ((ours[..., :3] * ours[..., 3:] - truth[..., :3] * truth[..., 3:])[covered] ** 2).mean()
-        psnrs.append(10 * np.log10(1.0 / mse))
+        psnrs.append(np.inf if mse == 0 else 10 * np.log10(1.0 / mse))
         fg = (g["labels"] > 0) | (labels > 0)
         agree.append((g["labels"][fg] == labels[fg]).mean())
     print("rectified reproduction PSNR %s dB, label agreement %s" % (np.round(psnrs, 1), np.round(agree, 4)))
-    assert min(psnrs) >= 30.0 and min(agree) >= 0.98
+    assert min(psnrs) >= 40.0 and min(agree) >= 0.99  # measured at 128²: exact (inf dB, 100 % labels)
 
 
 def test_an_interrupted_analysis_resumes_from_its_finished_frames(demo_job):
