@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from toonsynth import _native, rotation_case as rc
+from toonsynth import _native
+from testdata import rotation_case as rc
 
 PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
 PARAMS = {"search_vote_iters": 3, "patchmatch_iters": 2}

@@ -11,7 +11,7 @@ and turns part l by angles[l] about its centre; the known answer is A's paint ca
 import cv2
 import numpy as np
 
-from . import _native
+from toonsynth import _native
 
 PEPPER_LAYOUT = [  # part, file, centre (fraction of the canvas), mirrored, rotation of the target (degrees)
     ("hat", "hat", (0.50, 0.17), False, 30), ("torso", "torso", (0.50, 0.41), False, 45),
