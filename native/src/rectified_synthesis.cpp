@@ -115,7 +115,7 @@ void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const s
 
   // 2. Guided synthesis of this layer alone from frame h's own pixels of it. Only h: with every voted
   //    frame in the atlas the uniformity term spreads the patches over frames painted afresh, whose tints
-  //    and grain differ, and the vote of such a mix is a blur (Pepper case, docs/synthesis.md: colour error
+  //    and grain differ, and the vote of such a mix is a blur (first, finer-grained Pepper case: colour error
   //    0.0165 with both voted frames, 0.0038 with the heaviest alone; detail 0.44 vs 0.75 of the answer's).
   cv::Mat rgba, sub;
   cv::copyMakeBorder(as_float_rgba(home.image), rgba, kMargin, kMargin, kMargin, kMargin, cv::BORDER_CONSTANT, cv::Scalar::all(0));
@@ -127,7 +127,7 @@ void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const s
   p.seed = layer_seed(params.seed, l);
   // The uniformity term measures occupancy against every source pixel, and a layer's crop is mostly
   // background that no patch inside the layer may use: measured against the painted pixels instead, its
-  // ideal is about one patch per painted pixel (detail 0.75 -> 0.88 of the answer's on the Pepper case).
+  // ideal is about one patch per painted pixel (detail 0.75 -> 0.88 of the answer's there).
   p.uniformity = float(params.uniformity * cv::countNonZero(labels) / double(labels.total()));
   const SynthesisResult syn = synthesize(
       {exemplar}, {segmentation_guide(target.labels), appearance_rgb8(target.rgba, target.labels, options.sigma_space)},
