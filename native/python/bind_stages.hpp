@@ -17,6 +17,7 @@ void bind_raster(pybind11::module_& m);
 void bind_guides(pybind11::module_& m);
 void bind_target_frame(pybind11::module_& m);
 void bind_synthesis(pybind11::module_& m);
+void bind_rectified_synthesis(pybind11::module_& m);
 
 inline void bind_all_stages(pybind11::module_& m) {
   bind_skeleton(m);
@@ -30,6 +31,7 @@ inline void bind_all_stages(pybind11::module_& m) {
   bind_guides(m);
   bind_target_frame(m);
   bind_synthesis(m);
+  bind_rectified_synthesis(m);
 }
 
 }  // namespace toonsynth::bind

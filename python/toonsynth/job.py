@@ -134,6 +134,10 @@ _SCHEMA = {
                                   native_differs="EbSynth's 4", doc="PatchMatch passes per search"),
         "max_voted_frames": Field(int, 0, lo=0, note="0 = all 2N+1",
                                   doc="use only the heaviest voted exemplar frames (0 = all)"),
+        "frame": Field(str, "rectified", choices=("rectified", "target"),
+                       doc="where a frame is synthesized (blend full only): each layer in its voted painted frame's "
+                           "orientation, then carried into the target (turned parts keep their paint, no patch "
+                           "crosses layers), or the whole frame in the target's (the paper's)"),
     }),
     "seed": Field(int, 0, lo=0, doc="every random choice derives from it"),
     "workers": Field(int, 0, lo=0, note="0 = all cores", doc="frames rendered at once (0 = one per CPU)"),
