@@ -1,5 +1,9 @@
 cmake_minimum_required(VERSION 3.18)
-project(toonsynth VERSION 0.1.0 LANGUAGES CXX)
+# The version is written once: bl_info["version"] of the add-on package (python/toonsynth/__init__.py).
+file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/python/toonsynth/__init__.py" _toonsynth_version REGEX "\"version\": \\(")
+string(REGEX REPLACE ".*\\(([0-9]+), *([0-9]+), *([0-9]+)\\).*" "\\1.\\2.\\3" _toonsynth_version "${_toonsynth_version}")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/python/toonsynth/__init__.py")
+project(toonsynth VERSION ${_toonsynth_version} LANGUAGES CXX)
 
 # Release by default: the hot stages are the product.
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)

@@ -28,7 +28,7 @@ _cpu_pins.pin()
 
 from ._loader import NativeModuleError, load_native  # noqa: E402
 
-__version__ = "0.1.0"
+__version__ = "%d.%d.%d" % bl_info["version"]  # the one version (CMake and the add-on package read it)
 
 try:
     _native = load_native()

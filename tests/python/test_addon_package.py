@@ -9,6 +9,27 @@ import sys
 from conftest import ROOT
 
 ASSEMBLE = os.path.join(ROOT, "scripts", "assemble_addon")
+MANIFEST = "blender_manifest.toml"
+
+
+def _manifest_with_version():
+    """The source manifest with bl_info's version after its id: the version is written once, in bl_info."""
+    tree = ast.parse(open(os.path.join(ROOT, "python", "toonsynth", "__init__.py")).read())
+    info = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                and any(isinstance(t, ast.Name) and t.id == "bl_info" for t in n.targets))
+    lines = open(os.path.join(ROOT, "addon", MANIFEST)).read().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if line.startswith("id = ")) + 1
+    return "".join(lines[:at] + ['version = "%d.%d.%d"\n' % info["version"]] + lines[at:])
+
+
+def test_one_version_everywhere():
+    """bl_info's version is the package's, the compiled module's (CMake reads it) and scripts/version's."""
+    import toonsynth
+    from toonsynth import _native
+    v = "%d.%d.%d" % toonsynth.bl_info["version"]
+    assert toonsynth.__version__ == v and _native.__version__ == v
+    assert subprocess.run([os.path.join(ROOT, "scripts", "version")], capture_output=True, text=True,
+                          check=True).stdout.strip() == v
 
 
 def _sources():
@@ -39,7 +60,8 @@ def test_copied_add_on_is_the_pipeline_with_the_blender_part_inside(tmp_path):
     got, want = _files(package), _sources()
     assert sorted(got) == sorted(want)
     assert [p for p, f in got.items() if os.path.islink(f)] == []  # real files: a zip holds no links
-    assert [p for p in got if not filecmp.cmp(got[p], want[p], shallow=False)] == []
+    assert [p for p in got if p != MANIFEST and not filecmp.cmp(got[p], want[p], shallow=False)] == []
+    assert (package / MANIFEST).read_text() == _manifest_with_version()
     # bl_info sits at the package root, readable the way Blender lists add-ons (parsed, not imported).
     tree = ast.parse((package / "__init__.py").read_text())
     names = [t.id for node in tree.body if isinstance(node, ast.Assign) for t in node.targets
@@ -54,8 +76,10 @@ def test_linked_add_on_is_real_folders_of_links_into_the_checkout(tmp_path):
     package = tmp_path / "toonsynth"
     got, want = _files(package), _sources()
     assert sorted(got) == sorted(want)
-    assert {p: os.path.realpath(f) for p, f in got.items()} == {p: os.path.realpath(f) for p, f in want.items()}
-    assert all(os.path.islink(f) for f in got.values())
+    assert ({p: os.path.realpath(f) for p, f in got.items() if p != MANIFEST}
+            == {p: os.path.realpath(f) for p, f in want.items() if p != MANIFEST})
+    assert all(os.path.islink(f) for p, f in got.items() if p != MANIFEST)
+    assert (package / MANIFEST).read_text() == _manifest_with_version()  # written: its version filled in
     assert not os.path.islink(package) and not os.path.islink(package / "blender")
     # Assembling again replaces the folder (a removed source file does not linger).
     (package / "stale.py").write_text("")
