@@ -20,11 +20,11 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background
+from . import background, headless, sampling
 from .background import STATE
-from .panel_job import (PanelError, error_line, exemplar_folder, output_folder, prepare_job, puppet_folder,
-                        settings_folder, source_skeleton, target_motions)
-from .. import _native, cli, job_motions, pipeline
+from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job,
+                        puppet_folder, settings_folder, source_skeleton, target_motions)
+from .. import _native, cli, job_motions, job_process, pipeline
 from ..drawing_guides import write_guides
 from ..puppet_create import create_puppet
 from ..puppet_file import read_labels, read_rgba, save_puppet
@@ -48,26 +48,14 @@ def prepare_synthesis(context):
     def work(progress, cancel):
         started = time.time()
         written = pipeline.synthesize(job, progress=progress, cancel=cancel.native)
-        # Rendered now = written since the start; the others were kept (rendered with these settings).
-        rendered = sum(1 for paths in written.values() for p in paths
-                       if os.path.isfile(p) and os.path.getmtime(p) >= started - 1e-3)
-        return written, rendered, empty_frames(written, cancel)
+        return synthesis_result(job_process.synthesis_summary(written, started, cancel))
     return job, work
 
 
-def empty_frames(written, cancel=None):
-    """{target: number of its frames with no painted pixel} for targets that have such frames."""
-    empty = {}
-    for name, paths in written.items():
-        n = 0
-        for p in paths:
-            if cancel is not None and cancel.is_set():
-                raise _native.Cancelled("cancelled")
-            if os.path.isfile(p) and not (_native.read_image(p)[..., 3] > 0).any():
-                n += 1
-        if n:
-            empty[name] = (n, len(paths))
-    return empty
+def synthesis_result(summary):
+    """(frames per target, frames rendered now, {target: (empty frames, frames)}) of a synthesis summary."""
+    return (summary["written"], summary["rendered"],
+            {name: tuple(counts) for name, counts in summary["empty"].items()})
 
 
 def guides_drift(out, skel):
@@ -152,6 +140,8 @@ class _BackgroundOperator(_Reporting):
     --background, or called from a script) the same steps run synchronously."""
     _timer = None
     _bg = None
+    _presampling = None
+    _preparing = None
     poll = _poll_needing("source", "output")
 
     def invoke(self, context, event):
@@ -192,18 +182,36 @@ class _BackgroundOperator(_Reporting):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if not bg.started():
+            # The armatures are sampled a few frames per timer tick (the interface goes on between them),
+            # then the preparation, taking those samples, runs at once.
+            if self._presampling is None:
+                self._presampling, self._presampling_s = _presample_steps(context), 0.0
+            t0 = time.monotonic()
+            ended = sampling.step(self._presampling)
+            self._presampling_s += time.monotonic() - t0
+            if not ended:
+                return {"RUNNING_MODAL"}
             t0 = time.monotonic()
             try:
-                self._toonsynth_job, work = self._prepare(context)
+                if self._preparing is None:
+                    self._preparing, self._preparing_s = self._prepare_steps(context), 0.0
+                prepared = sampling.step_result(self._preparing)
             except (ValueError, RuntimeError, OSError) as exc:
                 self._end(context)
                 background.finish(bg)
                 STATE.status = "%s failed" % self.verb
                 self.report({"ERROR"}, error_line(exc))
                 return {"CANCELLED"}
-            print("toonsynth: %s: reading the armatures took %.2f s (UI thread)" % (self.verb, time.monotonic() - t0))
+            finally:
+                self._preparing_s += time.monotonic() - t0
+            if prepared is None:
+                return {"RUNNING_MODAL"}
+            sampling.clear_presampled()
+            self._toonsynth_job, work = prepared
+            print("toonsynth: %s: sampling the armatures took %.2f s in steps, the rest of the preparation %.2f s "
+                  "(UI thread)" % (self.verb, self._presampling_s, self._preparing_s))
             _report_warnings(self)
-            bg.run(work)
+            bg.run(self.child_work(self._toonsynth_job) if self.child_verb else work)
             STATE.status = "%s…" % self.verb
         fraction, text = bg.snapshot()
         if not bg.cancel.is_set():
@@ -229,6 +237,10 @@ class _BackgroundOperator(_Reporting):
         return result
 
     def _end(self, context):
+        for steps in (self._presampling, self._preparing):
+            if steps is not None:
+                steps.close()  # Esc while reading Blender data: the scene's frame and actions restored
+        sampling.clear_presampled()
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
@@ -258,6 +270,30 @@ class _BackgroundOperator(_Reporting):
     def result_warnings(self, job, result):
         return []
 
+    # From the UI, Analyze and Synthesize run the job file in a child process (job_process): the
+    # job's Python then never holds Blender's interpreter lock, which made the interface stall for
+    # seconds when it ran on a thread here. The worker thread only follows the child (progress lines,
+    # Esc = SIGTERM). The synchronous path (scripts, --background) runs the same job in this process.
+    child_verb = None
+
+    def child_result(self, summary):
+        return summary
+
+    def child_work(self, job):
+        verb = self.child_verb
+
+        def work(progress, cancel):
+            summary = job_process.run(verb, job["_path"], progress, cancel.native,
+                                      on_start=background.child_priority, on_cancel=background.normal_priority)
+            return self.child_result(summary)
+        return work
+
+    def _prepare_steps(self, context):
+        """Generator returning _prepare's (job, work); an operator whose preparation reads much Blender data
+        yields between parts of it (from the modal timer, the interface goes on between them)."""
+        return self._prepare(context)
+        yield  # noqa: unreachable -- makes this a generator
+
     def _prepare(self, context):
         job, work = self.prepare(context)
         if job.get("_path"):
@@ -282,6 +318,16 @@ class _BackgroundOperator(_Reporting):
             return self._finish(context, job, result, None)
         finally:
             background.finish(bg)
+
+
+def _presample_steps(context):
+    """Generator: samples the armatures the preparation will sample (sampling.presample), yielding after
+    each frame; settings it cannot make sense of are left for the preparation to report."""
+    try:
+        requests = headless.sampling_requests(motions_job(context.scene.toonsynth, "", targets_required=False))
+        yield from sampling.presample(requests, context.scene)
+    except (ValueError, RuntimeError):
+        return
 
 
 TIMER_STEP_S = 0.1
@@ -388,20 +434,28 @@ class TOONSYNTH_OT_create_puppet(_BackgroundOperator, bpy.types.Operator):
         s_frame = s.puppet_frame
 
         def work(progress, cancel):
-            progress(0.0, "reading the layers of frame %d" % s_frame)
-            layers = [(n, read_rgba(os.path.join(frame_dir, n + ".png"), "exemplar layer '%s'" % n)) for n in names]
-            labels = {n: read_labels(os.path.join(frame_dir, n + ".labels.png"), "layer '%s' labels" % n)
-                      for n in names if os.path.isfile(os.path.join(frame_dir, n + ".labels.png"))}
+            def part(lo, hi, check_cancel=True):
+                """Progress of one part mapped onto [lo, hi] of the whole; Esc stops it before writing."""
+                def report(fraction, text):
+                    if check_cancel and cancel.is_set():
+                        raise _native.Cancelled("cancelled")
+                    progress(lo + (hi - lo) * fraction, text)
+                return report
+            reading = part(0.0, 0.3)
+            layers, labels = [], {}
+            for i, n in enumerate(names):
+                reading(i / len(names), "reading layer %d of %d of frame %d (%s)" % (i + 1, len(names), s_frame, n))
+                layers.append((n, read_rgba(os.path.join(frame_dir, n + ".png"), "exemplar layer '%s'" % n)))
+                if os.path.isfile(os.path.join(frame_dir, n + ".labels.png")):
+                    labels[n] = read_labels(os.path.join(frame_dir, n + ".labels.png"), "layer '%s' labels" % n)
             h, w = layers[0][1].shape[:2]
             if (w, h) != resolution:
                 raise PanelError("Exemplar frame '%s' is %dx%d, the output resolution is %dx%d"
                                  % (frame_dir, w, h, resolution[0], resolution[1]))
-            progress(0.2, "meshing %d layers" % len(layers))
-            puppet = create_puppet(layers, skel.joints[s_frame], labels=labels or None)
+            puppet = create_puppet(layers, skel.joints[s_frame], labels=labels or None, progress=part(0.3, 0.8))
             if cancel.is_set():
                 raise _native.Cancelled("cancelled")
-            progress(0.9, "writing the puppet")
-            save_puppet(folder, puppet)
+            save_puppet(folder, puppet, progress=part(0.8, 1.0, check_cancel=False))  # no half-written puppet
             return len(layers)
         return {"_folder": folder, "_frame": s_frame}, work
 
@@ -420,8 +474,13 @@ class TOONSYNTH_OT_analyze(_BackgroundOperator, bpy.types.Operator):
     verb = "Analysis"
     poll = _poll_needing("source", "output", "exemplar", "targets")
 
+    child_verb = "analyze"
+
     def prepare(self, context):
         return prepare_analysis(context)
+
+    def child_result(self, summary):
+        return summary["analysis"]
 
     def done(self, context, job, result):
         return "Analysed the exemplar into %s" % result
@@ -435,8 +494,13 @@ class TOONSYNTH_OT_synthesize(_BackgroundOperator, bpy.types.Operator):
     verb = "Synthesis"
     poll = _poll_needing("source", "output", "exemplar", "targets")
 
+    child_verb = "synthesize"
+
     def prepare(self, context):
         return prepare_synthesis(context)
+
+    def child_result(self, summary):
+        return synthesis_result(summary)
 
     def done(self, context, job, result):
         written, rendered, _ = result
