@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from toonsynth import _native, job_process, motions, pipeline
+from toonsynth import _native, job_process, job_motions, pipeline
 from toonsynth.demo import write_demo
 from toonsynth.demo.job import make_puppet, write_job
 from toonsynth.job import load_job
@@ -88,7 +88,7 @@ def test_a_cancelled_child_stops_with_only_complete_frames_and_a_rerun_completes
     assert isinstance(outcome.get("error"), _native.Cancelled), outcome
     folder = os.path.join(os.path.dirname(path), "cancelled", "sneak")
     done = _frames(folder)
-    total = len(motions.load_motions(load_job(path))["target sneak"].joints)
+    total = len(job_motions.load_motions(load_job(path))["target sneak"].joints)
     assert 1 <= len(done) < total
     assert not [n for n in os.listdir(folder) if ".tmp" in n]
     for n in done:
