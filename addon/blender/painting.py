@@ -31,7 +31,7 @@ from mathutils import Matrix
 
 from . import background, operators, panel_job, sampling
 from ..drawing_guides import guide_path, write_guides
-from ..puppet_file import load_puppet, write_rgba
+from ..puppet_file import load_puppet
 from ..skeleton_file import save_skeleton
 from ..stroke_raster import Stroke, linear_to_srgb, rasterize_files
 
@@ -468,7 +468,7 @@ def prepare_export_steps(context):
 
     def work(progress, cancel):
         return write_exemplar(frames, names, exemplar, skel.width, skel.height, progress, cancel,
-                              workers=operators._workers(), on_start=background.child_priority,
+                              workers=panel_job._workers(), on_start=background.child_priority,
                               on_cancel=background.normal_priority)
     return info, work
 
@@ -517,11 +517,4 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
 _classes = (TOONSYNTH_OT_setup_painting, TOONSYNTH_OT_export_gp_exemplar)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(_classes)

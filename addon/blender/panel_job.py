@@ -14,7 +14,7 @@ from .background import STATE
 from .. import framing, job_motions
 from ..job import parse_job
 from ..skeleton_file import load_skeleton
-from .properties import FORMAT_EXT_BITS, effective_fps, effective_resolution
+from .properties import FORMAT_EXT_BITS, JOB_KEYS, effective_fps, effective_resolution
 
 JOB_FILE = "job.json"
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]')
@@ -149,15 +149,18 @@ def job_data(s, out):
     ext, bits = FORMAT_EXT_BITS[s.output_format]
     data = motions_job(s, out)
     data.update({
-        "version": 1, "exemplar": exemplar, "puppet": puppet, "cache": "cache", "N": s.window_n,
-        "guide_weights": {"seg": s.weight_seg, "app": s.weight_app},
-        "smoothing": {"sigma_space": s.boiling, "sigma_intensity": s.sigma_intensity},
-        "foot_contacts": s.foot_contacts, "seed": s.seed, "cyclic_source": s.cyclic_source,
-        "split_body": s.split_body,
+        "version": 1, "exemplar": exemplar, "puppet": puppet, "cache": "cache",
         "output": {"pattern": "out/{target}/####" + ext, "bits": bits, "preview": False,
                    "existing": s.existing_frames.lower()},
         "workers": _workers(),
     })
+    for prop, key in JOB_KEYS.items():
+        if not key.startswith("source."):  # the motions carry skip_tpose themselves
+            *parents, leaf = key.split(".")
+            node = data
+            for p in parents:
+                node = node.setdefault(p, {})
+            node[leaf] = getattr(s, prop)
     if s.frame_range.strip():
         data["frame_range"] = s.frame_range.strip()
     for m in [data["source"]] + data["targets"]:

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from toonsynth import _native, job_process, job_motions, pipeline
+from toonsynth import _native, job_motions, job_process, pipeline
 from toonsynth.demo import write_demo
 from toonsynth.demo.job import make_puppet, write_job
 from toonsynth.job import load_job

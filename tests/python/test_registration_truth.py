@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from toonsynth import _native, analysis, puppet_create as pc
 from testdata import synthetic_puppet as sp
+from toonsynth import _native, analysis, puppet_create as pc
 
 FLAT = ("l_thigh", "r_thigh", "l_forearm", "r_forearm")
 
