@@ -272,7 +272,7 @@ class _BackgroundOperator(_Reporting):
     def result_warnings(self, job, result):
         return []
 
-    # From the UI, Analyze and Synthesize run the job file in a child process (core job_process): the
+    # From the UI, Analyze and Synthesize run the job file in a child process (job_process): the
     # job's Python then never holds Blender's interpreter lock, which made the interface stall for
     # seconds when it ran on a thread here. The worker thread only follows the child (progress lines,
     # Esc = SIGTERM). The synchronous path (scripts, --background) runs the same job in this process.

@@ -9,7 +9,7 @@ guide_000f.png) and onion skinning on.
 Export reads every stroke of every layer at every keyed frame on the main thread (points, pressure,
 strength, vertex colours, materials, layer opacity and tint, after the object's modifiers), projects them
 through the source skeleton's own projection and hands plain arrays to a worker thread, which has
-child processes (one per core) rasterize each layer alone (core.stroke_raster) into
+child processes (one per core) rasterize each layer alone (stroke_raster) into
 exemplar/NNNN/<layer>.png: full frame, straight alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
 and it runs under --background without a GPU. What it does not reproduce, each named in a one-line
 warning: texture, gradient and pattern strokes and fills (drawn as solid in their Base Color), holdout

@@ -26,7 +26,7 @@ import time
 from . import _native, cli, job_motions
 
 CANCELLED_EXIT = 130
-# argv: the folder holding the core package, its name (as installed: 'toonsynth', or the add-on's 'core'),
+# argv: the folder holding the pipeline package, its name (toonsynth),
 # the module whose main(argv) runs, its arguments.
 _BOOTSTRAP = ("import importlib, sys; sys.path.insert(0, sys.argv[1]); "
               "sys.exit(importlib.import_module(sys.argv[2] + '.' + sys.argv[3]).main(sys.argv[4:]))")
