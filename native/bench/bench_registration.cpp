@@ -30,7 +30,7 @@ const Bone kBones[10] = {{"torso", 0, 2, -1, 0.075},       {"head", 2, 3, 0, 0.0
 struct Scene {
   PreparedPuppet pp;
   std::vector<cv::Mat> frame;
-  Joints source;
+  Points source;
 };
 
 Scene make_scene(int size) {
@@ -39,7 +39,7 @@ Scene make_scene(int size) {
   cv::RNG rng(7);
   std::vector<cv::Matx23d> motion(10);
   Scene s;
-  s.source = Joints::Constant(18, 2, std::numeric_limits<double>::quiet_NaN());
+  s.source = Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN());
   for (int l = 0; l < 10; ++l) {
     const Bone& b = kBones[l];
     const cv::Point2d a(kJoints[b.j0][0] * size, kJoints[b.j0][1] * size);

@@ -33,7 +33,7 @@ VotedFrames sampled_vote(const Scene& s) {
   v.residuals.resize(nl);
   v.exemplars.resize(nl);
   for (int l = 0; l < nl; ++l) {
-    const MeshVertices& rest = s.poser->layer(l).rest;
+    const Points& rest = s.poser->layer(l).rest;
     const Eigen::RowVector2d lo = rest.colwise().minCoeff(), hi = rest.colwise().maxCoeff();
     const cv::Rect crop = cv::Rect(cv::Point(int(lo.x()) - 2, int(lo.y()) - 2), cv::Point(int(hi.x()) + 3, int(hi.y()) + 3)) &
                           cv::Rect(0, 0, kSize, kSize);

@@ -18,13 +18,13 @@ constexpr int kSize = 1024, kVoted = 9, kCell = 12;
 struct Scene {
   std::unique_ptr<PuppetPoser> poser;
   VotedFrames vote;
-  MeshVertices target;
+  Points target;
   cv::Size size{kSize, kSize};
 };
 
 // The 18 canonical joints (in the pipeline's canonical order) of a standing figure in a 1024 x 1024 template.
-inline MeshVertices template_skeleton() {
-  MeshVertices j(18, 2);
+inline Points template_skeleton() {
+  Points j(18, 2);
   j << 512, 560, 512, 420, 512, 280, 512, 170,  // pelvis spine neck head
       432, 300, 400, 440, 390, 570,             // l shoulder elbow wrist
       592, 300, 624, 440, 634, 570,             // r shoulder elbow wrist
@@ -34,7 +34,7 @@ inline MeshVertices template_skeleton() {
 }
 
 // A lattice of roughly `half_width` around the segment a-b, in template space, with its texture.
-inline PuppetLayer limb(const MeshVertices& joints, int a, int b, double half_width, cv::Scalar colour) {
+inline PuppetLayer limb(const Points& joints, int a, int b, double half_width, cv::Scalar colour) {
   const Eigen::Vector2d p = joints.row(a).transpose(), q = joints.row(b).transpose();
   const Eigen::Vector2d lo = p.cwiseMin(q) - Eigen::Vector2d::Constant(half_width);
   const Eigen::Vector2d hi = p.cwiseMax(q) + Eigen::Vector2d::Constant(half_width);
@@ -57,14 +57,14 @@ inline PuppetLayer limb(const MeshVertices& joints, int a, int b, double half_wi
 }
 
 inline Scene make_scene() {
-  const MeshVertices joints = template_skeleton();
+  const Points joints = template_skeleton();
   const std::vector<int> parents = {-1, 0, 1, 2, 2, 4, 5, 2, 7, 8, 0, 10, 11, 12, 0, 14, 15, 16};
   std::vector<PuppetLayer> layers;
   const int bones[10][2] = {{0, 2}, {2, 3}, {4, 5}, {5, 6}, {7, 8}, {8, 9}, {10, 11}, {11, 12}, {14, 15}, {15, 16}};
   const double widths[10] = {90, 60, 32, 28, 32, 28, 40, 34, 40, 34};
   for (int l = 0; l < 10; ++l)
     layers.push_back(limb(joints, bones[l][0], bones[l][1], widths[l], cv::Scalar(40 + 20 * l, 200 - 15 * l, 120, 255)));
-  std::vector<LayerJunction> junctions = {{0, 1, {512, 280}, {512, 280}}, {0, 2, {432, 300}, {432, 300}},
+  std::vector<Junction> junctions = {{0, 1, {512, 280}, {512, 280}}, {0, 2, {432, 300}, {432, 300}},
                                           {2, 3, {400, 440}, {400, 440}}, {0, 4, {592, 300}, {592, 300}},
                                           {4, 5, {624, 440}, {624, 440}}, {0, 6, {462, 580}, {462, 580}},
                                           {6, 7, {452, 740}, {452, 740}}, {0, 8, {562, 580}, {562, 580}},
@@ -78,7 +78,7 @@ inline Scene make_scene() {
   s.vote.residuals.resize(10);
   s.vote.textures.resize(10);
   for (int k = 0; k < kVoted; ++k) {
-    MeshVertices src = joints;
+    Points src = joints;
     for (int j = 0; j < 18; ++j) src.row(j) += Eigen::RowVector2d(jitter(rng), jitter(rng));
     s.vote.source_joints.push_back(src);
     cv::Mat residual(kSize, kSize, CV_32FC2);
@@ -86,7 +86,7 @@ inline Scene make_scene() {
     cv::GaussianBlur(residual, residual, cv::Size(0, 0), 8);
     for (int l = 0; l < 10; ++l) {
       // P_d: the rest mesh, gently bent, carried into the source frame by the layer's bone frame.
-      MeshVertices bent = layers[l].rest;
+      Points bent = layers[l].rest;
       for (Eigen::Index v = 0; v < bent.rows(); ++v) bent(v, 0) += 4 * std::sin(bent(v, 1) / 40.0 + k);
       s.vote.meshes[l].push_back(s.poser->to_local(l, src).inverse().apply(bent));
       s.vote.residuals[l].push_back(residual);

@@ -24,14 +24,14 @@ void bind_blend(py::module_& m) {
           "translation", [](const Similarity2& s) { return py::make_tuple(s.translation.x(), s.translation.y()); },
           [](Similarity2& s, std::pair<double, double> t) { s.translation = Eigen::Vector2d(t.first, t.second); })
       .def(
-          "apply", [](const Similarity2& s, const py::array& p) { return array_from_vertices(s.apply(vertices_from_array(p, "points"))); },
+          "apply", [](const Similarity2& s, const py::array& p) { return array_from_points(s.apply(points_from_array(p, "points"))); },
           py::arg("points"), "Transform an (N, 2) float64 point array.")
       .def("inverse", &Similarity2::inverse);
 
   m.def(
       "fit_similarity",
       [](const py::array& from, const py::array& to, bool allow_scale) {
-        return fit_similarity(vertices_from_array(from, "from_points"), vertices_from_array(to, "to_points"), allow_scale);
+        return fit_similarity(points_from_array(from, "from_points"), points_from_array(to, "to_points"), allow_scale);
       },
       py::arg("from_points"), py::arg("to_points"), py::arg("allow_scale") = false,
       "Least-squares rigid (or similarity) transform mapping from_points (N, 2) onto to_points (N, 2).");
@@ -39,7 +39,7 @@ void bind_blend(py::module_& m) {
   py::class_<BlendSolver>(m, "BlendSolver",
                           "N-way ARAP interpolation of one layer's mesh (Baxter et al. 2009), prefactored once.")
       .def(py::init([](const py::array& rest, const py::array& triangles) {
-             return BlendSolver(vertices_from_array(rest, "rest"), triangles_from_array(triangles, "triangles"));
+             return BlendSolver(points_from_array(rest, "rest"), triangles_from_array(triangles, "triangles"));
            }),
            py::arg("rest"), py::arg("triangles"),
            "rest: (V, 2) float64 template-space vertices; triangles: (T, 3) int32.")
@@ -50,19 +50,19 @@ void bind_blend(py::module_& m) {
           "blend",
           [](const BlendSolver& s, const py::sequence& examples, const std::vector<double>& weights,
              const std::vector<Similarity2>& to_local, const py::object& example_triangles) {
-            std::vector<MeshVertices> ex = vertices_list(examples, "examples");
-            std::vector<MeshTriangles> tri;
+            std::vector<Points> ex = points_list(examples, "examples");
+            std::vector<Triangles> tri;
             if (!example_triangles.is_none()) {
               auto seq = example_triangles.cast<py::sequence>();
               for (size_t i = 0; i < seq.size(); ++i)
                 tri.push_back(triangles_from_array(seq[i].cast<py::array>(), "example_triangles[" + std::to_string(i) + "]"));
             }
-            MeshVertices out;
+            Points out;
             {
               py::gil_scoped_release nogil;
               out = s.blend(ex, weights, to_local, tri);
             }
-            return array_from_vertices(out);
+            return array_from_points(out);
           },
           py::arg("examples"), py::arg("weights"), py::arg("to_local") = std::vector<Similarity2>{},
           py::arg("example_triangles") = py::none(),
@@ -71,7 +71,7 @@ void bind_blend(py::module_& m) {
       .def(
           "rotation_stretch",
           [](const BlendSolver& s, const py::array& deformed) {
-            const MeshVertices v = vertices_from_array(deformed, "deformed");
+            const Points v = points_from_array(deformed, "deformed");
             if (v.rows() != s.num_vertices()) fail("deformed", "vertex count differs from the rest mesh");
             const auto split = s.rotation_stretch(v);
             py::array_t<double> angles(static_cast<py::ssize_t>(split.size()));

@@ -13,14 +13,6 @@ cv::Mat mat_view_from_array(const py::array& a, const std::string& name, int min
   return mat_view_from_array(a, name, min_channels, max_channels, keep.back());
 }
 
-Vertices vertices_from_array(const py::array& a, const std::string& name, py::ssize_t rows) {
-  auto arr = checked_f64(a, name, {rows, 2});
-  Vertices v(arr.shape(0), 2);
-  std::memcpy(v.data(), arr.data(), sizeof(double) * v.size());
-  check_coordinates(v.data(), v.size(), name);
-  return v;
-}
-
 Puppet puppet_from_python(int height, int width, const py::list& layers, const py::list& junctions, int joint_count) {
   Puppet p;
   p.height = height;
@@ -89,7 +81,7 @@ void bind_puppet(py::module_& m) {
       .def(
           "dense_map",
           [](const LatticeMesh& m, const py::array& deformed, const py::object& crop) {
-            Vertices d = vertices_from_array(deformed, "deformed", m.rest.rows());
+            Points d = points_from_array(deformed, "deformed", m.rest.rows());
             cv::Rect rect(0, 0, m.cell_of_pixel.cols, m.cell_of_pixel.rows);
             if (!crop.is_none()) {
               std::vector<int> c;
@@ -118,9 +110,9 @@ void bind_puppet(py::module_& m) {
       .def(
           "deform_points",
           [](const LatticeMesh& m, const py::array& deformed, const py::array& points) {
-            Vertices d = vertices_from_array(deformed, "deformed", m.rest.rows());
-            Vertices p = vertices_from_array(points, "points");
-            Vertices out(p.rows(), 2);
+            Points d = points_from_array(deformed, "deformed", m.rest.rows());
+            Points p = points_from_array(points, "points");
+            Points out(p.rows(), 2);
             for (Eigen::Index i = 0; i < p.rows(); ++i)
               out.row(i) = deform_point(m, d, locate(m, p.row(i).transpose())).transpose();
             return out;
@@ -134,7 +126,7 @@ void bind_puppet(py::module_& m) {
             if (img.depth() != CV_8U) fail("rgba", "must be uint8");
             if (img.size() != m.cell_of_pixel.size()) fail("rgba", "size differs from the mesh's layer");
             if (frame_h <= 0 || frame_w <= 0) fail("frame_h/frame_w", "must be positive");
-            Vertices d = vertices_from_array(deformed, "deformed", m.rest.rows());
+            Points d = points_from_array(deformed, "deformed", m.rest.rows());
             cv::Mat out;
             {
               py::gil_scoped_release nogil;

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "bind_common.hpp"
+#include "bind_mesh.hpp"
 #include "toonsynth/puppet.hpp"
 
 namespace toonsynth::bind {
@@ -16,9 +17,6 @@ namespace toonsynth::bind {
 // errors as mat_from_array.
 cv::Mat mat_view_from_array(const py::array& a, const std::string& name, int min_channels, int max_channels,
                             std::vector<py::array>& keep);
-
-// A V x 2 float64 array (V = rows, or any when rows < 0) as Vertices.
-Vertices vertices_from_array(const py::array& a, const std::string& name, py::ssize_t rows = -1);
 
 // A Puppet from (height, width, layers, junctions, joint_count); each layer a dict with "name",
 // "rgba" (H x W x 4 uint8), optional "labels" (H x W int32), "depth", "attachments" [(joint, x, y)];

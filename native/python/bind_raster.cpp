@@ -23,8 +23,8 @@ void bind_raster(py::module_& m) {
       [](const py::array& rest, const py::array& triangles, const py::array& deformed, const std::vector<int>& grid,
          const py::object& field, std::pair<int, int> field_origin) {
         if (grid.size() != 4) fail("grid", "is (x, y, width, height)");
-        MeshVertices r = vertices_from_array(rest, "rest"), d = vertices_from_array(deformed, "deformed");
-        MeshTriangles t = triangles_from_array(triangles, "triangles");
+        Points r = points_from_array(rest, "rest"), d = points_from_array(deformed, "deformed");
+        Triangles t = triangles_from_array(triangles, "triangles");
         cv::Mat f = field.is_none() ? cv::Mat() : mat_from_array(field.cast<py::array>(), "field", 2, 2);
         cv::Mat out;
         {

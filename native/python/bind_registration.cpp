@@ -9,22 +9,14 @@ namespace toonsynth::bind {
 
 namespace {
 
-Joints joints_from_array(const py::array& a, const std::string& name, int joint_count) {
-  auto arr = checked_f64(a, name, {joint_count, 2});
-  Joints j(joint_count, 2);
-  std::memcpy(j.data(), arr.data(), sizeof(double) * j.size());
-  check_coordinates(j.data(), j.size(), name, /*allow_nan=*/true);
-  return j;  // NaN rows are allowed: a joint the frame lacks
-}
-
-std::vector<Vertices> deformed_from_list(const PreparedPuppet& pp, const py::list& list, const std::string& name) {
+std::vector<Points> deformed_from_list(const PreparedPuppet& pp, const py::list& list, const std::string& name) {
   if (list.size() != pp.meshes.size())
     fail(name, "expected " + std::to_string(pp.meshes.size()) + " vertex arrays (one per layer), got " +
                    std::to_string(list.size()));
-  std::vector<Vertices> out;
+  std::vector<Points> out;
   for (size_t l = 0; l < list.size(); ++l)
-    out.push_back(vertices_from_array(list[l].cast<py::array>(), name + "[" + std::to_string(l) + "]",
-                                      pp.meshes[l].rest.rows()));
+    out.push_back(points_from_array(list[l].cast<py::array>(), name + "[" + std::to_string(l) + "]",
+                                    pp.meshes[l].rest.rows()));
   return out;
 }
 
@@ -71,10 +63,12 @@ void bind_registration(py::module_& m) {
                                return names;
                              })
       .def_property_readonly("joint_count", [](const PreparedPuppet& pp) { return pp.puppet.joint_count; })
+      .def_property_readonly("template_joints", [](const PreparedPuppet& pp) { return template_joints(pp.puppet); },
+                             "(J, 2) float64: each joint at the mean of the attachment points on it, NaN where none")
       .def(
           "initial_deformation",
           [](const PreparedPuppet& pp, const py::array& source_joints) {
-            return initial_deformation(pp, joints_from_array(source_joints, "source_joints", pp.puppet.joint_count));
+            return initial_deformation(pp, points_from_array(source_joints, "source_joints", pp.puppet.joint_count, /*allow_nan=*/true));
           },
           py::arg("source_joints"), "Per-layer similarity start from the attachments onto S_o(i)")
       .def(
@@ -121,8 +115,8 @@ void bind_registration(py::module_& m) {
               auto pos = t[2].cast<std::pair<double, double>>();
               pin_list.push_back({t[0].cast<int>(), t[1].cast<int>(), checked_point(pos.first, pos.second, "pins")});
             }
-            const Joints so = joints_from_array(source_joints, "source_joints", pp.puppet.joint_count);
-            std::vector<Vertices> start;
+            const Points so = points_from_array(source_joints, "source_joints", pp.puppet.joint_count, /*allow_nan=*/true);
+            std::vector<Points> start;
             if (!init.is_none()) start = deformed_from_list(pp, init.cast<py::list>(), "init");
             Progress prog = make_progress(progress, cancel);
             FrameRegistration r;

@@ -47,10 +47,10 @@ inline Skeleton2D make_skeleton(const std::vector<int>& parents, const std::opti
 }
 
 // A matrix argument of the given shape (-1 = any) as Eigen, row-major copy.
-inline Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> matrix_arg(
+inline Frames matrix_arg(
     const py::array& a, const std::string& name, py::ssize_t rows, py::ssize_t cols) {
   auto c = checked_f64(a, name, {rows, cols});
-  return Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(c.data(), a.shape(0),
+  return Eigen::Map<const Frames>(c.data(), a.shape(0),
                                                                                                  a.shape(1));
 }
 
@@ -92,16 +92,16 @@ inline ApplyOptions apply_options_arg(const std::string& length_mode, double roo
   return o;
 }
 
-inline py::array_t<double> array_from_matrix(const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>& m) {
+inline py::array_t<double> array_from_matrix(const Frames& m) {
   py::array_t<double> out({m.rows(), m.cols()});
-  Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(out.mutable_data(), m.rows(), m.cols()) = m;
+  Eigen::Map<Frames>(out.mutable_data(), m.rows(), m.cols()) = m;
   return out;
 }
 
 // Per-frame pose differences <-> dict of arrays d_root (F, 2), d_length, length_ratio, d_angle (F, J).
 inline py::dict dict_from_differences(const std::vector<PoseDifference>& diffs, int J) {
   const Eigen::Index F = static_cast<Eigen::Index>(diffs.size());
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> root(F, 2), len(F, J), ratio(F, J), ang(F, J);
+  Frames root(F, 2), len(F, J), ratio(F, J), ang(F, J);
   for (Eigen::Index f = 0; f < F; ++f) {
     root.row(f) = diffs[f].d_root.transpose();
     len.row(f) = diffs[f].d_length.transpose();

@@ -22,17 +22,14 @@ void bind_target_frame(py::module_& m) {
              const int nl = p.num_layers();
              if (int(frame_layers.size()) != nl || int(deformed.size()) != nl || int(crops.size()) != nl)
                fail("PaintedFrame", "needs frame_layers, deformed and crops for each of the puppet's " + std::to_string(nl) + " layers");
-             std::vector<MeshVertices> meshes = vertices_list(deformed, "deformed");
+             std::vector<Points> meshes = points_list(deformed, "deformed");
              std::vector<cv::Mat> fields;
              if (!residuals.is_none()) fields = image_list(residuals.cast<py::sequence>(), "residuals", 2, 2);
-             if (!fields.empty() && int(fields.size()) != nl) fail("residuals", "needs one field per layer");
              std::vector<cv::Rect> rects;
              for (size_t l = 0; l < crops.size(); ++l) {
                auto r = crops[l].cast<std::vector<int>>();
                if (r.size() != 4 || r[2] <= 0 || r[3] <= 0) fail("crops", "entries are (x, y, width, height), positive size");
                rects.emplace_back(r[0], r[1], r[2], r[3]);
-               if (!fields.empty() && fields[l].size() != rects.back().size())
-                 fail("residuals[" + std::to_string(l) + "]", "must have the crop's size");
              }
              std::vector<py::array> keep;  // the arrays the views below read, alive for the call
              std::vector<cv::Mat> images(nl), labels(nl);
@@ -42,22 +39,16 @@ void bind_target_frame(py::module_& m) {
                if (int(label_seq.size()) != nl) fail("frame_labels", "needs one entry (or None) per layer");
              }
              for (int l = 0; l < nl; ++l) {
-               const std::string name = "frame_layers[" + std::to_string(l) + "]";
                keep.emplace_back();
-               images[l] = mat_view_from_array(frame_layers[l].cast<py::array>(), name, 4, 4, keep.back());
-               if (images[l].size() != images[0].size()) fail(name, "size differs from layer 0");
+               images[l] = mat_view_from_array(frame_layers[l].cast<py::array>(), "frame_layers[" + std::to_string(l) + "]",
+                                               4, 4, keep.back());
                if (frame_labels.is_none() || label_seq[l].is_none()) continue;
-               const std::string lname = "frame_labels[" + std::to_string(l) + "]";
                keep.emplace_back();
-               labels[l] = mat_view_from_array(label_seq[l].cast<py::array>(), lname, 1, 1, keep.back());
-               if (labels[l].size() != images[l].size()) fail(lname, "must be an (H, W) map of the layer image's size");
+               labels[l] = mat_view_from_array(label_seq[l].cast<py::array>(), "frame_labels[" + std::to_string(l) + "]",
+                                               1, 1, keep.back());
              }
-             auto out = std::make_shared<PaintedFrame>();
              py::gil_scoped_release nogil;
-             for (int l = 0; l < nl; ++l)
-               out->layers.push_back(exemplar_layer(p.layer(l), images[l], labels[l], meshes[l], rects[l],
-                                                    fields.empty() ? cv::Mat() : fields[l]));
-             return out;
+             return std::make_shared<PaintedFrame>(painted_frame(p, images, labels, meshes, rects, fields));
            }),
            py::arg("poser"), py::arg("frame_layers"), py::arg("deformed"), py::arg("residuals"), py::arg("crops"),
            py::arg("frame_labels") = py::none(),
@@ -98,9 +89,9 @@ void bind_target_frame(py::module_& m) {
             vote.crops.emplace_back(r[0], r[1], r[2], r[3]);
           }
         vote.weights = weights;
-        vote.source_joints = vertices_list(source_joints, "source_joints");
+        vote.source_joints = points_list(source_joints, "source_joints");
         for (size_t l = 0; l < meshes.size(); ++l)
-          vote.meshes.push_back(vertices_list(meshes[l].cast<py::sequence>(), "meshes[" + std::to_string(l) + "]"));
+          vote.meshes.push_back(points_list(meshes[l].cast<py::sequence>(), "meshes[" + std::to_string(l) + "]"));
         if (!residuals.is_none())
           for (auto r : residuals.cast<py::sequence>()) vote.residuals.push_back(image_list(r.cast<py::sequence>(), "residuals", 2, 2));
         if (!textures.is_none())
@@ -110,7 +101,7 @@ void bind_target_frame(py::module_& m) {
         o.size = cv::Size(size.first, size.second);
         o.sigma_space = sigma_space;
         o.draw_order = draw_order;
-        MeshVertices target = vertices_from_array(target_joints, "target_joints");
+        Points target = points_from_array(target_joints, "target_joints");
         Progress prog = make_progress(progress, cancel);
         TargetGuides g;
         {
@@ -119,7 +110,7 @@ void bind_target_frame(py::module_& m) {
         }
         py::dict out = result_dict(g.render);
         py::list posed;
-        for (const auto& v : g.posed) posed.append(array_from_vertices(v));
+        for (const auto& v : g.posed) posed.append(array_from_points(v));
         out["posed"] = posed;
         out["seg"] = array_from_mat(g.seg);
         out["app"] = array_from_mat(g.app);

@@ -33,9 +33,9 @@ Eigen::Vector2d Similarity2::apply(const Eigen::Vector2d& p) const {
   return scale * (rotation(angle) * p) + translation;
 }
 
-MeshVertices Similarity2::apply(const MeshVertices& v) const {
+Points Similarity2::apply(const Points& v) const {
   const Eigen::Matrix2d m = scale * rotation(angle);
-  MeshVertices out(v.rows(), 2);
+  Points out(v.rows(), 2);
   for (Eigen::Index i = 0; i < v.rows(); ++i) out.row(i) = (m * v.row(i).transpose() + translation).transpose();
   return out;
 }
@@ -48,7 +48,7 @@ Similarity2 Similarity2::inverse() const {
   return inv;
 }
 
-Similarity2 fit_similarity(const MeshVertices& from, const MeshVertices& to, bool allow_scale) {
+Similarity2 fit_similarity(const Points& from, const Points& to, bool allow_scale) {
   if (from.rows() != to.rows()) throw bad("fit_similarity", "point counts differ");
   std::vector<int> rows;
   for (Eigen::Index i = 0; i < from.rows(); ++i)
@@ -89,7 +89,7 @@ void check_blend_weights(const std::vector<double>& weights, const char* name) {
     throw bad(name, "weights sum to " + std::to_string(sum) + ", they must sum to 1 (normalise the vote)");
 }
 
-BlendSolver::BlendSolver(const MeshVertices& rest, const MeshTriangles& triangles)
+BlendSolver::BlendSolver(const Points& rest, const Triangles& triangles)
     : rest_(rest), triangles_(triangles) {
   const int nv = static_cast<int>(rest.rows()), nt = static_cast<int>(triangles.rows());
   if (nv == 0 || nt == 0) throw bad("mesh", "empty mesh (no vertices or no triangles)");
@@ -162,7 +162,7 @@ BlendSolver::BlendSolver(const MeshVertices& rest, const MeshTriangles& triangle
   for (int t = 0; t < nt; ++t) triangle_component_[t] = vertex_component_[triangles(t, 0)];
 }
 
-std::vector<Eigen::Matrix2d> BlendSolver::gradients(const MeshVertices& deformed) const {
+std::vector<Eigen::Matrix2d> BlendSolver::gradients(const Points& deformed) const {
   std::vector<Eigen::Matrix2d> out(triangles_.rows());
   for (Eigen::Index t = 0; t < triangles_.rows(); ++t) {
     Eigen::Matrix2d e;
@@ -173,7 +173,7 @@ std::vector<Eigen::Matrix2d> BlendSolver::gradients(const MeshVertices& deformed
   return out;
 }
 
-std::vector<TriangleRotationStretch> BlendSolver::rotation_stretch(const MeshVertices& deformed) const {
+std::vector<TriangleRotationStretch> BlendSolver::rotation_stretch(const Points& deformed) const {
   const std::vector<Eigen::Matrix2d> a = gradients(deformed);
   const int nt = num_triangles();
   std::vector<TriangleRotationStretch> out(nt);
@@ -212,10 +212,10 @@ Eigen::MatrixXd BlendSolver::gradient_rhs(const std::vector<Eigen::Matrix2d>& ta
   return divergence_ * rows;
 }
 
-MeshVertices BlendSolver::solve(const std::vector<Eigen::Matrix2d>& target, const MeshVertices& guess) const {
+Points BlendSolver::solve(const std::vector<Eigen::Matrix2d>& target, const Points& guess) const {
   Eigen::MatrixXd rhs = gradient_rhs(target) + regularisation_ * Eigen::MatrixXd(guess);
   Eigen::MatrixXd x = factor_->solve(rhs);
-  return MeshVertices(x);
+  return Points(x);
 }
 
 std::pair<int, Eigen::Vector3d> BlendSolver::locate(const Eigen::Vector2d& p) const {
@@ -236,9 +236,9 @@ std::pair<int, Eigen::Vector3d> BlendSolver::locate(const Eigen::Vector2d& p) co
   return {best, best_w};
 }
 
-MeshVertices BlendSolver::blend(const std::vector<MeshVertices>& examples, const std::vector<double>& weights,
+Points BlendSolver::blend(const std::vector<Points>& examples, const std::vector<double>& weights,
                                 const std::vector<Similarity2>& to_local,
-                                const std::vector<MeshTriangles>& example_triangles) const {
+                                const std::vector<Triangles>& example_triangles) const {
   if (examples.empty()) throw bad("examples", "empty vote (no source frames to blend)");
   if (weights.size() != examples.size())
     throw bad("weights", "has " + std::to_string(weights.size()) + " entries for " +
@@ -261,7 +261,7 @@ MeshVertices BlendSolver::blend(const std::vector<MeshVertices>& examples, const
                                        example_triangles[k] != triangles_))
       throw bad("example_triangles[" + std::to_string(k) + "]", "differs from the rest triangles (different topology)");
   }
-  std::vector<MeshVertices> local(ne);
+  std::vector<Points> local(ne);
   for (int k = 0; k < ne; ++k) local[k] = to_local.empty() ? examples[k] : to_local[k].apply(examples[k]);
 
   std::vector<std::vector<TriangleRotationStretch>> split(ne);
@@ -295,9 +295,9 @@ MeshVertices BlendSolver::blend(const std::vector<MeshVertices>& examples, const
     }
     target[t] = rotation(angle) * stretch;
   }
-  MeshVertices guess = MeshVertices::Zero(nv, 2);
+  Points guess = Points::Zero(nv, 2);
   for (int k = 0; k < ne; ++k) guess += weights[k] * local[k];
-  MeshVertices out = solve(target, guess);
+  Points out = solve(target, guess);
 
   // Translation: each component's centroid goes to the weighted mean of the examples' centroids,
   // which is the centroid of the linear blend `guess`.

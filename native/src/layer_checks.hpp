@@ -26,7 +26,7 @@ inline void check_sublabel_range(const cv::Mat& sublabels, const std::string& na
   if (hi > 14) throw bad(name, "sub-label " + std::to_string(int(hi)) + " outside 0..14 (label palette)");
 }
 
-inline cv::Rect mesh_roi(const MeshVertices& v, cv::Size canvas, int margin) {
+inline cv::Rect mesh_roi(const Points& v, cv::Size canvas, int margin) {
   const Eigen::RowVector2d lo = v.colwise().minCoeff(), hi = v.colwise().maxCoeff();
   cv::Rect r(cv::Point(int(std::floor(lo.x())) - margin, int(std::floor(lo.y())) - margin),
              cv::Point(int(std::ceil(hi.x())) + margin, int(std::ceil(hi.y())) + margin));

@@ -439,8 +439,8 @@ void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::
     }
   }
   for (int f = 0; f < F; ++f) {
-    const JointPositions before = frame_positions(stylized, f);
-    JointPositions x = before;
+    const Points before = frame_positions(stylized, f);
+    Points x = before;
     std::vector<bool> moved(skeleton.joint_count(), false);
     for (int l = 0; l < L; ++l) {
       const double s = pull[l][f];
@@ -459,7 +459,7 @@ void keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const std::
       x.row(g.toe) = ankle + foot * toe_dir;
       moved[g.knee] = moved[g.ankle] = moved[g.toe] = true;
     }
-    // Joints hanging off the moved chain joints keep their lengths and relative angles.
+    // Points hanging off the moved chain joints keep their lengths and relative angles.
     const Pose2D old_pose = pose_from_positions(skeleton, before);
     Pose2D pose = pose_from_positions(skeleton, x);
     for (int j = 1; j < skeleton.joint_count(); ++j)

@@ -12,12 +12,33 @@ namespace toonsynth {
 using namespace layer_checks;
 namespace {
 
-bool finite_row(const MeshVertices& m, int r) { return r >= 0 && r < m.rows() && m.row(r).allFinite(); }
+bool finite_row(const Points& m, int r) { return r >= 0 && r < m.rows() && m.row(r).allFinite(); }
+
+// The prepared puppet's layers as the poser keeps them: lattice meshes, attachments, the template
+// image (shared, not copied) and the sub-labels as the label palette's 0..14.
+std::vector<PuppetLayer> posable_layers(const PreparedPuppet& prepared) {
+  const std::vector<Layer>& layers = prepared.puppet.layers;
+  if (prepared.meshes.size() != layers.size()) throw bad("prepared", "needs one lattice mesh per layer");
+  std::vector<PuppetLayer> out;
+  for (size_t l = 0; l < layers.size(); ++l) {
+    PuppetLayer p{prepared.meshes[l].rest, prepared.meshes[l].triangles, layers[l].attachments, layers[l].rgba, cv::Mat()};
+    if (!layers[l].labels.empty()) {
+      double lo, hi;
+      cv::minMaxLoc(layers[l].labels, &lo, &hi);
+      if (hi > 14)
+        throw bad("layer '" + layers[l].name + "'", "at most 14 sub-labels are supported, got " + std::to_string(int(hi)));
+      if (lo < 0) throw bad("layer '" + layers[l].name + "'", "sub-label " + std::to_string(int(lo)) + " is negative");
+      layers[l].labels.convertTo(p.sublabels, CV_8U);
+    }
+    out.push_back(std::move(p));
+  }
+  return out;
+}
 
 }  // namespace
 
-Similarity2 layer_frame(const std::vector<LayerAttachment>& attachments, const MeshVertices& template_joints,
-                        const MeshVertices& joints, const std::vector<int>& parents, bool allow_scale) {
+Similarity2 layer_frame(const std::vector<Attachment>& attachments, const Points& template_joints,
+                        const Points& joints, const std::vector<int>& parents, bool allow_scale) {
   if (attachments.empty()) throw bad("attachments", "a layer needs at least one attached joint");
   const int nj = static_cast<int>(template_joints.rows());
   if (joints.rows() != nj) throw bad("joints", "has " + std::to_string(joints.rows()) + " joints, the puppet has " + std::to_string(nj));
@@ -45,7 +66,7 @@ Similarity2 layer_frame(const std::vector<LayerAttachment>& attachments, const M
       to.push_back(joints.row(helper).transpose());
     }
   }
-  MeshVertices f(from.size(), 2), t(to.size(), 2);
+  Points f(from.size(), 2), t(to.size(), 2);
   for (size_t i = 0; i < from.size(); ++i) {
     f.row(i) = from[i].transpose();
     t.row(i) = to[i].transpose();
@@ -53,8 +74,12 @@ Similarity2 layer_frame(const std::vector<LayerAttachment>& attachments, const M
   return fit_similarity(f, t, allow_scale);
 }
 
-PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunction> junctions,
-                         MeshVertices template_joints, std::vector<int> parents, PoseOptions options)
+PuppetPoser::PuppetPoser(const PreparedPuppet& prepared, std::vector<int> parents, PoseOptions options)
+    : PuppetPoser(posable_layers(prepared), prepared.puppet.junctions, template_joints(prepared.puppet), std::move(parents),
+                  options) {}
+
+PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<Junction> junctions,
+                         Points template_joints, std::vector<int> parents, PoseOptions options)
     : layers_(std::move(layers)),
       junctions_(std::move(junctions)),
       template_joints_(std::move(template_joints)),
@@ -91,7 +116,7 @@ PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunct
     }
   }
   for (size_t j = 0; j < junctions_.size(); ++j) {
-    const LayerJunction& jn = junctions_[j];
+    const Junction& jn = junctions_[j];
     if (jn.layer_a < 0 || jn.layer_a >= nl || jn.layer_b < 0 || jn.layer_b >= nl || jn.layer_a == jn.layer_b)
       throw bad("junctions[" + std::to_string(j) + "]", "must join two different existing layers");
     auto [ta, wa] = layers_data_[jn.layer_a].solver.locate(jn.point_a);
@@ -101,7 +126,7 @@ PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunct
   // Pose system per layer: L + soft constraint rows (+ a tiny proximal term for unconstrained parts).
   for (int l = 0; l < nl; ++l) {
     LayerData& d = layers_data_[l];
-    const MeshTriangles& tri = layers_[l].triangles;
+    const Triangles& tri = layers_[l].triangles;
     Eigen::SparseMatrix<double> system = d.solver.laplacian();
     const int nv = static_cast<int>(system.rows());
     const double mean_diag = system.diagonal().sum() / nv;
@@ -125,19 +150,19 @@ PuppetPoser::PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunct
   }
 }
 
-Similarity2 PuppetPoser::to_local(int l, const MeshVertices& joints) const {
+Similarity2 PuppetPoser::to_local(int l, const Points& joints) const {
   return layer_frame(layers_[l].attachments, template_joints_, joints, parents_, options_.allow_scale).inverse();
 }
 
-Eigen::Vector2d PuppetPoser::point_on(int l, const Constraint& c, const MeshVertices& v) const {
-  const MeshTriangles& tri = layers_[l].triangles;
+Eigen::Vector2d PuppetPoser::point_on(int l, const Constraint& c, const Points& v) const {
+  const Triangles& tri = layers_[l].triangles;
   Eigen::Vector2d p = Eigen::Vector2d::Zero();
   for (int k = 0; k < 3; ++k) p += c.weights[k] * v.row(tri(c.triangle, k)).transpose();
   return p;
 }
 
-PoseOffsets PuppetPoser::blend_offsets(const std::vector<std::vector<MeshVertices>>& meshes,
-                                       const std::vector<MeshVertices>& source_joints,
+PoseOffsets PuppetPoser::blend_offsets(const std::vector<std::vector<Points>>& meshes,
+                                       const std::vector<Points>& source_joints,
                                        const std::vector<double>& weights) const {
   const int nl = num_layers();
   const size_t ne = weights.size();
@@ -175,8 +200,8 @@ PoseOffsets PuppetPoser::blend_offsets(const std::vector<std::vector<MeshVertice
   return out;
 }
 
-std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& local,
-                                            const MeshVertices& target_joints, const PoseOffsets* offsets) const {
+std::vector<Points> PuppetPoser::pose(const std::vector<Points>& local,
+                                            const Points& target_joints, const PoseOffsets* offsets) const {
   const int nl = num_layers();
   if (int(local.size()) != nl)
     throw bad("local", "has " + std::to_string(local.size()) + " meshes for " + std::to_string(nl) + " layers");
@@ -186,7 +211,7 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
                                                         std::to_string(layers_[l].rest.rows()) + " vertices");
   if (offsets && (int(offsets->attachments.size()) != nl || offsets->junctions.size() != junctions_.size()))
     throw bad("offsets", "need one entry per layer attachment and per junction");
-  std::vector<MeshVertices> v(nl);
+  std::vector<Points> v(nl);
   std::vector<std::vector<Eigen::Matrix2d>> shape(nl);
   std::vector<Eigen::Matrix2d> frame_linear(nl);  // bone frame on the target skeleton, without translation
   for (int l = 0; l < nl; ++l) {
@@ -215,7 +240,7 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
     // Serial: a layer's solve takes ~0.1 ms, less than an OpenMP barrier on a busy machine.
     for (int l = 0; l < nl; ++l) {
       const LayerData& d = layers_data_[l];
-      const MeshTriangles& tri = layers_[l].triangles;
+      const Triangles& tri = layers_[l].triangles;
       // Local step: per triangle the rotation that best maps the kept shape onto the current one.
       std::vector<Eigen::Matrix2d> current = d.solver.gradients(v[l]);
       for (size_t t = 0; t < current.size(); ++t) {
@@ -235,7 +260,7 @@ std::vector<MeshVertices> PuppetPoser::pose(const std::vector<MeshVertices>& loc
         if (junctions_[j].layer_a == l) pull(junction_constraints_[j].first, d.junction_lambda, mid[j] + 0.5 * gap[j]);
         if (junctions_[j].layer_b == l) pull(junction_constraints_[j].second, d.junction_lambda, mid[j] - 0.5 * gap[j]);
       }
-      v[l] = MeshVertices(Eigen::MatrixXd(d.factor->solve(rhs)));
+      v[l] = Points(Eigen::MatrixXd(d.factor->solve(rhs)));
     }
   }
   return v;

@@ -87,6 +87,21 @@ void validate_puppet(const Puppet& p) {
   }
 }
 
+Points template_joints(const Puppet& puppet) {
+  Points out = Points::Constant(puppet.joint_count, 2, std::numeric_limits<double>::quiet_NaN());
+  std::vector<int> count(puppet.joint_count, 0);
+  for (const Layer& l : puppet.layers)
+    for (const Attachment& a : l.attachments) {
+      if (a.joint < 0 || a.joint >= puppet.joint_count) continue;  // validate_puppet names these
+      // The first point is taken as it is, the others added in order: the mean of the points as listed.
+      if (count[a.joint]++ == 0) out.row(a.joint) = a.point.transpose();
+      else out.row(a.joint) += a.point.transpose();
+    }
+  for (int j = 0; j < puppet.joint_count; ++j)
+    if (count[j] > 0) out.row(j) /= double(count[j]);
+  return out;
+}
+
 LatticeMesh build_lattice_mesh(const cv::Mat& rgba, int cell_size, int dilate_px, const std::string& name) {
   if (rgba.type() != CV_8UC4) bad("layer '" + name + "': image must be 8-bit RGBA");
   cv::Mat mask = alpha_mask(rgba);
@@ -192,7 +207,7 @@ CellPoint locate(const LatticeMesh& mesh, const Eigen::Vector2d& p) {
   return at;
 }
 
-Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Vertices& d, const CellPoint& at) {
+Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Points& d, const CellPoint& at) {
   const auto c = mesh.cells.row(at.cell);
   const double u = at.u, v = at.v;
   return ((1 - u) * (1 - v) * d.row(c(0)) + u * (1 - v) * d.row(c(1)) + u * v * d.row(c(2)) +
@@ -200,11 +215,11 @@ Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Vertices& d, const C
       .transpose();
 }
 
-cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& d) {
+cv::Mat dense_map(const LatticeMesh& mesh, const Points& d) {
   return dense_map(mesh, d, cv::Rect(0, 0, mesh.cell_of_pixel.cols, mesh.cell_of_pixel.rows));
 }
 
-cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& d, const cv::Rect& crop) {
+cv::Mat dense_map(const LatticeMesh& mesh, const Points& d, const cv::Rect& crop) {
   if (d.rows() != mesh.rest.rows()) bad("dense_map: deformed vertices do not match the mesh");
   const cv::Mat& cp = mesh.cell_of_pixel;
   if (crop.empty() || (crop & cv::Rect(0, 0, cp.cols, cp.rows)) != crop)
@@ -230,7 +245,7 @@ cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& d, const cv::Rect& cr
   return map;
 }
 
-cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Vertices& d, int frame_h, int frame_w) {
+cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Points& d, int frame_h, int frame_w) {
   if (d.rows() != mesh.rest.rows()) bad("render_layer: deformed vertices do not match the mesh");
   if (rgba.type() != CV_8UC4) bad("render_layer: image must be 8-bit RGBA");
   // Premultiplied float copy so bilinear sampling does not bleed colour from transparent pixels.

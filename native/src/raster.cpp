@@ -94,7 +94,7 @@ namespace {
 class TriangleLocator {
  public:
   static constexpr int kReach = 32;
-  TriangleLocator(const MeshVertices& rest, const MeshTriangles& triangles) : rest_(rest), tri_(triangles) {
+  TriangleLocator(const Points& rest, const Triangles& triangles) : rest_(rest), tri_(triangles) {
     const Eigen::RowVector2d lo = rest.colwise().minCoeff(), hi = rest.colwise().maxCoeff();
     box_ = cv::Rect(cv::Point(int(std::floor(lo.x())) - 1 - kReach, int(std::floor(lo.y())) - 1 - kReach),
                     cv::Point(int(std::ceil(hi.x())) + 2 + kReach, int(std::ceil(hi.y())) + 2 + kReach));
@@ -167,15 +167,15 @@ class TriangleLocator {
     const Eigen::Vector2d b = inverse_[t] * (p - rest_.row(tri_(t, 0)).transpose());
     w = Eigen::Vector3d(1 - b.x() - b.y(), b.x(), b.y());
   }
-  const MeshVertices& rest_;
-  const MeshTriangles& tri_;
+  const Points& rest_;
+  const Triangles& tri_;
   std::vector<Eigen::Matrix2d> inverse_;
   cv::Rect box_;
   cv::Mat ids_;      // the triangle holding each pixel centre, -1 off the mesh
   cv::Mat nearest_;  // the nearest triangle within kReach px, -1 beyond
 };
 
-void composed_map_into(const TriangleLocator& locator, const MeshTriangles& triangles, const MeshVertices& deformed,
+void composed_map_into(const TriangleLocator& locator, const Triangles& triangles, const Points& deformed,
                        cv::Rect grid, const cv::Mat& field, cv::Point field_origin, cv::Mat& out) {
   out.create(grid.size(), CV_32FC2);
   const float nan = std::numeric_limits<float>::quiet_NaN();
@@ -198,7 +198,7 @@ void composed_map_into(const TriangleLocator& locator, const MeshTriangles& tria
   }
 }
 
-void check_mesh(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
+void check_mesh(const Points& rest, const Triangles& triangles, const Points& deformed,
                 const std::string& name) {
   if (deformed.rows() != rest.rows() || !deformed.allFinite())
     throw bad(name, "posed mesh must be finite with the rest mesh's " + std::to_string(rest.rows()) + " vertices");
@@ -223,7 +223,7 @@ struct LayerImage {
 };
 
 void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
-  const MeshTriangles& tri = *L.triangles;
+  const Triangles& tri = *L.triangles;
   const cv::Rect grid = L.grid.empty() ? mesh_roi(*L.rest, cv::Size(1 << 20, 1 << 20), 1) : L.grid;
   const TriangleLocator locator(*L.rest, tri);
   cv::Mat map;
@@ -370,7 +370,7 @@ void draw_layer(const LayerDraw& L, cv::Size size, LayerImage& img) {
 
 }  // namespace
 
-cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
+cv::Mat composed_map(const Points& rest, const Triangles& triangles, const Points& deformed,
                      cv::Rect grid, const cv::Mat& field, cv::Point field_origin) {
   check_mesh(rest, triangles, deformed, "deformed");
   if (grid.width <= 0 || grid.height <= 0) throw bad("grid", "must be a non-empty rectangle");
@@ -382,7 +382,7 @@ cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, c
 }
 
 ExemplarLayer exemplar_layer(const PuppetLayer& layer, const cv::Mat& frame_layer, const cv::Mat& frame_sublabels,
-                             const MeshVertices& deformed, cv::Rect crop, const cv::Mat& field) {
+                             const Points& deformed, cv::Rect crop, const cv::Mat& field) {
   check_rgba(frame_layer, "frame_layer");
   if (!frame_sublabels.empty() && (frame_sublabels.channels() != 1 || frame_sublabels.size() != frame_layer.size()))
     throw bad("frame_sublabels", "must be one channel, the size of the frame layer");

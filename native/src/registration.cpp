@@ -52,7 +52,7 @@ cv::Vec4f bilinear(const cv::Mat& img, double fx, double fy) {
 }
 
 // Bilinear Jacobian of a cell's map at one of its corners, per template pixel.
-Eigen::Matrix2d corner_jacobian(const LatticeMesh& mesh, const Vertices& d, int cell, int corner) {
+Eigen::Matrix2d corner_jacobian(const LatticeMesh& mesh, const Points& d, int cell, int corner) {
   const auto c = mesh.cells.row(cell);
   const Eigen::Vector2d p0 = d.row(c(0)).transpose(), p1 = d.row(c(1)).transpose(), p2 = d.row(c(2)).transpose(),
                         p3 = d.row(c(3)).transpose();
@@ -245,7 +245,7 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
   return t;
 }
 
-void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
+void apply_pins(std::vector<Points>& d, const std::vector<Pin>& pins) {
   for (const Pin& p : pins) d[p.layer].row(p.vertex) = p.position.transpose();
 }
 
@@ -253,7 +253,7 @@ void apply_pins(std::vector<Vertices>& d, const std::vector<Pin>& pins) {
 // to the pixel-count-weighted mean of its cells' goals. Serial: it is cheap next to the push, and
 // a parallel region per pass per layer costs more in barriers than it saves on a busy machine.
 void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, const Eigen::Matrix2d& shape,
-                Vertices& d, const std::vector<char>* only = nullptr) {
+                Points& d, const std::vector<char>* only = nullptr) {
   const int nc = static_cast<int>(mesh.cells.rows());
   std::vector<Eigen::Vector2d> goal(4 * nc);
   for (int c = 0; c < nc; ++c) {
@@ -291,7 +291,7 @@ void regularize(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>*
 }
 
 // Cells with a flipped (or degenerate) triangle: signed area <= 0 in y-down coordinates.
-std::vector<int> flipped_cells(const LatticeMesh& mesh, const Vertices& d) {
+std::vector<int> flipped_cells(const LatticeMesh& mesh, const Points& d) {
   std::vector<int> out;
   auto area = [&](int a, int b, int c) {
     const Eigen::Vector2d p = d.row(a).transpose(), q = d.row(b).transpose(), r = d.row(c).transpose();
@@ -308,7 +308,7 @@ std::vector<int> flipped_cells(const LatticeMesh& mesh, const Vertices& d) {
 // cells around them (their vertices' other cells), the rest of the lattice held, until no cell is
 // flipped or `passes` run out. A lattice without flips is left exactly as it is.
 void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* vertex_cells, const Eigen::Matrix2d& shape,
-              Vertices& d, int passes, const std::vector<int>& pinned) {
+              Points& d, int passes, const std::vector<int>& pinned) {
   const int nv = static_cast<int>(d.rows());
   for (int pass = 0; pass < passes; ++pass) {
     const std::vector<int> bad_cells = flipped_cells(mesh, d);
@@ -331,7 +331,7 @@ void untangle(const LatticeMesh& mesh, const std::vector<std::pair<int, int>>* v
 }
 
 // Moves a located point of a mesh by delta: the least-norm change of its cell's corners.
-void move_point(const LatticeMesh& mesh, Vertices& d, const CellPoint& at, const Eigen::Vector2d& delta) {
+void move_point(const LatticeMesh& mesh, Points& d, const CellPoint& at, const Eigen::Vector2d& delta) {
   const double u = at.u, v = at.v;
   const double w[4] = {(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v};
   const double n2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3];
@@ -344,7 +344,7 @@ struct Affine {  // x -> a x + t, the project's pixel convention (centres at +0.
 };
 
 // Least-squares affine map of the rest vertices onto v (exact when v is an affine image of them).
-Affine fit_affine(const Vertices& rest, const Vertices& v) {
+Affine fit_affine(const Points& rest, const Points& v) {
   Eigen::MatrixXd x(rest.rows(), 3);
   x << rest, Eigen::VectorXd::Ones(rest.rows());
   const Eigen::MatrixXd m = x.colPivHouseholderQr().solve(Eigen::MatrixXd(v));  // 3 x 2
@@ -540,7 +540,7 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   return true;
 }
 
-void stitch(const PreparedPuppet& pp, std::vector<Vertices>& d) {
+void stitch(const PreparedPuppet& pp, std::vector<Points>& d) {
   for (size_t i = 0; i < pp.puppet.junctions.size(); ++i) {
     const Junction& j = pp.puppet.junctions[i];
     const auto& [at_a, at_b] = pp.junction_at[i];
@@ -588,7 +588,7 @@ PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
   return pp;
 }
 
-std::vector<Vertices> initial_deformation(const PreparedPuppet& pp, const Joints& so) {
+std::vector<Points> initial_deformation(const PreparedPuppet& pp, const Points& so) {
   const auto& layers = pp.puppet.layers;
   if (so.rows() != pp.puppet.joint_count)
     bad("source_joints: expected " + std::to_string(pp.puppet.joint_count) + " joints, got " + std::to_string(so.rows()));
@@ -605,7 +605,7 @@ std::vector<Vertices> initial_deformation(const PreparedPuppet& pp, const Joints
   }
   Similarity global;
   fit_similarity(all_src, all_dst, global);  // identity when nothing is attached
-  std::vector<Vertices> d(layers.size());
+  std::vector<Points> d(layers.size());
   for (size_t l = 0; l < layers.size(); ++l) {
     const Similarity& s = fitted[l] ? fit[l] : global;
     d[l] = ((pp.meshes[l].rest * s.a.transpose()).rowwise() + s.t.transpose());
@@ -613,9 +613,9 @@ std::vector<Vertices> initial_deformation(const PreparedPuppet& pp, const Joints
   return d;
 }
 
-Joints stylized_joints(const PreparedPuppet& pp, const std::vector<Vertices>& d) {
+Points stylized_joints(const PreparedPuppet& pp, const std::vector<Points>& d) {
   const int nj = pp.puppet.joint_count;
-  Joints sum = Joints::Zero(nj, 2);
+  Points sum = Points::Zero(nj, 2);
   std::vector<int> count(nj, 0);
   for (size_t l = 0; l < pp.puppet.layers.size(); ++l) {
     const auto& atts = pp.puppet.layers[l].attachments;
@@ -631,9 +631,9 @@ Joints stylized_joints(const PreparedPuppet& pp, const std::vector<Vertices>& d)
 }
 
 FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_layers,
-                                 const std::vector<cv::Mat>& frame_labels, const Joints& source_joints,
+                                 const std::vector<cv::Mat>& frame_labels, const Points& source_joints,
                                  const std::vector<Pin>& pins, const RegistrationParams& params,
-                                 const std::vector<Vertices>& init, const Progress& progress) {
+                                 const std::vector<Points>& init, const Progress& progress) {
   const int nl = static_cast<int>(pp.puppet.layers.size());
   if (static_cast<int>(frame_layers.size()) != nl)
     bad("frame_layers: the puppet has " + std::to_string(nl) + " layers, the frame gives " +
@@ -669,7 +669,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     if (source_joints.rows() != pp.puppet.joint_count) bad("source_joints: wrong joint count");
     out.deformed = init;
   }
-  std::vector<Vertices>& d = out.deformed;
+  std::vector<Points>& d = out.deformed;
   out.reference.assign(nl, Eigen::Matrix2d::Identity());
   if (init.empty() && params.affine_start) {
     // Each layer's affine start from its own alpha, kept as its reference shape (see RegistrationParams).
@@ -731,7 +731,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
                             ff[l].labels ? static_cast<float>(params.label_weight) : 0.f, 0.f);
         shift[w] = push_vertex(blk, geom[l], radius, d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params);
       }
-      const std::vector<Vertices> before = d;
+      const std::vector<Points> before = d;
       for (size_t w = 0; w < work.size(); ++w) {
         const auto [l, b] = work[w];
         d[l].row(blocks[l][b].vertex) += shift[w].transpose();

@@ -69,7 +69,7 @@ double wrap_angle(double a) {
   return a <= -kPi ? a + 2 * kPi : a;
 }
 
-Pose2D pose_from_positions(const Skeleton2D& skeleton, const JointPositions& positions) {
+Pose2D pose_from_positions(const Skeleton2D& skeleton, const Points& positions) {
   check_joint_count(skeleton, positions.rows(), "positions");
   const int J = skeleton.joint_count();
   Pose2D pose;
@@ -88,11 +88,11 @@ Pose2D pose_from_positions(const Skeleton2D& skeleton, const JointPositions& pos
   return pose;
 }
 
-JointPositions forward_kinematics(const Skeleton2D& skeleton, const Pose2D& pose) {
+Points forward_kinematics(const Skeleton2D& skeleton, const Pose2D& pose) {
   const int J = skeleton.joint_count();
   check_joint_count(skeleton, pose.length.size(), "pose lengths");
   check_joint_count(skeleton, pose.angle.size(), "pose angles");
-  JointPositions x(J, 2);
+  Points x(J, 2);
   x.row(0) = pose.root.transpose();
   std::vector<double> absolute(J, 0.0);
   for (int j = 1; j < J; ++j) {
@@ -104,8 +104,8 @@ JointPositions forward_kinematics(const Skeleton2D& skeleton, const Pose2D& pose
   return x;
 }
 
-PoseDifference pose_difference(const Skeleton2D& skeleton, const JointPositions& stylized,
-                               const JointPositions& original, double min_length) {
+PoseDifference pose_difference(const Skeleton2D& skeleton, const Points& stylized,
+                               const Points& original, double min_length) {
   const Pose2D s = pose_from_positions(skeleton, stylized);
   const Pose2D o = pose_from_positions(skeleton, original);
   const int J = skeleton.joint_count();
@@ -174,7 +174,7 @@ PoseDifference mix_pose_differences(const PoseDifference& a, const PoseDifferenc
   return out;
 }
 
-JointPositions apply_pose_difference(const Skeleton2D& skeleton, const JointPositions& target,
+Points apply_pose_difference(const Skeleton2D& skeleton, const Points& target,
                                      const PoseDifference& diff, const ApplyOptions& options) {
   const int J = skeleton.joint_count();
   if (diff.d_angle.size() != J || diff.d_length.size() != J || diff.length_ratio.size() != J)
@@ -191,13 +191,13 @@ JointPositions apply_pose_difference(const Skeleton2D& skeleton, const JointPosi
   return forward_kinematics(skeleton, pose);
 }
 
-JointPositions frame_positions(const Frames& frames, int f) {
-  JointPositions x(frames.cols() / 2, 2);
+Points frame_positions(const Frames& frames, int f) {
+  Points x(frames.cols() / 2, 2);
   for (Eigen::Index j = 0; j < x.rows(); ++j) x.row(j) << frames(f, 2 * j), frames(f, 2 * j + 1);
   return x;
 }
 
-void set_frame_positions(Frames& frames, int f, const JointPositions& positions) {
+void set_frame_positions(Frames& frames, int f, const Points& positions) {
   for (Eigen::Index j = 0; j < positions.rows(); ++j) {
     frames(f, 2 * j) = positions(j, 0);
     frames(f, 2 * j + 1) = positions(j, 1);

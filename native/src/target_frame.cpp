@@ -8,14 +8,37 @@
 namespace toonsynth {
 using namespace layer_checks;
 
-TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+PaintedFrame painted_frame(const PuppetPoser& poser, const std::vector<cv::Mat>& frame_layers,
+                           const std::vector<cv::Mat>& frame_labels, const std::vector<Points>& deformed,
+                           const std::vector<cv::Rect>& crops, const std::vector<cv::Mat>& fields) {
+  const size_t nl = poser.num_layers();
+  if (frame_layers.size() != nl || deformed.size() != nl || crops.size() != nl)
+    throw bad("PaintedFrame", "needs frame_layers, deformed and crops for each of the puppet's " + std::to_string(nl) + " layers");
+  if (!frame_labels.empty() && frame_labels.size() != nl) throw bad("frame_labels", "needs one entry (or None) per layer");
+  if (!fields.empty() && fields.size() != nl) throw bad("residuals", "needs one field per layer");
+  for (size_t l = 0; l < nl; ++l) {
+    if (frame_layers[l].size() != frame_layers[0].size())
+      throw bad("frame_layers[" + std::to_string(l) + "]", "size differs from layer 0");
+    if (!frame_labels.empty() && !frame_labels[l].empty() && frame_labels[l].size() != frame_layers[l].size())
+      throw bad("frame_labels[" + std::to_string(l) + "]", "must be an (H, W) map of the layer image's size");
+    if (!fields.empty() && fields[l].size() != crops[l].size())
+      throw bad("residuals[" + std::to_string(l) + "]", "must have the crop's size");
+  }
+  PaintedFrame out;
+  for (size_t l = 0; l < nl; ++l)
+    out.layers.push_back(exemplar_layer(poser.layer(int(l)), frame_layers[l], frame_labels.empty() ? cv::Mat() : frame_labels[l],
+                                        deformed[l], crops[l], fields.empty() ? cv::Mat() : fields[l]));
+  return out;
+}
+
+TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Points& target_joints,
                            const GuideOptions& options, const Progress& progress) {
   TargetGuides out;
   target_guides(poser, vote, target_joints, options, out, progress);
   return out;
 }
 
-void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Points& target_joints,
                    const GuideOptions& options, TargetGuides& out, const Progress& progress) {
   const int nl = poser.num_layers();
   const int ne = static_cast<int>(vote.weights.size());
@@ -64,7 +87,7 @@ void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Mesh
     }
   }
 
-  std::vector<MeshVertices> local(nl);
+  std::vector<Points> local(nl);
   out.textures.resize(nl);
   out.residuals.resize(nl);
   out.rois.resize(nl);

@@ -6,8 +6,8 @@
 namespace toonsynth::testing {
 
 struct Lattice {
-  MeshVertices v;
-  MeshTriangles t;
+  Points v;
+  Triangles t;
 };
 
 // (nx + 1) x (ny + 1) vertices with spacing h from origin, two triangles per cell: (a, b, d), (a, d, c).

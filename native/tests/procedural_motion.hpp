@@ -44,8 +44,8 @@ inline Gait run_gait() {
 }
 
 // Joint positions at time t (frames; any real t).
-inline JointPositions gait_pose(const Gait& g, double t) {
-  JointPositions x(18, 2);
+inline Points gait_pose(const Gait& g, double t) {
+  Points x(18, 2);
   const double kPi = 3.14159265358979323846;
   const double bob = 3 * std::cos(4 * kPi * t / g.period);
   const Eigen::Vector2d pelvis(100 + g.speed * t, g.ground - 8 - g.hip_height + bob);

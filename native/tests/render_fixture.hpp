@@ -27,8 +27,8 @@ inline cv::Mat flat_rgba(cv::Size size, cv::Rect box, cv::Vec4f colour) {
   return m;
 }
 
-inline MeshVertices transform(const MeshVertices& v, const Eigen::Matrix2d& a, const Eigen::Vector2d& t) {
-  MeshVertices out(v.rows(), 2);
+inline Points transform(const Points& v, const Eigen::Matrix2d& a, const Eigen::Vector2d& t) {
+  Points out(v.rows(), 2);
   for (Eigen::Index i = 0; i < v.rows(); ++i) out.row(i) = (a * v.row(i).transpose() + t).transpose();
   return out;
 }
@@ -41,10 +41,10 @@ inline Eigen::Matrix2d rotation(double angle) {
 
 // An arm: shoulder (root) -> elbow -> wrist along y = 50, upper arm and forearm layers joined at the elbow.
 struct Arm {
-  MeshVertices template_joints{3, 2};
+  Points template_joints{3, 2};
   std::vector<int> parents{-1, 0, 1};
   std::vector<PuppetLayer> layers;
-  std::vector<LayerJunction> junctions;
+  std::vector<Junction> junctions;
   Arm() {
     template_joints << 20, 50, 80, 50, 140, 50;
     const cv::Size canvas(160, 100);
@@ -89,7 +89,7 @@ struct WarpedDisk {
     shear << 1, 0.15, 0, 1;
     a = 1.1 * rotation(25 * kPi / 180) * shear;
   }
-  MeshVertices posed() const { return transform(mesh.v, a, t); }
+  Points posed() const { return transform(mesh.v, a, t); }
 
   // Compares a render with the analytic warp: PSNR over pixels 1.5 px inside the disk, and the
   // fraction of all pixels whose label is right.

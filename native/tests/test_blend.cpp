@@ -17,24 +17,24 @@ constexpr double kPi = 3.14159265358979323846;
 using testing::Lattice;
 using testing::lattice;
 
-double signed_area(const MeshVertices& v, const MeshTriangles& t, int k) {
+double signed_area(const Points& v, const Triangles& t, int k) {
   const Eigen::Vector2d e1 = (v.row(t(k, 1)) - v.row(t(k, 0))).transpose();
   const Eigen::Vector2d e2 = (v.row(t(k, 2)) - v.row(t(k, 0))).transpose();
   return 0.5 * (e1.x() * e2.y() - e1.y() * e2.x());
 }
 
-MeshVertices rotate_about_centroid(const MeshVertices& v, double angle) {
+Points rotate_about_centroid(const Points& v, double angle) {
   const Eigen::RowVector2d c = v.colwise().mean();
   Eigen::Matrix2d r;
   r << std::cos(angle), -std::sin(angle), std::sin(angle), std::cos(angle);
-  MeshVertices out(v.rows(), 2);
+  Points out(v.rows(), 2);
   for (Eigen::Index i = 0; i < v.rows(); ++i) out.row(i) = c + (r * (v.row(i) - c).transpose()).transpose();
   return out;
 }
 
 // A smooth non-rigid deformation: bend + stretch + shift.
-MeshVertices bend(const MeshVertices& v, double amount) {
-  MeshVertices out(v.rows(), 2);
+Points bend(const Points& v, double amount) {
+  Points out(v.rows(), 2);
   for (Eigen::Index i = 0; i < v.rows(); ++i) {
     const double x = v(i, 0), y = v(i, 1);
     out.row(i) << 1.1 * x + amount * std::sin(y / 15.0) + 3, y + amount * 0.02 * (x - 30) * (x - 30) / 10 - 2;
@@ -42,22 +42,22 @@ MeshVertices bend(const MeshVertices& v, double amount) {
   return out;
 }
 
-double max_abs_diff(const MeshVertices& a, const MeshVertices& b) { return (a - b).cwiseAbs().maxCoeff(); }
+double max_abs_diff(const Points& a, const Points& b) { return (a - b).cwiseAbs().maxCoeff(); }
 
 TEST(BlendSolver, IdenticalExamplesReturnThatExample) {
   const Lattice m = lattice(12, 20, 8);
   const BlendSolver solver(m.v, m.t);
-  const MeshVertices example = bend(m.v, 6);
-  const MeshVertices out = solver.blend({example, example, example}, {0.2, 0.3, 0.5});
+  const Points example = bend(m.v, 6);
+  const Points out = solver.blend({example, example, example}, {0.2, 0.3, 0.5});
   EXPECT_LE(max_abs_diff(out, example), 1e-4);
 }
 
 TEST(BlendSolver, RotatedByMinusAndPlus60BlendsToRestWithoutShrinking) {
   const Lattice m = lattice(10, 16, 8);
   const BlendSolver solver(m.v, m.t);
-  const MeshVertices a = rotate_about_centroid(m.v, -kPi / 3), b = rotate_about_centroid(m.v, kPi / 3);
-  const MeshVertices arap = solver.blend({a, b}, {0.5, 0.5});
-  const MeshVertices linear = 0.5 * (a + b);
+  const Points a = rotate_about_centroid(m.v, -kPi / 3), b = rotate_about_centroid(m.v, kPi / 3);
+  const Points arap = solver.blend({a, b}, {0.5, 0.5});
+  const Points linear = 0.5 * (a + b);
   double arap_min = 1e9, arap_max = 0, linear_max = 0;
   for (int t = 0; t < solver.num_triangles(); ++t) {
     const double rest = signed_area(m.v, m.t, t);
@@ -79,12 +79,12 @@ TEST(BlendSolver, AnglesStayConsistentAlongAStripBentPastPi) {
   const Lattice m = lattice(60, 2, 5, {0, 0});
   const BlendSolver solver(m.v, m.t);
   const double length = 300.0, radius = length / (300.0 * kPi / 180.0);
-  MeshVertices arc(m.v.rows(), 2);
+  Points arc(m.v.rows(), 2);
   for (Eigen::Index i = 0; i < m.v.rows(); ++i) {
     const double phi = m.v(i, 0) / radius, r = radius - m.v(i, 1);
     arc.row(i) << r * std::sin(phi), radius - r * std::cos(phi);
   }
-  const MeshVertices out = solver.blend({arc, m.v}, {0.5, 0.5});
+  const Points out = solver.blend({arc, m.v}, {0.5, 0.5});
   const auto example_split = solver.rotation_stretch(arc);
   const auto out_split = solver.rotation_stretch(out);
   for (int t = 0; t < solver.num_triangles(); ++t)
@@ -95,12 +95,12 @@ TEST(BlendSolver, AnglesStayConsistentAlongAStripBentPastPi) {
 TEST(BlendSolver, TranslationIsTheWeightedCentroid) {
   const Lattice m = lattice(6, 6, 10);
   const BlendSolver solver(m.v, m.t);
-  MeshVertices a = m.v, b = m.v;
+  Points a = m.v, b = m.v;
   a.col(0).array() += 10;
   b.col(0).array() -= 4;
   b.col(1).array() += 6;
-  const MeshVertices out = solver.blend({a, b}, {0.25, 0.75});
-  MeshVertices expected = m.v;
+  const Points out = solver.blend({a, b}, {0.25, 0.75});
+  Points expected = m.v;
   expected.col(0).array() += 0.25 * 10 - 0.75 * 4;
   expected.col(1).array() += 0.75 * 6;
   EXPECT_LE(max_abs_diff(out, expected), 1e-6);
@@ -111,8 +111,8 @@ TEST(BlendSolver, BoneLocalFramesFactorOutTheLimbRotation) {
   // (a blend of the raw meshes would have to turn through 0 or 180 and mix the two).
   const Lattice m = lattice(4, 12, 6);
   const BlendSolver solver(m.v, m.t);
-  const MeshVertices shape = bend(m.v, 3);
-  std::vector<MeshVertices> examples;
+  const Points shape = bend(m.v, 3);
+  std::vector<Points> examples;
   std::vector<Similarity2> to_local;
   for (double deg : {170.0, -170.0}) {
     Similarity2 frame;
@@ -121,7 +121,7 @@ TEST(BlendSolver, BoneLocalFramesFactorOutTheLimbRotation) {
     examples.push_back(frame.apply(shape));
     to_local.push_back(frame.inverse());
   }
-  const MeshVertices out = solver.blend(examples, {0.5, 0.5}, to_local);
+  const Points out = solver.blend(examples, {0.5, 0.5}, to_local);
   EXPECT_LE(max_abs_diff(out, shape), 1e-6);
 }
 
@@ -134,8 +134,8 @@ TEST(BlendSolver, DisconnectedComponentsEachKeepTheirCentroid) {
   m.t << a.t, (b.t.array() + int(a.v.rows())).matrix();
   const BlendSolver solver(m.v, m.t);
   EXPECT_EQ(solver.num_components(), 2);
-  const MeshVertices r1 = rotate_about_centroid(m.v, 0.3);
-  const MeshVertices out = solver.blend({r1, m.v}, {0.5, 0.5});
+  const Points r1 = rotate_about_centroid(m.v, 0.3);
+  const Points out = solver.blend({r1, m.v}, {0.5, 0.5});
   for (int c = 0; c < 2; ++c) {
     Eigen::RowVector2d mean_out = Eigen::RowVector2d::Zero(), mean_lin = Eigen::RowVector2d::Zero();
     int n = 0;
@@ -157,13 +157,13 @@ TEST(BlendSolver, BadInputIsAClearError) {
   EXPECT_NE(message([&] { solver.blend({}, {}); }).find("empty vote"), std::string::npos);
   const Lattice other = lattice(5, 4, 10);
   EXPECT_NE(message([&] { solver.blend({m.v, other.v}, {0.5, 0.5}); }).find("different topology"), std::string::npos);
-  MeshTriangles flipped = m.t;
+  Triangles flipped = m.t;
   std::swap(flipped(0, 1), flipped(0, 2));
   EXPECT_NE(message([&] { solver.blend({m.v, m.v}, {0.5, 0.5}, {}, {m.t, flipped}); }).find("different topology"),
             std::string::npos);
   EXPECT_NE(message([&] { solver.blend({m.v}, {1.0, 0.0}); }).find("entries"), std::string::npos);
   EXPECT_NE(message([&] { solver.blend({m.v, m.v}, {1.5, -0.5}); }).find(">= 0"), std::string::npos);
-  MeshTriangles broken = m.t;
+  Triangles broken = m.t;
   broken(3, 2) = 999;
   EXPECT_NE(message([&] { BlendSolver(m.v, broken); }).find("triangle 3"), std::string::npos);
 }
@@ -202,7 +202,7 @@ TEST(FitSimilarity, RecoversAKnownTransform) {
   s.scale = 1.3;
   s.angle = 2.5;
   s.translation = Eigen::Vector2d(4, -7);
-  MeshVertices from(3, 2);
+  Points from(3, 2);
   from << 0, 0, 10, 2, 3, 8;
   const Similarity2 fit = fit_similarity(from, s.apply(from), true);
   EXPECT_NEAR(fit.scale, 1.3, 1e-12);

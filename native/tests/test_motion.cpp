@@ -324,7 +324,7 @@ TEST(Motion, SplitBodyMatchesUpperAndLowerBodySeparately) {
   const int T = 100;
   Frames target(T, 36);
   for (int k = 0; k < T; ++k) {
-    JointPositions lower = frame_positions(source, k + 10), upper = frame_positions(source, k + 40);
+    Points lower = frame_positions(source, k + 10), upper = frame_positions(source, k + 40);
     for (int j = 1; j <= 9; ++j) lower.row(j) = upper.row(j) - upper.row(0) + lower.row(0);
     set_frame_positions(target, k, lower);
   }

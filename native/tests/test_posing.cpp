@@ -8,7 +8,9 @@
 #include <opencv2/imgproc.hpp>
 
 #include "render_fixture.hpp"
+#include "test_support.hpp"
 #include "toonsynth/posing.hpp"
+#include "toonsynth/registration.hpp"
 
 namespace toonsynth {
 namespace {
@@ -34,7 +36,7 @@ TEST(PuppetPoser, RigidSkeletonMotionMovesTheLayersRigidly) {
 TEST(PuppetPoser, ArapIterationsCloseTheJunctionWhenABoneGrows) {
   // Upper arm 10% longer and the elbow bent 90 degrees: bone frames alone leave a 3 px gap at the elbow.
   const Arm arm;
-  MeshVertices target(3, 2);
+  Points target(3, 2);
   target << 20, 50, 86, 50, 86, 110;
   auto gap_and_attachment_error = [&](int iterations) {
     PoseOptions options;
@@ -85,12 +87,12 @@ TEST(PuppetPoser, OffsetsKeepAFramesOwnMeshOnItsOwnSkeleton) {
   // frame's own offsets the frame's meshes stay as they were.
   const Arm arm;
   const PuppetPoser poser = arm.poser();
-  std::vector<MeshVertices> frame = {arm.layers[0].rest, arm.layers[1].rest};
+  std::vector<Points> frame = {arm.layers[0].rest, arm.layers[1].rest};
   for (Eigen::Index v = 0; v < frame[1].rows(); ++v) frame[1](v, 1) += 4;
-  MeshVertices sp = arm.template_joints;
+  Points sp = arm.template_joints;
   sp(1, 1) += 2;  // the elbow: mean of the two layers' elbow points
   sp(2, 1) += 4;
-  std::vector<MeshVertices> local;
+  std::vector<Points> local;
   for (int l = 0; l < 2; ++l) local.push_back(poser.to_local(l, sp).apply(frame[l]));
   const PoseOffsets offsets = poser.blend_offsets({{frame[0]}, {frame[1]}}, {sp}, {1.0});
   const auto kept = poser.pose(local, sp, &offsets);
@@ -103,6 +105,65 @@ TEST(PuppetPoser, OffsetsKeepAFramesOwnMeshOnItsOwnSkeleton) {
   std::cout << "[ own skeleton ] max vertex change with offsets " << kept_err << " px, without " << pulled_err << " px\n";
   EXPECT_LE(kept_err, 1e-6);
   EXPECT_GT(pulled_err, 1.0);
+}
+
+// The arm as a template puppet (8-bit layers, sub-labels int32) for the poser built from its prepared form.
+Puppet arm_puppet() {
+  Puppet p;
+  p.height = 100;
+  p.width = 160;
+  p.joint_count = 3;
+  const cv::Rect boxes[2] = {cv::Rect(12, 42, 76, 16), cv::Rect(72, 42, 76, 16)};
+  for (int l = 0; l < 2; ++l) {
+    Layer layer;
+    layer.name = l ? "fore" : "upper";
+    layer.rgba = cv::Mat(100, 160, CV_8UC4, cv::Scalar::all(0));
+    layer.rgba(boxes[l]).setTo(cv::Scalar(255 * (1 - l), 0, 255 * l, 255));
+    layer.labels = cv::Mat(100, 160, CV_32SC1, cv::Scalar(0));
+    layer.labels(boxes[l]).setTo(cv::Scalar(3 + l));
+    layer.attachments = {{l, {20.0 + 60 * l, 50}}, {l + 1, {80.0 + 60 * l, 50}}};
+    p.layers.push_back(layer);
+  }
+  p.junctions = {{0, 1, {80, 50}, {80, 50}}};
+  return p;
+}
+
+TEST(PuppetPoser, BuiltFromThePreparedPuppetHoldsItsMeshesImagesAndSkeleton) {
+  const PreparedPuppet prepared = prepare_puppet(arm_puppet());
+  const PuppetPoser poser(prepared, {-1, 0, 1});
+  ASSERT_EQ(poser.num_layers(), 2);
+  std::vector<Points> rest;
+  for (int l = 0; l < 2; ++l) {
+    const PuppetLayer& layer = poser.layer(l);
+    EXPECT_EQ(layer.rest, prepared.meshes[l].rest);
+    EXPECT_EQ(layer.triangles, prepared.meshes[l].triangles);
+    EXPECT_EQ(layer.texture.data, prepared.puppet.layers[l].rgba.data);  // shared, not copied
+    ASSERT_EQ(layer.sublabels.type(), CV_8UC1);
+    EXPECT_EQ(cv::countNonZero((layer.sublabels != 3 + l) & (prepared.puppet.layers[l].labels != 0)), 0);
+    EXPECT_EQ(cv::countNonZero(layer.sublabels), cv::countNonZero(prepared.puppet.layers[l].labels));
+    rest.push_back(layer.rest);
+  }
+  // Its template skeleton is the attachment points' (shoulder, elbow, wrist): posed on it, the rest meshes.
+  Points joints(3, 2);
+  joints << 20, 50, 80, 50, 140, 50;
+  const std::vector<Points> posed = poser.pose(rest, joints);
+  for (int l = 0; l < 2; ++l) EXPECT_LE((posed[l] - rest[l]).cwiseAbs().maxCoeff(), 1e-6);
+  // Moved along with a translated skeleton.
+  const std::vector<Points> moved = poser.pose(rest, joints.rowwise() + Eigen::RowVector2d(30, -10));
+  for (int l = 0; l < 2; ++l)
+    EXPECT_LE(((moved[l].rowwise() - Eigen::RowVector2d(30, -10)) - rest[l]).cwiseAbs().maxCoeff(), 1e-6);
+}
+
+TEST(PuppetPoser, APreparedPuppetOutsideThePaletteIsAClearError) {
+  Puppet p = arm_puppet();
+  p.layers[1].labels.at<int>(50, 100) = 15;
+  EXPECT_EQ(testing::error_message([&] { PuppetPoser(prepare_puppet(p), {-1, 0, 1}); }),
+            "layer 'fore': at most 14 sub-labels are supported, got 15");
+  p.layers[1].labels.at<int>(50, 100) = -2;
+  EXPECT_EQ(testing::error_message([&] { PuppetPoser(prepare_puppet(p), {-1, 0, 1}); }),
+            "layer 'fore': sub-label -2 is negative");
+  EXPECT_NE(testing::error_message([&] { PuppetPoser(prepare_puppet(arm_puppet()), {-1, 0}); }).find("parents"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstring>
 #include <limits>
 #include <opencv2/imgproc.hpp>
@@ -49,7 +50,7 @@ TEST(Puppet, DenseMapIsExactForAffineDeformations) {
   Eigen::Matrix2d a;
   a << 1.1, 0.2, -0.1, 0.9;
   const Eigen::RowVector2d t(5, -3);
-  const Vertices d = (m.rest * a.transpose()).rowwise() + t;
+  const Points d = (m.rest * a.transpose()).rowwise() + t;
   const cv::Mat map = dense_map(m, d);
   int covered = 0;
   for (int y = 0; y < map.rows; ++y)
@@ -74,7 +75,7 @@ TEST(Puppet, DenseMapOfACropIsThatCropOfTheFullMap) {
   cv::Mat img = blank(80, 90);
   cv::ellipse(img, cv::Point(45, 40), cv::Size(30, 20), 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
   LatticeMesh m = build_lattice_mesh(img);
-  Vertices d = m.rest;
+  Points d = m.rest;
   for (Eigen::Index v = 0; v < d.rows(); ++v) d.row(v) += Eigen::RowVector2d(std::sin(0.3 * v), std::cos(0.7 * v));
   const cv::Mat full = dense_map(m, d);
   for (const cv::Rect crop : {cv::Rect(0, 0, 90, 80), cv::Rect(7, 11, 50, 33), cv::Rect(89, 79, 1, 1)}) {
@@ -158,4 +159,26 @@ TEST(Puppet, PointsThatAreNotFiniteOrFarOffTheCanvasAreRefused) {
   EXPECT_THROW(locate(mesh, Eigen::Vector2d(nan, 1)), std::invalid_argument);
   EXPECT_THROW(locate(mesh, Eigen::Vector2d(1e30, 1)), std::invalid_argument);
   EXPECT_GE(locate(mesh, Eigen::Vector2d(-20, 40)).cell, 0);  // off the mesh: the nearest cell
+}
+
+TEST(Puppet, TemplateJointsAreTheMeansOfTheAttachmentPoints) {
+  Puppet p;
+  p.height = 40;
+  p.width = 60;
+  p.joint_count = 4;
+  for (int l = 0; l < 2; ++l) {
+    Layer layer;
+    layer.name = l ? "fore" : "upper";
+    layer.rgba = blank(40, 60);
+    layer.rgba(cv::Rect(5 + 25 * l, 15, 25, 10)).setTo(cv::Scalar::all(255));
+    p.layers.push_back(layer);
+  }
+  p.layers[0].attachments = {{0, {5, 20}}, {1, {30, 20}}};
+  p.layers[1].attachments = {{1, {33, 23}}, {2, {55, 20}}};
+  const Points j = template_joints(p);
+  ASSERT_EQ(j.rows(), 4);
+  EXPECT_EQ(j.row(0), Eigen::RowVector2d(5, 20));
+  EXPECT_EQ(j.row(1), Eigen::RowVector2d(31.5, 21.5));  // the mean of (30, 20) and (33, 23)
+  EXPECT_EQ(j.row(2), Eigen::RowVector2d(55, 20));
+  EXPECT_TRUE(std::isnan(j(3, 0)) && std::isnan(j(3, 1)));  // no layer on joint 3
 }

@@ -59,10 +59,10 @@ TEST(RenderLayers, AFoldShowsTheOpaqueSideWhateverTheTriangleOrder) {
   // cover the same pixels; the opaque sample wins for either triangle order.
   const Lattice strip = lattice(0, 0, 40, 20, 4);
   cv::Mat tex = flat_rgba(cv::Size(48, 24), cv::Rect(0, 0, 20, 20), {1, 0, 0, 1});
-  MeshVertices folded = strip.v;
+  Points folded = strip.v;
   for (Eigen::Index v = 0; v < folded.rows(); ++v) folded(v, 0) = 20 + std::abs(folded(v, 0) - 20) + 10;
-  const MeshTriangles reversed = strip.t.colwise().reverse();
-  for (const MeshTriangles* tris : {&strip.t, &reversed}) {
+  const Triangles reversed = strip.t.colwise().reverse();
+  for (const Triangles* tris : {&strip.t, &reversed}) {
     LayerDraw d;
     d.rest = &strip.v;
     d.triangles = tris;

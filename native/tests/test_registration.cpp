@@ -30,7 +30,7 @@ struct Case {
   PreparedPuppet pp;
   std::vector<cv::Mat> frame;
   std::vector<cv::Matx23d> motion;  // true template -> frame affine per layer
-  Joints source;
+  Points source;
 };
 
 Case make_case(bool textured = true) {
@@ -48,7 +48,7 @@ Case make_case(bool textured = true) {
                                    Eigen::Vector2d(centres[l].x + 0.5 + e * 40 * std::cos(t), centres[l].y + 0.5 + e * 40 * std::sin(t))});
     p.layers.push_back(layer);
   }
-  Case c{prepare_puppet(p), {}, {}, Joints::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
   const double rot[2] = {12, -20}, dx[2] = {6, -5}, dy[2] = {-4, 7};
   for (int l = 0; l < 2; ++l) {
     cv::Mat m = cv::getRotationMatrix2D(cv::Point2f(centres[l]), rot[l], 1.0);
@@ -93,7 +93,7 @@ double layer_epe(const Case& c, const FrameRegistration& r, int l) {
 
 TEST(Registration, RecoversPerLayerRigidMotions) {
   const Case c = make_case();
-  const std::vector<Vertices> start = initial_deformation(c.pp, c.source);
+  const std::vector<Points> start = initial_deformation(c.pp, c.source);
   FrameRegistration init{start, {}, 0, 0};
   const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
   for (int l = 0; l < 2; ++l) {
@@ -123,7 +123,7 @@ TEST(Registration, PinsAreHonouredAndResultsAreDeterministic) {
 
 TEST(Registration, TemplateRegistersToItself) {
   const Case c = make_case();
-  Joints so = c.source;
+  Points so = c.source;
   // With the frame = the template and a skeleton at the template attachments the mesh stays at rest.
   for (int l = 0; l < 2; ++l)
     for (const Attachment& at : c.pp.puppet.layers[l].attachments) so.row(at.joint) = at.point.transpose();
@@ -133,7 +133,7 @@ TEST(Registration, TemplateRegistersToItself) {
 }
 
 namespace {
-int flipped_triangles(const LatticeMesh& m, const Vertices& d) {
+int flipped_triangles(const LatticeMesh& m, const Points& d) {
   int n = 0;
   for (int t = 0; t < m.triangles.rows(); ++t) {
     const Eigen::Vector2d a = d.row(m.triangles(t, 0)).transpose(), b = d.row(m.triangles(t, 1)).transpose(),
@@ -148,7 +148,7 @@ TEST(Registration, FlippedCellsAreUntangledAndFlipFreeLatticesKept) {
   const Case c = make_case();
   // A start with a fold: one interior vertex thrown across two cells. One push, no regularisation,
   // so only the final untangling can unfold it.
-  std::vector<Vertices> start = initial_deformation(c.pp, c.source);
+  std::vector<Points> start = initial_deformation(c.pp, c.source);
   const LatticeMesh& m = c.pp.meshes[0];
   const int v = m.cells(m.cells.rows() / 2, 0);
   start[0].row(v) += Eigen::RowVector2d(2.5 * m.cell_size, 2.5 * m.cell_size);
@@ -178,7 +178,7 @@ TEST(Registration, FlippedCellsAreUntangledAndFlipFreeLatticesKept) {
 TEST(Registration, BadInputIsNamed) {
   const Case c = make_case();
   EXPECT_THROW(register_frame(c.pp, {c.frame[0]}, {}, c.source, {}), std::invalid_argument);
-  EXPECT_THROW(register_frame(c.pp, c.frame, {}, Joints::Zero(5, 2), {}), std::invalid_argument);
+  EXPECT_THROW(register_frame(c.pp, c.frame, {}, Points::Zero(5, 2), {}), std::invalid_argument);
   EXPECT_THROW(register_frame(c.pp, c.frame, {}, c.source, {{1, 100000, Eigen::Vector2d(0, 0)}}), std::invalid_argument);
   std::vector<cv::Mat> wrong = {c.frame[0], cv::Mat(10, 10, CV_8UC4, cv::Scalar::all(0))};
   EXPECT_THROW(register_frame(c.pp, wrong, {}, c.source, {}), std::invalid_argument);
@@ -271,7 +271,7 @@ TEST(Registration, ShapeMatchingFollowsABendWhoseRotationChangesAlongTheLayer) {
     }
   cv::Mat frame;
   cv::remap(layer.rgba, frame, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar::all(0));
-  Joints source = Joints::Constant(18, 2, std::numeric_limits<double>::quiet_NaN());
+  Points source = Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN());
   for (int e = 0; e < 2; ++e) source.row(e) = bar.bend(ends[e].x(), ends[e].y()).transpose();  // the true joints
   const FrameRegistration r = register_frame(pp, {frame}, {}, source, {});
   // Endpoint error of the dense map against the analytic bend over the bar's pixels.

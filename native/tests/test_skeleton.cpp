@@ -11,17 +11,17 @@ using namespace toonsynth;
 namespace {
 constexpr double kPi = 3.14159265358979323846;
 
-JointPositions random_pose(std::mt19937& rng, int J) {
+Points random_pose(std::mt19937& rng, int J) {
   std::uniform_real_distribution<double> u(-200, 200);
-  JointPositions x(J, 2);
+  Points x(J, 2);
   for (int j = 0; j < J; ++j) x.row(j) << u(rng), u(rng);
   return x;
 }
 
 // root -> a -> b -> c, all on a vertical line (bones pointing straight down, relative angles 0).
 Skeleton2D chain() { return {{"root", "a", "b", "c"}, {-1, 0, 1, 2}}; }
-JointPositions straight_down() {
-  JointPositions x(4, 2);
+Points straight_down() {
+  Points x(4, 2);
   x << 0, 0, 0, 10, 0, 20, 0, 30;
   return x;
 }
@@ -39,7 +39,7 @@ TEST(Skeleton, ForwardKinematicsInvertsPoseExactly) {
   std::mt19937 rng(7);
   const Skeleton2D s = test::canonical_skeleton();
   for (int trial = 0; trial < 20; ++trial) {
-    const JointPositions x = random_pose(rng, s.joint_count());
+    const Points x = random_pose(rng, s.joint_count());
     const Pose2D p = pose_from_positions(s, x);
     for (int j = 1; j < s.joint_count(); ++j) {
       EXPECT_GT(p.angle[j], -kPi);
@@ -51,7 +51,7 @@ TEST(Skeleton, ForwardKinematicsInvertsPoseExactly) {
 
 TEST(Skeleton, RootChildrenUseAbsoluteAnglesOthersRelative) {
   const Skeleton2D s = chain();
-  JointPositions x = straight_down();
+  Points x = straight_down();
   x.row(2) << 10, 10;  // bone a->b points +x: 90 degrees counter-clockwise of "down" in y-down terms
   const Pose2D p = pose_from_positions(s, x);
   EXPECT_NEAR(p.angle[1], kPi / 2, 1e-15);   // root child: absolute, pointing down (+y)
@@ -62,7 +62,7 @@ TEST(Skeleton, RootChildrenUseAbsoluteAnglesOthersRelative) {
 
 TEST(Skeleton, ZeroLengthBoneRoundTrips) {
   const Skeleton2D s = chain();
-  JointPositions x = straight_down();
+  Points x = straight_down();
   x.row(2) = x.row(1);
   EXPECT_LT((forward_kinematics(s, pose_from_positions(s, x)) - x).cwiseAbs().maxCoeff(), 1e-12);
 }
@@ -70,7 +70,7 @@ TEST(Skeleton, ZeroLengthBoneRoundTrips) {
 TEST(Skeleton, DifferenceAppliedToItsOwnOriginalGivesTheStylizedPose) {
   std::mt19937 rng(3);
   const Skeleton2D s = test::canonical_skeleton();
-  const JointPositions o = random_pose(rng, 18), st = random_pose(rng, 18);
+  const Points o = random_pose(rng, 18), st = random_pose(rng, 18);
   const PoseDifference d = pose_difference(s, st, o);
   EXPECT_LT((apply_pose_difference(s, o, d) - st).cwiseAbs().maxCoeff(), 1e-9);
   ApplyOptions ratio;
@@ -83,7 +83,7 @@ TEST(Skeleton, RatioModeScalesWithTheRig) {
   // stylized pose at twice the size, difference mode does not.
   std::mt19937 rng(5);
   const Skeleton2D s = test::canonical_skeleton();
-  const JointPositions o = random_pose(rng, 18), st = random_pose(rng, 18);
+  const Points o = random_pose(rng, 18), st = random_pose(rng, 18);
   const PoseDifference d = pose_difference(s, st, o);
   ApplyOptions ratio;
   ratio.length_mode = LengthMode::Ratio;
@@ -105,7 +105,7 @@ TEST(Skeleton, AngleBlendCrossesPlusMinusPi) {
   // (almost) straight up, turning by +(pi - 0.1) and -(pi - 0.1). Their differences straddle the
   // wrap at +-pi; the circular mean is pi (straight up), a linear mean would give 0 (down).
   const Skeleton2D s = chain();
-  const JointPositions down = straight_down();
+  const Points down = straight_down();
   auto flipped = [&](double turn) {
     Pose2D p = pose_from_positions(s, down);
     p.angle[2] = turn;
@@ -117,7 +117,7 @@ TEST(Skeleton, AngleBlendCrossesPlusMinusPi) {
   EXPECT_NEAR(b.d_angle[2], -(kPi - 0.1), 1e-12);
   const PoseDifference m = blend_pose_differences({&a, &b}, {0.5, 0.5});
   EXPECT_NEAR(std::abs(m.d_angle[2]), kPi, 1e-12);
-  const JointPositions up = apply_pose_difference(s, down, m);
+  const Points up = apply_pose_difference(s, down, m);
   // b is straight above a; the last bone keeps its relative angle 0, so it continues upwards.
   EXPECT_NEAR(up(2, 0), 0, 1e-9);
   EXPECT_NEAR(up(2, 1), 0, 1e-9);

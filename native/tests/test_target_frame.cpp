@@ -21,7 +21,7 @@ TEST(TargetGuides, ReproducesTheExemplarFrameAtItsOwnPose) {
   // S_p = the deformed attachment points. Voting that single frame and posing it on S_p itself must
   // give back the exemplar frame.
   const WarpedDisk disk;
-  MeshVertices template_joints(2, 2);
+  Points template_joints(2, 2);
   template_joints << 40, 64, 90, 64;
   PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
   const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
@@ -53,7 +53,7 @@ TEST(TargetGuides, SampledExemplarReproducesThePaintedLayerExactly) {
       const cv::Vec3f g = WarpedDisk::texture_at(x.x(), x.y());
       if ((x - disk.centre).norm() < disk.radius) painted.at<cv::Vec4f>(r, c) = cv::Vec4f(g[0], g[1], g[2], 1.0f);
     }
-  MeshVertices template_joints(2, 2);
+  Points template_joints(2, 2);
   template_joints << 40, 64, 90, 64;
   PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
   const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
@@ -116,7 +116,7 @@ TEST(TargetGuides, FullModeWithTheTemplateAsOnlyExampleEqualsSkeletonOnly) {
       vote.residuals[l].push_back(cv::Mat(arm.layers[l].texture.size(), CV_32FC2, cv::Scalar::all(0)));
       vote.textures[l].push_back(arm.layers[l].texture);
     }
-  MeshVertices target(3, 2);
+  Points target(3, 2);
   target << 40, 60, 90, 90, 150, 70;
   GuideOptions options;
   options.size = cv::Size(200, 160);
@@ -150,18 +150,18 @@ TEST(TargetGuides, ByteIdenticalOnOneAndTwoThreads) {
   vote.residuals.resize(2);
   vote.textures.resize(2);
   for (int k = 0; k < 2; ++k) {
-    MeshVertices joints = arm.template_joints;
+    Points joints = arm.template_joints;
     joints(2, 1) += 10 * k;
     vote.source_joints.push_back(joints);
     for (int l = 0; l < 2; ++l) {
-      MeshVertices bent = arm.layers[l].rest;
+      Points bent = arm.layers[l].rest;
       for (Eigen::Index v = 0; v < bent.rows(); ++v) bent(v, 1) += 3 * std::sin(bent(v, 0) / 9.0 + k);
       vote.meshes[l].push_back(bent);
       vote.residuals[l].push_back(cv::Mat(arm.layers[l].texture.size(), CV_32FC2, cv::Scalar(0.5 * k, -0.7)));
       vote.textures[l].push_back(arm.layers[l].texture);
     }
   }
-  MeshVertices target(3, 2);
+  Points target(3, 2);
   target << 30, 40, 95, 70, 120, 130;
   GuideOptions options;
   options.size = cv::Size(200, 160);
@@ -171,6 +171,29 @@ TEST(TargetGuides, ByteIdenticalOnOneAndTwoThreads) {
   EXPECT_EQ(cv::norm(one.render.rgba, two.render.rgba, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::countNonZero(one.render.labels != two.render.labels), 0);
   EXPECT_GT(cv::countNonZero(one.render.labels), 1500);
+}
+
+TEST(PaintedFrame, IsTheExemplarLayerOfEachPuppetLayer) {
+  const WarpedDisk disk;
+  Points template_joints(2, 2);
+  template_joints << 40, 64, 90, 64;
+  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
+  const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
+  cv::Mat painted(disk.size, CV_8UC4, cv::Scalar::all(0));
+  painted(cv::Rect(60, 50, 90, 70)).setTo(cv::Scalar(10, 200, 30, 255));
+  const cv::Rect crop(0, 0, 128, 128);
+  const PaintedFrame frame = painted_frame(poser, {painted}, {}, {disk.posed()}, {crop}, {disk.residual});
+  ASSERT_EQ(frame.layers.size(), 1u);
+  const ExemplarLayer want = exemplar_layer(layer, painted, cv::Mat(), disk.posed(), crop, disk.residual);
+  EXPECT_EQ(cv::norm(frame.layers[0].map, want.map, cv::NORM_INF), 0.0);
+  EXPECT_EQ(frame.layers[0].origin, cv::Point(59, 49));  // the painted box + 1 px for the bilinear taps
+  EXPECT_EQ(cv::norm(frame.layers[0].image, want.image, cv::NORM_INF), 0.0);
+  EXPECT_EQ(testing::error_message([&] { painted_frame(poser, {painted, painted}, {}, {disk.posed()}, {crop}); }),
+            "PaintedFrame: needs frame_layers, deformed and crops for each of the puppet's 1 layers");
+  EXPECT_EQ(testing::error_message([&] { painted_frame(poser, {painted}, {cv::Mat(5, 5, CV_8UC1)}, {disk.posed()}, {crop}); }),
+            "frame_labels[0]: must be an (H, W) map of the layer image's size");
+  EXPECT_EQ(testing::error_message([&] { painted_frame(poser, {painted}, {}, {disk.posed()}, {crop}, {disk.residual(cv::Rect(0, 0, 9, 9))}); }),
+            "residuals[0]: must have the crop's size");
 }
 
 }  // namespace

@@ -17,18 +17,6 @@ from .canonical import CANONICAL_PARENTS
 MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
 
 
-def template_joints(puppet, joint_names):
-    """Template-space skeleton of the puppet: each joint at the mean of the attachment points on it."""
-    pts = {}
-    for layer in puppet["layers"]:
-        for j, p in layer["attachments"].items():
-            pts.setdefault(j, []).append(p)
-    out = np.full((len(joint_names), 2), np.nan)
-    for j, ps in pts.items():
-        out[joint_names.index(j)] = np.mean(np.asarray(ps, np.float64), axis=0)
-    return out
-
-
 def painted_weights(source_frame, painted):
     """A source frame as a mix of painted frames: itself, or its two painted neighbours by distance
     (exemplars painted every k-th frame); outside the painted span, the nearest painted frame."""
@@ -88,20 +76,9 @@ class TargetRenderer:
         names = puppet["joint_names"]
         self.joint_names = names
         self.size = (puppet["width"], puppet["height"])
-        layers = []
-        for l, (layer, mesh) in enumerate(zip(puppet["layers"], analyzer.meshes)):
-            sub = layer.get("labels")
-            if sub is not None:
-                sub = np.asarray(sub)
-                if sub.max() > 14:
-                    raise ValueError("layer '%s': at most 14 sub-labels are supported, got %d" % (layer["name"], sub.max()))
-                sub = sub.astype(np.uint8)
-            layers.append({"rest": mesh.rest, "triangles": mesh.triangles, "texture": layer["rgba"], "sublabels": sub,
-                           "attachments": [(names.index(j), p) for j, p in layer["attachments"].items()]})
+        # The prepared puppet's layers, junctions and template skeleton, as the native poser reads them.
+        self.poser = _native.PuppetPoser(analyzer.prepared, CANONICAL_PARENTS)
         lname = [l["name"] for l in puppet["layers"]]
-        junctions = [(lname.index(j["layers"][0]), tuple(j["points"][0]), lname.index(j["layers"][1]),
-                      tuple(j["points"][1])) for j in puppet["junctions"]]
-        self.poser = _native.PuppetPoser(layers, junctions, template_joints(puppet, names), CANONICAL_PARENTS)
         # Split body: layers pinned to lower-body joints only follow the lower body's vote.
         lower = set(motion.CANONICAL_LOWER_JOINTS) - set(motion.CANONICAL_UPPER_JOINTS)
         lower_names = {names[j] for j in lower} if list(names) == list(motion.CANONICAL_JOINTS) else set()

@@ -62,20 +62,27 @@ def test_texture_and_field_blends():
         _native.blend_fields([np.ones((3, 4, 3), np.float32)], [1.0])
 
 
-def arm_puppet():
+def arm_layers():
+    """An arm: shoulder -> elbow -> wrist along y = 50, upper arm and forearm layers joined at the elbow."""
     canvas = (100, 160)
     tex0 = np.zeros(canvas + (4,), np.uint8)
     tex0[42:58, 12:88] = (255, 0, 0, 255)
     tex1 = np.zeros(canvas + (4,), np.uint8)
     tex1[42:58, 72:148] = (0, 0, 255, 255)
-    v0, t0 = lattice(16, 4, 5, 10, 40)
-    v1, t1 = lattice(16, 4, 5, 70, 40)
-    layers = [
-        dict(rest=v0, triangles=t0, attachments=[(0, (20, 50)), (1, (80, 50))], texture=tex0),
-        dict(rest=v1, triangles=t1, attachments=[(1, (80, 50)), (2, (140, 50))], texture=tex1),
-    ]
+    return [dict(name="upper", rgba=tex0, attachments=[(0, 20.0, 50.0), (1, 80.0, 50.0)]),
+            dict(name="fore", rgba=tex1, attachments=[(1, 80.0, 50.0), (2, 140.0, 50.0)])]
+
+
+ARM_JUNCTIONS = [(0, 1, (80.0, 50.0), (80.0, 50.0))]
+
+
+def arm_puppet():
+    """The poser of the arm, built from its prepared puppet; its layers as the tests read them (the
+    lattice meshes and textures the poser holds)."""
+    prepared = _native.PreparedPuppet(100, 160, arm_layers(), ARM_JUNCTIONS, joint_count=3)
+    poser = _native.PuppetPoser(prepared, [-1, 0, 1])
+    layers = [dict(rest=m.rest, triangles=m.triangles, texture=l["rgba"]) for m, l in zip(prepared.meshes, arm_layers())]
     joints = np.array([[20, 50], [80, 50], [140, 50]], np.float64)
-    poser = _native.PuppetPoser(layers, [(0, (80, 50), 1, (80, 50))], joints, [-1, 0, 1])
     return poser, layers, joints
 
 
@@ -110,13 +117,71 @@ def test_target_guides_end_to_end():
                               size=(220, 140), mode=_native.BlendMode.FULL)
 
 
-def test_poser_rejects_bad_layers():
-    poser, layers, joints = arm_puppet()
-    bad = dict(layers[1], attachments=[])
-    with pytest.raises(ValueError, match=r"layers\[1\]"):
-        _native.PuppetPoser([layers[0], bad], [], joints, [-1, 0, 1])
-    with pytest.raises(ValueError, match="texture"):
-        _native.PuppetPoser([dict(layers[0], texture=np.zeros((4, 4, 3), np.uint8))], [], joints, [-1, 0, 1])
+def test_poser_is_built_from_the_prepared_puppet():
+    """The template skeleton is each joint at the mean of its attachment points (by hand here), and the
+    poser holds the prepared lattice meshes: the template skeleton gives back the rest meshes."""
+    layers = arm_layers()
+    layers[1]["attachments"] = [(1, 84.0, 52.0), (2, 140.0, 50.0)]
+    prepared = _native.PreparedPuppet(100, 160, layers, ARM_JUNCTIONS, joint_count=4)
+    want = np.array([[20, 50], [82, 51], [140, 50], [np.nan, np.nan]])
+    assert np.array_equal(prepared.template_joints, want, equal_nan=True)
+    prepared = _native.PreparedPuppet(100, 160, arm_layers(), ARM_JUNCTIONS, joint_count=3)
+    poser = _native.PuppetPoser(prepared, [-1, 0, 1])
+    assert poser.num_layers == 2
+    rest = [m.rest for m in prepared.meshes]
+    joints = np.array([[20, 50], [80, 50], [140, 50]], np.float64)
+    posed = poser.pose(rest, joints)
+    assert max(np.abs(p - r).max() for p, r in zip(posed, rest)) < 1e-6
+    # Moving the template skeleton by (30, 20) moves every layer by it.
+    moved = poser.pose(rest, joints + [30.0, 20.0])
+    assert max(np.abs(p - r - [30.0, 20.0]).max() for p, r in zip(moved, rest)) < 1e-6
+
+
+def test_poser_rejects_bad_puppets():
+    layers = arm_layers()
+    prepared = _native.PreparedPuppet(100, 160, [layers[0], dict(layers[1], attachments=[])], [], joint_count=3)
+    with pytest.raises(ValueError, match=r"layers\[1\]: has no attachments"):
+        _native.PuppetPoser(prepared, [-1, 0, 1])
+    prepared = _native.PreparedPuppet(100, 160, layers, ARM_JUNCTIONS, joint_count=3)
+    with pytest.raises(ValueError, match="parents: has 2 entries for 3 template joints"):
+        _native.PuppetPoser(prepared, [-1, 0])
+    with pytest.raises(ValueError, match="iterations"):
+        options = _native.PoseOptions()
+        options.iterations = -1
+        _native.PuppetPoser(prepared, [-1, 0, 1], options)
+    with pytest.raises(TypeError):
+        _native.PuppetPoser(layers, [-1, 0, 1])
+    labels = np.zeros((100, 160), np.int32)
+    labels[45, 20] = 15
+    prepared = _native.PreparedPuppet(100, 160, [dict(layers[0], labels=labels), layers[1]], [], joint_count=3)
+    with pytest.raises(ValueError, match="layer 'upper': at most 14 sub-labels are supported, got 15"):
+        _native.PuppetPoser(prepared, [-1, 0, 1])
+    labels[45, 20] = -1
+    prepared = _native.PreparedPuppet(100, 160, [dict(layers[0], labels=labels), layers[1]], [], joint_count=3)
+    with pytest.raises(ValueError, match="layer 'upper': sub-label -1 is negative"):
+        _native.PuppetPoser(prepared, [-1, 0, 1])
+
+
+def test_pose_options_reach_the_poser():
+    """A forearm 20 px longer: its rigid bone frame moves it 10 px off the elbow. Without ARAP iterations
+    (PoseOptions.iterations = 0) the elbow junction stays 10 px open; the default iterations close most of it."""
+    prepared = _native.PreparedPuppet(100, 160, arm_layers(), ARM_JUNCTIONS, joint_count=3)
+    rest = [m.rest for m in prepared.meshes]
+    target = np.array([[20, 50], [80, 50], [160, 50]], np.float64)
+
+    def elbow(layer, posed):  # where the layer puts the template point (80, 50): mean of the 4 pixel centres
+        m = _native.composed_map(rest[layer], prepared.meshes[layer].triangles, posed[layer], (79, 49, 2, 2))
+        return m.reshape(-1, 2).mean(axis=0)
+
+    default = _native.PoseOptions().iterations
+    gap = {}
+    for iterations in (0, default):
+        options = _native.PoseOptions()
+        options.iterations = iterations
+        posed = _native.PuppetPoser(prepared, [-1, 0, 1], options).pose(rest, target)
+        gap[iterations] = np.linalg.norm(elbow(1, posed) - elbow(0, posed))
+    assert abs(gap[0] - 10.0) < 1e-3
+    assert default > 0 and gap[default] < 0.2 * gap[0]
 
 
 def test_guides_on_an_exemplar_frame():

@@ -13,10 +13,9 @@
 #include <utility>
 #include <vector>
 
-namespace toonsynth {
+#include "toonsynth/points.hpp"
 
-using MeshVertices = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;
-using MeshTriangles = Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>;
+namespace toonsynth {
 
 // x -> scale * R(angle) * x + translation. Used for bone frames (rigid when scale == 1).
 struct Similarity2 {
@@ -25,13 +24,13 @@ struct Similarity2 {
   Eigen::Vector2d translation = Eigen::Vector2d::Zero();
 
   Eigen::Vector2d apply(const Eigen::Vector2d& p) const;
-  MeshVertices apply(const MeshVertices& v) const;
+  Points apply(const Points& v) const;
   Similarity2 inverse() const;
 };
 
 // Least-squares rigid (allow_scale false) or similarity fit mapping the rows of `from` onto the rows
 // of `to` (N x 2 each, N >= 1; with N == 1 only the translation is fitted). Rows with NaN are skipped.
-Similarity2 fit_similarity(const MeshVertices& from, const MeshVertices& to, bool allow_scale);
+Similarity2 fit_similarity(const Points& from, const Points& to, bool allow_scale);
 
 // Throws std::invalid_argument unless weights are non-empty, finite, >= 0 and sum to 1 (+-1e-6).
 void check_blend_weights(const std::vector<double>& weights, const char* name = "weights");
@@ -49,12 +48,12 @@ class BlendSolver {
  public:
   // rest: V x 2 template-space vertices; triangles: T x 3 indices into rest (any consistent
   // orientation). Throws std::invalid_argument on bad indices or degenerate (zero-area) triangles.
-  BlendSolver(const MeshVertices& rest, const MeshTriangles& triangles);
+  BlendSolver(const Points& rest, const Triangles& triangles);
 
   int num_vertices() const { return static_cast<int>(rest_.rows()); }
   int num_triangles() const { return static_cast<int>(triangles_.rows()); }
-  const MeshVertices& rest() const { return rest_; }
-  const MeshTriangles& triangles() const { return triangles_; }
+  const Points& rest() const { return rest_; }
+  const Triangles& triangles() const { return triangles_; }
 
   // Blend K example deformations (each V x 2, same topology as the rest mesh) with weights summing
   // to 1. When to_local is given (K entries), example k is first mapped by to_local[k] (e.g. the
@@ -64,19 +63,19 @@ class BlendSolver {
   // is the weighted mean of the examples' centroids. When example_triangles is given (K entries) each
   // must equal the rest triangles. Throws std::invalid_argument on bad input (empty vote, weights
   // not summing to 1, a different vertex count or triangle list = a different topology, NaN).
-  MeshVertices blend(const std::vector<MeshVertices>& examples, const std::vector<double>& weights,
+  Points blend(const std::vector<Points>& examples, const std::vector<double>& weights,
                      const std::vector<Similarity2>& to_local = {},
-                     const std::vector<MeshTriangles>& example_triangles = {}) const;
+                     const std::vector<Triangles>& example_triangles = {}) const;
 
   // Polar split of every triangle of one deformation (angles consistent over the mesh).
-  std::vector<TriangleRotationStretch> rotation_stretch(const MeshVertices& deformed) const;
+  std::vector<TriangleRotationStretch> rotation_stretch(const Points& deformed) const;
 
   // The piecewise-affine gradient of a deformation: T 2x2 matrices A_t with A_t (p_i - p_0) = v_i - v_0.
-  std::vector<Eigen::Matrix2d> gradients(const MeshVertices& deformed) const;
+  std::vector<Eigen::Matrix2d> gradients(const Points& deformed) const;
 
-  // Vertices minimising sum_t area_t |grad V - target_t|^2 (+ a 1e-9-relative pull towards guess,
+  // Points minimising sum_t area_t |grad V - target_t|^2 (+ a 1e-9-relative pull towards guess,
   // which only fixes the free translation); translation is the caller's business.
-  MeshVertices solve(const std::vector<Eigen::Matrix2d>& target_gradients, const MeshVertices& guess) const;
+  Points solve(const std::vector<Eigen::Matrix2d>& target_gradients, const Points& guess) const;
 
   // The pieces of that system, for solvers that add constraints (posing): the V x V Laplacian
   // L = sum_t area_t D_t D_t^T, and the right-hand side sum_t area_t D_t target_t^T (V x 2).
@@ -92,8 +91,8 @@ class BlendSolver {
   int num_components() const { return num_components_; }
 
  private:
-  MeshVertices rest_;
-  MeshTriangles triangles_;
+  Points rest_;
+  Triangles triangles_;
   std::vector<Eigen::Matrix2d> inverse_edges_;  // (p1 - p0, p2 - p0)^-1 per triangle
   std::vector<double> areas_;
   std::vector<std::vector<int>> triangle_neighbours_;  // across shared edges

@@ -2,7 +2,7 @@
 // each layer's bone frame, then ARAP iterations that keep the layer's shape while attachments follow
 // their joints and junctions stay closed.
 //
-// Plain arrays only: meshes as in blend.hpp, skeletons as J x 2 joint positions (output pixels, y down;
+// Meshes and skeletons are Points (points.hpp): skeletons J x 2 joint positions (output pixels, y down;
 // NaN = joint absent) + parent indices (-1 = root).
 #pragma once
 
@@ -12,28 +12,19 @@
 #include <vector>
 
 #include "toonsynth/blend.hpp"
+#include "toonsynth/puppet.hpp"
+#include "toonsynth/registration.hpp"
 
 namespace toonsynth {
 
-// A layer pinned to a skeleton joint at a template-space point.
-struct LayerAttachment {
-  int joint = 0;
-  Eigen::Vector2d point = Eigen::Vector2d::Zero();
-};
-
-// Two layers meant to stay joined: point_a on layer_a and point_b on layer_b (template space).
-struct LayerJunction {
-  int layer_a = 0, layer_b = 0;
-  Eigen::Vector2d point_a = Eigen::Vector2d::Zero(), point_b = Eigen::Vector2d::Zero();
-};
-
-// One layer of the template puppet as the blend/pose/render stages need it.
+// One layer of the template puppet as the blend/pose/render stages need it: its lattice mesh, its
+// attachments (Attachment, puppet.hpp) and its template images.
 struct PuppetLayer {
-  MeshVertices rest;                        // template-space lattice vertices (V x 2)
-  MeshTriangles triangles;                  // T x 3
-  std::vector<LayerAttachment> attachments; // at least one
-  cv::Mat texture;                          // template RGBA (CV_8UC4/CV_32FC4, straight), template canvas size
-  cv::Mat sublabels;                        // optional CV_8UC1 sub-label map (0..14), template canvas size
+  Points rest;                          // template-space lattice vertices (V x 2)
+  Triangles triangles;                  // T x 3
+  std::vector<Attachment> attachments;  // at least one
+  cv::Mat texture;                      // template RGBA (CV_8UC4/CV_32FC4, straight), template canvas size
+  cv::Mat sublabels;                    // optional CV_8UC1 sub-label map (0..14), template canvas size
 };
 
 struct PoseOptions {
@@ -46,8 +37,8 @@ struct PoseOptions {
 // A layer's bone frame in a skeleton: the rigid (or similarity) fit of its attachment points onto
 // those joints' positions. A layer with one attachment also uses that joint's parent (or, at the
 // root, its first child) from template_joints so the frame has a direction.
-Similarity2 layer_frame(const std::vector<LayerAttachment>& attachments, const MeshVertices& template_joints,
-                        const MeshVertices& joints, const std::vector<int>& parents, bool allow_scale);
+Similarity2 layer_frame(const std::vector<Attachment>& attachments, const Points& template_joints,
+                        const Points& joints, const std::vector<int>& parents, bool allow_scale);
 
 // Where the voted examples put each attachment point and junction relative to the skeleton, in bone-local
 // (template-aligned) coordinates. Posing keeps these offsets instead of pulling every layer onto the
@@ -61,9 +52,12 @@ struct PoseOffsets {
 // of each layer and the pose system (Laplacian + attachment and junction soft constraints).
 class PuppetPoser {
  public:
-  // template_joints: J x 2 joint positions in template space (NaN where the puppet has none).
-  // Throws std::invalid_argument (naming the layer / junction) on bad input.
-  PuppetPoser(std::vector<PuppetLayer> layers, std::vector<LayerJunction> junctions, MeshVertices template_joints,
+  // The prepared puppet's layers (its lattice meshes, attachments, images; sub-labels 0..14) and
+  // junctions, on its template skeleton (template_joints(puppet)); parents: one per joint (-1 = root).
+  PuppetPoser(const PreparedPuppet& prepared, std::vector<int> parents, PoseOptions options = {});
+  // Layers with meshes of their own. template_joints: J x 2 joint positions in template space (NaN where
+  // the puppet has none). Both throw std::invalid_argument (naming the layer / junction) on bad input.
+  PuppetPoser(std::vector<PuppetLayer> layers, std::vector<Junction> junctions, Points template_joints,
               std::vector<int> parents, PoseOptions options = {});
 
   int num_layers() const { return static_cast<int>(layers_.size()); }
@@ -73,20 +67,20 @@ class PuppetPoser {
 
   // The inverse bone frame of layer l in a skeleton pose: maps that frame's mesh into template-aligned
   // local coordinates (the to_local argument of BlendSolver::blend).
-  Similarity2 to_local(int l, const MeshVertices& joints) const;
+  Similarity2 to_local(int l, const Points& joints) const;
 
   // Poses local-frame layer meshes (one per layer, e.g. the blend results, or the rest meshes) onto
   // a target skeleton: bone frames, then ARAP iterations that keep each layer's local shape while
   // pulling attachments onto their joints and junction points together. Returns meshes in output pixels.
   // offsets (optional, see blend_offsets) are kept; without them attachments go onto their joints and
   // junction points onto each other.
-  std::vector<MeshVertices> pose(const std::vector<MeshVertices>& local, const MeshVertices& target_joints,
+  std::vector<Points> pose(const std::vector<Points>& local, const Points& target_joints,
                                  const PoseOffsets* offsets = nullptr) const;
 
   // The weighted mean offsets of K voted examples: meshes [layer][k] in source-frame pixels,
   // source_joints[k] their skeletons S_p(k) (J x 2), weights summing to 1.
-  PoseOffsets blend_offsets(const std::vector<std::vector<MeshVertices>>& meshes,
-                            const std::vector<MeshVertices>& source_joints, const std::vector<double>& weights) const;
+  PoseOffsets blend_offsets(const std::vector<std::vector<Points>>& meshes,
+                            const std::vector<Points>& source_joints, const std::vector<double>& weights) const;
 
  private:
   struct Constraint {
@@ -99,13 +93,13 @@ class PuppetPoser {
     std::shared_ptr<const Eigen::SimplicialLLT<Eigen::SparseMatrix<double>>> factor;
     double regularisation = 0, attachment_lambda = 0, junction_lambda = 0;
   };
-  Eigen::Vector2d point_on(int l, const Constraint& c, const MeshVertices& v) const;
+  Eigen::Vector2d point_on(int l, const Constraint& c, const Points& v) const;
 
   std::vector<PuppetLayer> layers_;
   std::vector<LayerData> layers_data_;
-  std::vector<LayerJunction> junctions_;
+  std::vector<Junction> junctions_;
   std::vector<std::pair<Constraint, Constraint>> junction_constraints_;
-  MeshVertices template_joints_;
+  Points template_joints_;
   std::vector<int> parents_;
   PoseOptions options_;
 };

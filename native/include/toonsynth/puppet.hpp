@@ -7,11 +7,11 @@
 #include <string>
 #include <vector>
 
+#include "toonsynth/points.hpp"
+
 namespace toonsynth {
 
-// V x 2 vertex positions (template-space pixels, x right, y down) and T x 3 / C x 4 index arrays.
-using Vertices = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;
-using Triangles = Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>;
+// C x 4 cell corner indices (vertices and triangles: points.hpp).
 using Cells = Eigen::Matrix<int, Eigen::Dynamic, 4, Eigen::RowMajor>;
 
 // A layer is pinned to a canonical joint (index into the canonical joint table) at a template point.
@@ -46,12 +46,16 @@ struct Puppet {
 // junction point that is not finite or lies a canvas size or more off the canvas.
 void validate_puppet(const Puppet& puppet);
 
+// The puppet's template skeleton: joint_count x 2, each joint at the mean of the attachment points on it
+// (layers in order, each layer's attachments in order), NaN where no layer is attached.
+Points template_joints(const Puppet& puppet);
+
 // Lattice mesh of one layer. Cells are axis-aligned squares of side cell_size in template space;
 // lattice expansion gives each connected piece of the mask inside a grid square its own cell, and
 // neighbouring cells share corner vertices only where their pixels touch, so strands never weld.
 struct LatticeMesh {
   int cell_size = 0;
-  Vertices rest;            // V x 2 rest positions (grid corners)
+  Points rest;              // V x 2 rest positions (grid corners)
   Cells cells;              // C x 4 corner indices: top-left, top-right, bottom-right, bottom-left
   Triangles triangles;      // T = 2C: (tl, tr, br), (tl, br, bl): positive signed area in y-down coords
   cv::Mat cell_of_pixel;    // H x W CV_32S, cell index of each covered pixel, -1 outside
@@ -72,20 +76,20 @@ struct CellPoint {
 CellPoint locate(const LatticeMesh& mesh, const Eigen::Vector2d& point);
 
 // Position of a located point under deformed vertices (bilinear in the cell's four corners).
-Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Vertices& deformed, const CellPoint& at);
+Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Points& deformed, const CellPoint& at);
 
 // Dense map of a deformed layer: for every template pixel x (centre (j+0.5, i+0.5)) covered by the
 // mesh, its position D(x) in the frame, bilinear in its cell's four deformed corners; NaN elsewhere.
 // H x W CV_32FC2 (x, y), the layout cv::remap takes (after subtracting 0.5 for pixel centres).
-cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& deformed);
+cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed);
 // The same map over a crop of the template canvas only (crop.height x crop.width; the values are
 // those of the full map inside the crop). Throws std::invalid_argument when the crop is empty or
 // leaves the canvas.
-cv::Mat dense_map(const LatticeMesh& mesh, const Vertices& deformed, const cv::Rect& crop);
+cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed, const cv::Rect& crop);
 
 // Forward render of a deformed layer into a frame_h x frame_w CV_32FC4 RGBA image (straight alpha,
 // [0,1]); each triangle maps affinely, the template is sampled bilinearly.
-cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Vertices& deformed,
+cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Points& deformed,
                      int frame_h, int frame_w);
 
 }  // namespace toonsynth

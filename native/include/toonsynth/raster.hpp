@@ -28,13 +28,13 @@ struct ExemplarLayer {
 // at the template pixels of `crop`. The images may be views of the caller's memory: only the box is
 // copied. Throws std::invalid_argument on a wrong type or size.
 ExemplarLayer exemplar_layer(const PuppetLayer& layer, const cv::Mat& frame_layer, const cv::Mat& frame_sublabels,
-                             const MeshVertices& deformed, cv::Rect crop, const cv::Mat& field = cv::Mat());
+                             const Points& deformed, cv::Rect crop, const cv::Mat& field = cv::Mat());
 
 // One layer to rasterise: its template mesh posed into the output frame, and what to sample.
 struct LayerDraw {
-  const MeshVertices* rest = nullptr;       // template-space vertices
-  const MeshTriangles* triangles = nullptr;
-  MeshVertices posed;                       // output-frame vertices (same rows as rest)
+  const Points* rest = nullptr;             // template-space vertices
+  const Triangles* triangles = nullptr;
+  Points posed;                             // output-frame vertices (same rows as rest)
   cv::Mat texture;                          // RGBA CV_8UC4/CV_32FC4 straight alpha (unused with exemplars)
   cv::Point texture_origin{0, 0};           // template pixel of texture(0, 0)
   cv::Mat residual;                         // optional CV_32FC2 field u (template(x) ~ rectified(x + u(x)))
@@ -52,7 +52,7 @@ struct LayerDraw {
 // field_origin, zero outside it). CV_32FC2 (x, y) output positions; off the mesh the nearest triangle's
 // affine map is extended (up to 32 px), NaN beyond.
 // Rendering and rectification share it, so a frame rendered with its own P_d, P_r lands exactly.
-cv::Mat composed_map(const MeshVertices& rest, const MeshTriangles& triangles, const MeshVertices& deformed,
+cv::Mat composed_map(const Points& rest, const Triangles& triangles, const Points& deformed,
                      cv::Rect grid, const cv::Mat& field = cv::Mat(), cv::Point field_origin = {0, 0});
 
 struct RenderResult {

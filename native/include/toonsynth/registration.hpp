@@ -13,8 +13,6 @@
 
 namespace toonsynth {
 
-using Joints = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;  // J x 2
-
 struct RegistrationParams {
   int levels = 3;                 // multi-resolution levels; level l samples every 2^l px
   int search_radius = 2;          // push candidates t in [-r, r]^2 * 2^l at the coarsest level ...
@@ -65,8 +63,8 @@ struct PreparedPuppet {
 PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size = 0, int levels = 3);
 
 struct FrameRegistration {
-  std::vector<Vertices> deformed;  // P_d(i): per layer, deformed lattice vertices in frame pixels
-  Joints stylized_joints;          // S_p(i): J x 2, NaN for joints no layer is attached to
+  std::vector<Points> deformed;   // P_d(i): per layer, deformed lattice vertices in frame pixels
+  Points stylized_joints;          // S_p(i): J x 2, NaN for joints no layer is attached to
   int iterations = 0;              // pushes over all levels
   double final_mean_push = 0;      // px, the push measure of the last iteration (see stop_push)
   std::vector<int> level_iterations;  // pushes per level, coarsest first
@@ -79,15 +77,15 @@ struct FrameRegistration {
 // init: empty for the skeleton-driven similarity start, else per-layer vertices (e.g. the previous
 // frame's result). Throws std::invalid_argument on mismatched inputs, Cancelled when cancelled.
 FrameRegistration register_frame(const PreparedPuppet& prepared, const std::vector<cv::Mat>& frame_layers,
-                                 const std::vector<cv::Mat>& frame_labels, const Joints& source_joints,
+                                 const std::vector<cv::Mat>& frame_labels, const Points& source_joints,
                                  const std::vector<Pin>& pins, const RegistrationParams& params = {},
-                                 const std::vector<Vertices>& init = {}, const Progress& progress = {});
+                                 const std::vector<Points>& init = {}, const Progress& progress = {});
 
 // The start of register_frame: each layer placed by the least-squares similarity from its template
 // attachments onto source_joints (layers without usable attachments use the fit of all of them).
-std::vector<Vertices> initial_deformation(const PreparedPuppet& prepared, const Joints& source_joints);
+std::vector<Points> initial_deformation(const PreparedPuppet& prepared, const Points& source_joints);
 
 // S_p from deformed vertices: every joint is the mean of the deformed attachment points on it.
-Joints stylized_joints(const PreparedPuppet& prepared, const std::vector<Vertices>& deformed);
+Points stylized_joints(const PreparedPuppet& prepared, const std::vector<Points>& deformed);
 
 }  // namespace toonsynth

@@ -13,10 +13,11 @@
 #include <string>
 #include <vector>
 
+#include "toonsynth/points.hpp"
+
 namespace toonsynth {
 
-// One pose: J x 2 joint positions.
-using JointPositions = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;
+// One pose: J x 2 joint positions (Points, points.hpp).
 // An animation: F x 2J, row f = (x_0, y_0, x_1, y_1, ...) of frame f (numpy F x J x 2, C order).
 using Frames = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
@@ -47,8 +48,8 @@ struct Pose2D {
   Eigen::VectorXd angle;   // J, angle(0) = 0, in (-pi, pi]
 };
 
-Pose2D pose_from_positions(const Skeleton2D& skeleton, const JointPositions& positions);
-JointPositions forward_kinematics(const Skeleton2D& skeleton, const Pose2D& pose);
+Pose2D pose_from_positions(const Skeleton2D& skeleton, const Points& positions);
+Points forward_kinematics(const Skeleton2D& skeleton, const Pose2D& pose);
 
 // P_p = S_p - S_o for one frame: root offset, length offset, wrapped angle offset, and the length
 // ratio l^s / l^o (1 where l^o is below min_length) used by the ratio mode for rigs of another scale.
@@ -59,8 +60,8 @@ struct PoseDifference {
   Eigen::VectorXd d_angle;       // J, in (-pi, pi]
 };
 
-PoseDifference pose_difference(const Skeleton2D& skeleton, const JointPositions& stylized,
-                               const JointPositions& original, double min_length = 1e-9);
+PoseDifference pose_difference(const Skeleton2D& skeleton, const Points& stylized,
+                               const Points& original, double min_length = 1e-9);
 
 // Weighted blend of K differences (weights >= 0, sum > 0, normalised here): d_root, d_length,
 // length_ratio linearly, d_angle as the circular mean atan2(sum w sin, sum w cos). When the sines
@@ -86,11 +87,11 @@ struct ApplyOptions {
 
 // The stylized target pose: a = wrap(a^T + d_angle), l as per the length mode, r = r^T + d_root,
 // then forward kinematics.
-JointPositions apply_pose_difference(const Skeleton2D& skeleton, const JointPositions& target,
+Points apply_pose_difference(const Skeleton2D& skeleton, const Points& target,
                                      const PoseDifference& diff, const ApplyOptions& options = {});
 
 // Frame f of an F x 2J animation as J x 2 positions, and back.
-JointPositions frame_positions(const Frames& frames, int f);
-void set_frame_positions(Frames& frames, int f, const JointPositions& positions);
+Points frame_positions(const Frames& frames, int f);
+void set_frame_positions(Frames& frames, int f, const Points& positions);
 
 }  // namespace toonsynth

@@ -27,8 +27,8 @@ struct VotedFrames {
   // Optional [layer][k], each summing to 1: a layer's own weights over the same K frames (split body:
   // a layer blends the vote of its body half). Empty = `weights` for every layer.
   std::vector<std::vector<double>> layer_weights;
-  std::vector<MeshVertices> source_joints;           // K stylized source skeletons S_p(i), J x 2
-  std::vector<std::vector<MeshVertices>> meshes;     // [layer][k] P_d in source-frame pixels
+  std::vector<Points> source_joints;                 // K stylized source skeletons S_p(i), J x 2
+  std::vector<std::vector<Points>> meshes;           // [layer][k] P_d in source-frame pixels
   std::vector<std::vector<cv::Mat>> residuals;       // [layer][k] CV_32FC2 (needed from ArapBlendResidual)
   std::vector<std::vector<cv::Mat>> textures;        // [layer][k] rectified RGBA (needed for Full)
   // Optional, one per layer: residuals[l][k] and textures[l][k] cover only this template-space
@@ -48,7 +48,7 @@ struct GuideOptions {
 };
 
 struct TargetGuides {
-  std::vector<MeshVertices> posed;  // per layer, output pixels
+  std::vector<Points> posed;        // per layer, output pixels
   std::vector<cv::Mat> textures;    // per layer blended rectified texture P^_t (Full mode), CV_32FC4 straight,
   std::vector<cv::Mat> residuals;   // and residual P^_r (from ArapBlendResidual), CV_32FC2, both over
   std::vector<cv::Rect> rois;       // this template-space rectangle (the layer's mesh box + 2 px)
@@ -63,12 +63,20 @@ struct PaintedFrame {
   std::vector<ExemplarLayer> layers;
 };
 
+// A painted frame's PaintedFrame: exemplar_layer of each of the poser's layers from the frame's painted
+// layer images (one size), their optional sub-label maps (empty Mat = none, else the image's size), P_d
+// (`deformed`) and P_r (`fields`: empty, or one per layer over crops[l]). Throws std::invalid_argument
+// naming the argument unless there is one of each per layer.
+PaintedFrame painted_frame(const PuppetPoser& poser, const std::vector<cv::Mat>& frame_layers,
+                           const std::vector<cv::Mat>& frame_labels, const std::vector<Points>& deformed,
+                           const std::vector<cv::Rect>& crops, const std::vector<cv::Mat>& fields = {});
+
 // Blend + pose + render + both guides for one target frame (stylized target skeleton given).
-TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+TargetGuides target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Points& target_joints,
                            const GuideOptions& options, const Progress& progress = {});
 // The same, reusing the buffers of a previous frame's result (same size): the per-frame loop form.
 // Its images are overwritten in place, so clone() whatever of the previous frame is still needed.
-void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const MeshVertices& target_joints,
+void target_guides(const PuppetPoser& poser, const VotedFrames& vote, const Points& target_joints,
                    const GuideOptions& options, TargetGuides& out, const Progress& progress = {});
 
 }  // namespace toonsynth
