@@ -23,7 +23,7 @@ void bind_guides(py::module_& m) {
         }
         return array_from_mat(out);
       },
-      py::arg("rgba"), py::arg("labels"), py::arg("sigma_space") = 5.0,
+      py::arg("rgba"), py::arg("labels"), py::arg("sigma_space"),
       "G_app: joint bilateral smoothing of rgba (H, W, 4) with joint image G_seg, per label (layers never\n"
       "mix). Returns (H, W, 4) float32 straight alpha, zero on the background.");
 }

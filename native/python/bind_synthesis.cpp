@@ -27,12 +27,34 @@ std::vector<cv::Mat> mats_from_list(const py::handle& seq, const std::string& na
 }  // namespace
 
 void bind_synthesis(py::module_& m) {
+  // Bound as a class (as RegistrationParams is): its defaults are the struct's own, written once.
+  py::class_<SynthesisParams>(m, "SynthesisParams",
+                              "Guided synthesis parameters; defaults are EbSynth's (synthesis.hpp).\n"
+                              "SynthesisParams(**fields) sets the fields named; SynthesisParams(other) copies.")
+      .def(py::init([](const py::kwargs& fields) {
+             auto p = std::make_unique<SynthesisParams>();
+             py::object view = py::cast(p.get(), py::return_value_policy::reference);
+             for (auto item : fields) py::setattr(view, item.first, item.second);  // unknown names: AttributeError
+             return p;
+           }))
+      .def(py::init<const SynthesisParams&>(), py::arg("other"))
+      .def_readwrite("style_weight", &SynthesisParams::style_weight, "weight of the style term")
+      .def_readwrite("guide_weights", &SynthesisParams::guide_weights,
+                     "one weight per guide (empty = 1/#guides each; ToonSynth uses G_seg 2, G_app 1)")
+      .def_readwrite("uniformity", &SynthesisParams::uniformity, "weight of the uniformity term")
+      .def_readwrite("patch_size", &SynthesisParams::patch_size, "odd, >= 3")
+      .def_readwrite("pyramid_levels", &SynthesisParams::pyramid_levels, "-1 = as many as fit")
+      .def_readwrite("search_vote_iters", &SynthesisParams::search_vote_iters, "search + vote rounds per level")
+      .def_readwrite("patchmatch_iters", &SynthesisParams::patchmatch_iters, "PatchMatch passes per search")
+      .def_readwrite("stop_threshold", &SynthesisParams::stop_threshold, "8-bit units; 0 = never rest a pixel")
+      .def_readwrite("extra_pass_3x3", &SynthesisParams::extra_pass_3x3, "a last finest round with 3x3 patches")
+      .def_readwrite("seed", &SynthesisParams::seed, "every random choice derives from it")
+      .def_readwrite("threads", &SynthesisParams::threads, "0 = all cores; the result does not depend on it");
+
   m.def(
       "synthesize",
       [](const py::object& style, const py::object& source_guides, const py::object& target_guides,
-         const py::object& guide_weights, float style_weight, const py::object& mask, float uniformity,
-         int patch_size, int pyramid_levels, int search_vote_iters, int patchmatch_iters, int stop_threshold,
-         bool extra_pass_3x3, uint64_t seed, int threads, const py::object& progress, CancelFlag* cancel) {
+         const py::object& mask, const SynthesisParams& params, const py::object& progress, CancelFlag* cancel) {
         // one exemplar (style array, list of guides) or several (list of styles, list of guide lists)
         std::vector<SynthesisExemplar> exemplars;
         if (py::isinstance<py::array>(style)) {
@@ -52,25 +74,13 @@ void bind_synthesis(py::module_& m) {
           fail("style", "expected an image array or a list of them");
         }
         const std::vector<cv::Mat> targets = mats_from_list(target_guides, "target_guides");
-        SynthesisParams p;
-        if (!guide_weights.is_none()) p.guide_weights = guide_weights.cast<std::vector<float>>();
-        p.style_weight = style_weight;
-        p.uniformity = uniformity;
-        p.patch_size = patch_size;
-        p.pyramid_levels = pyramid_levels;
-        p.search_vote_iters = search_vote_iters;
-        p.patchmatch_iters = patchmatch_iters;
-        p.stop_threshold = stop_threshold;
-        p.extra_pass_3x3 = extra_pass_3x3;
-        p.seed = seed;
-        p.threads = threads;
         const cv::Mat mask_mat = mask.is_none() ? cv::Mat() : mat_from_array(mask.cast<py::array>(), "mask");
         const Progress prog = make_progress(progress, cancel);
         SynthesisResult res;
         {
           py::gil_scoped_release nogil;
           try {
-            res = synthesize(exemplars, targets, mask_mat, p, prog);
+            res = synthesize(exemplars, targets, mask_mat, params, prog);
           } catch (const std::invalid_argument& e) {
             py::gil_scoped_acquire gil;
             throw py::value_error(e.what());
@@ -78,16 +88,13 @@ void bind_synthesis(py::module_& m) {
         }
         return py::make_tuple(array_from_mat(res.image), array_from_mat(res.nnf));
       },
-      py::arg("style"), py::arg("source_guides"), py::arg("target_guides"), py::arg("guide_weights") = py::none(),
-      py::arg("style_weight") = 1.0f, py::arg("mask") = py::none(), py::arg("uniformity") = 3500.0f,
-      py::arg("patch_size") = 5, py::arg("pyramid_levels") = -1, py::arg("search_vote_iters") = 6,
-      py::arg("patchmatch_iters") = 4, py::arg("stop_threshold") = 5, py::arg("extra_pass_3x3") = false,
-      py::arg("seed") = 0, py::arg("threads") = 0, py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
+      py::arg("style"), py::arg("source_guides"), py::arg("target_guides"), py::arg("mask") = py::none(),
+      py::arg("params") = SynthesisParams(), py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
       "Guided patch-based synthesis (StyLit class) with EbSynth's cost and defaults.\n\n"
       "style: H x W x C array (uint8/uint16/float32 in [0,1], 1..4 channels), or a list of them (several\n"
       "  exemplars, e.g. the voted source frames). source_guides: list of guide arrays for the style (or one\n"
       "  such list per style). target_guides: list of the matching target guides (same order, channels).\n"
-      "guide_weights: one weight per guide (default 1/#guides each; ToonSynth uses G_seg 2, G_app 1).\n"
+      "params: SynthesisParams (guide weights, patch size, uniformity, seed, ...; defaults EbSynth's).\n"
       "mask: optional target foreground (H x W); only it is synthesised and it becomes the output's alpha.\n"
       "Returns (image, nnf): the output in the style's dtype, and an H x W x 3 int32 array of (exemplar,\n"
       "x, y) of the source pixel each output pixel came from (-1 outside the mask).\n"

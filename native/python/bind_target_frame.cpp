@@ -14,6 +14,10 @@ void bind_target_frame(py::module_& m) {
       .value("ARAP_BLEND", BlendMode::ArapBlend)
       .value("ARAP_BLEND_RESIDUAL", BlendMode::ArapBlendResidual)
       .value("FULL", BlendMode::Full);
+  py::class_<GuideOptions>(m, "GuideOptions", "Target guide settings: the ablation mode and G_app's sigma_space (boiling)")
+      .def(py::init<>())
+      .def_readwrite("mode", &GuideOptions::mode)
+      .def_readwrite("sigma_space", &GuideOptions::sigma_space);
 
   py::class_<PaintedFrame, std::shared_ptr<PaintedFrame>>(
       m, "PaintedFrame", "A painted exemplar frame's layers and composed maps, as target_guides samples them.")
@@ -119,7 +123,7 @@ void bind_target_frame(py::module_& m) {
       py::arg("poser"), py::arg("weights"), py::arg("source_joints"), py::arg("meshes"),
       py::arg("residuals") = py::none(), py::arg("textures") = py::none(), py::arg("crops") = py::none(),
       py::arg("painted") = py::none(), py::arg("target_joints"),
-      py::arg("size"), py::arg("mode") = BlendMode::Full, py::arg("sigma_space") = 5.0,
+      py::arg("size"), py::arg("mode") = GuideOptions{}.mode, py::arg("sigma_space") = GuideOptions{}.sigma_space,
       py::arg("draw_order") = std::vector<int>{}, py::arg("layer_weights") = py::none(), py::arg("progress") = py::none(),
       py::arg("cancel") = nullptr,
       "Blend the voted frames (weights (K,), source_joints K x (J, 2), meshes [layer][k] (V, 2),\n"

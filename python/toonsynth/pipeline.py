@@ -68,6 +68,15 @@ def frame_seed(seed, target_name, frame):
     return int.from_bytes(h[:8], "little") & ((1 << 63) - 1)
 
 
+def target_renderer(job, analyzer, style, painted):
+    """The job's TargetRenderer: its G_app smoothing, and its synthesis settings and guide weights as the
+    native SynthesisParams every frame starts from (each frame then gets its own seed, frame_seed)."""
+    synthesis = _native.SynthesisParams(**{k: v for k, v in job["synthesis"].items() if k != "max_voted_frames"})
+    synthesis.guide_weights = [job["guide_weights"]["seg"], job["guide_weights"]["app"]]
+    return transfer.TargetRenderer(analyzer, style, painted, sigma_space=job["smoothing"]["sigma_space"],
+                                   synthesis=synthesis, max_voted=job["synthesis"]["max_voted_frames"] or None)
+
+
 class _Session:
     """What every target of a job shares: its motions, the prepared puppet, the analysed style-aware
     puppet and the renderer built on them (one read of each, whichever targets and frames follow)."""
@@ -79,11 +88,7 @@ class _Session:
         self.cache = _analyze(job, self.skels, analyzer, cancel=cancel)
         self.style = analysis.StylePuppet(self.cache, analyzer)
         painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(self.skels["source"].joints))
-        self.renderer = transfer.TargetRenderer(
-            analyzer, self.style, painted, sigma_space=job["smoothing"]["sigma_space"],
-            guide_weights=(job["guide_weights"]["seg"], job["guide_weights"]["app"]), seed=job["seed"],
-            max_voted=job["synthesis"]["max_voted_frames"] or None)
-        self.renderer.synthesis_params = {k: v for k, v in job["synthesis"].items() if k != "max_voted_frames"}
+        self.renderer = target_renderer(job, analyzer, self.style, painted)
 
     def targets(self, names):
         """The job's targets, or those named (an error naming the unknown ones)."""

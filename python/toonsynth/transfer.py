@@ -63,15 +63,15 @@ def full_stylized_source(source, painted, stylized_painted):
 class TargetRenderer:
     """Everything per puppet and exemplar that every target frame reuses."""
 
-    def __init__(self, analyzer, style, exemplar_paths, sigma_space=5.0, guide_weights=(2.0, 1.0), seed=0,
-                 max_voted=None):
+    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, synthesis=None, max_voted=None):
+        """sigma_space: G_app's smoothing (default: the native GuideOptions'); synthesis: the
+        _native.SynthesisParams of every frame (guide weights included; each frame gets its own seed),
+        default SynthesisParams()."""
         self.analyzer = analyzer
         self.style = style
-        self.sigma_space = float(sigma_space)
-        self.guide_weights = [float(w) for w in guide_weights]
-        self.seed = int(seed)
+        self.sigma_space = float(_native.GuideOptions().sigma_space if sigma_space is None else sigma_space)
+        self.synthesis = _native.SynthesisParams(synthesis) if synthesis is not None else _native.SynthesisParams()
         self.max_voted = max_voted
-        self.synthesis_params = {}
         puppet = analyzer.puppet
         names = puppet["joint_names"]
         self.joint_names = names
@@ -195,9 +195,10 @@ class TargetRenderer:
             return out
         y, x = _box(fg, CROP_MARGIN)
         mask = fg[y, x].astype(np.uint8) * 255
+        params = _native.SynthesisParams(self.synthesis)
+        params.seed = frame_seed
         image, _ = _native.synthesize(styles, src_guides, [guides["seg"][y, x], _to_u8(guides["app"][y, x, :3])],
-                                      guide_weights=self.guide_weights, mask=mask, seed=frame_seed, cancel=cancel,
-                                      **self.synthesis_params)
+                                      mask=mask, params=params, cancel=cancel)
         out[y, x] = image
         return out
 

@@ -421,6 +421,28 @@ def test_split_body_and_cyclic_source_from_the_job_file_reach_the_pipeline(demo_
     np.testing.assert_allclose([sum(w) for w in layer_weights], 1.0)
 
 
+def test_the_jobs_synthesis_settings_reach_every_frame_through_the_renderers_params(demo_job, monkeypatch):
+    """The renderer is built with the job's SynthesisParams (its synthesis keys and guide weights); each
+    frame's synthesis gets a copy of them with that frame's own seed."""
+    from toonsynth import transfer
+    calls = []
+    real = _native.synthesize
+
+    def spy(*a, params, **kw):
+        calls.append(params)
+        return real(*a, params=params, **kw)
+    monkeypatch.setattr(transfer._native, "synthesize", spy)
+    job = load_job(variant(demo_job, "synth_params", output={"contact_sheet": False}, guide_weights={"seg": 3.0, "app": 0.5},
+                           synthesis={"patch_size": 7, "uniformity": 1234.0, "search_vote_iters": 2, "patchmatch_iters": 3}))
+    target = job["targets"][0]["name"]
+    pipeline.synthesize(job, frames="1-2", targets=[target])
+    assert len(calls) == 2
+    for frame, p in zip((1, 2), calls):
+        assert (p.patch_size, p.uniformity, p.search_vote_iters, p.patchmatch_iters) == (7, 1234.0, 2, 3)
+        assert p.guide_weights == [3.0, 0.5]
+        assert p.seed == pipeline.frame_seed(job["seed"], target, frame)
+
+
 def test_layer_weights_blend_each_layer_from_its_own_vote(demo_job):
     """target_guides' layer_weights (split body): the layers given other weights change, the others not."""
     from toonsynth import analysis, transfer

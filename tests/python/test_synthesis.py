@@ -45,7 +45,8 @@ def test_float_mask_and_several_exemplars():
     target[:, 20:] = 1
     mask = np.zeros((40, 40), np.uint8)
     mask[5:35, 5:35] = 255
-    out, nnf = _native.synthesize(styles, guides, [target], guide_weights=[2.0], mask=mask, seed=3)
+    out, nnf = _native.synthesize(styles, guides, [target], mask=mask,
+                                  params=_native.SynthesisParams(guide_weights=[2.0], seed=3))
     assert out.dtype == np.float32 and out.shape == (40, 40, 4)
     assert np.array_equal(out[..., 3] > 0, mask > 0)
     fg = mask > 0
@@ -57,8 +58,8 @@ def test_float_mask_and_several_exemplars():
 def test_same_result_for_any_thread_count():
     style, guide = texture(48, 48, 4), ramp(48, 48)
     target = [np.ascontiguousarray(ramp(48, 48)[::-1])]
-    a, _ = _native.synthesize(style, [guide], target, seed=7, threads=1)
-    b, _ = _native.synthesize(style, [guide], target, seed=7, threads=2)
+    a, _ = _native.synthesize(style, [guide], target, params=_native.SynthesisParams(seed=7, threads=1))
+    b, _ = _native.synthesize(style, [guide], target, params=_native.SynthesisParams(seed=7, threads=2))
     assert np.array_equal(a, b)
 
 
@@ -78,7 +79,7 @@ def test_uniformity_spreads_patch_usage_over_the_exemplar():
     flat = np.zeros((64, 64), np.float32)
     usage = {}
     for name, kw in (("default", {}), ("tenth", {"uniformity": 350.0}), ("none", {"uniformity": 0.0})):
-        _, nnf = _native.synthesize(style, [flat], [flat], seed=1, **kw)
+        _, nnf = _native.synthesize(style, [flat], [flat], params=_native.SynthesisParams(seed=1, **kw))
         use = patch_usage(nnf, (64, 64))
         assert use.sum() == 64 * 64
         usage[name] = ((use > 0).mean(), use.max())
@@ -93,7 +94,7 @@ def test_bad_arguments_raise_value_error():
     with pytest.raises(ValueError, match="target_guides: at least one guide"):
         _native.synthesize(style, [], [])
     with pytest.raises(ValueError, match="patch_size"):
-        _native.synthesize(style, [guide], [guide], patch_size=4)
+        _native.synthesize(style, [guide], [guide], params=_native.SynthesisParams(patch_size=4))
     with pytest.raises(ValueError, match=r"exemplars\[0\].guides\[0\]: size"):
         _native.synthesize(style, [guide[:30]], [guide])
     with pytest.raises(ValueError, match="target_mask: size"):
@@ -102,6 +103,27 @@ def test_bad_arguments_raise_value_error():
         _native.synthesize([style], [guide], [guide])
     with pytest.raises(ValueError, match="dtype"):
         _native.synthesize(style.astype(np.complex64), [guide], [guide])
+
+
+def test_synthesis_params_are_one_bound_struct():
+    """SynthesisParams(**fields) sets those fields over the struct's own defaults (EbSynth's), copies are
+    independent, an unknown field is an error naming it, and params reach the synthesis (a copy with
+    another seed gives another result, the same seed the same bytes)."""
+    p = _native.SynthesisParams(uniformity=350.0, seed=5, guide_weights=[2.0, 1.0])
+    d = _native.SynthesisParams()
+    assert (p.uniformity, p.seed, p.guide_weights) == (350.0, 5, [2.0, 1.0])
+    assert (d.uniformity, d.patch_size, d.search_vote_iters, d.patchmatch_iters, d.guide_weights) == (3500.0, 5, 6, 4, [])
+    q = _native.SynthesisParams(p)
+    q.seed = 6
+    assert p.seed == 5 and q.uniformity == 350.0
+    with pytest.raises(AttributeError, match="patchsize"):
+        _native.SynthesisParams(patchsize=7)
+    style, guide = texture(40, 40, 8), ramp(40, 40)
+    target = [np.ascontiguousarray(guide[::-1])]
+    a, _ = _native.synthesize(style, [guide], target, params=_native.SynthesisParams(seed=5))
+    b, _ = _native.synthesize(style, [guide], target, params=_native.SynthesisParams(seed=6))
+    c, _ = _native.synthesize(style, [guide], target, params=_native.SynthesisParams(seed=5))
+    assert np.array_equal(a, c) and not np.array_equal(a, b)
 
 
 def test_cancel_raises_cancelled():

@@ -19,7 +19,7 @@ void segmentation_guide(const cv::Mat& labels, cv::Mat& out);  // reuses out's b
 // exactly to a normalised Gaussian of std sigma_space (window +-3 sigma) restricted to the pixel's own
 // label -- for any sigma_intensity. Filtered in premultiplied alpha; output CV_32FC4 straight alpha,
 // zero on the background. sigma_space <= 0 returns the input unfiltered (background zeroed).
-cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space = 5.0);
+cv::Mat appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space);
 void appearance_guide(const cv::Mat& rgba, const cv::Mat& labels, double sigma_space, cv::Mat& out);  // reuses out
 
 }  // namespace toonsynth
