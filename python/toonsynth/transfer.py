@@ -11,8 +11,9 @@ import threading
 
 import numpy as np
 
-from . import _native, motion
+from . import _native, motion_style
 from .canonical import CANONICAL_PARENTS
+from .job import field as job_field
 
 MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
 
@@ -64,13 +65,16 @@ class TargetRenderer:
     """Everything per puppet and exemplar that every target frame reuses."""
 
     def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, synthesis=None, max_voted=None):
-        """sigma_space: G_app's smoothing (default: the native GuideOptions'); synthesis: the
-        _native.SynthesisParams of every frame (guide weights included; each frame gets its own seed),
-        default SynthesisParams()."""
+        """sigma_space: G_app's smoothing; synthesis: the _native.SynthesisParams of every frame (guide
+        weights included; each frame gets its own seed). Defaults: the job's sigma_space and guide weights
+        (seg, app) over the native SynthesisParams' own defaults."""
         self.analyzer = analyzer
         self.style = style
-        self.sigma_space = float(_native.GuideOptions().sigma_space if sigma_space is None else sigma_space)
-        self.synthesis = _native.SynthesisParams(synthesis) if synthesis is not None else _native.SynthesisParams()
+        self.sigma_space = float(job_field("smoothing.sigma_space").default if sigma_space is None else sigma_space)
+        if synthesis is None:
+            synthesis = _native.SynthesisParams(guide_weights=[job_field("guide_weights.seg").default,
+                                                               job_field("guide_weights.app").default])
+        self.synthesis = _native.SynthesisParams(synthesis)
         self.max_voted = max_voted
         puppet = analyzer.puppet
         names = puppet["joint_names"]
@@ -80,8 +84,8 @@ class TargetRenderer:
         self.poser = _native.PuppetPoser(analyzer.prepared, CANONICAL_PARENTS)
         lname = [l["name"] for l in puppet["layers"]]
         # Split body: layers pinned to lower-body joints only follow the lower body's vote.
-        lower = set(motion.CANONICAL_LOWER_JOINTS) - set(motion.CANONICAL_UPPER_JOINTS)
-        lower_names = {names[j] for j in lower} if list(names) == list(motion.CANONICAL_JOINTS) else set()
+        lower = set(motion_style.CANONICAL_LOWER_JOINTS) - set(motion_style.CANONICAL_UPPER_JOINTS)
+        lower_names = {names[j] for j in lower} if list(names) == list(motion_style.CANONICAL_JOINTS) else set()
         self.lower_layers = [bool(layer["attachments"]) and set(layer["attachments"]) <= lower_names | {"pelvis"}
                              for layer in puppet["layers"]]
         # Layers back to front: larger depth = further back.
@@ -94,18 +98,18 @@ class TargetRenderer:
 
     # -- motion ---------------------------------------------------------------------------------
 
-    def stylize_motion(self, source, target, window_radius=4, foot_contacts=True, cyclic_source=False,
-                       split_body=False, ground_travel=None):
+    def stylize_motion(self, source, target, *, window_radius, foot_contacts, cyclic_source, split_body,
+                       ground_travel=None):
         """T_o -> (stylized T_p (T, J, 2), votes) via search + vote over S_o. votes: {"body": (vote_source,
         vote_weight)}, with split_body {"upper": ..., "lower": ...} (the two halves' own matches).
-        foot_contacts: planted feet stay planted in the ground frame (motion.plant_feet; ground_travel
+        foot_contacts: planted feet stay planted in the ground frame (motion_style.plant_feet; ground_travel
         (T, 2) px for an in-place target: the travel removed from it)."""
         s_p = full_stylized_source(source, self.style.frames, self.style.stylized_joints)
-        r = motion.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
+        r = motion_style.transfer_style(np.asarray(source, np.float64), s_p, np.asarray(target, np.float64),
                                   window_radius=window_radius, foot_contacts=False,
                                   cyclic_source=cyclic_source, split_body=split_body)
         if foot_contacts:
-            r["stylized"], r["contacts"] = motion.plant_feet(target, r["stylized"], ground_travel=ground_travel)
+            r["stylized"], r["contacts"] = motion_style.plant_feet(target, r["stylized"], ground_travel=ground_travel)
         if split_body:
             return r["stylized"], {"upper": (r["vote_source"], r["vote_weight"]),
                                    "lower": (r["vote_source_lower"], r["vote_weight_lower"])}

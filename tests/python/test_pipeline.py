@@ -10,6 +10,8 @@ import sys
 import numpy as np
 import pytest
 
+import demo_jobs
+from demo_jobs import make_demo_job
 from toonsynth import _native, pipeline
 from toonsynth.demo import write_demo
 from toonsynth.demo.job import make_puppet, write_job
@@ -22,29 +24,16 @@ SIZE = 128
 @pytest.fixture(scope="module")
 def demo_job(tmp_path_factory):
     """A small demo job (128², 12-frame walk) analysed once; tests copy the job file and vary outputs."""
-    out = str(tmp_path_factory.mktemp("demo"))
-    write_demo(os.path.join(out, "data"), size=SIZE, seed=3, frames=12, workers=1)
-    manifest = make_puppet(os.path.join(out, "data"), os.path.join(out, "puppet"))
-    path = write_job(out, manifest, SIZE)
+    path = make_demo_job(str(tmp_path_factory.mktemp("demo")), SIZE, 3, 12)
     pipeline.analyze(load_job(path))
     return path
 
 
 def variant(job_path, name, **changes):
-    """A copy of the demo job beside it with some keys changed (output pattern per variant)."""
-    with open(job_path) as f:
-        data = json.load(f)
-    data["output"]["pattern"] = "%s/{target}/####.png" % name
-    data["output"]["preview"] = False
-    for k, v in changes.items():
-        if isinstance(v, dict) and isinstance(data.get(k), dict):
-            data[k].update(v)
-        else:
-            data[k] = v
-    p = os.path.join(os.path.dirname(job_path), name + ".json")
-    with open(p, "w") as f:
-        json.dump(data, f)
-    return p
+    """A copy of the demo job beside it with some keys changed (output pattern per variant, no preview
+    unless the caller's output asks for one)."""
+    output = dict({"preview": False}, **(changes.pop("output", None) or {}))
+    return demo_jobs.variant(job_path, name, output=output, **changes)
 
 
 def tree_digest(folder):
@@ -295,14 +284,14 @@ def test_analysis_cache_is_reused_until_an_input_changes(demo_job, tmp_path):
     an = analysis.Analyzer(os.path.join(dst, "puppet"))
     frames = analysis.exemplar_frames(os.path.join(dst, "data", "exemplar", "layers"), an.layer_names, 12)
     joints = np.zeros((12, 18, 2))
-    before = analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {})
+    before = analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, an)
     p = frames[3][1][an.layer_names[0]]
     img = _native.read_image(p)
     img[0, 0, 0] ^= 1
     _native.write_image(p, img)
-    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {}) != before
-    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints + 1e-9, {}) != \
-        analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, {})
+    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, an) != before
+    assert analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints + 1e-9, an) != \
+        analysis.fingerprint(os.path.join(dst, "puppet"), frames, joints, an)
 
 
 def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):
@@ -314,12 +303,12 @@ def test_a_pin_holds_its_vertex_where_the_user_dragged_it(demo_job, tmp_path):
     frames = analysis.exemplar_frames(os.path.join(root, "data", "exemplar", "layers"), an.layer_names, len(src))
     i, paths = frames[2]
     layers, labels = an.load_frame(paths)
-    free = an.analyse(layers, labels, src[i])
+    free = an.analyze_frame(layers, labels, src[i])
     layer = an.layer_names.index("head")
     rest = np.asarray(an.meshes[layer].rest)
     v = len(rest) // 2
     target = np.asarray(free["deformed"][layer][v]) + [4.0, -3.0]
-    pinned = an.analyse(layers, labels, src[i], pins=[(layer, v, tuple(target))])
+    pinned = an.analyze_frame(layers, labels, src[i], pins=[(layer, v, tuple(target))])
     assert np.abs(np.asarray(pinned["deformed"][layer][v]) - target).max() < 1e-9
     # The same pin from a pins.json file beside the frame's layers.
     with open(os.path.join(tmp_path, "pins.json"), "w") as f:

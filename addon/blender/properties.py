@@ -10,8 +10,69 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 from . import background
+from ..job import field as job_field
 
 DOCS_PAGE = "docs/user-guide.md"
+# The add-on's name in Blender's preferences: the package above this one (toonsynth), as saved settings know it.
+ADDON_NAME = __package__.rpartition(".")[0]
+
+
+# The panel's settings that are job parameters, value for value: property -> (job key, label, tooltip).
+# Each takes its type, default and range from that key's one definition in the job schema (job.py);
+# panel_job.job_data writes them into the job by these keys.
+JOB_SETTINGS = {
+    "skip_tpose": ("source.skip_tpose", "Skip T-Pose",
+                   "Leave out the T-pose reference frames motion-capture files often start with"),
+    "in_place": ("in_place", "Walk in Place",
+                 "Keep the character where it starts (it walks on the spot), so it can be drawn larger"),
+    "window_n": ("N", "Motion Window",
+                 "How many frames before and after each target frame are matched against the source motion: "
+                 "more follows the painted timing more closely, fewer follows the target motion"),
+    "weight_seg": ("guide_weights.seg", "Shape Guide",
+                   "How strongly each body part keeps to its shape and place (more: cleaner parts, less "
+                   "painterly texture)"),
+    "weight_app": ("guide_weights.app", "Paint Guide",
+                   "How strongly the painting follows the exemplar's colours at the same place of the body"),
+    "boiling": ("smoothing.sigma_space", "Boiling",
+                "Blur of the colour guide in pixels: more lets the paint change more from frame to frame, "
+                "as in hand-painted animation"),
+    "foot_contacts": ("foot_contacts", "Keep Feet Planted",
+                      "Feet that touch the ground in the target motion stay still there (no sliding)"),
+    "cyclic_source": ("cyclic_source", "Looping Source",
+                      "The source motion is a loop: the motion search wraps around its ends"),
+    "split_body": ("split_body", "Split Body",
+                   "Match the upper and the lower body separately against the source (each body part "
+                   "follows its own half)"),
+    "seed": ("seed", "Seed",
+             "Variation of the painting: the same settings and seed always give the same frames"),
+}
+JOB_KEYS = {prop: entry[0] for prop, entry in JOB_SETTINGS.items()}
+
+
+def from_job(key, item=None, **narrower):
+    """default (and min/max where the job has a range) of the property setting job `key`; `item`: one
+    element of a list default (resolution); `narrower`: a tighter min/max of the panel's own."""
+    f = job_field(key)
+    default = f.default if item is None else f.default[item]
+    if isinstance(f.types, tuple) and float in f.types:
+        default = float(default)
+    out = {"default": default}
+    if f.lo is not None:
+        out["min"] = f.lo
+    if f.hi is not None:
+        out["max"] = f.hi
+    out.update(narrower)
+    return out
+
+
+def _job_setting_properties():
+    """The properties of JOB_SETTINGS: a bool, int or float property as the job key's type is."""
+    out = {}
+    for prop, (key, label, tooltip) in JOB_SETTINGS.items():
+        types = job_field(key).types
+        kind = BoolProperty if types is bool else IntProperty if types is int else FloatProperty
+        out[prop] = kind(name=label, description=tooltip, **from_job(key))
+    return out
 
 
 def _is_armature(self, obj):
@@ -103,9 +164,6 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                                     description="First frame of the source action to use")
     source_frame_end: IntProperty(name="End", default=0,
                                   description="Last frame of the source action to use (0: to its end)")
-    skip_tpose: BoolProperty(name="Skip T-Pose", default=True,
-                             description="Leave out the T-pose reference frames motion-capture files often "
-                                         "start with")
     exemplar_dir: StringProperty(name="Exemplar", subtype="DIR_PATH",
                                  description="Folder of the painted frames: one folder per painted frame "
                                              "(0000, 0003, ...), one image per body part in each")
@@ -127,19 +185,16 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
     camera_mode: EnumProperty(name="Camera", items=[
         ("AUTO", "Automatic Side View", "A side view framing the source and every target together"),
         ("SCENE", "Scene Camera", "Look through the scene's active camera"),
-    ], default="AUTO", description="How the motions are seen: the drawing guides and the painted frames must "
-                                   "use the same view")
-    in_place: BoolProperty(name="Walk in Place", default=True,
-                           description="Keep the character where it starts (it walks on the spot), so it can "
-                                       "be drawn larger")
+    ], default=job_field("camera").default.upper(),
+        description="How the motions are seen: the drawing guides and the painted frames must use the same view")
     use_scene_format: BoolProperty(name="Scene Resolution and Frame Rate", default=True,
                                    description="Make the frames at the scene's render resolution and frame "
                                                "rate (Output Properties); untick to set them here")
-    resolution_x: IntProperty(name="Width", default=1024, min=16, max=16384, subtype="PIXEL", update=_own_format,
+    resolution_x: IntProperty(name="Width", **from_job("resolution", 0), subtype="PIXEL", update=_own_format,
                               description="Width of the drawing guides and of the painted frames, in pixels")
-    resolution_y: IntProperty(name="Height", default=1024, min=16, max=16384, subtype="PIXEL", update=_own_format,
+    resolution_y: IntProperty(name="Height", **from_job("resolution", 1), subtype="PIXEL", update=_own_format,
                               description="Height of the drawing guides and of the painted frames, in pixels")
-    fps: FloatProperty(name="Frame Rate", default=24.0, min=1.0, max=240.0, update=_own_format,
+    fps: FloatProperty(name="Frame Rate", **from_job("fps", min=1.0), update=_own_format,
                        description="Frames per second of the guides and the painted sequences (motions are "
                                    "resampled to it)")
     output_dir: StringProperty(name="Output", subtype="DIR_PATH", default="//toonsynth/",
@@ -147,38 +202,13 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
                                            "painted sequences")
     output_format: EnumProperty(name="Format", items=OUTPUT_FORMATS, default="PNG8",
                                 description="File format of the painted frames")
-    existing_frames: EnumProperty(name="Existing Frames", items=EXISTING_FRAMES, default="CHANGED",
+    existing_frames: EnumProperty(name="Existing Frames", items=EXISTING_FRAMES,
+                                  default=job_field("output.existing").default.upper(),
                                   description="What to do with frames already in the Output folder")
     frame_range: StringProperty(name="Frames", default="",
                                 description="Which target frames to make, e.g. 1-100,120 (empty: all)")
 
-    # Style transfer parameters.
-    window_n: IntProperty(name="Motion Window", default=4, min=1, max=50,
-                          description="How many frames before and after each target frame are matched "
-                                      "against the source motion: more follows the painted timing more "
-                                      "closely, fewer follows the target motion")
-    weight_seg: FloatProperty(name="Shape Guide", default=2.0, min=0.0,
-                              description="How strongly each body part keeps to its shape and place (more: "
-                                          "cleaner parts, less painterly texture)")
-    weight_app: FloatProperty(name="Paint Guide", default=1.0, min=0.0,
-                              description="How strongly the painting follows the exemplar's colours at the "
-                                          "same place of the body")
-    boiling: FloatProperty(name="Boiling", default=5.0, min=0.0, max=100.0,
-                           description="Blur of the colour guide in pixels: more lets the paint change more "
-                                       "from frame to frame, as in hand-painted animation")
-    sigma_intensity: FloatProperty(name="Edge Softness", default=1.0, min=0.01, max=255.0,
-                                   description="How much the colour guide's blur keeps to edges between colours")
-    foot_contacts: BoolProperty(name="Keep Feet Planted", default=True,
-                                description="Feet that touch the ground in the target motion stay still there "
-                                            "(no sliding)")
-    cyclic_source: BoolProperty(name="Looping Source", default=False,
-                                description="The source motion is a loop: the motion search wraps around its ends")
-    split_body: BoolProperty(name="Split Body", default=False,
-                             description="Match the upper and the lower body separately against the source (each "
-                                         "body part follows its own half)")
-    seed: IntProperty(name="Seed", default=0, min=0,
-                      description="Variation of the painting: the same settings and seed always give the same "
-                                  "frames")
+    # The job parameters (skip T-pose, walk in place, the style transfer settings): JOB_SETTINGS, added below.
 
     # The session's run state, read-only and never saved (background.STATE).
     running: BoolProperty(get=_running, description="A ToonSynth job runs in this session")
@@ -192,8 +222,9 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
 def docs_path():
     """The user guide: in the installed add-on, else in the checkout the add-on is linked from."""
     import os
-    here = os.path.dirname(os.path.abspath(__file__))
-    for root in (here, os.path.dirname(os.path.dirname(os.path.realpath(here)))):
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the add-on: toonsynth/
+    checkout = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))  # linked files
+    for root in (package, checkout):
         p = os.path.join(root, DOCS_PAGE)
         if os.path.isfile(p):
             return p
@@ -201,9 +232,9 @@ def docs_path():
 
 
 class ToonSynthPreferences(bpy.types.AddonPreferences):
-    bl_idname = __package__
+    bl_idname = ADDON_NAME
 
-    workers: IntProperty(name="Frames at Once", default=0, min=0, max=256,
+    workers: IntProperty(name="Frames at Once", **from_job("workers", max=256),
                          description="How many frames are analysed or painted at the same time (0: one per CPU "
                                      "core). The work always gives way to Blender's interface")
 
@@ -218,12 +249,15 @@ class ToonSynthPreferences(bpy.types.AddonPreferences):
             row.label(text="The user guide (docs/user-guide.md) is not installed with this copy", icon="HELP")
 
 
+ToonSynthSettings.__annotations__.update(_job_setting_properties())
 _classes = (ToonSynthTarget, ToonSynthSettings, ToonSynthPreferences)
 
 
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
+
+
 def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
+    _register_classes()
     bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
     # Written (rarely) only to have Blender redraw the window, the status bar included: Python cannot tag
     # the status bar (a global area) for redraw by itself.
@@ -233,5 +267,4 @@ def register():
 def unregister():
     del bpy.types.WindowManager.toonsynth_redraw
     del bpy.types.Scene.toonsynth
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
+    _unregister_classes()
