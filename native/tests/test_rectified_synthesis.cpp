@@ -120,11 +120,11 @@ double laplacian_energy(const cv::Mat& rgba, const cv::Mat& inside) {
 struct Case {
   std::unique_ptr<PuppetPoser> poser;
   VotedFrames vote;
-  MeshVertices target_joints{4, 2};
+  Points target_joints{4, 2};
   GuideOptions options;
   cv::Mat frame_a[2];
   Case() {
-    MeshVertices template_joints(4, 2);
+    Points template_joints(4, 2);
     template_joints << 64, 45, 64, 115, 30, 80, 130, 80;
     std::vector<PuppetLayer> layers;
     for (int l = 0; l < 2; ++l) {
@@ -135,7 +135,7 @@ struct Case {
       layers.push_back({m.v, m.t, {{2 * l, template_joints.row(2 * l).transpose()}, {2 * l + 1, template_joints.row(2 * l + 1).transpose()}},
                         painted_layer(l, 1.0), cv::Mat()});
     }
-    poser = std::make_unique<PuppetPoser>(layers, std::vector<LayerJunction>{}, template_joints, std::vector<int>{-1, 0, -1, 2});
+    poser = std::make_unique<PuppetPoser>(layers, std::vector<Junction>{}, template_joints, std::vector<int>{-1, 0, -1, 2});
     // Two painted frames at the template pose: A as the template, B painted afresh darker; the vote favours A.
     vote.weights = {0.7, 0.3};
     vote.source_joints = {template_joints, template_joints};

@@ -18,18 +18,6 @@ from .job import field as job_field
 MODES = {"skeleton": "SKELETON_ONLY", "arap": "ARAP_BLEND", "residual": "ARAP_BLEND_RESIDUAL", "full": "FULL"}
 
 
-def template_joints(puppet, joint_names):
-    """Template-space skeleton of the puppet: each joint at the mean of the attachment points on it."""
-    pts = {}
-    for layer in puppet["layers"]:
-        for j, p in layer["attachments"].items():
-            pts.setdefault(j, []).append(p)
-    out = np.full((len(joint_names), 2), np.nan)
-    for j, ps in pts.items():
-        out[joint_names.index(j)] = np.mean(np.asarray(ps, np.float64), axis=0)
-    return out
-
-
 def painted_weights(source_frame, painted):
     """A source frame as a mix of painted frames: itself, or its two painted neighbours by distance
     (exemplars painted every k-th frame); outside the painted span, the nearest painted frame."""
@@ -76,36 +64,25 @@ def full_stylized_source(source, painted, stylized_painted):
 class TargetRenderer:
     """Everything per puppet and exemplar that every target frame reuses."""
 
-    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, guide_weights=None, seed=0,
-                 max_voted=None):
-        """sigma_space (G_app blur) and guide_weights (seg, app) default to the job's defaults."""
+    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, synthesis=None, max_voted=None):
+        """sigma_space: G_app's smoothing; synthesis: the _native.SynthesisParams of every frame (guide
+        weights included; each frame gets its own seed). Defaults: the job's sigma_space and guide weights
+        (seg, app) over the native SynthesisParams' own defaults."""
         self.analyzer = analyzer
         self.style = style
         self.sigma_space = float(job_field("smoothing.sigma_space").default if sigma_space is None else sigma_space)
-        if guide_weights is None:
-            guide_weights = (job_field("guide_weights.seg").default, job_field("guide_weights.app").default)
-        self.guide_weights = [float(w) for w in guide_weights]
-        self.seed = int(seed)
+        if synthesis is None:
+            synthesis = _native.SynthesisParams(guide_weights=[job_field("guide_weights.seg").default,
+                                                               job_field("guide_weights.app").default])
+        self.synthesis = _native.SynthesisParams(synthesis)
         self.max_voted = max_voted
-        self.synthesis_params = {}
         puppet = analyzer.puppet
         names = puppet["joint_names"]
         self.joint_names = names
         self.size = (puppet["width"], puppet["height"])
-        layers = []
-        for l, (layer, mesh) in enumerate(zip(puppet["layers"], analyzer.meshes)):
-            sub = layer.get("labels")
-            if sub is not None:
-                sub = np.asarray(sub)
-                if sub.max() > 14:
-                    raise ValueError("layer '%s': at most 14 sub-labels are supported, got %d" % (layer["name"], sub.max()))
-                sub = sub.astype(np.uint8)
-            layers.append({"rest": mesh.rest, "triangles": mesh.triangles, "texture": layer["rgba"], "sublabels": sub,
-                           "attachments": [(names.index(j), p) for j, p in layer["attachments"].items()]})
+        # The prepared puppet's layers, junctions and template skeleton, as the native poser reads them.
+        self.poser = _native.PuppetPoser(analyzer.prepared, CANONICAL_PARENTS)
         lname = [l["name"] for l in puppet["layers"]]
-        junctions = [(lname.index(j["layers"][0]), tuple(j["points"][0]), lname.index(j["layers"][1]),
-                      tuple(j["points"][1])) for j in puppet["junctions"]]
-        self.poser = _native.PuppetPoser(layers, junctions, template_joints(puppet, names), CANONICAL_PARENTS)
         # Split body: layers pinned to lower-body joints only follow the lower body's vote.
         lower = set(motion_style.CANONICAL_LOWER_JOINTS) - set(motion_style.CANONICAL_UPPER_JOINTS)
         lower_names = {names[j] for j in lower} if list(names) == list(motion_style.CANONICAL_JOINTS) else set()
@@ -222,9 +199,10 @@ class TargetRenderer:
             return out
         y, x = _box(fg, CROP_MARGIN)
         mask = fg[y, x].astype(np.uint8) * 255
+        params = _native.SynthesisParams(self.synthesis)
+        params.seed = frame_seed
         image, _ = _native.synthesize(styles, src_guides, [guides["seg"][y, x], _to_u8(guides["app"][y, x, :3])],
-                                      guide_weights=self.guide_weights, mask=mask, seed=frame_seed, cancel=cancel,
-                                      **self.synthesis_params)
+                                      mask=mask, params=params, cancel=cancel)
         out[y, x] = image
         return out
 
@@ -243,7 +221,7 @@ class TargetRenderer:
             residuals=[[st.residuals[k][l] for k in ks] for l in range(nl)], crops=st.crops,
             painted=[self.painted(k) for k in ks], target_joints=np.asarray(target_joints, np.float64), size=self.size,
             sigma_space=self.sigma_space, draw_order=self.draw_order, layer_weights=layer_weights,
-            guide_weights=self.guide_weights, seed=frame_seed, params=self.synthesis_params, cancel=cancel)
+            seed=frame_seed, params=self.synthesis, cancel=cancel)
 
 
 CROP_MARGIN = 16  # px around the foreground kept for the synthesis (patches and coarse levels see context)

@@ -12,11 +12,11 @@ from toonsynth import _native
 from testdata import rotation_case as rc
 
 PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
-PARAMS = {"search_vote_iters": 3, "patchmatch_iters": 2}
+PARAMS = _native.SynthesisParams(search_vote_iters=3, patchmatch_iters=2, guide_weights=[2, 1])
 
 
 def rectified(case, seed=0):
-    return _native.synthesize_rectified(case["poser"], guide_weights=[2, 1], seed=seed, params=PARAMS,
+    return _native.synthesize_rectified(case["poser"], seed=seed, params=PARAMS,
                                         **rc.vote_args(case))
 
 
@@ -78,7 +78,7 @@ def test_bad_input_names_the_argument():
     va["painted"] = None
     with pytest.raises(ValueError, match="painted"):
         _native.synthesize_rectified(case["poser"], **va)
-    with pytest.raises(ValueError, match="unknown synthesis setting 'bogus'"):
+    with pytest.raises(TypeError):  # settings are a SynthesisParams, not a dict of names
         _native.synthesize_rectified(case["poser"], params={"bogus": 1}, **rc.vote_args(case))
 
 
