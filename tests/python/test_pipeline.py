@@ -416,18 +416,19 @@ def test_split_body_and_cyclic_source_from_the_job_file_reach_the_pipeline(demo_
     looping search) and every frame's guides blend leg layers from the lower body's vote."""
     from toonsynth import transfer
     seen = {"stylize": [], "layer_weights": []}
-    stylize, guides = transfer.TargetRenderer.stylize_motion, transfer.TargetRenderer.guides
+    stylize, frame_vote = transfer.TargetRenderer.stylize_motion, transfer.TargetRenderer.frame_vote
 
     def spy_stylize(self, *a, **kw):
         out = stylize(self, *a, **kw)
         seen["stylize"].append((kw, sorted(out[1])))
         return out
 
-    def spy_guides(self, voted, joints, mode="full", layer_weights=None):
+    def spy_frame_vote(self, *a, **kw):  # what each frame's guides (either synthesis path) are made from
+        voted, layer_weights = frame_vote(self, *a, **kw)
         seen["layer_weights"].append((self.lower_layers, voted, layer_weights))
-        return guides(self, voted, joints, mode=mode, layer_weights=layer_weights)
+        return voted, layer_weights
     monkeypatch.setattr(transfer.TargetRenderer, "stylize_motion", spy_stylize)
-    monkeypatch.setattr(transfer.TargetRenderer, "guides", spy_guides)
+    monkeypatch.setattr(transfer.TargetRenderer, "frame_vote", spy_frame_vote)
     job = load_job(variant(demo_job, "split", split_body=True, cyclic_source=True,
                            output={"contact_sheet": False}))
     written = pipeline.synthesize(job, frames="1-2", targets=[job["targets"][0]["name"]])
@@ -440,26 +441,30 @@ def test_split_body_and_cyclic_source_from_the_job_file_reach_the_pipeline(demo_
     np.testing.assert_allclose([sum(w) for w in layer_weights], 1.0)
 
 
-def test_the_jobs_synthesis_settings_reach_every_frame_through_the_renderers_params(demo_job, monkeypatch):
+@pytest.mark.parametrize("frame", ["target", "rectified"])
+def test_the_jobs_synthesis_settings_reach_every_frame_through_the_renderers_params(demo_job, monkeypatch, frame):
     """The renderer is built with the job's SynthesisParams (its synthesis keys and guide weights); each
-    frame's synthesis gets a copy of them with that frame's own seed."""
+    frame's synthesis, on either path (synthesis.frame), gets them with that frame's own seed."""
     from toonsynth import transfer
     calls = []
-    real = _native.synthesize
+    entry = "synthesize" if frame == "target" else "synthesize_rectified"
+    real = getattr(_native, entry)
 
     def spy(*a, params, **kw):
-        calls.append(params)
+        calls.append((params, params.seed if frame == "target" else kw["seed"]))
         return real(*a, params=params, **kw)
-    monkeypatch.setattr(transfer._native, "synthesize", spy)
-    job = load_job(variant(demo_job, "synth_params", output={"contact_sheet": False}, guide_weights={"seg": 3.0, "app": 0.5},
-                           synthesis={"patch_size": 7, "uniformity": 1234.0, "search_vote_iters": 2, "patchmatch_iters": 3}))
+    monkeypatch.setattr(transfer._native, entry, spy)
+    job = load_job(variant(demo_job, "synth_params_" + frame, output={"contact_sheet": False},
+                           guide_weights={"seg": 3.0, "app": 0.5},
+                           synthesis={"patch_size": 7, "uniformity": 1234.0, "search_vote_iters": 2,
+                                      "patchmatch_iters": 3, "frame": frame}))
     target = job["targets"][0]["name"]
     pipeline.synthesize(job, frames="1-2", targets=[target])
     assert len(calls) == 2
-    for frame, p in zip((1, 2), calls):
+    for f, (p, seed) in zip((1, 2), calls):
         assert (p.patch_size, p.uniformity, p.search_vote_iters, p.patchmatch_iters) == (7, 1234.0, 2, 3)
         assert p.guide_weights == [3.0, 0.5]
-        assert p.seed == pipeline.frame_seed(job["seed"], target, frame)
+        assert seed == pipeline.frame_seed(job["seed"], target, f)
 
 
 def test_layer_weights_blend_each_layer_from_its_own_vote(demo_job):

@@ -155,8 +155,7 @@ def build(parts, order, size):
         {"name": name, "rgba": rgba, "attachments": [(j, x, y) for j, (x, y) in att]}
         for (name, rgba, _, _), att in zip(parts, atts)], joint_count=2 * n)
     meshes = prepared.meshes
-    poser = _native.PuppetPoser([{"rest": m.rest, "triangles": m.triangles, "texture": p[1], "attachments": att}
-                                 for m, p, att in zip(meshes, parts, atts)], [], template_joints, parents)
+    poser = _native.PuppetPoser(prepared, parents)  # its template skeleton: the attachment points above
     crops = [tuple(_native.layer_crop(np.ascontiguousarray(p[1][..., 3]), 16)) for p in parts]
     draw_order = [names.index(o) for o in order]
 
