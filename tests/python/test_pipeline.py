@@ -363,7 +363,7 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
 
 
 def test_rectified_synthesis_of_a_painted_frame_at_its_own_pose_gives_it_back(demo_job):
-    """The default synthesis (synthesis.frame "rectified"): a target frame voting painted frame k alone, on its
+    """The rectified synthesis (synthesis.frame "rectified"): a target frame voting painted frame k alone, on its
     own S_p(k), is synthesized layer by layer in frame k's pixels from frame k's layers and carried back: against
     the demo's own composite of that frame (made by the generator), premultiplied colour over every pixel either
     image covers, and its labels."""
