@@ -332,12 +332,9 @@ def _demo_labels_as_puppet_labels(manifest, labels):
     return lut[labels]
 
 
-def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job):
-    """The puppet with frame k's own P_d, P_r, P_t posed on S_p(k) gives back the painted frame k: against
-    the demo's own composite and label map of that frame (exemplar/color, exemplar/labels, made by the
-    generator, not by the renderer), premultiplied colour over every pixel either image covers, the
-    anti-aliased rim and partly transparent overlaps included."""
-    from toonsynth import analysis, transfer
+def _demo_renderer(demo_job):
+    """(demo folder, its manifest, the analysed style puppet, the job's TargetRenderer) of the demo job."""
+    from toonsynth import analysis
     root = os.path.dirname(demo_job)
     with open(os.path.join(root, "data", "manifest.json")) as f:
         manifest = json.load(f)
@@ -345,7 +342,15 @@ def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job)
     an = analysis.Analyzer(job["puppet"], registration=job["registration"])
     style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
     painted = analysis.exemplar_frames(job["exemplar"], an.layer_names, 12)
-    r = transfer.TargetRenderer(an, style, painted)
+    return root, manifest, style, pipeline.target_renderer(job, an, style, painted)
+
+
+def test_rendering_a_painted_frame_from_its_own_analysis_reproduces_it(demo_job):
+    """The puppet with frame k's own P_d, P_r, P_t posed on S_p(k) gives back the painted frame k: against
+    the demo's own composite and label map of that frame (exemplar/color, exemplar/labels, made by the
+    generator, not by the renderer), premultiplied colour over every pixel either image covers, the
+    anti-aliased rim and partly transparent overlaps included."""
+    root, manifest, style, r = _demo_renderer(demo_job)
     psnrs, agree = [], []
     for k in (0, 5, 9):
         g = r.guides([(k, 1.0)], style.stylized_joints[k])
@@ -367,15 +372,7 @@ def test_rectified_synthesis_of_a_painted_frame_at_its_own_pose_gives_it_back(de
     own S_p(k), is synthesized layer by layer in frame k's pixels from frame k's layers and carried back: against
     the demo's own composite of that frame (made by the generator), premultiplied colour over every pixel either
     image covers, and its labels."""
-    from toonsynth import analysis, transfer
-    root = os.path.dirname(demo_job)
-    with open(os.path.join(root, "data", "manifest.json")) as f:
-        manifest = json.load(f)
-    job = load_job(demo_job)
-    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
-    style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
-    r = transfer.TargetRenderer(an, style, analysis.exemplar_frames(job["exemplar"], an.layer_names, 12))
-    r.synthesis_params = {k: v for k, v in job["synthesis"].items() if k not in ("max_voted_frames", "frame")}
+    root, manifest, style, r = _demo_renderer(demo_job)
     psnrs, agree = [], []
     for k in (0, 5, 9):
         g = r.synthesize_rectified([(k, 1.0)], style.stylized_joints[k], frame_seed=k)
