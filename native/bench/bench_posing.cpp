@@ -12,8 +12,7 @@ using namespace bench;
 
 void BM_Pose(benchmark::State& state) {
   Scene& s = scene();
-  std::vector<Points> rest;
-  for (int l = 0; l < 10; ++l) rest.push_back(s.poser->layer(l).rest);
+  const std::vector<Points> rest = rest_meshes(s);
   for (auto _ : state) benchmark::DoNotOptimize(s.poser->pose(rest, s.target));
 }
 BENCHMARK(BM_Pose)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -12,9 +12,7 @@ using namespace bench;
 
 void BM_RenderLayers(benchmark::State& state) {
   Scene& s = scene();
-  std::vector<Points> rest;
-  for (int l = 0; l < s.poser->num_layers(); ++l) rest.push_back(s.poser->layer(l).rest);
-  const std::vector<Points> posed = s.poser->pose(rest, s.target);
+  const std::vector<Points> posed = s.poser->pose(rest_meshes(s), s.target);
   std::vector<LayerDraw> draws;
   for (int l = 0; l < s.poser->num_layers(); ++l) {
     LayerDraw d;

@@ -103,4 +103,11 @@ inline Scene& scene() {
   return s;
 }
 
+// The template lattice of every layer: what posing starts from.
+inline std::vector<Points> rest_meshes(const Scene& s) {
+  std::vector<Points> rest;
+  for (int l = 0; l < s.poser->num_layers(); ++l) rest.push_back(s.poser->layer(l).rest);
+  return rest;
+}
+
 }  // namespace toonsynth::bench

@@ -160,6 +160,18 @@ def pixel_centres(h, w):
     return np.stack([xs, ys], -1)
 
 
+def remap_straight_rgba(rgba, src):
+    """Straight-alpha uint8 RGBA sampled at src (H, W, 2 array coordinates of rgba), bilinear on premultiplied
+    colour (no dark fringe at the outline), transparent outside."""
+    premul = rgba.astype(np.float32) / 255.0
+    premul[..., :3] *= premul[..., 3:4]
+    out = cv2.remap(premul, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    a = out[..., 3:4]
+    rgb = np.where(a > 1e-6, out[..., :3] / np.maximum(a, 1e-6), 0)
+    return np.round(np.concatenate([rgb, a], -1).clip(0, 1) * 255).astype(np.uint8)
+
+
 def warp_layer(rgba, motion, warp, unwarped=None):
     """Frame image of a layer under G(x) = E(M x), and G at every template pixel centre (H, W, 2).
 
@@ -169,13 +181,7 @@ def warp_layer(rgba, motion, warp, unwarped=None):
     z = warp.invert(centres) if unwarped is None else unwarped
     lin_inv = np.linalg.inv(motion[:, :2])
     src = (z - motion[:, 2]) @ lin_inv.T - 0.5  # template array coordinates of each frame pixel
-    premul = rgba.astype(np.float32) / 255.0
-    premul[..., :3] *= premul[..., 3:4]
-    out = cv2.remap(premul, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    a = out[..., 3:4]
-    rgb = np.where(a > 1e-6, out[..., :3] / np.maximum(a, 1e-6), 0)
-    frame = np.round(np.concatenate([rgb, a], -1).clip(0, 1) * 255).astype(np.uint8)
+    frame = remap_straight_rgba(rgba, src)
     gt = warp.apply(centres @ motion[:, :2].T + motion[:, 2])
     return frame, gt.astype(np.float32)
 
@@ -373,13 +379,7 @@ def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=
         if x1 > x0 and y1 > y0:
             z = (centres[y0:y1, x0:x1] - m[:, 2]) @ np.linalg.inv(m[:, :2]).T  # M^-1 of each frame pixel
             src = warp.invert(z) - 0.5
-            premul = rgba.astype(np.float32) / 255.0
-            premul[..., :3] *= premul[..., 3:4]
-            out = cv2.remap(premul, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            a = out[..., 3:4]
-            rgb = np.where(a > 1e-6, out[..., :3] / np.maximum(a, 1e-6), 0)
-            frame[y0:y1, x0:x1] = np.round(np.concatenate([rgb, a], -1).clip(0, 1) * 255).astype(np.uint8)
+            frame[y0:y1, x0:x1] = remap_straight_rgba(rgba, src)
         frame_layers[name] = frame
         gt = np.full((size, size, 2), np.nan, np.float32)  # the true map over the layer's box
         bx0, by0 = max(0, xs.min() - 2), max(0, ys.min() - 2)
