@@ -1,6 +1,7 @@
 #include "toonsynth/rectified_synthesis.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <exception>
 #include <opencv2/imgproc.hpp>
@@ -59,6 +60,22 @@ cv::Mat appearance_rgb8(const cv::Mat& rgba_f32, const cv::Mat& labels, double s
   return rgb;
 }
 
+// `top` over `bottom`, straight float RGBA of one size.
+cv::Mat over(const cv::Mat& top, const cv::Mat& bottom) {
+  cv::Mat out(top.size(), CV_32FC4);
+  for (int r = 0; r < out.rows; ++r) {
+    const cv::Vec4f *t = top.ptr<cv::Vec4f>(r), *b = bottom.ptr<cv::Vec4f>(r);
+    cv::Vec4f* o = out.ptr<cv::Vec4f>(r);
+    for (int c = 0; c < out.cols; ++c) {
+      const float keep = b[c][3] * (1.f - t[c][3]), a = t[c][3] + keep;
+      o[c] = cv::Vec4f(0, 0, 0, a);
+      if (a > 0)
+        for (int k = 0; k < 3; ++k) o[c][k] = (t[c][k] * t[c][3] + b[c][k] * keep) / a;
+    }
+  }
+  return out;
+}
+
 bool has_paint(const ExemplarLayer& ex) {
   if (ex.image.empty()) return false;
   if (!ex.painted_sum.empty()) return ex.painted_sum.at<int>(ex.painted_sum.rows - 1, ex.painted_sum.cols - 1) > 0;
@@ -74,18 +91,19 @@ uint64_t layer_seed(uint64_t seed, int layer) {
   return z ^ (z >> 31);
 }
 
+// The frame's one draw in [0, 1) (its seed's own stream, apart from every layer's).
+double frame_draw(uint64_t seed) { return double(layer_seed(seed, -1) >> 11) * 0x1.0p-53; }
+
 // Steps 1-3 of synthesize_rectified for layer l: `out` becomes the synthesised layer as a painted layer
-// of the frame it was synthesised in (`frame`, -1 when none painted it).
+// of frame h it was synthesised in (paint_frame; -1 when none painted it).
 void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const std::vector<double>& w, int l,
-                      const GuideOptions& options, const SynthesisParams& params, const Progress& progress,
+                      const GuideOptions& options, const SynthesisParams& params, double u, const Progress& progress,
                       ExemplarLayer& out, int& frame) {
   const int ne = static_cast<int>(vote.weights.size());
   const PuppetLayer& layer = poser.layer(l);
-  // The heaviest voted frame that painted this layer (the first on a tie).
-  int h = -1;
-  for (int k = 0; k < ne; ++k)
-    if (w[k] > 0 && has_paint(vote.exemplars[l][k]) && (h < 0 || w[k] > w[h]))
-      h = k;
+  std::vector<bool> painted(ne);
+  for (int k = 0; k < ne; ++k) painted[k] = has_paint(vote.exemplars[l][k]);
+  const int h = draw_paint_frame(w, painted, options.sigma_space, u);
   if (h < 0) return;
   const ExemplarLayer& home = vote.exemplars[l][h];
   const cv::Rect box(home.origin - cv::Point(kMargin, kMargin), home.image.size() + cv::Size(2 * kMargin, 2 * kMargin));
@@ -129,8 +147,16 @@ void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const s
   // background that no patch inside the layer may use: measured against the painted pixels instead, its
   // ideal is about one patch per painted pixel (detail 0.75 -> 0.88 of the answer's there).
   p.uniformity = float(params.uniformity * cv::countNonZero(labels) / double(labels.total()));
+  // The target is laid out as frame h's pixels: start from each pixel's own place there. A random start
+  // re-arranged thin flat parts, and the vote of such a mix averaged their grain away (leg_top_r kept 0.41
+  // of the answer's detail, 0.65 even with a vote of frame h alone).
+  p.start_in_place = true;
+  // G_app of the target: frame h's own paint where h painted the layer, the blend of the voted frames only
+  // where the blended shape reaches past it. With the blend everywhere, a frame drawn against the vote (B,
+  // 0.35) re-arranged its patches to follow the others' wash and lost grain (thighs 0.83 of the answer's
+  // detail, against 0.99 with this guide).
   const SynthesisResult syn = synthesize(
-      {exemplar}, {segmentation_guide(target.labels), appearance_rgb8(target.rgba, target.labels, options.sigma_space)},
+      {exemplar}, {segmentation_guide(target.labels), appearance_rgb8(over(rgba, target.rgba), target.labels, options.sigma_space)},
       mask, p, progress);
 
   // 3. The synthesised layer as a painted layer of frame h: same map, its sub-labels re-cut to the box.
@@ -143,6 +169,28 @@ void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const s
 }
 
 }  // namespace
+
+int draw_paint_frame(const std::vector<double>& weights, const std::vector<bool>& painted, double sigma_space, double u) {
+  std::vector<int> frames;
+  for (size_t k = 0; k < weights.size() && k < painted.size(); ++k)
+    if (weights[k] > 0 && painted[k]) frames.push_back(int(k));
+  if (frames.empty()) return -1;
+  int heaviest = frames[0];
+  for (int k : frames)
+    if (weights[k] > weights[heaviest]) heaviest = k;
+  if (!(sigma_space > 0) || frames.size() == 1) return heaviest;
+  // In logs: a small sigma_space raises the weights to a large power.
+  const double power = kAppearanceSigmaSpace / sigma_space;
+  std::vector<double> odds;
+  double total = 0;
+  for (int k : frames) total += odds.emplace_back(std::exp(power * (std::log(weights[k]) - std::log(weights[heaviest]))));
+  double cumulative = 0;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    cumulative += odds[i] / total;
+    if (u < cumulative) return frames[i];
+  }
+  return frames.back();
+}
 
 RectifiedSynthesisResult synthesize_rectified(const PuppetPoser& poser, const VotedFrames& vote,
                                               const TargetGuides& guides, const GuideOptions& options,
@@ -188,13 +236,15 @@ RectifiedSynthesisResult synthesize_rectified(const PuppetPoser& poser, const Vo
   // Workers must not report: they get no progress, and a cancel is seen between layers (each takes well
   // under a second), then rethrown below.
   const Progress worker_progress;
+  const double u = frame_draw(params.seed);
   std::exception_ptr error;
 #pragma omp parallel for schedule(dynamic)
   for (int n = 0; n < nl; ++n) {
     const int l = by_size[n].second;
     try {
-      if (!error && !progress.cancelled()) synthesise_layer(poser, vote, weights_of(l), l, options, params, worker_progress, synthesised[l],
-                                   result.rectified_frame[l]);
+      if (!error && !progress.cancelled())
+        synthesise_layer(poser, vote, weights_of(l), l, options, params, u, worker_progress, synthesised[l],
+                         result.rectified_frame[l]);
     } catch (...) {
 #pragma omp critical
       if (!error) error = std::current_exception();

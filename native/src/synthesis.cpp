@@ -54,6 +54,9 @@ void validate(const std::vector<SynthesisExemplar>& exemplars, const std::vector
   for (float w : p.guide_weights)
     if (!(w >= 0) || !std::isfinite(w)) throw std::invalid_argument("guide_weights: every weight must be a finite number >= 0");
   if (exemplars.empty()) throw std::invalid_argument("exemplars: at least one exemplar is required");
+  if (p.start_in_place && exemplars[0].style.size() != target_guides[0].size())
+    throw std::invalid_argument("start_in_place: exemplars[0] is " + size_str(exemplars[0].style) + ", the target " +
+                                size_str(target_guides[0]) + " (they must share a layout)");
 
   for (size_t g = 0; g < target_guides.size(); ++g) {
     const std::string name = "target_guides[" + std::to_string(g) + "]";
@@ -202,8 +205,9 @@ Match random_match(const Level& lv, uint64_t& rng) {
   return {lv.r + static_cast<int>((rng & 0xffffffffu) % static_cast<uint32_t>(w - 2 * lv.r)), y};
 }
 
-// First matches of a level: random at the coarsest, else the coarser level's matches scaled up by 2.
-void init_matches(Level& lv, const Level* coarse, uint64_t seed, int threads) {
+// First matches of a level: random at the coarsest (or each pixel's own place in exemplar 0, in_place),
+// else the coarser level's matches scaled up by 2.
+void init_matches(Level& lv, const Level* coarse, uint64_t seed, int threads, bool in_place) {
 #pragma omp parallel for schedule(static) num_threads(threads)
   for (int y = 0; y < lv.th; ++y)
     for (int x = 0; x < lv.tw; ++x) {
@@ -222,7 +226,8 @@ void init_matches(Level& lv, const Level* coarse, uint64_t seed, int threads) {
           continue;
         }
       }
-      lv.nnf[t] = random_match(lv, rng);
+      lv.nnf[t] = in_place ? Match{std::clamp(x, lv.r, lv.ex_w[0] - lv.r - 1), lv.ex_y[0] + std::clamp(y, lv.r, lv.ex_h[0] - lv.r - 1)}
+                           : random_match(lv, rng);
     }
 }
 
@@ -377,9 +382,9 @@ SynthesisResult synthesize(const std::vector<SynthesisExemplar>& exemplars, cons
     const int shrink = levels - 1 - level;
     Level lv = build_level(exemplars, target_guides, foreground, su, shrink, patch);
     const uint64_t level_seed = synth::mix64(params.seed * 0x100000001b3ULL + static_cast<uint64_t>(level));
-    init_matches(lv, level == 0 ? nullptr : &coarse, level_seed, threads);
+    init_matches(lv, level == 0 ? nullptr : &coarse, level_seed, threads, params.start_in_place);
     colour.assign(static_cast<size_t>(lv.tw) * lv.th * lv.ns, 0.f);
-    if (level == 0) guides_only_search(lv, params, level_seed, threads, progress);
+    if (level == 0 && !params.start_in_place) guides_only_search(lv, params, level_seed, threads, progress);
     vote(lv, colour, nullptr, 0.f, threads);
     const double done = level / static_cast<double>(levels);
     // Above the two coarsest levels the global layout is settled: jumps across more than an eighth of

@@ -122,7 +122,7 @@ struct Case {
   VotedFrames vote;
   Points target_joints{4, 2};
   GuideOptions options;
-  cv::Mat frame_a[2];
+  cv::Mat frame_a[2], frame_b[2];
   Case() {
     Points template_joints(4, 2);
     template_joints << 64, 45, 64, 115, 30, 80, 130, 80;
@@ -148,61 +148,74 @@ struct Case {
       vote.residuals.push_back({zero, zero});
       frame_a[l] = painted_layer(l, 1.0);
       vote.exemplars[l].push_back(exemplar_layer(layers[l], frame_a[l], cv::Mat(), layers[l].rest, crop));
-      vote.exemplars[l].push_back(exemplar_layer(layers[l], painted_layer(l, 0.8), cv::Mat(), layers[l].rest, crop));
+      frame_b[l] = painted_layer(l, 0.8);
+      vote.exemplars[l].push_back(exemplar_layer(layers[l], frame_b[l], cv::Mat(), layers[l].rest, crop));
     }
     for (int j = 0; j < 4; ++j) target_joints.row(j) = turned(j / 2, template_joints.row(j).transpose()).transpose();
     options.size = kCanvas;
     options.draw_order = {0, 1};
   }
-  RectifiedSynthesisResult run(uint64_t seed = 0) const {
-    const TargetGuides g = target_guides(*poser, vote, target_joints, options);
+  RectifiedSynthesisResult run(uint64_t seed = 0, double sigma_space = kAppearanceSigmaSpace) const {
+    GuideOptions o = options;
+    o.sigma_space = sigma_space;
+    const TargetGuides g = target_guides(*poser, vote, target_joints, o);
     SynthesisParams p;
     p.guide_weights = {2.0f, 1.0f};
     p.seed = seed;
-    return synthesize_rectified(*poser, vote, g, options, p);
+    return synthesize_rectified(*poser, vote, g, o, p);
   }
 };
 
 TEST(RectifiedSynthesis, TurnedPartsKeepTheirPaintAndStayOnTheirPart) {
   const Case c;
-  const RectifiedSynthesisResult r = c.run();
-  const Answer answer = known_answer(c.frame_a);
-  cv::Mat out;
-  r.image.convertTo(out, CV_32F, 1.0 / 255.0);
-  EXPECT_EQ(r.rectified_frame, (std::vector<int>{0, 0}));  // the heaviest frame, A
-  const char* names[2] = {"torso 30 deg", "forearm 45 deg"};
-  for (int l = 0; l < 2; ++l) {
-    double sq = 0;
-    cv::Vec3d mean_out(0, 0, 0), mean_answer(0, 0, 0);
-    int n = 0, leaked = 0, labelled = 0;
-    for (int y = 0; y < kCanvas.height; ++y)
-      for (int x = 0; x < kCanvas.width; ++x) {
-        if (!answer.inside[l].at<uchar>(y, x)) continue;
-        const cv::Vec4f o = out.at<cv::Vec4f>(y, x), t = answer.rgba.at<cv::Vec4f>(y, x);
-        for (int ch = 0; ch < 3; ++ch) {
-          sq += (o[ch] - t[ch]) * (o[ch] - t[ch]);
-          mean_out[ch] += o[ch], mean_answer[ch] += t[ch];
+  // One seed whose draw takes painted frame A's paint and one that takes B's (vote 0.7 / 0.3): each against
+  // the answer of the frame it drew, both layers from the same frame (one draw per target frame).
+  for (int want = 0; want < 2; ++want) {
+    RectifiedSynthesisResult r;
+    uint64_t seed = 0;
+    for (; seed < 20; ++seed)
+      if ((r = c.run(seed)).rectified_frame[0] == want) break;
+    ASSERT_LT(seed, 20u) << "no seed of 20 drew frame " << want;
+    EXPECT_EQ(r.rectified_frame, (std::vector<int>{want, want}));
+    const Answer answer = known_answer(want == 0 ? c.frame_a : c.frame_b);
+    cv::Mat out;
+    r.image.convertTo(out, CV_32F, 1.0 / 255.0);
+    const char* names[2] = {"torso 30 deg", "forearm 45 deg"};
+    for (int l = 0; l < 2; ++l) {
+      double sq = 0;
+      cv::Vec3d mean_out(0, 0, 0), mean_answer(0, 0, 0);
+      int n = 0, leaked = 0, labelled = 0;
+      for (int y = 0; y < kCanvas.height; ++y)
+        for (int x = 0; x < kCanvas.width; ++x) {
+          if (!answer.inside[l].at<uchar>(y, x)) continue;
+          const cv::Vec4f o = out.at<cv::Vec4f>(y, x), t = answer.rgba.at<cv::Vec4f>(y, x);
+          for (int ch = 0; ch < 3; ++ch) {
+            sq += (o[ch] - t[ch]) * (o[ch] - t[ch]);
+            mean_out[ch] += o[ch], mean_answer[ch] += t[ch];
+          }
+          // The torso's paint is red over blue everywhere, the forearm's blue over red.
+          leaked += l == 0 ? o[2] > o[0] : o[0] > o[2];
+          labelled += r.labels.at<int>(y, x) == label_id(l, 0);
+          ++n;
         }
-        // The torso's paint is red over blue everywhere, the forearm's blue over red.
-        leaked += l == 0 ? o[2] > o[0] : o[0] > o[2];
-        labelled += r.labels.at<int>(y, x) == label_id(l, 0);
-        ++n;
+      const double psnr = 10 * std::log10(1.0 / (sq / (3.0 * n)));
+      const double detail = laplacian_energy(out, answer.inside[l]) / laplacian_energy(answer.rgba, answer.inside[l]);
+      const double mean_error = cv::norm(mean_out - mean_answer, cv::NORM_INF) / n;
+      std::cout << "[ frame " << want << ", " << names[l] << " ] " << n << " px: PSNR " << psnr << " dB against the turned painted frame, detail "
+                << detail << " of its, mean colour off by " << mean_error << ", leakage " << 100.0 * leaked / n
+                << " %, own label " << 100.0 * labelled / n << " %\n";
+      EXPECT_GT(n, l == 0 ? 2000 : 300);
+      // The torso's wide stripes come back in place; the forearm's 6 px dots may come back shifted by a
+      // dot (the blurred G_app does not pin their phase, measured 19.6 dB), so only their palette is checked.
+      if (l == 0) {
+        EXPECT_GE(psnr, 35.0);
       }
-    const double psnr = 10 * std::log10(1.0 / (sq / (3.0 * n)));
-    const double detail = laplacian_energy(out, answer.inside[l]) / laplacian_energy(answer.rgba, answer.inside[l]);
-    const double mean_error = cv::norm(mean_out - mean_answer, cv::NORM_INF) / n;
-    std::cout << "[ " << names[l] << " ] " << n << " px: PSNR " << psnr << " dB against the turned painted frame, detail "
-              << detail << " of its, mean colour off by " << mean_error << ", leakage " << 100.0 * leaked / n
-              << " %, own label " << 100.0 * labelled / n << " %\n";
-    EXPECT_GT(n, l == 0 ? 2000 : 300);
-    // The torso's wide stripes come back in place; the forearm's 6 px dots may come back shifted by a
-    // dot (the blurred G_app does not pin their phase, measured 19.6 dB), so only their palette is checked.
-    if (l == 0) EXPECT_GE(psnr, 35.0);
-    EXPECT_LE(mean_error, 0.03);
-    EXPECT_GE(detail, 0.9);
-    EXPECT_LE(detail, 1.1);
-    EXPECT_LE(double(leaked) / n, 0.01);
-    EXPECT_GE(double(labelled) / n, 0.99);
+      EXPECT_LE(mean_error, 0.03);
+      EXPECT_GE(detail, 0.9);
+      EXPECT_LE(detail, 1.1);
+      EXPECT_LE(double(leaked) / n, 0.01);
+      EXPECT_GE(double(labelled) / n, 0.99);
+    }
   }
 }
 
@@ -214,6 +227,31 @@ TEST(RectifiedSynthesis, SameSeedSameBytesOnOneAndTwoThreads) {
   EXPECT_EQ(cv::norm(one.image, two.image, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::norm(one.labels, two.labels, cv::NORM_INF), 0.0);
   EXPECT_GT(cv::norm(one.image, c.run(8).image, cv::NORM_L1), 0.0);  // the seed is used
+}
+
+TEST(RectifiedSynthesis, PaintFrameIsDrawnWithTheVotesOddsFlattenedBySmoothing) {
+  const std::vector<double> w = {0.7, 0.3};
+  const std::vector<bool> both = {true, true};
+  // sigma_space 5 (the default): the vote's own odds, frames in index order over [0, 1)
+  EXPECT_EQ(draw_paint_frame(w, both, 5.0, 0.69), 0);
+  EXPECT_EQ(draw_paint_frame(w, both, 5.0, 0.71), 1);
+  // 10: odds 0.7^0.5 : 0.3^0.5, frame 0 up to 0.6044
+  EXPECT_EQ(draw_paint_frame(w, both, 10.0, 0.600), 0);
+  EXPECT_EQ(draw_paint_frame(w, both, 10.0, 0.609), 1);
+  // very smooth: every voted frame alike; 0: always the heaviest; 1: 0.7^5 : 0.3^5, frame 0 up to 0.9857
+  EXPECT_EQ(draw_paint_frame(w, both, 1e9, 0.49), 0);
+  EXPECT_EQ(draw_paint_frame(w, both, 1e9, 0.51), 1);
+  EXPECT_EQ(draw_paint_frame(w, both, 0.0, 0.999), 0);
+  EXPECT_EQ(draw_paint_frame(w, both, 1.0, 0.985), 0);
+  EXPECT_EQ(draw_paint_frame(w, both, 1.0, 0.986), 1);
+  EXPECT_EQ(draw_paint_frame({0.3, 0.7}, both, 0.0, 0.0), 1);
+  // only frames that painted the layer and have weight count
+  EXPECT_EQ(draw_paint_frame(w, {false, true}, 5.0, 0.0), 1);
+  EXPECT_EQ(draw_paint_frame({0.0, 1.0}, both, 5.0, 0.0), 1);
+  EXPECT_EQ(draw_paint_frame(w, {false, false}, 5.0, 0.5), -1);
+  // through the synthesis: smoothing 0 keeps frame A's paint whatever the seed
+  const Case c;
+  for (uint64_t seed : {0, 1, 2, 3, 4, 5}) EXPECT_EQ(c.run(seed, 0.0).rectified_frame, (std::vector<int>{0, 0}));
 }
 
 TEST(RectifiedSynthesis, BadInputIsAClearError) {

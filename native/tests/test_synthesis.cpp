@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
@@ -169,6 +170,55 @@ TEST(Synthesis, BlurrierAppearanceGuideLetsStillFramesChangeMore) {
     EXPECT_GT(change, previous_change) << "sigma " << sigma;
     previous_change = change;
   }
+}
+
+TEST(Synthesis, StartInPlaceKeepsAFlatGrainedSliverExactly) {
+  // A thin sliver of flat paint with a fine grain, its target the same image: started in place the
+  // synthesis keeps it byte for byte; a random start re-arranges the sliver's look-alike patches and their
+  // vote averages the grain away (the rectified synthesis' thin thighs).
+  const int h = 72, w = 72;
+  std::mt19937 rng(5);
+  std::normal_distribution<float> grain(0.f, 9.f);
+  cv::Mat style(h, w, CV_8UC4, cv::Scalar(0, 0, 0, 0)), mask(h, w, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      if (std::abs(x - y) <= 3 && x > 8 && x < w - 8) {
+        mask.at<uint8_t>(y, x) = 255;
+        const float g = grain(rng);
+        style.at<cv::Vec4b>(y, x) = cv::Vec4b(cv::saturate_cast<uint8_t>(220 + g), cv::saturate_cast<uint8_t>(150 + g),
+                                              cv::saturate_cast<uint8_t>(130 + g), 255);
+      }
+  cv::Mat app;
+  cv::GaussianBlur(style, app, cv::Size(), 5.0);
+  cv::cvtColor(app, app, cv::COLOR_BGRA2BGR);
+  const SynthesisExemplar ex{style, {mask, app}};
+  SynthesisParams p;
+  p.guide_weights = {2.0f, 1.0f};
+  p.search_vote_iters = 3;
+  p.patchmatch_iters = 2;
+  p.uniformity *= float(cv::countNonZero(mask)) / mask.total();  // as rectified synthesis scales it to the painted pixels
+  cv::Mat inside;
+  cv::erode(mask, inside, cv::Mat::ones(3, 3, CV_8U));
+  auto off = [&](const cv::Mat& out) {  // mean |difference| inside the sliver, 8-bit units
+    cv::Mat d;
+    cv::absdiff(out, style, d);
+    return cv::mean(d, inside)[0];
+  };
+  const double random_start = off(synthesize({ex}, {mask, app}, mask, p).image);
+  p.start_in_place = true;
+  const double in_place = off(synthesize({ex}, {mask, app}, mask, p).image);
+  std::cout << "sliver, mean |off| inside (8-bit): random start " << random_start << ", in place " << in_place << "\n";
+  EXPECT_EQ(in_place, 0.0);
+  EXPECT_GT(random_start, 1.0);
+  const SynthesisExemplar wider{cv::Mat(h, w + 2, CV_8UC4, cv::Scalar::all(0)),
+                                {cv::Mat(h, w + 2, CV_8U, cv::Scalar(0)), cv::Mat(h, w + 2, CV_8UC3, cv::Scalar::all(0))}};
+  std::string message = "no error";
+  try {
+    synthesize({wider}, {mask, app}, mask, p);
+  } catch (const std::invalid_argument& e) {
+    message = e.what();
+  }
+  EXPECT_NE(message.find("start_in_place"), std::string::npos) << message;
 }
 
 TEST(Synthesis, BadInputIsRejectedWithTheArgumentsName) {

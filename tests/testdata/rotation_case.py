@@ -5,8 +5,10 @@ Each part is one layer pinned to two joints of its own, so the bone frame of the
 the part's rotation. Two painted frames, both nearly upright: frame A at the template pose, frame B with every
 part turned 10 degrees; each is "painted afresh" (the template's art with a per-frame tint, wash and grain, so
 the skeleton-only puppet, which shows the template's art, is not the answer). The target votes A 0.65, B 0.35
-and turns part l by angles[l] about its centre; the known answer is A's paint carried by that rotation
-(cv2.warpAffine in premultiplied alpha, composited back to front): what the artist painted, where the target puts it.
+and turns part l by angles[l] about its centre; the known answer is the paint of the painted frame a part was
+synthesized from (A, or B where the synthesis drew B's paint) carried by that rotation (cv2.warpAffine from the
+painted pixels, one resampling, in premultiplied alpha, composited back to front): what the artist painted, where
+the target puts it.
 """
 import cv2
 import numpy as np
@@ -174,16 +176,24 @@ def build(parts, order, size):
         joints.append(jts)
 
     target_joints = template_joints.copy()
-    truth_layers = {}
+    truth_layers = [{}, {}]  # per painted frame: its layers carried into the target
     for k, (name, rgba, centre, angle) in enumerate(parts):
-        rot = rotation_about(centre, angle)
-        target_joints[2 * k:2 * k + 2] = _apply(rot, template_joints[2 * k:2 * k + 2])
-        truth_layers[name] = warp_rgba(frames[0][k], rot, size)
-    truth, truth_top = composite(truth_layers, order)
+        target_joints[2 * k:2 * k + 2] = _apply(rotation_about(centre, angle), template_joints[2 * k:2 * k + 2])
+        for f, turn in enumerate((0.0, FRAME_B_TURN)):  # both turns are about the same centre: they compose
+            truth_layers[f][name] = warp_rgba(frames[f][k], rotation_about(centre, angle - turn), size)
+    truth, truth_top = composite(truth_layers[0], order)
     return {"names": names, "angles": [p[3] for p in parts], "size": size, "poser": poser, "crops": crops,
-            "draw_order": draw_order, "painted": painted, "frames": frames, "deformed": deformed, "joints": joints,
-            "weights": list(VOTE), "target_joints": target_joints, "templates": [p[1] for p in parts],
-            "truth": truth, "truth_top": truth_top, "truth_layers": truth_layers}
+            "draw_order": draw_order, "order": list(order), "painted": painted, "frames": frames,
+            "deformed": deformed, "joints": joints, "weights": list(VOTE), "target_joints": target_joints,
+            "templates": [p[1] for p in parts], "truth": truth, "truth_top": truth_top, "truth_layers": truth_layers}
+
+
+def answer(case, chosen=None):
+    """The known answer when part l shows painted frame chosen[l]'s paint (None: frame A everywhere): (RGBA
+    float32 straight, index of the top part per pixel)."""
+    if chosen is None or not any(chosen):
+        return case["truth"], case["truth_top"]
+    return composite({n: case["truth_layers"][max(0, c)][n] for n, c in zip(case["names"], chosen)}, case["order"])
 
 
 def vote_args(case):
@@ -222,18 +232,19 @@ def interior(mask, px=3):
     return cv2.erode(mask.astype(np.uint8), np.ones((2 * px + 1, 2 * px + 1), np.uint8)) > 0
 
 
-def scores(case, image):
+def scores(case, image, chosen=None):
     """Per part: detail (Laplacian energy of the output inside the part, where it is on top in the answer,
-    3 px in from its outline, over that of painted frame A's part upright), colour error (mean |RGB| there,
-    premultiplied, 0..1, against the answer); and over the whole character the colour error."""
+    3 px in from its outline, over that of the painted part upright), colour error (mean |RGB| there,
+    premultiplied, 0..1, against the answer); and over the whole character the colour error. `chosen`: per
+    part the painted frame its paint came from (answer())."""
     img = image.astype(np.float32) / 255.0 if image.dtype == np.uint8 else image.astype(np.float32)
-    truth = case["truth"]
+    truth, top = answer(case, chosen)
     out = {"parts": {}}
     pre = lambda x: x[..., :3] * x[..., 3:]
     err = np.abs(pre(img) - pre(truth)).mean(axis=2)
     for l, name in enumerate(case["names"]):
-        region = interior(case["truth_top"] == l)
-        painted = case["frames"][0][l].astype(np.float32) / 255.0
+        region = interior(top == l)
+        painted = case["frames"][0 if chosen is None else max(0, chosen[l])][l].astype(np.float32) / 255.0
         ref = laplacian_energy(painted[..., :3], interior(painted[..., 3] >= 0.5))
         out["parts"][name] = {"angle": case["angles"][l], "detail": laplacian_energy(img[..., :3], region) / ref,
                               "colour_error": float(err[region].mean()) if region.any() else float("nan")}

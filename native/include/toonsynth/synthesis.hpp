@@ -31,6 +31,11 @@ struct SynthesisParams {
   int patchmatch_iters = 4;          // PatchMatch passes (propagation + random search) per search
   int stop_threshold = 5;            // a pixel whose voted colour moved less than this (8-bit units) rests next search; 0 = never
   bool extra_pass_3x3 = false;       // finish with one more round of the finest level with 3x3 patches, no uniformity
+  // The coarsest level's first matches are each target pixel's own place in exemplar 0 (which must have the
+  // target's size: they share a layout) instead of random ones matched on the guides alone. Where the target
+  // is that exemplar the synthesis then keeps it exactly; elsewhere the search moves away only where it finds
+  // better patches. Rectified synthesis runs so (a random start averages a thin flat part's grain away).
+  bool start_in_place = false;
   uint64_t seed = 0;                 // every random choice derives from it
   int threads = 0;                   // 0 = OpenMP's default (all cores); the result does not depend on it
 };
