@@ -134,11 +134,12 @@ _SCHEMA = {
                                   native_differs="EbSynth's 4", doc="PatchMatch passes per search"),
         "max_voted_frames": Field(int, 0, lo=0, note="0 = all 2N+1",
                                   doc="use only the heaviest voted exemplar frames (0 = all)"),
-        # "target" stays the default: where a target frame matches a painted one, "rectified" gives that
-        # painted frame back exactly, so Seed and Boiling stop changing the frames (the panel's tests show it).
-        "frame": Field(str, "target", choices=("target", "rectified"),
-                       doc="where a frame is synthesized (blend full only): each layer in its voted painted frame's "
-                           "orientation, then carried into the target (turned parts keep their paint, no patch "
+        # "rectified" is the default: turned parts keep their paint, no patch crosses layers, and each frame
+        # draws its paint from the voted painted frames, so Seed and Boiling still change frames
+        # (docs/synthesis.md, Rotation: detail, colour error and speed measured against "target").
+        "frame": Field(str, "rectified", choices=("rectified", "target"),
+                       doc="where a frame is synthesized (blend full only): each layer in the orientation of a voted painted "
+                           "frame (drawn by the vote), then carried into the target (turned parts keep their paint, no patch "
                            "crosses layers), or the whole frame in the target's (the paper's)"),
     }),
     "seed": Field(int, 0, lo=0, doc="every random choice derives from it"),
