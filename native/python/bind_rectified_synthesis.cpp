@@ -60,12 +60,13 @@ void bind_rectified_synthesis(py::module_& m) {
       py::arg("sigma_space") = 5.0, py::arg("draw_order") = std::vector<int>{}, py::arg("layer_weights") = py::none(),
       py::arg("seed") = 0, py::arg("params") = SynthesisParams(),
       py::arg("progress") = py::none(), py::arg("cancel") = nullptr,
-      "One target frame synthesised per layer in its heaviest voted painted frame's pixels and carried into the\n"
-      "target by the layer's composed maps (docs/synthesis.md, Rotation). The vote arguments are target_guides'\n"
-      "(FULL mode, painted and crops required); params (a SynthesisParams, guide weights G_seg, G_app included)\n"
-      "are the synthesis' settings, seed this frame's.\n"
+      "One target frame synthesised per layer in the pixels of a voted painted frame drawn by the vote (seed;\n"
+      "sigma_space flattens the odds) and carried into the target by the layer's composed maps\n"
+      "(docs/synthesis.md, Rotation). The vote arguments are target_guides' (FULL mode, painted and crops\n"
+      "required); params (a SynthesisParams, guide weights G_seg, G_app included) are the synthesis' settings,\n"
+      "seed this frame's.\n"
       "Returns dict image (H, W, 4) uint8 straight RGBA, labels (H, W) int32, rectified_frame (per layer the\n"
-      "vote index it was synthesised in, -1 = not drawn), and target_guides' rgba, guide_labels, seg, app, posed.");
+      "vote index whose paint it shows, -1 = not drawn), and target_guides' rgba, guide_labels, seg, app, posed.");
 }
 
 }  // namespace toonsynth::bind

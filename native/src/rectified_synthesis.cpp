@@ -95,7 +95,7 @@ uint64_t layer_seed(uint64_t seed, int layer) {
 double frame_draw(uint64_t seed) { return double(layer_seed(seed, -1) >> 11) * 0x1.0p-53; }
 
 // Steps 1-3 of synthesize_rectified for layer l: `out` becomes the synthesised layer as a painted layer
-// of frame h it was synthesised in (paint_frame; -1 when none painted it).
+// of frame h it was synthesised in (draw_paint_frame; -1 when none painted it).
 void synthesise_layer(const PuppetPoser& poser, const VotedFrames& vote, const std::vector<double>& w, int l,
                       const GuideOptions& options, const SynthesisParams& params, double u, const Progress& progress,
                       ExemplarLayer& out, int& frame) {

@@ -208,10 +208,11 @@ class TargetRenderer:
 
 
     def synthesize_rectified(self, voted, target_joints, frame_seed, layer_weights=None, cancel=None):
-        """Guides and synthesis of one frame in one call, each layer synthesized in its heaviest voted painted
-        frame's own pixels (where its patches have the orientation the artist painted) and carried into the
-        target by its composed maps (docs/synthesis.md, Rotation). Returns guides()' dict with "image" (RGBA
-        uint8, full frame) and "labels" of the synthesized frame."""
+        """Guides and synthesis of one frame in one call, each layer synthesized in the pixels of a voted painted
+        frame drawn by the vote from frame_seed (where its patches have the orientation the artist painted) and
+        carried into the target by its composed maps (docs/synthesis.md, Rotation). Returns guides()' dict with
+        "image" (RGBA uint8, full frame), "labels" of the synthesized frame and "rectified_frame" (per layer the
+        index into `voted` whose paint it shows)."""
         ks = [k for k, _ in voted]
         st = self.style
         nl = len(st.layer_names)
