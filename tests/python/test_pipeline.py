@@ -441,27 +441,29 @@ def test_split_body_and_cyclic_source_from_the_job_file_reach_the_pipeline(demo_
 @pytest.mark.parametrize("frame", ["target", "rectified"])
 def test_the_jobs_synthesis_settings_reach_every_frame_through_the_renderers_params(demo_job, monkeypatch, frame):
     """The renderer is built with the job's SynthesisParams (its synthesis keys and guide weights); each
-    frame's synthesis, on either path (synthesis.frame), gets them with that frame's own seed."""
+    frame's synthesis, on either path (synthesis.frame), gets them with that frame's own seed, and the rectified
+    one the job's Boiling (smoothing.sigma_space), which also sets the odds of its paint frame draw."""
     from toonsynth import transfer
     calls = []
     entry = "synthesize" if frame == "target" else "synthesize_rectified"
     real = getattr(_native, entry)
 
     def spy(*a, params, **kw):
-        calls.append((params, params.seed if frame == "target" else kw["seed"]))
+        calls.append((params, params.seed if frame == "target" else kw["seed"], kw.get("sigma_space")))
         return real(*a, params=params, **kw)
     monkeypatch.setattr(transfer._native, entry, spy)
     job = load_job(variant(demo_job, "synth_params_" + frame, output={"contact_sheet": False},
-                           guide_weights={"seg": 3.0, "app": 0.5},
+                           guide_weights={"seg": 3.0, "app": 0.5}, smoothing={"sigma_space": 7.5},
                            synthesis={"patch_size": 7, "uniformity": 1234.0, "search_vote_iters": 2,
                                       "patchmatch_iters": 3, "frame": frame}))
     target = job["targets"][0]["name"]
     pipeline.synthesize(job, frames="1-2", targets=[target])
     assert len(calls) == 2
-    for f, (p, seed) in zip((1, 2), calls):
+    for f, (p, seed, sigma) in zip((1, 2), calls):
         assert (p.patch_size, p.uniformity, p.search_vote_iters, p.patchmatch_iters) == (7, 1234.0, 2, 3)
         assert p.guide_weights == [3.0, 0.5]
         assert seed == pipeline.frame_seed(job["seed"], target, f)
+        assert sigma == (7.5 if frame == "rectified" else None)
 
 
 def test_layer_weights_blend_each_layer_from_its_own_vote(demo_job):
