@@ -7,22 +7,26 @@ HANG_GUARD_S = 900  # only so that a broken cancel fails instead of hanging the 
 
 
 def hold_frames_after_the_first(renderer_class, release):
-    """Patch renderer_class.synthesize (transfer.TargetRenderer's) so that the first frame to start
-    synthesizes at once and every other frame waits until release() is true, then goes on into the
-    native synthesis (which raises Cancelled when the run's cancel flag is set). Returns a function that
-    undoes the patch."""
-    original = renderer_class.synthesize
+    """Patch renderer_class's two per-frame syntheses (transfer.TargetRenderer's synthesize and
+    synthesize_rectified, the default path) so that the first frame to start synthesizes at once and every
+    other frame waits until release() is true, then goes on into the native synthesis (which raises
+    Cancelled when the run's cancel flag is set). Returns a function that undoes the patch."""
+    names = ("synthesize", "synthesize_rectified")
+    originals = {name: getattr(renderer_class, name) for name in names}
     first = threading.Lock()
 
-    def synthesize(self, *args, **kwargs):
-        if not first.acquire(blocking=False):
-            for _ in range(int(HANG_GUARD_S / 0.01)):
-                if release():
-                    break
-                time.sleep(0.01)
-        return original(self, *args, **kwargs)
-    renderer_class.synthesize = synthesize
-    return lambda: setattr(renderer_class, "synthesize", original)
+    def held(original):
+        def synthesize(self, *args, **kwargs):
+            if not first.acquire(blocking=False):
+                for _ in range(int(HANG_GUARD_S / 0.01)):
+                    if release():
+                        break
+                    time.sleep(0.01)
+            return original(self, *args, **kwargs)
+        return synthesize
+    for name in names:
+        setattr(renderer_class, name, held(originals[name]))
+    return lambda: [setattr(renderer_class, name, f) for name, f in originals.items()]
 
 
 def wait_until(condition):
