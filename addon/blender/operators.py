@@ -41,7 +41,8 @@ LAYER_ORDER_FILE = "layers.txt"  # optional, in the exemplar folder: layer names
 
 def prepare_analysis(context, force=False):
     job = prepare_job(context)
-    return job, lambda progress, cancel: pipeline.analyze(job, force=force, progress=progress, cancel=cancel.native)
+    return job, lambda progress, cancel: {
+        "analysis": pipeline.analyze(job, force=force, progress=progress, cancel=cancel.native)}
 
 
 def prepare_synthesis(context):
@@ -50,7 +51,7 @@ def prepare_synthesis(context):
     def work(progress, cancel):
         started = time.time()
         written = pipeline.synthesize(job, progress=progress, cancel=cancel.native)
-        return synthesis_result(job_process.synthesis_summary(written, started, cancel))
+        return job_process.synthesis_summary(written, started, cancel)
     return job, work
 
 
@@ -278,16 +279,12 @@ class _BackgroundOperator(_Reporting):
     # Esc = SIGTERM). The synchronous path (scripts, --background) runs the same job in this process.
     child_verb = None
 
-    def child_result(self, summary):
-        return summary
-
     def child_work(self, job):
         verb = self.child_verb
 
         def work(progress, cancel):
-            summary = job_process.run(verb, job["_path"], progress, cancel.native,
-                                      on_start=background.child_priority, on_cancel=background.normal_priority)
-            return self.child_result(summary)
+            return job_process.run(verb, job["_path"], progress, cancel.native,
+                                   on_start=background.child_priority, on_cancel=background.normal_priority)
         return work
 
     def _prepare_steps(self, context):
@@ -468,52 +465,42 @@ class TOONSYNTH_OT_create_puppet(_BackgroundOperator, bpy.types.Operator):
         return "Created a puppet with %d layers from exemplar frame %d in %s" % (n_layers, job["_frame"], job["_folder"])
 
 
-class TOONSYNTH_OT_analyze(_BackgroundOperator, bpy.types.Operator):
+class _PipelineOperator(_BackgroundOperator):
+    """One verb of the pipeline on the panel's job (`toonsynth analyze|synthesize`, named by child_verb):
+    from the UI in a child process, synchronously otherwise; either way the result is the job's summary."""
+    poll = _poll_needing("source", "output", "exemplar", "targets")
+
+
+class TOONSYNTH_OT_analyze(_PipelineOperator, bpy.types.Operator):
     """Match the puppet to every painted exemplar frame, learning how the artist bent and painted each
     part. Kept in the Output folder and reused while the painting and settings stay the same. Esc cancels"""
     bl_idname = "toonsynth.analyze"
     bl_label = "Analyze Exemplar"
-    verb = "Analysis"
-    poll = _poll_needing("source", "output", "exemplar", "targets")
+    verb, child_verb = "Analysis", "analyze"
+    prepare = staticmethod(prepare_analysis)
 
-    child_verb = "analyze"
-
-    def prepare(self, context):
-        return prepare_analysis(context)
-
-    def child_result(self, summary):
-        return summary["analysis"]
-
-    def done(self, context, job, result):
-        return "Analysed the exemplar into %s" % result
+    def done(self, context, job, summary):
+        return "Analysed the exemplar into %s" % summary["analysis"]
 
 
-class TOONSYNTH_OT_synthesize(_BackgroundOperator, bpy.types.Operator):
+class TOONSYNTH_OT_synthesize(_PipelineOperator, bpy.types.Operator):
     """Paint every ticked target motion in the exemplar's style, into image sequences in the Output folder
     (analyses first when needed). Existing frames: see Existing Frames. Esc cancels, keeping only whole frames"""
     bl_idname = "toonsynth.synthesize"
     bl_label = "Synthesize"
-    verb = "Synthesis"
-    poll = _poll_needing("source", "output", "exemplar", "targets")
+    verb, child_verb = "Synthesis", "synthesize"
+    prepare = staticmethod(prepare_synthesis)
 
-    child_verb = "synthesize"
-
-    def prepare(self, context):
-        return prepare_synthesis(context)
-
-    def child_result(self, summary):
-        return synthesis_result(summary)
-
-    def done(self, context, job, result):
-        written, rendered, _ = result
+    def done(self, context, job, summary):
+        written, rendered, _ = synthesis_result(summary)
         n = sum(len(p) for p in written.values())
         kept = "" if rendered == n else " (%d rendered, %d unchanged kept)" % (rendered, n - rendered)
         return "Synthesized %d frames of %s into %s%s" % (n, ", ".join(written), os.path.dirname(
             os.path.dirname(next(iter(written.values()))[0])), kept)
 
-    def result_warnings(self, job, result):
+    def result_warnings(self, job, summary):
         return ["Target '%s': %d of %d frames are empty (nothing of the character in the frame)" % (name, n, total)
-                for name, (n, total) in sorted(result[2].items())]
+                for name, (n, total) in sorted(synthesis_result(summary)[2].items())]
 
 
 class TOONSYNTH_OT_cancel(bpy.types.Operator):

@@ -19,6 +19,14 @@ def _wait_for_cancel(progress, cancel):
     raise _native.Cancelled("cancelled")
 
 
+def _wait_for_a_frame(folder, job, hang_guard_s):
+    """Until the running job has written its first frame into folder (it must not end before)."""
+    deadline = time.monotonic() + hang_guard_s
+    while not (folder.is_dir() and any(f.endswith(".png") for f in os.listdir(folder))):
+        assert not job.done() and time.monotonic() < deadline, job.error
+        time.sleep(0.02)
+
+
 @pytest.fixture
 def idle():
     """No job left running by a failed test."""
@@ -79,10 +87,7 @@ def test_opening_another_file_during_a_run_stops_it(analysed, idle, open_other, 
     outputs.write_frame = lambda *a, **k: (time.sleep(0.2), write(*a, **k))[1]  # Esc lands mid-run
     try:
         bg = idle.start("Synthesis", work)
-        deadline = time.monotonic() + 120
-        while not (folder.is_dir() and any(f.endswith(".png") for f in os.listdir(folder))):
-            assert not bg.done() and time.monotonic() < deadline, bg.error
-            time.sleep(0.01)
+        _wait_for_a_frame(folder, bg, 120)
         if open_other == "new":
             bpy.ops.wm.read_homefile(use_empty=True)
         else:
@@ -110,7 +115,7 @@ def test_a_synthesis_in_its_child_process_is_stopped_by_opening_another_file(ana
     _output_with_analysis(s, tmp, tmp_path / "out")
     s.frame_range = ""
     job, _ = operators.prepare_synthesis(bpy.context)
-    op = types.SimpleNamespace(child_verb="synthesize", child_result=operators.synthesis_result)
+    op = types.SimpleNamespace(child_verb="synthesize")
     work = operators.TOONSYNTH_OT_synthesize.child_work(op, job)
     flag = tmp_path / "release"
     here = os.path.dirname(os.path.abspath(__file__))
@@ -120,10 +125,7 @@ def test_a_synthesis_in_its_child_process_is_stopped_by_opening_another_file(ana
     folder = tmp_path / "out" / "out" / "run"
     try:
         bg = idle.start("Synthesis", work)
-        deadline = time.monotonic() + 300
-        while not (folder.is_dir() and any(f.endswith(".png") for f in os.listdir(folder))):
-            assert not bg.done() and time.monotonic() < deadline, bg.error
-            time.sleep(0.05)
+        _wait_for_a_frame(folder, bg, 300)
         # Released while File > New waits for the job, after it was told to stop: the held frames then go
         # on into the native synthesis, which sees the cancel.
         import threading
