@@ -10,8 +10,7 @@ class TOONSYNTH_PT_paint(SidebarPanel, bpy.types.Panel):
     bl_label = "Paint in Grease Pencil"
     bl_order = 10
 
-    def draw(self, context):
-        col = self._column(context)
+    def draw_panel(self, col, s, context):
         col.operator("toonsynth.setup_painting", icon="OUTLINER_OB_GREASEPENCIL")
         col.label(text="Draw each body part on its layer; key frame f = source frame f-1", icon="INFO")
         col.operator("toonsynth.export_gp_exemplar", icon="EXPORT")
@@ -21,9 +20,8 @@ class TOONSYNTH_PT_review(SidebarPanel, bpy.types.Panel):
     bl_label = "Review Registration"
     bl_order = 11
 
-    def draw(self, context):
+    def draw_panel(self, col, s, context):
         rs = context.scene.toonsynth_review
-        col = self._column(context)
         row = col.row(align=True)
         row.operator("toonsynth.review_registration", text="", icon="TRIA_LEFT").step = -1
         row.operator("toonsynth.review_registration", icon="HIDE_OFF").step = 0
@@ -54,8 +52,7 @@ class TOONSYNTH_PT_results(SidebarPanel, bpy.types.Panel):
     bl_label = "Results in Scene"
     bl_order = 12
 
-    def draw(self, context):
-        col = self._column(context)
+    def draw_panel(self, col, s, context):
         col.operator("toonsynth.show_results", icon="IMAGE_DATA")
 
 

@@ -38,35 +38,32 @@ class SidebarPanel:
         super().__init_subclass__(**kwargs)
         cls.bl_idname = cls.__name__  # a panel's id is its class name, written once
 
+    property_split = False  # labels left of the fields, as in Blender's own property panels
+
     @classmethod
     def poll(cls, context):
         return native_status.native_error() is None
 
-    def _column(self, context):
-        """The panel's column, disabled while a job runs: settings stay put while a job uses them."""
-        col = self.layout.column()
-        col.enabled = background.running() is None
-        return col
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = self.property_split
+        layout.use_property_decorate = False
+        layout.enabled = background.running() is None  # settings stay put while a job uses them
+        self.draw_panel(layout, context.scene.toonsynth, context)
 
 
 class _Sub(SidebarPanel):
     bl_parent_id = "TOONSYNTH_PT_main"
-
-    def _layout(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        layout.enabled = background.running() is None  # settings stay put while a job uses them
-        return layout, context.scene.toonsynth
+    property_split = True
 
 
-class TOONSYNTH_PT_main(bpy.types.Panel):
+class TOONSYNTH_PT_main(SidebarPanel, bpy.types.Panel):
     """What runs now and what the last run warned about; the steps are the sub-panels below."""
     bl_label = "ToonSynth"
-    bl_idname = "TOONSYNTH_PT_main"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "ToonSynth"
+
+    @classmethod
+    def poll(cls, context):
+        return True  # shown always: it says why the compiled module did not load
 
     def draw(self, context):
         layout = self.layout
@@ -96,11 +93,9 @@ class TOONSYNTH_PT_main(bpy.types.Panel):
 class TOONSYNTH_PT_source(_Sub, bpy.types.Panel):
     bl_label = "Source"
 
-    def draw(self, context):
-        layout, s = self._layout(context)
+    def draw_panel(self, layout, s, context):
         layout.operator("toonsynth.import_bvh", text="Import BVH…", icon="IMPORT").use_as = "SOURCE"
-        layout.prop(s, "source_armature", text="Armature")
-        layout.prop(s, "source_action", text="Action")
+        _props(layout, s, source_armature="Armature", source_action="Action")
         col = layout.column(align=True)
         col.prop(s, "source_frame_start", text="Frame Start")
         col.prop(s, "source_frame_end", text="End")
@@ -110,11 +105,8 @@ class TOONSYNTH_PT_source(_Sub, bpy.types.Panel):
 class TOONSYNTH_PT_camera_output(_Sub, bpy.types.Panel):
     bl_label = "Camera & Output"
 
-    def draw(self, context):
-        layout, s = self._layout(context)
-        layout.prop(s, "camera_mode")
-        layout.prop(s, "in_place")
-        layout.prop(s, "use_scene_format", text="Scene Format")
+    def draw_panel(self, layout, s, context):
+        _props(layout, s, "camera_mode", "in_place", use_scene_format="Scene Format")
         col = layout.column(align=True)
         if s.use_scene_format:
             r = context.scene.render
@@ -127,20 +119,15 @@ class TOONSYNTH_PT_camera_output(_Sub, bpy.types.Panel):
             col.prop(s, "resolution_x", text="Width")
             col.prop(s, "resolution_y", text="Height")
             layout.prop(s, "fps")
-        layout.prop(s, "output_dir")
-        layout.prop(s, "output_format")
+        _props(layout, s, "output_dir", "output_format")
         layout.operator("toonsynth.export_guides", icon="GREASEPENCIL")
 
 
 class TOONSYNTH_PT_exemplar(_Sub, bpy.types.Panel):
     bl_label = "Exemplar & Puppet"
 
-    def draw(self, context):
-        layout, s = self._layout(context)
-        layout.prop(s, "exemplar_dir")
-        layout.prop(s, "puppet_dir")
-        layout.prop(s, "puppet_frame", text="Frame")
-        layout.prop(s, "puppet_layers", text="Layers")
+    def draw_panel(self, layout, s, context):
+        _props(layout, s, "exemplar_dir", "puppet_dir", puppet_frame="Frame", puppet_layers="Layers")
         col = layout.column(align=True)
         col.operator("toonsynth.create_puppet", icon="OUTLINER_OB_ARMATURE")
         col.operator("toonsynth.analyze", icon="VIEWZOOM")
@@ -149,8 +136,7 @@ class TOONSYNTH_PT_exemplar(_Sub, bpy.types.Panel):
 class TOONSYNTH_PT_targets(_Sub, bpy.types.Panel):
     bl_label = "Targets"
 
-    def draw(self, context):
-        layout, s = self._layout(context)
+    def draw_panel(self, layout, s, context):
         row = layout.row()
         row.template_list("TOONSYNTH_UL_targets", "", s, "targets", s, "active_target", rows=3)
         col = row.column(align=True)
@@ -173,14 +159,12 @@ class TOONSYNTH_PT_style(_Sub, bpy.types.Panel):
     bl_label = "Style"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
-        layout, s = self._layout(context)
+    def draw_panel(self, layout, s, context):
         layout.prop(s, "window_n", text="Window")
         col = layout.column(align=True)
         col.prop(s, "weight_seg", text="Shape")
         col.prop(s, "weight_app", text="Paint")
-        layout.prop(s, "boiling")
-        layout.prop(s, "foot_contacts", text="Feet Planted")
+        _props(layout, s, "boiling", foot_contacts="Feet Planted")
         row = layout.row(align=True)
         row.prop(s, "cyclic_source", text="Loop", toggle=True)
         row.prop(s, "split_body", text="Split Body", toggle=True)
@@ -190,8 +174,7 @@ class TOONSYNTH_PT_style(_Sub, bpy.types.Panel):
 class TOONSYNTH_PT_render(_Sub, bpy.types.Panel):
     bl_label = "Render"
 
-    def draw(self, context):
-        layout, s = self._layout(context)
+    def draw_panel(self, layout, s, context):
         layout.prop(s, "existing_frames", text="Existing")
         row = layout.row()
         row.scale_y = 1.4
@@ -213,6 +196,14 @@ def draw_status_bar(self, context):
     bar.ui_units_x = 6
     bar.prop(context.scene.toonsynth, "progress_percent", text="", slider=True)
     row.operator("toonsynth.cancel", text="", icon="CANCEL", emboss=False)
+
+
+def _props(layout, s, *names, **labelled):
+    """layout.prop for each setting in turn: the names first, then name=label pairs."""
+    for name in names:
+        layout.prop(s, name)
+    for name, label in labelled.items():
+        layout.prop(s, name, text=label)
 
 
 def _wrapped(layout, text, icon, alert=False):
