@@ -40,6 +40,19 @@ inline Progress make_progress(const py::object& callback, CancelFlag* cancel) {
   return Progress(fn, cancel ? &cancel->flag : nullptr);
 }
 
+// A parameter struct's fields bound read/write under their C++ names, each name written once:
+//   def_fields(cls, TOONSYNTH_FIELD(Params, levels), TOONSYNTH_FIELD(Params, stop_push), ...);
+#define TOONSYNTH_FIELD(Struct, name) #name, &Struct::name
+
+template <class T>
+void def_fields(py::class_<T>&) {}
+
+template <class T, class Member, class... Rest>
+void def_fields(py::class_<T>& cls, const char* name, Member T::*member, Rest... rest) {
+  cls.def_readwrite(name, member);
+  def_fields(cls, rest...);
+}
+
 [[noreturn]] inline void fail(const std::string& name, const std::string& what) {
   throw py::value_error(name + ": " + what);
 }

@@ -25,20 +25,14 @@ py::dict residual_dict(const elastic::LayerResidual& r) {
 
 void bind_elastic(py::module_& m) {
   using elastic::ResidualParams;
-  py::class_<ResidualParams>(m, "ResidualParams",
-                             "Parameters of the residual elastic registration P_r (see docs/elastic.md)")
-      .def(py::init<>())
-      .def_readwrite("cells", &ResidualParams::cells)
-      .def_readwrite("min_spacing", &ResidualParams::min_spacing)
-      .def_readwrite("levels", &ResidualParams::levels)
-      .def_readwrite("iterations", &ResidualParams::iterations)
-      .def_readwrite("band", &ResidualParams::band)
-      .def_readwrite("bending", &ResidualParams::bending)
-      .def_readwrite("robust", &ResidualParams::robust)
-      .def_readwrite("sublabel_weight", &ResidualParams::sublabel_weight)
-      .def_readwrite("sample_stride", &ResidualParams::sample_stride)
-      .def_readwrite("field_margin", &ResidualParams::field_margin)
-      .def_readwrite("texture_weight", &ResidualParams::texture_weight);
+  py::class_<ResidualParams> residual(m, "ResidualParams",
+                                      "Parameters of the residual elastic registration P_r (see docs/elastic.md)");
+  residual.def(py::init<>());
+  using P = ResidualParams;
+  def_fields(residual, TOONSYNTH_FIELD(P, cells), TOONSYNTH_FIELD(P, min_spacing), TOONSYNTH_FIELD(P, levels),
+             TOONSYNTH_FIELD(P, iterations), TOONSYNTH_FIELD(P, band), TOONSYNTH_FIELD(P, bending),
+             TOONSYNTH_FIELD(P, robust), TOONSYNTH_FIELD(P, sublabel_weight), TOONSYNTH_FIELD(P, sample_stride),
+             TOONSYNTH_FIELD(P, field_margin), TOONSYNTH_FIELD(P, texture_weight));
 
   m.def(
       "rectify",

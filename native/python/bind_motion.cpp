@@ -88,23 +88,20 @@ void bind_motion(py::module_& m) {
   const FootContactOptions feet_defaults;
   const StyleTransferOptions transfer_defaults;
   const ApplyOptions apply_defaults;
-  py::class_<SearchOptions>(m, "SearchOptions", "Motion window search defaults (N = window_radius) [paper 3.2]")
-      .def(py::init<>())
-      .def_readwrite("window_radius", &SearchOptions::window_radius)
-      .def_readwrite("cyclic_source", &SearchOptions::cyclic_source);
-  py::class_<FootContactOptions>(m, "FootContactOptions", "Planted-foot detection and pinning defaults")
-      .def(py::init<>())
-      .def_readwrite("max_speed", &FootContactOptions::max_speed)
-      .def_readwrite("max_height", &FootContactOptions::max_height)
-      .def_readwrite("min_frames", &FootContactOptions::min_frames)
-      .def_readwrite("ground_radius", &FootContactOptions::ground_radius)
-      .def_readwrite("max_stretch", &FootContactOptions::max_stretch)
-      .def_readwrite("follow_frames", &FootContactOptions::follow_frames)
-      .def_readwrite("blend_frames", &FootContactOptions::blend_frames);
-  py::class_<StyleTransferOptions>(m, "StyleTransferOptions", "Motion style transfer switches")
-      .def(py::init<>())
-      .def_readwrite("foot_contacts", &StyleTransferOptions::foot_contacts)
-      .def_readwrite("split_body", &StyleTransferOptions::split_body);
+  py::class_<SearchOptions> search(m, "SearchOptions",
+                                   "Motion window search defaults (N = window_radius) [paper 3.2]");
+  search.def(py::init<>());
+  def_fields(search, TOONSYNTH_FIELD(SearchOptions, window_radius), TOONSYNTH_FIELD(SearchOptions, cyclic_source));
+  py::class_<FootContactOptions> feet(m, "FootContactOptions", "Planted-foot detection and pinning defaults");
+  feet.def(py::init<>());
+  using F = FootContactOptions;
+  def_fields(feet, TOONSYNTH_FIELD(F, max_speed), TOONSYNTH_FIELD(F, max_height), TOONSYNTH_FIELD(F, min_frames),
+             TOONSYNTH_FIELD(F, ground_radius), TOONSYNTH_FIELD(F, max_stretch), TOONSYNTH_FIELD(F, follow_frames),
+             TOONSYNTH_FIELD(F, blend_frames));
+  py::class_<StyleTransferOptions> transfer(m, "StyleTransferOptions", "Motion style transfer switches");
+  transfer.def(py::init<>());
+  def_fields(transfer, TOONSYNTH_FIELD(StyleTransferOptions, foot_contacts),
+             TOONSYNTH_FIELD(StyleTransferOptions, split_body));
   m.def(
       "motion_search",
       [](const py::array& source, const std::vector<int>& source_parents, const py::array& target,

@@ -23,26 +23,17 @@ std::vector<Points> deformed_from_list(const PreparedPuppet& pp, const py::list&
 }  // namespace
 
 void bind_registration(py::module_& m) {
-  py::class_<RegistrationParams>(m, "RegistrationParams", "Parameters of the layered ARAP registration")
-      .def(py::init<>())
-      .def_readwrite("levels", &RegistrationParams::levels)
-      .def_readwrite("search_radius", &RegistrationParams::search_radius)
-      .def_readwrite("fine_search_radius", &RegistrationParams::fine_search_radius)
-      .def_readwrite("regularize_passes", &RegistrationParams::regularize_passes)
-      .def_readwrite("max_iterations", &RegistrationParams::max_iterations)
-      .def_readwrite("untangle_passes", &RegistrationParams::untangle_passes)
-      .def_readwrite("stop_push", &RegistrationParams::stop_push)
-      .def_readwrite("stop_count", &RegistrationParams::stop_count)
-      .def_readwrite("stop_quantile", &RegistrationParams::stop_quantile)
-      .def_readwrite("displacement_penalty", &RegistrationParams::displacement_penalty)
-      .def_readwrite("color_weight", &RegistrationParams::color_weight)
-      .def_readwrite("label_weight", &RegistrationParams::label_weight)
-      .def_readwrite("edge_threshold", &RegistrationParams::edge_threshold)
-      .def_readwrite("affine_start", &RegistrationParams::affine_start)
-      .def_readwrite("affine_reference", &RegistrationParams::affine_reference)
-      .def_readwrite("affine_max_stretch", &RegistrationParams::affine_max_stretch)
-      .def_readwrite("aperture_damping", &RegistrationParams::aperture_damping)
-      .def_readwrite("junction_tolerance", &RegistrationParams::junction_tolerance);
+  py::class_<RegistrationParams> registration(m, "RegistrationParams", "Parameters of the layered ARAP registration");
+  registration.def(py::init<>());
+  using P = RegistrationParams;
+  def_fields(registration, TOONSYNTH_FIELD(P, levels), TOONSYNTH_FIELD(P, search_radius),
+             TOONSYNTH_FIELD(P, fine_search_radius), TOONSYNTH_FIELD(P, regularize_passes),
+             TOONSYNTH_FIELD(P, max_iterations), TOONSYNTH_FIELD(P, untangle_passes), TOONSYNTH_FIELD(P, stop_push),
+             TOONSYNTH_FIELD(P, stop_count), TOONSYNTH_FIELD(P, stop_quantile),
+             TOONSYNTH_FIELD(P, displacement_penalty), TOONSYNTH_FIELD(P, color_weight),
+             TOONSYNTH_FIELD(P, label_weight), TOONSYNTH_FIELD(P, edge_threshold), TOONSYNTH_FIELD(P, affine_start),
+             TOONSYNTH_FIELD(P, affine_reference), TOONSYNTH_FIELD(P, affine_max_stretch),
+             TOONSYNTH_FIELD(P, aperture_damping), TOONSYNTH_FIELD(P, junction_tolerance));
 
   py::class_<PreparedPuppet>(m, "PreparedPuppet",
                              "A validated template puppet with its lattice meshes, ready to register frames.")

@@ -5,33 +5,17 @@
 
 namespace toonsynth::bind {
 
-void bind_image_io(pybind11::module_& m);
-void bind_skeleton(pybind11::module_& m);
-void bind_motion(pybind11::module_& m);
-void bind_puppet(pybind11::module_& m);
-void bind_registration(pybind11::module_& m);
-void bind_elastic(pybind11::module_& m);
-void bind_blend(pybind11::module_& m);
-void bind_posing(pybind11::module_& m);
-void bind_raster(pybind11::module_& m);
-void bind_guides(pybind11::module_& m);
-void bind_target_frame(pybind11::module_& m);
-void bind_synthesis(pybind11::module_& m);
-void bind_rectified_synthesis(pybind11::module_& m);
+// The type of every stage's bind function: one declaration for all of them.
+using BindStage = void(pybind11::module_& m);
+BindStage bind_image_io, bind_skeleton, bind_motion, bind_puppet, bind_registration, bind_elastic, bind_blend,
+    bind_posing, bind_raster, bind_guides, bind_target_frame, bind_synthesis, bind_rectified_synthesis;
 
+// In the order of the paper's stages; a later stage's bindings may name an earlier stage's types.
 inline void bind_all_stages(pybind11::module_& m) {
-  bind_skeleton(m);
-  bind_motion(m);
-  bind_puppet(m);
-  bind_registration(m);
-  bind_elastic(m);
-  bind_blend(m);
-  bind_posing(m);
-  bind_raster(m);
-  bind_guides(m);
-  bind_target_frame(m);
-  bind_synthesis(m);
-  bind_rectified_synthesis(m);
+  for (auto bind_stage : {bind_skeleton, bind_motion, bind_puppet, bind_registration, bind_elastic, bind_blend,
+                          bind_posing, bind_raster, bind_guides, bind_target_frame, bind_synthesis,
+                          bind_rectified_synthesis})
+    bind_stage(m);
 }
 
 }  // namespace toonsynth::bind
