@@ -1,5 +1,6 @@
 // toonsynth-synth: guided appearance synthesis from the command line, with EbSynth's arguments and
 // defaults so EbSynth scripts run unchanged, plus -mask, -seed and -threads.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -7,6 +8,8 @@
 #include <opencv2/core.hpp>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include <png.h>
@@ -116,25 +119,22 @@ struct GuideArg {
   float weight = NAN;
 };
 
-int parse_int(const std::string& opt, const std::string& v) {
+// The whole of v as an int or a float; anything else (trailing text, out of range) fails naming the option.
+template <class Number>
+Number parse_number(const std::string& opt, const std::string& v) {
+  constexpr bool integer = std::is_integral_v<Number>;
   try {
     size_t pos = 0;
-    const int n = std::stoi(v, &pos);
+    Number n;
+    if constexpr (integer) n = std::stoi(v, &pos); else n = std::stof(v, &pos);
     if (pos == v.size()) return n;
   } catch (...) {
   }
-  throw Fail("bad " + opt + " argument '" + v + "' (expected an integer)");
+  throw Fail("bad " + opt + " argument '" + v + "' (expected " + (integer ? "an integer" : "a number") + ")");
 }
 
-float parse_float(const std::string& opt, const std::string& v) {
-  try {
-    size_t pos = 0;
-    const float f = std::stof(v, &pos);
-    if (pos == v.size()) return f;
-  } catch (...) {
-  }
-  throw Fail("bad " + opt + " argument '" + v + "' (expected a number)");
-}
+int parse_int(const std::string& opt, const std::string& v) { return parse_number<int>(opt, v); }
+float parse_float(const std::string& opt, const std::string& v) { return parse_number<float>(opt, v); }
 
 int run(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
@@ -143,6 +143,11 @@ int run(int argc, char** argv) {
   enum class Weighs { nothing, style, guide } weighs = Weighs::nothing;  // what a -weight applies to
   std::vector<GuideArg> guides;
   SynthesisParams p;
+  // EbSynth's options that each set one integer field of the parameters.
+  const std::pair<std::string, int*> int_options[] = {
+      {"-patchsize", &p.patch_size},          {"-pyramidlevels", &p.pyramid_levels},
+      {"-searchvoteiters", &p.search_vote_iters}, {"-patchmatchiters", &p.patchmatch_iters},
+      {"-stopthreshold", &p.stop_threshold},  {"-threads", &p.threads}};
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     auto value = [&](int k = 1) -> const std::string& {
@@ -150,7 +155,12 @@ int run(int argc, char** argv) {
       i += k;
       return args[i - k + 1];
     };
-    if (a == "-style") {
+    const auto int_option = std::find_if(std::begin(int_options), std::end(int_options),
+                                         [&](const auto& o) { return o.first == a; });
+    if (int_option != std::end(int_options)) {
+      *int_option->second = parse_int(a, value());
+      if (a == "-pyramidlevels" && p.pyramid_levels < 1) throw Fail("bad -pyramidlevels argument (expected >= 1)");
+    } else if (a == "-style") {
       style_path = value();
       weighs = Weighs::style;
     } else if (a == "-guide") {
@@ -168,23 +178,10 @@ int run(int argc, char** argv) {
       mask_path = value();
     } else if (a == "-uniformity") {
       p.uniformity = parse_float(a, value());
-    } else if (a == "-patchsize") {
-      p.patch_size = parse_int(a, value());
-    } else if (a == "-pyramidlevels") {
-      p.pyramid_levels = parse_int(a, value());
-      if (p.pyramid_levels < 1) throw Fail("bad -pyramidlevels argument (expected >= 1)");
-    } else if (a == "-searchvoteiters") {
-      p.search_vote_iters = parse_int(a, value());
-    } else if (a == "-patchmatchiters") {
-      p.patchmatch_iters = parse_int(a, value());
-    } else if (a == "-stopthreshold") {
-      p.stop_threshold = parse_int(a, value());
     } else if (a == "-extrapass3x3") {
       p.extra_pass_3x3 = true;
     } else if (a == "-seed") {
       p.seed = static_cast<uint64_t>(parse_int(a, value()));
-    } else if (a == "-threads") {
-      p.threads = parse_int(a, value());
     } else if (a == "-h" || a == "-help" || a == "--help") {
       std::fputs(kUsage, stdout);
       return 0;

@@ -172,6 +172,12 @@ def test_cli_with_ebsynth_arguments_follows_its_guide(cli_case):
     (["-guide", "{src}", "{tgt}", "-patchsize", "1"], "patch_size"),
     (["-guide", "{src}", "{tgt}", "-mask", "{mask}"], "mask"),
     (["-guide", "{src}", "{tgt}", "-weight", "x"], "bad -weight"),
+    (["-guide", "{src}", "{tgt}", "-patchsize", "5x"], r"bad -patchsize argument '5x' \(expected an integer\)"),
+    (["-guide", "{src}", "{tgt}", "-threads", "2.5"], r"bad -threads argument '2.5' \(expected an integer\)"),
+    (["-guide", "{src}", "{tgt}", "-stopthreshold", "99999999999"], "bad -stopthreshold argument"),
+    (["-guide", "{src}", "{tgt}", "-uniformity", "lots"], r"bad -uniformity argument 'lots' \(expected a number\)"),
+    (["-guide", "{src}", "{tgt}", "-pyramidlevels", "0"], r"bad -pyramidlevels argument \(expected >= 1\)"),
+    (["-guide", "{src}", "{tgt}", "-searchvoteiters"], "bad -searchvoteiters argument '-output'"),  # -output follows
     (["-guide", "{src}", "{missing}"], "missing.png"),
     ([], "no -guide"),
 ])
