@@ -5,10 +5,8 @@
 #include "puppet_scene.hpp"
 #include "toonsynth/blend.hpp"
 
-namespace toonsynth {
+namespace toonsynth::bench {
 namespace {
-
-using namespace bench;
 
 void BM_ArapBlendAllLayers(benchmark::State& state) {
   Scene& s = scene();
@@ -22,4 +20,4 @@ void BM_ArapBlendAllLayers(benchmark::State& state) {
 BENCHMARK(BM_ArapBlendAllLayers)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
-}  // namespace toonsynth
+}  // namespace toonsynth::bench

@@ -6,15 +6,12 @@
 #include "toonsynth/guides.hpp"
 #include "toonsynth/target_frame.hpp"
 
-namespace toonsynth {
+namespace toonsynth::bench {
 namespace {
-
-using namespace bench;
 
 void BM_AppearanceGuide(benchmark::State& state) {
   Scene& s = scene();
-  GuideOptions options;
-  options.size = s.size;
+  GuideOptions options = s.guide_options();
   const TargetGuides g = target_guides(*s.poser, s.vote, s.target, options);
   cv::Mat app;
   for (auto _ : state) appearance_guide(g.render.rgba, g.render.labels, 5.0, app);
@@ -22,4 +19,4 @@ void BM_AppearanceGuide(benchmark::State& state) {
 BENCHMARK(BM_AppearanceGuide)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
-}  // namespace toonsynth
+}  // namespace toonsynth::bench

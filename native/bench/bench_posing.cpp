@@ -5,10 +5,8 @@
 #include "puppet_scene.hpp"
 #include "toonsynth/posing.hpp"
 
-namespace toonsynth {
+namespace toonsynth::bench {
 namespace {
-
-using namespace bench;
 
 void BM_Pose(benchmark::State& state) {
   Scene& s = scene();
@@ -27,4 +25,4 @@ void BM_PuppetPoserSetup(benchmark::State& state) {
 BENCHMARK(BM_PuppetPoserSetup)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
-}  // namespace toonsynth
+}  // namespace toonsynth::bench

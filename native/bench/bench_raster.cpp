@@ -5,10 +5,8 @@
 #include "puppet_scene.hpp"
 #include "toonsynth/raster.hpp"
 
-namespace toonsynth {
+namespace toonsynth::bench {
 namespace {
-
-using namespace bench;
 
 void BM_RenderLayers(benchmark::State& state) {
   Scene& s = scene();
@@ -30,4 +28,4 @@ void BM_RenderLayers(benchmark::State& state) {
 BENCHMARK(BM_RenderLayers)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
-}  // namespace toonsynth
+}  // namespace toonsynth::bench

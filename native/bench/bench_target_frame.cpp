@@ -6,15 +6,12 @@
 #include "toonsynth/raster.hpp"
 #include "toonsynth/target_frame.hpp"
 
-namespace toonsynth {
+namespace toonsynth::bench {
 namespace {
-
-using namespace bench;
 
 void BM_TargetGuides(benchmark::State& state) {
   Scene& s = scene();
-  GuideOptions options;
-  options.size = s.size;
+  GuideOptions options = s.guide_options();
   options.mode = static_cast<BlendMode>(state.range(0));
   TargetGuides out;  // reused frame to frame, as a render loop does
   for (auto _ : state) target_guides(*s.poser, s.vote, s.target, options, out);
@@ -64,8 +61,7 @@ VotedFrames sampled_vote(const Scene& s) {
 void BM_TargetGuidesSampled(benchmark::State& state) {
   Scene& s = scene();
   static const VotedFrames vote = sampled_vote(s);
-  GuideOptions options;
-  options.size = s.size;
+  GuideOptions options = s.guide_options();
   TargetGuides out;
   for (auto _ : state) target_guides(*s.poser, vote, s.target, options, out);
   state.SetLabel("1024x1024, 10 layers, 9 voted frames, crops, P_t sampled from the painted layers");
@@ -73,4 +69,4 @@ void BM_TargetGuidesSampled(benchmark::State& state) {
 BENCHMARK(BM_TargetGuidesSampled)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
-}  // namespace toonsynth
+}  // namespace toonsynth::bench

@@ -20,6 +20,12 @@ struct Scene {
   VotedFrames vote;
   Points target;
   cv::Size size{kSize, kSize};
+
+  GuideOptions guide_options() const {  // the defaults, at the scene's size
+    GuideOptions options;
+    options.size = size;
+    return options;
+  }
 };
 
 // The 18 canonical joints (in the pipeline's canonical order) of a standing figure in a 1024 x 1024 template.

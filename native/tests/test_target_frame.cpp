@@ -16,15 +16,20 @@ namespace {
 
 using namespace testing;
 
+// The warped disk (render_fixture.hpp) as a one-layer puppet on a two-joint skeleton along its axis.
+struct DiskPuppet {
+  WarpedDisk disk;
+  Points template_joints = (Points(2, 2) << 40, 64, 90, 64).finished();
+  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
+  PuppetPoser poser{{layer}, {}, template_joints, {-1, 0}};
+};
+
 TEST(TargetGuides, ReproducesTheExemplarFrameAtItsOwnPose) {
   // The exemplar: the template warped by a non-rigid P_d plus a residual P_r, its stylized skeleton
   // S_p = the deformed attachment points. Voting that single frame and posing it on S_p itself must
   // give back the exemplar frame.
-  const WarpedDisk disk;
-  Points template_joints(2, 2);
-  template_joints << 40, 64, 90, 64;
-  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
-  const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
+  const DiskPuppet puppet;
+  const auto& [disk, template_joints, layer, poser] = puppet;
   VotedFrames vote;
   vote.weights = {1.0};
   vote.source_joints = {transform(template_joints, disk.a, disk.t)};
@@ -42,7 +47,8 @@ TEST(TargetGuides, SampledExemplarReproducesThePaintedLayerExactly) {
   // The painted frame is the ground-truth warp of the textured disk; its composed map is built from the
   // same P_d and P_r. Rendered at its own pose, sampling the painted layer gives back its pixels (one
   // interpolation at pixel centres), where a rectified P_t image resampled again does not.
-  const WarpedDisk disk;
+  const DiskPuppet puppet;
+  const auto& [disk, template_joints, layer, poser] = puppet;
   cv::Mat painted(disk.size, CV_32FC4, cv::Scalar::all(0));
   const Eigen::Matrix2d a_inv = disk.a.inverse();
   for (int r = 0; r < painted.rows; ++r)
@@ -53,10 +59,6 @@ TEST(TargetGuides, SampledExemplarReproducesThePaintedLayerExactly) {
       const cv::Vec3f g = WarpedDisk::texture_at(x.x(), x.y());
       if ((x - disk.centre).norm() < disk.radius) painted.at<cv::Vec4f>(r, c) = cv::Vec4f(g[0], g[1], g[2], 1.0f);
     }
-  Points template_joints(2, 2);
-  template_joints << 40, 64, 90, 64;
-  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
-  const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
   const cv::Rect crop(0, 0, 128, 128);
   VotedFrames vote;
   vote.weights = {1.0};
@@ -174,11 +176,8 @@ TEST(TargetGuides, ByteIdenticalOnOneAndTwoThreads) {
 }
 
 TEST(PaintedFrame, IsTheExemplarLayerOfEachPuppetLayer) {
-  const WarpedDisk disk;
-  Points template_joints(2, 2);
-  template_joints << 40, 64, 90, 64;
-  PuppetLayer layer{disk.mesh.v, disk.mesh.t, {{0, {40, 64}}, {1, {90, 64}}}, disk.texture, cv::Mat()};
-  const PuppetPoser poser({layer}, {}, template_joints, {-1, 0});
+  const DiskPuppet puppet;
+  const auto& [disk, template_joints, layer, poser] = puppet;
   cv::Mat painted(disk.size, CV_8UC4, cv::Scalar::all(0));
   painted(cv::Rect(60, 50, 90, 70)).setTo(cv::Scalar(10, 200, 30, 255));
   const cv::Rect crop(0, 0, 128, 128);
