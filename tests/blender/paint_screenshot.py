@@ -18,7 +18,7 @@ import bpy
 
 OUT_DIR, ADDON_DIR = sys.argv[sys.argv.index("--") + 1:][:2]
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from ui_driver import (after as _next, enable_addon, open_toonsynth_tab, screenshot,  # noqa: E402
+from ui_driver import (after as _next, enable_addon, invoke_modal, open_toonsynth_tab, screenshot,  # noqa: E402
                        settings as _settings, view3d as _view3d, window as _window)
 
 enable_addon(ADDON_DIR)
@@ -82,20 +82,13 @@ def shoot_painting():
         return raster(items, width, height, workers, held, cancel, *a)
     painting.rasterize_files = slow
     painting.rasterize_files.original = raster
-    _invoke_export()
+    invoke_modal("export_gp_exemplar")
     RESULT["started"] = time.monotonic()
     _next(press_esc_after_first_frame, 0.05)
 
 
 def _exemplar():
     return bpy.path.abspath(_settings().exemplar_dir)
-
-
-def _invoke_export():
-    view3d = _view3d()[0]
-    with bpy.context.temp_override(window=_window(), area=view3d):
-        assert bpy.ops.toonsynth.export_gp_exemplar("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
-    assert _settings().running
 
 
 def press_esc_after_first_frame():
@@ -124,13 +117,10 @@ def wait_cancelled():
     RESULT["cancelled"] = _settings().status
     RESULT["cancel_s"] = time.monotonic() - RESULT["esc"]
     RESULT["after_cancel"] = sorted(os.listdir(_exemplar()))
-    _invoke_export()
-    _next(wait_exported)
+    invoke_modal("export_gp_exemplar", then=after_export)
 
 
-def wait_exported():
-    if _settings().running:
-        return 0.1
+def after_export():
     RESULT["exported"] = _settings().status
     with bpy.context.temp_override(window=_window(), area=_view3d()[0]):
         bpy.ops.toonsynth.review_registration(step=1)

@@ -48,6 +48,16 @@ def settings():
     return bpy.context.scene.toonsynth
 
 
+def invoke_modal(operator, then=None):
+    """Starts a ToonSynth operator ("synthesize", "export_gp_exemplar") as a click does (modal, the panel
+    running); with `then`, that step runs once the job has ended."""
+    with bpy.context.temp_override(window=window(), area=view3d()[0]):
+        assert getattr(bpy.ops.toonsynth, operator)("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
+    assert settings().running
+    if then is not None:
+        after(lambda: 0.1 if settings().running else then())
+
+
 def open_toonsynth_tab():
     """Ctrl+wheel over the sidebar's tab strip cycles its tabs (Blender 3.4 has no Python setter)."""
     win, sidebar = window(), view3d()[2]

@@ -18,7 +18,7 @@ import bpy
 
 OUT, ADDON_DIR = sys.argv[sys.argv.index("--") + 1:][:2]
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from ui_driver import (after as _next, enable_addon, open_toonsynth_tab, screenshot,  # noqa: E402
+from ui_driver import (after as _next, enable_addon, invoke_modal, open_toonsynth_tab, screenshot,  # noqa: E402
                        settings as _settings, view3d as _view3d, window as _window)
 
 enable_addon(ADDON_DIR)
@@ -32,21 +32,11 @@ def _output():
     return os.path.join(bpy.path.abspath(s.output_dir), "out", s.targets[0].action.name)
 
 
-def _invoke_synthesize():
-    view3d = _view3d()[0]
-    with bpy.context.temp_override(window=_window(), area=view3d):
-        assert bpy.ops.toonsynth.synthesize("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
-    assert _settings().running
-
-
 def synthesize():
-    _invoke_synthesize()
-    _next(wait_synthesis)
+    invoke_modal("synthesize", then=after_synthesis)
 
 
-def wait_synthesis():
-    if _settings().running:
-        return 0.1
+def after_synthesis():
     RESULT["synthesized"] = _settings().status
     folder = _output()
     RESULT["png_files"] = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
@@ -55,7 +45,7 @@ def wait_synthesis():
     # The run's frames are made in the job's child process: the same hold there (child_gate), released
     # by a file made when the modal operator has taken Esc.
     HOLD.append(_hold_in_the_child())
-    _invoke_synthesize()
+    invoke_modal("synthesize")
     _next(press_esc_after_first_frame)
 
 
