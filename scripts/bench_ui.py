@@ -15,6 +15,7 @@ sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
 import conftest  # noqa: E402,F401  (the add-on assembled from this checkout, on sys.path)
 PROBE_S = 0.01
 NEUTRAL_S = 8.0
+SETTLED_S = 3.0
 
 
 def setup(work, size, frames):
@@ -66,10 +67,102 @@ if TRACE:
     TRACE_FILE = open(TRACE, "w")
 
 
+TIMELINE = os.environ.get("BENCH_UI_TIMELINE")  # a file: every UI gap > 50 ms, when in the step, where the time went
+
+
+class Timeline:
+    """Per probe tick, each Blender thread's CPU time and run-queue wait (/proc schedstat), and a sampler
+    thread's record of the UI thread's Python stack: for a gap, whether the UI thread ran (and in which
+    Python, if any), waited for a core, or slept while other threads ran."""
+
+    def __init__(self, path):
+        import threading
+        self.out = open(path, "w")
+        self.fds, self.names, self.prev, self.refreshed = {}, {}, {}, 0.0
+        self.main_ident = threading.main_thread().ident
+        self.main_tid = threading.get_native_id()
+        self.samples = []  # (time, stack text) of the UI thread, last 10 s
+        self.draws = {}    # what Blender redrew since the last tick: editor/region -> count
+        for space, name in ((bpy.types.SpaceView3D, "3D Viewport"), (bpy.types.SpaceImageEditor, "Image Editor"),
+                            (bpy.types.SpaceSequenceEditor, "Sequencer")):
+            for region in ("WINDOW", "UI"):
+                space.draw_handler_add(self._drawn, ("%s %s" % (name, region),), region, "POST_PIXEL")
+
+    def _drawn(self, what):
+        self.draws[what] = self.draws.get(what, 0) + 1
+        threading.Thread(target=self._sample, daemon=True, name="bench-ui-sampler").start()
+
+    def _sample(self):
+        while True:
+            frame = sys._current_frames().get(self.main_ident)
+            stack = []
+            while frame is not None and len(stack) < 4:
+                stack.append("%s:%d" % (frame.f_code.co_name, frame.f_lineno))
+                frame = frame.f_back
+            now = time.monotonic()
+            self.samples.append((now, " < ".join(stack) or "(in C)"))
+            if len(self.samples) > 4000:
+                del self.samples[:1000]
+            time.sleep(0.005)
+
+    def _threads(self):
+        for tid in os.listdir("/proc/self/task"):
+            tid = int(tid)
+            if tid not in self.fds:
+                try:
+                    self.fds[tid] = os.open("/proc/self/task/%d/schedstat" % tid, os.O_RDONLY)
+                    with open("/proc/self/task/%d/comm" % tid) as f:
+                        self.names[tid] = f.read().strip()
+                except OSError:
+                    pass
+
+    def read(self):
+        now = time.monotonic()
+        if now - self.refreshed > 1.0:
+            self._threads()
+            self.refreshed = now
+        stats = {}
+        for tid, fd in list(self.fds.items()):
+            try:
+                run, wait, _ = os.pread(fd, 100, 0).split()
+                stats[tid] = (int(run), int(wait))
+            except (OSError, ValueError):
+                os.close(fd)
+                del self.fds[tid]
+        return stats
+
+    def tick(self, now, gap, step, t_step, status):
+        stats = self.read()
+        if gap is not None and gap > 0.05:
+            main = [((stats[t][0] - self.prev[t][0]) / 1e6, (stats[t][1] - self.prev[t][1]) / 1e6)
+                    if t in stats and t in self.prev else (0, 0) for t in [self.main_tid]][0]
+            others = sorted(((stats[t][0] - self.prev[t][0]) / 1e6, self.names.get(t, "?"), t)
+                            for t in stats if t in self.prev and t != self.main_tid)
+            busy = ", ".join("%s/%d %.0f" % (n, t, c) for c, n, t in reversed(others) if c >= 5)
+            stacks = {}
+            for ts, st in self.samples:
+                if now - gap <= ts <= now:
+                    stacks[st] = stacks.get(st, 0) + 1
+            top = "; ".join("%s x%d" % kv for kv in sorted(stacks.items(), key=lambda kv: -kv[1])[:3])
+            drawn = ", ".join("%s x%d" % kv for kv in sorted(self.draws.items())) or "-"
+            self.out.write("%-22s t=%6.2f gap %.3f | UI ran %.0f ms, waited for a core %.0f ms | other threads ms: %s"
+                           " | drawn: %s | UI Python: %s | %s\n"
+                           % (step, t_step, gap, main[0], main[1], busy or "-", drawn, top, status))
+            self.out.flush()
+        self.draws = {}
+        self.prev = stats
+
+
+TL = Timeline(TIMELINE) if TIMELINE else None
+
+
 def probe():
     if TRACE:
         faulthandler.dump_traceback_later(1.0, file=TRACE_FILE)
     now = time.monotonic()
+    if TL is not None:
+        gap = now - PROBE["last"] if PROBE["on"] and PROBE["last"] is not None else None
+        TL.tick(now, gap, PROBE.get("step", ""), now - PROBE.get("t0", now), bpy.context.scene.toonsynth.status)
     if PROBE["on"] and PROBE["last"] is not None:
         PROBE["max"] = max(PROBE["max"], now - PROBE["last"])
         if TRACE and now - PROBE["last"] > 1.0:
@@ -79,8 +172,8 @@ def probe():
     return PROBE_S
 
 
-def measure(start):
-    PROBE.update(max=0.0, on=True, last=time.monotonic())
+def measure(start, name=""):
+    PROBE.update(max=0.0, on=True, last=time.monotonic(), step=name, t0=time.monotonic())
     start()
 
 
@@ -126,16 +219,22 @@ def drive(work):
     import addon_utils
     addon_utils.enable("toonsynth", default_set=True, handle_error=None)
     bpy.utils.register_class(BENCH_OT_neutral)
-    if os.environ.get("BENCH_UI_CHILD_NICE"):  # the job process' nice value (background.CHILD_NICE)
+    if os.environ.get("BENCH_UI_CHILD_POLICY"):  # the job process' policy (background.CHILD_POLICY): OTHER, BATCH, IDLE
         from toonsynth.blender import background
-        background.CHILD_NICE = int(os.environ["BENCH_UI_CHILD_NICE"])
+        background.CHILD_POLICY = getattr(os, "SCHED_" + os.environ["BENCH_UI_CHILD_POLICY"])
     if os.environ.get("BENCH_UI_WORKERS"):  # the add-on preference "Frames at Once"
         bpy.context.preferences.addons["toonsynth"].preferences.workers = int(os.environ["BENCH_UI_WORKERS"])
     bpy.app.timers.register(probe, first_interval=PROBE_S, persistent=True)
     open_sidebar_tab()
     neutral = lambda: (RESULT.pop("neutral_done", None), _invoke(bpy.ops.bench.neutral))
+    # The 3D Viewport redraws itself several times after the window opens and the sidebar changes its size
+    # (the viewport's anti-aliasing passes: under software GL each one holds the UI thread for most of a
+    # second): measuring starts when it has not redrawn for SETTLED_S.
+    drawn = {"viewport": time.monotonic()}
+    bpy.types.SpaceView3D.draw_handler_add(lambda: drawn.update(viewport=time.monotonic()), (), "WINDOW", "POST_PIXEL")
+    settled = lambda: time.monotonic() - drawn["viewport"] > SETTLED_S
     steps = iter([
-        ("warm-up (not counted)", neutral, lambda: RESULT.get("neutral_done")),
+        ("warm-up (not counted)", neutral, lambda: RESULT.get("neutral_done") and settled()),
         ("neutral modal operator", neutral, lambda: RESULT.get("neutral_done")),
         ("analyze", lambda: (shutil.rmtree(os.path.join(_out(), "cache", "style_puppet"), ignore_errors=True),
                              _invoke(bpy.ops.toonsynth.analyze)), lambda: not _running()),
@@ -156,7 +255,7 @@ def drive(work):
             bpy.app.timers.register(esc_start, first_interval=0.5)
             return None
         time.sleep(0.5)
-        measure(state["step"][1])
+        measure(state["step"][1], state["step"][0])
         return 0.05
 
     def esc_start():

@@ -86,11 +86,12 @@ class BackgroundJob:
             self._thread.join(timeout)
 
 
-# The job's child processes hold no lock the interface needs, so they are not niced: at nice 10 they got a
-# tenth of the share of Blender's own threads (its software-GL drawing included) and a busy machine left them
-# starving, a cancelled one taking seconds to stop. Batch policy alone keeps them from preempting the UI
-# thread when they wake.
-CHILD_NICE = 0
+# The job's child processes run under the idle policy: any thread of Blender that wakes (the UI thread, its
+# software-GL drawing threads) takes the core from them at once, and they have all the CPU the interface
+# leaves. They are in a session (scheduling group) of their own, so the policy does not hand their time to
+# other programs. Nice values do not work across those groups, and a cancelled job gets the normal policy
+# back (normal_priority) so it stops within its share of a busy machine.
+CHILD_POLICY = getattr(os, "SCHED_IDLE", None)
 
 
 def low_priority(tid=None, nice=WORKER_NICE):
@@ -104,8 +105,11 @@ def low_priority(tid=None, nice=WORKER_NICE):
 
 
 def child_priority(pid):
-    """Batch policy and CHILD_NICE for a child process' main thread (the threads it starts inherit both)."""
-    low_priority(pid, CHILD_NICE)
+    """CHILD_POLICY for a child process' main thread (the threads it starts inherit it)."""
+    try:
+        os.sched_setscheduler(pid, CHILD_POLICY, os.sched_param(0))
+    except (AttributeError, TypeError, OSError):
+        pass
 
 
 def normal_priority(pid):

@@ -22,7 +22,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background, headless, sampling
+from . import background, headless, panel, sampling
 from .background import STATE
 from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job,
                         puppet_folder, settings_folder, source_skeleton, target_motions)
@@ -219,15 +219,16 @@ class _BackgroundOperator(_Reporting):
         if not bg.cancel.is_set():
             STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
         # Nothing here writes scene data: setting a property sends a whole-window redraw (and, on the
-        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar is
-        # redrawn when what it shows changed, the whole window (for the status bar) at most every 2 s.
+        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar and
+        # the status bar are redrawn when what they show changed (the whole window, when the status bar
+        # has not been drawn yet, at most every 2 s).
         shown = (int(fraction * 100), STATE.status)
         if shown != self._shown:
             self._shown = shown
             context.window_manager.progress_update(shown[0])
             _redraw(context)
             now = time.monotonic()
-            if now - self._status_bar_drawn >= STATUS_BAR_REFRESH_S:
+            if not panel.redraw_status_bar(context.window) and now - self._status_bar_drawn >= STATUS_BAR_REFRESH_S:
                 self._status_bar_drawn = now
                 _redraw_window(context)
         if not bg.done():
@@ -337,9 +338,11 @@ STATUS_BAR_REFRESH_S = 2.0  # the whole window, status bar included, is redrawn 
 
 
 def _redraw_window(context):
-    """A write to a window-manager property is the one way Python has to redraw the status bar (it
-    redraws the whole window, so it is rationed)."""
-    context.window_manager.toonsynth_redraw += 1
+    """Redraw the status bar (and the sidebars): only that region when it has been drawn before
+    (panel.redraw_status_bar); else the whole window, the one other way Python has (rationed, see modal)."""
+    _redraw(context)
+    if context.window is None or not panel.redraw_status_bar(context.window):
+        context.window_manager.toonsynth_redraw += 1
 
 
 def _redraw(context):

@@ -201,8 +201,32 @@ class TOONSYNTH_PT_render(_Sub, bpy.types.Panel):
         row.operator("toonsynth.preview", text="Sequencer", icon="SEQUENCE").show_in = "SEQUENCER"
 
 
+# The status bar's header region of each window, as last drawn (window -> (its screen, the region)). Python
+# cannot reach the status bar otherwise (a global area, outside window.screen.areas), and its one other way
+# to redraw it, a window-manager property write, redraws the whole window: under software GL a 3D
+# Viewport redraw holds the UI thread for most of a second, and the status bar's progress asked for one
+# every 2 s. A window's status bar lives as long as the window (whose modal operator asks) unless the file
+# is reloaded (load_pre forgets them all) or the window shows a temporary screen (another screen: skipped).
+_STATUS_BARS = {}
+
+
+def redraw_status_bar(window):
+    """Tag `window`'s status bar for redraw; False when it has not been drawn since the file was loaded."""
+    seen = _STATUS_BARS.get(window.as_pointer())
+    if seen is None or seen[0] != window.screen.as_pointer():
+        return False
+    seen[1].tag_redraw()
+    return True
+
+
+def _forget_status_bars(*_args):
+    _STATUS_BARS.clear()
+
+
 def draw_status_bar(self, context):
     """Blender's own jobs show their progress in the status bar: so does ToonSynth's."""
+    if context.window is not None and context.region is not None:
+        _STATUS_BARS[context.window.as_pointer()] = (context.window.screen.as_pointer(), context.region)
     job = background.running()
     if job is None:
         return
@@ -240,11 +264,18 @@ _classes = (TOONSYNTH_UL_targets, TOONSYNTH_PT_main, TOONSYNTH_PT_source, TOONSY
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
 
 
+_forget_on_load = bpy.app.handlers.persistent(_forget_status_bars)
+
+
 def register():
     _register_classes()
     bpy.types.STATUSBAR_HT_header.append(draw_status_bar)
+    bpy.app.handlers.load_pre.append(_forget_on_load)
 
 
 def unregister():
+    if _forget_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_forget_on_load)
+    _forget_status_bars()
     bpy.types.STATUSBAR_HT_header.remove(draw_status_bar)
     _unregister_classes()

@@ -7,6 +7,7 @@ resample.interpolate_bones), so the result does not depend on how Blender interp
 and is the same as the bpy-free BVH path (bvh_fk.sample_bvh). The source frame rate comes from the imported file (see
 bvh_import), not from the scene.
 """
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +67,119 @@ def _check_range(action, frame_range):
         raise SamplingError("frame range (%g, %g) is outside action '%s' (frames %g to %g)"
                             % (first, last, action.name, a0, a1))
     return first, last
+
+
+_CHANNELS = {"location": 3, "rotation_quaternion": 4, "rotation_euler": 3, "rotation_axis_angle": 4, "scale": 3}
+_BONE_PATH = re.compile(r'pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
+
+
+def _action_channels(armature, action):
+    """{(bone name, channel): [fcurve or None per index]} when the action alone poses the armature, so
+    that its frames can be read without evaluating the scene; else None: constraints, drivers, NLA, a
+    parent object, the rest position, a muted curve or any curve other than a pose bone's location,
+    rotation or scale leave it to Blender's own evaluation (_PoseReader)."""
+    ad = armature.animation_data
+    if (armature.parent is not None or len(armature.constraints) or armature.data.pose_position != "POSE"
+            or (ad is not None and (len(ad.drivers) or len(ad.nla_tracks)))
+            or (armature.data.animation_data is not None and len(armature.data.animation_data.drivers))
+            or any(len(pb.constraints) for pb in armature.pose.bones)):
+        return None
+    channels = {}
+    bones = armature.pose.bones
+    for fc in action.fcurves:
+        m = _BONE_PATH.match(fc.data_path)
+        if fc.mute or not fc.is_valid or m is None or m.group(2) not in _CHANNELS:
+            return None
+        name = m.group(1).replace('\\"', '"').replace("\\\\", "\\")
+        if name not in bones or not 0 <= fc.array_index < _CHANNELS[m.group(2)]:
+            return None
+        channels.setdefault((name, m.group(2)), [None] * _CHANNELS[m.group(2)])[fc.array_index] = fc
+    return channels
+
+
+class _ActionPoseReader:
+    """Reads pose bone heads/tails of whole frames from the action's curves, posing the bones as Blender
+    does (location, rotation in the bone's mode, scale; the parent's pose and the bone's inherit options by
+    Blender's own Bone.convert_local_to_pose). Nothing in the scene changes: from the panel, each frame
+    change made Blender redraw and re-accumulate the 3D Viewport (8 passes, each most of a second of the
+    interface under software GL) while the job ran."""
+
+    def __init__(self, armature, channels):
+        self.arm, self.channels = armature, channels
+        self.n = len(armature.pose.bones)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
+    def _value(self, pb, channel, frame):
+        current = getattr(pb, channel)
+        curves = self.channels.get((pb.name, channel))
+        if curves is None:
+            return tuple(current)
+        return tuple(current[i] if fc is None else fc.evaluate(frame) for i, fc in enumerate(curves))
+
+    def _basis(self, pb, frame):
+        from mathutils import Euler, Matrix, Quaternion, Vector
+        loc, scale = Vector(self._value(pb, "location", frame)), Vector(self._value(pb, "scale", frame))
+        mode = pb.rotation_mode
+        if mode == "QUATERNION":
+            rot = Quaternion(self._value(pb, "rotation_quaternion", frame)).normalized()
+        elif mode == "AXIS_ANGLE":
+            angle, *axis = self._value(pb, "rotation_axis_angle", frame)
+            rot = Quaternion(axis, angle) if Vector(axis).length > 0 else Quaternion()
+        else:
+            rot = Euler(self._value(pb, "rotation_euler", frame), mode)
+        return Matrix.LocRotScale(loc, rot, scale)
+
+    def read_steps(self, frames):
+        """Generator: yields after each frame; returns (heads, tails) in world space."""
+        pbs = list(self.arm.pose.bones)
+        index = {pb.name: i for i, pb in enumerate(pbs)}
+        heads = np.empty((len(frames), self.n, 3), dtype=np.float64)
+        tails = np.empty_like(heads)
+        for i, f in enumerate(frames):
+            pose = [None] * self.n
+            for j in _parents_first(pbs):
+                pb = pbs[j]
+                bone, parent = pb.bone, pb.parent
+                if parent is None:
+                    m = bone.convert_local_to_pose(self._basis(pb, f), bone.matrix_local)
+                else:
+                    m = bone.convert_local_to_pose(self._basis(pb, f), bone.matrix_local,
+                                                   parent_matrix=pose[index[parent.name]],
+                                                   parent_matrix_local=parent.bone.matrix_local)
+                pose[j] = m
+                heads[i, j] = m.translation
+                tails[i, j] = m.translation + m.col[1].xyz * bone.length
+            yield
+        w = np.array(self.arm.matrix_world, dtype=np.float64)
+        to_world = lambda p: p @ w[:3, :3].T + w[:3, 3]
+        return to_world(heads), to_world(tails)
+
+
+def _parents_first(pose_bones):
+    order, done = [], set()
+    pending = list(range(len(pose_bones)))
+    index = {pb.name: i for i, pb in enumerate(pose_bones)}
+    while pending:
+        later = []
+        for j in pending:
+            parent = pose_bones[j].parent
+            if parent is None or index[parent.name] in done:
+                order.append(j)
+                done.add(j)
+            else:
+                later.append(j)
+        pending = later
+    return order
+
+
+def _pose_reader(armature, action, scene):
+    channels = _action_channels(armature, action)
+    return _PoseReader(armature, action, scene) if channels is None else _ActionPoseReader(armature, channels)
 
 
 class _PoseReader:
@@ -190,7 +304,7 @@ def _sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene):
     if not out_fps > 0:
         raise SamplingError("fps: must be positive, got %r" % fps)
     names = [b.name for b in armature.pose.bones]
-    with _PoseReader(armature, action, scene) as reader:
+    with _pose_reader(armature, action, scene) as reader:
         if skip_tpose is True:
             probe = np.arange(int(np.ceil(first)), min(int(np.floor(last)), int(np.ceil(first)) + TPOSE_PROBE) + 1)
             skipped = leading_reference_frames((yield from reader.read_steps(probe))[0])

@@ -276,11 +276,12 @@ def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_
     action = arm.animation_data.action
     direct = ts.sampling.sample_bones(arm, fps=24.0)
     request = (arm, None, None, 24.0, True)
-    # Stopped half-way (Esc while sampling): the scene's frame and the action are as they were.
+    # Stopped half-way (Esc while sampling): the scene's frame and the action are as they were (read from
+    # the action's curves, the frame does not even change meanwhile).
     steps = ts.sampling.presample([request])
     for _ in range(5):
         next(steps)
-    assert scene.frame_current != 7
+    assert scene.frame_current == 7
     steps.close()
     ts.sampling.clear_presampled()
     assert scene.frame_current == 7 and arm.animation_data.action == action
@@ -299,3 +300,90 @@ def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_
     assert stepped.skipped == direct.skipped == 1
     ts.sampling.clear_presampled()
     assert ts.sampling.sample_bones(arm, fps=24.0) is not stepped
+
+
+def _posed_rig(scene):
+    """An armature whose action uses every rotation mode and the bone options Blender's posing honours
+    (connected, no inherited rotation, no inherited scale, no local location), with unkeyed channels left
+    at other values than the rest and a rotated, scaled, moved object."""
+    import mathutils
+    data = bpy.data.armatures.new("rig")
+    arm = bpy.data.objects.new("rig", data)
+    scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    layout = [("root", None, (0, 0, 0), (0, 0, 1), {}),
+              ("spine", "root", (0, 0, 1), (0, 0.2, 2), {"use_connect": True}),
+              ("arm", "spine", (0.3, 0, 1.8), (1.2, 0.1, 1.7), {"use_inherit_rotation": False}),
+              ("hand", "arm", (1.3, 0.1, 1.7), (1.8, 0, 1.6), {"inherit_scale": "NONE"}),
+              ("leg", "root", (0.2, 0, 0), (0.3, 0.1, -1), {"use_local_location": False, "roll": 0.7})]
+    for name, parent, head, tail, options in layout:
+        eb = data.edit_bones.new(name)
+        eb.head, eb.tail = head, tail
+        if parent:
+            eb.parent = data.edit_bones[parent]
+        for k, v in options.items():
+            setattr(eb, k, v)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    arm.matrix_world = mathutils.Matrix.LocRotScale((1, -2, 0.5), mathutils.Euler((0.2, -0.4, 1.1)), (2, 2, 2))
+    rng = np.random.default_rng(3)
+    modes = {"root": "QUATERNION", "spine": "XYZ", "arm": "ZXY", "hand": "AXIS_ANGLE", "leg": "YXZ"}
+    for pb in arm.pose.bones:
+        pb.rotation_mode = modes[pb.name]
+    arm.pose.bones["arm"].scale = (1.2, 0.8, 1.1)      # unkeyed: stays so on every frame
+    arm.pose.bones["leg"].location = (0.1, 0.0, -0.2)  # unkeyed
+    for frame in (1, 5, 9, 14):
+        for pb in arm.pose.bones:
+            if pb.name == "root":
+                pb.rotation_quaternion = rng.normal(size=4)  # not normalised: Blender normalises it
+                pb.location = rng.normal(scale=0.3, size=3)
+                pb.keyframe_insert("rotation_quaternion", frame=frame)
+                pb.keyframe_insert("location", frame=frame)
+            elif pb.name == "hand":
+                pb.rotation_axis_angle = [rng.normal()] + list(rng.normal(size=3))
+                pb.scale = 1 + rng.uniform(-0.3, 0.3, size=3)
+                pb.keyframe_insert("rotation_axis_angle", frame=frame)
+                pb.keyframe_insert("scale", frame=frame)
+            else:
+                pb.rotation_euler = rng.normal(scale=0.6, size=3)
+                pb.keyframe_insert("rotation_euler", frame=frame)
+    arm.pose.bones["spine"].keyframe_insert("scale", index=2, frame=1)  # one channel of three keyed
+    arm.pose.bones["spine"].scale[2] = 1.5
+    arm.pose.bones["spine"].keyframe_insert("scale", index=2, frame=14)
+    arm.pose.bones["arm"].scale = (1.2, 0.8, 1.1)
+    arm.pose.bones["leg"].location = (0.1, 0.0, -0.2)
+    return arm
+
+
+def test_action_poses_read_from_the_curves_equal_blenders_evaluation(ts):
+    """The panel reads an armature posed only by its action from the action's curves (no frame change, no
+    scene update); Blender's own evaluation of each frame (frame_set) is the reference."""
+    from toonsynth.blender import sampling
+    scene = bpy.context.scene
+    arm = _posed_rig(scene)
+    action = arm.animation_data.action
+    frames = np.arange(1, 15)
+    channels = sampling._action_channels(arm, action)
+    assert channels is not None and ("spine", "scale") in channels
+    scene.frame_set(3)
+    updates = []
+    handler = lambda *_: updates.append(1)
+    bpy.app.handlers.depsgraph_update_post.append(handler)
+    try:
+        heads, tails = sampling.drain(sampling._ActionPoseReader(arm, channels).read_steps(frames))
+    finally:
+        bpy.app.handlers.depsgraph_update_post.remove(handler)
+    assert scene.frame_current == 3 and not updates  # the scene was not touched
+    with sampling._PoseReader(arm, action, scene) as blender:
+        ref_heads, ref_tails = sampling.drain(blender.read_steps(frames))
+    assert np.ptp(ref_heads, axis=0).max() > 0.5  # the bones do move
+    np.testing.assert_allclose(heads, ref_heads, atol=2e-5)
+    np.testing.assert_allclose(tails, ref_tails, atol=2e-5)
+    # Whatever the action alone does not decide is left to Blender: then the same sampling goes through
+    # frame changes, and gives Blender's result again.
+    arm.pose.bones["hand"].constraints.new("DAMPED_TRACK").target = arm
+    assert sampling._action_channels(arm, action) is None
+    motion = sampling.sample_bones(arm, frame_range=(1, 14), skip_tpose=False)
+    unconstrained = [i for i, pb in enumerate(arm.pose.bones) if pb.name != "hand"]
+    np.testing.assert_allclose(motion.heads[:, unconstrained], ref_heads[:, unconstrained], atol=2e-5)
+    assert scene.frame_current == 3
