@@ -1,7 +1,8 @@
 """World-space joint positions of an armature's action, read in bulk and resampled to the output fps.
 
-Per whole source frame: `scene.frame_set`, then one `pose.bones.foreach_get` each for heads and tails
-(armature space), then `matrix_world` applied in numpy. Output frames between source frames are
+Per whole source frame, the pose in armature space, then `matrix_world` applied in numpy: read from the
+action's curves when the action alone poses the armature (nothing in the scene changes), else
+`scene.frame_set` and one `pose.bones.foreach_get` each for heads and tails. Output frames between source frames are
 interpolated bone by bone from the neighbouring source frames (each bone turns, its length is kept:
 resample.interpolate_bones), so the result does not depend on how Blender interpolates Euler curves
 and is the same as the bpy-free BVH path (bvh_fk.sample_bvh). The source frame rate comes from the imported file (see
