@@ -373,10 +373,12 @@ def shots(work, out_dir):
     later(lambda: 0.1 if _running() else None, 0.5)
 
     def warn():
+        """Create Puppet after the camera changed since the drawing guides were exported, with no layer
+        order given (a target at another scale or place is retargeted, not warned about)."""
         s = bpy.context.scene.toonsynth
-        s.targets[0].armature.scale = (4.3, 4.3, 4.3)
-        s.existing_frames, s.frame_range = "CHANGED", "1-2"
-        _invoke(bpy.ops.toonsynth.synthesize)
+        assert bpy.ops.toonsynth.export_guides() == {"FINISHED"}
+        s.camera_mode, s.puppet_layers = "AUTO", ""
+        _invoke(bpy.ops.toonsynth.create_puppet)
     later(warn, 0.5)
     later(lambda: 0.1 if _running() else None, 0.5)
     later(lambda: _sidebar_shot(os.path.join(out_dir, "panel-warnings.png")), 0.5)

@@ -160,7 +160,7 @@ class _BackgroundOperator(_Reporting):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(TIMER_STEP_S, window=context.window)
-        self._shown, self._status_bar_drawn = None, 0.0
+        self._shown = None
         wm.modal_handler_add(self)
         _redraw_window(context)
         return {"RUNNING_MODAL"}
@@ -220,17 +220,12 @@ class _BackgroundOperator(_Reporting):
             STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
         # Nothing here writes scene data: setting a property sends a whole-window redraw (and, on the
         # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar and
-        # the status bar are redrawn when what they show changed (the whole window, when the status bar
-        # has not been drawn yet, at most every 2 s).
+        # the status bar are redrawn when what they show changed, and nothing else is.
         shown = (int(fraction * 100), STATE.status)
         if shown != self._shown:
             self._shown = shown
             context.window_manager.progress_update(shown[0])
-            _redraw(context)
-            now = time.monotonic()
-            if not panel.redraw_status_bar(context.window) and now - self._status_bar_drawn >= STATUS_BAR_REFRESH_S:
-                self._status_bar_drawn = now
-                _redraw_window(context)
+            _redraw_window(context)
         if not bg.done():
             return {"RUNNING_MODAL"}
         self._end(context)
@@ -334,15 +329,13 @@ def _presample_steps(context):
 
 
 TIMER_STEP_S = 0.1
-STATUS_BAR_REFRESH_S = 2.0  # the whole window, status bar included, is redrawn at most this often
 
 
 def _redraw_window(context):
-    """Redraw the status bar (and the sidebars): only that region when it has been drawn before
-    (panel.redraw_status_bar); else the whole window, the one other way Python has (rationed, see modal)."""
+    """Redraw what shows the run: the sidebars and the status bar (panel.redraw_status_bar), only them."""
     _redraw(context)
-    if context.window is None or not panel.redraw_status_bar(context.window):
-        context.window_manager.toonsynth_redraw += 1
+    if context.window is not None:
+        panel.redraw_status_bar(context.window)
 
 
 def _redraw(context):

@@ -202,11 +202,10 @@ class TOONSYNTH_PT_render(_Sub, bpy.types.Panel):
 
 
 # The status bar's header region of each window, as last drawn (window -> (its screen, the region)). Python
-# cannot reach the status bar otherwise (a global area, outside window.screen.areas), and its one other way
-# to redraw it, a window-manager property write, redraws the whole window: under software GL a 3D
-# Viewport redraw holds the UI thread for most of a second, and the status bar's progress asked for one
-# every 2 s. A window's status bar lives as long as the window (whose modal operator asks) unless the file
-# is reloaded (load_pre forgets them all) or the window shows a temporary screen (another screen: skipped).
+# cannot reach the status bar otherwise (a global area, outside window.screen.areas; writing a property
+# of Python's own does not redraw it either). A window's status bar lives as long as the window (whose
+# modal operator asks) unless the file is reloaded (load_pre forgets them all) or the window shows a
+# temporary screen (another screen: skipped until the status bar is drawn again).
 _STATUS_BARS = {}
 
 

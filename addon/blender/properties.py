@@ -259,12 +259,8 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_cla
 def register():
     _register_classes()
     bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
-    # Written (rarely) only to have Blender redraw the window, the status bar included: Python cannot tag
-    # the status bar (a global area) for redraw by itself.
-    bpy.types.WindowManager.toonsynth_redraw = IntProperty(options={"SKIP_SAVE", "HIDDEN"})
 
 
 def unregister():
-    del bpy.types.WindowManager.toonsynth_redraw
     del bpy.types.Scene.toonsynth
     _unregister_classes()

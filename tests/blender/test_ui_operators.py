@@ -243,7 +243,8 @@ def test_preview_before_synthesis_names_the_missing_sequence(demo, tmp_path):
 
 def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(analysed, tmp_path):
     """Blender with its UI under Xvfb (Mesa), driven by ui_screenshot.py: Synthesize from the panel (the
-    modal operator and its worker thread) to completion into a fresh output folder, a second Synthesize
+    modal operator and its worker thread) to completion into a fresh output folder (the 3D Viewport not
+    redrawn meanwhile, the status bar redrawn), a second Synthesize
     cancelled by Esc after its first frame, then the result previewed in an Image Editor with the
     sidebar's ToonSynth tab open. The PNG shows the panel; set TOONSYNTH_SCREENSHOT=docs/images/panel.png
     to keep it."""
@@ -272,6 +273,11 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     assert ui["synthesized"].startswith("Synthesized 2 frames of run into %s" % (tmp_path / "panel_out" / "out"))
     frames = [n for n in ui["png_files"] if n[:4].isdigit()]
     assert frames == ["0001.png", "0002.png"], ui  # rendered by that run: the folder was empty before
+    # Meanwhile the 3D Viewport was not redrawn at all (the armatures read from their actions change no
+    # frame; the status bar is redrawn alone): under software GL each viewport redraw held the interface
+    # for most of a second, eight of them after every frame change. The status bar showed the job.
+    drawn = ui["drawn_during_synthesis"]
+    assert drawn["viewport"] == 0 and drawn["status bar"] >= 2, drawn
     for n in frames:
         img = _native.read_image(str(out / n))
         assert img.shape == (SIZE, SIZE, 4) and 0.03 < (img[..., 3] > 128).mean() < 0.6

@@ -1,6 +1,8 @@
 """Run by test_ui_operators under Xvfb: Blender with its UI and a .blend whose ToonSynth settings are
 ready to synthesize (analysis cached). Enables the add-on, then, driven by timers as a user would:
-1. Synthesize from the panel (the modal operator: the job's child process, timer, progress), to completion;
+1. Synthesize from the panel (the modal operator: the job's child process, timer, progress), to completion,
+   counting what Blender redraws meanwhile (started once the 3D Viewport has stopped redrawing itself
+   after the window opened): the 3D Viewport's main region and the status bar;
 2. Synthesize a fresh sequence (TIFF) and press Esc after its first frame (the other frames are held in
    the child process until the modal operator has seen Esc, so the cancel lands mid-run on any machine):
    cancelled;
@@ -13,6 +15,7 @@ import json
 import os
 import sys
 import threading
+import time
 
 import bpy
 
@@ -23,6 +26,21 @@ from ui_driver import (after as _next, enable_addon, open_toonsynth_tab, screens
 
 enable_addon(ADDON_DIR)
 RESULT = {}
+DRAWN = {"viewport": 0, "status bar": 0, "viewport at": 0.0}
+SETTLED_S, SETTLE_GIVE_UP_S = 2.0, 120.0
+
+
+def _viewport_drawn():
+    DRAWN["viewport"] += 1
+    DRAWN["viewport at"] = time.monotonic()
+
+
+def _status_bar_drawn(_header, _context):
+    DRAWN["status bar"] += 1
+
+
+bpy.types.SpaceView3D.draw_handler_add(_viewport_drawn, (), "WINDOW", "POST_PIXEL")
+bpy.types.STATUSBAR_HT_header.append(_status_bar_drawn)
 ESC_SEEN = threading.Event()  # set on the main thread once the modal operator has taken Esc
 HOLD = []
 
@@ -40,6 +58,12 @@ def _invoke_synthesize():
 
 
 def synthesize():
+    """Once the viewport has been quiet for SETTLED_S (its anti-aliasing passes after the window opened)."""
+    now = time.monotonic()
+    if now - DRAWN["viewport at"] < SETTLED_S and now - RESULT.setdefault("_t0", now) < SETTLE_GIVE_UP_S:
+        _next(synthesize, 0.2)
+        return
+    DRAWN["viewport"] = DRAWN["status bar"] = 0
     _invoke_synthesize()
     _next(wait_synthesis)
 
@@ -48,6 +72,7 @@ def wait_synthesis():
     if _settings().running:
         return 0.1
     RESULT["synthesized"] = _settings().status
+    RESULT["drawn_during_synthesis"] = {k: DRAWN[k] for k in ("viewport", "status bar")}
     folder = _output()
     RESULT["png_files"] = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
     s = _settings()
