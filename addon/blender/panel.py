@@ -6,7 +6,7 @@ from . import background, native_status
 from .properties import effective_fps, effective_resolution
 
 # Characters of a label line (with its icon, in a box) at Blender's default sidebar width.
-WRAP = 25
+WRAP = 22
 
 
 class TOONSYNTH_UL_targets(bpy.types.UIList):

@@ -232,6 +232,11 @@ def test_a_target_at_another_scale_or_place_is_retargeted_not_warned(analysed, c
         target.location.z += 1000.0  # far above the scene camera's view
     assert bpy.ops.toonsynth.synthesize() == {"FINISHED"}
     assert not [w for w in STATE.warnings if "leaves the frame" in w or "height on screen" in w], STATE.warnings
+    # The reported defect: most frames came out empty, reported as success. Now the character is painted
+    # on every frame (and an empty frame would be warned about).
+    frames = _frames(tmp_path / "framing" / "out" / "run")
+    assert len(frames) == 2 and all((img[..., 3] > 0).mean() > 0.01 for img in frames.values())
+    assert not [w for w in STATE.warnings if "frames are empty" in w], STATE.warnings
     t = s.targets[0]
     if change == "scale":
         assert abs(t.retarget_scale * 4.3 - 1.0) < 0.05, t.retarget_scale  # source legs / this rig's legs
