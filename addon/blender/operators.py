@@ -22,7 +22,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background, headless, sampling
+from . import background, headless, panel, sampling
 from .background import STATE
 from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job,
                         puppet_folder, settings_folder, source_skeleton, target_motions)
@@ -161,7 +161,7 @@ class _BackgroundOperator(_Reporting):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(TIMER_STEP_S, window=context.window)
-        self._shown, self._status_bar_drawn = None, 0.0
+        self._shown = None
         wm.modal_handler_add(self)
         _redraw_window(context)
         return {"RUNNING_MODAL"}
@@ -220,17 +220,13 @@ class _BackgroundOperator(_Reporting):
         if not bg.cancel.is_set():
             STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
         # Nothing here writes scene data: setting a property sends a whole-window redraw (and, on the
-        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar is
-        # redrawn when what it shows changed, the whole window (for the status bar) at most every 2 s.
+        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar and
+        # the status bar are redrawn when what they show changed, and nothing else is.
         shown = (int(fraction * 100), STATE.status)
         if shown != self._shown:
             self._shown = shown
             context.window_manager.progress_update(shown[0])
-            _redraw(context)
-            now = time.monotonic()
-            if now - self._status_bar_drawn >= STATUS_BAR_REFRESH_S:
-                self._status_bar_drawn = now
-                _redraw_window(context)
+            _redraw_window(context)
         if not bg.done():
             return {"RUNNING_MODAL"}
         self._end(context)
@@ -330,13 +326,13 @@ def _presample_steps(context):
 
 
 TIMER_STEP_S = 0.1
-STATUS_BAR_REFRESH_S = 2.0  # the whole window, status bar included, is redrawn at most this often
 
 
 def _redraw_window(context):
-    """A write to a window-manager property is the one way Python has to redraw the status bar (it
-    redraws the whole window, so it is rationed)."""
-    context.window_manager.toonsynth_redraw += 1
+    """Redraw what shows the run: the sidebars and the status bar (panel.redraw_status_bar), only them."""
+    _redraw(context)
+    if context.window is not None:
+        panel.redraw_status_bar(context.window)
 
 
 def _redraw(context):
