@@ -34,6 +34,7 @@ void bind_registration(py::module_& m) {
       .def_readwrite("stop_push", &RegistrationParams::stop_push)
       .def_readwrite("stop_count", &RegistrationParams::stop_count)
       .def_readwrite("stop_quantile", &RegistrationParams::stop_quantile)
+      .def_readwrite("stall_count", &RegistrationParams::stall_count)
       .def_readwrite("displacement_penalty", &RegistrationParams::displacement_penalty)
       .def_readwrite("color_weight", &RegistrationParams::color_weight)
       .def_readwrite("label_weight", &RegistrationParams::label_weight)

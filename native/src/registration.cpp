@@ -172,7 +172,7 @@ struct FrameFeatures {
 // Best shift of one block: integer candidates on the level's grid, then a direct sub-pixel search.
 Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, const Eigen::Vector2d& pos,
                             const Eigen::Matrix2d& jac, const FrameFeatures& ff, const cv::Vec4f& w,
-                            const RegistrationParams& params) {
+                            const RegistrationParams& params, double* cost_here = nullptr) {
   const int n = static_cast<int>(g.offsets.size());
   std::vector<int> ix(n), iy(n);
   std::vector<float> ax(n), ay(n);
@@ -227,6 +227,7 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
   };
   int best = r * side + r;
   double best_cost = candidate_cost(0, 0, 0.0, std::numeric_limits<double>::infinity());
+  if (cost_here) *cost_here = best_cost;  // the block's matching cost where the lattice has it now
   for (int b_ = -r; b_ <= r; ++b_)
     for (int a = -r; a <= r; ++a) {
       const int idx = (b_ + r) * side + (a + r);
@@ -783,9 +784,10 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   if (params.levels < 1 || params.levels > pp.levels)
     bad("params.levels: must be in 1.." + std::to_string(pp.levels) + " (the puppet was prepared for that many)");
   if (params.search_radius < 1 || params.fine_search_radius < 1 || params.regularize_passes < 0 || params.max_iterations < 1 ||
-      params.untangle_passes < 0 ||
+      params.untangle_passes < 0 || params.stall_count < 0 ||
       !(params.stop_quantile >= 0 && params.stop_quantile <= 1))
-    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes and untangle_passes >= 0, "
+    bad("params: search_radius, fine_search_radius and max_iterations must be >= 1, regularize_passes, untangle_passes and "
+        "stall_count >= 0, "
         "stop_quantile in [0, 1]");
   for (const Pin& p : pins)
     if (p.layer < 0 || p.layer >= nl || p.vertex < 0 || p.vertex >= pp.meshes[p.layer].rest.rows())
@@ -863,11 +865,10 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     }
     // The full search range at the coarsest level; finer levels only refine what it found.
     const int radius = level == params.levels - 1 ? params.search_radius : std::min(params.search_radius, params.fine_search_radius);
-    int calm = 0;
-    out.level_iterations.push_back(0);
-    for (int it = 0; it < params.max_iterations; ++it) {
-      progress.throw_if_cancelled();
-      std::vector<Eigen::Vector2d> shift(work.size());
+    // Each block's push and its matching cost where the lattice has it now; returns the mean cost.
+    std::vector<Eigen::Vector2d> shift(work.size());
+    std::vector<double> cost(work.size());
+    auto match_blocks = [&]() {
 #pragma omp parallel for schedule(static)
       for (int w = 0; w < static_cast<int>(work.size()); ++w) {
         const auto [l, b] = work[w];
@@ -877,9 +878,27 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
         jac /= static_cast<double>(pp.vertex_cells[l][blk.vertex].size());
         const cv::Vec4f wts(1.f, static_cast<float>(params.color_weight),
                             ff[l].labels ? static_cast<float>(params.label_weight) : 0.f, 0.f);
-        shift[w] = confident_push(push_vertex(blk, geom[l], radius, d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params),
+        shift[w] = confident_push(push_vertex(blk, geom[l], radius, d[l].row(blk.vertex).transpose(), jac, ff[l], wts, params, &cost[w]),
                                   blk.tensor, jac, params.aperture_damping);
       }
+      double sum = 0;  // summed in a fixed order: the same for any thread count
+      for (double c : cost) sum += c;
+      return work.empty() ? 0.0 : sum / static_cast<double>(work.size());
+    };
+    // Convergence on the data term: the level stops once the mean block matching cost of its lattice
+    // (measured before each push) has not improved on the level's lowest for stall_count pushes --
+    // block matches that only jitter around the optimum would otherwise random-walk the lattice
+    // (flat parts, where nothing but the outline holds the interior).
+    double lowest_cost = std::numeric_limits<double>::infinity();
+    int stall = 0;
+    int calm = 0;
+    out.level_iterations.push_back(0);
+    for (int it = 0; it < params.max_iterations; ++it) {
+      progress.throw_if_cancelled();
+      const double c = match_blocks();  // the cost of the lattice before this push
+      stall = c < lowest_cost ? 0 : stall + 1;
+      lowest_cost = std::min(lowest_cost, c);
+      if (params.stall_count > 0 && stall >= params.stall_count) break;
       const std::vector<Points> before = d;
       for (size_t w = 0; w < work.size(); ++w) {
         const auto [l, b] = work[w];

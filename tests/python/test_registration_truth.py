@@ -33,35 +33,35 @@ def _epe(prepared, layers, frame, deformed, names):
             for l, n in enumerate(names)}
 
 
-@pytest.fixture(scope="module")
-def one_flat_thigh():
-    """The issue's reproduction: one flat-painted thigh, no junctions, an exact skeleton, a nearly
-    affine truth (2 px bend)."""
-    size = 512
+def _one_flat_part(name, size=512):
+    """The issue's reproduction: one flat-painted part, no junctions, an exact skeleton."""
     layers, joints = sp.make_synthetic_layers(size, 0, flat=FLAT)
-    one = {"l_thigh": layers["l_thigh"]}
-    puppet = pc.create_puppet(list(one.items()), joints, {"l_thigh": ["l_hip", "l_knee"]})
+    one = {name: layers[name]}
+    puppet = pc.create_puppet(list(one.items()), joints, {name: sp.layer_follows()[name][:2]})
     prepared = pc.prepared_puppet(puppet)
-    atts = {"l_thigh": {puppet["joint_names"].index(j): p for j, p in puppet["layers"][0]["attachments"].items()}}
-    bones = {"l_thigh": sp.synthetic_bones(joints)["l_thigh"][:2] + (None,)}
+    atts = {name: {puppet["joint_names"].index(j): p for j, p in puppet["layers"][0]["attachments"].items()}}
+    bones = {name: sp.synthetic_bones(joints)[name][:2] + (None,)}
     return one, prepared, atts, bones
 
 
-def test_more_pushes_do_not_slide_a_flat_part(one_flat_thigh):
-    """20, 50 and 200 pushes per level (no early stop): the map no longer slides along the flat thigh's
-    axis (before the confidence-weighted push: 0.5-4.9 px at 20 pushes, 13-23 px at 200). Not yet strictly
-    monotone: 0.37 -> 0.47 px (seed 1), 0.33 -> 0.61 px (seed 2) from 20 to 200 pushes (docs/puppet.md)."""
-    one, prepared, atts, bones = one_flat_thigh
-    for seed in (1, 2):
-        frame = sp.hard_frame(one, bones, atts, seed=seed, elastic_px=2.0, skeleton_noise=0.0, hidden=False)
-        best_affine = sp.best_affine_epe(one, frame, ["l_thigh"])["l_thigh"].mean()
-        epe = {}
-        for pushes in (20, 50, 200):
-            r = prepared.register_frame([frame["frame_layers"]["l_thigh"]], frame["source_joints"],
-                                        params=_params(max_iterations=pushes, stop_push=0.0))
-            epe[pushes] = _epe(prepared, one, frame, r["deformed"], ["l_thigh"])["l_thigh"]
-        print("seed %d: best affine %.3f px, EPE at 20/50/200 pushes %s" % (seed, best_affine, epe))
-        assert max(epe.values()) <= 0.7
+@pytest.mark.parametrize("name", ["l_thigh", "l_forearm"])
+def test_more_pushes_never_make_the_result_worse(name):
+    """20, 50 and 200 pushes per level (the push-size stop off, so only the data term's stall stops a
+    level): the map of a flat part is no worse after more pushes, at a nearly affine truth (2 px bend)
+    and at a 5 px bend. Without the stall stop the lattice random-walks: the thigh, seed 2, went
+    0.33 -> 0.57 px (2 px bend) and the forearm 0.81 -> 1.03 px (5 px) from 20 to 200 pushes."""
+    one, prepared, atts, bones = _one_flat_part(name)
+    for bend in (2.0, 5.0):
+        for seed in (1, 2):
+            frame = sp.hard_frame(one, bones, atts, seed=seed, elastic_px=bend, skeleton_noise=0.0, hidden=False)
+            epe = {}
+            for pushes in (20, 50, 200):
+                r = prepared.register_frame([frame["frame_layers"][name]], frame["source_joints"],
+                                            params=_params(max_iterations=pushes, stop_push=0.0))
+                epe[pushes] = _epe(prepared, one, frame, r["deformed"], [name])[name]
+            print("%s, %g px bend, seed %d: EPE at 20/50/200 pushes %s" % (name, bend, seed, epe))
+            assert epe[50] <= epe[20] + 0.02 and epe[200] <= epe[20] + 0.02
+            assert max(epe.values()) <= 1.2
 
 
 def test_junctions_hold_only_where_the_frame_shows_the_parts_joined():
@@ -115,3 +115,25 @@ def test_stylized_joints_weigh_attachments_by_their_distance_from_the_layer():
     expected = (np.array(point) * w[0][0] + (np.array(point) + [30, 0]) * w[1][0]) / (w[0][0] + w[1][0])
     np.testing.assert_allclose(sj[2], expected, atol=1e-6)
     assert abs(sj[2][0] - point[0]) < 0.1
+
+
+def test_the_iou_renderer_reproduces_known_maps():
+    """render_map_alpha, the renderer the hard-truth IoU uses for P_d + P_r: the identity map gives the
+    template layer back, a map moved by whole pixels gives it moved by those pixels, and the true map
+    gives the true frame layer (oracles: the template and the generator's own frame)."""
+    size = 256
+    layers, bones, atts, _ = sp.hard_figure(size)
+    centres = sp.pixel_centres(size, size).astype(np.float32)
+    frame = sp.hard_frame(layers, bones, atts, seed=7, elastic_px=3.0, skeleton_noise=0.0, hidden=False)
+
+    def iou(a, b):
+        return (a & b).sum() / (a | b).sum()
+
+    for name in ("torso", "l_forearm"):
+        inside = layers[name][..., 3] >= 128
+        same = sp.render_map_alpha(layers[name], centres)
+        assert iou(same, inside) >= 0.995
+        moved = sp.render_map_alpha(layers[name], centres + np.float32([3, -2]))
+        np.testing.assert_array_equal(moved, np.roll(same, (-2, 3), axis=(0, 1)))
+        truth = frame["whole_layers"][name][..., 3] >= 128
+        assert iou(sp.render_map_alpha(layers[name], frame["gt_maps"][name]), truth) >= 0.99

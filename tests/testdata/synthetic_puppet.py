@@ -415,6 +415,53 @@ def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=
             "source_joints": source, "gt_attachments": gt_att, "visible": visible, "gaps": gaps}
 
 
+FLAT_PARTS = ("l_thigh", "r_thigh", "l_forearm", "r_forearm")  # painted in one colour in hard_figure
+
+
+def hard_figure(size):
+    """The synthetic figure for hard_frame, thighs and forearms flat: (layers, bones, attachments, puppet)
+    with the puppet as create_puppet makes it (its automatic junctions included)."""
+    from toonsynth import puppet_create
+    layers, joints = make_synthetic_layers(size, 0, flat=FLAT_PARTS)
+    puppet = puppet_create.create_puppet(list(layers.items()), joints, layer_follows())
+    atts = {l["name"]: {puppet["joint_names"].index(j): p for j, p in l["attachments"].items()} for l in puppet["layers"]}
+    return layers, synthetic_bones(joints), atts, puppet
+
+
+def hard_pepper(pepper_dir, size):
+    """The real Pepper parts (pepper_puppet) for hard_frame: (layers, bones, attachments, puppet), the
+    puppet a puppet-file dict (two joints per part, no junctions, the first part furthest back)."""
+    parts, layers, bones, atts, _ = pepper_puppet(pepper_dir, size)
+    puppet = {"height": size, "width": size, "joint_names": [str(n) for n in range(2 * len(parts))],
+              "layers": [{"name": p, "rgba": layers[p], "depth": len(parts) - 1 - k, "follows": [],
+                          "attachments": {str(j): list(pt) for j, pt in atts[p].items()}} for k, p in enumerate(parts)],
+              "junctions": []}
+    return layers, bones, atts, puppet
+
+
+def score_analysis(layers, frame, result, meshes, names):
+    """An analysis of a hard_frame (Analyzer.analyze_frame's dict) against its truth. Per layer: EPE of
+    P_d + P_r (epe) and of P_d alone (epe_pd), arrays over the layer's pixels; IoU against the whole
+    true layer of P_d forward-rendered (iou_pd, the lattice renderer) and of P_d + P_r (iou,
+    render_map_alpha); the full maps (canvas-sized); and joint_errors, S_p against the true joints."""
+    size = next(iter(layers.values())).shape[0]
+    out = {"epe": {}, "epe_pd": {}, "iou": {}, "iou_pd": {}, "maps": {}}
+    for l, n in enumerate(names):
+        x, y, w, h = result["crops"][l]
+        full = np.full((size, size, 2), np.nan, np.float32)
+        full[y:y + h, x:x + w] = result["maps"][l]
+        out["maps"][n] = full
+        out["epe"][n] = map_errors(layers, frame, n, full)
+        out["epe_pd"][n] = map_errors(layers, frame, n, meshes[l].dense_map(result["deformed"][l]))
+        truth = frame["whole_layers"][n][..., 3] >= 128
+        for key, rendered in (("iou_pd", meshes[l].render(layers[n], result["deformed"][l], size, size)[..., 3] >= 0.5),
+                              ("iou", render_map_alpha(layers[n], full))):
+            out[key][n] = (rendered & truth).sum() / max(1, (rendered | truth).sum())
+    known = np.isfinite(frame["gt_joints"][:, 0])
+    out["joint_errors"] = np.linalg.norm(np.asarray(result["stylized_joints"])[known] - frame["gt_joints"][known], axis=1)
+    return out
+
+
 def best_affine_epe(layers, frame, names):
     """The oracle's reference: per layer the least-squares affine map of the template pixels (alpha >= 0.5)
     onto their true positions, and its endpoint errors (no elastic recovery at all). name -> errors."""
@@ -427,6 +474,33 @@ def best_affine_epe(layers, frame, names):
         coef, *_ = np.linalg.lstsq(x, y, rcond=None)
         out[name] = np.linalg.norm(x @ coef - y, axis=1)
     return out
+
+
+def render_map_alpha(rgba, full_map, supersample=4):
+    """A layer forward-rendered through a dense template -> frame map (H, W, 2, NaN = not reached): the
+    frame pixels (a boolean mask of the canvas) whose square is at least half covered by the template
+    layer's inside (alpha >= 0.5), the layer and the map sampled bilinearly supersample² times per template
+    pixel and each sample dropped into the frame pixel it lands in (an independent renderer, for IoU)."""
+    h, w = rgba.shape[:2]
+    ok = np.isfinite(full_map).all(-1)
+    ys, xs = np.nonzero(ok)
+    out = np.zeros((h, w), bool)
+    if len(ys) == 0:
+        return out
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    m = np.where(ok[y0:y1, x0:x1, None], full_map[y0:y1, x0:x1], np.nan).astype(np.float32)
+    a = rgba[y0:y1, x0:x1, 3].astype(np.float32) / 255.0
+    s = supersample
+    size = ((x1 - x0) * s, (y1 - y0) * s)
+    mu = cv2.resize(m, size, interpolation=cv2.INTER_LINEAR)  # sub-sample centres: (k + 0.5) / s - 0.5
+    au = cv2.resize(a, size, interpolation=cv2.INTER_LINEAR) >= 0.5
+    keep = np.isfinite(mu).all(-1)
+    px = np.floor(mu[keep]).astype(np.int64)
+    inb = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    idx = px[inb, 1] * w + px[inb, 0]
+    hits = np.bincount(idx, weights=au[keep][inb].astype(np.float64), minlength=h * w)
+    count = np.bincount(idx, minlength=h * w)
+    return (hits >= 0.5 * np.maximum(count, 1)).reshape(h, w) & (count.reshape(h, w) > 0)
 
 
 def map_errors(layers, frame, name, full_map):

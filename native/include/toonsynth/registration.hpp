@@ -26,6 +26,10 @@ struct RegistrationParams {
                                   // stays below this (px) ...
   int stop_count = 3;             // ... for this many iterations in a row
   double stop_quantile = 0.9;     // 0.5 = median push, 1 = largest push
+  // Convergence on the data term: a level also stops once its data cost (the mean matching cost of
+  // its blocks where the lattice has them, before each push) has not improved on the level's lowest for
+  // this many pushes in a row (0 = off).
+  int stall_count = 3;
   double displacement_penalty = 0.002;  // cost per pixel of |t|, breaks ties toward no motion
   double color_weight = 0.5;      // weight of the premultiplied-luminance SAD next to alpha SAD
   double label_weight = 1.0;      // weight of the sub-label mismatch (used when both sides have labels)
