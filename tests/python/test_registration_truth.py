@@ -8,7 +8,7 @@ import pytest
 
 from conftest import SHARED_DATA
 from testdata import synthetic_puppet as sp
-from toonsynth import _native, analysis, puppet_create as pc
+from toonsynth import _native, analysis, puppet_create as pc, puppet_file
 
 FLAT = ("l_thigh", "r_thigh", "l_forearm", "r_forearm")
 
@@ -137,3 +137,63 @@ def test_the_iou_renderer_reproduces_known_maps():
         np.testing.assert_array_equal(moved, np.roll(same, (-2, 3), axis=(0, 1)))
         truth = frame["whole_layers"][name][..., 3] >= 128
         assert iou(sp.render_map_alpha(layers[name], frame["gt_maps"][name]), truth) >= 0.99
+
+
+# The issue's settings scaled to a 384² canvas (seconds per frame): S_o off by up to 32 px at 1024² is 12 px
+# here; parts still moved 24 px apart, 5 px elastic bends. 1024² figures: scripts/bench_registration_truth.
+HARD_SIZE = 384
+PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
+
+
+def _hard_scores(puppet_parts, tmp_path, seeds, registration=None, **frame_kw):
+    """Analyse hard frames as `toonsynth analyze` does; per frame: mean EPE of P_d + P_r, the best
+    per-layer affine fit's, the worst layer's EPE, min IoU (P_d + P_r forward-rendered) and mean S_p error."""
+    layers, bones, atts, puppet = puppet_parts
+    puppet_file.save_puppet(str(tmp_path / "puppet"), puppet)
+    an = analysis.Analyzer(str(tmp_path / "puppet"), registration=dict({"max_iterations": 20}, **(registration or {})))
+    names = an.layer_names
+    rows = []
+    for seed in seeds:
+        frame = sp.hard_frame(layers, bones, atts, seed=seed, joint_count=len(puppet["joint_names"]), **frame_kw)
+        r = an.analyze_frame([frame["frame_layers"][n] for n in names], [None] * len(names), frame["source_joints"])
+        sc = sp.score_analysis(layers, frame, r, an.meshes, names)
+        affine = np.concatenate(list(sp.best_affine_epe(layers, frame, names).values())).mean()
+        rows.append({"epe": np.concatenate(list(sc["epe"].values())).mean(), "affine": affine,
+                     "worst": max(e.mean() for e in sc["epe"].values()), "iou": min(sc["iou"].values()),
+                     "joints": sc["joint_errors"].mean()})
+        print("seed %d: EPE %.3f px (best affine %.3f), worst layer %.2f px, IoU min %.4f, S_p mean %.2f px"
+              % (seed, rows[-1]["epe"], affine, rows[-1]["worst"], rows[-1]["iou"], rows[-1]["joints"]))
+    return rows
+
+
+def _assert_within(rows, epe, ratio, worst, iou, joints):
+    for row in rows:
+        assert row["epe"] <= epe and row["epe"] <= ratio * row["affine"]
+        assert row["worst"] <= worst and row["iou"] >= iou and row["joints"] <= joints
+
+
+def test_hard_truth_skeleton_off_by_a_lot(tmp_path):
+    """S_o off by up to 12 px at 384² (32 px at 1024²). Measured: EPE 0.31 / 0.45 px, 0.39 / 0.36 of the
+    best affine fit, worst layer 0.95 / 1.69 px, IoU min 0.986 / 0.980, S_p 0.30 / 0.37 px."""
+    rows = _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=12.0,
+                        hidden=False)
+    _assert_within(rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)
+
+
+@pytest.mark.skipif(not os.path.isdir(PEPPER), reason="needs ../shared/data/style/pepper_puppet")
+def test_hard_truth_on_the_pepper_artwork(tmp_path):
+    """The real Pepper parts at 384², S_o off by 8 px. Measured: EPE 0.48 / 0.36 px, 0.66 / 0.45 of the best
+    affine fit, worst layer 0.97 / 0.69 px, IoU min 0.979 / 0.965, S_p 0.37 / 0.49 px."""
+    rows = _hard_scores(sp.hard_pepper(PEPPER, HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=8.0,
+                        hidden=False)
+    _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
+
+
+@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 5.8 / 3.2 px at 384², 3.5 px at 1024² "
+                                       "(the torso and a cut upper arm drift, P_r pulls thighs to the cut line)")
+def test_hard_truth_with_hidden_parts(tmp_path):
+    """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal
+    is the same as with parts painted whole."""
+    rows = _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=8.0,
+                        hidden=True)
+    _assert_within(rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)
