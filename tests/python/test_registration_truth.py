@@ -51,7 +51,7 @@ def test_more_pushes_never_make_the_result_worse(name):
     and at a 5 px bend. Without the stall stop the lattice random-walks: the thigh, seed 2, went
     0.33 -> 0.57 px (2 px bend) and the forearm 0.81 -> 1.03 px (5 px) from 20 to 200 pushes."""
     one, prepared, atts, bones = _one_flat_part(name)
-    for bend in (2.0, 5.0):
+    for bend, bar in ((2.0, 0.7), (5.0, 1.2)):  # measured at most 0.41 and 1.04 px
         for seed in (1, 2):
             frame = sp.hard_frame(one, bones, atts, seed=seed, elastic_px=bend, skeleton_noise=0.0, hidden=False)
             epe = {}
@@ -61,7 +61,7 @@ def test_more_pushes_never_make_the_result_worse(name):
                 epe[pushes] = _epe(prepared, one, frame, r["deformed"], [name])[name]
             print("%s, %g px bend, seed %d: EPE at 20/50/200 pushes %s" % (name, bend, seed, epe))
             assert epe[50] <= epe[20] + 0.02 and epe[200] <= epe[20] + 0.02
-            assert max(epe.values()) <= 1.2
+            assert max(epe.values()) <= bar  # and no slide (before the confidence-weighted push: 13-23 px)
 
 
 def test_junctions_hold_only_where_the_frame_shows_the_parts_joined():
