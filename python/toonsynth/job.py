@@ -117,6 +117,13 @@ _SCHEMA = {
         # (docs/puppet.md). Off: the skeleton's start and rigid shape matching only.
         "affine_start": Field(bool, True, native=("RegistrationParams", "affine_start"),
                               doc="fit each layer to its painted layer as a whole first"),
+        # A level ends when its data term stalls (stall_count) or at max_iterations, not on small pushes:
+        # at 1024² (2 seeds x 6 frames) P_d + P_r 0.331 -> 0.297 px, worst layer-frame 2.31 -> 1.92 px, CPU
+        # per frame 0.75-1.10 -> 1.06-1.31 s (docs/benchmarks.md).
+        "stop_push": Field((int, float), 0.0, lo=0, native=("RegistrationParams", "stop_push"),
+                           native_differs="the stall stop alone converges better on the hard ground truth",
+                           doc="end a pyramid level once its pushes stay under this many pixels (0: only when "
+                               "the match stops improving)"),
     }),
     # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds and PatchMatch passes than
     # EbSynth: ToonSynth's two guides pin the texture, and frames made so look the same side by side

@@ -22,7 +22,7 @@ def test_the_native_links_cover_the_style_parameters():
     # schema would silently stop being checked).
     assert {k for k, _ in LINKED} == {
         "N", "cyclic_source", "split_body", "smoothing.sigma_space", "foot_contacts",
-        "registration.max_iterations", "registration.affine_start", "synthesis.patch_size",
+        "registration.max_iterations", "registration.affine_start", "registration.stop_push", "synthesis.patch_size",
         "synthesis.uniformity", "synthesis.search_vote_iters", "synthesis.patchmatch_iters"}
 
 
