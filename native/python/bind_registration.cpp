@@ -29,7 +29,7 @@ void bind_registration(py::module_& m) {
   def_fields(registration, TOONSYNTH_FIELD(P, levels), TOONSYNTH_FIELD(P, search_radius),
              TOONSYNTH_FIELD(P, fine_search_radius), TOONSYNTH_FIELD(P, regularize_passes),
              TOONSYNTH_FIELD(P, max_iterations), TOONSYNTH_FIELD(P, untangle_passes), TOONSYNTH_FIELD(P, stop_push),
-             TOONSYNTH_FIELD(P, stop_count), TOONSYNTH_FIELD(P, stop_quantile),
+             TOONSYNTH_FIELD(P, stop_count), TOONSYNTH_FIELD(P, stop_quantile), TOONSYNTH_FIELD(P, stall_count),
              TOONSYNTH_FIELD(P, displacement_penalty), TOONSYNTH_FIELD(P, color_weight),
              TOONSYNTH_FIELD(P, label_weight), TOONSYNTH_FIELD(P, edge_threshold), TOONSYNTH_FIELD(P, affine_start),
              TOONSYNTH_FIELD(P, affine_reference), TOONSYNTH_FIELD(P, affine_max_stretch),

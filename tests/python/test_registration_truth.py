@@ -8,7 +8,7 @@ import pytest
 
 from conftest import SHARED_DATA
 from testdata import synthetic_puppet as sp
-from toonsynth import _native, analysis, puppet_create as pc
+from toonsynth import _native, analysis, puppet_create as pc, puppet_file
 
 FLAT = ("l_thigh", "r_thigh", "l_forearm", "r_forearm")
 
@@ -33,35 +33,35 @@ def _epe(prepared, layers, frame, deformed, names):
             for l, n in enumerate(names)}
 
 
-@pytest.fixture(scope="module")
-def one_flat_thigh():
-    """The issue's reproduction: one flat-painted thigh, no junctions, an exact skeleton, a nearly
-    affine truth (2 px bend)."""
-    size = 512
+def _one_flat_part(name, size=512):
+    """The issue's reproduction: one flat-painted part, no junctions, an exact skeleton."""
     layers, joints = sp.make_synthetic_layers(size, 0, flat=FLAT)
-    one = {"l_thigh": layers["l_thigh"]}
-    puppet = pc.create_puppet(list(one.items()), joints, {"l_thigh": ["l_hip", "l_knee"]})
+    one = {name: layers[name]}
+    puppet = pc.create_puppet(list(one.items()), joints, {name: sp.layer_follows()[name][:2]})
     prepared = pc.prepared_puppet(puppet)
-    atts = {"l_thigh": {puppet["joint_names"].index(j): p for j, p in puppet["layers"][0]["attachments"].items()}}
-    bones = {"l_thigh": sp.synthetic_bones(joints)["l_thigh"][:2] + (None,)}
+    atts = {name: {puppet["joint_names"].index(j): p for j, p in puppet["layers"][0]["attachments"].items()}}
+    bones = {name: sp.synthetic_bones(joints)[name][:2] + (None,)}
     return one, prepared, atts, bones
 
 
-def test_more_pushes_do_not_slide_a_flat_part(one_flat_thigh):
-    """20, 50 and 200 pushes per level (no early stop): the map no longer slides along the flat thigh's
-    axis (before the confidence-weighted push: 0.5-4.9 px at 20 pushes, 13-23 px at 200). Not yet strictly
-    monotone: 0.37 -> 0.47 px (seed 1), 0.33 -> 0.61 px (seed 2) from 20 to 200 pushes (docs/puppet.md)."""
-    one, prepared, atts, bones = one_flat_thigh
-    for seed in (1, 2):
-        frame = sp.hard_frame(one, bones, atts, seed=seed, elastic_px=2.0, skeleton_noise=0.0, hidden=False)
-        best_affine = sp.best_affine_epe(one, frame, ["l_thigh"])["l_thigh"].mean()
-        epe = {}
-        for pushes in (20, 50, 200):
-            r = prepared.register_frame([frame["frame_layers"]["l_thigh"]], frame["source_joints"],
-                                        params=_params(max_iterations=pushes, stop_push=0.0))
-            epe[pushes] = _epe(prepared, one, frame, r["deformed"], ["l_thigh"])["l_thigh"]
-        print("seed %d: best affine %.3f px, EPE at 20/50/200 pushes %s" % (seed, best_affine, epe))
-        assert max(epe.values()) <= 0.7
+@pytest.mark.parametrize("name", ["l_thigh", "l_forearm"])
+def test_more_pushes_never_make_the_result_worse(name):
+    """20, 50 and 200 pushes per level (the push-size stop off, so only the data term's stall stops a
+    level): the map of a flat part is no worse after more pushes, at a nearly affine truth (2 px bend)
+    and at a 5 px bend. Without the stall stop the lattice random-walks: the thigh, seed 2, went
+    0.33 -> 0.57 px (2 px bend) and the forearm 0.81 -> 1.03 px (5 px) from 20 to 200 pushes."""
+    one, prepared, atts, bones = _one_flat_part(name)
+    for bend, bar in ((2.0, 0.7), (5.0, 1.2)):  # measured at most 0.41 and 1.04 px
+        for seed in (1, 2):
+            frame = sp.hard_frame(one, bones, atts, seed=seed, elastic_px=bend, skeleton_noise=0.0, hidden=False)
+            epe = {}
+            for pushes in (20, 50, 200):
+                r = prepared.register_frame([frame["frame_layers"][name]], frame["source_joints"],
+                                            params=_params(max_iterations=pushes, stop_push=0.0))
+                epe[pushes] = _epe(prepared, one, frame, r["deformed"], [name])[name]
+            print("%s, %g px bend, seed %d: EPE at 20/50/200 pushes %s" % (name, bend, seed, epe))
+            assert epe[50] <= epe[20] + 0.02 and epe[200] <= epe[20] + 0.02
+            assert max(epe.values()) <= bar  # and no slide (before the confidence-weighted push: 13-23 px)
 
 
 def test_junctions_hold_only_where_the_frame_shows_the_parts_joined():
@@ -115,3 +115,85 @@ def test_stylized_joints_weigh_attachments_by_their_distance_from_the_layer():
     expected = (np.array(point) * w[0][0] + (np.array(point) + [30, 0]) * w[1][0]) / (w[0][0] + w[1][0])
     np.testing.assert_allclose(sj[2], expected, atol=1e-6)
     assert abs(sj[2][0] - point[0]) < 0.1
+
+
+def test_the_iou_renderer_reproduces_known_maps():
+    """render_map_alpha, the renderer the hard-truth IoU uses for P_d + P_r: the identity map gives the
+    template layer back, a map moved by whole pixels gives it moved by those pixels, and the true map
+    gives the true frame layer (oracles: the template and the generator's own frame)."""
+    size = 256
+    layers, bones, atts, _ = sp.hard_figure(size)
+    centres = sp.pixel_centres(size, size).astype(np.float32)
+    frame = sp.hard_frame(layers, bones, atts, seed=7, elastic_px=3.0, skeleton_noise=0.0, hidden=False)
+
+    def iou(a, b):
+        return (a & b).sum() / (a | b).sum()
+
+    for name in ("torso", "l_forearm"):
+        inside = layers[name][..., 3] >= 128
+        same = sp.render_map_alpha(layers[name], centres)
+        assert iou(same, inside) >= 0.995
+        moved = sp.render_map_alpha(layers[name], centres + np.float32([3, -2]))
+        np.testing.assert_array_equal(moved, np.roll(same, (-2, 3), axis=(0, 1)))
+        truth = frame["whole_layers"][name][..., 3] >= 128
+        assert iou(sp.render_map_alpha(layers[name], frame["gt_maps"][name]), truth) >= 0.99
+
+
+# The issue's settings scaled to a 384² canvas (seconds per frame): S_o off by up to 32 px at 1024² is 12 px
+# here; parts still moved 24 px apart, 5 px elastic bends. 1024² figures: scripts/bench_registration_truth.
+HARD_SIZE = 384
+PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
+
+
+def _hard_scores(puppet_parts, tmp_path, seeds, registration=None, **frame_kw):
+    """Analyse hard frames as `toonsynth analyze` does; per frame: mean EPE of P_d + P_r, the best
+    per-layer affine fit's, the worst layer's EPE, min IoU (P_d + P_r forward-rendered) and mean S_p error."""
+    layers, bones, atts, puppet = puppet_parts
+    puppet_file.save_puppet(str(tmp_path / "puppet"), puppet)
+    an = analysis.Analyzer(str(tmp_path / "puppet"), registration=dict({"max_iterations": 20}, **(registration or {})))
+    names = an.layer_names
+    rows = []
+    for seed in seeds:
+        frame = sp.hard_frame(layers, bones, atts, seed=seed, joint_count=len(puppet["joint_names"]), **frame_kw)
+        r = an.analyze_frame([frame["frame_layers"][n] for n in names], [None] * len(names), frame["source_joints"])
+        sc = sp.score_analysis(layers, frame, r, an.meshes, names)
+        affine = np.concatenate(list(sp.best_affine_epe(layers, frame, names).values())).mean()
+        rows.append({"epe": np.concatenate(list(sc["epe"].values())).mean(), "affine": affine,
+                     "worst": max(e.mean() for e in sc["epe"].values()), "iou": min(sc["iou"].values()),
+                     "joints": sc["joint_errors"].mean()})
+        print("seed %d: EPE %.3f px (best affine %.3f), worst layer %.2f px, IoU min %.4f, S_p mean %.2f px"
+              % (seed, rows[-1]["epe"], affine, rows[-1]["worst"], rows[-1]["iou"], rows[-1]["joints"]))
+    return rows
+
+
+def _assert_within(rows, epe, ratio, worst, iou, joints):
+    for row in rows:
+        assert row["epe"] <= epe and row["epe"] <= ratio * row["affine"]
+        assert row["worst"] <= worst and row["iou"] >= iou and row["joints"] <= joints
+
+
+def test_hard_truth_skeleton_off_by_a_lot(tmp_path):
+    """S_o off by up to 12 px at 384² (32 px at 1024²). Measured: EPE 0.31 / 0.45 px, 0.39 / 0.36 of the
+    best affine fit, worst layer 0.95 / 1.69 px, IoU min 0.986 / 0.980, S_p 0.30 / 0.37 px."""
+    rows = _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=12.0,
+                        hidden=False)
+    _assert_within(rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)
+
+
+@pytest.mark.skipif(not os.path.isdir(PEPPER), reason="needs ../shared/data/style/pepper_puppet")
+def test_hard_truth_on_the_pepper_artwork(tmp_path):
+    """The real Pepper parts at 384², S_o off by 8 px. Measured: EPE 0.48 / 0.36 px, 0.66 / 0.45 of the best
+    affine fit, worst layer 0.97 / 0.69 px, IoU min 0.979 / 0.965, S_p 0.37 / 0.49 px."""
+    rows = _hard_scores(sp.hard_pepper(PEPPER, HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=8.0,
+                        hidden=False)
+    _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
+
+
+@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 5.8 / 3.2 px at 384², 3.5 px at 1024² "
+                                       "(the torso and a cut upper arm drift, P_r pulls thighs to the cut line)")
+def test_hard_truth_with_hidden_parts(tmp_path):
+    """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal
+    is the same as with parts painted whole."""
+    rows = _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=8.0,
+                        hidden=True)
+    _assert_within(rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)
