@@ -560,57 +560,111 @@ FootGoals keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const 
     auto& mine = per_leg[l];
     std::sort(mine.begin(), mine.end(), [](const ContactPhase& a, const ContactPhase& b) { return a.first < b.first; });
     const Leg& g = options.legs[l];
-    // Pins: each phase's mean stylized ankle and toe.
+    // Pins: each phase's mean stylized ankle, and the toe in the mean direction at the mean foot
+    // length (the mean of a turning foot's two ends is shorter than the foot: a pinned foot of the
+    // wrong length turns at another rate than the target's foot when it follows it).
     std::vector<Eigen::Vector2d> pin_ankle(mine.size(), Eigen::Vector2d::Zero()), pin_toe = pin_ankle;
     for (size_t q = 0; q < mine.size(); ++q) {
-      for (int f = mine[q].first; f <= mine[q].last; ++f)
-        pin_ankle[q] += joint_at(stylized, f, g.ankle), pin_toe[q] += joint_at(stylized, f, g.toe);
-      pin_ankle[q] /= mine[q].last - mine[q].first + 1;
-      pin_toe[q] /= mine[q].last - mine[q].first + 1;
+      double foot = 0;
+      for (int f = mine[q].first; f <= mine[q].last; ++f) {
+        const Eigen::Vector2d a = joint_at(stylized, f, g.ankle), t = joint_at(stylized, f, g.toe);
+        pin_ankle[q] += a, pin_toe[q] += t, foot += (t - a).norm();
+      }
+      const double n = mine[q].last - mine[q].first + 1;
+      pin_ankle[q] /= n;
+      const Eigen::Vector2d dir = pin_toe[q] / n - pin_ankle[q];
+      pin_toe[q] = pin_ankle[q] + (dir.norm() > 1e-12 ? Eigen::Vector2d(dir.normalized() * (foot / n)) : Eigen::Vector2d(dir));
     }
     std::vector<Eigen::Vector2d>& ankle_goal = goal[2 * l];
     std::vector<Eigen::Vector2d>& toe_goal = goal[2 * l + 1];
     for (int f = 0; f < F; ++f) ankle_goal[f] = joint_at(stylized, f, g.ankle), toe_goal[f] = joint_at(stylized, f, g.toe);
-    // Each swing between phases (and before the first, after the last), motion.hpp. Seen from one pin
-    // (phase q, its frame `at`), the foot either follows the target's own foot from the pin, or its
-    // stylized path moved by the pin's gap (pin - stylized foot at `at`), so it keeps the stylized
-    // swing's shape and speed; w blends from the first to the second after the follow frames, and u
-    // hands over from the lift-off pin's view to the landing pin's view across the swing.
+    // Each swing between phases (and before the first, after the last), motion.hpp. The goal path is
+    // built from steps: step f-1 -> f moves by v = (1 - w) R v_T + w v_S, the target foot's own step
+    // turned into the pinned foot's frame (R: pinned foot angle - the target foot's angle at the
+    // nearer pin, which keeps speeds) blended with the stylized foot's step, w = 0 for the
+    // follow_frames steps next to a pin. So |v| <= max(|v_T|, |v_S|). What these steps miss of the
+    // landing pin, the catch-up D, is spread over the blended steps in proportion to w |v|: a step is
+    // at most |D| / sum(w |v|) (the share by which the pins lengthen the swing) faster than |v|, a
+    // follow step not at all. A swing with a pin on one side only hands over from the pin's path to
+    // the stylized path (smoothstep over `open` steps), ending on it.
     const int K = std::max(0, options.follow_frames);
-    auto seen_from = [&](size_t q, int at, int f, double w, int j, const Eigen::Vector2d& pin) {
-      const Eigen::Vector2d follow = pin + joint_at(target, f, j) - joint_at(target, at, j);
-      const Eigen::Vector2d styled = joint_at(stylized, f, j) + pin - joint_at(stylized, at, j);
-      return Eigen::Vector2d((1 - w) * follow + w * styled);
+    const int open = std::max(2, 4 * K);
+    auto foot_angle = [&](const Frames& x, int f) {
+      const Eigen::Vector2d d = joint_at(x, f, g.toe) - joint_at(x, f, g.ankle);
+      return std::atan2(d.y(), d.x());
     };
+    // Rotation taking the target foot at frame `at` onto the pinned foot of phase q.
+    auto turn_onto_pin = [&](size_t q, int at) {
+      const Eigen::Vector2d d = pin_toe[q] - pin_ankle[q];
+      const double angle = std::atan2(d.y(), d.x()) - foot_angle(target, at), c = std::cos(angle), sn = std::sin(angle);
+      Eigen::Matrix2d r;
+      r << c, -sn, sn, c;
+      return r;
+    };
+    auto follow_weight = [&](int away) { return smoothstep(static_cast<double>(away - K) / std::max(1, K)); };
+    auto set_goal = [&](int f, const Eigen::Vector2d& ankle, const Eigen::Vector2d& toe) {
+      ankle_goal[f] = ankle, toe_goal[f] = toe, pinned[l][f] = true;
+    };
+    std::vector<Eigen::Vector2d> steps[2];
+    std::vector<double> weight, share;
     for (size_t q = 0; q <= mine.size(); ++q) {
       const bool from_pin = q > 0, to_pin = q < mine.size();
-      const int a = from_pin ? mine[q - 1].last : -1, b = to_pin ? mine[q].first : F;
-      for (int f = a + 1; f < b; ++f) {
-        // u: weight of the landing pin's view. With no pin on one side, the other view hands over to
-        // the plain stylized path (gap 0) from 2K frames away on.
-        double u, u_plain = 0;
-        if (from_pin && to_pin) {
-          u = b - a > 2 * K + 1 ? smoothstep(static_cast<double>(f - a - K) / (b - a - 2 * K))
-                                : smoothstep(static_cast<double>(f - a) / (b - a));
-        } else {
-          u = from_pin ? 0.0 : 1.0;
-          u_plain = smoothstep(static_cast<double>((from_pin ? f - a : b - f) - 2 * K) / std::max(1, 2 * K));
+      if (!from_pin && !to_pin) continue;
+      if (from_pin && to_pin) {
+        const int a = mine[q - 1].last, b = mine[q].first, n = b - a;  // steps a -> a+1, ..., b-1 -> b
+        if (n < 2) continue;
+        const Eigen::Matrix2d turn_lift = turn_onto_pin(q - 1, a), turn_land = turn_onto_pin(q, b);
+        weight.resize(n);
+        double sum_w = 0;
+        for (int i = 0; i < n; ++i) sum_w += (weight[i] = follow_weight(std::min(i + 1, n - i)));
+        Eigen::Vector2d x[2] = {pin_ankle[q - 1], pin_toe[q - 1]};
+        const Eigen::Vector2d end[2] = {pin_ankle[q], pin_toe[q]};
+        for (int which = 0; which < 2; ++which) {
+          const int j = which == 0 ? g.ankle : g.toe;
+          steps[which].resize(n);
+          share.resize(n);
+          Eigen::Vector2d reached = x[which];
+          double sum_c = 0, sum_v = 0;
+          for (int i = 0; i < n; ++i) {
+            const int f = a + 1 + i;
+            const Eigen::Vector2d own = (i + 1 <= n - i ? turn_lift : turn_land) * (joint_at(target, f, j) - joint_at(target, f - 1, j));
+            const Eigen::Vector2d styled = joint_at(stylized, f, j) - joint_at(stylized, f - 1, j);
+            steps[which][i] = (1 - weight[i]) * own + weight[i] * styled;
+            reached += steps[which][i];
+            sum_c += (share[i] = weight[i] * steps[which][i].norm());
+            sum_v += steps[which][i].norm();
+          }
+          // A motionless foot spreads by w alone; a swing too short for a blended step (all within
+          // follow_frames of a pin) by speed, then evenly.
+          if (!(sum_c > 1e-9))
+            for (int i = 0; i < n; ++i) share[i] = sum_w > 0 ? weight[i] : sum_v > 1e-9 ? steps[which][i].norm() : 1.0;
+          double total = 0;
+          for (double c : share) total += c;
+          const Eigen::Vector2d catch_up = end[which] - reached;
+          for (int i = 0; i < n; ++i) {
+            x[which] += steps[which][i] + catch_up * (share[i] / total);
+            steps[which][i] = x[which];  // now the goal at frame a + 1 + i
+          }
         }
-        if (u_plain >= 1.0) continue;
-        const int away = std::min(from_pin ? f - a : F, to_pin ? b - f : F);  // frames to the nearest pin
-        const double w = smoothstep(static_cast<double>(away - K) / std::max(1, K));
-        Eigen::Vector2d ankle = Eigen::Vector2d::Zero(), toe = Eigen::Vector2d::Zero();
-        if (from_pin) {
-          ankle += (1 - u) * seen_from(q - 1, a, f, w, g.ankle, pin_ankle[q - 1]);
-          toe += (1 - u) * seen_from(q - 1, a, f, w, g.toe, pin_toe[q - 1]);
+        for (int i = 0; i + 1 < n; ++i) set_goal(a + 1 + i, steps[0][i], steps[1][i]);
+      } else {
+        // One pin (frame p); frames p + dir * i, i = 1 .. open, as far as the motion goes.
+        const int p = from_pin ? mine[q - 1].last : mine[q].first, dir = from_pin ? 1 : -1;
+        const int n = from_pin ? std::min(open, F - 1 - p) : std::min(open, p);
+        const Eigen::Matrix2d turn = turn_onto_pin(from_pin ? q - 1 : q, p);
+        Eigen::Vector2d x[2] = {from_pin ? pin_ankle[q - 1] : pin_ankle[q], from_pin ? pin_toe[q - 1] : pin_toe[q]};
+        for (int i = 1; i <= n; ++i) {
+          const int f = p + dir * i, before = f - dir;
+          const double w = follow_weight(i), h = smoothstep(static_cast<double>(i - K) / std::max(1, open - K));
+          Eigen::Vector2d goal_at[2];
+          for (int which = 0; which < 2; ++which) {
+            const int j = which == 0 ? g.ankle : g.toe;
+            x[which] += (1 - w) * turn * (joint_at(target, f, j) - joint_at(target, before, j)) +
+                        w * (joint_at(stylized, f, j) - joint_at(stylized, before, j));
+            goal_at[which] = (1 - h) * x[which] + h * joint_at(stylized, f, j);
+          }
+          set_goal(f, goal_at[0], goal_at[1]);
         }
-        if (to_pin) {
-          ankle += u * seen_from(q, b, f, w, g.ankle, pin_ankle[q]);
-          toe += u * seen_from(q, b, f, w, g.toe, pin_toe[q]);
-        }
-        ankle_goal[f] = (1 - u_plain) * ankle + u_plain * ankle_goal[f];
-        toe_goal[f] = (1 - u_plain) * toe + u_plain * toe_goal[f];
-        pinned[l][f] = true;
       }
     }
     for (size_t q = 0; q < mine.size(); ++q)
@@ -723,3 +777,4 @@ StyleTransferResult transfer_motion_style(const Skeleton2D& source_skeleton, con
 }
 
 }  // namespace toonsynth
+

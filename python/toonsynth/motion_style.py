@@ -132,7 +132,7 @@ def transfer_style(source, source_stylized, target, *, parents=None, names=None,
 def plant_feet(target, stylized, *, ground_travel=None, parents=None, names=None, legs=None,
                max_speed=_FEET.max_speed, max_height=_FEET.max_height, min_frames=_FEET.min_frames,
                ground_radius=_FEET.ground_radius, max_stretch=_FEET.max_stretch, blend_frames=_FEET.blend_frames,
-               reach_tolerance=0.25, reach_passes=12):
+               reach_tolerance=0.02, reach_passes=40):
     """Feet planted in the target stay planted in the stylized result, in the ground frame:
     ``(stylized (T, J, 2), contacts (P, 3))``.
 

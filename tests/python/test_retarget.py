@@ -273,11 +273,15 @@ def _stylized_legs(source):
 @needs_data
 @pytest.mark.parametrize("in_place", [False, True])
 def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
-    """Real walks onto a stylized CMU walk: on every planted span the stylized ankle and toe move at most
-    1 px relative to the ground (in place: the ground moves with the removed travel, the foot with it),
-    and for 3 frames after lift-off and before touch-down the ankle moves as fast as the target's own
-    ankle (within 0.25 px/frame), the toe within 2 px/frame of the target's toe (measured +1.9 in place).
-    Easing the pins over 2 frames, as before, made them up to 5 (travelling) and 29 px/frame faster."""
+    """Real walks onto a stylized CMU walk, against the target's own feet and the unpinned stylized feet:
+    - on every planted span the stylized ankle and toe move at most 1 px relative to the ground (in
+      place: the ground moves with the removed travel, the foot with it);
+    - for the 3 steps after lift-off and before touch-down, ankle and toe move no faster than the
+      target's own (0.1 px/frame for rounding; measured <= 0.06). Easing the pins over 2 frames made them
+      up to 5 (travelling) / 29 px/frame faster, a toe placed by its own displacement +1.9;
+    - between two contacts no step is more than 15 % faster than the faster of the target's foot and
+      the unpinned stylized foot (measured <= 11 %: the catch-up is spread in proportion to speed; the
+      former smoothstep hand-over of the pins' gaps ran up to 17.5 px/frame, 60 %, faster)."""
     from toonsynth import motion_style
     names = ["cmu_07_04_slow_walk.bvh", "xia_neutral_01_000.bvh", "bandai1_walk_normal_001.bvh",
              "cmu_07_12_brisk_walk.bvh"]
@@ -286,6 +290,7 @@ def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
     skels = job_motions.load_motions(job)
     source = skels["source"].joints
     stylized_source = _stylized_legs(source)
+    speed = lambda x, j: np.linalg.norm(np.diff(x[:, j], axis=0), axis=-1)  # speed[f - 1]: frame f - 1 -> f
     for name in names:
         target = skels["target " + os.path.splitext(name)[0]]
         travel = job_motions.ground_travel(target)
@@ -297,12 +302,19 @@ def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
         on = motion_style.foot_drift(planted + ground, contacts)
         off = motion_style.foot_drift(free + ground, contacts)
         assert on.max() <= 1.0 and off.max() > 5.0, (name, on.max(), off.max())
-        speed = lambda x, j: np.linalg.norm(np.diff(x[:, j], axis=0), axis=-1)  # speed[f - 1]: frame f - 1 -> f
-        for leg, first, last in contacts:
-            frames = [f for f in list(range(last + 1, last + 4)) + list(range(first - 2, first + 1)) if 1 <= f < len(free)]
-            for j, slack in zip(motion_style.CANONICAL_LEGS[leg][2:], (0.25, 2.0)):
-                excess = speed(planted + ground, j)[np.array(frames) - 1] - speed(target.joints + ground, j)[np.array(frames) - 1]
-                assert excess.max() <= slack, (name, leg, first, last, j, excess.max())
+        for leg in (0, 1):
+            phases = sorted((first, last) for l, first, last in contacts if l == leg)
+            for j in motion_style.CANONICAL_LEGS[leg][2:]:
+                out, own, styled = (speed(x + ground, j) for x in (planted, target.joints, free))
+                for first, last in phases:
+                    steps = [f - 1 for f in list(range(last + 1, last + 4)) + list(range(first - 2, first + 1))
+                             if 1 <= f < len(free)]
+                    excess = (out - own)[steps]
+                    assert excess.max() <= 0.1, (name, leg, first, last, j, excess.max())
+                for (_, lift), (land, _) in zip(phases, phases[1:]):
+                    swing = np.arange(lift, land)  # steps lift -> lift + 1, ..., land - 1 -> land
+                    faster = out[swing] / np.maximum(np.maximum(own[swing], styled[swing]), 1e-9) - 1
+                    assert faster.max() <= 0.15, (name, leg, lift, land, j, faster.max())
         if in_place:  # the ground moves under an in-place figure: screen-space pins would slide on it
             screen = motion_style.transfer_style(source, stylized_source, target.joints)["stylized"]
             assert motion_style.foot_drift(screen + ground, contacts).max() > 5.0, name

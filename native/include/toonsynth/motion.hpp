@@ -103,13 +103,14 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
 // Keeps each foot of `stylized` planted over each phase: the ankle is pinned at its mean stylized
 // position over the phase by two-bone IK (hip fixed, knee bending to the side it bends in the
 // stylized pose, thigh and shin lengthened by up to max_stretch where the pin is out of reach), the
-// toe points at its mean stylized position; joints below the knee follow rigidly. For
-// follow_frames frames after lift-off (and before touch-down) the foot moves exactly as the
-// target's own foot does (`target`, in the same frame as `stylized`), from its pin; over the next
-// follow_frames frames it blends (smoothstep) into its stylized path moved by the pin's gap (pin -
-// stylized foot at lift-off), keeping the stylized swing's shape, and across the swing the gap
-// hands over from the lift-off pin's to the landing pin's (smoothstep, between the follow frames;
-// with no further pin, to none). So the foot leaves and lands at the target's speed.
+// toe points along the mean stylized foot; joints below the knee follow rigidly. Between phases the
+// foot's path is built step by step: for follow_frames steps after lift-off (and before touch-down)
+// each step is the target's own foot step (`target`, in the same frame as `stylized`) turned into
+// the pinned foot's frame, so ankle and toe leave and land exactly at the target's speeds; then it
+// blends (smoothstep) into the stylized foot's steps. What those steps miss of the landing pin is
+// spread over the blended steps in proportion to w |step|, so no step is faster than the faster of
+// the target's and the stylized foot's by more than that share (motion.cpp). With a pin on one side
+// only (the motion's ends) the path hands over to the plain stylized one over 4 * follow_frames steps.
 // Where each planted foot was put: per frame and leg, the ankle's goal and whether the leg was
 // posed to reach it (inside a phase, or easing around one). A goal the leg could not reach even
 // stretched is a shortfall for the caller to close (motion_style.plant_feet moves the pelvis).
