@@ -85,7 +85,7 @@ def project_motions(job, sampled, projection=None):
     w, h = job["resolution"]
     roles = [r for r, _ in motion_list(job) if r in sampled]
     targets = [r for r in roles if r != "source"]
-    flat = False
+    flat = None  # a drawn source's projection (retarget.drawn_facing / drawn_lengths)
     if "source" in sampled:
         source = sampled["source"].joints
     else:
@@ -95,7 +95,8 @@ def project_motions(job, sampled, projection=None):
             skel = load_skeleton(where)
         except (SkeletonFileError, OSError, ValueError) as exc:
             raise MotionError("%s: %s" % (where, str(exc).splitlines()[0])) from None
-        source, flat = skeleton_world(skel, where)
+        source, lifted = skeleton_world(skel, where)
+        flat = skel.projection if lifted else None
         if projection is None:
             if not np.all(np.isfinite(skel.projection)):
                 raise MotionError("%s: no stored projection to share with the BVH targets" % where)

@@ -69,33 +69,36 @@ class Retarget:
         return "scale %.4g, turned %.1f deg, offset (%.3g, %.3g, %.3g)" % ((self.scale, self.heading) + tuple(self.offset))
 
 
-def retarget_onto(source, target, parents=CANONICAL_PARENTS, flat_source=False):
+def retarget_onto(source, target, parents=CANONICAL_PARENTS, flat_source=None):
     """The target motion (F, J, 3) replayed by the source character: (joints (F, J, 3), Retarget).
 
     Bone directions and timing from the target, bone lengths (bone_lengths) from the source, root
     travel scaled by the leg-length ratio; facing, first pelvis position and ground line the source's.
-    flat_source: the source is a drawn skeleton lifted onto its view plane (flat_world_joints)."""
+    flat_source: for a drawn source lifted onto its view plane (flat_world_joints), the (3, 4)
+    orthographic projection it was lifted from (drawn_facing, drawn_lengths); None for a 3D source."""
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
     for what, j in (("source", source), ("target", target)):
         if j.ndim != 3 or j.shape[1:] != (len(parents), 3) or j.shape[0] == 0 or not np.all(np.isfinite(j)):
             raise RetargetError("%s: need finite (F, %d, 3) joints, got shape %s" % (what, len(parents), j.shape))
-    src_len = bone_lengths(source, parents, 95 if flat_source else 50)
+    lt = side_view_axis([target])
+    ls = side_view_axis([source]) if flat_source is None else drawn_facing(source, flat_source)
+    heading = float(np.arctan2(lt[0] * ls[1] - lt[1] * ls[0], lt @ ls))
+    rot = _rotation_z(heading)
+    bones = {j: (target[:, j] - target[:, p]) @ rot.T for j, p in enumerate(parents) if p >= 0}
+    src_len = bone_lengths(source, parents) if flat_source is None else drawn_lengths(source, bones, flat_source, parents)
     tgt_leg = leg_length(bone_lengths(target, parents))
     if not tgt_leg > 0 or not leg_length(src_len) > 0:
         raise RetargetError("legs: zero leg length, cannot scale the root trajectory")
     scale = leg_length(src_len) / tgt_leg
-    ls, lt = side_view_axis([source]), side_view_axis([target])
-    heading = float(np.arctan2(lt[0] * ls[1] - lt[1] * ls[0], lt @ ls))
-    rot = _rotation_z(heading)
     out = np.empty_like(target)
     out[:, 0] = (scale * (target[:, 0] - target[0, 0])) @ rot.T
+    up = np.array([0.0, 0.0, 1.0])
     for j, p in enumerate(parents):
         if p < 0:
             continue
-        v = (target[:, j] - target[:, p]) @ rot.T
+        v = bones[j]
         n = np.linalg.norm(v, axis=-1, keepdims=True)
-        up = np.array([0.0, 0.0, 1.0])
         out[:, j] = out[:, p] + src_len[j] * np.where(n > 1e-12, v / np.maximum(n, 1e-300), up)
     offset = np.empty(3)
     offset[:2] = source[0, 0, :2] - out[0, 0, :2]
@@ -104,6 +107,54 @@ def retarget_onto(source, target, parents=CANONICAL_PARENTS, flat_source=False):
     # Reported against the target's own start: where its first pelvis went, in source units.
     return out, Retarget(scale=float(scale), heading=float(np.degrees(heading)),
                          offset=out[0, 0] - target[0, 0])
+
+
+def _view_direction(projection):
+    """Unit world direction an orthographic camera (3x4) looks along: right x down (image rows)."""
+    p = np.asarray(projection, dtype=np.float64).reshape(3, 4)
+    v = np.cross(p[0, :3], p[1, :3])
+    return v / np.linalg.norm(v)
+
+
+def drawn_facing(joints, projection):
+    """The body's lateral axis (right -> left, horizontal unit) of a drawn source lifted onto its view
+    plane: its hips lie in that plane, so their difference does not show it (it would turn every
+    target a quarter turn, seen from the front). A side view looks along the lateral axis: the
+    camera's view direction, signed by where the drawn feet point (toes to the image's right: the
+    camera sees the body's right side, as auto_side_projection's side='right')."""
+    p = np.asarray(projection, dtype=np.float64).reshape(3, 4)
+    feet = [(_J["l_ankle"], _J["l_toe"]), (_J["r_ankle"], _J["r_toe"])]
+    pointing = np.median(np.concatenate([(joints[:, t] - joints[:, a]) @ p[0, :3] for a, t in feet]))
+    view = _view_direction(p)
+    view[2] = 0.0
+    n = np.linalg.norm(view)
+    if not n > 1e-9:
+        raise RetargetError("projection: a camera looking straight up or down shows no side of the drawn source")
+    return view / n * (1.0 if pointing >= 0 else -1.0)
+
+
+# A drawn bone is taken at most this much foreshortened by the target's pose (a bone seen end-on
+# would otherwise divide by ~0).
+_MIN_SHOWN = 0.25
+
+
+def drawn_lengths(joints, target_bones, projection, parents=CANONICAL_PARENTS):
+    """Bone lengths (J,) for retargeting onto a drawn source (flat world joints): a drawing shows each
+    bone foreshortened (the hips, the collar bones always), so bone j is its drawn length (95th
+    percentile) over the share of its length the target shows in that camera (95th percentile of
+    |bone in the view plane| / |bone|, target_bones {j: (F, 3)} turned to the source's facing). The
+    retargeted target then shows each bone as long as the drawing does."""
+    drawn = bone_lengths(joints, parents, 95)
+    view = _view_direction(projection)
+    out = drawn.copy()
+    for j, v in target_bones.items():
+        n = np.linalg.norm(v, axis=-1)
+        ok = n > 1e-12
+        if not ok.any():
+            continue
+        shown = np.linalg.norm(v[ok] - np.outer(v[ok] @ view, view), axis=-1) / n[ok]
+        out[j] = drawn[j] / max(float(np.percentile(shown, 95)), _MIN_SHOWN)
+    return out
 
 
 def flat_world_joints(joints_2d, projection):
@@ -123,7 +174,7 @@ class FramedMotion:
     retarget: Retarget
 
 
-def frame_motions(source, targets, width, height, in_place=False, margin=0.1, projection=None, flat_source=False):
+def frame_motions(source, targets, width, height, in_place=False, margin=0.1, projection=None, flat_source=None):
     """Retarget every target onto the source and project all through one camera.
 
     source, targets: (F, J, 3) world joints. projection: a Projection (the scene camera, or a
@@ -145,4 +196,4 @@ def frame_motions(source, targets, width, height, in_place=False, margin=0.1, pr
 
 
 __all__ = ["Projection", "Retarget", "RetargetError", "FramedMotion", "bone_lengths", "leg_length", "ground_height",
-           "retarget_onto", "flat_world_joints", "frame_motions"]
+           "retarget_onto", "flat_world_joints", "drawn_facing", "drawn_lengths", "frame_motions"]

@@ -168,24 +168,43 @@ def test_skeleton_file_source_lends_its_camera_to_bvh_targets(tmp_path):
     job = _job(tmp_path / "a", {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh("xia_neutral_01_000.bvh")}])
     job_motions.export_without_blender(job)
     exported = load_skeleton(job_motions.exported_path(job, "source"))
+    exported_world = exported.world_joints.copy()
     painted = exported
     painted.world_joints = None  # what a painted source file has: 2D joints and its camera
     src_path = save_skeleton(str(tmp_path / "painted_source.npz"), painted)
     np.testing.assert_allclose(flat_world_joints(painted.joints, painted.projection) @ painted.projection[:, :3].T
                                + painted.projection[:, 3], np.concatenate(
                                    [painted.joints, np.ones(painted.joints.shape[:2] + (1,))], axis=2), atol=1e-9)
-    # Measured height ratios: Xia 1.002, CMU 07_12 0.988, Bandai 0.975 (its own posture: 0.981 under
-    # the BVH source too, plus the drawn bones' foreshortening).
-    for name, tolerance in (("xia_neutral_01_000", 0.02), ("cmu_07_12_brisk_walk", 0.02),
-                            ("bandai1_walk_normal_001", 0.03)):
+    # Measured height ratios: Xia 1.007, CMU 07_12 0.996, Bandai 1.013. Before, the drawing's hips (in
+    # the view plane) gave the facing, turning every target a quarter turn (seen from the front), and
+    # the hip bones took their drawn, foreshortened length (0.82 of the real one): Bandai 0.975.
+    for name in ("xia_neutral_01_000", "cmu_07_12_brisk_walk", "bandai1_walk_normal_001"):
         job2 = _job(tmp_path / name, {"skeleton": src_path}, [{"bvh": _bvh(name + ".bvh")}])
         job_motions.export_without_blender(job2)
         skels = job_motions.load_motions(job2)
         tgt = skels["target " + name]
         np.testing.assert_array_equal(tgt.projection, painted.projection)
         (g0, h0), (g1, h1) = _figure(skels["source"]), _figure(tgt)
-        assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= tolerance, (name, g1 - g0, h1 / h0)
+        assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= 0.02, (name, g1 - g0, h1 / h0)
         assert tgt.joints.min() >= 0 and tgt.joints.max() <= 512, name
+        # Oracle: the 3D walk the drawing was made from. The target faces as it would under it.
+        under_3d = retarget_onto(exported_world, sample_bvh(_bvh(name + ".bvh"), None, 24)[0])[1]
+        assert abs(tgt.retarget_heading - under_3d.heading) <= 1.0, (name, tgt.retarget_heading, under_3d.heading)
+
+
+@needs_data
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_a_drawn_source_faces_the_way_its_feet_point(side):
+    """A drawing lifted onto its view plane has its hips in that plane: its facing (the lateral axis)
+    is the camera's view direction, signed by where the drawn toes point. Oracle: the 3D walk's own
+    lateral axis, seen from either side."""
+    from toonsynth.projection import auto_side_projection, side_view_axis
+    from toonsynth.retarget import drawn_facing
+    world = sample_bvh(_bvh("cmu_02_01_walk.bvh"), None, 24)[0]
+    cam = auto_side_projection([world], 512, 512, side=side)
+    flat = flat_world_joints(cam.project(world), cam.matrix)
+    truth = side_view_axis([world])
+    assert np.degrees(np.arccos(np.clip(drawn_facing(flat, cam.matrix) @ truth, -1, 1))) < 1.0
 
 
 @needs_data
