@@ -236,19 +236,34 @@ PAIRS = ["cmu_09_01_run.bvh", "cmu_07_04_slow_walk.bvh", "cmu_07_12_brisk_walk.b
 
 @needs_data
 def test_end_windows_win_at_their_share(tmp_path):
-    """Real pairs (retargeted, projected): over the pairs, the share of target frames matched to a source
-    window cut short at the source's ends is the share of such windows among the source's (2N / F_S)
-    within 5 points. Measured: 11.2 % for 11.6 % (per pair 0-52 %: the sneak matches the walk's start);
-    barring end windows from full target windows gave 0 %, scoring them on their fewer terms 28-100 %."""
+    """Real pairs (retargeted, projected) onto CMU 02_01 (69 frames at 24 fps, share of end windows
+    2N / F_S = 11.6 %):
+    - over the pairs, the share of target frames matched to a source window cut short at the source's
+      ends is that share within 5 points (measured 11.2 %; barring end windows gave 0 %, scoring them
+      on their fewer terms 28-100 %);
+    - per pair, with the source's frames shuffled (the same frames, no motion left to match at the
+      ends), the rate over 50 shuffles is the share within 5 points for every pair (measured 9.2-13.3
+      %). One real pair's rate is one draw of a spread that wide (its sd over shuffles is 13-17
+      points: a match runs over consecutive frames), so per pair the real rates range 0-48 %: the
+      crouched sneak (48 %) matches the walk's first steps, and with the source reversed in time it
+      takes the ends at 12 %."""
     from toonsynth import motion_style
     n = motion_style.WINDOW_RADIUS
     source, targets = _exported_pairs(tmp_path, PAIRS)
     fs = len(source)
-    rates = []
-    for target in targets:
-        best, _ = motion_style.search(source, target)
-        rates.append(np.mean((best < n) | (best >= fs - n)))
-    assert abs(np.mean(rates) - 2 * n / fs) <= 0.05, (rates, 2 * n / fs)
+    share = 2 * n / fs
+
+    def end_rate(src, target):
+        best, _ = motion_style.search(src, target)
+        return np.mean((best < n) | (best >= len(src) - n))
+
+    rates = [end_rate(source, t) for t in targets]
+    assert abs(np.mean(rates) - share) <= 0.05, (rates, share)
+    rng = np.random.default_rng(0)
+    shuffled = [np.mean([end_rate(source[rng.permutation(fs)], t) for _ in range(50)]) for t in targets]
+    assert max(abs(r - share) for r in shuffled) <= 0.05, (shuffled, share)
+    sneak = targets[PAIRS.index("cmu_142_22_sneaky_walk_loop.bvh")]
+    assert end_rate(source[::-1].copy(), sneak) < share + 0.05 < end_rate(source, sneak)
 
 
 @needs_data
