@@ -14,7 +14,8 @@ for everything between, because the same name means different bones in different
   neck = the head bone's head (the skull base, where neck and head meet: one point in every rig family,
          while the bone called "Neck" starts at 0.80-0.95 of the head's height depending on the rig),
   head = the top of the head: the head bone's tail when the rig gives it a length (an End Site, a
-         HeadTop joint), else a head length (HEAD_LENGTH leg lengths) on from the skull base along the
+         HeadTop joint); with several children (Mixamo's HeadTop_End beside the eyes) the head of the
+         child furthest on along the neck, not their mean; else a head length (HEAD_LENGTH leg lengths) on from the skull base along the
          neck (Bandai, ASF-named and Xia files end the head bone in a zero-length End Site),
   spine = the bone on the pelvis -> neck path whose rest head is nearest their midpoint.
 "Real" skips zero-length segments (a head on its child's head, like CMU's LHipJoint) and twist bones.
@@ -295,12 +296,15 @@ def map_rig(names, parents, heads, tails=None, preset=None, rig_name="rig"):
                * 2 if None not in legs else 0.0)
         below = rig.real_parent(h)
         up = rig.heads[h] - rig.heads[below] if below >= 0 else np.zeros(3)
-        tail_ok = False
-        if rig.tails is not None and leg > 0:
-            t = rig.tails[h] - rig.heads[h]
-            tail_ok = (np.linalg.norm(t) >= 0.5 * HEAD_LENGTH * leg
-                       and t @ up >= 0.5 * np.linalg.norm(t) * np.linalg.norm(up))
-        if tail_ok:
+        def top_ok(t):  # long enough and pointing on along the neck, not off sideways
+            return np.linalg.norm(t) >= 0.5 * HEAD_LENGTH * leg and t @ up >= 0.5 * np.linalg.norm(t) * np.linalg.norm(up)
+        # A head bone with several children (Mixamo: HeadTop_End beside the eyes) has its tail at their
+        # mean, short of the top: the top is then the child furthest on along the neck.
+        kids = [c for c in rig.children[h] if leg > 0 and top_ok(rig.heads[c] - rig.heads[h])]
+        top_child = max(kids, key=lambda c: (rig.heads[c] - rig.heads[h]) @ up) if kids and len(rig.children[h]) > 1 else None
+        if top_child is not None:
+            found["head"] = top_child
+        elif rig.tails is not None and leg > 0 and top_ok(rig.tails[h] - rig.heads[h]):
             use_tail["head"] = True
         elif below >= 0 and leg > 0 and below != found["pelvis"]:
             head_extension = (rig.names[below], float(HEAD_LENGTH * leg))

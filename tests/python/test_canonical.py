@@ -252,3 +252,19 @@ def test_reallusion_with_twist_bones_beside_the_chain():
     assert (m["l_shoulder"], m["l_elbow"], m["l_wrist"]) == arm
     assert (m["pelvis"], m["neck"], m["head"]) == ("CC_Base_Hip", "CC_Base_Head", "CC_Base_Head")
     assert m["r_toe"] == "CC_Base_R_ToeBase"
+
+
+def test_a_mixamo_rig_gives_the_cgspeed_rigs_joints(tmp_path):
+    """The same walk written as a Mixamo rig (cm, Spine/Spine1/Spine2, HeadTop_End beside the eyes, toe
+    ends, fingers, no hip-joint bones) and as a CMU cgspeed rig: the canonical joints are the same body
+    points, the Mixamo ones 5.6 times larger (its centimetres). Oracle: the cgspeed rig's joints. The
+    head top is HeadTop_End's head: the Head bone's tail, the mean of its three children, is not."""
+    from toonsynth.bvh_fk import sample_bvh
+    from testdata.bvh_writer import MIXAMO_CM, write_bvh
+    sampled = {names: sample_bvh(write_bvh(str(tmp_path / (names + ".bvh")), "walk", frames=60, fps=30.0,
+                                           names=names), None, 24.0)[:2] for names in ("mixamo", "cgspeed")}
+    (mix, mix_map), (cg, cg_map) = sampled["mixamo"], sampled["cgspeed"]
+    assert mix_map.preset == "mixamo" and cg_map.preset == "cmu_cgspeed"
+    assert dict(zip(CANONICAL_JOINTS, mix_map.bones))["head"] == "mixamorig:HeadTop_End"
+    same = [j for j, n in enumerate(CANONICAL_JOINTS) if n != "spine"]  # Mixamo's Spine1 is another bone
+    np.testing.assert_allclose(mix[:, same] / MIXAMO_CM, cg[:, same], atol=1e-6 * np.abs(cg).max())

@@ -13,6 +13,7 @@ from toonsynth.job import parse_job
 from toonsynth.resample import interpolate, interpolate_tree, needed_frames, source_positions
 from toonsynth.retarget import bone_lengths, flat_world_joints, retarget_onto
 from toonsynth.skeleton_file import load_skeleton, save_skeleton
+from testdata.bvh_writer import write_bvh
 
 BVH_DIR = os.path.join(SHARED_DATA, "bvh")
 needs_data = pytest.mark.skipif(not os.path.isdir(BVH_DIR), reason="../shared/data/bvh not present")
@@ -112,8 +113,11 @@ def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
     """CMU source, Bandai (cm, rest along +X), Xia and a Mixamo-named file in other units as targets:
     after retargeting each figure is as tall as the source's, all stand on one ground line, inside the frame."""
     mixamo = _mixamo_copy(_bvh("cmu_07_04_slow_walk.bvh"), tmp_path / "mixamo_walk.bvh", 5.6)
+    # No Mixamo file is in the data: besides the renamed copy, one written as Mixamo rigs are (cm, 30 fps,
+    # Spine/Spine1/Spine2, HeadTop_End beside the eyes, toe ends, fingers; bvh_writer names="mixamo").
+    mixamo_rig = write_bvh(str(tmp_path / "mixamo_rig_walk.bvh"), "walk", frames=120, fps=30.0, names="mixamo")
     targets = [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}, {"bvh": _bvh("xia_neutral_01_000.bvh")},
-               {"bvh": mixamo}, {"bvh": _bvh("cmu_07_12_brisk_walk.bvh")}]
+               {"bvh": mixamo}, {"bvh": mixamo_rig}, {"bvh": _bvh("cmu_07_12_brisk_walk.bvh")}]
     for in_place in (True, False):
         job = _job(tmp_path / str(in_place), {"bvh": _bvh("cmu_02_01_walk.bvh")}, targets, in_place=in_place)
         job_motions.export_without_blender(job)
@@ -124,7 +128,7 @@ def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
             np.testing.assert_allclose(s.projection, skels["source"].projection)
             ground, height = _figure(s)
             assert abs(ground - src_ground) <= 1.0, role
-            # Measured: Bandai 0.981, Xia 1.016, Mixamo copy 1.005, CMU 0.997.
+            # Measured: Bandai 0.981, Xia 1.016, Mixamo copy 1.005, Mixamo rig 1.006, CMU 0.997.
             assert abs(height / src_height - 1) <= 0.02, (role, height, src_height)
             assert s.joints.min() >= 0 and s.joints[..., 0].max() <= 512 and s.joints[..., 1].max() <= 512, role
             lengths = _lengths(s.world_joints, [j for j, p in enumerate(CANONICAL_PARENTS) if p >= 0])
@@ -374,14 +378,18 @@ CC_NAMES = dict(_sided({"*Shoulder": "CC_Base_*_Clavicle", "*Arm": "CC_Base_*_Up
 def test_neck_and_head_mean_the_same_points_on_every_rig(tmp_path):
     """neck = skull base, head = top of the head, whatever the rig family calls its bones and whether its
     head bone has a length: the neck-head length and the head-top height above the ground (in leg
-    lengths) agree within 10 % across CMU, Bandai, ASF-named, Xia, Mixamo, 3ds Max and CC rigs."""
+    lengths) agree within 10 % across CMU, Bandai, ASF-named, Xia, Mixamo, 3ds Max and CC rigs, and a rig
+    laid out as Mixamo's (measured: head 0.112 leg lengths there as on CMU; 0.082 from the bone's tail)."""
     from toonsynth.retarget import ground_height, leg_length
     walk = _bvh("cmu_07_04_slow_walk.bvh")
     files = {"cmu": _bvh("cmu_02_01_walk.bvh"), "bandai": _bvh("bandai1_walk_normal_001.bvh"),
              "xia": _bvh("xia_neutral_01_000.bvh"), "asf": _bvh("cmu_142_22_sneaky_walk_loop.bvh"),
              "mixamo": _mixamo_copy(walk, tmp_path / "mixamo.bvh", 5.6),
              "3dsmax": _mixamo_copy(walk, tmp_path / "max.bvh", 1.0, MAX_NAMES),
-             "cc": _mixamo_copy(walk, tmp_path / "cc.bvh", 2.54, CC_NAMES)}
+             "cc": _mixamo_copy(walk, tmp_path / "cc.bvh", 2.54, CC_NAMES),
+             # Mixamo's own layout: HeadTop_End beside the eyes under Head (the bone's tail, the mean of
+             # its children, is 27 % short of the top there), cm, 30 fps.
+             "mixamo_rig": write_bvh(str(tmp_path / "mixamo_rig.bvh"), "walk", frames=120, fps=30.0, names="mixamo")}
     presets, sizes, tops = {}, {}, {}
     for rig, path in files.items():
         joints, mapping, _, _ = sample_bvh(path, None, 24)
@@ -390,7 +398,7 @@ def test_neck_and_head_mean_the_same_points_on_every_rig(tmp_path):
         sizes[rig] = bone_lengths(joints)[J["head"]] / legs
         tops[rig] = np.median(joints[:, J["head"], 2] - ground_height(joints)) / legs
     assert presets == {"cmu": "cmu_cgspeed", "bandai": "bandai", "xia": "cmu_cgspeed", "asf": "cmu_asf",
-                       "mixamo": "mixamo", "3dsmax": "cmu_3dsmax", "cc": "reallusion"}
+                       "mixamo": "mixamo", "3dsmax": "cmu_3dsmax", "cc": "reallusion", "mixamo_rig": "mixamo"}
     for rig in files:
         assert abs(sizes[rig] / sizes["cmu"] - 1) <= 0.10, (rig, sizes)
         if rig != "asf":  # the ASF-named file is a crouched sneak: its head really is lower

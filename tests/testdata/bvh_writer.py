@@ -1,9 +1,9 @@
 """Procedural BVH motion (walk, run, jump) on a CMU-like skeleton, so tests never need downloads.
 
 The skeleton copies the CMU cgspeed layout (Y up, facing +Z, the character's left at +X, CMU units:
-hip height about 17), optionally with CMU ASF names (root, lfemur, lhumerus ...). Poses are built
-as rotation matrices and written as Euler angles in the requested channel order, so a reader that
-gets the order wrong gets the motion wrong.
+hip height about 17), optionally with CMU ASF names (root, lfemur, lhumerus ...) or as a Mixamo rig
+(`names="mixamo"`, see _mixamo_joints). Poses are built as rotation matrices and written as Euler
+angles in the requested channel order, so a reader that gets the order wrong gets the motion wrong.
 """
 import math
 
@@ -49,6 +49,53 @@ def _skeleton():
         joints.append((_right(cg), _right(asf), parent if parent in ("Hips", "Spine1") else _right(parent),
                        (-off[0], off[1], off[2]), None if end is None else (-end[0], end[1], end[2])))
     return joints
+
+
+# Mixamo's rig, as its exports name and lay it out: every bone "mixamorig:"-prefixed; Hips -> Spine ->
+# Spine1 -> Spine2 -> Neck -> Head -> HeadTop_End (a joint, with the eyes beside it under Head); the
+# thighs hang off Hips directly; ToeBase -> Toe_End and 4-joint fingers end the chains; centimetres,
+# Y up, facing +Z, 30 fps. Its proportions here are this generator's CMU-like ones (scaled to cm):
+# what it tests is the naming, hierarchy, units and axes, and it moves exactly as the cgspeed rig does.
+# {cgspeed name: Mixamo name}; cgspeed joints not listed (LowerBack, Neck, LHipJoint: zero offsets, no
+# rotation of their own) are left out.
+_MIXAMO_NAMES = {"Hips": "Hips", "Spine": "Spine1", "Spine1": "Spine2", "Neck1": "Neck", "Head": "Head"}
+for _side in ("Left", "Right"):
+    _MIXAMO_NAMES.update({_side + n: _side + n for n in ("UpLeg", "Leg", "Foot", "ToeBase", "Shoulder", "Arm",
+                                                          "ForeArm", "Hand")})
+MIXAMO_CM = 5.6  # centimetres per CMU unit: hip height about 95 cm
+
+
+def _mixamo_joints():
+    """(pose key, written name, parent key, offset, end site) rows of the Mixamo rig, in CMU units."""
+    by_name = {j[0]: j for j in _skeleton()}
+    rows = []
+    for cg, _, parent, off, end in _skeleton():
+        if cg not in _MIXAMO_NAMES:
+            continue
+        while parent is not None and parent not in _MIXAMO_NAMES:  # skipped joints have zero offsets
+            parent = by_name[parent][2]
+        if cg == "Spine":  # Mixamo's Spine -> Spine1: the segment split in two, turning where it did
+            rows.append(("Spine_mx", "Spine", parent, (0.0, 0.5 * off[1], 0.5 * off[2]), None))
+            rows.append((cg, "Spine1", "Spine_mx", (0.0, 0.5 * off[1], 0.5 * off[2]), None))
+            continue
+        rows.append((cg, _MIXAMO_NAMES[cg], parent, off, None))
+        side = "Left" if cg.startswith("Left") else "Right"
+        sx = 1.0 if side == "Left" else -1.0
+        if cg == "Head":
+            rows.append(("HeadTop_End", "HeadTop_End", cg, end, (0.0, 0.0, 0.0)))
+            for eye, ex in (("LeftEye", 0.55), ("RightEye", -0.55)):
+                rows.append((eye, eye, cg, (ex, 0.75, 0.9), (0.0, 0.0, 0.35)))
+        elif cg.endswith("ToeBase"):
+            rows.append((side + "Toe_End", side + "Toe_End", cg, end, (0.0, 0.0, 0.0)))
+        elif cg.endswith("Hand"):
+            for finger, start in (("Index", (end[0] * sx, 0.0, 0.35)), ("Thumb", (0.35 * sx, -0.1, 0.45))):
+                prev = cg
+                for k in range(1, 5):
+                    key = "%sHand%s%d" % (side, finger, k)
+                    step = start if k == 1 else (sx * 0.45, 0.0, 0.0) if finger == "Index" else (sx * 0.3, 0.0, 0.3)
+                    rows.append((key, key, prev, step, (0.0, 0.0, 0.0) if k == 4 else None))
+                    prev = key
+    return rows
 
 
 def rot(axis, deg):
@@ -175,15 +222,19 @@ def make_motion(motion="walk", frames=120, fps=120.0, stride=None, speed=None, a
 
 def bvh_text(motion="walk", frames=120, fps=120.0, names="cgspeed", channel_order="ZXY",
              positions_everywhere=False, **motion_args):
-    """The BVH file text. names: 'cgspeed' (Hips, LeftUpLeg ...) or 'asf' (root, lfemur ...);
+    """The BVH file text. names: 'cgspeed' (Hips, LeftUpLeg ...), 'asf' (root, lfemur ...) or 'mixamo'
+    (Mixamo's rig in centimetres, _mixamo_joints; pass fps=30 as Mixamo exports);
     positions_everywhere: every joint gets position channels (holding its offset), as Bandai files do."""
-    if names not in ("cgspeed", "asf"):
-        raise ValueError("names: %r is not 'cgspeed' or 'asf'" % names)
+    if names not in ("cgspeed", "asf", "mixamo"):
+        raise ValueError("names: %r is not 'cgspeed', 'asf' or 'mixamo'" % names)
     order = channel_order.upper()
     matrix_to_euler(np.eye(3)[None], order)  # validates the order
     root_pos, pose = make_motion(motion, frames, fps, **motion_args)
     n_frames = root_pos.shape[0]
-    joints = _skeleton()
+    if names == "mixamo":
+        unit, joints = MIXAMO_CM, [(k, "mixamorig:" + w, p, o, e) for k, w, p, o, e in _mixamo_joints()]
+    else:
+        unit, joints = 1.0, [(cg, cg if names == "cgspeed" else asf, p, o, e) for cg, asf, p, o, e in _skeleton()]
     children = {}
     for j in joints:
         children.setdefault(j[2], []).append(j)
@@ -192,25 +243,26 @@ def bvh_text(motion="walk", frames=120, fps=120.0, names="cgspeed", channel_orde
     lines, columns = ["HIERARCHY"], []
 
     def emit(j, depth):
-        cg, asf, parent, off, end = j
+        key, written, parent, off, end = j
+        off = unit * np.asarray(off, dtype=np.float64)
         pad = "\t" * depth
-        lines.append("%s%s %s" % (pad, "ROOT" if parent is None else "JOINT", cg if names == "cgspeed" else asf))
+        lines.append("%s%s %s" % (pad, "ROOT" if parent is None else "JOINT", written))
         lines.append(pad + "{")
         lines.append("%s\tOFFSET %.6f %.6f %.6f" % ((pad,) + tuple(off)))
         has_pos = parent is None or positions_everywhere
         chans = (pos_ch if has_pos else []) + rot_ch
         lines.append("%s\tCHANNELS %d %s" % (pad, len(chans), " ".join(chans)))
-        m = pose.get(cg, np.broadcast_to(np.eye(3), (n_frames, 3, 3)))
+        m = pose.get(key, np.broadcast_to(np.eye(3), (n_frames, 3, 3)))
         cols = [matrix_to_euler(np.asarray(m), order)]
         if has_pos:
-            cols.insert(0, root_pos if parent is None else np.broadcast_to(off, (n_frames, 3)))
+            cols.insert(0, unit * root_pos if parent is None else np.broadcast_to(off, (n_frames, 3)))
         columns.append(np.hstack(cols))
-        for c in children.get(cg, []):
+        for c in children.get(key, []):
             emit(c, depth + 1)
         if end is not None:
             lines.append(pad + "\tEnd Site")
             lines.append(pad + "\t{")
-            lines.append("%s\t\tOFFSET %.6f %.6f %.6f" % ((pad,) + tuple(end)))
+            lines.append("%s\t\tOFFSET %.6f %.6f %.6f" % ((pad,) + tuple(unit * np.asarray(end, dtype=np.float64))))
             lines.append(pad + "\t}")
         lines.append(pad + "}")
 
