@@ -492,3 +492,56 @@ TEST(Motion, BadInputIsAClearErrorNotACrash) {
   EXPECT_TRUE(has(message([&] { transfer_motion_style(s, source, source.topRows(5), s, source); }),
                   "source_stylized"));
 }
+
+TEST(Motion, AFootLeavesAndLandsAtTheTargetsSpeed) {
+  // Stylized = the target's legs swung 4 degrees further forward about the hips (a reachable pose,
+  // same bone lengths): for follow_frames steps after lift-off and before touch-down every ankle and
+  // toe step is exactly as long as the target's own (oracle: the target's frames); between two
+  // contacts no step is more than 15 % longer than the longer of the target's and the stylized step.
+  const Skeleton2D s = canonical_skeleton();
+  Gait tg;
+  tg.period = 30;
+  tg.speed = 4.2;
+  const Frames target = gait_frames(tg, 150, 3);
+  FootContactOptions feet = canonical_feet();
+  Frames stylized = target;
+  const double c = std::cos(0.07), sn = std::sin(0.07);
+  for (int f = 0; f < target.rows(); ++f)
+    for (const Leg& g : feet.legs) {
+      const Eigen::Vector2d h = target.row(f).segment<2>(2 * g.hip);
+      for (int j : {g.knee, g.ankle, g.toe}) {
+        const Eigen::Vector2d v = target.row(f).segment<2>(2 * j).transpose() - h;
+        stylized.row(f).segment<2>(2 * j) = h + Eigen::Vector2d(c * v.x() - sn * v.y(), sn * v.x() + c * v.y());
+      }
+    }
+  const std::vector<ContactPhase> phases = detect_foot_contacts(s, target, feet);
+  ASSERT_GE(phases.size(), 8u);
+  Frames planted = stylized;
+  keep_feet_planted(s, planted, target, phases, feet);
+  auto step = [](const Frames& x, int f, int j) {
+    return (x.row(f).segment<2>(2 * j) - x.row(f - 1).segment<2>(2 * j)).norm();
+  };
+  const int K = feet.follow_frames;
+  int checked = 0;
+  double worst_ratio = 0;
+  for (const ContactPhase& p : phases) {
+    const Leg& g = feet.legs[p.leg];
+    for (int j : {g.ankle, g.toe}) {
+      for (int i = 1; i <= K; ++i) {
+        for (int f : {p.last + i, p.first - i + 1})
+          if (f >= 1 && f < target.rows()) {
+            EXPECT_NEAR(step(planted, f, j), step(target, f, j), 1e-6) << "phase " << p.first << ".." << p.last << " frame " << f;
+            ++checked;
+          }
+      }
+      for (const ContactPhase& q : phases)  // the next contact of the same leg
+        if (q.leg == p.leg && q.first > p.last &&
+            std::none_of(phases.begin(), phases.end(), [&](const ContactPhase& r) { return r.leg == p.leg && r.first > p.last && r.first < q.first; }))
+          for (int f = p.last + 1; f <= q.first; ++f)
+            worst_ratio = std::max(worst_ratio, step(planted, f, j) / std::max({step(target, f, j), step(stylized, f, j), 1e-9}));
+    }
+  }
+  EXPECT_GE(checked, 8 * 2 * K);
+  std::cout << "largest swing step over the longer of target's and stylized: x" << worst_ratio << "\n";
+  EXPECT_LE(worst_ratio, 1.15);
+}
