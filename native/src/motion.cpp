@@ -588,7 +588,7 @@ FootGoals keep_feet_planted(const Skeleton2D& skeleton, Frames& stylized, const 
     // follow step not at all. A swing with a pin on one side only hands over from the pin's path to
     // the stylized path (smoothstep over `open` steps), ending on it.
     const int K = std::max(0, options.follow_frames);
-    const int open = std::max(2, 4 * K);
+    const int open = std::max(2, 8 * K);
     auto foot_angle = [&](const Frames& x, int f) {
       const Eigen::Vector2d d = joint_at(x, f, g.toe) - joint_at(x, f, g.ankle);
       return std::atan2(d.y(), d.x());

@@ -110,7 +110,7 @@ std::vector<ContactPhase> detect_foot_contacts(const Skeleton2D& skeleton, const
 // blends (smoothstep) into the stylized foot's steps. What those steps miss of the landing pin is
 // spread over the blended steps in proportion to w |step|, so no step is faster than the faster of
 // the target's and the stylized foot's by more than that share (motion.cpp). With a pin on one side
-// only (the motion's ends) the path hands over to the plain stylized one over 4 * follow_frames steps.
+// only (the motion's ends) the path hands over to the plain stylized one over 8 * follow_frames steps.
 // Where each planted foot was put: per frame and leg, the ankle's goal and whether the leg was
 // posed to reach it (inside a phase, or easing around one). A goal the leg could not reach even
 // stretched is a shortfall for the caller to close (motion_style.plant_feet moves the pelvis).
