@@ -141,10 +141,11 @@ def plant_feet(target, stylized, *, ground_travel=None, parents=None, names=None
     local ground, speed, per foot) and pinned on the stylized motion with that travel added back, so on
     a treadmill a planted foot moves with the ground, exactly at its speed (in screen space a fast
     in-place walk has no slow feet to find). The native solve reaches each pin by two-bone IK, the leg
-    lengthened by up to `max_stretch` (a fraction of thigh + shin), and eases the foot from its pin to
-    its stylized path and back no faster than the target's own foot moves. Where the leg still cannot
-    reach, the pelvis, and the body with it, moves by the shortfall (mean over the planted feet of that
-    frame, eased in and out over `blend_frames` frames) and the IK runs again."""
+    lengthened by up to `max_stretch` (a fraction of thigh + shin); the foot leaves and lands moving as
+    the target's own foot does and makes up the pins' gap mid-swing in proportion to its speed
+    (docs/motion.md). Where the leg still cannot reach, the pelvis, and the body with it, moves by the
+    shortfall (mean over the planted feet of that frame, eased in and out over `blend_frames` frames)
+    and the IK runs again, until no leg misses by more than `reach_tolerance` px."""
     parents, names = _skeleton(parents, names)
     legs = _legs(legs, names)
     target = np.asarray(target, np.float64)
