@@ -13,6 +13,7 @@ from toonsynth.job import parse_job
 from toonsynth.resample import interpolate, interpolate_tree, needed_frames, source_positions
 from toonsynth.retarget import bone_lengths, flat_world_joints, retarget_onto
 from toonsynth.skeleton_file import load_skeleton, save_skeleton
+from testdata.bvh_writer import write_bvh
 
 BVH_DIR = os.path.join(SHARED_DATA, "bvh")
 needs_data = pytest.mark.skipif(not os.path.isdir(BVH_DIR), reason="../shared/data/bvh not present")
@@ -112,8 +113,11 @@ def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
     """CMU source, Bandai (cm, rest along +X), Xia and a Mixamo-named file in other units as targets:
     after retargeting each figure is as tall as the source's, all stand on one ground line, inside the frame."""
     mixamo = _mixamo_copy(_bvh("cmu_07_04_slow_walk.bvh"), tmp_path / "mixamo_walk.bvh", 5.6)
+    # No Mixamo file is in the data: besides the renamed copy, one written as Mixamo rigs are (cm, 30 fps,
+    # Spine/Spine1/Spine2, HeadTop_End beside the eyes, toe ends, fingers; bvh_writer names="mixamo").
+    mixamo_rig = write_bvh(str(tmp_path / "mixamo_rig_walk.bvh"), "walk", frames=120, fps=30.0, names="mixamo")
     targets = [{"bvh": _bvh("bandai1_walk_normal_001.bvh")}, {"bvh": _bvh("xia_neutral_01_000.bvh")},
-               {"bvh": mixamo}, {"bvh": _bvh("cmu_07_12_brisk_walk.bvh")}]
+               {"bvh": mixamo}, {"bvh": mixamo_rig}, {"bvh": _bvh("cmu_07_12_brisk_walk.bvh")}]
     for in_place in (True, False):
         job = _job(tmp_path / str(in_place), {"bvh": _bvh("cmu_02_01_walk.bvh")}, targets, in_place=in_place)
         job_motions.export_without_blender(job)
@@ -124,7 +128,7 @@ def test_mixed_rigs_share_one_camera_scale_and_ground_line(tmp_path):
             np.testing.assert_allclose(s.projection, skels["source"].projection)
             ground, height = _figure(s)
             assert abs(ground - src_ground) <= 1.0, role
-            # Measured: Bandai 0.981, Xia 1.016, Mixamo copy 1.005, CMU 0.997.
+            # Measured: Bandai 0.981, Xia 1.016, Mixamo copy 1.005, Mixamo rig 1.006, CMU 0.997.
             assert abs(height / src_height - 1) <= 0.02, (role, height, src_height)
             assert s.joints.min() >= 0 and s.joints[..., 0].max() <= 512 and s.joints[..., 1].max() <= 512, role
             lengths = _lengths(s.world_joints, [j for j, p in enumerate(CANONICAL_PARENTS) if p >= 0])
@@ -168,24 +172,43 @@ def test_skeleton_file_source_lends_its_camera_to_bvh_targets(tmp_path):
     job = _job(tmp_path / "a", {"bvh": _bvh("cmu_02_01_walk.bvh")}, [{"bvh": _bvh("xia_neutral_01_000.bvh")}])
     job_motions.export_without_blender(job)
     exported = load_skeleton(job_motions.exported_path(job, "source"))
+    exported_world = exported.world_joints.copy()
     painted = exported
     painted.world_joints = None  # what a painted source file has: 2D joints and its camera
     src_path = save_skeleton(str(tmp_path / "painted_source.npz"), painted)
     np.testing.assert_allclose(flat_world_joints(painted.joints, painted.projection) @ painted.projection[:, :3].T
                                + painted.projection[:, 3], np.concatenate(
                                    [painted.joints, np.ones(painted.joints.shape[:2] + (1,))], axis=2), atol=1e-9)
-    # Measured height ratios: Xia 1.002, CMU 07_12 0.988, Bandai 0.975 (its own posture: 0.981 under
-    # the BVH source too, plus the drawn bones' foreshortening).
-    for name, tolerance in (("xia_neutral_01_000", 0.02), ("cmu_07_12_brisk_walk", 0.02),
-                            ("bandai1_walk_normal_001", 0.03)):
+    # Measured height ratios: Xia 1.007, CMU 07_12 0.996, Bandai 1.013. Before, the drawing's hips (in
+    # the view plane) gave the facing, turning every target a quarter turn (seen from the front), and
+    # the hip bones took their drawn, foreshortened length (0.82 of the real one): Bandai 0.975.
+    for name in ("xia_neutral_01_000", "cmu_07_12_brisk_walk", "bandai1_walk_normal_001"):
         job2 = _job(tmp_path / name, {"skeleton": src_path}, [{"bvh": _bvh(name + ".bvh")}])
         job_motions.export_without_blender(job2)
         skels = job_motions.load_motions(job2)
         tgt = skels["target " + name]
         np.testing.assert_array_equal(tgt.projection, painted.projection)
         (g0, h0), (g1, h1) = _figure(skels["source"]), _figure(tgt)
-        assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= tolerance, (name, g1 - g0, h1 / h0)
+        assert abs(g1 - g0) <= 1.0 and abs(h1 / h0 - 1) <= 0.02, (name, g1 - g0, h1 / h0)
         assert tgt.joints.min() >= 0 and tgt.joints.max() <= 512, name
+        # Oracle: the 3D walk the drawing was made from. The target faces as it would under it.
+        under_3d = retarget_onto(exported_world, sample_bvh(_bvh(name + ".bvh"), None, 24)[0])[1]
+        assert abs(tgt.retarget_heading - under_3d.heading) <= 1.0, (name, tgt.retarget_heading, under_3d.heading)
+
+
+@needs_data
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_a_drawn_source_faces_the_way_its_feet_point(side):
+    """A drawing lifted onto its view plane has its hips in that plane: its facing (the lateral axis)
+    is the camera's view direction, signed by where the drawn toes point. Oracle: the 3D walk's own
+    lateral axis, seen from either side."""
+    from toonsynth.projection import auto_side_projection, side_view_axis
+    from toonsynth.retarget import drawn_facing
+    world = sample_bvh(_bvh("cmu_02_01_walk.bvh"), None, 24)[0]
+    cam = auto_side_projection([world], 512, 512, side=side)
+    flat = flat_world_joints(cam.project(world), cam.matrix)
+    truth = side_view_axis([world])
+    assert np.degrees(np.arccos(np.clip(drawn_facing(flat, cam.matrix) @ truth, -1, 1))) < 1.0
 
 
 @needs_data
@@ -217,19 +240,34 @@ PAIRS = ["cmu_09_01_run.bvh", "cmu_07_04_slow_walk.bvh", "cmu_07_12_brisk_walk.b
 
 @needs_data
 def test_end_windows_win_at_their_share(tmp_path):
-    """Real pairs (retargeted, projected): over the pairs, the share of target frames matched to a source
-    window cut short at the source's ends is the share of such windows among the source's (2N / F_S)
-    within 5 points. Measured: 11.2 % for 11.6 % (per pair 0-52 %: the sneak matches the walk's start);
-    barring end windows from full target windows gave 0 %, scoring them on their fewer terms 28-100 %."""
+    """Real pairs (retargeted, projected) onto CMU 02_01 (69 frames at 24 fps, share of end windows
+    2N / F_S = 11.6 %):
+    - over the pairs, the share of target frames matched to a source window cut short at the source's
+      ends is that share within 5 points (measured 11.2 %; barring end windows gave 0 %, scoring them
+      on their fewer terms 28-100 %);
+    - per pair, with the source's frames shuffled (the same frames, no motion left to match at the
+      ends), the rate over 50 shuffles is the share within 5 points for every pair (measured 9.2-13.3
+      %). One real pair's rate is one draw of a spread that wide (its sd over shuffles is 13-17
+      points: a match runs over consecutive frames), so per pair the real rates range 0-48 %: the
+      crouched sneak (48 %) matches the walk's first steps, and with the source reversed in time it
+      takes the ends at 12 %."""
     from toonsynth import motion_style
     n = motion_style.WINDOW_RADIUS
     source, targets = _exported_pairs(tmp_path, PAIRS)
     fs = len(source)
-    rates = []
-    for target in targets:
-        best, _ = motion_style.search(source, target)
-        rates.append(np.mean((best < n) | (best >= fs - n)))
-    assert abs(np.mean(rates) - 2 * n / fs) <= 0.05, (rates, 2 * n / fs)
+    share = 2 * n / fs
+
+    def end_rate(src, target):
+        best, _ = motion_style.search(src, target)
+        return np.mean((best < n) | (best >= len(src) - n))
+
+    rates = [end_rate(source, t) for t in targets]
+    assert abs(np.mean(rates) - share) <= 0.05, (rates, share)
+    rng = np.random.default_rng(0)
+    shuffled = [np.mean([end_rate(source[rng.permutation(fs)], t) for _ in range(50)]) for t in targets]
+    assert max(abs(r - share) for r in shuffled) <= 0.05, (shuffled, share)
+    sneak = targets[PAIRS.index("cmu_142_22_sneaky_walk_loop.bvh")]
+    assert end_rate(source[::-1].copy(), sneak) < share + 0.05 < end_rate(source, sneak)
 
 
 @needs_data
@@ -273,11 +311,15 @@ def _stylized_legs(source):
 @needs_data
 @pytest.mark.parametrize("in_place", [False, True])
 def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
-    """Real walks onto a stylized CMU walk: on every planted span the stylized ankle and toe move at most
-    1 px relative to the ground (in place: the ground moves with the removed travel, the foot with it),
-    and for 3 frames after lift-off and before touch-down the ankle moves as fast as the target's own
-    ankle (within 0.25 px/frame), the toe within 2 px/frame of the target's toe (measured +1.9 in place).
-    Easing the pins over 2 frames, as before, made them up to 5 (travelling) and 29 px/frame faster."""
+    """Real walks onto a stylized CMU walk, against the target's own feet and the unpinned stylized feet:
+    - on every planted span the stylized ankle and toe move at most 1 px relative to the ground (in
+      place: the ground moves with the removed travel, the foot with it);
+    - for the 3 steps after lift-off and before touch-down, ankle and toe move no faster than the
+      target's own (0.1 px/frame for rounding; measured <= 0.06). Easing the pins over 2 frames made them
+      up to 5 (travelling) / 29 px/frame faster, a toe placed by its own displacement +1.9;
+    - between two contacts no step is more than 15 % faster than the faster of the target's foot and
+      the unpinned stylized foot (measured <= 11 %: the catch-up is spread in proportion to speed; the
+      former smoothstep hand-over of the pins' gaps ran up to 17.5 px/frame, 60 %, faster)."""
     from toonsynth import motion_style
     names = ["cmu_07_04_slow_walk.bvh", "xia_neutral_01_000.bvh", "bandai1_walk_normal_001.bvh",
              "cmu_07_12_brisk_walk.bvh"]
@@ -286,6 +328,7 @@ def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
     skels = job_motions.load_motions(job)
     source = skels["source"].joints
     stylized_source = _stylized_legs(source)
+    speed = lambda x, j: np.linalg.norm(np.diff(x[:, j], axis=0), axis=-1)  # speed[f - 1]: frame f - 1 -> f
     for name in names:
         target = skels["target " + os.path.splitext(name)[0]]
         travel = job_motions.ground_travel(target)
@@ -297,12 +340,19 @@ def test_planted_feet_stay_on_the_ground(tmp_path, in_place):
         on = motion_style.foot_drift(planted + ground, contacts)
         off = motion_style.foot_drift(free + ground, contacts)
         assert on.max() <= 1.0 and off.max() > 5.0, (name, on.max(), off.max())
-        speed = lambda x, j: np.linalg.norm(np.diff(x[:, j], axis=0), axis=-1)  # speed[f - 1]: frame f - 1 -> f
-        for leg, first, last in contacts:
-            frames = [f for f in list(range(last + 1, last + 4)) + list(range(first - 2, first + 1)) if 1 <= f < len(free)]
-            for j, slack in zip(motion_style.CANONICAL_LEGS[leg][2:], (0.25, 2.0)):
-                excess = speed(planted + ground, j)[np.array(frames) - 1] - speed(target.joints + ground, j)[np.array(frames) - 1]
-                assert excess.max() <= slack, (name, leg, first, last, j, excess.max())
+        for leg in (0, 1):
+            phases = sorted((first, last) for l, first, last in contacts if l == leg)
+            for j in motion_style.CANONICAL_LEGS[leg][2:]:
+                out, own, styled = (speed(x + ground, j) for x in (planted, target.joints, free))
+                for first, last in phases:
+                    steps = [f - 1 for f in list(range(last + 1, last + 4)) + list(range(first - 2, first + 1))
+                             if 1 <= f < len(free)]
+                    excess = (out - own)[steps]
+                    assert excess.max() <= 0.1, (name, leg, first, last, j, excess.max())
+                for (_, lift), (land, _) in zip(phases, phases[1:]):
+                    swing = np.arange(lift, land)  # steps lift -> lift + 1, ..., land - 1 -> land
+                    faster = out[swing] / np.maximum(np.maximum(own[swing], styled[swing]), 1e-9) - 1
+                    assert faster.max() <= 0.15, (name, leg, lift, land, j, faster.max())
         if in_place:  # the ground moves under an in-place figure: screen-space pins would slide on it
             screen = motion_style.transfer_style(source, stylized_source, target.joints)["stylized"]
             assert motion_style.foot_drift(screen + ground, contacts).max() > 5.0, name
@@ -328,14 +378,18 @@ CC_NAMES = dict(_sided({"*Shoulder": "CC_Base_*_Clavicle", "*Arm": "CC_Base_*_Up
 def test_neck_and_head_mean_the_same_points_on_every_rig(tmp_path):
     """neck = skull base, head = top of the head, whatever the rig family calls its bones and whether its
     head bone has a length: the neck-head length and the head-top height above the ground (in leg
-    lengths) agree within 10 % across CMU, Bandai, ASF-named, Xia, Mixamo, 3ds Max and CC rigs."""
+    lengths) agree within 10 % across CMU, Bandai, ASF-named, Xia, Mixamo, 3ds Max and CC rigs, and a rig
+    laid out as Mixamo's (measured: head 0.112 leg lengths there as on CMU; 0.082 from the bone's tail)."""
     from toonsynth.retarget import ground_height, leg_length
     walk = _bvh("cmu_07_04_slow_walk.bvh")
     files = {"cmu": _bvh("cmu_02_01_walk.bvh"), "bandai": _bvh("bandai1_walk_normal_001.bvh"),
              "xia": _bvh("xia_neutral_01_000.bvh"), "asf": _bvh("cmu_142_22_sneaky_walk_loop.bvh"),
              "mixamo": _mixamo_copy(walk, tmp_path / "mixamo.bvh", 5.6),
              "3dsmax": _mixamo_copy(walk, tmp_path / "max.bvh", 1.0, MAX_NAMES),
-             "cc": _mixamo_copy(walk, tmp_path / "cc.bvh", 2.54, CC_NAMES)}
+             "cc": _mixamo_copy(walk, tmp_path / "cc.bvh", 2.54, CC_NAMES),
+             # Mixamo's own layout: HeadTop_End beside the eyes under Head (the bone's tail, the mean of
+             # its children, is 27 % short of the top there), cm, 30 fps.
+             "mixamo_rig": write_bvh(str(tmp_path / "mixamo_rig.bvh"), "walk", frames=120, fps=30.0, names="mixamo")}
     presets, sizes, tops = {}, {}, {}
     for rig, path in files.items():
         joints, mapping, _, _ = sample_bvh(path, None, 24)
@@ -344,7 +398,7 @@ def test_neck_and_head_mean_the_same_points_on_every_rig(tmp_path):
         sizes[rig] = bone_lengths(joints)[J["head"]] / legs
         tops[rig] = np.median(joints[:, J["head"], 2] - ground_height(joints)) / legs
     assert presets == {"cmu": "cmu_cgspeed", "bandai": "bandai", "xia": "cmu_cgspeed", "asf": "cmu_asf",
-                       "mixamo": "mixamo", "3dsmax": "cmu_3dsmax", "cc": "reallusion"}
+                       "mixamo": "mixamo", "3dsmax": "cmu_3dsmax", "cc": "reallusion", "mixamo_rig": "mixamo"}
     for rig in files:
         assert abs(sizes[rig] / sizes["cmu"] - 1) <= 0.10, (rig, sizes)
         if rig != "asf":  # the ASF-named file is a crouched sneak: its head really is lower
