@@ -253,14 +253,18 @@ ToonSynthSettings.__annotations__.update(_job_setting_properties())
 _classes = (ToonSynthTarget, ToonSynthSettings, ToonSynthPreferences)
 
 
-_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
+def scene_settings_registration(classes, attribute, settings):
+    """register() / unregister() of `classes` whose `settings` class lives on every scene as `attribute`."""
+    register_classes, unregister_classes = bpy.utils.register_classes_factory(classes)
+
+    def register():
+        register_classes()
+        setattr(bpy.types.Scene, attribute, PointerProperty(type=settings))
+
+    def unregister():
+        delattr(bpy.types.Scene, attribute)
+        unregister_classes()
+    return register, unregister
 
 
-def register():
-    _register_classes()
-    bpy.types.Scene.toonsynth = PointerProperty(type=ToonSynthSettings)
-
-
-def unregister():
-    del bpy.types.Scene.toonsynth
-    _unregister_classes()
+register, unregister = scene_settings_registration(_classes, "toonsynth", ToonSynthSettings)

@@ -18,9 +18,10 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from . import operators, painting, panel_job
+from .properties import scene_settings_registration
 from .. import analysis, pipeline, review_overlay
 from ..puppet_file import write_rgba
 
@@ -285,14 +286,4 @@ _classes = (ToonSynthReviewSettings, TOONSYNTH_OT_review_registration, TOONSYNTH
             TOONSYNTH_OT_reanalyze_frame)
 
 
-_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
-
-
-def register():
-    _register_classes()
-    bpy.types.Scene.toonsynth_review = PointerProperty(type=ToonSynthReviewSettings)
-
-
-def unregister():
-    del bpy.types.Scene.toonsynth_review
-    _unregister_classes()
+register, unregister = scene_settings_registration(_classes, "toonsynth_review", ToonSynthReviewSettings)
