@@ -14,6 +14,21 @@ SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
 os.environ.setdefault("TOONSYNTH_BUILD_DIR", os.path.join(ROOT, "build"))
 
 
+def run_blender_under_xvfb(blend, script, args, timeout_s):
+    """Blender with its UI on a virtual screen, driven by script: (exit status, output). Started in its own
+    session, so that a run past timeout_s is killed whole (Blender and its Xvfb): never left spinning."""
+    import bpy
+    proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
+                             "--enable-event-simulate", blend, "--python", script, "--", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        log, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        log, _ = proc.communicate()
+    return proc.returncode, log
+
+
 def _assemble_addon():
     """The add-on laid out as Blender loads it (scripts/assemble_addon, the layout scripts/package_addon
     zips), linked to this checkout in a temporary folder: the folder that holds the package toonsynth/."""

@@ -276,8 +276,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
     three PNGs (paint-setup.png, paint-review.png, paint-results.png)."""
     import json
     import shutil
-    import subprocess
-    from conftest import ADDON_DIR
+    from conftest import ADDON_DIR, run_blender_under_xvfb
     from toonsynth import _native
     s, tmp, data, manifest, truth, painted = gp_analysed
     if not shutil.which("xvfb-run"):
@@ -285,14 +284,7 @@ def test_painting_review_and_results_in_the_ui_export_cancels_on_esc_screenshots
     blend = str(tmp_path / "paint.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "paint_screenshot.py")
-    proc = subprocess.Popen(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
-                             "--enable-event-simulate", blend, "--python", script, "--", str(tmp_path), ADDON_DIR],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    try:
-        log, _ = proc.communicate(timeout=600)  # software GL on a loaded machine: minutes
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, 9)  # Blender and its Xvfb, started in their own session
-        log, _ = proc.communicate()
+    _, log = run_blender_under_xvfb(blend, script, [str(tmp_path), ADDON_DIR], 600)  # software GL: minutes
     assert (tmp_path / "paint.json").is_file(), log[-3000:]
     ui = json.load(open(tmp_path / "paint.json"))
     names = [l["name"] for l in manifest["template"]["layers"]]

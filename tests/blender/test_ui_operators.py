@@ -249,8 +249,7 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     sidebar's ToonSynth tab open. The PNG shows the panel; set TOONSYNTH_SCREENSHOT=docs/images/panel.png
     to keep it."""
     import shutil
-    import subprocess
-    from conftest import ADDON_DIR
+    from conftest import ADDON_DIR, run_blender_under_xvfb
     from toonsynth import _native
     s, tmp, data, manifest = analysed
     if not shutil.which("xvfb-run"):
@@ -263,10 +262,8 @@ def test_panel_in_the_ui_synthesizes_cancels_on_esc_and_previews_screenshot(anal
     bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)  # copy: this session's .blend stays unsaved
     shot = tmp_path / "panel.png"
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ui_screenshot.py")
-    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x1100x24", bpy.app.binary_path, "--factory-startup",
-                        "--enable-event-simulate", blend, "--python", script, "--", str(shot), ADDON_DIR],
-                       capture_output=True, text=True, timeout=HANG_GUARD_S)
-    assert shot.is_file(), (r.stdout + r.stderr)[-3000:]
+    _, log = run_blender_under_xvfb(blend, script, [str(shot), ADDON_DIR], HANG_GUARD_S)
+    assert shot.is_file(), log[-3000:]
     with open(tmp_path / "panel.json") as f:
         ui = json.load(f)
     out = tmp_path / "panel_out" / "out" / "run"
