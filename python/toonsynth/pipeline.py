@@ -73,7 +73,8 @@ def target_renderer(job, analyzer, style, painted):
     synthesis = _native.SynthesisParams(**{k: v for k, v in job["synthesis"].items() if k not in ("max_voted_frames", "frame")})
     synthesis.guide_weights = [job["guide_weights"]["seg"], job["guide_weights"]["app"]]
     return transfer.TargetRenderer(analyzer, style, painted, sigma_space=job["smoothing"]["sigma_space"],
-                                   synthesis=synthesis, max_voted=job["synthesis"]["max_voted_frames"] or None)
+                                   synthesis=synthesis, max_voted=job["synthesis"]["max_voted_frames"] or None,
+                                   frame_synthesis=job["synthesis"]["frame"])
 
 
 class _Session:
@@ -239,13 +240,8 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
                 raise _native.Cancelled("cancelled")
             k = f - 1
             voted, layer_weights = renderer.frame_vote(votes, k)
-            if job["blend"] == "full" and job["synthesis"]["frame"] == "rectified":
-                g = renderer.synthesize_rectified(voted, stylized[k], frame_seed(job["seed"], t["name"], f),
-                                                  layer_weights=layer_weights, cancel=cancel)
-                image = g["image"]
-            else:
-                g = renderer.guides(voted, stylized[k], mode=job["blend"], layer_weights=layer_weights)
-                image = renderer.synthesize(voted, g, frame_seed(job["seed"], t["name"], f), cancel=cancel)
+            image, g = renderer.render_frame(voted, stylized[k], frame_seed(job["seed"], t["name"], f), mode=job["blend"],
+                                             layer_weights=layer_weights, cancel=cancel)
             path = frame_files.frame_path(out_cfg["pattern"], f, target=t["name"])
             extra = {}
             if out_cfg["guides"]:

@@ -64,11 +64,14 @@ def full_stylized_source(source, painted, stylized_painted):
 class TargetRenderer:
     """Everything per puppet and exemplar that every target frame reuses."""
 
-    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, synthesis=None, max_voted=None):
+    def __init__(self, analyzer, style, exemplar_paths, sigma_space=None, synthesis=None, max_voted=None,
+                 frame_synthesis=None):
         """sigma_space: G_app's smoothing; synthesis: the _native.SynthesisParams of every frame (guide
-        weights included; each frame gets its own seed). Defaults: the job's sigma_space and guide weights
-        (seg, app) over the native SynthesisParams' own defaults."""
+        weights included; each frame gets its own seed); frame_synthesis: where render_frame synthesizes a
+        fully blended frame ("rectified" or "target", the job's synthesis.frame). Defaults: the job's
+        sigma_space, guide weights (seg, app) and synthesis.frame over the native SynthesisParams' own defaults."""
         self.analyzer = analyzer
+        self.frame_synthesis = job_field("synthesis.frame").default if frame_synthesis is None else frame_synthesis
         self.style = style
         self.sigma_space = float(job_field("smoothing.sigma_space").default if sigma_space is None else sigma_space)
         if synthesis is None:
@@ -181,6 +184,16 @@ class TargetRenderer:
             target_joints=np.asarray(target_joints, np.float64), size=self.size,
             mode=getattr(_native.BlendMode, MODES[mode]), sigma_space=self.sigma_space, draw_order=self.draw_order,
             layer_weights=layer_weights)
+
+    def render_frame(self, voted, target_joints, frame_seed, mode="full", layer_weights=None, cancel=None):
+        """One target frame: (RGBA uint8 image, its guides). A fully blended frame with rectified frame
+        synthesis has each layer synthesized in its painted frame's pixels (synthesize_rectified); any other
+        frame gets its guides (mode: the blend) synthesized in the target's pixels (guides, synthesize)."""
+        if mode == "full" and self.frame_synthesis == "rectified":
+            g = self.synthesize_rectified(voted, target_joints, frame_seed, layer_weights=layer_weights, cancel=cancel)
+            return g["image"], g
+        g = self.guides(voted, target_joints, mode=mode, layer_weights=layer_weights)
+        return self.synthesize(voted, g, frame_seed, cancel=cancel), g
 
     def synthesize(self, voted, guides, frame_seed, cancel=None):
         """Guided synthesis of one frame from the voted exemplar frames: RGBA uint8, full frame size.
