@@ -126,6 +126,7 @@ void bind_elastic(py::module_& m) {
           in.template_labels = get("template_labels", 1, 1, false);
           in.frame_labels = get("frame_labels", 1, 1, false);
           in.template_layer = get("template_layer", 1, 4, false);
+          in.frame_hidden = get("frame_hidden", 1, 1, false);
           inputs.push_back(std::move(in));
         }
         Progress p = make_progress(progress, cancel);
@@ -144,7 +145,8 @@ void bind_elastic(py::module_& m) {
       "H x W x 2 float32, NaN outside the layer; or a crop of it holding the layer's crop, with\n"
       "'map_origin' (x, y) its top-left template pixel), 'template_mask' (H x W), 'frame_layer' (frame\n"
       "RGBA or gray+alpha), optional 'template_labels' / 'frame_labels' and 'template_layer' (the template\n"
-      "layer as the frame layer is typed: its interior texture is matched too). Returns per layer a dict with 'crop'\n"
+      "layer as the frame layer is typed: its interior texture is matched too), 'frame_hidden' (uint8,\n"
+      "frame pixels covered by layers in front: matched as the template has them). Returns per layer a dict with 'crop'\n"
       "(x, y, w, h in template space), 'field' (u), 'map' (D(x + u(x))) and 'texture' (rectified P_t).");
 }
 

@@ -126,6 +126,9 @@ void bind_registration(py::module_& m) {
             out["level_iterations"] = r.level_iterations;
             out["final_mean_push"] = r.final_mean_push;
             out["junction_held"] = r.junction_held;
+            py::list hidden;
+            for (const cv::Mat& h : r.hidden) hidden.append(h.empty() ? py::object(py::none()) : py::object(array_from_mat(h)));
+            out["hidden"] = hidden;
             return out;
           },
           py::arg("frame_layers"), py::arg("source_joints"), py::arg("pins") = py::list(),
@@ -133,7 +136,8 @@ void bind_registration(py::module_& m) {
           py::arg("params") = RegistrationParams(), py::arg("progress") = py::none(),
           py::arg("cancel") = nullptr,
           "Register the puppet to one frame -> {deformed: [(V,2)] per layer (P_d), stylized_joints (J,2)\n"
-          "(S_p), iterations, level_iterations (per level, coarsest first), final_mean_push, junction_held (per junction)}. pins: [(layer, vertex, (x, y))] held fixed.");
+          "(S_p), iterations, level_iterations (per level, coarsest first), final_mean_push, junction_held (per junction), hidden (per layer: H x W uint8,\n"
+          "the frame pixels it does not show because a layer in front covers them, or None)}. pins: [(layer, vertex, (x, y))] held fixed.");
 }
 
 }  // namespace toonsynth::bind

@@ -665,6 +665,10 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
       }
       if (!in.frame_labels.empty())
         check_same_size(in.frame_layer, in.frame_labels, name + "frame_layer", name + "frame_labels");
+      if (!in.frame_hidden.empty()) {
+        check_same_size(in.frame_layer, in.frame_hidden, name + "frame_layer", name + "frame_hidden");
+        if (in.frame_hidden.type() != CV_8U) bad(name + "frame_hidden", "must be uint8, got " + size_str(in.frame_hidden));
+      }
       if (in.template_labels.empty() != in.frame_labels.empty())
         bad(name + (in.template_labels.empty() ? "template_labels" : "frame_labels"),
             "sub-labels must be given for both the template and the frame layer");
@@ -690,6 +694,19 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
       if (!in.template_layer.empty() && params.texture_weight > 0) {
         t_lum = luminance(in.template_layer(out.crop));
         r_lum = luminance(rectified);
+      }
+      if (!in.frame_hidden.empty()) {
+        // Where layers in front cover the frame layer it is cut, not shaped: those pixels are matched as
+        // the template has them (outline and texture), so the cut line pulls nothing.
+        cv::Mat h = rectify(in.frame_hidden, map, Interp::Linear), a, t_alpha;
+        h.convertTo(h, CV_32F, 1.0 / 255);
+        // Both masks in units of their own half alpha (uint8 128, uint16 32768, float 0.5).
+        const double r_half = mask_half(rectified_alpha, name + "frame_layer"), t_half = mask_half(in.template_mask, name + "template_mask");
+        rectified_alpha.convertTo(a, CV_32F, 1.0 / r_half);
+        in.template_mask(out.crop).convertTo(t_alpha, CV_32F, 1.0 / t_half);
+        cv::Mat filled = a.mul(1 - h) + t_alpha.mul(h);
+        filled.convertTo(rectified_alpha, rectified_alpha.depth(), r_half);
+        if (!r_lum.empty()) r_lum = r_lum.mul(1 - h) + t_lum.mul(h);
       }
       try {
         out.field = residual_field(in.template_mask(out.crop), rectified_alpha, params, t_labels, r_labels, t_lum, r_lum);

@@ -18,13 +18,17 @@ namespace {
 
 constexpr int kTemplatePad = 24;  // template ROI margin: the widest block reaches 16 px past a vertex
 constexpr int kFramePad = 40;     // frame ROI margin: block reach + search range + blur support
-constexpr float kHiddenCost = 0.5f;  // push cost of a sample on a hidden frame pixel: half an alpha mismatch
+constexpr double kMinSeen = 0.25;  // a push candidate is judged only when the frame shows this share of its block
 
 double level_sigma(int level) { return level == 0 ? 0.0 : 0.5 * (1 << level); }
 
 // Feature image of a layer: alpha, premultiplied luminance, sub-label code, all in [0, 1], and (frames
 // only) how much of the pixel is hidden: not painted on this layer but covered by a layer in front,
 // so the layer's absence there says nothing (0 = seen; `hidden`: CV_8U of the image's size or empty).
+// With hidden pixels the first three channels are weighted by how much of the pixel is seen, so that
+// blurring (and the push's bilinear reads) average the seen pixels only (normalised convolution: the
+// value of a pixel near a cut line is value / seen there), not the cut layer's zeros: a cut line
+// blurred like an outline would push the template's paint off it.
 cv::Mat layer_features(const cv::Mat& rgba, const cv::Mat& labels, double sigma, const cv::Mat& hidden = cv::Mat()) {
   cv::Mat f(rgba.size(), CV_32FC4);
   for (int y = 0; y < rgba.rows; ++y) {
@@ -37,7 +41,12 @@ cv::Mat layer_features(const cv::Mat& rgba, const cv::Mat& labels, double sigma,
       const float lum = (0.299f * src[x][0] + 0.587f * src[x][1] + 0.114f * src[x][2]) / 255.f;
       // Distinct codes so different labels disagree; 0 = no label.
       const float code = lab && lab[x] > 0 ? 0.25f + 0.75f * static_cast<float>((lab[x] * 37) % 16) / 15.f : 0.f;
-      dst[x] = cv::Vec4f(a, lum * a, code, hid ? hid[x] / 255.f : 0.f);
+      if (hid) {
+        const float h = hid[x] / 255.f, s = 1 - h;
+        dst[x] = cv::Vec4f(a * s, lum * a * s, code * s, h);
+      } else {
+        dst[x] = cv::Vec4f(a, lum * a, code, 0.f);
+      }
     }
   }
   if (sigma > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), sigma, sigma, cv::BORDER_CONSTANT);
@@ -194,40 +203,52 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
                       *std::max_element(iy.begin(), iy.end()) + 1 + reach < ff.feat.rows;
   const float* data = ff.feat.ptr<float>(0);
   const size_t row = ff.feat.step1();
-  // SAD of the block against the frame with sample k read at integer (x, y) + fraction (fx, fy).
-  // The unchecked read works on the 4 channels of a pixel at once (the 4th is 0 on both sides).
+  // SAD of the block against the frame with sample k read at integer (x, y) + fraction (fx, fy), times
+  // how much of that frame pixel is seen (1 - the hidden 4th channel; the frame's other channels are
+  // already weighted by it), which goes to `seen`. A
+  // candidate's cost is its SAD over the seen samples only (sum / seen sum): a hidden pixel says nothing
+  // of the layer, so it must neither attract a block (a fixed cost below a mismatch's) nor repel it (a
+  // fixed cost above a true match's, which pushed cut layers off their cut lines). Without hidden
+  // pixels every sample is seen and the cost is the plain mean SAD.
+  // The unchecked read works on the 4 channels of a pixel at once (the 4th is 0 on the block's side).
   const V4 wv = {w[0], w[1], w[2], 0.f};
-  auto sample_cost = [&](int k, int x, int y, float fx, float fy) {
+  auto sample_cost = [&](int k, int x, int y, float fx, float fy, double& seen) {
     cv::Vec4f f;
     if (inside) {
       const float* p0 = data + y * row + 4 * x;
       const float* p1 = p0 + row;
       const V4 f4 = (load4(p0) * (1 - fx) + load4(p0 + 4) * fx) * (1 - fy) + (load4(p1) * (1 - fx) + load4(p1 + 4) * fx) * fy;
-      const V4 d = abs4(load4(b.values[k].val) - f4) * wv;
-      // A hidden frame pixel (4th channel) costs a fixed kHiddenCost whatever the block holds.
-      return (d[0] + d[1] + d[2]) * (1 - f4[3]) + f4[3] * kHiddenCost;
+      const float sn = 1 - f4[3];  // the frame's channels are weighted by it (layer_features)
+      const V4 d = abs4(load4(b.values[k].val) * sn - f4) * wv;
+      seen += sn;
+      return d[0] + d[1] + d[2];
     } else {
       f = (at_or_zero(ff.feat, y, x) * (1 - fx) + at_or_zero(ff.feat, y, x + 1) * fx) * (1 - fy) +
           (at_or_zero(ff.feat, y + 1, x) * (1 - fx) + at_or_zero(ff.feat, y + 1, x + 1) * fx) * fy;
     }
     const cv::Vec4f& t = b.values[k];
-    return (w[0] * std::abs(t[0] - f[0]) + w[1] * std::abs(t[1] - f[1]) + w[2] * std::abs(t[2] - f[2])) * (1 - f[3]) +
-           f[3] * kHiddenCost;
+    const float sn = 1 - f[3];
+    seen += sn;
+    return w[0] * std::abs(t[0] * sn - f[0]) + w[1] * std::abs(t[1] * sn - f[1]) + w[2] * std::abs(t[2] * sn - f[2]);
   };
-  // Exact early abandoning: SAD terms are >= 0, so a candidate whose partial sum already costs more
-  // than the best so far cannot win. The candidate at no shift (usually near the best once a level
-  // settles) goes first; ties go to the first candidate in raster order, as a full scan would pick.
+  // A candidate that sees less than kMinSeen of its block is not judged (too little of it shows).
+  const double min_seen = kMinSeen * n;
+  // Exact early abandoning: SAD terms are >= 0 and the seen sum is at most n, so a candidate whose
+  // partial sum / n already costs more than the best so far cannot win. The candidate at no shift
+  // (usually near the best once a level settles) goes first; ties go to the first candidate in raster
+  // order, as a full scan would pick.
   auto candidate_cost = [&](int dx, int dy, double pen, double bound) {
-    double sum = 0;
+    double sum = 0, seen = 0;
     for (int k = 0; k < n; k += 8) {
-      for (int q = k; q < k + 8 && q < n; ++q) sum += sample_cost(q, ix[q] + dx, iy[q] + dy, ax[q], ay[q]);
+      for (int q = k; q < k + 8 && q < n; ++q) sum += sample_cost(q, ix[q] + dx, iy[q] + dy, ax[q], ay[q], seen);
       if (sum / n + pen > bound) return std::numeric_limits<double>::infinity();
     }
-    return sum / n + pen;
+    return seen < min_seen ? std::numeric_limits<double>::infinity() : sum / seen + pen;
   };
   int best = r * side + r;
   double best_cost = candidate_cost(0, 0, 0.0, std::numeric_limits<double>::infinity());
-  if (cost_here) *cost_here = best_cost;  // the block's matching cost where the lattice has it now
+  if (cost_here) *cost_here = std::isfinite(best_cost) ? best_cost : 0.0;  // the block's matching cost where the lattice has it now
+  if (!std::isfinite(best_cost)) return Eigen::Vector2d::Zero();  // the block lies (mostly) hidden: no push
   for (int b_ = -r; b_ <= r; ++b_)
     for (int a = -r; a <= r; ++a) {
       const int idx = (b_ + r) * side + (a + r);
@@ -242,16 +263,16 @@ Eigen::Vector2d push_vertex(const Block& b, const LevelGeometry& g, int radius, 
   // trial that cannot beat the best so far is abandoned as above.
   auto cost_at = [&](const Eigen::Vector2d& s, double bound) {
     const double pen = params.displacement_penalty * s.norm();
-    double sum = 0;
+    double sum = 0, seen = 0;
     for (int k = 0; k < n; k += 8) {
       for (int q = k; q < k + 8 && q < n; ++q) {
         const double fx = ix[q] + ax[q] + s.x(), fy = iy[q] + ay[q] + s.y();
         const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
-        sum += sample_cost(q, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y));
+        sum += sample_cost(q, x, y, static_cast<float>(fx - x), static_cast<float>(fy - y), seen);
       }
       if (sum / n + pen >= bound) return std::numeric_limits<double>::infinity();
     }
-    return sum / n + pen;
+    return seen < min_seen ? std::numeric_limits<double>::infinity() : sum / seen + pen;
   };
   for (double h = 0.5 * g.step; h >= 0.25 * g.step; h /= 2) {
     const Eigen::Vector2d centre = t;
@@ -412,11 +433,36 @@ struct AlphaView {
   int f = 1;
 };
 
+cv::Mat blurred_view(const cv::Mat& img, int f) {  // img: CV_32F, blurred by f px and downscaled by f
+  cv::Mat v;
+  cv::GaussianBlur(img, v, cv::Size(0, 0), 1.0 * f, 1.0 * f, cv::BORDER_CONSTANT);
+  if (f > 1) cv::resize(v, v, cv::Size((v.cols + f - 1) / f, (v.rows + f - 1) / f), 0, 0, cv::INTER_AREA);
+  return v;
+}
+
 AlphaView alpha_view(const cv::Mat& alpha, cv::Rect box, int f) {  // alpha: the box's pixels
   AlphaView v;
   alpha.convertTo(v.img, CV_32F, 1.0 / 255.0);
-  cv::GaussianBlur(v.img, v.img, cv::Size(0, 0), 1.0 * f, 1.0 * f, cv::BORDER_CONSTANT);
-  if (f > 1) cv::resize(v.img, v.img, cv::Size((v.img.cols + f - 1) / f, (v.img.rows + f - 1) / f), 0, 0, cv::INTER_AREA);
+  v.img = blurred_view(v.img, f);
+  v.origin = Eigen::Vector2d(box.x, box.y);
+  v.f = f;
+  return v;
+}
+
+// The view of a frame layer cut where layers in front cover it (hidden: CV_8U over the box): alpha
+// averaged over the seen pixels only (normalised convolution: the cut layer's zeros under the front,
+// blurred, would read as an outline at the cut line), compared where at least half of a view pixel's
+// neighbourhood is seen (the seen average extends into the hidden pixels by the blur's reach).
+AlphaView seen_alpha_view(const cv::Mat& alpha, const cv::Mat& hidden, cv::Rect box, int f) {
+  AlphaView v;
+  cv::Mat seen, a;
+  hidden.convertTo(seen, CV_32F, -1.0 / 255.0, 1.0);
+  alpha.convertTo(a, CV_32F, 1.0 / 255.0);
+  const cv::Mat sv = blurred_view(seen, f), av = blurred_view(a.mul(seen), f);
+  v.seen = sv >= 0.5f;
+  // Not cleared where unseen: ECC reads gradients at the seen pixels next to the hidden ones, and a
+  // step to zero there would be an edge the layer does not have.
+  v.img = av / cv::max(sv, 1e-3f);
   v.origin = Eigen::Vector2d(box.x, box.y);
   v.f = f;
   return v;
@@ -457,7 +503,7 @@ double view_correlation(const Affine& p, const AlphaView& t, const AlphaView& fr
 }
 
 // ECC (affine motion) from p; false when it fails or gives a non-finite warp.
-bool ecc(const AlphaView& t, const AlphaView& fr, Affine& p, double& rho, int iterations) {
+bool ecc(const AlphaView& t, const AlphaView& fr, Affine& p, double& rho, int iterations, int motion = cv::MOTION_AFFINE) {
   cv::Mat w = to_warp(p, t, fr);
   const cv::TermCriteria stop(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, iterations, 1e-5);
   try {
@@ -468,7 +514,7 @@ bool ecc(const AlphaView& t, const AlphaView& fr, Affine& p, double& rho, int it
       // its seen pixels are the mask, so the template is compared where the frame shows the layer.
       cv::Mat inv;
       cv::invertAffineTransform(w, inv);
-      rho = cv::findTransformECC(t.img, fr.img, inv, cv::MOTION_AFFINE, stop, fr.seen, 1);
+      rho = cv::findTransformECC(t.img, fr.img, inv, motion, stop, fr.seen, 1);
       cv::invertAffineTransform(inv, w);
     }
   } catch (const cv::Exception&) {
@@ -505,8 +551,8 @@ double wrap_angle(double a) { return std::remainder(a, 2 * 3.1415926535897932384
 // skeleton S_o can be far from the painted pose when the artist exaggerates -- compared coarse, the
 // best refined. Returns false (keep the start) when nothing beats the start's correlation or the
 // fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the start's scale is clamped).
-bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& start,
-                      double max_stretch, Affine& out) {
+bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& skeleton,
+                      double figure_scale, double max_stretch, Affine& out) {
   constexpr int kPad = 12;
   // The alpha channel over the painted box + margin only (no full-canvas copies: fresh pages are slow).
   auto alpha_box = [](const cv::Mat& rgba, cv::Mat& alpha) {
@@ -535,22 +581,29 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
                            cv::Rect(cv::Point(0, 0), hidden.size());
     if (cv::countNonZero(hidden(grown)) > 0) hid = hidden(rf);
   }
-  auto frame_view = [&](int f) {
-    AlphaView v = alpha_view(fa, rf, f);
-    if (!hid.empty()) {
-      const AlphaView h = alpha_view(hid, rf, f);
-      v.seen = h.img < 0.25f;
-    }
-    return v;
-  };
+  auto frame_view = [&](int f) { return hid.empty() ? alpha_view(fa, rf, f) : seen_alpha_view(fa, hid, rf, f); };
   const AlphaView tc = alpha_view(ta, rt, coarse), fc = frame_view(coarse);
   const AlphaView tf = alpha_view(ta, rt, fine), ff = frame_view(fine);
   if (tf.img.rows < 8 || tf.img.cols < 8 || ff.img.rows < 8 || ff.img.cols < 8) return false;
 
   // Starts: the skeleton's; the same moved so the centroids meet; and turned so the principal axes
   // agree too (the turn nearest the skeleton's, as an axis has two directions).
-  std::vector<Affine> starts = {start};
   const Shape st = shape_of(ta, rt), sf = shape_of(fa, rf);
+  // A cut layer's alpha cannot say how long the layer is (its end may lie under the front), so its
+  // start and the stretch bound take the whole figure's scale, not its own joints': two noisy joints
+  // on a short bone made an upper arm 0.7 x its length, and the bound then kept it short.
+  Affine start = skeleton;
+  if (!hid.empty()) {
+    const Eigen::Vector2d lands = skeleton.a * st.centroid + skeleton.t;
+    start.a = skeleton.a * (figure_scale / std::sqrt(std::abs(skeleton.a.determinant())));
+    start.t = lands - start.a * st.centroid;
+  }
+  // A cut layer is fitted rigidly (turn and shift; OpenCV's Euclidean motion keeps the template's
+  // scale): where its ends lie under the front, an affine fit stretches and shears them into the hidden
+  // pixels at no cost (a torso 15 % longer, an upper arm turned 25 degrees off); the shape matching and
+  // P_r then bend it. A cut part the artist painted longer stays template length here (a thigh 15 %).
+  const int motion = hid.empty() ? cv::MOTION_AFFINE : cv::MOTION_EUCLIDEAN;
+  std::vector<Affine> starts = {start};
   const double area_ratio = sf.area / std::max(1e-9, st.area * std::abs(start.a.determinant()));
   if (area_ratio > 0.6 && area_ratio < 1.6) {  // a layer painted whole: its centroid is comparable
     Affine moved = start;
@@ -577,8 +630,11 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   for (const Affine& s0 : starts) {
     Affine p = s0;
     double rho;
-    if (ecc(tc, fc, p, rho, 30) && rho > best_rho && std::abs(wrap_angle(turn_of(p.a) - start_turn)) < 1.5707963267948966)
-      best_rho = rho, best = p;
+    if (!ecc(tc, fc, p, rho, 30, motion)) continue;
+    // ECC's masked correlation is over the template pixels that land on seen frame pixels, a support
+    // that differs from fit to fit: a cut layer's fits are compared on the frame's seen pixels instead.
+    if (!hid.empty()) rho = view_correlation(p, tc, fc);
+    if (rho > best_rho && std::abs(wrap_angle(turn_of(p.a) - start_turn)) < 1.5707963267948966) best_rho = rho, best = p;
   }
   if (best_rho <= -2) return false;
   double rho;
@@ -587,10 +643,11 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   if (mid > fine) {
     const AlphaView tm = alpha_view(ta, rt, mid), fm = frame_view(mid);
     Affine p = best;
-    if (ecc(tm, fm, p, rho, 30)) best = p;
+    if (ecc(tm, fm, p, rho, 30, motion)) best = p;
   }
-  if (!ecc(tf, ff, best, rho, 10)) return false;
-  if (!(rho > view_correlation(start, tf, ff) + 1e-4)) return false;
+  if (!ecc(tf, ff, best, rho, 10, motion)) return false;
+  if (!hid.empty()) rho = view_correlation(best, tf, ff);  // as the starts were compared
+  if (!(rho > view_correlation(skeleton, tf, ff) + 1e-4)) return false;
   if (best.a.determinant() <= 0) return false;
   // A stretch beyond the bound (a bent limb fitted by one affine map) is clamped to it, keeping where
   // the template centroid lands: the start is still right, the shape matching less lenient.
@@ -720,7 +777,11 @@ PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
   return pp;
 }
 
-std::vector<Points> initial_deformation(const PreparedPuppet& pp, const Points& so) {
+namespace {
+
+// initial_deformation, and the scale of the whole figure's similarity fit (all attachments at once:
+// steadier than one layer's, whose two joints on a short bone can be noisy).
+std::vector<Points> skeleton_start(const PreparedPuppet& pp, const Points& so, double* figure_scale) {
   const auto& layers = pp.puppet.layers;
   if (so.rows() != pp.puppet.joint_count)
     bad("source_joints: expected " + std::to_string(pp.puppet.joint_count) + " joints, got " + std::to_string(so.rows()));
@@ -742,8 +803,13 @@ std::vector<Points> initial_deformation(const PreparedPuppet& pp, const Points& 
     const Similarity& s = fitted[l] ? fit[l] : global;
     d[l] = ((pp.meshes[l].rest * s.a.transpose()).rowwise() + s.t.transpose());
   }
+  if (figure_scale) *figure_scale = std::sqrt(std::abs(global.a.determinant()));
   return d;
 }
+
+}  // namespace
+
+std::vector<Points> initial_deformation(const PreparedPuppet& pp, const Points& so) { return skeleton_start(pp, so, nullptr); }
 
 Points stylized_joints(const PreparedPuppet& pp, const std::vector<Points>& d) {
   const int nj = pp.puppet.joint_count;
@@ -794,8 +860,9 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       bad("pins: pin on layer " + std::to_string(p.layer) + " vertex " + std::to_string(p.vertex) + " does not exist");
 
   FrameRegistration out;
+  double figure_scale = 1;
   if (init.empty()) {
-    out.deformed = initial_deformation(pp, source_joints);
+    out.deformed = skeleton_start(pp, source_joints, &figure_scale);
   } else {
     if (static_cast<int>(init.size()) != nl) bad("init: expected one vertex array per layer");
     for (int l = 0; l < nl; ++l)
@@ -806,7 +873,8 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
   std::vector<Points>& d = out.deformed;
   out.reference.assign(nl, Eigen::Matrix2d::Identity());
   // Per layer, the frame pixels it does not show but a layer in front covers (empty: none).
-  const std::vector<cv::Mat> hidden = hidden_masks(pp, frame_layers);
+  out.hidden = hidden_masks(pp, frame_layers);
+  const std::vector<cv::Mat>& hidden = out.hidden;
   std::vector<char> fitted_alone(nl, 0);  // the layer's start came from its own painted alpha
   if (init.empty() && params.affine_start) {
     // Each layer's affine start from its own alpha, kept as its reference shape (see RegistrationParams).
@@ -814,7 +882,8 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     for (int l = 0; l < nl; ++l) {
       Affine fitted;
       const Affine start = fit_affine(pp.meshes[l].rest, d[l]);
-      if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], hidden[l], start, params.affine_max_stretch, fitted))
+      if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], hidden[l], start, figure_scale, params.affine_max_stretch,
+                            fitted))
         continue;
       d[l] = (pp.meshes[l].rest * fitted.a.transpose()).rowwise() + fitted.t.transpose();
       if (params.affine_reference) out.reference[l] = fitted.a;

@@ -292,3 +292,56 @@ TEST(Registration, ShapeMatchingFollowsABendWhoseRotationChangesAlongTheLayer) {
   EXPECT_LT(sum / n, 1.0);
   EXPECT_LT(worst, 4.0);
 }
+
+TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
+  // The artist paints only what shows: the back layer of the frame is cut where the front layer covers
+  // it (a third of it). Its covered pixels say nothing of it; the registration must place the whole
+  // layer (covered part included) where its seen paint and outline say. Oracle: the true motions.
+  Puppet p;
+  p.width = p.height = 256;
+  const cv::Point back_centre(110, 128), front_centre(152, 140);
+  Layer back, front;
+  back.name = "back";
+  back.depth = 1;
+  back.rgba = ellipse_layer(256, back_centre, cv::Size(52, 24), 20, cv::Scalar(200, 120, 60, 255));
+  const double t = 20 * CV_PI / 180;
+  for (int e = -1; e <= 1; e += 2)
+    back.attachments.push_back({e > 0, Eigen::Vector2d(back_centre.x + 0.5 + e * 40 * std::cos(t), back_centre.y + 0.5 + e * 40 * std::sin(t))});
+  front.name = "front";
+  front.rgba = ellipse_layer(256, front_centre, cv::Size(30, 26), 0, cv::Scalar(60, 160, 220, 255));
+  front.attachments.push_back({2, Eigen::Vector2d(front_centre.x + 0.5, front_centre.y + 0.5)});
+  p.layers = {back, front};
+  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  const double rot[2] = {10, -6}, dx[2] = {5, -3}, dy[2] = {-4, 2};
+  const cv::Point centres[2] = {back_centre, front_centre};
+  for (int l = 0; l < 2; ++l) {
+    cv::Mat m = cv::getRotationMatrix2D(cv::Point2f(centres[l]), rot[l], 1.0);
+    m.at<double>(0, 2) += dx[l];
+    m.at<double>(1, 2) += dy[l];
+    cv::Mat frame;
+    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    c.frame.push_back(frame);
+    cv::Matx23d a(m);  // warpAffine works on pixel indices; our coordinates put pixel centres at +0.5
+    a(0, 2) += 0.5 - a(0, 0) * 0.5 - a(0, 1) * 0.5;
+    a(1, 2) += 0.5 - a(1, 0) * 0.5 - a(1, 1) * 0.5;
+    c.motion.push_back(a);
+    for (const Attachment& at : p.layers[l].attachments)
+      c.source.row(at.joint) = Eigen::Vector2d(a(0, 0) * at.point.x() + a(0, 1) * at.point.y() + a(0, 2) + 4,
+                                               a(1, 0) * at.point.x() + a(1, 1) * at.point.y() + a(1, 2) - 3).transpose();
+  }
+  // Cut the back layer where the front covers it.
+  int covered = 0, painted = 0;
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x) {
+      cv::Vec4b& b = c.frame[0].at<cv::Vec4b>(y, x);
+      if (b[3] >= 128) ++painted;
+      if (c.frame[1].at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
+    }
+  std::cout << "[ cut layer ] " << 100.0 * covered / painted << " % of the back layer covered\n";
+  ASSERT_GT(covered, painted / 5);
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  const double back_epe = layer_epe(c, r, 0), front_epe = layer_epe(c, r, 1);
+  std::cout << "[ cut layer ] EPE back (cut) " << back_epe << " px, front " << front_epe << " px\n";
+  EXPECT_LT(back_epe, 0.5);
+  EXPECT_LT(front_epe, 0.5);
+}

@@ -27,7 +27,7 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 4
+CACHE_VERSION = 5
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 
@@ -256,6 +256,8 @@ class Analyzer:
             d = {"map": mesh.dense_map(reg["deformed"][l], crop=crop), "map_origin": crop[:2],
                  "template_mask": self.template_alpha[l], "frame_layer": frame_layers[l],
                  "template_layer": self.puppet["layers"][l]["rgba"]}
+            if reg["hidden"][l] is not None:  # a layer cut where layers in front cover it
+                d["frame_hidden"] = reg["hidden"][l]
             if self.template_labels[l] is not None and frame_labels[l] is not None:
                 d["template_labels"] = self.template_labels[l]
                 d["frame_labels"] = frame_labels[l]

@@ -161,3 +161,38 @@ def test_residual_follows_the_texture_where_the_outline_cannot_tell():
     print("turned disc: EPE outline only %.3f px, with the texture %.3f px" % (epe[0.0], epe[0.25]))
     assert epe[0.0] > 1.0  # the turn moves the disc's pixels 1.5 px on average: the outline does not see it
     assert epe[0.25] < 0.3
+
+
+def test_hidden_frame_pixels_do_not_pull_the_residual_to_the_cut_line():
+    """A layer the frame shows cut where a layer in front covers it (the artist paints only what shows),
+    with P_d already right (identity map, frame = template minus the covered part): the pixels the front
+    covers say nothing of the layer, so P_r stays at zero (oracle: the identity). Told nothing of them,
+    the fit pulls the layer onto its cut line."""
+    size, c = 160, 80.0
+    y, x = np.mgrid[0:size, 0:size] + 0.5
+    capsule = (np.abs(y - c) < 18) & (np.abs(x - c) < 55) | ((np.abs(x - c) - 55) ** 2 + (y - c) ** 2 < 18 ** 2)
+    lum = 0.5 + 0.3 * np.sin(2 * np.pi * x / 17) * np.sin(2 * np.pi * y / 13)
+    template = np.zeros((size, size, 4), np.uint8)
+    template[..., :3] = (lum * 255).astype(np.uint8)[..., None]
+    template[..., 3] = capsule * 255
+    front = (x - (c + 45)) ** 2 + (y - c) ** 2 < 34 ** 2  # a disc in front over the right end
+    frame = template.copy()
+    frame[front] = 0
+    hidden = (front * 255).astype(np.uint8)
+    inside = capsule & ~front
+    epe = {}
+    for told in (False, True):
+        layer = {"map": _native.identity_map(size, size), "template_mask": template[..., 3], "frame_layer": frame,
+                 "template_layer": template}
+        if told:
+            layer["frame_hidden"] = hidden
+        r = _native.residual_batch([layer])[0]
+        bx, by, w, h = r["crop"]
+        full = np.full((size, size, 2), np.nan, np.float32)
+        full[by:by + h, bx:bx + w] = r["map"]
+        e = np.linalg.norm(full - np.stack([x, y], -1), axis=-1)
+        epe[told] = (float(e[capsule].mean()), float(e[inside].mean()))
+    print("cut capsule, EPE all / seen pixels: hidden not told %.3f / %.3f px, told %.3f / %.3f px"
+          % (*epe[False], *epe[True]))
+    assert epe[False][0] > 1.0  # the covered end is pulled onto the cut line
+    assert epe[True][0] < 0.05 and epe[True][1] < 0.05

@@ -78,6 +78,8 @@ struct LayerInput {
   cv::Mat template_labels;   // optional H x W sub-labels of the template layer
   cv::Mat frame_labels;      // optional H_f x W_f sub-labels of the frame layer
   cv::Mat template_layer;    // optional H x W template layer (the frame layer's channels and dtype): its texture
+  cv::Mat frame_hidden;      // optional H_f x W_f CV_8U: frame pixels the layer does not show because a layer in
+                             // front covers them (FrameRegistration::hidden); they say nothing about it
 };
 
 struct LayerResidual {

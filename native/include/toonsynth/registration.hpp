@@ -88,6 +88,9 @@ struct FrameRegistration {
   std::vector<int> level_iterations;  // pushes per level, coarsest first
   std::vector<Eigen::Matrix2d> reference;  // per layer, the shape matching's reference linear part (identity = rigid)
   std::vector<bool> junction_held;         // per junction: whether the frame showed its parts joined
+  // Per layer, CV_8U of the frame's size: how much of each frame pixel the layer does not show because
+  // a layer in front covers it (a layer the frame shows cut there); empty for a layer painted whole.
+  std::vector<cv::Mat> hidden;
 };
 
 // Registers the puppet to one frame. frame_layers: one H' x W' CV_8UC4 image per puppet layer (same
