@@ -706,8 +706,10 @@ std::vector<cv::Mat> hidden_masks(const PreparedPuppet& pp, const std::vector<cv
       for (int x = 0; x < comp.cols; ++x) kp[x] = c[x] > 0 && meets[c[x]] ? 255 : 0;
     }
     cv::dilate(keep, keep, cv::Mat());
-    cv::Mat h = cv::min(front, 255 - alpha);
-    h.setTo(0, keep == 0);
+    // All of the paint it lacks there is hidden, not only the front's share of the pixel: on the front's
+    // soft edge (alpha 128..255) the layer is cut whole, and a part-seen pixel would read as its outline.
+    cv::Mat h = 255 - alpha;
+    h.setTo(0, (front == 0) | (keep == 0));
     if (cv::countNonZero(h) > 0) out[l] = h;
   }
   return out;

@@ -339,9 +339,17 @@ TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
     }
   std::cout << "[ cut layer ] " << 100.0 * covered / painted << " % of the back layer covered\n";
   ASSERT_GT(covered, painted / 5);
+  // The affine start alone (no pushes, no shape matching): the cut layer's ECC fit on its seen pixels.
+  RegistrationParams start_only;
+  start_only.max_iterations = 1;
+  start_only.edge_threshold = 1e9;  // no block has an edge: nothing is pushed
+  start_only.regularize_passes = start_only.untangle_passes = 0;
+  const FrameRegistration s = register_frame(c.pp, c.frame, {}, c.source, {}, start_only);
   const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
-  const double back_epe = layer_epe(c, r, 0), front_epe = layer_epe(c, r, 1);
-  std::cout << "[ cut layer ] EPE back (cut) " << back_epe << " px, front " << front_epe << " px\n";
-  EXPECT_LT(back_epe, 0.5);
+  const double start_epe = layer_epe(c, s, 0), back_epe = layer_epe(c, r, 0), front_epe = layer_epe(c, r, 1);
+  std::cout << "[ cut layer ] EPE back (cut): start " << start_epe << " px, registered " << back_epe << " px; front "
+            << front_epe << " px\n";
+  EXPECT_LT(start_epe, 0.1);  // 0.03 px (rigid truth); the unweighted ECC view 0.18, an affine fit 0.65
+  EXPECT_LT(back_epe, 0.15);  // 0.06 px (0.04 painted whole); the front's soft edge read as an outline: 0.28
   EXPECT_LT(front_epe, 0.5);
 }

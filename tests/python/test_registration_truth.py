@@ -189,9 +189,9 @@ def test_hard_truth_on_the_pepper_artwork(tmp_path):
     _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
 
 
-@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.58 / 1.09 px at 384² (0.72 / 0.89 of the "
-                                       "best affine fit), worst layer 0.88 / 4.85 px (seed 102's left thigh, painted 15 % "
-                                       "longer with its end under the shin: a cut layer is fitted rigidly), IoU min 0.964 / 0.947")
+@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.54 / 1.04 px at 384² (0.67 / 0.85 of the "
+                                       "best affine fit), worst layer 0.92 / 4.84 px (seed 102's left thigh, painted 15 % "
+                                       "longer with its end under the shin: a cut layer is fitted rigidly), IoU min 0.971 / 0.948")
 def test_hard_truth_with_hidden_parts(tmp_path):
     """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal
     is the same as with parts painted whole."""
