@@ -430,7 +430,7 @@ struct AlphaView {
   cv::Mat img;
   cv::Mat seen;  // frames with hidden pixels: CV_8U, nonzero where the view may be compared (else empty)
   Eigen::Vector2d origin;
-  int f = 1;
+  double f = 1;  // template px per view px
 };
 
 cv::Mat blurred_view(const cv::Mat& img, int f) {  // img: CV_32F, blurred by f px and downscaled by f
@@ -446,6 +446,23 @@ AlphaView alpha_view(const cv::Mat& alpha, cv::Rect box, int f) {  // alpha: the
   v.img = blurred_view(v.img, f);
   v.origin = Eigen::Vector2d(box.x, box.y);
   v.f = f;
+  return v;
+}
+
+// The same view seen `scale` times larger (f / scale px per view pixel): a rigid ECC between it and a
+// frame view of f px per pixel is a similarity of that scale between the layers.
+AlphaView alpha_view(const cv::Mat& alpha, cv::Rect box, int f, double scale) {
+  if (scale == 1) return alpha_view(alpha, box, f);
+  AlphaView v;
+  cv::Mat a;
+  alpha.convertTo(a, CV_32F, 1.0 / 255.0);
+  cv::GaussianBlur(a, a, cv::Size(0, 0), 1.0 * f, 1.0 * f, cv::BORDER_CONSTANT);
+  v.f = f / scale;
+  // View index i samples box pixel (i + 0.5) f' - 0.5 (pixel centres at integers), f' = v.f.
+  const cv::Matx23d m(v.f, 0, 0.5 * (v.f - 1), 0, v.f, 0.5 * (v.f - 1));
+  cv::warpAffine(a, v.img, m, cv::Size(static_cast<int>(std::ceil(a.cols / v.f)), static_cast<int>(std::ceil(a.rows / v.f))),
+                 cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, 0);
+  v.origin = Eigen::Vector2d(box.x, box.y);
   return v;
 }
 
@@ -582,26 +599,28 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
     if (cv::countNonZero(hidden(grown)) > 0) hid = hidden(rf);
   }
   auto frame_view = [&](int f) { return hid.empty() ? alpha_view(fa, rf, f) : seen_alpha_view(fa, hid, rf, f); };
-  const AlphaView tc = alpha_view(ta, rt, coarse), fc = frame_view(coarse);
-  const AlphaView tf = alpha_view(ta, rt, fine), ff = frame_view(fine);
+  const Shape st = shape_of(ta, rt), sf = shape_of(fa, rf);
+  // A cut layer's alpha cannot say how long the layer is (its end may lie under the front): it is
+  // fitted as a similarity at the whole figure's scale (its template views are drawn at that scale and
+  // fitted rigidly), not at its own joints' (two noisy joints on a short bone made an upper arm 0.7 x
+  // its length, and the stretch bound then kept it short).
+  const double view_scale = hid.empty() ? 1.0 : figure_scale;
+  const AlphaView tc = alpha_view(ta, rt, coarse, view_scale), fc = frame_view(coarse);
+  const AlphaView tf = alpha_view(ta, rt, fine, view_scale), ff = frame_view(fine);
   if (tf.img.rows < 8 || tf.img.cols < 8 || ff.img.rows < 8 || ff.img.cols < 8) return false;
 
   // Starts: the skeleton's; the same moved so the centroids meet; and turned so the principal axes
   // agree too (the turn nearest the skeleton's, as an axis has two directions).
-  const Shape st = shape_of(ta, rt), sf = shape_of(fa, rf);
-  // A cut layer's alpha cannot say how long the layer is (its end may lie under the front), so its
-  // start and the stretch bound take the whole figure's scale, not its own joints': two noisy joints
-  // on a short bone made an upper arm 0.7 x its length, and the bound then kept it short.
-  Affine start = skeleton;
+  Affine start = skeleton;  // a cut layer's: the skeleton's turn and placement at the figure's scale
   if (!hid.empty()) {
     const Eigen::Vector2d lands = skeleton.a * st.centroid + skeleton.t;
     start.a = skeleton.a * (figure_scale / std::sqrt(std::abs(skeleton.a.determinant())));
     start.t = lands - start.a * st.centroid;
   }
-  // A cut layer is fitted rigidly (turn and shift; OpenCV's Euclidean motion keeps the template's
-  // scale): where its ends lie under the front, an affine fit stretches and shears them into the hidden
-  // pixels at no cost (a torso 15 % longer, an upper arm turned 25 degrees off); the shape matching and
-  // P_r then bend it. A cut part the artist painted longer stays template length here (a thigh 15 %).
+  // Rigid, not affine, for a cut layer: where its ends lie under the front, an affine fit stretches and
+  // shears them into the hidden pixels at no cost (a torso 15 % longer, an upper arm turned 25 degrees
+  // off); the shape matching and P_r then bend it. A cut part the artist painted longer stays at the
+  // figure's scale here (a thigh 15 % longer, its end under the shin).
   const int motion = hid.empty() ? cv::MOTION_AFFINE : cv::MOTION_EUCLIDEAN;
   std::vector<Affine> starts = {start};
   const double area_ratio = sf.area / std::max(1e-9, st.area * std::abs(start.a.determinant()));
@@ -641,7 +660,7 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   // Refined in two steps (half the fine resolution first): the full-resolution pass then starts close.
   const int mid = std::max(1, side / 96);
   if (mid > fine) {
-    const AlphaView tm = alpha_view(ta, rt, mid), fm = frame_view(mid);
+    const AlphaView tm = alpha_view(ta, rt, mid, view_scale), fm = frame_view(mid);
     Affine p = best;
     if (ecc(tm, fm, p, rho, 30, motion)) best = p;
   }

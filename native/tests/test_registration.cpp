@@ -312,12 +312,11 @@ TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
   front.attachments.push_back({2, Eigen::Vector2d(front_centre.x + 0.5, front_centre.y + 0.5)});
   p.layers = {back, front};
   Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
-  const double rot[2] = {10, -6}, dx[2] = {5, -3}, dy[2] = {-4, 2};
-  const cv::Point centres[2] = {back_centre, front_centre};
+  // The figure turned 10 degrees and moved as a whole (the skeleton's scale is the layers' own).
   for (int l = 0; l < 2; ++l) {
-    cv::Mat m = cv::getRotationMatrix2D(cv::Point2f(centres[l]), rot[l], 1.0);
-    m.at<double>(0, 2) += dx[l];
-    m.at<double>(1, 2) += dy[l];
+    cv::Mat m = cv::getRotationMatrix2D(cv::Point2f(back_centre), 10, 1.0);
+    m.at<double>(0, 2) += 5;
+    m.at<double>(1, 2) -= 4;
     cv::Mat frame;
     cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
     c.frame.push_back(frame);
