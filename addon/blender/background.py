@@ -86,11 +86,12 @@ class BackgroundJob:
             self._thread.join(timeout)
 
 
-# The job's child processes run under the idle policy: any thread of Blender that wakes (the UI thread, its
-# software-GL drawing threads) takes the core from them at once, and they have all the CPU the interface
-# leaves. They are in a session (scheduling group) of their own, so the policy does not hand their time to
-# other programs. Nice values do not work across those groups, and a cancelled job gets the normal policy
-# back (normal_priority) so it stops within its share of a busy machine.
+# The job's child processes run in a session of their own (so that Esc stops the whole process group),
+# and Linux weighs each session as one scheduling group (autogroup) against Blender's: the idle policy
+# inside the job's group alone left Blender's redraws (the UI thread and its software-GL threads) half the
+# CPU. So the job's group also gets the lowest share (child_priority): any thread of Blender that wakes
+# takes a core from the job at once, and the job has all the CPU the interface leaves. A cancelled job gets
+# the normal policy and share back (normal_priority), so it stops within its share of a busy machine.
 CHILD_POLICY = getattr(os, "SCHED_IDLE", None)
 
 
@@ -105,10 +106,23 @@ def low_priority(tid=None, nice=WORKER_NICE):
 
 
 def child_priority(pid):
-    """CHILD_POLICY for a child process' main thread (the threads it starts inherit it)."""
+    """CHILD_POLICY for a child process' main thread (the threads it starts inherit it), and the lowest
+    share for its session's scheduling group (Linux autogroup: each session is one group, weighed
+    against Blender's as a whole whatever the policy of the threads inside; at the default share, an idle-
+    policy job still took half the CPU from Blender's redraws, which ran about twice as long)."""
     try:
         os.sched_setscheduler(pid, CHILD_POLICY, os.sched_param(0))
     except (AttributeError, TypeError, OSError):
+        pass
+    _autogroup_nice(pid, 19)
+
+
+def _autogroup_nice(pid, nice):
+    """Set the scheduling share of the session `pid` leads (no-op where the kernel has no autogroups)."""
+    try:
+        with open("/proc/%d/autogroup" % pid, "w") as f:
+            f.write("%d" % nice)
+    except OSError:
         pass
 
 
@@ -125,6 +139,7 @@ def normal_priority(pid):
             os.setpriority(os.PRIO_PROCESS, tid, 0)
         except (AttributeError, OSError):
             pass
+    _autogroup_nice(pid, 0)
 
 
 def run_now(work, report=None):

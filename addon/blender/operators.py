@@ -25,7 +25,7 @@ from bpy.props import EnumProperty
 from . import background, headless, panel, sampling
 from .background import STATE
 from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job,
-                        puppet_folder, settings_folder, source_skeleton, target_motions)
+                        prepare_job_steps, puppet_folder, settings_folder, source_skeleton, target_motions)
 from .. import _native, cli, job_motions, job_process, pipeline
 from ..drawing_guides import write_guides
 from ..puppet_create import create_puppet
@@ -161,7 +161,7 @@ class _BackgroundOperator(_Reporting):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(TIMER_STEP_S, window=context.window)
-        self._shown = None
+        self._shown, self._stale, self._turn = None, set(), 0
         wm.modal_handler_add(self)
         _redraw_window(context)
         return {"RUNNING_MODAL"}
@@ -186,18 +186,19 @@ class _BackgroundOperator(_Reporting):
             return {"PASS_THROUGH"}
         if not bg.started():
             # The armatures are sampled a few frames per timer tick (the interface goes on between them),
-            # then the preparation, taking those samples, runs at once.
+            # then the preparation, taking those samples, runs a step per tick.
             if self._presampling is None:
                 self._presampling, self._presampling_s = _presample_steps(context), 0.0
-            t0 = time.monotonic()
-            ended = sampling.step(self._presampling)
-            self._presampling_s += time.monotonic() - t0
-            if not ended:
-                return {"RUNNING_MODAL"}
+            if self._preparing is None:
+                t0 = time.monotonic()
+                ended = sampling.step(self._presampling)
+                self._presampling_s += time.monotonic() - t0
+                if not ended:
+                    return {"RUNNING_MODAL"}
+                self._preparing, self._preparing_s = self._prepare_steps(context), 0.0
+                return {"RUNNING_MODAL"}  # the preparation from the next tick on: the interface goes on first
             t0 = time.monotonic()
             try:
-                if self._preparing is None:
-                    self._preparing, self._preparing_s = self._prepare_steps(context), 0.0
                 prepared = sampling.step_result(self._preparing)
             except (ValueError, RuntimeError, OSError) as exc:
                 self._end(context)
@@ -220,13 +221,13 @@ class _BackgroundOperator(_Reporting):
         if not bg.cancel.is_set():
             STATE.status = "%s: %s" % (self.verb, text) if text else "%s…" % self.verb
         # Nothing here writes scene data: setting a property sends a whole-window redraw (and, on the
-        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar and
-        # the status bar are redrawn when what they show changed, and nothing else is.
+        # scene, a re-evaluation) each time. The panel reads the run state when it draws; the sidebar, the
+        # status bar and the cursor's progress are refreshed when what they show changed, and nothing else.
         shown = (int(fraction * 100), STATE.status)
         if shown != self._shown:
             self._shown = shown
-            context.window_manager.progress_update(shown[0])
-            _redraw_window(context)
+            self._stale = set(_PROGRESS_SHOWN_IN)
+        self._turn = _refresh_one(context, self._stale, self._turn, shown[0])
         if not bg.done():
             return {"RUNNING_MODAL"}
         self._end(context)
@@ -291,11 +292,7 @@ class _BackgroundOperator(_Reporting):
 
     def _prepare(self, context):
         job, work = self.prepare(context)
-        if job.get("_path"):
-            drift = guides_drift(os.path.dirname(job["_path"]),
-                                 load_skeleton(job_motions.exported_path(job, "source")))
-            if drift:
-                STATE.warnings.append(drift)
+        _warn_guides_drift(job)
         return job, work
 
     def run(self, context):
@@ -315,6 +312,14 @@ class _BackgroundOperator(_Reporting):
             background.finish(bg)
 
 
+def _warn_guides_drift(job):
+    """The run state warns when the exemplar's drawing guides no longer fit the job's source skeleton."""
+    if job.get("_path"):
+        drift = guides_drift(os.path.dirname(job["_path"]), load_skeleton(job_motions.exported_path(job, "source")))
+        if drift:
+            STATE.warnings.append(drift)
+
+
 def _presample_steps(context):
     """Generator: samples the armatures the preparation will sample (sampling.presample), yielding after
     each frame; settings it cannot make sense of are left for the preparation to report."""
@@ -326,6 +331,29 @@ def _presample_steps(context):
 
 
 TIMER_STEP_S = 0.1
+
+# Where a running job's progress shows, refreshed one per timer tick (_refresh_one): under software GL
+# each redraw holds the interface for tens of milliseconds, and the sidebar, the status bar and the
+# cursor redrawn in one go held it about 1.5 times as long as a sidebar redraw alone (scripts/bench_ui).
+_PROGRESS_SHOWN_IN = ("sidebar", "status bar", "cursor")
+
+
+def _refresh_one(context, stale, turn, percent):
+    """Refresh the next stale place of _PROGRESS_SHOWN_IN, in turn after `turn`; returns the next turn."""
+    n = len(_PROGRESS_SHOWN_IN)
+    for k in range(n):
+        where = _PROGRESS_SHOWN_IN[(turn + k) % n]
+        if where in stale:
+            stale.discard(where)
+            if where == "sidebar":
+                _redraw(context)
+            elif where == "status bar":
+                if context.window is not None:
+                    panel.redraw_status_bar(context.window)
+            elif not os.environ.get("TS_NO_PROGRESS"):
+                context.window_manager.progress_update(percent)
+            return (turn + k + 1) % n
+    return turn
 
 
 def _redraw_window(context):
@@ -465,6 +493,13 @@ class _PipelineOperator(_BackgroundOperator):
     """One verb of the pipeline on the panel's job (`toonsynth analyze|synthesize`, named by child_verb):
     from the UI in a child process, synchronously otherwise; either way the result is the job's summary."""
     poll = _poll_needing("source", "output", "exemplar", "targets")
+
+    def _prepare_steps(self, context):
+        """From the UI the job file is prepared in steps (the child process does the work)."""
+        job = yield from prepare_job_steps(context)
+        yield
+        _warn_guides_drift(job)
+        return job, None
 
 
 class TOONSYNTH_OT_analyze(_PipelineOperator, bpy.types.Operator):

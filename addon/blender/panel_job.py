@@ -9,7 +9,7 @@ import re
 
 import bpy
 
-from . import headless, properties
+from . import headless, properties, sampling
 from .background import STATE
 from .. import framing, job_motions
 from ..job import parse_job
@@ -190,6 +190,12 @@ def output_folder(s):
 def prepare_job(context):
     """Check the settings, write <output>/job.json, export the motions into its cache; returns the job.
     The checks' warnings (targets leaving the frame, another scale) go to the run state."""
+    return sampling.drain(prepare_job_steps(context))
+
+
+def prepare_job_steps(context):
+    """prepare_job as a generator returning the job: it yields between its parts (tens of milliseconds
+    each), so that a modal operator can let the interface redraw in between."""
     s = context.scene.toonsynth
     out = output_folder(s)
     data = job_data(s, out)
@@ -201,7 +207,9 @@ def prepare_job(context):
         os.replace(path + ".tmp", path)
     except OSError as exc:
         raise PanelError("Output: cannot write '%s' (%s)" % (path, exc.strerror or exc)) from None
+    yield
     export_job_motions(context, job)
+    yield
     STATE.warnings = framing_warnings(job)
     return job
 

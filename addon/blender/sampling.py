@@ -269,28 +269,29 @@ def presample(requests, scene=None):
 
 def step(steps, budget_s=STEP_BUDGET_S):
     """Advance a step generator by at least one step and for about budget_s; True when it has ended."""
-    import time
-    t_end = time.monotonic() + budget_s
-    while True:
-        try:
-            next(steps)
-        except StopIteration:
-            return True
-        if time.monotonic() >= t_end:
-            return False
+    return _advance(steps, budget_s)[0]
 
 
 def step_result(steps, budget_s=STEP_BUDGET_S):
     """As step(), for a generator with a result: its return value once it has ended, else None."""
+    ended, value = _advance(steps, budget_s)
+    return value if ended else None
+
+
+def _advance(steps, budget_s):
+    """(ended, return value): steps go on while the next one, were it as long as the last, would end
+    within budget_s (a step as long as a redraw then runs alone in its tick)."""
     import time
     t_end = time.monotonic() + budget_s
     while True:
+        t0 = time.monotonic()
         try:
             next(steps)
         except StopIteration as stop:
-            return stop.value
-        if time.monotonic() >= t_end:
-            return None
+            return True, stop.value
+        now = time.monotonic()
+        if now + (now - t0) > t_end:
+            return False, None
 
 
 def clear_presampled():

@@ -245,3 +245,48 @@ def test_a_target_at_another_scale_or_place_is_retargeted_not_warned(analysed, c
     else:
         assert abs(t.retarget_scale - 1.0) < 0.05 and abs(t.retarget_offset[2] + 1000.0) < 50.0, \
             (t.retarget_scale, tuple(t.retarget_offset))
+
+
+def test_the_job_process_gives_way_to_blenders_interface(idle):
+    """The panel's job process (its own session) runs at the idle policy in a scheduling group of the
+    lowest share, so Blender's redraws take the cores first; cancelled, it has the normal ones back."""
+    import subprocess
+    import sys
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], start_new_session=True)
+    group = "/proc/%d/autogroup" % child.pid
+    try:
+        if not os.path.exists(group):
+            pytest.skip("this kernel has no per-session scheduling groups (autogroup)")
+        idle.child_priority(child.pid)
+        assert os.sched_getscheduler(child.pid) == os.SCHED_IDLE
+        with open(group) as f:
+            assert f.read().split()[-1] == "19"
+        idle.normal_priority(child.pid)
+        assert os.sched_getscheduler(child.pid) == os.SCHED_OTHER
+        with open(group) as f:
+            assert f.read().split()[-1] == "0"
+    finally:
+        child.kill()
+        child.wait()
+
+
+def test_a_runs_progress_refreshes_one_place_per_timer_tick(monkeypatch):
+    """Sidebar, status bar and cursor show the progress; after a change each is refreshed on its own tick
+    (one redraw per tick: together they held the interface about 1.5 times as long), none twice, and
+    nothing while the progress stays the same."""
+    from toonsynth.blender import operators, panel
+    calls = []
+    monkeypatch.setattr(operators, "_redraw", lambda context: calls.append("sidebar"))
+    monkeypatch.setattr(panel, "redraw_status_bar", lambda window: calls.append("status bar"))
+    fake = type("Ctx", (), {"window": object(), "window_manager": type("WM", (), {
+        "progress_update": staticmethod(lambda v: calls.append("cursor %d" % v))})()})()
+    stale, turn, per_tick = set(operators._PROGRESS_SHOWN_IN), 0, []
+    for _ in range(5):
+        before = len(calls)
+        turn = operators._refresh_one(fake, stale, turn, 40)
+        per_tick.append(calls[before:])
+    assert per_tick == [["sidebar"], ["status bar"], ["cursor 40"], [], []]
+    stale.update(("sidebar", "cursor"))  # the next change, the status bar's text unchanged
+    for _ in range(3):
+        turn = operators._refresh_one(fake, stale, turn, 41)
+    assert calls[3:] == ["sidebar", "cursor 41"] and not stale

@@ -302,6 +302,34 @@ def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_
     assert ts.sampling.sample_bones(arm, fps=24.0) is not stepped
 
 
+def test_a_step_as_long_as_a_redraw_runs_alone_in_its_timer_tick(ts, monkeypatch):
+    """sampling.step_result runs steps while the next one, were it as long as the last, would end within
+    the budget: short steps are batched, and a step after a long one waits for the next tick (so one tick
+    never holds the interface for two long steps). A fake clock: each step advances it by its length."""
+    import time as time_module
+    clock = {"t": 0.0}
+    monkeypatch.setattr(time_module, "monotonic", lambda: clock["t"])
+    lengths = [0.020, 0.050, 0.005, 0.005, 0.005]
+    ran = []
+
+    def steps():
+        for k, dt in enumerate(lengths):
+            clock["t"] += dt
+            ran.append(k)
+            yield
+        return "job"
+
+    gen, per_tick = steps(), []
+    while True:
+        before = len(ran)
+        result = ts.sampling.step_result(gen, budget_s=0.03)
+        per_tick.append(ran[before:])
+        if result is not None:
+            break
+    assert result == "job"
+    assert per_tick == [[0], [1], [2, 3, 4]]
+
+
 def _posed_rig(scene):
     """An armature whose action uses every rotation mode and the bone options Blender's posing honours
     (connected, no inherited rotation, no inherited scale, no local location), with unkeyed channels left
