@@ -39,8 +39,15 @@ class BENCH_OT_neutral(bpy.types.Operator):
     bl_idname = "bench.neutral"
     bl_label = "Neutral modal"
 
+    as_running = False  # the panel drawn as during a job (a job reserved, never started): its redraws' cost
+
     def invoke(self, context, event):
         self.t0 = time.monotonic()
+        self.job = None
+        if BENCH_OT_neutral.as_running:
+            from toonsynth.blender import background
+            self.job = background.reserve("Synthesis")
+            background.STATE.status = "Synthesis: run: frame 3 of 32"
         self.timer = context.window_manager.event_timer_add(0.1, window=context.window)
         context.window_manager.modal_handler_add(self)
         return {"RUNNING_MODAL"}
@@ -53,6 +60,9 @@ class BENCH_OT_neutral(bpy.types.Operator):
         if time.monotonic() - self.t0 < NEUTRAL_S:
             return {"RUNNING_MODAL"}
         context.window_manager.event_timer_remove(self.timer)
+        if self.job is not None:
+            from toonsynth.blender import background
+            background.finish(self.job)
         RESULT["neutral_done"] = True
         return {"FINISHED"}
 
@@ -226,7 +236,11 @@ def drive(work):
         bpy.context.preferences.addons["toonsynth"].preferences.workers = int(os.environ["BENCH_UI_WORKERS"])
     bpy.app.timers.register(probe, first_interval=PROBE_S, persistent=True)
     open_sidebar_tab()
-    neutral = lambda: (RESULT.pop("neutral_done", None), _invoke(bpy.ops.bench.neutral))
+
+    def neutral(as_running=False):
+        RESULT.pop("neutral_done", None)
+        BENCH_OT_neutral.as_running = as_running
+        _invoke(bpy.ops.bench.neutral)
     # The 3D Viewport redraws itself several times after the window opens and the sidebar changes its size
     # (the viewport's anti-aliasing passes: under software GL each one holds the UI thread for most of a
     # second): measuring starts when it has not redrawn for SETTLED_S.
@@ -236,6 +250,7 @@ def drive(work):
     steps = iter([
         ("warm-up (not counted)", neutral, lambda: RESULT.get("neutral_done") and settled()),
         ("neutral modal operator", neutral, lambda: RESULT.get("neutral_done")),
+        ("neutral, panel as running", lambda: neutral(as_running=True), lambda: RESULT.get("neutral_done")),
         ("analyze", lambda: (shutil.rmtree(os.path.join(_out(), "cache", "style_puppet"), ignore_errors=True),
                              _invoke(bpy.ops.toonsynth.analyze)), lambda: not _running()),
         ("synthesize", lambda: _invoke(bpy.ops.toonsynth.synthesize), lambda: not _running()),
@@ -287,6 +302,10 @@ def drive(work):
         print("bench_ui: %-28s %.3f s (Blender delivering the Esc %.3f s, the job stopping %.3f s; %s)"
               % ("Esc -> job stopped", now - RESULT["esc"], seen - RESULT["esc"], now - seen,
                  bpy.context.scene.toonsynth.status), flush=True)
+        for name in ("analyze", "synthesize"):
+            print("bench_ui: %-28s %.2fx / %.2fx the neutral operator's longest gap (before / after)"
+                  % (name, RESULT[name] / RESULT["neutral modal operator"],
+                     RESULT[name] / RESULT["neutral modal operator again"]), flush=True)
         n = len(os.listdir(os.path.join(_out(), "out", "run")))
         print("bench_ui: cores %d, frames at once (preference) %s, files in the run folder %d"
               % (os.cpu_count(), bpy.context.preferences.addons["toonsynth"].preferences.workers, n), flush=True)
