@@ -54,7 +54,8 @@ def spawn(module, args, cwd=None, stdin=None):
     stdin, bytes, is written to the child's standard input. Its stderr is a pipe for follow()."""
     folder, package = _package()
     # A session of its own: Linux's scheduler (autogroups) then shares the CPU between Blender's session and
-    # the job's as wholes, instead of the job's threads taking the share of Blender's interface thread.
+    # the job's as wholes, instead of the job's threads taking the share of Blender's interface thread (the
+    # panel then gives the job's group the lowest share: on_start).
     proc = subprocess.Popen([interpreter(), "-c", _BOOTSTRAP, folder, package, module] + list(args),
                             stdin=subprocess.DEVNULL if stdin is None else subprocess.PIPE,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=cwd, start_new_session=True)
