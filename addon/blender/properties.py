@@ -183,7 +183,7 @@ class ToonSynthSettings(bpy.types.PropertyGroup):
 
     # Camera and output.
     camera_mode: EnumProperty(name="Camera", items=[
-        ("AUTO", "Automatic Side View", "A side view framing the source and every target together"),
+        ("AUTO", "Side View", "Automatic: a side view framing the source and every target together"),
         ("SCENE", "Scene Camera", "Look through the scene's active camera"),
     ], default=job_field("camera").default.upper(),
         description="How the motions are seen: the drawing guides and the painted frames must use the same view")
