@@ -600,14 +600,20 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   }
   auto frame_view = [&](int f) { return hid.empty() ? alpha_view(fa, rf, f) : seen_alpha_view(fa, hid, rf, f); };
   const Shape st = shape_of(ta, rt), sf = shape_of(fa, rf);
-  // A cut layer's alpha cannot say how long the layer is (its end may lie under the front): it is
-  // fitted as a similarity at the whole figure's scale (its template views are drawn at that scale and
-  // fitted rigidly), not at its own joints' (two noisy joints on a short bone made an upper arm 0.7 x
-  // its length, and the stretch bound then kept it short).
-  const double view_scale = hid.empty() ? 1.0 : figure_scale;
-  const AlphaView tc = alpha_view(ta, rt, coarse, view_scale), fc = frame_view(coarse);
-  const AlphaView tf = alpha_view(ta, rt, fine, view_scale), ff = frame_view(fine);
-  if (tf.img.rows < 8 || tf.img.cols < 8 || ff.img.rows < 8 || ff.img.cols < 8) return false;
+  // A cut layer's alpha may not say how long the layer is (its end may lie under the front): it is
+  // fitted as a similarity at a few scales (its template views drawn at that scale, fitted rigidly),
+  // the whole figure's first, not at its own joints' alone (two noisy joints on a short bone made an
+  // upper arm 0.7 x its length, and the stretch bound then kept it short).
+  const AlphaView fc = frame_view(coarse), ff = frame_view(fine);
+  if (ff.img.rows < 8 || ff.img.cols < 8) return false;
+  // The scales a cut layer is tried at (rigid fits, below): the figure's first, then its own joints'
+  // (within 20 % of the figure's) and the figure's +-10 % (a part painted longer or shorter whose seen
+  // outline shows it); the best seen correlation wins, ties going to the figure's.
+  std::vector<double> scales = {hid.empty() ? 1.0 : figure_scale};
+  if (!hid.empty()) {
+    const double own = std::sqrt(std::abs(skeleton.a.determinant()));
+    scales.insert(scales.end(), {std::clamp(own, figure_scale / 1.2, figure_scale * 1.2), figure_scale * 1.1, figure_scale / 1.1});
+  }
 
   // Starts: the skeleton's; the same moved so the centroids meet; and turned so the principal axes
   // agree too (the turn nearest the skeleton's, as an axis has two directions).
@@ -645,17 +651,27 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   auto turn_of = [](const Eigen::Matrix2d& a) { return std::atan2(a(1, 0) - a(0, 1), a(0, 0) + a(1, 1)); };
   const double start_turn = turn_of(start.a);
   Affine best = start;
-  double best_rho = -2;
-  for (const Affine& s0 : starts) {
-    Affine p = s0;
-    double rho;
-    if (!ecc(tc, fc, p, rho, 30, motion)) continue;
-    // ECC's masked correlation is over the template pixels that land on seen frame pixels, a support
-    // that differs from fit to fit: a cut layer's fits are compared on the frame's seen pixels instead.
-    if (!hid.empty()) rho = view_correlation(p, tc, fc);
-    if (rho > best_rho && std::abs(wrap_angle(turn_of(p.a) - start_turn)) < 1.5707963267948966) best_rho = rho, best = p;
+  double best_rho = -2, view_scale = scales[0];
+  for (double sc : scales) {
+    const AlphaView tc = alpha_view(ta, rt, coarse, sc);
+    for (Affine p : starts) {
+      if (!hid.empty()) {  // the start at this scale, the template centroid where it lands
+        const Eigen::Vector2d lands = p.a * st.centroid + p.t;
+        p.a *= sc / std::sqrt(std::abs(p.a.determinant()));
+        p.t = lands - p.a * st.centroid;
+      }
+      double rho;
+      if (!ecc(tc, fc, p, rho, 30, motion)) continue;
+      // ECC's masked correlation is over the template pixels that land on seen frame pixels, a support
+      // that differs from fit to fit: a cut layer's fits are compared on the frame's seen pixels instead.
+      if (!hid.empty()) rho = view_correlation(p, tc, fc);
+      if (rho > best_rho && std::abs(wrap_angle(turn_of(p.a) - start_turn)) < 1.5707963267948966)
+        best_rho = rho, best = p, view_scale = sc;
+    }
   }
   if (best_rho <= -2) return false;
+  const AlphaView tf = alpha_view(ta, rt, fine, view_scale);
+  if (tf.img.rows < 8 || tf.img.cols < 8) return false;
   double rho;
   // Refined in two steps (half the fine resolution first): the full-resolution pass then starts close.
   const int mid = std::max(1, side / 96);
