@@ -348,7 +348,9 @@ TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
   const double start_epe = layer_epe(c, s, 0), back_epe = layer_epe(c, r, 0), front_epe = layer_epe(c, r, 1);
   std::cout << "[ cut layer ] EPE back (cut): start " << start_epe << " px, registered " << back_epe << " px; front "
             << front_epe << " px\n";
-  EXPECT_LT(start_epe, 0.1);  // 0.03 px (rigid truth); the unweighted ECC view 0.18, an affine fit 0.65
-  EXPECT_LT(back_epe, 0.15);  // 0.06 px (0.04 painted whole); the front's soft edge read as an outline: 0.28
+  // 0.004 px (the truth is rigid); with the frame's alpha blurred over its cut pixels 0.04, an affine fit 0.14
+  EXPECT_LT(start_epe, 0.02);
+  // 0.03 px; with the front's soft edge read as the layer's outline 0.16, a fixed cost for hidden samples 11 px
+  EXPECT_LT(back_epe, 0.15);
   EXPECT_LT(front_epe, 0.5);
 }
