@@ -196,6 +196,21 @@ def fields(schema=None, where=""):
             yield name, f
 
 
+def native_settings(job, struct):
+    """{field: value} of the compiled struct `struct` ("SynthesisParams") from a parsed job: every job key
+    the schema links to one of its fields (Field native=), under the struct's field name. The one list of
+    what a job hands a native struct: job-only keys (synthesis.frame, max_voted_frames) never reach it,
+    and a key linked in the schema always does."""
+    out = {}
+    for dotted, f in fields():
+        if f.native is not None and f.native[0] == struct:
+            value = job
+            for part in dotted.split("."):
+                value = value[part]
+            out[f.native[1]] = value
+    return out
+
+
 IMAGE_FORMATS = {".png": (8, 16), ".tif": (8, 16), ".tiff": (8, 16), ".exr": (16, 32)}
 
 

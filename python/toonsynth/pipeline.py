@@ -27,6 +27,7 @@ from . import _native, analysis, frame_files, job_motions, outputs, transfer
 from .atomic_file import write_atomic
 from .cpus import worker_count
 from .drawing_guides import render_guide
+from .job import native_settings
 
 
 class PipelineError(ValueError):
@@ -49,8 +50,8 @@ def _prepare_motions(job):
 
 def analyze(job, force=False, frames=None, progress=None, cancel=None):
     """Build or reuse the style-aware puppet of the job; returns the analysis cache folder."""
-    return _analyze(job, _prepare_motions(job), analysis.Analyzer(job["puppet"], registration=job["registration"]),
-                    force=force, frames=frames, progress=progress, cancel=cancel)
+    return _analyze(job, _prepare_motions(job), job_analyzer(job), force=force, frames=frames, progress=progress,
+                    cancel=cancel)
 
 
 def _analyze(job, skels, analyzer, force=False, frames=None, progress=None, cancel=None):
@@ -59,6 +60,11 @@ def _analyze(job, skels, analyzer, force=False, frames=None, progress=None, canc
     return analysis.analyze(job["puppet"], job["exemplar"], skels["source"].joints, cache,
                             workers=job["workers"], force=force, only_frames=only, analyzer=analyzer,
                             progress=progress, cancel=cancel)
+
+
+def job_analyzer(job):
+    """The job's template puppet prepared for analysis with the job's registration settings."""
+    return analysis.Analyzer(job["puppet"], registration=native_settings(job, "RegistrationParams"))
 
 
 def frame_seed(seed, target_name, frame):
@@ -70,7 +76,7 @@ def frame_seed(seed, target_name, frame):
 def target_renderer(job, analyzer, style, painted):
     """The job's TargetRenderer: its G_app smoothing, and its synthesis settings and guide weights as the
     native SynthesisParams every frame starts from (each frame then gets its own seed, frame_seed)."""
-    synthesis = _native.SynthesisParams(**{k: v for k, v in job["synthesis"].items() if k not in ("max_voted_frames", "frame")})
+    synthesis = _native.SynthesisParams(**native_settings(job, "SynthesisParams"))
     synthesis.guide_weights = [job["guide_weights"]["seg"], job["guide_weights"]["app"]]
     return transfer.TargetRenderer(analyzer, style, painted, sigma_space=job["smoothing"]["sigma_space"],
                                    synthesis=synthesis, max_voted=job["synthesis"]["max_voted_frames"] or None,
@@ -84,7 +90,7 @@ class _Session:
     def __init__(self, job, cancel=None):
         self.job = job
         self.skels = _prepare_motions(job)
-        analyzer = analysis.Analyzer(job["puppet"], registration=job["registration"])
+        analyzer = job_analyzer(job)
         self.cache = _analyze(job, self.skels, analyzer, cancel=cancel)
         self.style = analysis.StylePuppet(self.cache, analyzer)
         painted = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(self.skels["source"].joints))
@@ -135,8 +141,7 @@ def stylized_motion(job, renderer, source, target_name, target_joints, ground_tr
     """renderer.stylize_motion of one target -> (stylized T_p, votes), reused from the cache when its
     inputs are unchanged (the key covers every argument, S_o, the analysed S_p and the native module),
     else computed and kept."""
-    params = {"window_radius": job["N"], "foot_contacts": job["foot_contacts"],
-              "cyclic_source": job["cyclic_source"], "split_body": job["split_body"]}
+    params = dict(native_settings(job, "SearchOptions"), **native_settings(job, "StyleTransferOptions"))
     arrays = [np.asarray(a, np.float64) for a in (source, renderer.style.frames, renderer.style.stylized_joints,
                                                   target_joints)]
     if ground_travel is not None:

@@ -4,6 +4,7 @@ job reference documents the schema's defaults. The panel's side is tests/blender
 import os
 import re
 
+import numpy as np
 import pytest
 
 from toonsynth import _native, job, motion_style as motion
@@ -88,3 +89,89 @@ def test_the_job_reference_documents_every_key_with_its_default():
             continue
         text = rows[key].strip("`\"")
         assert text == _as_doc(f.default), "%s: docs say %s, the schema %r" % (key, rows[key], f.default)
+
+
+def _job(**sections):
+    """A parsed job with the given sections (the paths are never opened)."""
+    return job.parse_job(dict({"source": {"bvh": "walk.bvh"}, "exemplar": "exemplar", "puppet": "puppet"},
+                              **sections))
+
+
+def _non_default(f):
+    """A value of the key's type other than its default, within its range."""
+    if isinstance(f.default, bool):
+        return not f.default
+    if f.choices is not None:
+        return next(c for c in f.choices if c != f.default)
+    return f.default + 2  # odd stays odd (patch_size); every linked range has room above the default
+
+
+def _set(data, dotted, value):
+    *parents, leaf = dotted.split(".")
+    for part in parents:
+        data = data.setdefault(part, {})
+    data[leaf] = value
+
+
+def test_a_job_only_synthesis_key_never_reaches_the_native_synthesis_params(monkeypatch):
+    # A key the schema does not link to SynthesisParams (added here, as a later job-only setting would be)
+    # loads, and the renderer's native params are built without it (an unknown keyword raises there).
+    monkeypatch.setitem(job.field("synthesis").schema, "job_only", job.Field(int, 3))
+    from toonsynth import pipeline
+    built = {}
+    monkeypatch.setattr(pipeline.transfer, "TargetRenderer", lambda *a, **kw: built.update(kw))
+    pipeline.target_renderer(_job(synthesis={"job_only": 9, "frame": "target", "max_voted_frames": 2}),
+                             None, None, None)
+    assert isinstance(built["synthesis"], _native.SynthesisParams)
+    assert (built["frame_synthesis"], built["max_voted"]) == ("target", 2)
+
+
+@pytest.mark.parametrize("struct", sorted({f.native[0] for _, f in LINKED}))
+def test_every_key_linked_to_a_native_struct_reaches_it(struct):
+    # Each linked key set to a value other than its default arrives under its struct field's name, and
+    # nothing else does: the links in the schema are the list (checked against the struct itself).
+    linked = [(k, f) for k, f in LINKED if f.native[0] == struct]
+    data = {}
+    for key, f in linked:
+        _set(data, key, _non_default(f))
+    got = job.native_settings(_job(**data), struct)
+    assert got == {f.native[1]: _non_default(f) for _, f in linked}
+    params = getattr(_native, struct)()
+    for name, value in got.items():
+        setattr(params, name, value)
+        assert getattr(params, name) == value
+
+
+def test_the_pipeline_hands_each_native_stage_its_linked_keys_and_no_job_only_key(monkeypatch, tmp_path):
+    # The pipeline's own constructions: SynthesisParams, the Analyzer's RegistrationParams and the motion
+    # stage's search/transfer settings carry every linked key's job value, under the struct's names, and
+    # nothing of a job-only key added to the registration section or the top level.
+    from toonsynth import analysis, pipeline
+    monkeypatch.setitem(job.field("registration").schema, "job_only", job.Field(int, 3))
+    monkeypatch.setitem(job._SCHEMA, "job_only", job.Field(bool, False))
+    data = {"cache": str(tmp_path), "job_only": True, "registration": {"job_only": 9}}
+    for key, f in LINKED:
+        _set(data, key, _non_default(f))
+    parsed = _job(**data)
+    want = {}
+    for key, f in LINKED:
+        want.setdefault(f.native[0], {})[f.native[1]] = _non_default(f)
+
+    built = {}
+    monkeypatch.setattr(pipeline.transfer, "TargetRenderer", lambda *a, **kw: built.update(kw))
+    pipeline.target_renderer(parsed, None, None, None)
+    for name, value in want["SynthesisParams"].items():
+        assert getattr(built["synthesis"], name) == value, name
+
+    monkeypatch.setattr(analysis, "Analyzer", lambda puppet, **kw: kw)
+    assert pipeline.job_analyzer(parsed)["registration"] == want["RegistrationParams"]
+
+    class Renderer:  # the motion stage's inputs, and what it was asked with
+        class style:
+            frames, stylized_joints = np.arange(3), np.zeros((3, 2, 2))
+
+        def stylize_motion(self, source, target, ground_travel=None, **settings):
+            built["motion"] = settings
+            return np.zeros((2, 2, 2)), {"body": (np.zeros((2, 1), np.int32), np.ones((2, 1)))}
+    pipeline.stylized_motion(parsed, Renderer(), np.zeros((3, 2, 2)), "t", np.zeros((2, 2, 2)))
+    assert built["motion"] == dict(want["SearchOptions"], **want["StyleTransferOptions"])

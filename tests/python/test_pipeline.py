@@ -135,7 +135,7 @@ def test_exemplar_composite_is_the_demos_own_composite_in_depth_order(demo_job):
     from toonsynth import analysis, transfer
     root = os.path.dirname(demo_job)
     job = load_job(demo_job)
-    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    an = pipeline.job_analyzer(job)
     style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
     painted = analysis.exemplar_frames(job["exemplar"], an.layer_names, 12)
     r = transfer.TargetRenderer(an, style, painted)
@@ -339,7 +339,7 @@ def _demo_renderer(demo_job):
     with open(os.path.join(root, "data", "manifest.json")) as f:
         manifest = json.load(f)
     job = load_job(demo_job)
-    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    an = pipeline.job_analyzer(job)
     style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
     painted = analysis.exemplar_frames(job["exemplar"], an.layer_names, 12)
     return root, manifest, style, pipeline.target_renderer(job, an, style, painted)
@@ -470,7 +470,7 @@ def test_layer_weights_blend_each_layer_from_its_own_vote(demo_job):
     """target_guides' layer_weights (split body): the layers given other weights change, the others not."""
     from toonsynth import analysis, transfer
     job = load_job(demo_job)
-    an = analysis.Analyzer(job["puppet"], registration=job["registration"])
+    an = pipeline.job_analyzer(job)
     style = analysis.StylePuppet(os.path.join(job["cache"], "style_puppet"), an)
     r = transfer.TargetRenderer(an, style, analysis.exemplar_frames(job["exemplar"], an.layer_names, 12))
     voted, joints = [(2, 1.0), (7, 0.0)], style.stylized_joints[2]
