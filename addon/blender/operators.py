@@ -55,12 +55,6 @@ def prepare_synthesis(context):
     return job, work
 
 
-def synthesis_result(summary):
-    """(frames per target, frames rendered now, {target: (empty frames, frames)}) of a synthesis summary."""
-    return (summary["written"], summary["rendered"],
-            {name: tuple(counts) for name, counts in summary["empty"].items()})
-
-
 def guides_drift(out, skel):
     """A warning when the source skeleton no longer matches the one the drawing guides in `out` show
     (the exemplar was painted over those): None when it matches or no guides were exported there."""
@@ -487,8 +481,9 @@ class TOONSYNTH_OT_synthesize(_PipelineOperator, bpy.types.Operator):
     verb, child_verb = "Synthesis", "synthesize"
     prepare = staticmethod(prepare_synthesis)
 
+    # summary: job_process.synthesis_summary's, from the child's result line or this process.
     def done(self, context, job, summary):
-        written, rendered, _ = synthesis_result(summary)
+        written, rendered = summary["written"], summary["rendered"]
         n = sum(len(p) for p in written.values())
         kept = "" if rendered == n else " (%d rendered, %d unchanged kept)" % (rendered, n - rendered)
         return "Synthesized %d frames of %s into %s%s" % (n, ", ".join(written), os.path.dirname(
@@ -496,7 +491,7 @@ class TOONSYNTH_OT_synthesize(_PipelineOperator, bpy.types.Operator):
 
     def result_warnings(self, job, summary):
         return ["Target '%s': %d of %d frames are empty (nothing of the character in the frame)" % (name, n, total)
-                for name, (n, total) in sorted(synthesis_result(summary)[2].items())]
+                for name, (n, total) in sorted(summary["empty"].items())]
 
 
 class TOONSYNTH_OT_cancel(bpy.types.Operator):

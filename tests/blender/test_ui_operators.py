@@ -154,6 +154,23 @@ def test_create_puppet_analyze_synthesize_and_preview(analysed):
     assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 2)
 
 
+def test_synthesize_reports_the_summary_frames_kept_and_each_targets_empty_frames(addon):
+    """Synthesize's status line and warnings from a synthesis summary as the child process hands it back
+    (JSON: lists, not tuples): the frames written and kept, and one line per target with empty frames."""
+    from toonsynth.blender.operators import TOONSYNTH_OT_synthesize as synthesize
+    summary = json.loads(json.dumps({"written": {"walk": ["/o/out/walk/0001.png", "/o/out/walk/0002.png"],
+                                                 "run": ["/o/out/run/0001.png"]},
+                                     "rendered": 1, "empty": {"walk": [1, 2], "run": [1, 1]}}))
+    assert synthesize.done(None, None, None, summary) == \
+        "Synthesized 3 frames of walk, run into /o/out (1 rendered, 2 unchanged kept)"
+    assert synthesize.result_warnings(None, None, summary) == [
+        "Target 'run': 1 of 1 frames are empty (nothing of the character in the frame)",
+        "Target 'walk': 1 of 2 frames are empty (nothing of the character in the frame)"]
+    summary.update(rendered=3, empty={})
+    assert synthesize.done(None, None, None, summary) == "Synthesized 3 frames of walk, run into /o/out"
+    assert synthesize.result_warnings(None, None, summary) == []
+
+
 def test_cancel_during_synthesis_stops_leaving_only_complete_frames_and_resume_completes(analysed):
     from toonsynth.blender import background, operators
     from toonsynth import _native, job_motions, transfer
