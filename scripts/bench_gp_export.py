@@ -61,15 +61,18 @@ def cpu():  # this process and its finished children (the rasterizing processes)
 
 
 workers = int(os.environ.get("BENCH_GP_WORKERS", "0"))  # rasterizing processes (0 = one per core)
+changes = []  # scene frame changes while the strokes are read (each one redraws the viewport in the UI)
+bpy.app.handlers.frame_change_pre.append(lambda scene, *_: changes.append(scene.frame_current))
 t0, c0 = time.monotonic(), cpu()
 data, warnings = painting.collect_painting(bpy.context, obj, names, P, frames)
 t1 = time.monotonic()
+bpy.app.handlers.frame_change_pre.clear()
 written = painting.write_exemplar(data, names, os.path.join(work, "exemplar"), size, size, workers=workers)
 t2, c2 = time.monotonic(), cpu()
 n_png = sum(1 for d in os.listdir(os.path.join(work, "exemplar")) if d.isdigit()
             for _ in os.listdir(os.path.join(work, "exemplar", d)))
-print("bench gp export: %d frames x %d layers at %d²: %d PNGs, read strokes %.2f s, rasterize + write %.2f s, "
-      "total %.2f s wall, %.2f s CPU (%d CPUs, %s rasterizing processes, load average %.1f)"
-      % (frames, layers, size, n_png, t1 - t0, t2 - t1, t2 - t0, c2 - c0, os.cpu_count(), workers or "one per core",
-         os.getloadavg()[0]),
+print("bench gp export: %d frames x %d layers at %d²: %d PNGs, read strokes %.2f s (%d frame changes), "
+      "rasterize + write %.2f s, total %.2f s wall, %.2f s CPU (%d CPUs, %s rasterizing processes, load average %.1f)"
+      % (frames, layers, size, n_png, t1 - t0, len(changes), t2 - t1, t2 - t0, c2 - c0, os.cpu_count(),
+         workers or "one per core", os.getloadavg()[0]),
       flush=True)

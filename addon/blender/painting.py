@@ -7,7 +7,8 @@ background image sequence, the timeline on the source frames (timeline frame f =
 guide_000f.png) and onion skinning on.
 
 Export reads every stroke of every layer at every keyed frame on the main thread (points, pressure,
-strength, vertex colours, materials, layer opacity and tint, after the object's modifiers), projects them
+strength, vertex colours, materials, layer opacity and tint, after the object's modifiers: as stored when
+nothing changes what is shown, else through Blender's evaluation at each keyed frame), projects them
 through the source skeleton's own projection and hands plain arrays to a worker thread, which has
 child processes (one per core) rasterize each layer alone (stroke_raster) into
 exemplar/NNNN/<layer>.png: full frame, straight alpha, the output size. Blender's renderer is not used, so the user's render settings are never touched
@@ -102,10 +103,9 @@ def gp_keyed_frames(obj):
     return sorted({f.frame_number for layer in obj.data.layers for f in layer.frames})
 
 
-def _layer_strokes(obj, layer, matrix, warnings):
-    """The strokes of the layer's frame shown at the current scene frame: (world points (N, 3), world
+def _layer_strokes(obj, layer, frame, matrix, warnings):
+    """The strokes of the layer's GP frame `frame` (None: nothing shown): (world points (N, 3), world
     radii (N,), line RGBA (N, 4) linear or None, fill RGBA (4,) linear or None, dots)."""
-    frame = layer.active_frame
     if frame is None:
         return []
     gpd = obj.data
@@ -159,6 +159,38 @@ def _unsupported_style(mat, part, style, image):
             "GRADIENT": "gradient", "PATTERN": "pattern"}.get(style, style.lower())
     return ("material '%s': its %s %s is not reproduced: exported as solid %s in the %s's Base Color (only Solid "
             "strokes and fills are drawn as they look)" % (mat.name, what, part, part, part))
+
+
+def _animated(idb):
+    ad = idb.animation_data if idb is not None else None
+    return ad is not None and (ad.action is not None or len(ad.drivers) or len(ad.nla_tracks))
+
+
+def shown_as_stored(obj):
+    """True when what the GP object shows at a frame is the strokes stored in each layer's keyframe at or
+    before it, placed by the object's matrix: no modifiers (time offset, build, noise...), no parent or
+    constraints, no animation, drivers or NLA on the object, its data (layer opacity, tint, transforms) or
+    its materials, and no layer parented, transformed or locked to its current frame. Its keyed frames
+    are then read from layer.frames without changing the scene frame; else from Blender's evaluation at
+    each (scene.frame_set), as sampling.py does for armatures not posed by their action alone."""
+    if len(obj.grease_pencil_modifiers) or obj.parent is not None or len(obj.constraints):
+        return False
+    if _animated(obj) or _animated(obj.data) or any(_animated(slot.material) for slot in obj.material_slots):
+        return False
+    return all(layer.parent is None and not layer.lock_frame and tuple(layer.location) == (0.0, 0.0, 0.0)
+               and tuple(layer.rotation) == (0.0, 0.0, 0.0) and tuple(layer.scale) == (1.0, 1.0, 1.0)
+               for layer in obj.data.layers)
+
+
+def _shown_frame(layer, f):
+    """The layer's keyframe shown at timeline frame f: its last at or before f (None before its first, as
+    Blender shows nothing there). Looked up at each read: the modal export yields to the interface between
+    frames, and a keyframe deleted meanwhile must not be read."""
+    shown = None
+    for fr in layer.frames:
+        if fr.frame_number <= f and (shown is None or fr.frame_number > shown.frame_number):
+            shown = fr
+    return shown
 
 
 def unsupported_look(obj):
@@ -349,8 +381,8 @@ def _pixel_strokes(items, P, look):
 
 def collect_painting(context, obj, layer_names, projection, n_frames):
     """Main thread: every keyed frame's strokes per layer in pixels: {exemplar frame: {layer: [Stroke]}},
-    plus warnings. The scene frame is stepped through the keyed frames (modifiers, animated object) and
-    restored."""
+    plus warnings. Read as stored where that is what the object shows (shown_as_stored), else the scene
+    frame is stepped through the keyed frames (modifiers, animation) and restored."""
     return sampling.drain(collect_painting_steps(context, obj, layer_names, projection, n_frames))
 
 
@@ -369,16 +401,27 @@ def collect_painting_steps(context, obj, layer_names, projection, n_frames):
     if outside:
         raise panel_job.PanelError("Grease Pencil: keyframe at frame %d is outside the source frames 1-%d "
                                    "(timeline frame f is source frame f - 1)" % (outside[0], n_frames))
+    warnings, frames = set(), {}
+
+    def read(gp, f, shown):  # gp: the object (as stored) or its evaluated copy; shown(layer name): its GP frame
+        frames[f - 1] = {}
+        for name in layer_names:
+            layer = gp.data.layers[name]
+            items = _layer_strokes(gp, layer, shown(name), gp.matrix_world, warnings)
+            frames[f - 1][name] = _pixel_strokes(items, projection, _layer_look(layer))
+    if shown_as_stored(obj):
+        # Nothing to evaluate: no frame change, so no depsgraph update and no viewport redraw per keyed frame.
+        for f in keyed:
+            read(obj, f, lambda name: _shown_frame(obj.data.layers[name], f))
+            yield
+        return frames, sorted(warnings) + unsupported_look(obj)
     scene = context.scene
     current = scene.frame_current
-    warnings, frames = set(), {}
     try:
         for f in keyed:
             scene.frame_set(f)
             ev = obj.evaluated_get(context.evaluated_depsgraph_get())
-            frames[f - 1] = {name: _pixel_strokes(_layer_strokes(ev, ev.data.layers[name], ev.matrix_world, warnings),
-                                                  projection, _layer_look(ev.data.layers[name]))
-                             for name in layer_names}
+            read(ev, f, lambda name: ev.data.layers[name].active_frame)
             yield
     finally:
         scene.frame_set(current)

@@ -149,6 +149,101 @@ def test_strokes_drawn_in_grease_pencil_export_per_layer_where_the_camera_sees_t
     assert scene.frame_current == 1
 
 
+def _blob(obj, scene, centre, radius=8.0):
+    """World points of a 12-point closed outline around output pixel `centre`."""
+    return [_plane_point(obj, np.asarray(centre) + radius * np.array([np.cos(a), np.sin(a)]), scene)
+            for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)]
+
+
+def _export_pngs(s, folder):
+    """Export Exemplar from Grease Pencil into `folder`: {relative path: PNG bytes}."""
+    s.exemplar_dir = str(folder)
+    assert bpy.ops.toonsynth.export_gp_exemplar() == {"FINISHED"}
+    return {os.path.relpath(os.path.join(d, f), folder): open(os.path.join(d, f), "rb").read()
+            for d, _, files in os.walk(folder) for f in files if f.endswith(".png")}
+
+
+class _FrameChanges:
+    """The scene frames set while inside (frame_change_pre)."""
+
+    def __enter__(self):
+        self.frames = []
+        bpy.app.handlers.frame_change_pre.append(self._seen)
+        return self
+
+    def _seen(self, scene, *_):
+        self.frames.append(scene.frame_current)
+
+    def __exit__(self, *exc):
+        bpy.app.handlers.frame_change_pre.remove(self._seen)
+
+
+def test_keyed_frames_read_as_stored_export_as_blenders_evaluation_does_without_changing_the_frame(
+        demo, tmp_path, monkeypatch):
+    """No modifiers or animation: the keyed frames are read from the layers' own frames, never changing the
+    scene frame, and give the same layer PNGs, byte for byte, as reading each keyed frame through Blender's
+    evaluation at that frame (forced here); a layer shows its last keyframe where it has none, and nothing
+    before its first (as Blender draws it)."""
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
+    s, scene, obj, names = _painting_scene(demo, "stored")
+    keys = {names[0]: (1, 4, 7), names[1]: (4, 10), names[2]: (2,)}
+    for l, (name, tfs) in enumerate(keys.items()):
+        for tf in tfs:
+            _stroke(obj.data.layers[name].frames.new(tf), obj, l, _blob(obj, scene, (20.0 + 8 * tf, 25.0 + 30 * l)),
+                    20, cyclic=True)
+    scene.frame_set(5)
+    assert painting.shown_as_stored(obj)
+    with _FrameChanges() as changes:
+        stored = _export_pngs(s, tmp_path / "stored")
+    assert changes.frames == [] and scene.frame_current == 5
+    monkeypatch.setattr(painting, "shown_as_stored", lambda obj: False)
+    with _FrameChanges() as changes:
+        evaluated = _export_pngs(s, tmp_path / "evaluated")
+    assert changes.frames == [1, 2, 4, 7, 10, 5] and scene.frame_current == 5  # stepped, then restored
+    assert sorted({os.path.dirname(p) for p in stored}) == ["0000", "0001", "0003", "0006", "0009"]
+    assert sorted(stored) == sorted(evaluated) and all(stored[p] == evaluated[p] for p in stored)
+
+    def alpha(tf, name):
+        return read_rgba(str(tmp_path / "stored" / ("%04d" % (tf - 1)) / (name + ".png")))[..., 3]
+    assert not alpha(1, names[2]).any() and alpha(2, names[2]).any()
+    assert all((alpha(tf, names[2]) == alpha(2, names[2])).all() for tf in (4, 7, 10))  # held
+    assert not alpha(2, names[1]).any() and (alpha(7, names[1]) == alpha(4, names[1])).all()
+    assert not (alpha(10, names[1]) == alpha(4, names[1])).all() and (alpha(10, names[0]) == alpha(7, names[0])).all()
+
+
+def test_a_grease_pencil_object_with_a_modifier_exports_what_the_modifier_shows(demo, tmp_path):
+    """An Offset modifier moves the strokes: the export reads each keyed frame through Blender's evaluation
+    (the scene frame restored after) and its layer is shifted by the offset as Blender's camera projects it."""
+    from mathutils import Vector
+    from toonsynth.blender import painting
+    from toonsynth.puppet_file import read_rgba
+    s, scene, obj, names = _painting_scene(demo, "modifier")
+    centre = (50.0, 60.0)
+    for tf in (1, 3):
+        _stroke(obj.data.layers[names[0]].frames.new(tf), obj, 0, _blob(obj, scene, centre, 10.0), 20, cyclic=True)
+    scene.frame_set(2)
+    plain = tmp_path / "plain"
+    _export_pngs(s, plain)
+    offset = 12.0 / (SIZE / scene.camera.data.ortho_scale)  # about 12 px along the object's x axis
+    obj.grease_pencil_modifiers.new("Shift", "GP_OFFSET").location = (offset, 0.0, 0.0)
+    assert not painting.shown_as_stored(obj)
+    with _FrameChanges() as changes:
+        _export_pngs(s, tmp_path / "shifted")
+    assert changes.frames and scene.frame_current == 2
+    at = Vector(_plane_point(obj, centre, scene))
+    want = _pixel(scene, scene.camera, at + obj.matrix_world.to_3x3() @ Vector((offset, 0, 0))) - \
+        _pixel(scene, scene.camera, at)
+    assert np.hypot(*want) > 10
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE]
+    for i in ("0000", "0002"):
+        moved = []
+        for folder in (plain, tmp_path / "shifted"):
+            a = read_rgba(str(folder / i / (names[0] + ".png")))[..., 3].astype(np.float64)
+            moved.append(np.array([(a * xs).sum(), (a * ys).sum()]) / a.sum())
+        np.testing.assert_allclose(moved[1] - moved[0], want, atol=0.25)
+
+
 def _paint_demo_frames_in_gp(obj, scene, data, names, frames):
     """The demo's painted exemplar layers redrawn as filled Grease Pencil strokes (their outer contours),
     with a fill material per layer of the layer's mean colour; returns {frame: {layer: alpha}}."""
