@@ -166,14 +166,17 @@ def _animated(idb):
     return ad is not None and (ad.action is not None or len(ad.drivers) or len(ad.nla_tracks))
 
 
-def shown_as_stored(obj):
+def shown_as_stored(obj, scene):
     """True when what the GP object shows at a frame is the strokes stored in each layer's keyframe at or
     before it, placed by the object's matrix: no modifiers (time offset, build, noise...), no parent or
     constraints, no animation, drivers or NLA on the object, its data (layer opacity, tint, transforms) or
-    its materials, and no layer parented, transformed or locked to its current frame. Its keyed frames
+    its materials, no layer parented, transformed or locked to its current frame, and no time remapping in
+    the scene (Blender shows frame f * new / old there). Its keyed frames
     are then read from layer.frames without changing the scene frame; else from Blender's evaluation at
     each (scene.frame_set), as sampling.py does for armatures not posed by their action alone."""
     if len(obj.grease_pencil_modifiers) or obj.parent is not None or len(obj.constraints):
+        return False
+    if scene.render.frame_map_old != scene.render.frame_map_new:
         return False
     if _animated(obj) or _animated(obj.data) or any(_animated(slot.material) for slot in obj.material_slots):
         return False
@@ -409,7 +412,7 @@ def collect_painting_steps(context, obj, layer_names, projection, n_frames):
             layer = gp.data.layers[name]
             items = _layer_strokes(gp, layer, shown(name), gp.matrix_world, warnings)
             frames[f - 1][name] = _pixel_strokes(items, projection, _layer_look(layer))
-    if shown_as_stored(obj):
+    if shown_as_stored(obj, context.scene):
         # Nothing to evaluate: no frame change, so no depsgraph update and no viewport redraw per keyed frame.
         for f in keyed:
             read(obj, f, lambda name: _shown_frame(obj.data.layers[name], f))

@@ -193,11 +193,11 @@ def test_keyed_frames_read_as_stored_export_as_blenders_evaluation_does_without_
             _stroke(obj.data.layers[name].frames.new(tf), obj, l, _blob(obj, scene, (20.0 + 8 * tf, 25.0 + 30 * l)),
                     20, cyclic=True)
     scene.frame_set(5)
-    assert painting.shown_as_stored(obj)
+    assert painting.shown_as_stored(obj, scene)
     with _FrameChanges() as changes:
         stored = _export_pngs(s, tmp_path / "stored")
     assert changes.frames == [] and scene.frame_current == 5
-    monkeypatch.setattr(painting, "shown_as_stored", lambda obj: False)
+    monkeypatch.setattr(painting, "shown_as_stored", lambda obj, scene: False)
     with _FrameChanges() as changes:
         evaluated = _export_pngs(s, tmp_path / "evaluated")
     assert changes.frames == [1, 2, 4, 7, 10, 5] and scene.frame_current == 5  # stepped, then restored
@@ -210,6 +210,32 @@ def test_keyed_frames_read_as_stored_export_as_blenders_evaluation_does_without_
     assert all((alpha(tf, names[2]) == alpha(2, names[2])).all() for tf in (4, 7, 10))  # held
     assert not alpha(2, names[1]).any() and (alpha(7, names[1]) == alpha(4, names[1])).all()
     assert not (alpha(10, names[1]) == alpha(4, names[1])).all() and (alpha(10, names[0]) == alpha(7, names[0])).all()
+
+
+_SHOWN_OTHERWISE = {
+    "modifier": lambda obj, scene: obj.grease_pencil_modifiers.new("Time", "GP_TIME"),
+    "parent": lambda obj, scene: setattr(obj, "parent", scene.camera),
+    "constraint": lambda obj, scene: obj.constraints.new("COPY_LOCATION"),
+    "animated object": lambda obj, scene: obj.keyframe_insert("location", frame=1),
+    "animated layer opacity": lambda obj, scene: obj.data.layers[0].keyframe_insert("opacity", frame=1),
+    "animated material": lambda obj, scene: obj.material_slots[0].material.grease_pencil.keyframe_insert(
+        "color", frame=1),
+    "layer moved": lambda obj, scene: setattr(obj.data.layers[0], "location", (0.0, 0.1, 0.0)),
+    "layer turned": lambda obj, scene: setattr(obj.data.layers[0], "rotation", (0.0, 0.0, 0.2)),
+    "layer scaled": lambda obj, scene: setattr(obj.data.layers[0], "scale", (1.0, 1.5, 1.0)),
+    "layer parented": lambda obj, scene: setattr(obj.data.layers[0], "parent", scene.camera),
+    "layer frame locked": lambda obj, scene: setattr(obj.data.layers[0], "lock_frame", True),
+    "time remapped": lambda obj, scene: setattr(scene.render, "frame_map_new", 200),
+}
+
+
+@pytest.mark.parametrize("change", list(_SHOWN_OTHERWISE))
+def test_whatever_can_change_what_a_keyed_frame_shows_reads_it_through_blenders_evaluation(demo, change):
+    from toonsynth.blender import painting
+    s, scene, obj, names = _painting_scene(demo, "rule")
+    assert painting.shown_as_stored(obj, scene)
+    _SHOWN_OTHERWISE[change](obj, scene)
+    assert not painting.shown_as_stored(obj, scene)
 
 
 def test_a_grease_pencil_object_with_a_modifier_exports_what_the_modifier_shows(demo, tmp_path):
@@ -227,7 +253,7 @@ def test_a_grease_pencil_object_with_a_modifier_exports_what_the_modifier_shows(
     _export_pngs(s, plain)
     offset = 12.0 / (SIZE / scene.camera.data.ortho_scale)  # about 12 px along the object's x axis
     obj.grease_pencil_modifiers.new("Shift", "GP_OFFSET").location = (offset, 0.0, 0.0)
-    assert not painting.shown_as_stored(obj)
+    assert not painting.shown_as_stored(obj, scene)
     with _FrameChanges() as changes:
         _export_pngs(s, tmp_path / "shifted")
     assert changes.frames and scene.frame_current == 2
