@@ -344,7 +344,7 @@ def _refresh_one(context, stale, turn, percent):
             elif where == "status bar":
                 if context.window is not None:
                     panel.redraw_status_bar(context.window)
-            elif not os.environ.get("TS_NO_PROGRESS"):
+            else:
                 context.window_manager.progress_update(percent)
             return (turn + k + 1) % n
     return turn
