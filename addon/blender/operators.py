@@ -22,7 +22,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty
 
-from . import background, headless, panel, sampling
+from . import background, headless, panel, sampling, timer_steps
 from .background import STATE
 from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job,
                         prepare_job_steps, puppet_folder, settings_folder, source_skeleton, target_motions)
@@ -185,7 +185,7 @@ class _BackgroundOperator(_Reporting):
                 self._presampling, self._presampling_s = _presample_steps(context), 0.0
             if self._preparing is None:
                 t0 = time.monotonic()
-                ended = sampling.step(self._presampling)
+                ended = timer_steps.step(self._presampling)
                 self._presampling_s += time.monotonic() - t0
                 if not ended:
                     return {"RUNNING_MODAL"}
@@ -193,7 +193,7 @@ class _BackgroundOperator(_Reporting):
                 return {"RUNNING_MODAL"}  # the preparation from the next tick on: the interface goes on first
             t0 = time.monotonic()
             try:
-                prepared = sampling.step_result(self._preparing)
+                prepared = timer_steps.step_result(self._preparing)
             except (ValueError, RuntimeError, OSError) as exc:
                 self._end(context)
                 background.finish(bg)

@@ -30,7 +30,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import background, operators, panel_job, sampling
+from . import background, operators, panel_job, timer_steps
 from ..drawing_guides import guide_path, write_guides
 from ..puppet_file import load_puppet
 from ..skeleton_file import save_skeleton
@@ -386,7 +386,7 @@ def collect_painting(context, obj, layer_names, projection, n_frames):
     """Main thread: every keyed frame's strokes per layer in pixels: {exemplar frame: {layer: [Stroke]}},
     plus warnings. Read as stored where that is what the object shows (shown_as_stored), else the scene
     frame is stepped through the keyed frames (modifiers, animation) and restored."""
-    return sampling.drain(collect_painting_steps(context, obj, layer_names, projection, n_frames))
+    return timer_steps.drain(collect_painting_steps(context, obj, layer_names, projection, n_frames))
 
 
 def collect_painting_steps(context, obj, layer_names, projection, n_frames):
@@ -489,7 +489,7 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
 
 def prepare_export(context):
     """Main thread: checks, strokes in pixels; returns (info, work(progress, cancel))."""
-    return sampling.drain(prepare_export_steps(context))
+    return timer_steps.drain(prepare_export_steps(context))
 
 
 def prepare_export_steps(context):
@@ -551,7 +551,7 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
         return info, work
 
     def _prepare(self, context):
-        return sampling.drain(self._prepare_steps(context))
+        return timer_steps.drain(self._prepare_steps(context))
 
     def done(self, context, info, written):
         s = bpy.context.scene.toonsynth

@@ -9,7 +9,7 @@ import re
 
 import bpy
 
-from . import headless, properties, sampling
+from . import headless, properties, timer_steps
 from .background import STATE
 from .. import framing, job_motions
 from ..job import parse_job
@@ -190,7 +190,7 @@ def output_folder(s):
 def prepare_job(context):
     """Check the settings, write <output>/job.json, export the motions into its cache; returns the job.
     The checks' warnings (targets leaving the frame, another scale) go to the run state."""
-    return sampling.drain(prepare_job_steps(context))
+    return timer_steps.drain(prepare_job_steps(context))
 
 
 def prepare_job_steps(context):

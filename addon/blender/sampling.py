@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh_import import SOURCE_FPS
+from . import timer_steps
 from ..canonical import map_rig
 from ..bvh_fk import TPOSE_PROBE
 from ..resample import interpolate_bones, leading_reference_frames, needed_frames, source_positions
@@ -220,15 +221,6 @@ class _PoseReader:
         return to_world(heads), to_world(tails)
 
 
-def drain(steps):
-    """Run a step generator to its end; its return value."""
-    while True:
-        try:
-            next(steps)
-        except StopIteration as stop:
-            return stop.value
-
-
 def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=True, scene=None):
     """Sample every pose bone of `armature` playing `action` (default: its current one).
 
@@ -241,14 +233,13 @@ def sample_bones(armature, action=None, frame_range=None, fps=None, skip_tpose=T
     done = _PRESAMPLED.get(_key(armature, action, frame_range, fps, skip_tpose, scene))
     if done is not None:
         return done
-    return drain(_sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene))
+    return timer_steps.drain(_sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene))
 
 
 # The panel samples the armatures from its modal timer in steps, a few frames per tick (Blender data is
 # read only on the UI thread, and a whole run's sampling at once stalled the interface for up to 1.6 s);
 # the synchronous preparation after it then takes the results from here (the operator clears them).
 _PRESAMPLED = {}
-STEP_BUDGET_S = 0.03
 
 
 def _key(armature, action, frame_range, fps, skip_tpose, scene):
@@ -265,33 +256,6 @@ def presample(requests, scene=None):
         key = _key(armature, action, frame_range, fps, skip_tpose, scene)
         if key not in _PRESAMPLED:
             _PRESAMPLED[key] = yield from _sample_bones_steps(armature, action, frame_range, fps, skip_tpose, scene)
-
-
-def step(steps, budget_s=STEP_BUDGET_S):
-    """Advance a step generator by at least one step and for about budget_s; True when it has ended."""
-    return _advance(steps, budget_s)[0]
-
-
-def step_result(steps, budget_s=STEP_BUDGET_S):
-    """As step(), for a generator with a result: its return value once it has ended, else None."""
-    ended, value = _advance(steps, budget_s)
-    return value if ended else None
-
-
-def _advance(steps, budget_s):
-    """(ended, return value): steps go on while the next one, were it as long as the last, would end
-    within budget_s (a step as long as a redraw then runs alone in its tick)."""
-    import time
-    t_end = time.monotonic() + budget_s
-    while True:
-        t0 = time.monotonic()
-        try:
-            next(steps)
-        except StopIteration as stop:
-            return True, stop.value
-        now = time.monotonic()
-        if now + (now - t0) > t_end:
-            return False, None
 
 
 def clear_presampled():

@@ -145,7 +145,7 @@ def exported_path(job, role):
 
 EXPORT_CACHE_VERSION = 1
 # The add-on code an export runs through: a change to it re-exports.
-_EXPORT_CODE = ("bvh_import.py", "sampling.py", "projection.py", "export.py", "headless.py")
+_EXPORT_CODE = ("bvh_import.py", "sampling.py", "timer_steps.py", "projection.py", "export.py", "headless.py")
 
 
 def _blender_part():

@@ -19,11 +19,11 @@ RES = 1024
 @pytest.fixture
 def ts(addon, clean_scene):
     """The add-on's modules (imported after enabling) and the bpy-free core."""
-    from toonsynth.blender import bvh_import, export, projection, sampling
+    from toonsynth.blender import bvh_import, export, projection, sampling, timer_steps
     from toonsynth import bvh_fk, canonical
     from testdata import bvh_writer
     return type("TS", (), dict(bvh_import=bvh_import, export=export, projection=projection, sampling=sampling,
-                               bvh_fk=bvh_fk, bvh_writer=bvh_writer, canonical=canonical))
+                               timer_steps=timer_steps, bvh_fk=bvh_fk, bvh_writer=bvh_writer, canonical=canonical))
 
 
 def reference_joints(ts, path, bvh_frames):
@@ -288,7 +288,7 @@ def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_
     # To the end, one frame per step: the next sample_bones call takes that result, equal to the direct one.
     steps = ts.sampling.presample([request])
     n = 0
-    while not ts.sampling.step(steps, budget_s=0.0):
+    while not ts.timer_steps.step(steps, budget_s=0.0):
         n += 1
     assert n > len(direct.source_frames) // 2  # many steps, not one
     assert scene.frame_current == 7 and arm.animation_data.action == action
@@ -303,7 +303,7 @@ def test_sampling_in_steps_gives_the_same_motion_and_restores_the_scene(ts, tmp_
 
 
 def test_a_step_as_long_as_a_redraw_runs_alone_in_its_timer_tick(ts, monkeypatch):
-    """sampling.step_result runs steps while the next one, were it as long as the last, would end within
+    """timer_steps.step_result runs steps while the next one, were it as long as the last, would end within
     the budget: short steps are batched, and a step after a long one waits for the next tick (so one tick
     never holds the interface for two long steps). A fake clock: each step advances it by its length."""
     import time as time_module
@@ -322,7 +322,7 @@ def test_a_step_as_long_as_a_redraw_runs_alone_in_its_timer_tick(ts, monkeypatch
     gen, per_tick = steps(), []
     while True:
         before = len(ran)
-        result = ts.sampling.step_result(gen, budget_s=0.03)
+        result = ts.timer_steps.step_result(gen, budget_s=0.03)
         per_tick.append(ran[before:])
         if result is not None:
             break
@@ -386,7 +386,7 @@ def _posed_rig(scene):
 def test_action_poses_read_from_the_curves_equal_blenders_evaluation(ts):
     """The panel reads an armature posed only by its action from the action's curves (no frame change, no
     scene update); Blender's own evaluation of each frame (frame_set) is the reference."""
-    from toonsynth.blender import sampling
+    from toonsynth.blender import sampling, timer_steps
     scene = bpy.context.scene
     arm = _posed_rig(scene)
     action = arm.animation_data.action
@@ -398,12 +398,12 @@ def test_action_poses_read_from_the_curves_equal_blenders_evaluation(ts):
     handler = lambda *_: updates.append(1)
     bpy.app.handlers.depsgraph_update_post.append(handler)
     try:
-        heads, tails = sampling.drain(sampling._ActionPoseReader(arm, channels).read_steps(frames))
+        heads, tails = timer_steps.drain(sampling._ActionPoseReader(arm, channels).read_steps(frames))
     finally:
         bpy.app.handlers.depsgraph_update_post.remove(handler)
     assert scene.frame_current == 3 and not updates  # the scene was not touched
     with sampling._PoseReader(arm, action, scene) as blender:
-        ref_heads, ref_tails = sampling.drain(blender.read_steps(frames))
+        ref_heads, ref_tails = timer_steps.drain(blender.read_steps(frames))
     assert np.ptp(ref_heads, axis=0).max() > 0.5  # the bones do move
     np.testing.assert_allclose(heads, ref_heads, atol=2e-5)
     np.testing.assert_allclose(tails, ref_tails, atol=2e-5)
