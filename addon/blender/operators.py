@@ -24,8 +24,8 @@ from bpy.props import EnumProperty
 
 from . import background, headless, panel, sampling, timer_steps
 from .background import STATE
-from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job,
-                        prepare_job_steps, puppet_folder, settings_folder, source_skeleton, target_motions)
+from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job_steps,
+                        puppet_folder, settings_folder, source_skeleton, target_motions)
 from .. import _native, cli, job_motions, job_process, pipeline
 from ..drawing_guides import write_guides
 from ..puppet_create import create_puppet
@@ -39,20 +39,28 @@ GUIDES_TOLERANCE_PX = 0.5
 LAYER_ORDER_FILE = "layers.txt"  # optional, in the exemplar folder: layer names back to front
 
 
-def prepare_analysis(context, force=False):
-    job = prepare_job(context)
-    return job, lambda progress, cancel: {
-        "analysis": pipeline.analyze(job, force=force, progress=progress, cancel=cancel.native)}
+def pipeline_job_steps(context):
+    """The panel's job for a pipeline verb (Analyze, Synthesize, Re-analyze Frame), prepared as a generator
+    returning it: the settings checked, job.json written, the motions exported; their framing warnings and
+    the drawing guides' drift go to the run state."""
+    job = yield from prepare_job_steps(context)
+    yield
+    _warn_guides_drift(job)
+    return job
 
 
-def prepare_synthesis(context):
-    job = prepare_job(context)
+def analysis_work(job):
+    """Analyze's work in this process (the synchronous path; from the UI a child process runs the job)."""
+    return lambda progress, cancel: {"analysis": pipeline.analyze(job, progress=progress, cancel=cancel.native)}
 
+
+def synthesis_work(job):
+    """Synthesize's work in this process: the job's summary, as the child process hands it back."""
     def work(progress, cancel):
         started = time.time()
         written = pipeline.synthesize(job, progress=progress, cancel=cancel.native)
         return job_process.synthesis_summary(written, started, cancel)
-    return job, work
+    return work
 
 
 def guides_drift(out, skel):
@@ -131,10 +139,12 @@ def _report_warnings(op):
 
 
 class _BackgroundOperator(_Reporting):
-    """prepare(context) -> (job, work) on the main thread (it reads Blender data), then work(progress,
-    cancel) on a worker thread polled by this modal operator (Esc or Cancel stops it), then
-    done(context, job, result) -> status line on the main thread. Without an event loop (blender
-    --background, or called from a script) the same steps run synchronously."""
+    """_prepare_steps(context), a generator returning (job, work), on the main thread (it reads Blender data;
+    by default prepare(context) in one step), then work(progress, cancel) on a worker thread polled by this
+    modal operator (Esc or Cancel stops it), then done(context, job, result) -> status line on the main
+    thread. Without an event loop (blender --background, or called from a script) the same steps run
+    synchronously. A pipeline verb (child_verb) runs its job file in a child process from the UI and its
+    in_process_work(job) synchronously."""
     _timer = None
     _bg = None
     _presampling = None
@@ -278,22 +288,22 @@ class _BackgroundOperator(_Reporting):
                                    on_start=background.child_priority, on_cancel=background.normal_priority)
         return work
 
+    in_process_work = None
+
     def _prepare_steps(self, context):
-        """Generator returning _prepare's (job, work); an operator whose preparation reads much Blender data
+        """Generator returning prepare's (job, work); an operator whose preparation reads much Blender data
         yields between parts of it (from the modal timer, the interface goes on between them)."""
-        return self._prepare(context)
+        return self.prepare(context)
         yield  # noqa: unreachable -- makes this a generator
 
-    def _prepare(self, context):
-        job, work = self.prepare(context)
-        _warn_guides_drift(job)
-        return job, work
-
     def run(self, context):
-        """The synchronous path: the session's job too, so the panel is locked while it runs."""
+        """The synchronous path: the modal one's preparation steps run to their end here, then the work in
+        this process. The session's job too, so the panel is locked while it runs."""
         bg = background.reserve(self.verb)
         try:
-            job, work = self._prepare(context)
+            job, work = timer_steps.drain(self._prepare_steps(context))
+            if self.child_verb:
+                work = self.in_process_work(job)
             _report_warnings(self)
             t0 = time.monotonic()
             try:
@@ -308,10 +318,9 @@ class _BackgroundOperator(_Reporting):
 
 def _warn_guides_drift(job):
     """The run state warns when the exemplar's drawing guides no longer fit the job's source skeleton."""
-    if job.get("_path"):
-        drift = guides_drift(os.path.dirname(job["_path"]), load_skeleton(job_motions.exported_path(job, "source")))
-        if drift:
-            STATE.warnings.append(drift)
+    drift = guides_drift(os.path.dirname(job["_path"]), load_skeleton(job_motions.exported_path(job, "source")))
+    if drift:
+        STATE.warnings.append(drift)
 
 
 def _presample_steps(context):
@@ -489,10 +498,8 @@ class _PipelineOperator(_BackgroundOperator):
     poll = _poll_needing("source", "output", "exemplar", "targets")
 
     def _prepare_steps(self, context):
-        """From the UI the job file is prepared in steps (the child process does the work)."""
-        job = yield from prepare_job_steps(context)
-        yield
-        _warn_guides_drift(job)
+        """The job file, prepared in steps; its work is the child process's, or in_process_work's."""
+        job = yield from pipeline_job_steps(context)
         return job, None
 
 
@@ -502,7 +509,7 @@ class TOONSYNTH_OT_analyze(_PipelineOperator, bpy.types.Operator):
     bl_idname = "toonsynth.analyze"
     bl_label = "Analyze Exemplar"
     verb, child_verb = "Analysis", "analyze"
-    prepare = staticmethod(prepare_analysis)
+    in_process_work = staticmethod(analysis_work)
 
     def done(self, context, job, summary):
         return "Analysed the exemplar into %s" % summary["analysis"]
@@ -514,7 +521,7 @@ class TOONSYNTH_OT_synthesize(_PipelineOperator, bpy.types.Operator):
     bl_idname = "toonsynth.synthesize"
     bl_label = "Synthesize"
     verb, child_verb = "Synthesis", "synthesize"
-    prepare = staticmethod(prepare_synthesis)
+    in_process_work = staticmethod(synthesis_work)
 
     # summary: job_process.synthesis_summary's, from the child's result line or this process.
     def done(self, context, job, summary):

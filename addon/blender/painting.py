@@ -487,13 +487,9 @@ def write_exemplar(frames, layer_names, exemplar_dir, width, height, progress=No
     return written
 
 
-def prepare_export(context):
-    """Main thread: checks, strokes in pixels; returns (info, work(progress, cancel))."""
-    return timer_steps.drain(prepare_export_steps(context))
-
-
 def prepare_export_steps(context):
-    """prepare_export as a generator yielding after each keyed frame read."""
+    """Main thread: checks, strokes in pixels, as a generator yielding after each keyed frame read;
+    returns (info, work(progress, cancel))."""
     check_gp_api()
     s = context.scene.toonsynth
     out = panel_job.settings_folder(s.output_dir, "Output", must_exist=False)
@@ -549,9 +545,6 @@ class TOONSYNTH_OT_export_gp_exemplar(operators._BackgroundOperator, bpy.types.O
         for w in info["warnings"]:
             self.report({"WARNING"}, w)
         return info, work
-
-    def _prepare(self, context):
-        return timer_steps.drain(self._prepare_steps(context))
 
     def done(self, context, info, written):
         s = bpy.context.scene.toonsynth

@@ -9,7 +9,7 @@ import re
 
 import bpy
 
-from . import headless, properties, timer_steps
+from . import headless, properties
 from .background import STATE
 from .. import framing, job_motions
 from ..job import parse_job
@@ -187,15 +187,11 @@ def output_folder(s):
     return out
 
 
-def prepare_job(context):
-    """Check the settings, write <output>/job.json, export the motions into its cache; returns the job.
-    The checks' warnings (targets leaving the frame, another scale) go to the run state."""
-    return timer_steps.drain(prepare_job_steps(context))
-
-
 def prepare_job_steps(context):
-    """prepare_job as a generator returning the job: it yields between its parts (tens of milliseconds
-    each), so that a modal operator can let the interface redraw in between."""
+    """Check the settings, write <output>/job.json, export the motions into its cache, as a generator
+    returning the job: it yields between its parts (tens of milliseconds each), so that a modal operator
+    can let the interface redraw in between. The checks' warnings (targets leaving the frame, another
+    scale) go to the run state."""
     s = context.scene.toonsynth
     out = output_folder(s)
     data = job_data(s, out)

@@ -20,7 +20,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from . import operators, painting, panel_job
+from . import operators, painting, panel_job, timer_steps
 from .properties import scene_settings_registration
 from .. import analysis, pipeline, review_overlay
 from ..puppet_file import write_rgba
@@ -270,7 +270,7 @@ class TOONSYNTH_OT_reanalyze_frame(operators._BackgroundOperator, bpy.types.Oper
         rs = context.scene.toonsynth_review
         frame = st["style"].frames[min(rs.frame_index, len(st["style"].frames) - 1)]
         path, pins = write_frame_pins(context, frame)
-        job = panel_job.prepare_job(context)
+        job = timer_steps.drain(operators.pipeline_job_steps(context))
         job["_toonsynth_frame"], job["_toonsynth_pins"] = frame, len(pins)
         return job, lambda progress, cancel: pipeline.analyze(job, frames=str(frame), progress=progress,
                                                               cancel=cancel.native)

@@ -8,7 +8,7 @@ import time
 import bpy
 import pytest
 
-from test_ui_operators import _setup_scene, analysed, demo, prepared  # noqa: F401 (fixtures)
+from test_ui_operators import _prepared_synthesis, _setup_scene, analysed, demo, prepared  # noqa: F401 (fixtures)
 
 
 def _wait_for_cancel(progress, cancel):
@@ -74,14 +74,13 @@ def test_undo_during_a_run_keeps_the_panel_locked_and_esc_reaches_the_job(demo, 
 
 @pytest.mark.parametrize("open_other", ["new", "open"])
 def test_opening_another_file_during_a_run_stops_it(analysed, idle, open_other, tmp_path):
-    from toonsynth.blender import operators
     from toonsynth import _native, outputs
     s, tmp, data, manifest = analysed
     _output_with_analysis(s, tmp, tmp_path / "out")
     s.frame_range = ""
     other = str(tmp_path / "other.blend")
     bpy.ops.wm.save_as_mainfile(filepath=other, copy=True)
-    job, work = operators.prepare_synthesis(bpy.context)
+    job, work = _prepared_synthesis()
     folder = tmp_path / "out" / "out" / "run"
     write = outputs.write_frame
     outputs.write_frame = lambda *a, **k: (time.sleep(0.2), write(*a, **k))[1]  # Esc lands mid-run
@@ -114,7 +113,7 @@ def test_a_synthesis_in_its_child_process_is_stopped_by_opening_another_file(ana
     s, tmp, data, manifest = analysed
     _output_with_analysis(s, tmp, tmp_path / "out")
     s.frame_range = ""
-    job, _ = operators.prepare_synthesis(bpy.context)
+    job, _ = _prepared_synthesis()
     op = types.SimpleNamespace(child_verb="synthesize")
     work = operators.TOONSYNTH_OT_synthesize.child_work(op, job)
     flag = tmp_path / "release"

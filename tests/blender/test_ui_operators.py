@@ -41,6 +41,14 @@ def _setup_scene(tmp, data, manifest, out_name="out", exemplar=True):
     return s
 
 
+def _prepared_synthesis():
+    """(job, work) as Synthesize prepares them without an event loop: its preparation steps run to their
+    end, then its work in this process."""
+    from toonsynth.blender import operators, timer_steps
+    job = timer_steps.drain(operators.pipeline_job_steps(bpy.context))
+    return job, operators.synthesis_work(job)
+
+
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory, addon):
     from toonsynth.demo import write_demo
@@ -172,13 +180,13 @@ def test_synthesize_reports_the_summary_frames_kept_and_each_targets_empty_frame
 
 
 def test_cancel_during_synthesis_stops_leaving_only_complete_frames_and_resume_completes(analysed):
-    from toonsynth.blender import background, operators
+    from toonsynth.blender import background
     from toonsynth import _native, job_motions, transfer
     from toonsynth.skeleton_file import load_skeleton
     s, tmp, data, manifest = analysed
     s.frame_range = ""
     s.output_format = "TIFF8"  # a fresh sequence: every frame is still to do
-    job, work = operators.prepare_synthesis(bpy.context)
+    job, work = _prepared_synthesis()
     folder = tmp / "out" / "out" / "run"
     total = len(load_skeleton(job_motions.exported_path(job, "target run")).joints)
     bg = background.BackgroundJob(work)
@@ -200,7 +208,7 @@ def test_cancel_during_synthesis_stops_leaving_only_complete_frames_and_resume_c
     kept = {n: ((folder / n).stat().st_ino, (folder / n).read_bytes()) for n in done}
     assert _native.read_image(str(folder / done[0])).shape == (SIZE, SIZE, 4)
     # Resume: the same job again renders every frame still missing and leaves the finished one alone.
-    job, work = operators.prepare_synthesis(bpy.context)
+    job, work = _prepared_synthesis()
     background.run_now(work)
     done = sorted(n for n in os.listdir(folder) if n.endswith(".tif"))
     assert done == ["%04d.tif" % f for f in range(1, total + 1)]
