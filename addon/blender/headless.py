@@ -41,7 +41,9 @@ def _bootstrap():
 
 def export_motions(job, scene=None):
     """Sample every BVH or armature motion of the job through Blender, retarget them onto the source and
-    project them under one camera (the pipeline's job_motions.project_motions) into the job's cache."""
+    project them under one camera (the pipeline's job_motions.project_motions) into the job's cache.
+    Returns the skeletons it saved, {role: Skeleton2D} (motions given as skeleton files are not among
+    them), so that the caller need not read them back."""
     import bpy
 
     from . import bvh_import, projection, sampling
@@ -57,13 +59,15 @@ def export_motions(job, scene=None):
         sampled[role] = job_motions.SampledJoints(joints, str(arm.get(bvh_import.SOURCE_FILE, "")), motion.source_frames,
                                               motion.source_fps, motion.fps)
     if not sampled:
-        return []
+        return {}
     camera = None
     if job["camera"] == "scene":
         if scene.camera is None:
             raise ValueError("camera: scene '%s' has no camera" % scene.name)
         camera = projection.camera_projection(scene.camera, job["resolution"][0], job["resolution"][1], scene)
-    return job_motions.save_exported(job, job_motions.project_motions(job, sampled, camera))
+    skels = job_motions.project_motions(job, sampled, camera)
+    job_motions.save_exported(job, skels)
+    return skels
 
 
 def _armature(role, m):

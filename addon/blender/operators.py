@@ -26,7 +26,7 @@ from . import background, headless, panel, sampling, timer_steps
 from .background import STATE
 from .panel_job import (PanelError, error_line, exemplar_folder, motions_job, output_folder, prepare_job_steps,
                         puppet_folder, settings_folder, source_skeleton, target_motions)
-from .. import _native, cli, job_motions, job_process, pipeline
+from .. import _native, cli, job_process, pipeline
 from ..drawing_guides import write_guides
 from ..puppet_create import create_puppet
 from ..puppet_file import read_labels, read_rgba, save_puppet
@@ -43,9 +43,9 @@ def pipeline_job_steps(context):
     """The panel's job for a pipeline verb (Analyze, Synthesize, Re-analyze Frame), prepared as a generator
     returning it: the settings checked, job.json written, the motions exported; their framing warnings and
     the drawing guides' drift go to the run state."""
-    job = yield from prepare_job_steps(context)
+    job, motions = yield from prepare_job_steps(context)
     yield
-    _warn_guides_drift(job)
+    _warn_guides_drift(job, motions["source"])
     return job
 
 
@@ -316,9 +316,9 @@ class _BackgroundOperator(_Reporting):
             background.finish(bg)
 
 
-def _warn_guides_drift(job):
+def _warn_guides_drift(job, source):
     """The run state warns when the exemplar's drawing guides no longer fit the job's source skeleton."""
-    drift = guides_drift(os.path.dirname(job["_path"]), load_skeleton(job_motions.exported_path(job, "source")))
+    drift = guides_drift(os.path.dirname(job["_path"]), source)
     if drift:
         STATE.warnings.append(drift)
 

@@ -11,9 +11,8 @@ import bpy
 
 from . import headless, properties
 from .background import STATE
-from .. import framing, job_motions
+from .. import framing
 from ..job import parse_job
-from ..skeleton_file import load_skeleton
 from .properties import FORMAT_EXT_BITS, JOB_KEYS, effective_fps, effective_resolution
 
 JOB_FILE = "job.json"
@@ -110,18 +109,18 @@ def motions_job(s, out, targets_required=True):
 
 
 def export_job_motions(context, job):
-    """Sample and project the job's armatures (main thread, one shared camera) into its cache."""
+    """Sample and project the job's armatures (main thread, one shared camera) into its cache; returns
+    them as saved, {role: Skeleton2D} (every motion of a panel job is an armature, so all of them)."""
     try:
-        headless.export_motions(job, context.scene)
+        motions = headless.export_motions(job, context.scene)
     except ValueError as exc:
         raise PanelError(error_line(exc)) from None
     # Show each target's retargeting onto the source (job targets are the enabled ones, in order).
     enabled = [t for t in context.scene.toonsynth.targets if t.enabled]
     for t, m in zip(enabled, job["targets"]):
-        path = job_motions.exported_path(job, "target " + m["name"])
-        if os.path.isfile(path):
-            skel = load_skeleton(path)
-            t.retarget_scale, t.retarget_offset = skel.retarget_scale, tuple(skel.retarget_offset)
+        skel = motions["target " + m["name"]]
+        t.retarget_scale, t.retarget_offset = skel.retarget_scale, tuple(skel.retarget_offset)
+    return motions
 
 
 def exemplar_folder(s):
@@ -189,9 +188,9 @@ def output_folder(s):
 
 def prepare_job_steps(context):
     """Check the settings, write <output>/job.json, export the motions into its cache, as a generator
-    returning the job: it yields between its parts (tens of milliseconds each), so that a modal operator
-    can let the interface redraw in between. The checks' warnings (targets leaving the frame, another
-    scale) go to the run state."""
+    returning (job, the exported motions {role: Skeleton2D}): it yields between its parts (tens of
+    milliseconds each), so that a modal operator can let the interface redraw in between. The checks'
+    warnings (targets leaving the frame, another scale) go to the run state."""
     s = context.scene.toonsynth
     out = output_folder(s)
     data = job_data(s, out)
@@ -204,22 +203,20 @@ def prepare_job_steps(context):
     except OSError as exc:
         raise PanelError("Output: cannot write '%s' (%s)" % (path, exc.strerror or exc)) from None
     yield
-    export_job_motions(context, job)
+    motions = export_job_motions(context, job)
     yield
-    STATE.warnings = framing_warnings(job)
-    return job
+    STATE.warnings = framing_warnings(motions)
+    return job, motions
 
 
-def framing_warnings(job):
-    """Warnings about the exported motions: targets outside the frame or at another scale than the source."""
-    skels = dict(job_motions.load_motions(job))
-    source = skels.pop("source")
-    return framing.framing_warnings(source, {role[len("target "):]: sk for role, sk in skels.items()})
+def framing_warnings(motions):
+    """Warnings about the exported motions ({role: Skeleton2D}): targets outside the frame or at another
+    scale than the source."""
+    targets = {role[len("target "):]: sk for role, sk in motions.items() if role != "source"}
+    return framing.framing_warnings(motions["source"], targets)
 
 
 def source_skeleton(context, out):
     """The source motion as the job sees it (projected under the camera shared with the targets)."""
     s = context.scene.toonsynth
-    job = motions_job(s, out, targets_required=False)
-    export_job_motions(context, job)
-    return load_skeleton(job_motions.exported_path(job, "source"))
+    return export_job_motions(context, motions_job(s, out, targets_required=False))["source"]

@@ -23,7 +23,15 @@ def test_targets_show_their_retarget_scale_and_offset(addon, clean_scene, tmp_pa
     t = s.targets[0]
     assert t.retarget_scale == 0.0  # nothing exported yet: the panel shows no row
     job = panel_job.motions_job(s, str(tmp_path / "out"))
-    panel_job.export_job_motions(bpy.context, job)
+    motions = panel_job.export_job_motions(bpy.context, job)
     skel = load_skeleton(job_motions.exported_path(job, "target " + job["targets"][0]["name"]))
     assert abs(t.retarget_scale - skel.retarget_scale) < 1e-6 and abs(t.retarget_scale - 1 / 2.5) < 0.01
     np.testing.assert_allclose(tuple(t.retarget_offset), skel.retarget_offset, rtol=1e-6, atol=1e-5)
+    # The export hands on the skeletons it saved (the preparation reads none back): each as its file.
+    assert sorted(motions) == ["source", "target " + job["targets"][0]["name"]]
+    for role, kept in motions.items():
+        saved = load_skeleton(job_motions.exported_path(job, role))
+        for field in ("joints", "world_joints", "projection", "source_frames", "retarget_offset"):
+            np.testing.assert_array_equal(getattr(kept, field), getattr(saved, field), err_msg=role + " " + field)
+        assert (kept.names, kept.parents, kept.fps, kept.width, kept.height, kept.retarget_scale, kept.in_place) == \
+            (saved.names, saved.parents, saved.fps, saved.width, saved.height, saved.retarget_scale, saved.in_place)

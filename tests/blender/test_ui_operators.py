@@ -126,6 +126,57 @@ def test_a_source_skeleton_that_moved_since_the_guides_were_exported_is_flagged(
         out, panel_job.source_skeleton(bpy.context, out))
 
 
+def test_the_preparation_reads_no_exported_motion_back_and_warns_as_the_files_do(analysed, monkeypatch):
+    """The job's preparation takes the skeletons export_motions saved from the export itself: none of the
+    cache's skeleton files is read back. Its warnings are those the files on disk give: the framing
+    checks and the guides' drift, computed here from the files it wrote. The modal operator's steps and
+    the synchronous operator prepare alike (a camera moved since the guides were exported: the figure
+    leaves the frame and no longer fits the guides)."""
+    from mathutils import Vector
+    from toonsynth import framing, job_motions, skeleton_file
+    from toonsynth.blender import operators, panel_job, timer_steps
+    from toonsynth.blender.background import STATE
+    s, tmp, data, manifest = analysed
+    s.output_dir = out = str(tmp / "no_read_back")
+    assert bpy.ops.toonsynth.export_guides() == {"FINISHED"}
+    cam = bpy.context.scene.camera
+    cam.location += Vector(cam.matrix_world.col[0][:3]) * (0.6 * cam.data.ortho_scale)  # 0.6 of the width right
+    bpy.context.view_layer.update()
+    reads, load = [], skeleton_file.load_skeleton
+
+    def recorded(path):
+        reads.append(os.path.abspath(str(path)))
+        return load(path)
+    for mod in (skeleton_file, job_motions, panel_job, operators):
+        monkeypatch.setattr(mod, "load_skeleton", recorded, raising=False)
+    # As the modal operator runs it: a step per timer tick (here, one step per call).
+    STATE.warnings = []
+    steps = operators.TOONSYNTH_OT_synthesize._prepare_steps(None, bpy.context)
+    ticks, prepared = 0, None
+    while prepared is None:
+        prepared, ticks = timer_steps.step_result(steps, budget_s=0.0), ticks + 1
+    job, work = prepared
+    stepped = list(STATE.warnings)
+    exported = {os.path.abspath(job_motions.exported_path(job, r)) for r, _ in job_motions.motion_list(job)}
+    assert ticks >= 3 and work is None  # the child process does the work
+    assert all(os.path.isfile(p) for p in exported) and not exported & set(reads), reads
+    # The oracle: the same checks on the skeleton files as written.
+    monkeypatch.undo()
+    on_disk = job_motions.load_motions(job)
+    expected = framing.framing_warnings(on_disk["source"], {"run": on_disk["target run"]}) + \
+        [operators.guides_drift(out, on_disk["source"])]
+    assert any(w.startswith("Source leaves the frame in ") for w in expected), expected
+    assert expected[-1].startswith("the source skeleton moved by up to 76.8 px"), expected  # 0.6 x 128 px
+    assert stepped == expected
+    # The synchronous operator (the analysis itself left out): the same steps, the same warnings.
+    for mod in (skeleton_file, job_motions, panel_job, operators):
+        monkeypatch.setattr(mod, "load_skeleton", recorded, raising=False)
+    monkeypatch.setattr(operators.pipeline, "analyze", lambda job, **kw: "the analysis")
+    reads.clear()
+    assert bpy.ops.toonsynth.analyze() == {"FINISHED"}
+    assert STATE.warnings == expected and not exported & set(reads), reads
+
+
 def test_create_puppet_analyze_synthesize_and_preview(analysed):
     from toonsynth import _native
     from toonsynth.job import load_job
