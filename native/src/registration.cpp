@@ -750,16 +750,198 @@ std::vector<cv::Mat> hidden_masks(const PreparedPuppet& pp, const std::vector<cv
   return out;
 }
 
-void stitch(const PreparedPuppet& pp, std::vector<Points>& d, const std::vector<bool>& held) {
+// Joins each held junction's two points: where they meet, by share_a (the part of the gap layer_a's
+// point closes: 0.5 = halfway, 1 = layer_a's point moves onto layer_b's, for a point only b shows).
+void stitch(const PreparedPuppet& pp, std::vector<Points>& d, const std::vector<bool>& held, const std::vector<double>& share_a) {
   for (size_t i = 0; i < pp.puppet.junctions.size(); ++i) {
     if (!held[i]) continue;
     const Junction& j = pp.puppet.junctions[i];
     const auto& [at_a, at_b] = pp.junction_at[i];
     const Eigen::Vector2d qa = deform_point(pp.meshes[j.layer_a], d[j.layer_a], at_a);
     const Eigen::Vector2d qb = deform_point(pp.meshes[j.layer_b], d[j.layer_b], at_b);
-    const Eigen::Vector2d mid = (qa + qb) / 2;
-    move_point(pp.meshes[j.layer_a], d[j.layer_a], at_a, mid - qa);
-    move_point(pp.meshes[j.layer_b], d[j.layer_b], at_b, mid - qb);
+    const Eigen::Vector2d meet = qa + share_a[i] * (qb - qa);
+    move_point(pp.meshes[j.layer_a], d[j.layer_a], at_a, meet - qa);
+    move_point(pp.meshes[j.layer_b], d[j.layer_b], at_b, meet - qb);
+  }
+}
+
+bool hidden_at(const cv::Mat& hidden, const Eigen::Vector2d& q) {  // q: frame pixels
+  if (hidden.empty()) return false;
+  const int x = static_cast<int>(std::floor(q.x())), y = static_cast<int>(std::floor(q.y()));
+  return x >= 0 && y >= 0 && x < hidden.cols && y < hidden.rows && hidden.at<uchar>(y, x) >= 128;
+}
+
+// How far a layer's template alpha moved by f is from the frame layer's alpha over the frame pixels it
+// shows (hidden < 128), summed over `box` (frame pixels). Pixel centres at +0.5 on both sides.
+double seen_mismatch(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& f,
+                     cv::Rect box) {
+  cv::Mat talpha, moved;
+  cv::extractChannel(template_rgba, talpha, 3);
+  const Eigen::Vector2d off = f.a * Eigen::Vector2d(0.5, 0.5) + f.t - Eigen::Vector2d(0.5 + box.x, 0.5 + box.y);
+  const cv::Matx23d m(f.a(0, 0), f.a(0, 1), off.x(), f.a(1, 0), f.a(1, 1), off.y());
+  cv::warpAffine(talpha, moved, m, box.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
+  double sum = 0;
+  for (int y = 0; y < box.height; ++y) {
+    const uchar* t = moved.ptr<uchar>(y);
+    const cv::Vec4b* fr = frame_rgba.ptr<cv::Vec4b>(y + box.y) + box.x;
+    const uchar* h = hidden.empty() ? nullptr : hidden.ptr<uchar>(y + box.y) + box.x;
+    for (int x = 0; x < box.width; ++x)
+      if (!h || h[x] < 128) sum += std::abs(static_cast<int>(t[x]) - static_cast<int>(fr[x][3]));
+  }
+  return sum;
+}
+
+// The frame vertices of a layer that land on its own paint in the frame (alpha >= 128).
+std::vector<int> seen_vertices(const Points& d, const cv::Mat& frame_rgba) {
+  std::vector<int> seen;
+  for (int v = 0; v < d.rows(); ++v) {
+    const int x = static_cast<int>(std::floor(d(v, 0))), y = static_cast<int>(std::floor(d(v, 1)));
+    if (x >= 0 && y >= 0 && x < frame_rgba.cols && y < frame_rgba.rows && frame_rgba.at<cv::Vec4b>(y, x)[3] >= 128)
+      seen.push_back(v);
+  }
+  return seen;
+}
+
+// The long axis of a layer's rest lattice (unit, template pixels): the direction it is stretched in.
+Eigen::Vector2d long_axis(const Points& rest) {
+  const Eigen::RowVector2d mean = rest.colwise().mean();
+  const Eigen::MatrixXd centred = rest.rowwise() - mean;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(centred.transpose() * centred);
+  return eig.eigenvectors().col(1);  // the larger eigenvalue's
+}
+
+// A junction whose point on one layer lies under a layer in front there (the cut layer's end is not
+// painted): where the other layer's point is, to within the tolerance across the cut layer's long axis
+// and a stretch of [1/1.25, 1.25] along it from its seen middle.
+struct HiddenEnd {
+  size_t junction;
+  int side;                 // 0: layer_a's point is hidden, 1: layer_b's
+  Eigen::Vector2d point;    // the cut layer's point (template pixels)
+  Eigen::Vector2d partner;  // the other layer's point in the frame
+};
+
+// A cut layer's start and its seen vertices' extent along its long axis (frame pixels).
+struct CutStart {
+  Affine rigid;
+  Eigen::Vector2d axis, across, middle;  // axis: the start's long axis; middle: its seen vertices' mean
+  double lo = 0, hi = 0;                 // the seen vertices' extent along the axis
+  double scale = 1;                      // the start's scale
+};
+
+bool cut_start(const LatticeMesh& mesh, const cv::Mat& frame_rgba, const Points& d, CutStart& c) {
+  const std::vector<int> seen = seen_vertices(d, frame_rgba);
+  if (seen.size() < 4) return false;
+  c.rigid = fit_affine(mesh.rest, d);
+  c.axis = (c.rigid.a * long_axis(mesh.rest)).normalized();
+  c.across = Eigen::Vector2d(-c.axis.y(), c.axis.x());
+  c.scale = std::sqrt(std::abs(c.rigid.a.determinant()));
+  c.middle = Eigen::Vector2d::Zero();
+  c.lo = std::numeric_limits<double>::infinity(), c.hi = -c.lo;
+  for (int v : seen) {
+    c.middle += d.row(v).transpose();
+    c.lo = std::min(c.lo, d.row(v).dot(c.axis)), c.hi = std::max(c.hi, d.row(v).dot(c.axis));
+  }
+  c.middle /= static_cast<double>(seen.size());
+  return true;
+}
+
+// The start stretched k times along its axis about the position o on it, and w times across it.
+Affine stretched(const CutStart& c, double k, double o, double w) {
+  const Eigen::Matrix2d s = Eigen::Matrix2d::Identity() + (k - 1) * c.axis * c.axis.transpose() +
+                            (w - 1) * c.across * c.across.transpose();
+  Affine g;
+  g.a = s * c.rigid.a;
+  g.t = s * (c.rigid.t - c.middle) + c.middle + (k - 1) * (c.middle.dot(c.axis) - o) * c.axis;
+  return g;
+}
+
+// Each fit's seen_mismatch, over one box that holds all of them; false when none can be compared.
+bool seen_mismatches(const Layer& layer, const LatticeMesh& mesh, const cv::Mat& frame_rgba, const cv::Mat& hidden,
+                     const std::vector<Affine>& fits, std::vector<double>& mismatch) {
+  const Eigen::Vector2d lo = mesh.rest.colwise().minCoeff(), hi = mesh.rest.colwise().maxCoeff();
+  cv::Rect box;
+  for (const Affine& g : fits)
+    for (const Eigen::Vector2d& corner : {lo, hi, Eigen::Vector2d(lo.x(), hi.y()), Eigen::Vector2d(hi.x(), lo.y())}) {
+      const Eigen::Vector2d c = g.a * corner + g.t;
+      const cv::Rect px(static_cast<int>(std::floor(c.x())) - 2, static_cast<int>(std::floor(c.y())) - 2, 5, 5);
+      box = box.area() ? (box | px) : px;
+    }
+  box &= cv::Rect(cv::Point(0, 0), frame_rgba.size());
+  if (box.area() == 0) return false;
+  mismatch.resize(fits.size());
+  for (size_t i = 0; i < fits.size(); ++i) mismatch[i] = seen_mismatch(layer.rgba, frame_rgba, hidden, fits[i], box);
+  return true;
+}
+
+// The cut layer's start stretched along its long axis so that its hidden point lands on the partner's,
+// about a point of its seen part (its far seen end, a quarter or half of the way to the hidden point),
+// its width the start's, the figure's or 10 % off (the start's scale may have come from its length):
+// the fit whose view agrees best with the paint the frame shows. Returns false when none agrees within
+// 25 % as well as the unstretched start (a torso is not stretched to an arm); the seen paint cannot
+// tell a part the artist moved apart along its axis from one painted longer.
+bool stretch_to_hidden_end(const Layer& layer, const LatticeMesh& mesh, const cv::Mat& frame_rgba, const cv::Mat& hidden,
+                           const Points& d, const HiddenEnd& end, double figure_scale, Affine& out) {
+  CutStart c;
+  if (!cut_start(mesh, frame_rgba, d, c)) return false;
+  const Eigen::Vector2d q = c.rigid.a * end.point + c.rigid.t;
+  const double sign = (q - c.middle).dot(c.axis) < 0 ? -1 : 1;  // along the axis towards the hidden end
+  const double from_q = sign * q.dot(c.axis), to_q = sign * end.partner.dot(c.axis), far = sign > 0 ? c.lo : -c.hi;
+  std::vector<Affine> fits = {c.rigid};
+  for (double share : {0.0, 0.25, 0.5}) {
+    const double o = far + share * (from_q - far);  // along sign * axis
+    if (from_q - o < 1) continue;
+    const double k = (to_q - o) / (from_q - o);
+    if (!(k > 0)) continue;
+    for (double w : {1.0, figure_scale / c.scale, 1 / 1.1, 1.1}) fits.push_back(stretched(c, k, sign * o, w));
+  }
+  std::vector<double> mismatch;
+  if (fits.size() < 2 || !seen_mismatches(layer, mesh, frame_rgba, hidden, fits, mismatch)) return false;
+  const int stretch = static_cast<int>(std::min_element(mismatch.begin() + 1, mismatch.end()) - mismatch.begin());
+  if (mismatch[stretch] > 1.25 * mismatch[0]) return false;
+  out = fits[stretch];
+  return true;
+}
+
+// Which junctions hold in this frame (see RegistrationParams::junction_tolerance), both layers placed by
+// their own alpha (`fitted`); a cut layer whose one hidden end is held is stretched to it
+// (stretch_to_hidden_end, kept as its reference shape) and stitched onto it alone (share_a).
+void hold_junctions(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_layers, const std::vector<cv::Mat>& hidden,
+                    const std::vector<char>& fitted, double figure_scale, const RegistrationParams& params, std::vector<Points>& d,
+                    std::vector<Eigen::Matrix2d>& reference, std::vector<bool>& held, std::vector<double>& share_a) {
+  const size_t nj = pp.puppet.junctions.size();
+  const int nl = static_cast<int>(d.size());
+  held.assign(nj, true);
+  share_a.assign(nj, 0.5);
+  if (params.junction_tolerance <= 0) return;
+  std::vector<std::vector<HiddenEnd>> ends(nl);  // per cut layer
+  for (size_t i = 0; i < nj; ++i) {
+    const Junction& jn = pp.puppet.junctions[i];
+    const int layer[2] = {jn.layer_a, jn.layer_b};
+    const Eigen::Vector2d q[2] = {deform_point(pp.meshes[layer[0]], d[layer[0]], pp.junction_at[i].first),
+                                  deform_point(pp.meshes[layer[1]], d[layer[1]], pp.junction_at[i].second)};
+    if (fitted[layer[0]] && fitted[layer[1]]) held[i] = (q[0] - q[1]).norm() <= params.junction_tolerance;
+    bool cut[2];
+    for (int s = 0; s < 2; ++s) cut[s] = hidden_at(hidden[layer[s]], q[s]) || hidden_at(hidden[layer[s]], q[1 - s]);
+    if (cut[0] == cut[1]) continue;  // both seen (the distance says) or both hidden (nothing better known)
+    const int c = cut[0] ? 0 : 1, l = layer[c];
+    CutStart start;
+    if (!cut_start(pp.meshes[l], frame_layers[l], d[l], start)) continue;
+    const Eigen::Vector2d reach = q[c] - start.middle, gap = q[1 - c] - start.middle;
+    if (std::abs(reach.dot(start.axis)) < 2 * params.junction_tolerance) continue;  // a point mid-layer: the distance says
+    const double along = gap.dot(start.axis) / reach.dot(start.axis), across = std::abs((gap - reach).dot(start.across));
+    if (across <= params.junction_tolerance && along >= 1 / 1.25 && along <= 1.25)
+      ends[l].push_back({i, c, c == 0 ? jn.point_a : jn.point_b, q[1 - c]});
+  }
+  for (int l = 0; l < nl; ++l) {
+    Affine f;
+    // One end hidden (both: nothing says the length).
+    if (ends[l].size() != 1 || !stretch_to_hidden_end(pp.puppet.layers[l], pp.meshes[l], frame_layers[l], hidden[l], d[l],
+                                                      ends[l][0], figure_scale, f))
+      continue;
+    d[l] = (pp.meshes[l].rest * f.a.transpose()).rowwise() + f.t.transpose();
+    if (params.affine_reference) reference[l] = f.a;
+    held[ends[l][0].junction] = true;
+    share_a[ends[l][0].junction] = ends[l][0].side == 0 ? 1.0 : 0.0;
   }
 }
 
@@ -928,15 +1110,8 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     }
   }
   // Junctions the frame shows joined: both layers placed by their own alpha put the two points together.
-  out.junction_held.assign(pp.puppet.junctions.size(), true);
-  if (params.junction_tolerance > 0)
-    for (size_t i = 0; i < pp.puppet.junctions.size(); ++i) {
-      const Junction& j = pp.puppet.junctions[i];
-      if (!fitted_alone[j.layer_a] || !fitted_alone[j.layer_b]) continue;
-      const Eigen::Vector2d qa = deform_point(pp.meshes[j.layer_a], d[j.layer_a], pp.junction_at[i].first);
-      const Eigen::Vector2d qb = deform_point(pp.meshes[j.layer_b], d[j.layer_b], pp.junction_at[i].second);
-      out.junction_held[i] = (qa - qb).norm() <= params.junction_tolerance;
-    }
+  std::vector<double> share_a;
+  hold_junctions(pp, frame_layers, hidden, fitted_alone, figure_scale, params, d, out.reference, out.junction_held, share_a);
   apply_pins(d, pins);
 
   const cv::Size fsize = frame_layers[0].size();
@@ -1013,7 +1188,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       apply_pins(d, pins);
       for (int pass = 0; pass < params.regularize_passes; ++pass) {
         for (int l = 0; l < nl; ++l) regularize(pp.meshes[l], pp.vertex_cells[l].data(), out.reference[l], d[l]);
-        stitch(pp, d, out.junction_held);
+        stitch(pp, d, out.junction_held, share_a);
         apply_pins(d, pins);
       }
       // The push that survives regularisation (sub-pixel block matches jitter, the mesh settles),
@@ -1033,6 +1208,26 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       calm = out.final_mean_push < params.stop_push ? calm + 1 : 0;
       if (calm >= params.stop_count) break;
     }
+    // A cut layer's reference shape from the part of it the frame shows, as registered at this level:
+    // its hidden part, held by the shape matching alone, then follows the seen part's stretch rather
+    // than the start's rigid shape.
+    if (level > 0 && params.affine_reference)
+      for (int l = 0; l < nl; ++l) {
+        if (hidden[l].empty() || !fitted_alone[l]) continue;
+        std::vector<int> seen;
+        for (int v : seen_vertices(d[l], frame_layers[l]))
+          if (!hidden_at(hidden[l], d[l].row(v).transpose())) seen.push_back(v);
+        if (seen.size() < 8) continue;
+        Points rest(seen.size(), 2), now(seen.size(), 2);
+        for (size_t i = 0; i < seen.size(); ++i) rest.row(i) = pp.meshes[l].rest.row(seen[i]), now.row(i) = d[l].row(seen[i]);
+        const Affine f = fit_affine(rest, now);
+        if (f.a.determinant() <= 0) continue;
+        const Eigen::JacobiSVD<Eigen::Matrix2d> svd(f.a);  // no more elongated than an affine start may be
+        const double sc = std::sqrt(f.a.determinant());
+        if (svd.singularValues()(0) > sc * params.affine_max_stretch || svd.singularValues()(1) < sc / params.affine_max_stretch)
+          continue;
+        out.reference[l] = f.a;
+      }
   }
   if (params.untangle_passes > 0) {
     std::vector<std::vector<int>> pinned(nl);

@@ -354,3 +354,64 @@ TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
   EXPECT_LT(back_epe, 0.15);
   EXPECT_LT(front_epe, 0.5);
 }
+
+TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoinedThere) {
+  // A limb the artist painted 15 % longer, its far end under the next part in front (cut there): its
+  // paint cannot say how long it is, the part joined to it there can. Oracle: the true motions.
+  Puppet p;
+  p.width = p.height = 256;
+  const Eigen::Vector2d hip(68.5, 120.5), knee(164.5, 120.5);
+  Layer limb, next;
+  limb.name = "limb";
+  limb.depth = 1;
+  limb.rgba = ellipse_layer(256, cv::Point(116, 120), cv::Size(62, 16), 0, cv::Scalar(200, 120, 60, 255), false);
+  limb.attachments = {{0, hip}, {1, knee}};
+  next.name = "next";
+  next.rgba = ellipse_layer(256, cv::Point(166, 150), cv::Size(17, 40), 0, cv::Scalar(60, 160, 220, 255));
+  next.attachments = {{1, knee}, {2, Eigen::Vector2d(166.5, 186.5)}};
+  p.layers = {limb, next};
+  p.junctions.push_back({0, 1, knee, knee});
+  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  // The limb stretched along its axis about the hip, the next part moved with the knee; all turned 8
+  // degrees about the hip.
+  const double k = 1.15, turn = 8 * CV_PI / 180;
+  const Eigen::Matrix2d rot = Eigen::Rotation2Dd(turn).toRotationMatrix();
+  const Eigen::Matrix2d lin[2] = {rot * Eigen::Vector2d(k, 1).asDiagonal(), rot};
+  const Eigen::Vector2d knee_to = hip + rot * Eigen::Vector2d(k * (knee - hip).x(), 0);
+  const Eigen::Vector2d moves[2] = {hip - lin[0] * hip, knee_to - rot * knee};
+  for (int l = 0; l < 2; ++l) {
+    cv::Matx23d a(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y());
+    c.motion.push_back(a);
+    // warpAffine works on pixel indices; our coordinates put pixel centres at +0.5
+    cv::Matx23d m = a;
+    m(0, 2) += a(0, 0) * 0.5 + a(0, 1) * 0.5 - 0.5;
+    m(1, 2) += a(1, 0) * 0.5 + a(1, 1) * 0.5 - 0.5;
+    cv::Mat frame;
+    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    c.frame.push_back(frame);
+    for (const Attachment& at : p.layers[l].attachments)
+      c.source.row(at.joint) = (lin[l] * at.point + moves[l]).transpose();
+  }
+  int covered = 0, painted = 0;
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x) {
+      cv::Vec4b& b = c.frame[0].at<cv::Vec4b>(y, x);
+      if (b[3] >= 128) ++painted;
+      if (c.frame[1].at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
+    }
+  std::cout << "[ hidden end ] " << 100.0 * covered / painted << " % of the limb covered\n";
+  ASSERT_GT(covered, painted / 10);
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  const double limb_epe = layer_epe(c, r, 0), next_epe = layer_epe(c, r, 1);
+  // The limb's stretch as the registration found it: its fitted linear part along the true axis.
+  const Eigen::Vector2d axis = rot * Eigen::Vector2d(1, 0);
+  const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).dot(axis);
+  const double width = (r.reference[0] * Eigen::Vector2d(0, 1)).dot(rot * Eigen::Vector2d(0, 1));
+  std::cout << "[ hidden end ] EPE limb " << limb_epe << " px, next " << next_epe << " px; stretch " << found << " across " << width
+            << " (true " << k << "), junction held " << r.junction_held[0] << "\n";
+  EXPECT_TRUE(r.junction_held[0]);
+  EXPECT_NEAR(found, k, 0.02);
+  EXPECT_NEAR(width, 1.0, 0.03);
+  EXPECT_LT(limb_epe, 0.5);
+  EXPECT_LT(next_epe, 0.5);
+}
