@@ -1214,9 +1214,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
     if (level > 0 && params.affine_reference)
       for (int l = 0; l < nl; ++l) {
         if (hidden[l].empty() || !fitted_alone[l]) continue;
-        std::vector<int> seen;
-        for (int v : seen_vertices(d[l], frame_layers[l]))
-          if (!hidden_at(hidden[l], d[l].row(v).transpose())) seen.push_back(v);
+        const std::vector<int> seen = seen_vertices(d[l], frame_layers[l]);
         if (seen.size() < 8) continue;
         Points rest(seen.size(), 2), now(seen.size(), 2);
         for (size_t i = 0; i < seen.size(); ++i) rest.row(i) = pp.meshes[l].rest.row(seen[i]), now.row(i) = d[l].row(seen[i]);

@@ -407,11 +407,62 @@ TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoi
   const Eigen::Vector2d axis = rot * Eigen::Vector2d(1, 0);
   const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).dot(axis);
   const double width = (r.reference[0] * Eigen::Vector2d(0, 1)).dot(rot * Eigen::Vector2d(0, 1));
-  std::cout << "[ hidden end ] EPE limb " << limb_epe << " px, next " << next_epe << " px; stretch " << found << " across " << width
-            << " (true " << k << "), junction held " << r.junction_held[0] << "\n";
+  std::cout << "[ hidden end ] EPE limb " << limb_epe << " px, next " << next_epe << " px; stretch " << found
+            << " across " << width << " (true " << k << "), junction held " << r.junction_held[0] << "\n";
+  // 0.29 px, stretch 1.150, across 0.999; without the stretch to the hidden end 1.07 px, 1.102 and 1.102
+  // (the start's scale, one for the whole part); without the width candidates across 1.102
   EXPECT_TRUE(r.junction_held[0]);
   EXPECT_NEAR(found, k, 0.02);
   EXPECT_NEAR(width, 1.0, 0.03);
   EXPECT_LT(limb_epe, 0.5);
   EXPECT_LT(next_epe, 0.5);
+}
+
+TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
+  // A textured part painted 15 % longer along its axis, a quarter of it under a layer in front (cut
+  // there), no junction: what the frame shows of it says how it is stretched, and its shape matching must
+  // take that stretch, not the rigid shape of its start. Oracle: the true motions.
+  Puppet p;
+  p.width = p.height = 256;
+  const cv::Point centre(120, 128);
+  Layer back, front;
+  back.name = "back";
+  back.depth = 1;
+  back.rgba = ellipse_layer(256, centre, cv::Size(70, 22), 0, cv::Scalar(200, 120, 60, 255));
+  back.attachments = {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(180.5, 128.5)}};
+  front.name = "front";
+  front.rgba = ellipse_layer(256, cv::Point(172, 128), cv::Size(30, 40), 0, cv::Scalar(60, 160, 220, 255));
+  front.attachments = {{2, Eigen::Vector2d(172.5, 128.5)}};
+  p.layers = {back, front};
+  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  const Eigen::Vector2d o(centre.x + 0.5, centre.y + 0.5);
+  const Eigen::Matrix2d lin[2] = {Eigen::Vector2d(1.15, 1).asDiagonal(), Eigen::Matrix2d::Identity()};
+  const Eigen::Vector2d moves[2] = {o - lin[0] * o + Eigen::Vector2d(-4, 3), Eigen::Vector2d(8, 3)};
+  for (int l = 0; l < 2; ++l) {
+    const cv::Matx23d a(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y());
+    c.motion.push_back(a);
+    cv::Matx23d m = a;  // on pixel indices (our coordinates put pixel centres at +0.5)
+    m(0, 2) += a(0, 0) * 0.5 + a(0, 1) * 0.5 - 0.5;
+    m(1, 2) += a(1, 0) * 0.5 + a(1, 1) * 0.5 - 0.5;
+    cv::Mat frame;
+    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    c.frame.push_back(frame);
+    for (const Attachment& at : p.layers[l].attachments) c.source.row(at.joint) = (lin[l] * at.point + moves[l]).transpose();
+  }
+  int covered = 0, painted = 0;
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x) {
+      cv::Vec4b& b = c.frame[0].at<cv::Vec4b>(y, x);
+      if (b[3] >= 128) ++painted;
+      if (c.frame[1].at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
+    }
+  std::cout << "[ seen stretch ] " << 100.0 * covered / painted << " % of the back layer covered\n";
+  ASSERT_GT(covered, painted / 5);
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).x();
+  const double back_epe = layer_epe(c, r, 0);
+  std::cout << "[ seen stretch ] EPE back " << back_epe << " px, its reference stretch " << found << " (true 1.15)\n";
+  // 1.124 and 1.38 px; with the start's rigid shape kept as the reference 1.060 and 1.64 px
+  EXPECT_GT(found, 1.11);
+  EXPECT_LT(back_epe, 1.5);
 }

@@ -42,7 +42,11 @@ struct RegistrationParams {
   double aperture_damping = 0.1;
   // A junction holds in a frame only where the frame shows the two parts joined: after the affine
   // start (each layer fitted to its own painted alpha), its two points must lie within this many
-  // pixels. Parts the artist moved apart are left apart. <= 0: every junction always holds.
+  // pixels. Parts the artist moved apart are left apart. A point that lies under a layer in front on one
+  // of the two layers (a cut part's end, whose paint cannot say how long the part is) is measured from
+  // the cut part's seen middle instead: within the tolerance across its long axis and a stretch of
+  // [1/1.25, 1.25] along it, and the cut part is then stretched along its axis to the other point (where
+  // its seen paint does not disagree). <= 0: every junction always holds.
   double junction_tolerance = 8.0;
   // Per-layer affine pre-alignment of the template layer's alpha onto the frame layer's (ECC, from the
   // skeleton's start), kept as the layer's reference shape for the shape matching: a layer painted
