@@ -293,6 +293,44 @@ TEST(Registration, ShapeMatchingFollowsABendWhoseRotationChangesAlongTheLayer) {
   EXPECT_LT(worst, 4.0);
 }
 
+// A layer of the frame: its template moved by the true affine map `a` (template -> frame, our pixel
+// convention), which becomes the case's oracle for it; its attachments moved by `a` go into S_o.
+void add_moved_layer(Case& c, const Layer& layer, const cv::Matx23d& a) {
+  c.motion.push_back(a);
+  cv::Matx23d m = a;  // warpAffine works on pixel indices; our coordinates put pixel centres at +0.5
+  m(0, 2) += a(0, 0) * 0.5 + a(0, 1) * 0.5 - 0.5;
+  m(1, 2) += a(1, 0) * 0.5 + a(1, 1) * 0.5 - 0.5;
+  cv::Mat frame;
+  cv::warpAffine(layer.rgba, frame, m, layer.rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  c.frame.push_back(frame);
+  for (const Attachment& at : layer.attachments)
+    c.source.row(at.joint) = Eigen::Vector2d(a(0, 0) * at.point.x() + a(0, 1) * at.point.y() + a(0, 2),
+                                             a(1, 0) * at.point.x() + a(1, 1) * at.point.y() + a(1, 2)).transpose();
+}
+
+// Cuts the frame's back layer where its front layer covers it (the artist paints only what shows);
+// returns the share of the back layer's painted pixels cut away.
+double cut_behind(cv::Mat& back, const cv::Mat& front) {
+  int covered = 0, painted = 0;
+  for (int y = 0; y < back.rows; ++y)
+    for (int x = 0; x < back.cols; ++x) {
+      cv::Vec4b& b = back.at<cv::Vec4b>(y, x);
+      if (b[3] >= 128) ++painted;
+      if (front.at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
+    }
+  return static_cast<double>(covered) / painted;
+}
+
+// A painted part of a two-layer test puppet: a back one (depth 1) or a front one (depth 0).
+Layer part(const char* name, int depth, const cv::Mat& rgba, std::vector<Attachment> attachments) {
+  Layer layer;
+  layer.name = name;
+  layer.depth = depth;
+  layer.rgba = rgba;
+  layer.attachments = std::move(attachments);
+  return layer;
+}
+
 TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
   // The artist paints only what shows: the back layer of the frame is cut where the front layer covers
   // it (a third of it). Its covered pixels say nothing of it; the registration must place the whole
@@ -300,44 +338,24 @@ TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
   Puppet p;
   p.width = p.height = 256;
   const cv::Point back_centre(110, 128), front_centre(152, 140);
-  Layer back, front;
-  back.name = "back";
-  back.depth = 1;
-  back.rgba = ellipse_layer(256, back_centre, cv::Size(52, 24), 20, cv::Scalar(200, 120, 60, 255));
   const double t = 20 * CV_PI / 180;
-  for (int e = -1; e <= 1; e += 2)
-    back.attachments.push_back({e > 0, Eigen::Vector2d(back_centre.x + 0.5 + e * 40 * std::cos(t), back_centre.y + 0.5 + e * 40 * std::sin(t))});
-  front.name = "front";
-  front.rgba = ellipse_layer(256, front_centre, cv::Size(30, 26), 0, cv::Scalar(60, 160, 220, 255));
-  front.attachments.push_back({2, Eigen::Vector2d(front_centre.x + 0.5, front_centre.y + 0.5)});
-  p.layers = {back, front};
+  const Eigen::Vector2d along(40 * std::cos(t), 40 * std::sin(t)), at(back_centre.x + 0.5, back_centre.y + 0.5);
+  p.layers = {part("back", 1, ellipse_layer(256, back_centre, cv::Size(52, 24), 20, cv::Scalar(200, 120, 60, 255)),
+                   {{0, at - along}, {1, at + along}}),
+              part("front", 0, ellipse_layer(256, front_centre, cv::Size(30, 26), 0, cv::Scalar(60, 160, 220, 255)),
+                   {{2, Eigen::Vector2d(front_centre.x + 0.5, front_centre.y + 0.5)}})};
   Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
   // The figure turned 10 degrees and moved as a whole (the skeleton's scale is the layers' own).
   for (int l = 0; l < 2; ++l) {
-    cv::Mat m = cv::getRotationMatrix2D(cv::Point2f(back_centre), 10, 1.0);
-    m.at<double>(0, 2) += 5;
-    m.at<double>(1, 2) -= 4;
-    cv::Mat frame;
-    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-    c.frame.push_back(frame);
-    cv::Matx23d a(m);  // warpAffine works on pixel indices; our coordinates put pixel centres at +0.5
-    a(0, 2) += 0.5 - a(0, 0) * 0.5 - a(0, 1) * 0.5;
-    a(1, 2) += 0.5 - a(1, 0) * 0.5 - a(1, 1) * 0.5;
-    c.motion.push_back(a);
-    for (const Attachment& at : p.layers[l].attachments)
-      c.source.row(at.joint) = Eigen::Vector2d(a(0, 0) * at.point.x() + a(0, 1) * at.point.y() + a(0, 2) + 4,
-                                               a(1, 0) * at.point.x() + a(1, 1) * at.point.y() + a(1, 2) - 3).transpose();
+    cv::Matx23d a(cv::getRotationMatrix2D(cv::Point2f(back_centre), 10, 1.0));  // on pixel indices: to centres
+    a(0, 2) += 5 + 0.5 - a(0, 0) * 0.5 - a(0, 1) * 0.5;
+    a(1, 2) += -4 + 0.5 - a(1, 0) * 0.5 - a(1, 1) * 0.5;
+    add_moved_layer(c, p.layers[l], a);
   }
-  // Cut the back layer where the front covers it.
-  int covered = 0, painted = 0;
-  for (int y = 0; y < 256; ++y)
-    for (int x = 0; x < 256; ++x) {
-      cv::Vec4b& b = c.frame[0].at<cv::Vec4b>(y, x);
-      if (b[3] >= 128) ++painted;
-      if (c.frame[1].at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
-    }
-  std::cout << "[ cut layer ] " << 100.0 * covered / painted << " % of the back layer covered\n";
-  ASSERT_GT(covered, painted / 5);
+  c.source.col(0).array() += 4, c.source.col(1).array() -= 3;  // S_o a little off
+  const double covered = cut_behind(c.frame[0], c.frame[1]);
+  std::cout << "[ cut layer ] " << 100.0 * covered << " % of the back layer covered\n";
+  ASSERT_GT(covered, 0.2);
   // The affine start alone (no pushes, no shape matching): the cut layer's ECC fit on its seen pixels.
   RegistrationParams start_only;
   start_only.max_iterations = 1;
@@ -361,15 +379,10 @@ TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoi
   Puppet p;
   p.width = p.height = 256;
   const Eigen::Vector2d hip(68.5, 120.5), knee(164.5, 120.5);
-  Layer limb, next;
-  limb.name = "limb";
-  limb.depth = 1;
-  limb.rgba = ellipse_layer(256, cv::Point(116, 120), cv::Size(62, 16), 0, cv::Scalar(200, 120, 60, 255), false);
-  limb.attachments = {{0, hip}, {1, knee}};
-  next.name = "next";
-  next.rgba = ellipse_layer(256, cv::Point(166, 150), cv::Size(17, 40), 0, cv::Scalar(60, 160, 220, 255));
-  next.attachments = {{1, knee}, {2, Eigen::Vector2d(166.5, 186.5)}};
-  p.layers = {limb, next};
+  const cv::Scalar flat(200, 120, 60, 255);
+  p.layers = {part("limb", 1, ellipse_layer(256, cv::Point(116, 120), cv::Size(62, 16), 0, flat, false), {{0, hip}, {1, knee}}),
+              part("next", 0, ellipse_layer(256, cv::Point(166, 150), cv::Size(17, 40), 0, cv::Scalar(60, 160, 220, 255)),
+                   {{1, knee}, {2, Eigen::Vector2d(166.5, 186.5)}})};
   p.junctions.push_back({0, 1, knee, knee});
   Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
   // The limb stretched along its axis about the hip, the next part moved with the knee; all turned 8
@@ -379,28 +392,12 @@ TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoi
   const Eigen::Matrix2d lin[2] = {rot * Eigen::Vector2d(k, 1).asDiagonal(), rot};
   const Eigen::Vector2d knee_to = hip + rot * Eigen::Vector2d(k * (knee - hip).x(), 0);
   const Eigen::Vector2d moves[2] = {hip - lin[0] * hip, knee_to - rot * knee};
-  for (int l = 0; l < 2; ++l) {
-    cv::Matx23d a(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y());
-    c.motion.push_back(a);
-    // warpAffine works on pixel indices; our coordinates put pixel centres at +0.5
-    cv::Matx23d m = a;
-    m(0, 2) += a(0, 0) * 0.5 + a(0, 1) * 0.5 - 0.5;
-    m(1, 2) += a(1, 0) * 0.5 + a(1, 1) * 0.5 - 0.5;
-    cv::Mat frame;
-    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-    c.frame.push_back(frame);
-    for (const Attachment& at : p.layers[l].attachments)
-      c.source.row(at.joint) = (lin[l] * at.point + moves[l]).transpose();
-  }
-  int covered = 0, painted = 0;
-  for (int y = 0; y < 256; ++y)
-    for (int x = 0; x < 256; ++x) {
-      cv::Vec4b& b = c.frame[0].at<cv::Vec4b>(y, x);
-      if (b[3] >= 128) ++painted;
-      if (c.frame[1].at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
-    }
-  std::cout << "[ hidden end ] " << 100.0 * covered / painted << " % of the limb covered\n";
-  ASSERT_GT(covered, painted / 10);
+  for (int l = 0; l < 2; ++l)
+    add_moved_layer(c, p.layers[l],
+                    cv::Matx23d(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y()));
+  const double covered = cut_behind(c.frame[0], c.frame[1]);
+  std::cout << "[ hidden end ] " << 100.0 * covered << " % of the limb covered\n";
+  ASSERT_GT(covered, 0.1);
   const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
   const double limb_epe = layer_epe(c, r, 0), next_epe = layer_epe(c, r, 1);
   // The limb's stretch as the registration found it: its fitted linear part along the true axis.
@@ -425,39 +422,20 @@ TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
   Puppet p;
   p.width = p.height = 256;
   const cv::Point centre(120, 128);
-  Layer back, front;
-  back.name = "back";
-  back.depth = 1;
-  back.rgba = ellipse_layer(256, centre, cv::Size(70, 22), 0, cv::Scalar(200, 120, 60, 255));
-  back.attachments = {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(180.5, 128.5)}};
-  front.name = "front";
-  front.rgba = ellipse_layer(256, cv::Point(172, 128), cv::Size(30, 40), 0, cv::Scalar(60, 160, 220, 255));
-  front.attachments = {{2, Eigen::Vector2d(172.5, 128.5)}};
-  p.layers = {back, front};
+  p.layers = {part("back", 1, ellipse_layer(256, centre, cv::Size(70, 22), 0, cv::Scalar(200, 120, 60, 255)),
+                   {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(180.5, 128.5)}}),
+              part("front", 0, ellipse_layer(256, cv::Point(172, 128), cv::Size(30, 40), 0, cv::Scalar(60, 160, 220, 255)),
+                   {{2, Eigen::Vector2d(172.5, 128.5)}})};
   Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
   const Eigen::Vector2d o(centre.x + 0.5, centre.y + 0.5);
   const Eigen::Matrix2d lin[2] = {Eigen::Vector2d(1.15, 1).asDiagonal(), Eigen::Matrix2d::Identity()};
   const Eigen::Vector2d moves[2] = {o - lin[0] * o + Eigen::Vector2d(-4, 3), Eigen::Vector2d(8, 3)};
-  for (int l = 0; l < 2; ++l) {
-    const cv::Matx23d a(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y());
-    c.motion.push_back(a);
-    cv::Matx23d m = a;  // on pixel indices (our coordinates put pixel centres at +0.5)
-    m(0, 2) += a(0, 0) * 0.5 + a(0, 1) * 0.5 - 0.5;
-    m(1, 2) += a(1, 0) * 0.5 + a(1, 1) * 0.5 - 0.5;
-    cv::Mat frame;
-    cv::warpAffine(p.layers[l].rgba, frame, m, p.layers[l].rgba.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-    c.frame.push_back(frame);
-    for (const Attachment& at : p.layers[l].attachments) c.source.row(at.joint) = (lin[l] * at.point + moves[l]).transpose();
-  }
-  int covered = 0, painted = 0;
-  for (int y = 0; y < 256; ++y)
-    for (int x = 0; x < 256; ++x) {
-      cv::Vec4b& b = c.frame[0].at<cv::Vec4b>(y, x);
-      if (b[3] >= 128) ++painted;
-      if (c.frame[1].at<cv::Vec4b>(y, x)[3] >= 128 && b[3] > 0) covered += b[3] >= 128, b = cv::Vec4b(0, 0, 0, 0);
-    }
-  std::cout << "[ seen stretch ] " << 100.0 * covered / painted << " % of the back layer covered\n";
-  ASSERT_GT(covered, painted / 5);
+  for (int l = 0; l < 2; ++l)
+    add_moved_layer(c, p.layers[l],
+                    cv::Matx23d(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y()));
+  const double covered = cut_behind(c.frame[0], c.frame[1]);
+  std::cout << "[ seen stretch ] " << 100.0 * covered << " % of the back layer covered\n";
+  ASSERT_GT(covered, 0.2);
   const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
   const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).x();
   const double back_epe = layer_epe(c, r, 0);
