@@ -98,8 +98,10 @@ def press_esc_after_first_frame():
     folder = _exemplar()
     fresh = [d for d in os.listdir(folder) if d.isdigit() and os.path.getmtime(os.path.join(folder, d)) > RESULT["t_stamp"]]
     if not fresh:
-        if time.monotonic() - RESULT["started"] > 60:
-            raise RuntimeError("no exported frame after 60 s")
+        # A guard against a hang, not a timing: the export's processes run at the lowest priority and
+        # wait for any other work on the machine (a loaded 2-core machine took over a minute).
+        if time.monotonic() - RESULT["started"] > 300:
+            raise RuntimeError("no exported frame after 300 s")
         return 0.02
     view3d = _view3d()[0]
     _window().event_simulate(type="ESC", value="PRESS", x=view3d.x + view3d.width // 2, y=view3d.y + view3d.height // 2)
