@@ -771,12 +771,11 @@ bool hidden_at(const cv::Mat& hidden, const Eigen::Vector2d& q) {  // q: frame p
   return x >= 0 && y >= 0 && x < hidden.cols && y < hidden.rows && hidden.at<uchar>(y, x) >= 128;
 }
 
-// How far a layer's template alpha moved by f is from the frame layer's alpha over the frame pixels it
-// shows (hidden < 128), summed over `box` (frame pixels). Pixel centres at +0.5 on both sides.
-double seen_mismatch(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& f,
+// How far a layer's template alpha (CV_8U) moved by f is from the frame layer's alpha over the frame
+// pixels it shows (hidden < 128), summed over `box` (frame pixels). Pixel centres at +0.5 on both sides.
+double seen_mismatch(const cv::Mat& talpha, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& f,
                      cv::Rect box) {
-  cv::Mat talpha, moved;
-  cv::extractChannel(template_rgba, talpha, 3);
+  cv::Mat moved;
   const Eigen::Vector2d off = f.a * Eigen::Vector2d(0.5, 0.5) + f.t - Eigen::Vector2d(0.5 + box.x, 0.5 + box.y);
   const cv::Matx23d m(f.a(0, 0), f.a(0, 1), off.x(), f.a(1, 0), f.a(1, 1), off.y());
   cv::warpAffine(talpha, moved, m, box.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
@@ -868,8 +867,10 @@ bool seen_mismatches(const Layer& layer, const LatticeMesh& mesh, const cv::Mat&
     }
   box &= cv::Rect(cv::Point(0, 0), frame_rgba.size());
   if (box.area() == 0) return false;
+  cv::Mat talpha;
+  cv::extractChannel(layer.rgba, talpha, 3);
   mismatch.resize(fits.size());
-  for (size_t i = 0; i < fits.size(); ++i) mismatch[i] = seen_mismatch(layer.rgba, frame_rgba, hidden, fits[i], box);
+  for (size_t i = 0; i < fits.size(); ++i) mismatch[i] = seen_mismatch(talpha, frame_rgba, hidden, fits[i], box);
   return true;
 }
 
