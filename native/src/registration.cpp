@@ -881,9 +881,7 @@ bool seen_mismatches(const Layer& layer, const LatticeMesh& mesh, const cv::Mat&
 // 25 % as well as the unstretched start (a torso is not stretched to an arm); the seen paint cannot
 // tell a part the artist moved apart along its axis from one painted longer.
 bool stretch_to_hidden_end(const Layer& layer, const LatticeMesh& mesh, const cv::Mat& frame_rgba, const cv::Mat& hidden,
-                           const Points& d, const HiddenEnd& end, double figure_scale, Affine& out) {
-  CutStart c;
-  if (!cut_start(mesh, frame_rgba, d, c)) return false;
+                           const CutStart& c, const HiddenEnd& end, double figure_scale, Affine& out) {
   const Eigen::Vector2d q = c.rigid.a * end.point + c.rigid.t;
   const double sign = (q - c.middle).dot(c.axis) < 0 ? -1 : 1;  // along the axis towards the hidden end
   const double from_q = sign * q.dot(c.axis), to_q = sign * end.partner.dot(c.axis), far = sign > 0 ? c.lo : -c.hi;
@@ -915,6 +913,8 @@ void hold_junctions(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_
   share_a.assign(nj, 0.5);
   if (params.junction_tolerance <= 0) return;
   std::vector<std::vector<HiddenEnd>> ends(nl);  // per cut layer
+  std::vector<CutStart> starts(nl);              // per cut layer, once: its seen vertices and start fit
+  std::vector<signed char> started(nl, -1);      // -1 not yet asked, 0 too little seen, 1 in starts
   for (size_t i = 0; i < nj; ++i) {
     const Junction& jn = pp.puppet.junctions[i];
     const int layer[2] = {jn.layer_a, jn.layer_b};
@@ -925,8 +925,9 @@ void hold_junctions(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_
     for (int s = 0; s < 2; ++s) cut[s] = hidden_at(hidden[layer[s]], q[s]) || hidden_at(hidden[layer[s]], q[1 - s]);
     if (cut[0] == cut[1]) continue;  // both seen (the distance says) or both hidden (nothing better known)
     const int c = cut[0] ? 0 : 1, l = layer[c];
-    CutStart start;
-    if (!cut_start(pp.meshes[l], frame_layers[l], d[l], start)) continue;
+    if (started[l] < 0) started[l] = cut_start(pp.meshes[l], frame_layers[l], d[l], starts[l]);
+    if (!started[l]) continue;
+    const CutStart& start = starts[l];
     const Eigen::Vector2d reach = q[c] - start.middle, gap = q[1 - c] - start.middle;
     if (std::abs(reach.dot(start.axis)) < 2 * params.junction_tolerance) continue;  // a point mid-layer: the distance says
     const double along = gap.dot(start.axis) / reach.dot(start.axis), across = std::abs((gap - reach).dot(start.across));
@@ -936,8 +937,8 @@ void hold_junctions(const PreparedPuppet& pp, const std::vector<cv::Mat>& frame_
   for (int l = 0; l < nl; ++l) {
     Affine f;
     // One end hidden (both: nothing says the length).
-    if (ends[l].size() != 1 || !stretch_to_hidden_end(pp.puppet.layers[l], pp.meshes[l], frame_layers[l], hidden[l], d[l],
-                                                      ends[l][0], figure_scale, f))
+    if (ends[l].size() != 1 || !stretch_to_hidden_end(pp.puppet.layers[l], pp.meshes[l], frame_layers[l], hidden[l],
+                                                      starts[l], ends[l][0], figure_scale, f))
       continue;
     d[l] = (pp.meshes[l].rest * f.a.transpose()).rowwise() + f.t.transpose();
     if (params.affine_reference) reference[l] = f.a;
