@@ -381,9 +381,11 @@ struct Sample {
   double weight;
 };
 
-// Gauss-Newton fit of one control grid on top of the field found so far (Cauchy-reweighted).
+// Gauss-Newton fit of one control grid on top of the field found so far (Cauchy-reweighted). No samples
+// where `unseen` (optional CV_32F) is 0.5 or more: there the field follows from the seen ones, through
+// the bending prior.
 void fit_level(const std::vector<Channel>& channels, const Grid& grid, double sigma, int stride,
-               const ResidualParams& params, cv::Mat& field) {
+               const ResidualParams& params, cv::Mat& field, const cv::Mat& unseen) {
   const int rows = field.rows, cols = field.cols;
   std::vector<Sample> samples;
   for (int ch = 0; ch < static_cast<int>(channels.size()); ++ch) {
@@ -392,8 +394,9 @@ void fit_level(const std::vector<Channel>& channels, const Grid& grid, double si
     for (int i = stride / 2; i < rows; i += stride) {
       const float* s = st.ptr<float>(i);
       const uchar* w = where.empty() ? nullptr : where.ptr<uchar>(i);
+      const float* u = unseen.empty() ? nullptr : unseen.ptr<float>(i);
       for (int j = stride / 2; j < cols; j += stride)
-        if (w ? w[j] != 0 : std::abs(s[j]) < 3 * sigma)
+        if ((u == nullptr || u[j] < 0.5f) && (w ? w[j] != 0 : std::abs(s[j]) < 3 * sigma))
           samples.push_back({ch, i, j, s[j],
                              channels[ch].weight * stride * stride *
                                  (w ? 1.0 : std::exp(-s[j] * s[j] / (2 * sigma * sigma)))});
@@ -521,7 +524,7 @@ cv::Mat identity_map(int rows, int cols, int left, int top) {
 
 cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_mask, const ResidualParams& params,
                        const cv::Mat& template_labels, const cv::Mat& rectified_labels, const cv::Mat& template_luminance,
-                       const cv::Mat& rectified_luminance) {
+                       const cv::Mat& rectified_luminance, const cv::Mat& unseen) {
   const cv::Mat t_inside = binary_mask(template_mask, "template_mask");
   const cv::Mat r_inside = binary_mask(rectified_mask, "rectified_mask");
   check_same_size(template_mask, rectified_mask, "template_mask", "rectified_mask");
@@ -535,6 +538,8 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
       !(params.texture_weight >= 0))
     bad("params", "cells > 0, min_spacing >= 2, levels 1..8, iterations >= 1, band > 0, sample_stride >= 1, bending >= 0, "
                   "robust > 0, field_margin >= 0 and texture_weight >= 0 are required");
+  if (!unseen.empty() && (unseen.type() != CV_32F || unseen.size() != template_mask.size()))
+    bad("unseen", "must be float32 of the template mask's size, got " + size_str(unseen));
   if (template_luminance.empty() != rectified_luminance.empty())
     bad(template_luminance.empty() ? "template_luminance" : "rectified_luminance",
         "luminance must be given for both the template and the rectified layer");
@@ -577,7 +582,7 @@ cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_ma
     if (textured && texture_channel(template_luminance, rectified_luminance, t_inside, r_inside, 0.5 * params.band * scale,
                                     params.texture_weight, tex))
       level_channels.push_back(std::move(tex));
-    fit_level(level_channels, grid, params.band * scale, params.sample_stride * static_cast<int>(scale), params, field);
+    fit_level(level_channels, grid, params.band * scale, params.sample_stride * static_cast<int>(scale), params, field, unseen);
   }
 
   cv::Mat keep;
@@ -690,16 +695,19 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
         t_labels = in.template_labels(out.crop);
         r_labels = rectify(in.frame_labels, map, Interp::Nearest);
       }
-      cv::Mat t_lum, r_lum;
+      cv::Mat t_lum, r_lum, unseen;
       if (!in.template_layer.empty() && params.texture_weight > 0) {
         t_lum = luminance(in.template_layer(out.crop));
         r_lum = luminance(rectified);
       }
       if (!in.frame_hidden.empty()) {
-        // Where layers in front cover the frame layer it is cut, not shaped: those pixels are matched as
-        // the template has them (outline and texture), so the cut line pulls nothing.
+        // Where layers in front cover the frame layer it is cut, not shaped: those pixels are filled as
+        // the template has them (outline and texture), so the cut line is no outline, and nothing is
+        // sampled there (a filled pixel would hold the field at no residual): the hidden part follows its
+        // seen part's residual.
         cv::Mat h = rectify(in.frame_hidden, map, Interp::Linear), a, t_alpha;
         h.convertTo(h, CV_32F, 1.0 / 255);
+        unseen = h;
         // Both masks in units of their own half alpha (uint8 128, uint16 32768, float 0.5).
         const double r_half = mask_half(rectified_alpha, name + "frame_layer"), t_half = mask_half(in.template_mask, name + "template_mask");
         rectified_alpha.convertTo(a, CV_32F, 1.0 / r_half);
@@ -709,7 +717,7 @@ std::vector<LayerResidual> residual_batch(const std::vector<LayerInput>& layers,
         if (!r_lum.empty()) r_lum = r_lum.mul(1 - h) + t_lum.mul(h);
       }
       try {
-        out.field = residual_field(in.template_mask(out.crop), rectified_alpha, params, t_labels, r_labels, t_lum, r_lum);
+        out.field = residual_field(in.template_mask(out.crop), rectified_alpha, params, t_labels, r_labels, t_lum, r_lum, unseen);
       } catch (const std::invalid_argument& e) {
         throw std::invalid_argument(name + e.what());
       }

@@ -563,13 +563,76 @@ Shape shape_of(const cv::Mat& alpha, cv::Rect box) {  // alpha: the box's pixels
 
 double wrap_angle(double a) { return std::remainder(a, 2 * 3.14159265358979323846); }  // [-pi, pi]
 
+// Luminance times alpha (CV_8U) of an RGBA image: its paint's texture and its outline in one image.
+cv::Mat premultiplied_luminance(const cv::Mat& rgba) {
+  cv::Mat out(rgba.size(), CV_8U);
+  for (int y = 0; y < rgba.rows; ++y) {
+    const cv::Vec4b* p = rgba.ptr<cv::Vec4b>(y);
+    uchar* o = out.ptr<uchar>(y);
+    for (int x = 0; x < rgba.cols; ++x)
+      o[x] = cv::saturate_cast<uchar>((0.299 * p[x][0] + 0.587 * p[x][1] + 0.114 * p[x][2]) * p[x][3] / 255.0);
+  }
+  return out;
+}
+
+// A layer whose paint varies inside (luminance spread over its interior of 2.5 grey levels or more),
+// not painted flat. alpha: CV_8U of rgba's size.
+bool textured(const cv::Mat& rgba, const cv::Mat& alpha) {
+  cv::Mat core;
+  cv::erode(alpha >= 128, core, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(9, 9)));
+  if (cv::countNonZero(core) < 64) return false;
+  cv::Mat lum(rgba.size(), CV_32F);
+  for (int y = 0; y < rgba.rows; ++y) {
+    const cv::Vec4b* p = rgba.ptr<cv::Vec4b>(y);
+    float* o = lum.ptr<float>(y);
+    for (int x = 0; x < rgba.cols; ++x) o[x] = static_cast<float>(0.299 * p[x][0] + 0.587 * p[x][1] + 0.114 * p[x][2]);
+  }
+  cv::Scalar mean, sd;
+  cv::meanStdDev(lum, mean, sd, core);
+  return sd[0] >= 2.5;
+}
+
+// A cut layer's length from its paint: where its ends lie under the front its alpha cannot say how long
+// it is, its texture can. An affine ECC on luminance times alpha (texture and outline in one image) from
+// the alpha's fit, compared on the frame's seen pixels; of what it finds only the stretch along the
+// template's long axis is kept, about where it puts the seen paint's centroid (a seen part's bend, or a
+// thin sliver of it, reads as a shear the hidden part need not share). trt, frf: the template's and the
+// frame's RGBA over their boxes rt, rf; hid: the frame's hidden pixels over rf; st, sf: their alpha's
+// shapes. False (best kept) when the texture agrees hardly better or the stretch is beyond 20 %.
+bool stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, cv::Rect rf, const cv::Mat& hid, const Shape& st,
+                          const Shape& sf, int mid, int fine, double view_scale, Affine& best) {
+  const cv::Mat tl = premultiplied_luminance(trt), fl = premultiplied_luminance(frf);
+  const AlphaView tv = alpha_view(tl, rt, fine, view_scale), fv = seen_alpha_view(fl, hid, rf, fine);
+  Affine p = best;
+  double rho;
+  if (mid > fine && !ecc(alpha_view(tl, rt, mid, view_scale), seen_alpha_view(fl, hid, rf, mid), p, rho, 30, cv::MOTION_AFFINE))
+    return false;
+  if (!ecc(tv, fv, p, rho, 10, cv::MOTION_AFFINE) || p.a.determinant() <= 0) return false;
+  // Less than a thousandth of correlation gained: the alpha's fit places the paint already.
+  if (!(view_correlation(p, tv, fv) >= view_correlation(best, tv, fv) + 1e-3)) return false;
+  const Eigen::Vector2d axis(std::cos(st.angle), std::sin(st.angle));
+  const double k = axis.dot(best.a.inverse() * p.a * axis);  // the stretch along it, in template space
+  if (!(k > 1 / 1.2 && k < 1.2)) return false;
+  // The alpha's fit says where the seen part lies across the axis and how it is turned; the texture adds
+  // how far along it lies, at the template point the alpha puts under the seen centroid.
+  const Eigen::Vector2d seen = best.a.inverse() * (sf.centroid - best.t);
+  const Eigen::Vector2d along = (best.a * axis).normalized();
+  Affine q;
+  q.a = best.a * (Eigen::Matrix2d::Identity() + (k - 1) * axis * axis.transpose());
+  q.t = sf.centroid + along * along.dot(p.a * seen + p.t - sf.centroid) - q.a * seen;
+  best = q;
+  return true;
+}
+
 // The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
 // start and from starts that put the two shapes' centroids (and principal axes) together -- the
 // skeleton S_o can be far from the painted pose when the artist exaggerates -- compared coarse, the
-// best refined. Returns false (keep the start) when nothing beats the start's correlation or the
-// fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the start's scale is clamped).
+// best refined; with texture_stretch, a cut layer painted with texture then takes its length from it
+// (stretch_from_texture). Returns false (keep the start) when nothing beats the start's
+// correlation or the fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the
+// start's scale is clamped).
 bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& skeleton,
-                      double figure_scale, double max_stretch, Affine& out) {
+                      double figure_scale, double max_stretch, bool texture_stretch, Affine& out) {
   constexpr int kPad = 12;
   // The alpha channel over the painted box + margin only (no full-canvas copies: fresh pages are slow).
   auto alpha_box = [](const cv::Mat& rgba, cv::Mat& alpha) {
@@ -683,6 +746,8 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   if (!ecc(tf, ff, best, rho, 10, motion)) return false;
   if (!hid.empty()) rho = view_correlation(best, tf, ff);  // as the starts were compared
   if (!(rho > view_correlation(skeleton, tf, ff) + 1e-4)) return false;
+  if (texture_stretch && !hid.empty() && textured(template_rgba(rt), ta))
+    stretch_from_texture(template_rgba(rt), frame_rgba(rf), rt, rf, hid, st, sf, mid, fine, view_scale, best);
   if (best.a.determinant() <= 0) return false;
   // A stretch beyond the bound (a bent limb fitted by one affine map) is clamped to it, keeping where
   // the template centroid lands: the start is still right, the shape matching less lenient.
@@ -1104,7 +1169,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       Affine fitted;
       const Affine start = fit_affine(pp.meshes[l].rest, d[l]);
       if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], hidden[l], start, figure_scale, params.affine_max_stretch,
-                            fitted))
+                            params.texture_stretch, fitted))
         continue;
       d[l] = (pp.meshes[l].rest * fitted.a.transpose()).rowwise() + fitted.t.transpose();
       if (params.affine_reference) out.reference[l] = fitted.a;

@@ -229,6 +229,33 @@ TEST(ElasticResidual, HiddenPartOfTheFrameLayerDoesNotDragTheField) {
   }
 }
 
+TEST(ElasticResidual, WhatTheFrameHidesFollowsTheSeenPart) {
+  // The frame layer cut where a layer in front covers its right third: residual_batch fills those pixels
+  // as the template has them (the cut line is no outline) and marks them unseen. The field there must
+  // follow the seen part's, not stay at the filled pixels' zero. Oracle: the generator's field.
+  for (unsigned seed = 1; seed <= 2; ++seed) {
+    const syn::Case c = syn::make_case(320, 5, seed);
+    const cv::Rect box = cv::boundingRect(c.template_mask);
+    const cv::Rect covered(box.x + 2 * box.width / 3, 0, 320 - box.x - 2 * box.width / 3, 320);
+    cv::Mat filled = c.rectified_mask.clone(), unseen = cv::Mat::zeros(320, 320, CV_32F), hidden = cv::Mat::zeros(320, 320, CV_8U);
+    c.template_mask(covered).copyTo(filled(covered));
+    unseen(covered).setTo(1.0f);
+    c.template_mask(covered).copyTo(hidden(covered));
+    const cv::Mat u_seen = residual_field(c.template_mask, filled, {}, {}, {}, {}, {}, unseen);
+    const cv::Mat u_filled = residual_field(c.template_mask, filled);
+    const double hidden_seen = syn::mean_epe(u_seen, c.truth, hidden), hidden_filled = syn::mean_epe(u_filled, c.truth, hidden);
+    std::printf("seed %u, right third hidden: EPE there %.3f px (matched as filled %.3f), no residual %.3f\n", seed,
+                hidden_seen, hidden_filled, syn::mean_epe(cv::Mat::zeros(320, 320, CV_32FC2), c.truth, hidden));
+    // 1.18 and 0.94 px; matched as filled 2.09 and 2.24 px, about as far off as no residual at all
+    EXPECT_LT(hidden_seen, 0.75 * hidden_filled);
+  }
+  EXPECT_NE(error_of([] {
+              const syn::Case c = syn::make_case(64, 2, 1);
+              residual_field(c.template_mask, c.rectified_mask, {}, {}, {}, {}, {}, cv::Mat::zeros(10, 10, CV_32F));
+            }).find("unseen"),
+            std::string::npos);
+}
+
 TEST(ElasticResidual, DeterministicOutput) {
   const syn::Case c = syn::make_case(160, 5, 5);
   const cv::Mat a = residual_field(c.template_mask, c.rectified_mask);

@@ -436,11 +436,47 @@ TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
   const double covered = cut_behind(c.frame[0], c.frame[1]);
   std::cout << "[ seen stretch ] " << 100.0 * covered << " % of the back layer covered\n";
   ASSERT_GT(covered, 0.2);
-  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  RegistrationParams no_texture_length;  // the shape matching's own way to the stretch (the start's is below)
+  no_texture_length.texture_stretch = false;
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {}, no_texture_length);
   const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).x();
   const double back_epe = layer_epe(c, r, 0);
   std::cout << "[ seen stretch ] EPE back " << back_epe << " px, its reference stretch " << found << " (true 1.15)\n";
   // 1.124 and 1.38 px; with the start's rigid shape kept as the reference 1.060 and 1.64 px
   EXPECT_GT(found, 1.11);
   EXPECT_LT(back_epe, 1.5);
+}
+
+TEST(Registration, ATexturedPartCutAtBothEndsTakesItsLengthFromItsPaint) {
+  // A textured part the artist painted 12 % shorter, both its ends under layers in front (cut there), no
+  // junction: its outline cannot say how long it is, the texture it shows can. Oracle: the true motions.
+  Puppet p;
+  p.width = p.height = 256;
+  const cv::Point centre(128, 128);
+  const cv::Scalar blue(60, 160, 220, 255), green(80, 200, 90, 255);
+  p.layers = {part("middle", 1, ellipse_layer(256, centre, cv::Size(84, 22), 0, cv::Scalar(200, 120, 60, 255)),
+                   {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(196.5, 128.5)}}),
+              part("left", 0, ellipse_layer(256, cv::Point(56, 128), cv::Size(30, 36), 0, blue), {{2, Eigen::Vector2d(56.5, 128.5)}}),
+              part("right", 0, ellipse_layer(256, cv::Point(200, 128), cv::Size(30, 36), 0, green),
+                   {{3, Eigen::Vector2d(200.5, 128.5)}})};
+  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  const double k = 0.88, turn = 6 * CV_PI / 180;
+  const Eigen::Vector2d o(centre.x + 0.5, centre.y + 0.5);
+  const Eigen::Matrix2d rot = Eigen::Rotation2Dd(turn).toRotationMatrix(), lin = rot * Eigen::Vector2d(k, 1).asDiagonal();
+  const Eigen::Vector2d move = o - lin * o + Eigen::Vector2d(3, -2);
+  add_moved_layer(c, p.layers[0], cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
+  for (int l = 1; l < 3; ++l) {  // the front parts go with the middle's ends
+    const Eigen::Vector2d at = p.layers[l].attachments[0].point, to = lin * at + move;
+    add_moved_layer(c, p.layers[l], cv::Matx23d(rot(0, 0), rot(0, 1), (to - rot * at).x(), rot(1, 0), rot(1, 1), (to - rot * at).y()));
+  }
+  const double covered = cut_behind(c.frame[0], c.frame[1]) + cut_behind(c.frame[0], c.frame[2]);
+  std::cout << "[ painted length ] " << 100.0 * covered << " % of the middle covered\n";
+  ASSERT_GT(covered, 0.2);
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).dot(rot * Eigen::Vector2d(1, 0));
+  const double middle_epe = layer_epe(c, r, 0);
+  std::cout << "[ painted length ] EPE middle " << middle_epe << " px, its reference stretch " << found << " (true " << k << ")\n";
+  // 0.10 px, stretch 0.884; without the texture's stretch (RegistrationParams::texture_stretch) 1.63 px, 0.914
+  EXPECT_NEAR(found, k, 0.02);
+  EXPECT_LT(middle_epe, 1.0);
 }

@@ -27,7 +27,7 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 6
+CACHE_VERSION = 7
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 
 

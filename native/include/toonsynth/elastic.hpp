@@ -57,12 +57,14 @@ struct ResidualParams {
 // each label present in the template is matched as its own region. template_luminance,
 // rectified_luminance: optional H x W float32 straight luminance in [0, 1]; with texture_weight > 0 the
 // interior is matched on them too, at textured template pixels away from the outline (a flat layer adds
-// nothing). Returns H x W CV_32FC2 field u, template(x) ~ rectified(x + u(x)), 0 outside the template
-// mask dilated by field_margin.
+// nothing). unseen: optional H x W float32, how much of each rectified pixel the frame does not show
+// (covered by a layer in front); nothing is matched where it is 0.5 or more, and the field there follows
+// from the seen pixels through the bending prior. Returns H x W CV_32FC2 field u, template(x) ~
+// rectified(x + u(x)), 0 outside the template mask dilated by field_margin.
 cv::Mat residual_field(const cv::Mat& template_mask, const cv::Mat& rectified_mask,
                        const ResidualParams& params = {}, const cv::Mat& template_labels = cv::Mat(),
                        const cv::Mat& rectified_labels = cv::Mat(), const cv::Mat& template_luminance = cv::Mat(),
-                       const cv::Mat& rectified_luminance = cv::Mat());
+                       const cv::Mat& rectified_luminance = cv::Mat(), const cv::Mat& unseen = cv::Mat());
 
 // map(x + field(x)), bilinear in map; NaN where the map is invalid near that position.
 cv::Mat compose(const cv::Mat& map, const cv::Mat& field);

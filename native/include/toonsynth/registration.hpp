@@ -55,6 +55,10 @@ struct RegistrationParams {
   bool affine_start = true;
   bool affine_reference = true;      // keep the fitted linear part as the reference shape (else: start only)
   double affine_max_stretch = 1.35;  // accepted singular values of the fitted linear part: [1/s, s] x the start's scale
+  // A layer the frame shows cut (its ends may lie under a layer in front) and painted with texture takes
+  // its length in the affine start from that texture, not only from its alpha: an affine ECC on its
+  // luminance times alpha over the seen pixels, of which the stretch along its long axis is kept.
+  bool texture_stretch = true;
 };
 
 // A manual drag: vertex `vertex` of layer `layer` is held at `position` (frame pixels).
