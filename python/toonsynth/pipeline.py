@@ -5,6 +5,8 @@
                         skeleton overlay), a contact sheet and a preview movie (these two only when
                         the run covers the target's whole range)
     finalize(job)    -> after rendering in chunks: every target's contact sheet and preview movie
+    JobSession(job)  -> what those share: the job's motions, analysed puppet and renderer, for a caller
+                        that renders frames its own way (scripts/ablation)
 
 Target frames are independent: any frame range can be rendered on any machine, frames already on
 disk are skipped when they were rendered with the same settings (a key per frame in the job's cache;
@@ -83,9 +85,13 @@ def target_renderer(job, analyzer, style, painted):
                                    frame_synthesis=job["synthesis"]["frame"])
 
 
-class _Session:
-    """What every target of a job shares: its motions, the prepared puppet, the analysed style-aware
-    puppet and the renderer built on them (one read of each, whichever targets and frames follow)."""
+class JobSession:
+    """What every target of a job shares: its motions (`skels`: "source" and "target <name>"), the
+    analysed style-aware puppet (`cache`, `style`) and the renderer built on them (`renderer`), one read
+    of each whichever targets and frames follow. Building one exports the motions when needed and
+    analyses the job (reusing its cache), as synthesize() does; a frame k of a target is then rendered
+    as synthesize() renders it: `stylized, votes = session.motion(target)`, then the renderer's
+    frame_vote(votes, k) and render_frame(..., frame_seed(job["seed"], name, k + 1), mode=job["blend"])."""
 
     def __init__(self, job, cancel=None):
         self.job = job
@@ -183,7 +189,7 @@ def stylized_motion(job, renderer, source, target_name, target_joints, ground_tr
 def prepare_targets(job, targets=None, cancel=None):
     """Analysis plus the motion stage of every (named) target, into the cache: what a render farm's
     analysis task runs once so that its chunks only render. Returns the target names."""
-    session = _Session(job, cancel=cancel)
+    session = JobSession(job, cancel=cancel)
     wanted = session.targets(targets)
     for t in wanted:
         session.motion(t)
@@ -215,7 +221,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
     if not job["targets"]:
         raise PipelineError("%s: 'targets' is empty or missing: nothing to synthesize (analyze needs none)"
                             % (job["_path"] or "job"))
-    session = _Session(job, cancel=cancel)
+    session = JobSession(job, cancel=cancel)
     renderer = session.renderer
     wanted = session.targets(targets)
     out_cfg = job["output"]
@@ -290,7 +296,7 @@ def synthesize(job, frames=None, targets=None, progress=None, cancel=None):
 def finalize(job, targets=None, cancel=None):
     """After a job's frames were rendered in chunks: each target's contact sheet and preview movie over
     its whole range. An error names the target and its frames not rendered yet. Returns the targets."""
-    session = _Session(job, cancel=cancel)
+    session = JobSession(job, cancel=cancel)
     wanted = session.targets(targets)
     pattern = job["output"]["pattern"]
     for t in wanted:
