@@ -18,17 +18,29 @@ class JobError(ValueError):
     """A malformed job: the message names the file and the field."""
 
 
+# How a job key reaches the pixels of the target frames (Field frames=): in the frames' key itself (so
+# changing it re-renders frames made before, output.existing "changed"), through the analysis or the
+# exported motions (whose fingerprint and joints the frames' key covers), or not at all.
+FRAMES_KEY, FRAMES_ANALYSIS, FRAMES_MOTION, FRAMES_NONE = "key", "analysis", "motion", "none"
+FRAMES_MARKS = (FRAMES_KEY, FRAMES_ANALYSIS, FRAMES_MOTION, FRAMES_NONE)
+
+
 class Field:
     """One job key: its type(s), default, allowed values and meaning -- the one definition of a user
     parameter. The panel's properties take their defaults and ranges from here (checked by the tests),
     and `native` names the compiled struct field whose default must agree (or `native_differs` says why
-    the job's default is another on purpose)."""
+    the job's default is another on purpose). `frames` (FRAMES_MARKS) says how the key reaches the target
+    frames' pixels; a section's mark holds for its keys that have none. `in_key` (name, function): the
+    frames' key holds only what the function makes of the value, under that name (a pattern's extension)."""
 
     def __init__(self, types, default=None, check=None, *, lo=None, hi=None, lo_open=False, note="",
-                 choices=None, doc="", native=None, native_differs=None):
+                 choices=None, doc="", native=None, native_differs=None, frames=None, in_key=None):
+        if frames is not None and frames not in FRAMES_MARKS:
+            raise ValueError("frames must be one of %s, got %r" % (", ".join(FRAMES_MARKS), frames))
         self.types, self.default, self.doc = types, default, doc
         self.lo, self.hi, self.lo_open, self.choices = lo, hi, lo_open, choices
         self.native, self.native_differs = native, native_differs
+        self.frames, self.in_key = frames, in_key
         self.schema = check if isinstance(check, dict) else None
         self._check = None if isinstance(check, dict) else check
         self._rule = _rule_text(lo, hi, lo_open, note, choices)
@@ -74,40 +86,45 @@ _MOTION = {
 }
 
 _SCHEMA = {
-    "version": Field(int, FORMAT_VERSION, choices=(FORMAT_VERSION,), doc="format version of this file"),
-    "source": Field(dict, None, _MOTION, doc="the source motion S_o the exemplar frames were painted over"),
-    "targets": Field(list, None, _MOTION, doc="target motions T_o to synthesize"),
-    "exemplar": Field(str, doc="folder of painted, segmented source frames S_s"),
-    "puppet": Field(str, doc="the template puppet P folder"),
-    "camera": Field(str, "auto", choices=("auto", "scene"),
+    "version": Field(int, FORMAT_VERSION, choices=(FORMAT_VERSION,), frames=FRAMES_NONE,
+                     doc="format version of this file"),
+    "source": Field(dict, None, _MOTION, frames=FRAMES_MOTION,
+                    doc="the source motion S_o the exemplar frames were painted over"),
+    "targets": Field(list, None, _MOTION, frames=FRAMES_MOTION, doc="target motions T_o to synthesize"),
+    "exemplar": Field(str, frames=FRAMES_ANALYSIS, doc="folder of painted, segmented source frames S_s"),
+    "puppet": Field(str, frames=FRAMES_ANALYSIS, doc="the template puppet P folder"),
+    "camera": Field(str, "auto", choices=("auto", "scene"), frames=FRAMES_MOTION,
                     doc="automatic orthographic side view framing all motions, or the .blend's scene camera"),
-    "in_place": Field(bool, True, doc="remove the pelvis' travel: the character walks on the spot"),
+    "in_place": Field(bool, True, frames=FRAMES_MOTION,
+                      doc="remove the pelvis' travel: the character walks on the spot"),
     "resolution": Field(list, [1024, 1024], lambda v: (len(v) == 2 and all(isinstance(x, int) and 16 <= x <= 16384
                                                                            for x in v))
-                        or "must be [width, height], integers 16..16384", lo=16, hi=16384, doc="output pixels"),
-    "fps": Field((int, float), 24, lo=0, hi=240, lo_open=True, doc="output frame rate; mocap is resampled to it"),
-    "frame_range": Field(str, doc="target frames to synthesize, e.g. 1-100,120; default all"),
-    "N": Field(int, 4, lo=1, hi=50, native=("SearchOptions", "window_radius"),
+                        or "must be [width, height], integers 16..16384", lo=16, hi=16384, frames=FRAMES_MOTION,
+                        doc="output pixels"),
+    "fps": Field((int, float), 24, lo=0, hi=240, lo_open=True, frames=FRAMES_MOTION,
+                 doc="output frame rate; mocap is resampled to it"),
+    "frame_range": Field(str, frames=FRAMES_NONE, doc="target frames to synthesize, e.g. 1-100,120; default all"),
+    "N": Field(int, 4, lo=1, hi=50, native=("SearchOptions", "window_radius"), frames=FRAMES_KEY,
                doc="half window of the motion search: sub-sequences of 2N+1 poses (paper: 4)"),
-    "cyclic_source": Field(bool, False, native=("SearchOptions", "cyclic_source"),
+    "cyclic_source": Field(bool, False, native=("SearchOptions", "cyclic_source"), frames=FRAMES_KEY,
                            doc="the source is a loop: windows wrap around its ends"),
-    "split_body": Field(bool, False, native=("StyleTransferOptions", "split_body"),
+    "split_body": Field(bool, False, native=("StyleTransferOptions", "split_body"), frames=FRAMES_KEY,
                         doc="upper and lower body matched (and their layers blended) separately"),
-    "guide_weights": Field(dict, None, {
+    "guide_weights": Field(dict, None, frames=FRAMES_KEY, check={
         "seg": Field((int, float), 2.0, lo=0, doc="weight of G_seg in the synthesis (paper: 2)"),
         "app": Field((int, float), 1.0, lo=0, doc="weight of G_app in the synthesis (paper: 1)"),
     }),
-    "smoothing": Field(dict, None, {
+    "smoothing": Field(dict, None, frames=FRAMES_KEY, check={
         "sigma_space": Field((int, float), 5.0, lo=0, hi=100, native=("GuideOptions", "sigma_space"),
                              doc="blur of G_app in pixels within each body part: more = more boiling"),
     }),
-    "foot_contacts": Field(bool, True, native=("StyleTransferOptions", "foot_contacts"),
+    "foot_contacts": Field(bool, True, native=("StyleTransferOptions", "foot_contacts"), frames=FRAMES_KEY,
                            doc="keep planted feet planted after stylization"),
     # What the target frames' puppet is made of (the paper's ablation, docs/blend-render.md): the template
     # posed by the skeleton, + ARAP blend of P_d, + residual P_r, + the painted texture P_t (full).
-    "blend": Field(str, "full", choices=("skeleton", "arap", "residual", "full"),
+    "blend": Field(str, "full", choices=("skeleton", "arap", "residual", "full"), frames=FRAMES_KEY,
                    doc="what the new frames' guides are made of (the paper's ablation)"),
-    "registration": Field(dict, None, {
+    "registration": Field(dict, None, frames=FRAMES_ANALYSIS, check={
         # Layered ARAP registration (docs/puppet.md): pushes per pyramid level. Measured at 1024² 20
         # halves the time of the native 50 with the endpoint error still under 1 px (docs/benchmarks.md).
         "max_iterations": Field(int, 20, lo=1, hi=500, native=("RegistrationParams", "max_iterations"),
@@ -128,7 +145,7 @@ _SCHEMA = {
     # Guided synthesis (docs/synthesis.md). Fewer search/vote rounds and PatchMatch passes than
     # EbSynth: ToonSynth's two guides pin the texture, and frames made so look the same side by side
     # at a third of the time (docs/benchmarks.md, End to end).
-    "synthesis": Field(dict, None, {
+    "synthesis": Field(dict, None, frames=FRAMES_KEY, check={
         "patch_size": Field(int, 5, lambda v: v >= 3 and v % 2 == 1 or "must be odd and >= 3",
                             native=("SynthesisParams", "patch_size"), doc="patch side of the guided synthesis"),
         "uniformity": Field((int, float), 3500.0, lo=0, native=("SynthesisParams", "uniformity"),
@@ -149,13 +166,17 @@ _SCHEMA = {
                            "frame (drawn by the vote), then carried into the target (turned parts keep their paint, no patch "
                            "crosses layers), or the whole frame in the target's (the paper's)"),
     }),
-    "seed": Field(int, 0, lo=0, doc="every random choice derives from it"),
-    "workers": Field(int, 0, lo=0, note="0 = all cores", doc="frames rendered at once (0 = one per CPU)"),
-    "cache": Field(str, doc="where the analysed style-aware puppet is kept (default: cache/)"),
-    "output": Field(dict, None, {
+    "seed": Field(int, 0, lo=0, frames=FRAMES_KEY, doc="every random choice derives from it"),
+    "workers": Field(int, 0, lo=0, note="0 = all cores", frames=FRAMES_NONE,
+                     doc="frames rendered at once (0 = one per CPU)"),
+    "cache": Field(str, frames=FRAMES_NONE,
+                   doc="where the analysed style-aware puppet is kept (default: cache/)"),
+    "output": Field(dict, None, frames=FRAMES_NONE, check={
         "pattern": Field(str, "out/{target}/####.png", lambda v: "#" in v or "needs a #### frame number",
+                         frames=FRAMES_KEY, in_key=("ext", lambda v: os.path.splitext(v)[1].lower()),
                          doc="{target} = target name, #### = zero-padded frame"),
-        "bits": Field(int, 8, choices=(8, 16, 32), doc="PNG/TIFF 8 or 16; EXR 16 (half) or 32"),
+        "bits": Field(int, 8, choices=(8, 16, 32), frames=FRAMES_KEY,
+                      doc="PNG/TIFF 8 or 16; EXR 16 (half) or 32"),
         "guides": Field(bool, False, doc="also write G_seg and G_app per frame"),
         "overlay": Field(bool, False, doc="also write the stylized skeleton drawn over each frame"),
         "contact_sheet": Field(bool, True, doc="a PNG comparing target skeleton, baseline and result"),
@@ -208,6 +229,42 @@ def native_settings(job, struct):
             for part in dotted.split("."):
                 value = value[part]
             out[f.native[1]] = value
+    return out
+
+
+def frames_mark(dotted):
+    """How the job key `dotted` reaches the target frames (FRAMES_MARKS): its own mark, else its
+    section's; None when neither has one."""
+    schema, mark = _SCHEMA, None
+    for part in dotted.replace("[]", "").split("."):
+        f = schema[part]
+        mark = f.frames or mark
+        schema = f.schema
+    return mark
+
+
+def frame_key_settings(job):
+    """{name: value} of every job key marked FRAMES_KEY, as the target frames' key hashes them: a marked
+    key or section under its own name (a section less its keys marked otherwise), a marked key of an
+    unmarked section under its own short name (output.bits as "bits"), `in_key` under its name. A key
+    with no mark at all counts as marked: a forgotten mark re-renders frames, it never keeps stale ones."""
+    out = {}
+
+    def walk(schema, values, inherited, into):
+        for name, f in schema.items():
+            mark = f.frames or inherited
+            if f.schema is not None and f.types is dict:
+                if mark in (FRAMES_KEY, None):
+                    into[name] = {}
+                    walk(f.schema, values[name], mark, into[name])
+                else:
+                    walk(f.schema, values[name], mark, into)
+            elif mark in (FRAMES_KEY, None) and f.schema is None:
+                key, value = (name, values[name]) if f.in_key is None else (f.in_key[0], f.in_key[1](values[name]))
+                if key in into:
+                    raise ValueError("two job keys go into the frames' key as '%s'" % key)
+                into[key] = value
+    walk(_SCHEMA, job, None, out)
     return out
 
 

@@ -29,7 +29,7 @@ from . import _native, analysis, frame_files, job_motions, outputs, transfer
 from .atomic_file import write_atomic
 from .cpus import worker_count
 from .drawing_guides import render_guide
-from .job import native_settings
+from .job import frame_key_settings, native_settings
 
 
 class PipelineError(ValueError):
@@ -324,15 +324,10 @@ def _target_summary(session, t, whole, votes):
         outputs.preview_movie(paths, os.path.join(os.path.dirname(paths[0]), "preview.mp4"), job["fps"])
 
 
-# Job fields that change a target frame's pixels (besides the analysis, the motions, the target name
-# and the frame number); the workers, the frame range and the side outputs do not.
-_FRAME_FIELDS = ("N", "guide_weights", "smoothing", "foot_contacts", "cyclic_source", "split_body", "blend",
-                 "synthesis", "seed")
-
-
 def _target_key(job, cache, source_joints, target_joints, target_name):
     """Fingerprint of everything a target's frames are made from: the analysis (which covers the
-    exemplar, puppet and source poses), both motions, the style settings and the file format."""
+    exemplar, puppet, source poses and registration), both motions, the target's name and the job keys
+    marked FRAMES_KEY (the style settings, seed and file format)."""
     stamp = os.path.join(cache, "analysis", "fingerprint.txt")
     with open(stamp, encoding="ascii") as f:
         analysis_digest = f.read().strip()
@@ -340,9 +335,9 @@ def _target_key(job, cache, source_joints, target_joints, target_name):
     for joints in (source_joints, target_joints):
         a = np.ascontiguousarray(joints, np.float64)
         h.update(repr(a.shape).encode() + a.tobytes())
-    out = job["output"]
-    fields = {k: job[k] for k in _FRAME_FIELDS}
-    fields.update(target=target_name, ext=os.path.splitext(out["pattern"])[1].lower(), bits=out["bits"])
+    # The job keys the schema marks as changing the frames (Field frames=), with the file format.
+    fields = frame_key_settings(job)
+    fields.update(target=target_name)
     h.update(json.dumps(fields, sort_keys=True).encode())
     return h.hexdigest()
 
