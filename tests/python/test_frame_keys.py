@@ -8,7 +8,7 @@ import pytest
 
 import numpy as np
 
-from toonsynth import _native, frame_files, job as job_schema, job_motions, pipeline
+from toonsynth import _native, analysis, frame_files, job as job_schema, job_motions, pipeline
 from toonsynth.job import load_job
 
 from test_pipeline import cli, demo_job, tree_digest, variant  # noqa: F401 (fixture)
@@ -143,14 +143,30 @@ def test_the_output_pattern_changes_the_frames_key_by_its_file_format_only(tmp_p
     assert job_schema.frames_mark("version") == job_schema.FRAMES_NONE  # one value only: nothing to change
 
 
-@pytest.mark.parametrize("dotted", ["camera", "in_place", "resolution", "fps", "source.bvh", "targets[].bvh",
-                                    "targets[].frames", "workers", "seed", "synthesis.frame", "output.guides"])
+@pytest.mark.parametrize("dotted", [k for k in LEAVES if not k.startswith(("source.", "targets[].", "version"))]
+                         + ["source.bvh", "source.skip_tpose", "targets[].bvh", "targets[].frames"])
 def test_the_keys_marked_as_shaping_the_motions_change_the_motion_export(tmp_path, dotted):
     # The motions' joints are in the frames' key: a key marked FRAMES_MOTION must reach them through the
     # export (its fingerprint, the oracle here), and a key marked otherwise must not.
     job = _key_job(tmp_path)
     changes = job_motions.export_fingerprint(_changed(job, dotted)) != job_motions.export_fingerprint(job)
     assert changes == (job_schema.frames_mark(dotted) == job_schema.FRAMES_MOTION), dotted
+
+
+@pytest.mark.parametrize("dotted", [k for k in LEAVES if not k.startswith(("source.", "targets[].", "version"))
+                                    and k not in ("exemplar", "puppet")])
+def test_the_keys_marked_as_shaping_the_analysis_change_its_fingerprint(demo_job, dotted):
+    # The analysis' fingerprint is in the frames' key: a key marked FRAMES_ANALYSIS must change it (the
+    # oracle here: what analyze() compares with its cache), a key marked otherwise must not (the exemplar
+    # and puppet folders are its files, hashed by content).
+    job = load_job(demo_job)
+    source = job_motions.load_motions(job)["source"].joints
+    analyzer = pipeline.job_analyzer(job)
+    frames = analysis.exemplar_frames(job["exemplar"], analyzer.layer_names, len(source))
+    changed = _changed(job, dotted)
+    changes = analysis.fingerprint(job["puppet"], frames, source, pipeline.job_analyzer(changed)) != \
+        analysis.fingerprint(job["puppet"], frames, source, analyzer)
+    assert changes == (job_schema.frames_mark(dotted) == job_schema.FRAMES_ANALYSIS), dotted
 
 
 def test_the_frames_key_of_frames_rendered_before_is_unchanged(tmp_path):
