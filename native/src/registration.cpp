@@ -595,8 +595,8 @@ bool textured(const cv::Mat& rgba, const cv::Mat& alpha) {
 // A cut layer's length from its paint: where its ends lie under the front its alpha cannot say how long
 // it is, its texture can. An affine ECC on luminance times alpha (texture and outline in one image) from
 // the alpha's fit, compared on the frame's seen pixels; of what it finds only the stretch along the
-// template's long axis is kept, about where it puts the seen paint's centroid (a seen part's bend, or a
-// thin sliver of it, reads as a shear the hidden part need not share). trt, frf: the template's and the
+// template's long axis is kept, and how far along that axis it moves the seen paint (a seen part's bend,
+// or a thin sliver of it, reads as a shear the hidden part need not share). trt, frf: the template's and the
 // frame's RGBA over their boxes rt, rf; hid: the frame's hidden pixels over rf; st, sf: their alpha's
 // shapes. False (best kept) when the texture agrees hardly better or the stretch is beyond 20 %.
 bool stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, cv::Rect rf, const cv::Mat& hid, const Shape& st,
