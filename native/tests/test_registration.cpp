@@ -331,26 +331,34 @@ Layer part(const char* name, int depth, const cv::Mat& rgba, std::vector<Attachm
   return layer;
 }
 
+const cv::Scalar kFrontBlue(60, 160, 220, 255);  // the colour of the test puppets' front parts
+
+// A 256² test puppet of these parts, and its case with no frame yet (S_o unknown until layers are added).
+Case cut_case(std::vector<Layer> layers, std::vector<Junction> junctions = {}) {
+  Puppet p;
+  p.width = p.height = 256;
+  p.layers = std::move(layers);
+  p.junctions = std::move(junctions);
+  return Case{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+}
+
 TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
   // The artist paints only what shows: the back layer of the frame is cut where the front layer covers
   // it (a third of it). Its covered pixels say nothing of it; the registration must place the whole
   // layer (covered part included) where its seen paint and outline say. Oracle: the true motions.
-  Puppet p;
-  p.width = p.height = 256;
   const cv::Point back_centre(110, 128), front_centre(152, 140);
   const double t = 20 * CV_PI / 180;
   const Eigen::Vector2d along(40 * std::cos(t), 40 * std::sin(t)), at(back_centre.x + 0.5, back_centre.y + 0.5);
-  p.layers = {part("back", 1, ellipse_layer(256, back_centre, cv::Size(52, 24), 20, cv::Scalar(200, 120, 60, 255)),
-                   {{0, at - along}, {1, at + along}}),
-              part("front", 0, ellipse_layer(256, front_centre, cv::Size(30, 26), 0, cv::Scalar(60, 160, 220, 255)),
-                   {{2, Eigen::Vector2d(front_centre.x + 0.5, front_centre.y + 0.5)}})};
-  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  Case c = cut_case({part("back", 1, ellipse_layer(256, back_centre, cv::Size(52, 24), 20, cv::Scalar(200, 120, 60, 255)),
+                          {{0, at - along}, {1, at + along}}),
+                     part("front", 0, ellipse_layer(256, front_centre, cv::Size(30, 26), 0, kFrontBlue),
+                          {{2, Eigen::Vector2d(front_centre.x + 0.5, front_centre.y + 0.5)}})});
   // The figure turned 10 degrees and moved as a whole (the skeleton's scale is the layers' own).
   for (int l = 0; l < 2; ++l) {
     cv::Matx23d a(cv::getRotationMatrix2D(cv::Point2f(back_centre), 10, 1.0));  // on pixel indices: to centres
     a(0, 2) += 5 + 0.5 - a(0, 0) * 0.5 - a(0, 1) * 0.5;
     a(1, 2) += -4 + 0.5 - a(1, 0) * 0.5 - a(1, 1) * 0.5;
-    add_moved_layer(c, p.layers[l], a);
+    add_moved_layer(c, c.pp.puppet.layers[l], a);
   }
   c.source.col(0).array() += 4, c.source.col(1).array() -= 3;  // S_o a little off
   const double covered = cut_behind(c.frame[0], c.frame[1]);
@@ -376,15 +384,13 @@ TEST(Registration, ALayerCutWhereALayerInFrontCoversItStaysOnItsPaint) {
 TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoinedThere) {
   // A limb the artist painted 15 % longer, its far end under the next part in front (cut there): its
   // paint cannot say how long it is, the part joined to it there can. Oracle: the true motions.
-  Puppet p;
-  p.width = p.height = 256;
   const Eigen::Vector2d hip(68.5, 120.5), knee(164.5, 120.5);
   const cv::Scalar flat(200, 120, 60, 255);
-  p.layers = {part("limb", 1, ellipse_layer(256, cv::Point(116, 120), cv::Size(62, 16), 0, flat, false), {{0, hip}, {1, knee}}),
-              part("next", 0, ellipse_layer(256, cv::Point(166, 150), cv::Size(17, 40), 0, cv::Scalar(60, 160, 220, 255)),
-                   {{1, knee}, {2, Eigen::Vector2d(166.5, 186.5)}})};
-  p.junctions.push_back({0, 1, knee, knee});
-  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  Case c = cut_case({part("limb", 1, ellipse_layer(256, cv::Point(116, 120), cv::Size(62, 16), 0, flat, false),
+                          {{0, hip}, {1, knee}}),
+                     part("next", 0, ellipse_layer(256, cv::Point(166, 150), cv::Size(17, 40), 0, kFrontBlue),
+                          {{1, knee}, {2, Eigen::Vector2d(166.5, 186.5)}})},
+                    {{0, 1, knee, knee}});
   // The limb stretched along its axis about the hip, the next part moved with the knee; all turned 8
   // degrees about the hip.
   const double k = 1.15, turn = 8 * CV_PI / 180;
@@ -393,7 +399,7 @@ TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoi
   const Eigen::Vector2d knee_to = hip + rot * Eigen::Vector2d(k * (knee - hip).x(), 0);
   const Eigen::Vector2d moves[2] = {hip - lin[0] * hip, knee_to - rot * knee};
   for (int l = 0; l < 2; ++l)
-    add_moved_layer(c, p.layers[l],
+    add_moved_layer(c, c.pp.puppet.layers[l],
                     cv::Matx23d(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y()));
   const double covered = cut_behind(c.frame[0], c.frame[1]);
   std::cout << "[ hidden end ] " << 100.0 * covered << " % of the limb covered\n";
@@ -419,19 +425,16 @@ TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
   // A textured part painted 15 % longer along its axis, a quarter of it under a layer in front (cut
   // there), no junction: what the frame shows of it says how it is stretched, and its shape matching must
   // take that stretch, not the rigid shape of its start. Oracle: the true motions.
-  Puppet p;
-  p.width = p.height = 256;
   const cv::Point centre(120, 128);
-  p.layers = {part("back", 1, ellipse_layer(256, centre, cv::Size(70, 22), 0, cv::Scalar(200, 120, 60, 255)),
-                   {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(180.5, 128.5)}}),
-              part("front", 0, ellipse_layer(256, cv::Point(172, 128), cv::Size(30, 40), 0, cv::Scalar(60, 160, 220, 255)),
-                   {{2, Eigen::Vector2d(172.5, 128.5)}})};
-  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  Case c = cut_case({part("back", 1, ellipse_layer(256, centre, cv::Size(70, 22), 0, cv::Scalar(200, 120, 60, 255)),
+                          {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(180.5, 128.5)}}),
+                     part("front", 0, ellipse_layer(256, cv::Point(172, 128), cv::Size(30, 40), 0, kFrontBlue),
+                          {{2, Eigen::Vector2d(172.5, 128.5)}})});
   const Eigen::Vector2d o(centre.x + 0.5, centre.y + 0.5);
   const Eigen::Matrix2d lin[2] = {Eigen::Vector2d(1.15, 1).asDiagonal(), Eigen::Matrix2d::Identity()};
   const Eigen::Vector2d moves[2] = {o - lin[0] * o + Eigen::Vector2d(-4, 3), Eigen::Vector2d(8, 3)};
   for (int l = 0; l < 2; ++l)
-    add_moved_layer(c, p.layers[l],
+    add_moved_layer(c, c.pp.puppet.layers[l],
                     cv::Matx23d(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y()));
   const double covered = cut_behind(c.frame[0], c.frame[1]);
   std::cout << "[ seen stretch ] " << 100.0 * covered << " % of the back layer covered\n";
@@ -450,24 +453,22 @@ TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
 TEST(Registration, ATexturedPartCutAtBothEndsTakesItsLengthFromItsPaint) {
   // A textured part the artist painted 12 % shorter, both its ends under layers in front (cut there), no
   // junction: its outline cannot say how long it is, the texture it shows can. Oracle: the true motions.
-  Puppet p;
-  p.width = p.height = 256;
   const cv::Point centre(128, 128);
-  const cv::Scalar blue(60, 160, 220, 255), green(80, 200, 90, 255);
-  p.layers = {part("middle", 1, ellipse_layer(256, centre, cv::Size(84, 22), 0, cv::Scalar(200, 120, 60, 255)),
-                   {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(196.5, 128.5)}}),
-              part("left", 0, ellipse_layer(256, cv::Point(56, 128), cv::Size(30, 36), 0, blue), {{2, Eigen::Vector2d(56.5, 128.5)}}),
-              part("right", 0, ellipse_layer(256, cv::Point(200, 128), cv::Size(30, 36), 0, green),
-                   {{3, Eigen::Vector2d(200.5, 128.5)}})};
-  Case c{prepare_puppet(p), {}, {}, Points::Constant(18, 2, std::numeric_limits<double>::quiet_NaN())};
+  const cv::Scalar green(80, 200, 90, 255);
+  Case c = cut_case({part("middle", 1, ellipse_layer(256, centre, cv::Size(84, 22), 0, cv::Scalar(200, 120, 60, 255)),
+                          {{0, Eigen::Vector2d(60.5, 128.5)}, {1, Eigen::Vector2d(196.5, 128.5)}}),
+                     part("left", 0, ellipse_layer(256, cv::Point(56, 128), cv::Size(30, 36), 0, kFrontBlue),
+                          {{2, Eigen::Vector2d(56.5, 128.5)}}),
+                     part("right", 0, ellipse_layer(256, cv::Point(200, 128), cv::Size(30, 36), 0, green),
+                          {{3, Eigen::Vector2d(200.5, 128.5)}})});
   const double k = 0.88, turn = 6 * CV_PI / 180;
   const Eigen::Vector2d o(centre.x + 0.5, centre.y + 0.5);
   const Eigen::Matrix2d rot = Eigen::Rotation2Dd(turn).toRotationMatrix(), lin = rot * Eigen::Vector2d(k, 1).asDiagonal();
   const Eigen::Vector2d move = o - lin * o + Eigen::Vector2d(3, -2);
-  add_moved_layer(c, p.layers[0], cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
+  add_moved_layer(c, c.pp.puppet.layers[0], cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
   for (int l = 1; l < 3; ++l) {  // the front parts go with the middle's ends
-    const Eigen::Vector2d at = p.layers[l].attachments[0].point, to = lin * at + move;
-    add_moved_layer(c, p.layers[l], cv::Matx23d(rot(0, 0), rot(0, 1), (to - rot * at).x(), rot(1, 0), rot(1, 1), (to - rot * at).y()));
+    const Eigen::Vector2d at = c.pp.puppet.layers[l].attachments[0].point, to = lin * at + move;
+    add_moved_layer(c, c.pp.puppet.layers[l], cv::Matx23d(rot(0, 0), rot(0, 1), (to - rot * at).x(), rot(1, 0), rot(1, 1), (to - rot * at).y()));
   }
   const double covered = cut_behind(c.frame[0], c.frame[1]) + cut_behind(c.frame[0], c.frame[2]);
   std::cout << "[ painted length ] " << 100.0 * covered << " % of the middle covered\n";
