@@ -563,30 +563,21 @@ Shape shape_of(const cv::Mat& alpha, cv::Rect box) {  // alpha: the box's pixels
 
 double wrap_angle(double a) { return std::remainder(a, 2 * 3.14159265358979323846); }  // [-pi, pi]
 
-// Luminance times alpha (CV_8U) of an RGBA image: its paint's texture and its outline in one image.
+// Luminance times alpha of an RGBA image (the registration's feature), 0..255 as alpha_view reads an alpha:
+// its paint's texture and its outline in one image.
 cv::Mat premultiplied_luminance(const cv::Mat& rgba) {
-  cv::Mat out(rgba.size(), CV_8U);
-  for (int y = 0; y < rgba.rows; ++y) {
-    const cv::Vec4b* p = rgba.ptr<cv::Vec4b>(y);
-    uchar* o = out.ptr<uchar>(y);
-    for (int x = 0; x < rgba.cols; ++x)
-      o[x] = cv::saturate_cast<uchar>((0.299 * p[x][0] + 0.587 * p[x][1] + 0.114 * p[x][2]) * p[x][3] / 255.0);
-  }
-  return out;
+  cv::Mat lum;
+  cv::extractChannel(layer_features(rgba, cv::Mat(), 0), lum, 1);
+  return lum * 255.0;
 }
 
-// A layer whose paint varies inside (luminance spread over its interior of 2.5 grey levels or more),
-// not painted flat. alpha: CV_8U of rgba's size.
-bool textured(const cv::Mat& rgba, const cv::Mat& alpha) {
-  cv::Mat core;
+// A layer whose paint varies inside (see PreparedPuppet::textured), not painted flat.
+bool textured_paint(const cv::Mat& rgba) {
+  cv::Mat alpha, core, lum;
+  cv::extractChannel(rgba, alpha, 3);
   cv::erode(alpha >= 128, core, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(9, 9)));
   if (cv::countNonZero(core) < 64) return false;
-  cv::Mat lum(rgba.size(), CV_32F);
-  for (int y = 0; y < rgba.rows; ++y) {
-    const cv::Vec4b* p = rgba.ptr<cv::Vec4b>(y);
-    float* o = lum.ptr<float>(y);
-    for (int x = 0; x < rgba.cols; ++x) o[x] = static_cast<float>(0.299 * p[x][0] + 0.587 * p[x][1] + 0.114 * p[x][2]);
-  }
+  cv::transform(rgba, lum, cv::Matx14f(0.299f, 0.587f, 0.114f, 0.f));
   cv::Scalar mean, sd;
   cv::meanStdDev(lum, mean, sd, core);
   return sd[0] >= 2.5;
@@ -627,8 +618,8 @@ bool stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, c
 // The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
 // start and from starts that put the two shapes' centroids (and principal axes) together -- the
 // skeleton S_o can be far from the painted pose when the artist exaggerates -- compared coarse, the
-// best refined; with texture_stretch, a cut layer painted with texture then takes its length from it
-// (stretch_from_texture). Returns false (keep the start) when nothing beats the start's
+// best refined; with texture_stretch (a layer painted with texture), a cut layer then takes its length from
+// that texture (stretch_from_texture). Returns false (keep the start) when nothing beats the start's
 // correlation or the fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the
 // start's scale is clamped).
 bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& skeleton,
@@ -746,7 +737,7 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   if (!ecc(tf, ff, best, rho, 10, motion)) return false;
   if (!hid.empty()) rho = view_correlation(best, tf, ff);  // as the starts were compared
   if (!(rho > view_correlation(skeleton, tf, ff) + 1e-4)) return false;
-  if (texture_stretch && !hid.empty() && textured(template_rgba(rt), ta))
+  if (texture_stretch && !hid.empty())
     stretch_from_texture(template_rgba(rt), frame_rgba(rf), rt, rf, hid, st, sf, mid, fine, view_scale, best);
   if (best.a.determinant() <= 0) return false;
   // A stretch beyond the bound (a bent limb fitted by one affine map) is clamped to it, keeping where
@@ -1027,6 +1018,7 @@ PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
   pp.attachment_at.resize(nl);
   pp.attachment_weight.resize(nl);
   pp.vertex_cells.resize(nl);
+  pp.textured.resize(nl);
 #pragma omp parallel for schedule(dynamic)
   for (int l = 0; l < static_cast<int>(nl); ++l) {
     const Layer& layer = puppet.layers[l];
@@ -1040,6 +1032,7 @@ PreparedPuppet prepare_puppet(const Puppet& puppet, int cell_size, int levels) {
     const cv::Mat labels = layer.labels.empty() ? cv::Mat() : layer.labels(roi);
     for (int lv = 0; lv < levels; ++lv) pp.features[l].push_back(layer_features(layer.rgba(roi), labels, level_sigma(lv)));
     for (const Attachment& a : layer.attachments) pp.attachment_at[l].push_back(locate(mesh, a.point));
+    pp.textured[l] = textured_paint(layer.rgba);
     {
       // Distance of each attachment from the layer's painted pixels (0 on them).
       cv::Mat alpha, outside, dist;
@@ -1169,7 +1162,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       Affine fitted;
       const Affine start = fit_affine(pp.meshes[l].rest, d[l]);
       if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], hidden[l], start, figure_scale, params.affine_max_stretch,
-                            params.texture_stretch, fitted))
+                            params.texture_stretch && pp.textured[l], fitted))
         continue;
       d[l] = (pp.meshes[l].rest * fitted.a.transpose()).rowwise() + fitted.t.transpose();
       if (params.affine_reference) out.reference[l] = fitted.a;

@@ -189,8 +189,8 @@ def test_hard_truth_on_the_pepper_artwork(tmp_path):
     _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
 
 
-@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.48 / 0.60 px at 384² (0.59 / 0.49 of the "
-                                       "best affine fit), worst layer 0.69 / 1.78 px, IoU min 0.972 / 0.955; 0.57 px "
+@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.48 / 0.59 px at 384² (0.59 / 0.48 of the "
+                                       "best affine fit), worst layer 0.69 / 1.69 px, IoU min 0.972 / 0.953; 0.57 px "
                                        "mean at 1024², 0.38 px over the pixels the frame shows")
 def test_hard_truth_with_hidden_parts(tmp_path):
     """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal

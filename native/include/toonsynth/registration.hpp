@@ -77,6 +77,9 @@ struct PreparedPuppet {
   // "neck") says little about where that joint is.
   std::vector<std::vector<double>> attachment_weight;
   std::vector<std::pair<CellPoint, CellPoint>> junction_at;  // per junction (on layer_a, on layer_b)
+  // Per layer: its paint varies inside (a luminance spread of 2.5 grey levels or more over its
+  // interior), so a frame that shows it cut can say its length (RegistrationParams::texture_stretch).
+  std::vector<char> textured;
   // Per layer and level: template features (alpha, premultiplied luminance, label code) over a
   // region of interest of the canvas starting at roi_origin.
   std::vector<std::vector<cv::Mat>> features;
