@@ -589,21 +589,21 @@ bool textured_paint(const cv::Mat& rgba) {
 // template's long axis is kept, and how far along that axis it moves the seen paint (a seen part's bend,
 // or a thin sliver of it, reads as a shear the hidden part need not share). trt, frf: the template's and the
 // frame's RGBA over their boxes rt, rf; hid: the frame's hidden pixels over rf; st, sf: their alpha's
-// shapes. False (best kept) when the texture agrees hardly better or the stretch is beyond 20 %.
-bool stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, cv::Rect rf, const cv::Mat& hid, const Shape& st,
+// shapes. best is kept when the texture agrees hardly better or the stretch is beyond 20 %.
+void stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, cv::Rect rf, const cv::Mat& hid, const Shape& st,
                           const Shape& sf, int mid, int fine, double view_scale, Affine& best) {
   const cv::Mat tl = premultiplied_luminance(trt), fl = premultiplied_luminance(frf);
   const AlphaView tv = alpha_view(tl, rt, fine, view_scale), fv = seen_alpha_view(fl, hid, rf, fine);
   Affine p = best;
   double rho;
   if (mid > fine && !ecc(alpha_view(tl, rt, mid, view_scale), seen_alpha_view(fl, hid, rf, mid), p, rho, 30, cv::MOTION_AFFINE))
-    return false;
-  if (!ecc(tv, fv, p, rho, 10, cv::MOTION_AFFINE) || p.a.determinant() <= 0) return false;
+    return;
+  if (!ecc(tv, fv, p, rho, 10, cv::MOTION_AFFINE) || p.a.determinant() <= 0) return;
   // Less than a thousandth of correlation gained: the alpha's fit places the paint already.
-  if (!(view_correlation(p, tv, fv) >= view_correlation(best, tv, fv) + 1e-3)) return false;
+  if (!(view_correlation(p, tv, fv) >= view_correlation(best, tv, fv) + 1e-3)) return;
   const Eigen::Vector2d axis(std::cos(st.angle), std::sin(st.angle));
   const double k = axis.dot(best.a.inverse() * p.a * axis);  // the stretch along it, in template space
-  if (!(k > 1 / 1.2 && k < 1.2)) return false;
+  if (!(k > 1 / 1.2 && k < 1.2)) return;
   // The alpha's fit says where the seen part lies across the axis and how it is turned; the texture adds
   // how far along it lies, at the template point the alpha puts under the seen centroid.
   const Eigen::Vector2d seen = best.a.inverse() * (sf.centroid - best.t);
@@ -612,7 +612,6 @@ bool stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, c
   q.a = best.a * (Eigen::Matrix2d::Identity() + (k - 1) * axis * axis.transpose());
   q.t = sf.centroid + along * along.dot(p.a * seen + p.t - sf.centroid) - q.a * seen;
   best = q;
-  return true;
 }
 
 // The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
