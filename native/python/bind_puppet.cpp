@@ -80,8 +80,9 @@ void bind_puppet(py::module_& m) {
                              "(H, W) int32 cell index of each covered pixel, -1 outside")
       .def(
           "dense_map",
-          [](const LatticeMesh& m, const py::array& deformed, const py::object& crop) {
+          [](const LatticeMesh& m, const py::array& deformed, const py::object& crop, double extend) {
             Points d = points_from_array(deformed, "deformed", m.rest.rows());
+            if (!(extend >= 0)) fail("extend", "must be >= 0 pixels, got " + std::to_string(extend));
             cv::Rect rect(0, 0, m.cell_of_pixel.cols, m.cell_of_pixel.rows);
             if (!crop.is_none()) {
               std::vector<int> c;
@@ -100,13 +101,14 @@ void bind_puppet(py::module_& m) {
             cv::Mat map;
             {
               py::gil_scoped_release nogil;
-              map = dense_map(m, d, rect);
+              map = dense_map(m, d, rect, extend);
             }
             return array_from_mat(map);
           },
-          py::arg("deformed"), py::arg("crop") = py::none(),
+          py::arg("deformed"), py::arg("crop") = py::none(), py::arg("extend") = 0.0,
           "(H, W, 2) float32: frame position D(x) of every template pixel the mesh covers, NaN elsewhere;\n"
-          "with crop = (x, y, w, h) only that part of the canvas, (h, w, 2).")
+          "with crop = (x, y, w, h) only that part of the canvas, (h, w, 2); extend > 0 also maps the pixels\n"
+          "up to that many pixels off the mesh, by their nearest covered pixel's cell, extrapolated.")
       .def(
           "deform_points",
           [](const LatticeMesh& m, const py::array& deformed, const py::array& points) {

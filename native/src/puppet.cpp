@@ -219,19 +219,40 @@ cv::Mat dense_map(const LatticeMesh& mesh, const Points& d) {
   return dense_map(mesh, d, cv::Rect(0, 0, mesh.cell_of_pixel.cols, mesh.cell_of_pixel.rows));
 }
 
-cv::Mat dense_map(const LatticeMesh& mesh, const Points& d, const cv::Rect& crop) {
+cv::Mat dense_map(const LatticeMesh& mesh, const Points& d, const cv::Rect& crop, double extend_px) {
   if (d.rows() != mesh.rest.rows()) bad("dense_map: deformed vertices do not match the mesh");
   const cv::Mat& cp = mesh.cell_of_pixel;
   if (crop.empty() || (crop & cv::Rect(0, 0, cp.cols, cp.rows)) != crop)
     bad("dense_map: crop (" + std::to_string(crop.x) + ", " + std::to_string(crop.y) + ", " + std::to_string(crop.width) +
         ", " + std::to_string(crop.height) + ") is empty or leaves the " + std::to_string(cp.cols) + " x " +
         std::to_string(cp.rows) + " canvas");
+  if (!(extend_px >= 0)) bad("dense_map: extend_px must be >= 0, got " + std::to_string(extend_px));
+  // The cell each crop pixel is mapped by: its own, or (within extend_px) its nearest covered pixel's.
+  cv::Mat cell_of = cp(crop).clone();
+  if (extend_px > 0) {
+    const int m = static_cast<int>(std::ceil(extend_px)) + 1;
+    const cv::Rect outer = cv::Rect(crop.x - m, crop.y - m, crop.width + 2 * m, crop.height + 2 * m) &
+                           cv::Rect(0, 0, cp.cols, cp.rows);
+    const cv::Mat uncovered = cp(outer) < 0;  // distanceTransform measures to the zero (covered) pixels
+    cv::Mat dist, labels;
+    cv::distanceTransform(uncovered, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+    std::vector<int> cell_of_label(static_cast<size_t>(outer.area()) + 1, -1);
+    for (int i = 0; i < outer.height; ++i)
+      for (int j = 0; j < outer.width; ++j)
+        if (!uncovered.at<uchar>(i, j)) cell_of_label[labels.at<int>(i, j)] = cp.at<int>(outer.y + i, outer.x + j);
+    for (int i = 0; i < crop.height; ++i)
+      for (int j = 0; j < crop.width; ++j) {
+        const int oi = crop.y + i - outer.y, oj = crop.x + j - outer.x;
+        if (cell_of.at<int>(i, j) < 0 && dist.at<float>(oi, oj) <= extend_px)
+          cell_of.at<int>(i, j) = cell_of_label[labels.at<int>(oi, oj)];
+      }
+  }
   cv::Mat map(crop.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
   const double s = mesh.cell_size;
 #pragma omp parallel for schedule(static)
   for (int i = 0; i < crop.height; ++i) {
     const int y = crop.y + i;
-    const int* cell = cp.ptr<int>(y) + crop.x;
+    const int* cell = cell_of.ptr<int>(i);
     cv::Vec2f* out = map.ptr<cv::Vec2f>(i);
     for (int j = 0; j < crop.width; ++j) {
       const int c = cell[j];

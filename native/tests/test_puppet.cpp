@@ -89,6 +89,69 @@ TEST(Puppet, DenseMapOfACropIsThatCropOfTheFullMap) {
     EXPECT_THROW(dense_map(m, d, crop), std::invalid_argument);
 }
 
+TEST(Puppet, DenseMapExtendedPastTheMeshContinuesItsNearestCell) {
+  cv::Mat img = blank(90, 100);
+  cv::ellipse(img, cv::Point(50, 45), cv::Size(30, 14), 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
+  LatticeMesh m = build_lattice_mesh(img);
+  // Affine: the extension is that affine map exactly, as far as it reaches and no further.
+  Eigen::Matrix2d a;
+  a << 1.1, 0.2, -0.1, 0.9;
+  const Eigen::RowVector2d t(5, -3);
+  const Points affine = (m.rest * a.transpose()).rowwise() + t;
+  const double reach = 6;
+  const cv::Mat plain = dense_map(m, affine, cv::Rect(0, 0, 100, 90));
+  const cv::Mat ext = dense_map(m, affine, cv::Rect(0, 0, 100, 90), reach);
+  cv::Mat dist;
+  cv::distanceTransform(m.cell_of_pixel < 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  int extended = 0;
+  for (int y = 0; y < 90; ++y)
+    for (int x = 0; x < 100; ++x) {
+      const cv::Vec2f q = ext.at<cv::Vec2f>(y, x);
+      const float d = dist.at<float>(y, x);
+      if (d == 0) {  // on the mesh: the plain map, bit for bit
+        EXPECT_EQ(std::memcmp(&q, &plain.at<cv::Vec2f>(y, x), sizeof q), 0);
+        continue;
+      }
+      if (d > reach + 0.5) {
+        EXPECT_TRUE(std::isnan(q[0])) << x << ", " << y;
+        continue;
+      }
+      if (d < reach - 0.5) {
+        ASSERT_FALSE(std::isnan(q[0])) << x << ", " << y;
+        ++extended;
+      }
+      if (std::isnan(q[0])) continue;
+      const Eigen::Vector2d want = a * Eigen::Vector2d(x + 0.5, y + 0.5) + t.transpose();
+      EXPECT_NEAR(q[0], want.x(), 1e-3);
+      EXPECT_NEAR(q[1], want.y(), 1e-3);
+    }
+  EXPECT_GT(extended, 600);
+  // Bent: each extended pixel continues the map next to it (the nearest covered pixel's cell, not a
+  // far one): it stays within the bend's stretch (about 1.4 at most) times the distance of a covered pixel.
+  Points bent = m.rest;
+  for (Eigen::Index v = 0; v < bent.rows(); ++v) {
+    const double u = (m.rest(v, 0) - 50) / 30;
+    bent(v, 1) += 8 * u * u;
+  }
+  const cv::Mat bmap = dense_map(m, bent, cv::Rect(0, 0, 100, 90), reach);
+  double worst = 0;
+  for (int y = 0; y < 90; ++y)
+    for (int x = 0; x < 100; ++x) {
+      const cv::Vec2f q = bmap.at<cv::Vec2f>(y, x);
+      if (dist.at<float>(y, x) == 0 || std::isnan(q[0])) continue;
+      double best = 1e9;  // the nearest covered pixel, searched directly
+      cv::Vec2f p;
+      for (int i = std::max(0, y - 8); i < std::min(90, y + 9); ++i)
+        for (int j = std::max(0, x - 8); j < std::min(100, x + 9); ++j)
+          if (m.cell_of_pixel.at<int>(i, j) >= 0 && std::hypot(i - y, j - x) < best)
+            best = std::hypot(i - y, j - x), p = bmap.at<cv::Vec2f>(i, j);
+      ASSERT_LT(best, 1e9);
+      worst = std::max(worst, std::hypot(q[0] - p[0], q[1] - p[1]) / best);
+    }
+  EXPECT_LE(worst, 1.5);
+  EXPECT_THROW(dense_map(m, bent, cv::Rect(0, 0, 100, 90), -1), std::invalid_argument);
+}
+
 TEST(Puppet, RenderOfRestMeshReproducesTheLayer) {
   cv::Mat img = blank(60, 60);
   cv::circle(img, cv::Point(30, 30), 18, cv::Scalar(255, 0, 0, 255), -1);

@@ -27,8 +27,11 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 7
+CACHE_VERSION = 8
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
+# P_d's map reaches this far (px) past the lattice, each cell's map extended: the painted frame layer
+# can lie past the deformed template (a tip P_d did not stretch to), and P_r must see all of it.
+PD_MAP_EXTEND_PX = RESIDUAL_CROP_MARGIN
 
 
 class AnalysisError(ValueError):
@@ -187,9 +190,11 @@ class Analyzer:
 
     def settings(self):
         """Every setting a frame's analysis reads (the cache key's parameters): the lattice cell size, the
-        residual crop margin and every field of the registration parameters, set or left at its default."""
+        residual crop margin, how far P_d's map reaches past the lattice and every field of the registration
+        parameters, set or left at its default."""
         reg = {k: getattr(self.params, k) for k, v in vars(type(self.params)).items() if isinstance(v, property)}
-        return {"cell_size": self.cell_size, "residual_crop_margin": RESIDUAL_CROP_MARGIN, "registration": reg}
+        return {"cell_size": self.cell_size, "residual_crop_margin": RESIDUAL_CROP_MARGIN,
+                "pd_map_extend_px": PD_MAP_EXTEND_PX, "registration": reg}
 
     def load_frame(self, paths):
         """The frame's layers (puppet order) and optional sub-label maps; sizes checked against the canvas."""
@@ -253,7 +258,7 @@ class Analyzer:
         inputs = []
         for l, mesh in enumerate(self.meshes):
             crop = self.map_crops[l]
-            d = {"map": mesh.dense_map(reg["deformed"][l], crop=crop), "map_origin": crop[:2],
+            d = {"map": mesh.dense_map(reg["deformed"][l], crop=crop, extend=PD_MAP_EXTEND_PX), "map_origin": crop[:2],
                  "template_mask": self.template_alpha[l], "frame_layer": frame_layers[l],
                  "template_layer": self.puppet["layers"][l]["rgba"]}
             if reg["hidden"][l] is not None:  # a layer cut where layers in front cover it

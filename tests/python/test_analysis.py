@@ -118,6 +118,45 @@ def test_pepper_artwork_with_the_residual():
         assert epe < epe_pd and epe <= 1.0 and joint_err <= 2.0
 
 
+def _capsule(size, x0, x1, y, radius):
+    """A flat-painted capsule from x0 to x1 (px) at height y, anti-aliased from its exact distance."""
+    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    d = np.hypot(xx - np.clip(xx, x0, x1), yy - y) - radius
+    img = np.zeros((size, size, 4), np.uint8)
+    img[..., :3] = (170, 90, 60)
+    img[..., 3] = (np.clip(0.5 - d, 0, 1) * 255 + 0.5).astype(np.uint8)
+    return img
+
+
+def test_a_part_painted_past_where_p_d_reaches_is_matched_to_its_tips(tmp_path):
+    """The frame's part is 8 % longer than P_d (here one push from the rigid pose) puts it: its tips lie
+    5.4 px past the deformed template, beyond the lattice's 2 px margin. P_r sees them only if P_d's map
+    reaches that far (analysis.PD_MAP_EXTEND_PX); the oracle is the exact stretch and the frame's own
+    outline."""
+    size, c, half, radius, k = 256, 128.0, 68.0, 14.0, 1.08
+    template = _capsule(size, c - half, c + half, c, radius)
+    frame = _capsule(size, c - k * half, c + k * half, c, radius)  # stretched along x only
+    puppet = {"height": size, "width": size, "joint_names": ["a", "b"], "junctions": [],
+              "layers": [{"name": "part", "rgba": template, "depth": 0, "follows": [],
+                          "attachments": {"a": [c - half, c], "b": [c + half, c]}}]}
+    pf.save_puppet(str(tmp_path), puppet)
+    an = analysis.Analyzer(str(tmp_path), registration={"max_iterations": 1, "levels": 1, "affine_start": False})
+    r = an.analyze_frame([frame], [None], np.array([[c - half, c], [c + half, c]]))
+    ys, xs = np.nonzero(template[..., 3] >= 128)
+    x, y, w, h = r["crops"][0]
+    full = np.full((size, size, 2), np.nan, np.float32)
+    full[y:y + h, x:x + w] = r["maps"][0]
+    truth = np.stack([c + k * (xs + 0.5 - c), ys + 0.5], -1)
+    ends = np.abs(xs + 0.5 - c) > half + radius - 3  # the last 3 px of each rounded end
+    err = np.linalg.norm(full[ys, xs] - truth, axis=1)[ends]
+    shown, painted = sp.render_map_alpha(template, full), frame[..., 3] >= 128
+    iou = (shown & painted).sum() / (shown | painted).sum()
+    print("ends EPE %.3f px, IoU %.4f" % (err.mean(), iou))
+    # Measured 1.34 px, IoU 0.9998 (the rounded ends slide a little along themselves); with P_d's map
+    # ending at the lattice, 2.55 px and IoU 0.9873.
+    assert iou >= 0.995 and err.mean() <= 2.0
+
+
 def test_dense_maps_are_made_over_each_layers_crop_only(registered):
     """analyze_frame() builds P_d's dense map over the residual's crop alone: the same values as the full map."""
     an, layers, frame, r = registered

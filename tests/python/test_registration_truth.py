@@ -173,8 +173,8 @@ def _assert_within(rows, epe, ratio, worst, iou, joints):
 
 
 def test_hard_truth_skeleton_off_by_a_lot(tmp_path):
-    """S_o off by up to 12 px at 384² (32 px at 1024²). Measured: EPE 0.31 / 0.45 px, 0.39 / 0.36 of the
-    best affine fit, worst layer 0.95 / 1.69 px, IoU min 0.986 / 0.980, S_p 0.30 / 0.37 px."""
+    """S_o off by up to 12 px at 384² (32 px at 1024²). Measured: EPE 0.31 / 0.44 px, 0.39 / 0.36 of the
+    best affine fit, worst layer 0.97 / 1.69 px, IoU min 0.992 / 0.986, S_p 0.30 / 0.36 px."""
     rows = _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=12.0,
                         hidden=False)
     _assert_within(rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)
@@ -189,8 +189,8 @@ def test_hard_truth_on_the_pepper_artwork(tmp_path):
     _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
 
 
-@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.48 / 0.59 px at 384² (0.59 / 0.48 of the "
-                                       "best affine fit), worst layer 0.69 / 1.69 px, IoU min 0.972 / 0.953; 0.57 px "
+@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.44 / 0.52 px at 384² (0.55 / 0.43 of the "
+                                       "best affine fit), worst layer 0.68 / 1.76 px, IoU min 0.977 / 0.949; 0.48 px "
                                        "mean at 1024², 0.38 px over the pixels the frame shows")
 def test_hard_truth_with_hidden_parts(tmp_path):
     """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal

@@ -83,9 +83,11 @@ Eigen::Vector2d deform_point(const LatticeMesh& mesh, const Points& deformed, co
 // H x W CV_32FC2 (x, y), the layout cv::remap takes (after subtracting 0.5 for pixel centres).
 cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed);
 // The same map over a crop of the template canvas only (crop.height x crop.width; the values are
-// those of the full map inside the crop). Throws std::invalid_argument when the crop is empty or
-// leaves the canvas.
-cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed, const cv::Rect& crop);
+// those of the full map inside the crop). extend_px > 0 also maps the pixels up to that far (L2)
+// outside the mesh, each by the cell of its nearest covered pixel, extrapolated: a painted frame
+// layer reaching past the deformed template is then pulled back whole. Throws std::invalid_argument
+// when the crop is empty or leaves the canvas, or extend_px < 0.
+cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed, const cv::Rect& crop, double extend_px = 0);
 
 // Forward render of a deformed layer into a frame_h x frame_w CV_32FC4 RGBA image (straight alpha,
 // [0,1]); each triangle maps affinely, the template is sampled bilinearly.
