@@ -108,7 +108,7 @@ def test_pepper_artwork_with_the_residual():
         known = np.isfinite(frame["gt_joints"][:, 0]) & np.isfinite(joints[:, 0])
         joint_err = np.linalg.norm(joints[known] - frame["gt_joints"][known], axis=1).max()
         print("pepper seed %d: EPE P_d alone %.3f px, P_d + P_r %.3f px, joints max %.2f px" % (seed, epe_pd, epe, joint_err))
-        # Issue 4's bars. Measured: seed 3 0.87 -> 0.55 px, joints 1.65 px; seed 4 0.48 -> 0.40 px, 1.14 px
+        # The bars. Measured: seed 3 0.87 -> 0.55 px, joints 1.65 px; seed 4 0.48 -> 0.40 px, 1.14 px
         # (with the rigid skeleton start and rigid shape matching it was 1.13 -> 0.74 and 1.28 -> 1.22 px:
         # the flat arm slid along its axis; the per-layer affine start fixed that, docs/puppet.md).
         # Those joint figures came from one CPU's OpenCV kernels; with the portable build (OpenCV on its

@@ -1,4 +1,4 @@
-"""Registration inside the parts (issue 15): the hard ground truth of synthetic_puppet.hard_frame -- parts
+"""Registration inside the parts: the hard ground truth of synthetic_puppet.hard_frame -- parts
 moved apart at joints, flat and textured parts, an elastic bend per layer, S_o off, hidden parts -- at a
 size that runs in seconds (the 1024² figures are in scripts/bench_registration_truth, docs/benchmarks.md)."""
 import os

@@ -342,7 +342,7 @@ def _hide_behind(frame_layers):
 
 def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=8.0, gap_px=24.0, hidden=True,
                max_angle=30.0, max_stretch=0.10, max_shift=20.0, joint_count=18, gap_share=0.5):
-    """One ground-truth frame made to look like what artists paint (issue 15's generator): per-layer rigid
+    """One ground-truth frame made to look like what artists paint (the hard generator): per-layer rigid
     motion as deform_frame, but every child part moved `gap_px` away from its parent in a random direction
     (a `gap_share` of them; joints drawn apart), an elastic warp per layer on the scale of the layer (C/S bends of
     up to `elastic_px`), S_o off by up to `skeleton_noise` px, and with `hidden` each layer cut where the
