@@ -118,9 +118,11 @@ def test_pepper_artwork_with_the_residual():
         assert epe < epe_pd and epe <= 1.0 and joint_err <= 2.0
 
 
-def _capsule(size, x0, x1, y, radius):
-    """A flat-painted capsule from x0 to x1 (px) at height y, anti-aliased from its exact distance."""
+def _capsule(size, x0, x1, y, radius, stretch=1.0):
+    """A flat-painted capsule from x0 to x1 (px) at height y, anti-aliased from its exact distance; with
+    stretch, that capsule stretched along x about the middle of x0 and x1."""
     yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    xx = (x0 + x1) / 2 + (xx - (x0 + x1) / 2) / stretch
     d = np.hypot(xx - np.clip(xx, x0, x1), yy - y) - radius
     img = np.zeros((size, size, 4), np.uint8)
     img[..., :3] = (170, 90, 60)
@@ -135,7 +137,7 @@ def test_a_part_painted_past_where_p_d_reaches_is_matched_to_its_tips(tmp_path):
     outline."""
     size, c, half, radius, k = 256, 128.0, 68.0, 14.0, 1.08
     template = _capsule(size, c - half, c + half, c, radius)
-    frame = _capsule(size, c - k * half, c + k * half, c, radius)  # stretched along x only
+    frame = _capsule(size, c - half, c + half, c, radius, stretch=k)
     puppet = {"height": size, "width": size, "joint_names": ["a", "b"], "junctions": [],
               "layers": [{"name": "part", "rgba": template, "depth": 0, "follows": [],
                           "attachments": {"a": [c - half, c], "b": [c + half, c]}}]}
@@ -152,9 +154,8 @@ def test_a_part_painted_past_where_p_d_reaches_is_matched_to_its_tips(tmp_path):
     shown, painted = sp.render_map_alpha(template, full), frame[..., 3] >= 128
     iou = (shown & painted).sum() / (shown | painted).sum()
     print("ends EPE %.3f px, IoU %.4f" % (err.mean(), iou))
-    # Measured 1.34 px, IoU 0.9998 (the rounded ends slide a little along themselves); with P_d's map
-    # ending at the lattice, 2.55 px and IoU 0.9873.
-    assert iou >= 0.995 and err.mean() <= 2.0
+    # Measured 0.29 px, IoU 0.9975; with P_d's map ending at the lattice, 2.79 px and IoU 0.9763.
+    assert iou >= 0.99 and err.mean() <= 0.6
 
 
 def test_dense_maps_are_made_over_each_layers_crop_only(registered):
