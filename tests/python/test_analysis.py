@@ -159,16 +159,20 @@ def test_a_part_painted_past_where_p_d_reaches_is_matched_to_its_tips(tmp_path):
 
 
 def test_dense_maps_are_made_over_each_layers_crop_only(registered):
-    """analyze_frame() builds P_d's dense map over the residual's crop alone: the same values as the full map."""
+    """analyze_frame() builds P_d's dense map over the residual's crop alone, extended past the lattice:
+    the same values as the full map, extended alike."""
     an, layers, frame, r = registered
     for l, mesh in enumerate(an.meshes):
         crop = an.map_crops[l]
         assert crop == r["crops"][l]
         x, y, w, h = crop
-        full = mesh.dense_map(r["deformed"][l])
-        np.testing.assert_array_equal(mesh.dense_map(r["deformed"][l], crop=crop), full[y:y + h, x:x + w])
+        for extend in (0.0, analysis.PD_MAP_EXTEND_PX):
+            full = mesh.dense_map(r["deformed"][l], extend=extend)
+            np.testing.assert_array_equal(mesh.dense_map(r["deformed"][l], crop=crop, extend=extend), full[y:y + h, x:x + w])
     with pytest.raises(ValueError, match=r"crop: \(1000, 0, 100, 10\) is empty or leaves the 1024 x 1024 canvas"):
         an.meshes[0].dense_map(r["deformed"][0], crop=(1000, 0, 100, 10))
+    with pytest.raises(ValueError, match=r"extend: must be >= 0 pixels, got -1"):
+        an.meshes[0].dense_map(r["deformed"][0], extend=-1)
 
 
 def test_native_stages_read_frame_arrays_in_place_whatever_their_layout(registered):
