@@ -12,6 +12,25 @@ using namespace toonsynth;
 
 namespace {
 cv::Mat blank(int h, int w) { return cv::Mat(h, w, CV_8UC4, cv::Scalar::all(0)); }
+
+// The lattice of an ellipse layer centred on an h x w canvas (turned 20 degrees), and an affine
+// deformation of it, x -> a x + t.
+struct AffineCase {
+  LatticeMesh mesh;
+  Eigen::Matrix2d a;
+  Eigen::Vector2d t{5, -3};
+  Points deformed;
+  Eigen::Vector2d at(double x, double y) const { return a * Eigen::Vector2d(x, y) + t; }
+};
+AffineCase affine_ellipse(int h, int w, cv::Size axes) {
+  cv::Mat img = blank(h, w);
+  cv::ellipse(img, cv::Point(w / 2, h / 2), axes, 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
+  AffineCase c;
+  c.mesh = build_lattice_mesh(img);
+  c.a << 1.1, 0.2, -0.1, 0.9;
+  c.deformed = (c.mesh.rest * c.a.transpose()).rowwise() + c.t.transpose();
+  return c;
+}
 }  // namespace
 
 TEST(Puppet, SolidSquareIsAnOrdinaryLattice) {
@@ -44,13 +63,9 @@ TEST(Puppet, LatticeExpansionDoesNotWeldStrands) {
 }
 
 TEST(Puppet, DenseMapIsExactForAffineDeformations) {
-  cv::Mat img = blank(80, 90);
-  cv::ellipse(img, cv::Point(45, 40), cv::Size(30, 20), 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
-  LatticeMesh m = build_lattice_mesh(img);
-  Eigen::Matrix2d a;
-  a << 1.1, 0.2, -0.1, 0.9;
-  const Eigen::RowVector2d t(5, -3);
-  const Points d = (m.rest * a.transpose()).rowwise() + t;
+  const AffineCase c = affine_ellipse(80, 90, cv::Size(30, 20));
+  const LatticeMesh& m = c.mesh;
+  const Points& d = c.deformed;
   const cv::Mat map = dense_map(m, d);
   int covered = 0;
   for (int y = 0; y < map.rows; ++y)
@@ -61,14 +76,14 @@ TEST(Puppet, DenseMapIsExactForAffineDeformations) {
         continue;
       }
       ++covered;
-      const Eigen::Vector2d want = a * Eigen::Vector2d(x + 0.5, y + 0.5) + t.transpose();
+      const Eigen::Vector2d want = c.at(x + 0.5, y + 0.5);
       EXPECT_NEAR(q[0], want.x(), 1e-3);
       EXPECT_NEAR(q[1], want.y(), 1e-3);
     }
   EXPECT_GT(covered, 1500);
   // Off-mesh points extrapolate from the nearest cell, still exactly for an affine map.
   const Eigen::Vector2d p(2, 2);
-  EXPECT_NEAR((deform_point(m, d, locate(m, p)) - (a * p + t.transpose())).norm(), 0, 1e-9);
+  EXPECT_NEAR((deform_point(m, d, locate(m, p)) - c.at(p.x(), p.y())).norm(), 0, 1e-9);
 }
 
 TEST(Puppet, DenseMapOfACropIsThatCropOfTheFullMap) {
@@ -90,14 +105,10 @@ TEST(Puppet, DenseMapOfACropIsThatCropOfTheFullMap) {
 }
 
 TEST(Puppet, DenseMapExtendedPastTheMeshContinuesItsNearestCell) {
-  cv::Mat img = blank(90, 100);
-  cv::ellipse(img, cv::Point(50, 45), cv::Size(30, 14), 20, 0, 360, cv::Scalar(90, 180, 30, 255), -1);
-  LatticeMesh m = build_lattice_mesh(img);
   // Affine: the extension is that affine map exactly, as far as it reaches and no further.
-  Eigen::Matrix2d a;
-  a << 1.1, 0.2, -0.1, 0.9;
-  const Eigen::RowVector2d t(5, -3);
-  const Points affine = (m.rest * a.transpose()).rowwise() + t;
+  const AffineCase c = affine_ellipse(90, 100, cv::Size(30, 14));
+  const LatticeMesh& m = c.mesh;
+  const Points& affine = c.deformed;
   const double reach = 6;
   const cv::Mat plain = dense_map(m, affine, cv::Rect(0, 0, 100, 90));
   const cv::Mat ext = dense_map(m, affine, cv::Rect(0, 0, 100, 90), reach);
@@ -121,7 +132,7 @@ TEST(Puppet, DenseMapExtendedPastTheMeshContinuesItsNearestCell) {
         ++extended;
       }
       if (std::isnan(q[0])) continue;
-      const Eigen::Vector2d want = a * Eigen::Vector2d(x + 0.5, y + 0.5) + t.transpose();
+      const Eigen::Vector2d want = c.at(x + 0.5, y + 0.5);
       EXPECT_NEAR(q[0], want.x(), 1e-3);
       EXPECT_NEAR(q[1], want.y(), 1e-3);
     }
