@@ -227,25 +227,14 @@ cv::Mat dense_map(const LatticeMesh& mesh, const Points& d, const cv::Rect& crop
         ", " + std::to_string(crop.height) + ") is empty or leaves the " + std::to_string(cp.cols) + " x " +
         std::to_string(cp.rows) + " canvas");
   if (!(extend_px >= 0)) bad("dense_map: extend_px must be >= 0, got " + std::to_string(extend_px));
-  // The cell each crop pixel is mapped by: its own, or (within extend_px) its nearest covered pixel's.
+  // The cell each crop pixel is mapped by: its own, or (within extend_px) its nearest covered pixel's,
+  // looked for in the crop grown by the reach.
   cv::Mat cell_of = cp(crop).clone();
   if (extend_px > 0) {
     const int m = static_cast<int>(std::ceil(extend_px)) + 1;
     const cv::Rect outer = cv::Rect(crop.x - m, crop.y - m, crop.width + 2 * m, crop.height + 2 * m) &
                            cv::Rect(0, 0, cp.cols, cp.rows);
-    const cv::Mat uncovered = cp(outer) < 0;  // distanceTransform measures to the zero (covered) pixels
-    cv::Mat dist, labels;
-    cv::distanceTransform(uncovered, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
-    std::vector<int> cell_of_label(static_cast<size_t>(outer.area()) + 1, -1);
-    for (int i = 0; i < outer.height; ++i)
-      for (int j = 0; j < outer.width; ++j)
-        if (!uncovered.at<uchar>(i, j)) cell_of_label[labels.at<int>(i, j)] = cp.at<int>(outer.y + i, outer.x + j);
-    for (int i = 0; i < crop.height; ++i)
-      for (int j = 0; j < crop.width; ++j) {
-        const int oi = crop.y + i - outer.y, oj = crop.x + j - outer.x;
-        if (cell_of.at<int>(i, j) < 0 && dist.at<float>(oi, oj) <= extend_px)
-          cell_of.at<int>(i, j) = cell_of_label[labels.at<int>(oi, oj)];
-      }
+    nearest_ids(cp(outer), extend_px)(crop - outer.tl()).copyTo(cell_of);
   }
   cv::Mat map(crop.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
   const double s = mesh.cell_size;
@@ -264,6 +253,22 @@ cv::Mat dense_map(const LatticeMesh& mesh, const Points& d, const cv::Rect& crop
     }
   }
   return map;
+}
+
+cv::Mat nearest_ids(const cv::Mat& ids, double reach) {
+  if (ids.type() != CV_32SC1) bad("nearest_ids: ids must be an int32 image");
+  const cv::Mat without = ids < 0;  // distanceTransform measures to the zero pixels: those with an id
+  cv::Mat dist, labels;
+  cv::distanceTransform(without, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+  std::vector<int> id_of_label(static_cast<size_t>(ids.total()) + 1, -1);
+  for (int i = 0; i < ids.rows; ++i)
+    for (int j = 0; j < ids.cols; ++j)
+      if (ids.at<int>(i, j) >= 0) id_of_label[labels.at<int>(i, j)] = ids.at<int>(i, j);
+  cv::Mat out(ids.size(), CV_32SC1);
+  for (int i = 0; i < ids.rows; ++i)
+    for (int j = 0; j < ids.cols; ++j)
+      out.at<int>(i, j) = dist.at<float>(i, j) <= reach ? id_of_label[labels.at<int>(i, j)] : -1;
+  return out;
 }
 
 cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Points& d, int frame_h, int frame_w) {

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "layer_checks.hpp"
+#include "toonsynth/puppet.hpp"
 
 namespace toonsynth {
 using namespace layer_checks;
@@ -122,17 +123,7 @@ class TriangleLocator {
           if (w.minCoeff() >= -1e-9) ids_.at<int>(r, c) = int(t);
         }
     }
-    // The nearest covered pixel's triangle for every other pixel (distance transform with pixel labels).
-    cv::Mat outside = ids_ < 0, dist, labels;
-    cv::distanceTransform(outside, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
-    std::vector<int> triangle_of_label(size_t(box_.area()) + 1, -1);
-    for (int r = 0; r < ids_.rows; ++r)
-      for (int c = 0; c < ids_.cols; ++c)
-        if (ids_.at<int>(r, c) >= 0) triangle_of_label[labels.at<int>(r, c)] = ids_.at<int>(r, c);
-    nearest_.create(ids_.size(), CV_32SC1);
-    for (int r = 0; r < ids_.rows; ++r)
-      for (int c = 0; c < ids_.cols; ++c)
-        nearest_.at<int>(r, c) = dist.at<float>(r, c) <= kReach ? triangle_of_label[labels.at<int>(r, c)] : -1;
+    nearest_ = nearest_ids(ids_, kReach);  // the nearest covered pixel's triangle for every other pixel
   }
 
   // The triangle holding p (or, off the mesh, the nearest triangle with its affine map extended) and

@@ -89,6 +89,11 @@ cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed);
 // when the crop is empty or leaves the canvas, or extend_px < 0.
 cv::Mat dense_map(const LatticeMesh& mesh, const Points& deformed, const cv::Rect& crop, double extend_px = 0);
 
+// Off-mesh reach, shared by dense_map's extension and the renderer's triangle locator: for an id image
+// (CV_32S, -1 = no id: a cell or triangle index per pixel), the same image where every -1 pixel up to
+// reach px (L2, 5x5 chamfer) from a pixel with an id takes the id of its nearest such pixel.
+cv::Mat nearest_ids(const cv::Mat& ids, double reach);
+
 // Forward render of a deformed layer into a frame_h x frame_w CV_32FC4 RGBA image (straight alpha,
 // [0,1]); each triangle maps affinely, the template is sampled bilinearly.
 cv::Mat render_layer(const LatticeMesh& mesh, const cv::Mat& rgba, const Points& deformed,
