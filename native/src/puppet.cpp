@@ -229,12 +229,12 @@ cv::Mat dense_map(const LatticeMesh& mesh, const Points& d, const cv::Rect& crop
   if (!(extend_px >= 0)) bad("dense_map: extend_px must be >= 0, got " + std::to_string(extend_px));
   // The cell each crop pixel is mapped by: its own, or (within extend_px) its nearest covered pixel's,
   // looked for in the crop grown by the reach.
-  cv::Mat cell_of = cp(crop).clone();
+  cv::Mat cell_of = cp(crop);  // read only: a view of the mesh's own ids when nothing is extended
   if (extend_px > 0) {
     const int m = static_cast<int>(std::ceil(extend_px)) + 1;
     const cv::Rect outer = cv::Rect(crop.x - m, crop.y - m, crop.width + 2 * m, crop.height + 2 * m) &
                            cv::Rect(0, 0, cp.cols, cp.rows);
-    nearest_ids(cp(outer), extend_px)(crop - outer.tl()).copyTo(cell_of);
+    cell_of = nearest_ids(cp(outer), extend_px)(crop - outer.tl());
   }
   cv::Mat map(crop.size(), CV_32FC2, cv::Scalar::all(std::numeric_limits<float>::quiet_NaN()));
   const double s = mesh.cell_size;
