@@ -33,7 +33,7 @@ void bind_registration(py::module_& m) {
              TOONSYNTH_FIELD(P, displacement_penalty), TOONSYNTH_FIELD(P, color_weight),
              TOONSYNTH_FIELD(P, label_weight), TOONSYNTH_FIELD(P, edge_threshold), TOONSYNTH_FIELD(P, affine_start),
              TOONSYNTH_FIELD(P, affine_reference), TOONSYNTH_FIELD(P, affine_max_stretch),
-             TOONSYNTH_FIELD(P, aperture_damping), TOONSYNTH_FIELD(P, junction_tolerance), TOONSYNTH_FIELD(P, texture_stretch));
+             TOONSYNTH_FIELD(P, aperture_damping), TOONSYNTH_FIELD(P, junction_tolerance), TOONSYNTH_FIELD(P, outline_stretch), TOONSYNTH_FIELD(P, texture_stretch));
 
   py::class_<PreparedPuppet>(m, "PreparedPuppet",
                              "A validated template puppet with its lattice meshes, ready to register frames.")

@@ -614,15 +614,76 @@ void stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, c
   best = q;
 }
 
+// A cut limb's length from the outline the frame shows: the rigid fit `best` (template -> frame, at the
+// view scale) stretched k times along the template's long axis about the template point under the seen
+// centroid, k in 1 +- 20 % by 2 % steps, each refitted rigidly and compared on the frame's seen pixels of
+// the view fm; the peak, refined between the steps, is refitted on the finer view ff and kept if it
+// agrees better there than k = 1. A seen sliver of an end that lies mostly under the front says where
+// that end is; an end hidden whole lets the correlation climb with the stretch (hidden pixels never
+// disagree) to a plateau, and best is kept. ta: the template's alpha over rt.
+void stretch_from_outline(const cv::Mat& ta, cv::Rect rt, const AlphaView& fm, const AlphaView& ff, const Shape& st,
+                          const Shape& sf, double view_scale, Affine& best) {
+  const Eigen::Vector2d axis(std::cos(st.angle), std::sin(st.angle));
+  const Eigen::Vector2d c = best.a.inverse() * (sf.centroid - best.t);
+  // The template drawn k times longer along the axis about c, over the box that holds it; its rigid fit,
+  // composed with the stretch, is an affine map of the template. Returns the seen correlation.
+  const Affine rigid = best;
+  auto fit_at = [&](double k, const AlphaView& fr, Affine& fit) {
+    Affine s;
+    s.a = Eigen::Matrix2d::Identity() + (k - 1) * axis * axis.transpose();
+    s.t = c - s.a * c;
+    Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+    for (int corner = 0; corner < 4; ++corner) {
+      const Eigen::Vector2d q = s.a * Eigen::Vector2d(rt.x + (corner & 1) * rt.width, rt.y + (corner >> 1) * rt.height) + s.t;
+      lo = lo.cwiseMin(q), hi = hi.cwiseMax(q);
+    }
+    const cv::Rect rk(cv::Point(static_cast<int>(std::floor(lo.x())), static_cast<int>(std::floor(lo.y()))),
+                      cv::Point(static_cast<int>(std::ceil(hi.x())), static_cast<int>(std::ceil(hi.y()))));
+    // Pixel (i, j) of rk, centre (rk.x + i + 0.5, rk.y + j + 0.5), samples the template at s^-1 of it.
+    const Eigen::Matrix2d b = s.a.inverse();
+    const Eigen::Vector2d o = b * (Eigen::Vector2d(rk.x + 0.5, rk.y + 0.5) - s.t) - Eigen::Vector2d(rt.x + 0.5, rt.y + 0.5);
+    cv::Mat stretched;
+    cv::warpAffine(ta, stretched, cv::Matx23d(b(0, 0), b(0, 1), o.x(), b(1, 0), b(1, 1), o.y()), rk.size(),
+                   cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, 0);
+    const AlphaView tv = alpha_view(stretched, rk, static_cast<int>(fr.f), view_scale);
+    if (tv.img.rows < 8 || tv.img.cols < 8) return -2.0;
+    Affine r = rigid;  // s keeps c in place: the rigid fit is the start
+    double rho;
+    if (!ecc(tv, fr, r, rho, 10, cv::MOTION_EUCLIDEAN)) return -2.0;
+    fit.a = r.a * s.a;
+    fit.t = r.a * s.t + r.t;
+    return view_correlation(r, tv, fr);
+  };
+  constexpr double kStep = 0.02;
+  constexpr int kSteps = 10;
+  std::vector<double> rho(2 * kSteps + 1);
+  std::vector<Affine> fits(rho.size());
+  for (int i = 0; i <= 2 * kSteps; ++i) rho[i] = fit_at(1 + (i - kSteps) * kStep, fm, fits[i]);
+  const int top = static_cast<int>(std::max_element(rho.begin(), rho.end()) - rho.begin());
+  // A clear peak: a tenth or more of the rigid fit's misfit removed, and the range's two ends below the
+  // peak by half its own misfit (an end hidden whole: the correlation climbs to a plateau instead).
+  const double misfit = 1 - rho[top];
+  if (top == kSteps || !(misfit <= 0.9 * (1 - rho[kSteps])) || !(rho[0] <= rho[top] - 0.5 * misfit) ||
+      !(rho[2 * kSteps] <= rho[top] - 0.5 * misfit))
+    return;
+  // The peak between the grid's steps (a parabola through the best and its neighbours), fitted at the
+  // fine view; kept if it agrees better there than the rigid fit.
+  const double l = rho[top - 1], m = rho[top], r = rho[top + 1], curv = l - 2 * m + r;
+  const double k = 1 + (top - kSteps + (curv < 0 && l >= -1 && r >= -1 ? 0.5 * (l - r) / curv : 0.0)) * kStep;
+  Affine fit, unstretched;
+  if (fit_at(k, ff, fit) > fit_at(1, ff, unstretched)) best = fit;
+}
+
 // The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
 // start and from starts that put the two shapes' centroids (and principal axes) together -- the
 // skeleton S_o can be far from the painted pose when the artist exaggerates -- compared coarse, the
-// best refined; with texture_stretch (a layer painted with texture), a cut layer then takes its length from
-// that texture (stretch_from_texture). Returns false (keep the start) when nothing beats the start's
+// best refined; with outline_stretch a cut layer then takes its length from the outline it shows
+// (stretch_from_outline), and with texture_stretch (a layer painted with texture) from that texture
+// (stretch_from_texture). Returns false (keep the start) when nothing beats the start's
 // correlation or the fitted map flips the layer (a stretch beyond [1/max_stretch, max_stretch] x the
 // start's scale is clamped).
 bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, const cv::Mat& hidden, const Affine& skeleton,
-                      double figure_scale, double max_stretch, bool texture_stretch, Affine& out) {
+                      double figure_scale, double max_stretch, bool outline_stretch, bool texture_stretch, Affine& out) {
   constexpr int kPad = 12;
   // The alpha channel over the painted box + margin only (no full-canvas copies: fresh pages are slow).
   auto alpha_box = [](const cv::Mat& rgba, cv::Mat& alpha) {
@@ -660,8 +721,9 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   const AlphaView fc = frame_view(coarse), ff = frame_view(fine);
   if (ff.img.rows < 8 || ff.img.cols < 8) return false;
   // The scales a cut layer is tried at (rigid fits, below): the figure's first, then its own joints'
-  // (within 20 % of the figure's) and the figure's +-10 % (a part painted longer or shorter whose seen
-  // outline shows it); the best seen correlation wins, ties going to the figure's.
+  // (within 20 % of the figure's) and the figure's +-10 % (a part painted longer or shorter as a whole);
+  // the best seen correlation wins, ties going to the figure's. Its length along its axis is then
+  // refined by what its outline shows (stretch_from_outline).
   std::vector<double> scales = {hid.empty() ? 1.0 : figure_scale};
   if (!hid.empty()) {
     const double own = std::sqrt(std::abs(skeleton.a.determinant()));
@@ -736,6 +798,9 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   if (!ecc(tf, ff, best, rho, 10, motion)) return false;
   if (!hid.empty()) rho = view_correlation(best, tf, ff);  // as the starts were compared
   if (!(rho > view_correlation(skeleton, tf, ff) + 1e-4)) return false;
+  // A cut limb mostly seen: its length from the outline it shows (of a stub, the stretch is a guess).
+  if (outline_stretch && !hid.empty() && st.elongation > 1.3 && sf.area >= 0.5 * st.area * view_scale * view_scale)
+    stretch_from_outline(ta, rt, mid > fine ? frame_view(mid) : ff, ff, st, sf, view_scale, best);
   if (texture_stretch && !hid.empty())
     stretch_from_texture(template_rgba(rt), frame_rgba(rf), rt, rf, hid, st, sf, mid, fine, view_scale, best);
   if (best.a.determinant() <= 0) return false;
@@ -1161,7 +1226,7 @@ FrameRegistration register_frame(const PreparedPuppet& pp, const std::vector<cv:
       Affine fitted;
       const Affine start = fit_affine(pp.meshes[l].rest, d[l]);
       if (!affine_alignment(pp.puppet.layers[l].rgba, frame_layers[l], hidden[l], start, figure_scale, params.affine_max_stretch,
-                            params.texture_stretch && pp.textured[l], fitted))
+                            params.outline_stretch, params.texture_stretch && pp.textured[l], fitted))
         continue;
       d[l] = (pp.meshes[l].rest * fitted.a.transpose()).rowwise() + fitted.t.transpose();
       if (params.affine_reference) out.reference[l] = fitted.a;

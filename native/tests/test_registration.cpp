@@ -421,6 +421,36 @@ TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoi
   EXPECT_LT(next_epe, 0.5);
 }
 
+TEST(Registration, AFlatCutLimbTakesItsLengthFromTheSliverOfItsEndThatShows) {
+  // A flat-painted limb the artist painted 8 % longer than its skeleton says, its far end under a part in
+  // front that is not joined to it, a sliver of that end's outline showing beside it: no texture and no
+  // junction can say the length, the sliver can. Oracle: the true motions.
+  const Eigen::Vector2d hip(54.5, 120.5), knee(178.5, 120.5);
+  Case c = cut_case({part("limb", 1, ellipse_layer(256, cv::Point(116, 120), cv::Size(66, 18), 0, cv::Scalar(200, 120, 60, 255), false),
+                          {{0, hip}, {1, knee}}),
+                     part("front", 0, ellipse_layer(256, cv::Point(176, 136), cv::Size(24, 22), 0, kFrontBlue),
+                          {{2, Eigen::Vector2d(176.5, 136.5)}})});
+  const double k = 1.08, turn = 6 * CV_PI / 180;
+  const Eigen::Matrix2d rot = Eigen::Rotation2Dd(turn).toRotationMatrix(), lin = rot * Eigen::Vector2d(k, 1).asDiagonal();
+  const Eigen::Vector2d move = hip - lin * hip + Eigen::Vector2d(4, -3);
+  add_moved_layer(c, c.pp.puppet.layers[0], cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
+  // The front part goes with the painted end; the skeleton keeps the limb's own length.
+  const Eigen::Vector2d at = c.pp.puppet.layers[1].attachments[0].point, to = lin * at + move;
+  add_moved_layer(c, c.pp.puppet.layers[1], cv::Matx23d(rot(0, 0), rot(0, 1), (to - rot * at).x(), rot(1, 0), rot(1, 1), (to - rot * at).y()));
+  c.source.row(1) = (rot * (knee - hip) + hip + Eigen::Vector2d(4, -3)).transpose();
+  const double covered = cut_behind(c.frame[0], c.frame[1]);
+  std::cout << "[ end sliver ] " << 100.0 * covered << " % of the limb covered\n";
+  ASSERT_GT(covered, 0.1);
+  const Eigen::Vector2d axis = rot * Eigen::Vector2d(1, 0);
+  const FrameRegistration r = register_frame(c.pp, c.frame, {}, c.source, {});
+  const double found = (r.reference[0] * Eigen::Vector2d(1, 0)).dot(axis), limb_epe = layer_epe(c, r, 0);
+  std::cout << "[ end sliver ] EPE limb " << limb_epe << " px, its reference stretch " << found << " (true " << k << ")\n";
+  // 0.47 px, stretch 1.065; without the outline's stretch (RegistrationParams::outline_stretch) 1.51 px,
+  // 1.045 (the figure's scale)
+  EXPECT_NEAR(found, k, 0.02);
+  EXPECT_LT(limb_epe, 0.8);
+}
+
 TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
   // A textured part painted 15 % longer along its axis, a quarter of it under a layer in front (cut
   // there), no junction: what the frame shows of it says how it is stretched, and its shape matching must

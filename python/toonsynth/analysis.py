@@ -27,7 +27,7 @@ from .puppet_create import PuppetError, prepared_puppet
 from .puppet_file import (_write_atomic, _write_json, load_analysis, load_exemplar_layers, load_puppet,
                           read_labels, read_rgba, save_analysis, write_rgba)
 
-CACHE_VERSION = 8
+CACHE_VERSION = 9
 RESIDUAL_CROP_MARGIN = 16  # px around each template layer's box that P_r is fitted on
 # P_d's map reaches this far (px) past the lattice, each cell's map extended: the painted frame layer
 # can lie past the deformed template (a tip P_d did not stretch to), and P_r must see all of it.

@@ -189,9 +189,9 @@ def test_hard_truth_on_the_pepper_artwork(tmp_path):
     _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
 
 
-@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.44 / 0.52 px at 384² (0.55 / 0.43 of the "
-                                       "best affine fit), worst layer 0.68 / 1.76 px, IoU min 0.977 / 0.949; 0.48 px "
-                                       "mean at 1024², 0.38 px over the pixels the frame shows")
+@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.43 / 0.55 px at 384² (0.54 / 0.45 of the "
+                                       "best affine fit), worst layer 0.69 / 1.86 px, IoU min 0.977 / 0.952; 0.43 px "
+                                       "mean at 1024², 0.33 px over the pixels the frame shows")
 def test_hard_truth_with_hidden_parts(tmp_path):
     """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal
     is the same as with parts painted whole."""

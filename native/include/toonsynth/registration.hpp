@@ -55,6 +55,10 @@ struct RegistrationParams {
   bool affine_start = true;
   bool affine_reference = true;      // keep the fitted linear part as the reference shape (else: start only)
   double affine_max_stretch = 1.35;  // accepted singular values of the fitted linear part: [1/s, s] x the start's scale
+  // A long layer the frame shows cut (an end may lie under a layer in front), half or more of it seen,
+  // takes its length in the affine start from the outline it shows: its rigid fit stretched along its
+  // long axis (within 20 %) where a clear peak of the seen correlation says so (a seen sliver of an end).
+  bool outline_stretch = true;
   // A layer the frame shows cut (its ends may lie under a layer in front) and painted with texture takes
   // its length in the affine start from that texture, not only from its alpha: an affine ECC on its
   // luminance times alpha over the seen pixels, of which the stretch along its long axis is kept.
