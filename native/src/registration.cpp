@@ -618,11 +618,12 @@ void stretch_from_texture(const cv::Mat& trt, const cv::Mat& frf, cv::Rect rt, c
 // view scale) stretched k times along the template's long axis about the template point under the seen
 // centroid, k in 1 +- 20 % by 2 % steps, each refitted rigidly and compared on the frame's seen pixels of
 // the view fm; the peak, refined between the steps, is refitted on the finer view ff and kept if it
-// agrees better there than k = 1. A seen sliver of an end that lies mostly under the front says where
-// that end is; an end hidden whole lets the correlation climb with the stretch (hidden pixels never
-// disagree) to a plateau, and best is kept. ta: the template's alpha over rt.
+// agrees better there than best (best_rho: its seen correlation on ff). A seen sliver of an end that
+// lies mostly under the front says where that end is; an end hidden whole lets the correlation climb
+// with the stretch (hidden pixels never disagree) to a plateau, and best is kept. ta: the template's
+// alpha over rt.
 void stretch_from_outline(const cv::Mat& ta, cv::Rect rt, const AlphaView& fm, const AlphaView& ff, const Shape& st,
-                          const Shape& sf, double view_scale, Affine& best) {
+                          const Shape& sf, double view_scale, double best_rho, Affine& best) {
   const Eigen::Vector2d axis(std::cos(st.angle), std::sin(st.angle));
   const Eigen::Vector2d c = best.a.inverse() * (sf.centroid - best.t);
   // The template drawn k times longer along the axis about c, over the box that holds it; its rigid fit,
@@ -670,8 +671,8 @@ void stretch_from_outline(const cv::Mat& ta, cv::Rect rt, const AlphaView& fm, c
   // fine view; kept if it agrees better there than the rigid fit.
   const double l = rho[top - 1], m = rho[top], r = rho[top + 1], curv = l - 2 * m + r;
   const double k = 1 + (top - kSteps + (curv < 0 && l >= -1 && r >= -1 ? 0.5 * (l - r) / curv : 0.0)) * kStep;
-  Affine fit, unstretched;
-  if (fit_at(k, ff, fit) > fit_at(1, ff, unstretched)) best = fit;
+  Affine fit;
+  if (fit_at(k, ff, fit) > best_rho) best = fit;
 }
 
 // The template layer's alpha moved onto the frame layer's: ECC (affine motion) from the skeleton's
@@ -790,8 +791,9 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   double rho;
   // Refined in two steps (half the fine resolution first): the full-resolution pass then starts close.
   const int mid = std::max(1, side / 96);
+  const AlphaView fm = mid > fine ? frame_view(mid) : ff;
   if (mid > fine) {
-    const AlphaView tm = alpha_view(ta, rt, mid, view_scale), fm = frame_view(mid);
+    const AlphaView tm = alpha_view(ta, rt, mid, view_scale);
     Affine p = best;
     if (ecc(tm, fm, p, rho, 30, motion)) best = p;
   }
@@ -800,7 +802,7 @@ bool affine_alignment(const cv::Mat& template_rgba, const cv::Mat& frame_rgba, c
   if (!(rho > view_correlation(skeleton, tf, ff) + 1e-4)) return false;
   // A cut limb mostly seen: its length from the outline it shows (of a stub, the stretch is a guess).
   if (outline_stretch && !hid.empty() && st.elongation > 1.3 && sf.area >= 0.5 * st.area * view_scale * view_scale)
-    stretch_from_outline(ta, rt, mid > fine ? frame_view(mid) : ff, ff, st, sf, view_scale, best);
+    stretch_from_outline(ta, rt, fm, ff, st, sf, view_scale, rho, best);
   if (texture_stretch && !hid.empty())
     stretch_from_texture(template_rgba(rt), frame_rgba(rf), rt, rf, hid, st, sf, mid, fine, view_scale, best);
   if (best.a.determinant() <= 0) return false;
