@@ -308,6 +308,11 @@ void add_moved_layer(Case& c, const Layer& layer, const cv::Matx23d& a) {
                                              a(1, 0) * at.point.x() + a(1, 1) * at.point.y() + a(1, 2)).transpose();
 }
 
+// The same, the map given as x -> lin x + move.
+void add_moved_layer(Case& c, const Layer& layer, const Eigen::Matrix2d& lin, const Eigen::Vector2d& move) {
+  add_moved_layer(c, layer, cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
+}
+
 // Cuts the frame's back layer where its front layer covers it (the artist paints only what shows);
 // returns the share of the back layer's painted pixels cut away.
 double cut_behind(cv::Mat& back, const cv::Mat& front) {
@@ -399,8 +404,7 @@ TEST(Registration, ACutPartWhoseEndLiesUnderTheFrontTakesItsLengthFromThePartJoi
   const Eigen::Vector2d knee_to = hip + rot * Eigen::Vector2d(k * (knee - hip).x(), 0);
   const Eigen::Vector2d moves[2] = {hip - lin[0] * hip, knee_to - rot * knee};
   for (int l = 0; l < 2; ++l)
-    add_moved_layer(c, c.pp.puppet.layers[l],
-                    cv::Matx23d(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y()));
+    add_moved_layer(c, c.pp.puppet.layers[l], lin[l], moves[l]);
   const double covered = cut_behind(c.frame[0], c.frame[1]);
   std::cout << "[ hidden end ] " << 100.0 * covered << " % of the limb covered\n";
   ASSERT_GT(covered, 0.1);
@@ -433,10 +437,10 @@ TEST(Registration, AFlatCutLimbTakesItsLengthFromTheSliverOfItsEndThatShows) {
   const double k = 1.08, turn = 6 * CV_PI / 180;
   const Eigen::Matrix2d rot = Eigen::Rotation2Dd(turn).toRotationMatrix(), lin = rot * Eigen::Vector2d(k, 1).asDiagonal();
   const Eigen::Vector2d move = hip - lin * hip + Eigen::Vector2d(4, -3);
-  add_moved_layer(c, c.pp.puppet.layers[0], cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
+  add_moved_layer(c, c.pp.puppet.layers[0], lin, move);
   // The front part goes with the painted end; the skeleton keeps the limb's own length.
   const Eigen::Vector2d at = c.pp.puppet.layers[1].attachments[0].point, to = lin * at + move;
-  add_moved_layer(c, c.pp.puppet.layers[1], cv::Matx23d(rot(0, 0), rot(0, 1), (to - rot * at).x(), rot(1, 0), rot(1, 1), (to - rot * at).y()));
+  add_moved_layer(c, c.pp.puppet.layers[1], rot, to - rot * at);
   c.source.row(1) = (rot * (knee - hip) + hip + Eigen::Vector2d(4, -3)).transpose();
   const double covered = cut_behind(c.frame[0], c.frame[1]);
   std::cout << "[ end sliver ] " << 100.0 * covered << " % of the limb covered\n";
@@ -464,8 +468,7 @@ TEST(Registration, TheHiddenPartOfACutLayerFollowsTheStretchOfItsSeenPart) {
   const Eigen::Matrix2d lin[2] = {Eigen::Vector2d(1.15, 1).asDiagonal(), Eigen::Matrix2d::Identity()};
   const Eigen::Vector2d moves[2] = {o - lin[0] * o + Eigen::Vector2d(-4, 3), Eigen::Vector2d(8, 3)};
   for (int l = 0; l < 2; ++l)
-    add_moved_layer(c, c.pp.puppet.layers[l],
-                    cv::Matx23d(lin[l](0, 0), lin[l](0, 1), moves[l].x(), lin[l](1, 0), lin[l](1, 1), moves[l].y()));
+    add_moved_layer(c, c.pp.puppet.layers[l], lin[l], moves[l]);
   const double covered = cut_behind(c.frame[0], c.frame[1]);
   std::cout << "[ seen stretch ] " << 100.0 * covered << " % of the back layer covered\n";
   ASSERT_GT(covered, 0.2);
@@ -495,10 +498,10 @@ TEST(Registration, ATexturedPartCutAtBothEndsTakesItsLengthFromItsPaint) {
   const Eigen::Vector2d o(centre.x + 0.5, centre.y + 0.5);
   const Eigen::Matrix2d rot = Eigen::Rotation2Dd(turn).toRotationMatrix(), lin = rot * Eigen::Vector2d(k, 1).asDiagonal();
   const Eigen::Vector2d move = o - lin * o + Eigen::Vector2d(3, -2);
-  add_moved_layer(c, c.pp.puppet.layers[0], cv::Matx23d(lin(0, 0), lin(0, 1), move.x(), lin(1, 0), lin(1, 1), move.y()));
+  add_moved_layer(c, c.pp.puppet.layers[0], lin, move);
   for (int l = 1; l < 3; ++l) {  // the front parts go with the middle's ends
     const Eigen::Vector2d at = c.pp.puppet.layers[l].attachments[0].point, to = lin * at + move;
-    add_moved_layer(c, c.pp.puppet.layers[l], cv::Matx23d(rot(0, 0), rot(0, 1), (to - rot * at).x(), rot(1, 0), rot(1, 1), (to - rot * at).y()));
+    add_moved_layer(c, c.pp.puppet.layers[l], rot, to - rot * at);
   }
   const double covered = cut_behind(c.frame[0], c.frame[1]) + cut_behind(c.frame[0], c.frame[2]);
   std::cout << "[ painted length ] " << 100.0 * covered << " % of the middle covered\n";
