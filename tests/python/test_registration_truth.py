@@ -3,6 +3,7 @@ moved apart at joints, flat and textured parts, an elastic bend per layer, S_o o
 size that runs in seconds (the 1024² figures are in scripts/bench_registration_truth, docs/benchmarks.md)."""
 import os
 
+import cv2
 import numpy as np
 import pytest
 
@@ -139,6 +140,45 @@ def test_the_iou_renderer_reproduces_known_maps():
         assert iou(sp.render_map_alpha(layers[name], frame["gt_maps"][name]), truth) >= 0.99
 
 
+def test_the_frame_checks_a_cut_layer_only_where_no_layer_in_front_covers_it():
+    """hard_frame's `uncovered` and frame_disagreement, what the hidden-parts scores rest on: a cut layer
+    is its whole layer on the uncovered pixels and empty elsewhere; the true map renders it with few
+    wrong pixels there and a map moved by 3 px with many; a map changed only under the front (3 px off on
+    template pixels the frame does not show, away from those it does) is as right for the frame as the
+    truth, though its IoU against the whole layer drops (oracle: the generator's own layers)."""
+    size = 256
+    layers, bones, atts, puppet = sp.hard_figure(size)
+    frame = sp.hard_frame(layers, bones, atts, seed=103, elastic_px=3.0, skeleton_noise=0.0,
+                          joint_count=len(puppet["joint_names"]), hidden=True)
+    names = list(frame["whole_layers"])
+    assert frame["uncovered"][names[-1]].all()  # nothing in front of the frontmost layer
+    for n in names:
+        np.testing.assert_array_equal(frame["frame_layers"][n][..., 3] >= 128,
+                                      (frame["whole_layers"][n][..., 3] >= 128) & frame["uncovered"][n])
+    name = max(names, key=lambda n: (~frame["visible"][n] & (layers[n][..., 3] >= 128)).sum())
+    inside, seen = layers[name][..., 3] >= 128, frame["visible"][name]
+    assert (inside & ~seen).sum() > 0.3 * inside.sum()  # a layer mostly hidden
+    truth = frame["gt_maps"][name]
+    shown = (frame["frame_layers"][name][..., 3] >= 128).sum()
+    base = sp.frame_disagreement(layers, frame, name, truth)
+    assert base <= 0.02 * shown
+    assert sp.frame_disagreement(layers, frame, name, truth + np.float32([3, 0])) >= 5 * base + 20
+    far = cv2.distanceTransform((~seen).astype(np.uint8), cv2.DIST_L2, 3) > 3
+    changed = truth.copy()
+    changed[far] += np.float32([3, 0])
+    assert abs(sp.frame_disagreement(layers, frame, name, changed) - base) <= 0.002 * shown + 2
+    whole = frame["whole_layers"][name][..., 3] >= 128
+    rendered = sp.render_map_alpha(layers[name], changed)
+    assert (rendered & whole).sum() / (rendered | whole).sum() < 0.97
+    # The bench's other two references: a slide of 2 px at the middle, none at the ends; the best affine
+    # map is the truth where the truth is affine (no elastic bend).
+    slide = np.linalg.norm(sp.slid_along_bone(layers, name, bones[name], truth, 2.0)[inside] - truth[inside], axis=1)
+    assert 1.95 <= slide.max() <= 2.0 and slide.min() <= 0.05
+    rigid = sp.hard_frame(layers, bones, atts, seed=103, elastic_px=0.0, skeleton_noise=0.0,
+                          joint_count=len(puppet["joint_names"]), hidden=True)
+    np.testing.assert_allclose(sp.best_affine_map(layers, rigid, name)[inside], rigid["gt_maps"][name][inside], atol=1e-3)
+
+
 # The issue's settings scaled to a 384² canvas (seconds per frame): S_o off by up to 32 px at 1024² is 12 px
 # here; parts still moved 24 px apart, 5 px elastic bends. 1024² figures: scripts/bench_registration_truth.
 HARD_SIZE = 384
@@ -160,9 +200,13 @@ def _hard_scores(puppet_parts, tmp_path, seeds, registration=None, **frame_kw):
         affine = np.concatenate(list(sp.best_affine_epe(layers, frame, names).values())).mean()
         rows.append({"epe": np.concatenate(list(sc["epe"].values())).mean(), "affine": affine,
                      "worst": max(e.mean() for e in sc["epe"].values()), "iou": min(sc["iou"].values()),
-                     "joints": sc["joint_errors"].mean()})
-        print("seed %d: EPE %.3f px (best affine %.3f), worst layer %.2f px, IoU min %.4f, S_p mean %.2f px"
-              % (seed, rows[-1]["epe"], affine, rows[-1]["worst"], rows[-1]["iou"], rows[-1]["joints"]))
+                     "joints": sc["joint_errors"].mean(),
+                     "seen_worst": max(e.mean() for e in sc["epe_seen"].values() if len(e)),
+                     "uncovered_iou": min(sc["iou_uncovered"].values())})
+        print("seed %d: EPE %.3f px (best affine %.3f), worst layer %.2f px (over the pixels the frame shows %.2f), "
+              "IoU min %.4f (where the layer could show %.4f), S_p mean %.2f px"
+              % (seed, rows[-1]["epe"], affine, rows[-1]["worst"], rows[-1]["seen_worst"], rows[-1]["iou"],
+                 rows[-1]["uncovered_iou"], rows[-1]["joints"]))
     return rows
 
 
@@ -189,12 +233,27 @@ def test_hard_truth_on_the_pepper_artwork(tmp_path):
     _assert_within(rows, epe=0.7, ratio=0.8, worst=1.5, iou=0.95, joints=0.8)
 
 
-@pytest.mark.xfail(strict=True, reason="hidden parts not solved yet: EPE 0.43 / 0.55 px at 384² (0.54 / 0.45 of the "
-                                       "best affine fit), worst layer 0.69 / 1.86 px, IoU min 0.977 / 0.952; 0.43 px "
-                                       "mean at 1024², 0.33 px over the pixels the frame shows")
-def test_hard_truth_with_hidden_parts(tmp_path):
-    """Each layer cut where the layers in front cover it (the artist paints only what shows); the goal
-    is the same as with parts painted whole."""
-    rows = _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path, (101, 102), elastic_px=5.0, skeleton_noise=8.0,
-                        hidden=True)
-    _assert_within(rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)
+@pytest.fixture(scope="module")
+def hidden_rows(tmp_path_factory):
+    """Each layer cut where the layers in front cover it (the artist paints only what shows)."""
+    return _hard_scores(sp.hard_figure(HARD_SIZE), tmp_path_factory.mktemp("hidden"), (101, 102), elastic_px=5.0,
+                        skeleton_noise=8.0, hidden=True)
+
+
+def test_hard_truth_with_hidden_parts_where_the_frame_shows_them(hidden_rows):
+    """The goal's bars with parts cut by the layers in front, IoU taken over the frame pixels no layer in
+    front covers (the outline the frame shows; under the front a cut part's shape is not in the frame).
+    Measured: EPE 0.43 / 0.55 px, 0.54 / 0.45 of the best affine fit, worst layer 0.68 / 1.86 px, IoU
+    there 0.990 / 0.987, S_p 0.30 / 0.43 px."""
+    _assert_within(hidden_rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.0, joints=0.6)
+    for row in hidden_rows:
+        assert row["uncovered_iou"] >= 0.97
+
+
+@pytest.mark.xfail(strict=True, reason="hidden parts' shape under the layers in front: IoU min against the whole "
+                                       "true layer 0.977 / 0.952 at 384² (0.990 / 0.987 where the layer could show); "
+                                       "worst layer 3.15 px at 1024², a thigh 71 % hidden")
+def test_hard_truth_with_hidden_parts(hidden_rows):
+    """The goal's bars as with parts painted whole, IoU against the whole true layer: what a cut part's
+    shape is under the layers in front is not in the frame (docs/puppet.md)."""
+    _assert_within(hidden_rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)

@@ -326,18 +326,14 @@ class LayerWarp:
         return z
 
 
-def _hide_behind(frame_layers):
-    """Each frame layer loses what the layers in front of it cover (dict order = back to front): the
-    artist paints only what shows, so a part behind the torso is cut where the torso is."""
+def _uncovered(frame_layers):
+    """Per layer the frame pixels that no layer in front of it (dict order = back to front) covers."""
     names = list(frame_layers)
-    out = {}
-    for i, name in enumerate(names):
-        img = frame_layers[name].copy()
-        for front in names[i + 1:]:
-            covered = frame_layers[front][..., 3] >= 128
-            img[covered] = 0
-        out[name] = img
-    return out
+    out, cover = {}, np.zeros(next(iter(frame_layers.values())).shape[:2], bool)
+    for name in reversed(names):
+        out[name] = ~cover
+        cover = cover | (frame_layers[name][..., 3] >= 128)
+    return {n: out[n] for n in names}
 
 
 def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=8.0, gap_px=24.0, hidden=True,
@@ -350,7 +346,9 @@ def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=
     NaN elsewhere).
 
     Returns deform_frame's dict plus gaps (name -> the 2-vector a part was moved off its parent), whole_layers (the frame layers before hiding), gt_attachments:
-    name -> {joint: true frame position of that layer's attachment}, and visible: name -> template pixels (alpha >= 0.5) that still show in the frame."""
+    name -> {joint: true frame position of that layer's attachment}, visible: name -> template pixels (alpha >= 0.5) that still show in the frame,
+    and uncovered: name -> the frame pixels no layer in front covers (where the layer could show; all of them
+    without `hidden`)."""
     rng = np.random.default_rng(seed)
     side = np.random.default_rng([seed, 15])  # gaps and warps: their own stream
     size = next(iter(layers.values())).shape[0]
@@ -386,7 +384,11 @@ def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=
         bx1, by1 = min(size, xs.max() + 3), min(size, ys.max() + 3)
         gt[by0:by1, bx0:bx1] = warp.apply(centres[by0:by1, bx0:bx1]) @ m[:, :2].T + m[:, 2]
         gt_maps[name] = gt
-    shown = _hide_behind(frame_layers) if hidden else frame_layers
+    if hidden:  # the artist paints only what shows: a part behind the torso is cut where the torso is
+        uncovered = _uncovered(frame_layers)
+        shown = {n: np.where(uncovered[n][..., None], rgba, 0).astype(np.uint8) for n, rgba in frame_layers.items()}
+    else:
+        uncovered, shown = {n: np.ones((size, size), bool) for n in frame_layers}, frame_layers
     visible = {}
     for name, rgba in layers.items():
         g = gt_maps[name] - 0.5
@@ -412,7 +414,7 @@ def hard_frame(layers, bones, attachments, seed, elastic_px=5.0, skeleton_noise=
             gt_joints[j] = np.mean(pts, 0)
     source = moved + rng.uniform(-skeleton_noise, skeleton_noise, moved.shape)
     return {"frame_layers": shown, "whole_layers": frame_layers, "gt_maps": gt_maps, "gt_joints": gt_joints,
-            "source_joints": source, "gt_attachments": gt_att, "visible": visible, "gaps": gaps}
+            "source_joints": source, "gt_attachments": gt_att, "visible": visible, "uncovered": uncovered, "gaps": gaps}
 
 
 FLAT_PARTS = ("l_thigh", "r_thigh", "l_forearm", "r_forearm")  # painted in one colour in hard_figure
@@ -441,39 +443,75 @@ def hard_pepper(pepper_dir, size):
 
 def score_analysis(layers, frame, result, meshes, names):
     """An analysis of a hard_frame (Analyzer.analyze_frame's dict) against its truth. Per layer: EPE of
-    P_d + P_r (epe) and of P_d alone (epe_pd), arrays over the layer's pixels; IoU against the whole
-    true layer of P_d forward-rendered (iou_pd, the lattice renderer) and of P_d + P_r (iou,
-    render_map_alpha); the full maps (canvas-sized); and joint_errors, S_p against the true joints."""
+    P_d + P_r (epe) and of P_d alone (epe_pd), arrays over the layer's pixels, and of P_d + P_r over the
+    pixels the frame shows (epe_seen); IoU against the whole true layer of P_d forward-rendered (iou_pd, the
+    lattice renderer) and of P_d + P_r (iou, render_map_alpha), and that IoU over the frame pixels no layer
+    in front covers (iou_uncovered: where the frame can show the layer's outline); the full maps
+    (canvas-sized); and joint_errors, S_p against the true joints."""
     size = next(iter(layers.values())).shape[0]
-    out = {"epe": {}, "epe_pd": {}, "iou": {}, "iou_pd": {}, "maps": {}}
+    out = {"epe": {}, "epe_pd": {}, "epe_seen": {}, "iou": {}, "iou_pd": {}, "iou_uncovered": {}, "maps": {}}
     for l, n in enumerate(names):
         x, y, w, h = result["crops"][l]
         full = np.full((size, size, 2), np.nan, np.float32)
         full[y:y + h, x:x + w] = result["maps"][l]
         out["maps"][n] = full
         out["epe"][n] = map_errors(layers, frame, n, full)
+        out["epe_seen"][n] = out["epe"][n][frame["visible"][n][layers[n][..., 3] >= 128]]
         out["epe_pd"][n] = map_errors(layers, frame, n, meshes[l].dense_map(result["deformed"][l]))
         truth = frame["whole_layers"][n][..., 3] >= 128
-        for key, rendered in (("iou_pd", meshes[l].render(layers[n], result["deformed"][l], size, size)[..., 3] >= 0.5),
-                              ("iou", render_map_alpha(layers[n], full))):
-            out[key][n] = (rendered & truth).sum() / max(1, (rendered | truth).sum())
+        rendered = render_map_alpha(layers[n], full)
+        for key, r in (("iou_pd", meshes[l].render(layers[n], result["deformed"][l], size, size)[..., 3] >= 0.5),
+                       ("iou", rendered)):
+            out[key][n] = (r & truth).sum() / max(1, (r | truth).sum())
+        free = frame["uncovered"][n]
+        out["iou_uncovered"][n] = (rendered & truth & free).sum() / max(1, ((rendered | truth) & free).sum())
     known = np.isfinite(frame["gt_joints"][:, 0])
     out["joint_errors"] = np.linalg.norm(np.asarray(result["stylized_joints"])[known] - frame["gt_joints"][known], axis=1)
     return out
 
 
+def best_affine_map(layers, frame, name):
+    """The oracle's reference map of one layer: the least-squares affine map of the template pixels
+    (alpha >= 0.5) onto their true positions (no elastic recovery at all), over the true map's box (NaN
+    elsewhere)."""
+    inside = layers[name][..., 3] >= 128
+    ys, xs = np.nonzero(inside)
+    x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
+    coef, *_ = np.linalg.lstsq(x, frame["gt_maps"][name][inside].astype(np.float64), rcond=None)
+    out = np.full(frame["gt_maps"][name].shape, np.nan)
+    box = np.isfinite(frame["gt_maps"][name]).all(-1)
+    by, bx = np.nonzero(box)
+    out[by, bx] = np.stack([bx + 0.5, by + 0.5, np.ones(len(bx))], -1) @ coef
+    return out
+
+
 def best_affine_epe(layers, frame, names):
-    """The oracle's reference: per layer the least-squares affine map of the template pixels (alpha >= 0.5)
-    onto their true positions, and its endpoint errors (no elastic recovery at all). name -> errors."""
+    """best_affine_map's endpoint errors per layer: name -> errors over the layer's pixels."""
     out = {}
     for name in names:
         inside = layers[name][..., 3] >= 128
-        ys, xs = np.nonzero(inside)
-        x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
-        y = frame["gt_maps"][name][inside].astype(np.float64)
-        coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-        out[name] = np.linalg.norm(x @ coef - y, axis=1)
+        out[name] = np.linalg.norm(best_affine_map(layers, frame, name)[inside] - frame["gt_maps"][name][inside], axis=1)
     return out
+
+
+def slid_along_bone(layers, name, bone, full_map, amount):
+    """A template -> frame map with the layer's middle slid `amount` px along its bone (a, b) as the map
+    turns it, nothing at the layer's two ends (a half sine along the bone): the move the paint of a flat
+    part does not show."""
+    inside = layers[name][..., 3] >= 128
+    a, b = (np.asarray(p, np.float64) for p in bone[:2])
+    axis = (b - a) / np.linalg.norm(b - a)
+    ys, xs = np.nonzero(inside)
+    s = (np.stack([xs + 0.5, ys + 0.5], -1) - a) @ axis
+    lo, hi = s.min(), s.max()
+    x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
+    coef, *_ = np.linalg.lstsq(x, full_map[inside].astype(np.float64), rcond=None)  # how the map turns it
+    along = coef[:2].T @ axis
+    along /= np.linalg.norm(along)
+    h, w = full_map.shape[:2]
+    grid = pixel_centres(h, w)
+    share = np.clip(((grid - a) @ axis - lo) / (hi - lo), 0, 1)
+    return full_map + (amount * np.sin(np.pi * share))[..., None] * along
 
 
 def render_map_alpha(rgba, full_map, supersample=4):
@@ -501,6 +539,14 @@ def render_map_alpha(rgba, full_map, supersample=4):
     hits = np.bincount(idx, weights=au[keep][inb].astype(np.float64), minlength=h * w)
     count = np.bincount(idx, minlength=h * w)
     return (hits >= 0.5 * np.maximum(count, 1)).reshape(h, w) & (count.reshape(h, w) > 0)
+
+
+def frame_disagreement(layers, frame, name, full_map):
+    """How many frame pixels that no layer in front covers a template -> frame map renders
+    (render_map_alpha) differently from the frame's own layer: the part of a map the frame can check.
+    The true map's count is the renderer's floor; a map whose count is as low explains the frame as well."""
+    rendered = render_map_alpha(layers[name], full_map)
+    return int((frame["uncovered"][name] & (rendered ^ (frame["frame_layers"][name][..., 3] >= 128))).sum())
 
 
 def map_errors(layers, frame, name, full_map):
