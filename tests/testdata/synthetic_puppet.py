@@ -470,14 +470,21 @@ def score_analysis(layers, frame, result, meshes, names):
     return out
 
 
+def _affine_fit(layers, name, full_map):
+    """The least-squares affine map (3 x 2: [x, y, 1] @ coef) of the layer's pixels (alpha >= 0.5) onto
+    where full_map takes them."""
+    inside = layers[name][..., 3] >= 128
+    ys, xs = np.nonzero(inside)
+    x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
+    coef, *_ = np.linalg.lstsq(x, full_map[inside].astype(np.float64), rcond=None)
+    return coef
+
+
 def best_affine_map(layers, frame, name):
     """The oracle's reference map of one layer: the least-squares affine map of the template pixels
     (alpha >= 0.5) onto their true positions (no elastic recovery at all), over the true map's box (NaN
     elsewhere)."""
-    inside = layers[name][..., 3] >= 128
-    ys, xs = np.nonzero(inside)
-    x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
-    coef, *_ = np.linalg.lstsq(x, frame["gt_maps"][name][inside].astype(np.float64), rcond=None)
+    coef = _affine_fit(layers, name, frame["gt_maps"][name])
     out = np.full(frame["gt_maps"][name].shape, np.nan)
     box = np.isfinite(frame["gt_maps"][name]).all(-1)
     by, bx = np.nonzero(box)
@@ -504,9 +511,7 @@ def slid_along_bone(layers, name, bone, full_map, amount):
     ys, xs = np.nonzero(inside)
     s = (np.stack([xs + 0.5, ys + 0.5], -1) - a) @ axis
     lo, hi = s.min(), s.max()
-    x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
-    coef, *_ = np.linalg.lstsq(x, full_map[inside].astype(np.float64), rcond=None)  # how the map turns it
-    along = coef[:2].T @ axis
+    along = _affine_fit(layers, name, full_map)[:2].T @ axis  # the bone as the map turns it
     along /= np.linalg.norm(along)
     h, w = full_map.shape[:2]
     grid = pixel_centres(h, w)
