@@ -35,7 +35,7 @@ def _epe(prepared, layers, frame, deformed, names):
 
 
 def _one_flat_part(name, size=512):
-    """The issue's reproduction: one flat-painted part, no junctions, an exact skeleton."""
+    """The slide's reproduction: one flat-painted part, no junctions, an exact skeleton."""
     layers, joints = sp.make_synthetic_layers(size, 0, flat=FLAT)
     one = {name: layers[name]}
     puppet = pc.create_puppet(list(one.items()), joints, {name: sp.layer_follows()[name][:2]})
@@ -151,13 +151,15 @@ def test_the_frame_checks_a_cut_layer_only_where_no_layer_in_front_covers_it():
     frame = sp.hard_frame(layers, bones, atts, seed=103, elastic_px=3.0, skeleton_noise=0.0,
                           joint_count=len(puppet["joint_names"]), hidden=True)
     names = list(frame["whole_layers"])
-    assert frame["uncovered"][names[-1]].all()  # nothing in front of the frontmost layer
-    for n in names:
-        np.testing.assert_array_equal(frame["frame_layers"][n][..., 3] >= 128,
-                                      (frame["whole_layers"][n][..., 3] >= 128) & frame["uncovered"][n])
+    for i, n in enumerate(names):
+        front = [frame["whole_layers"][f][..., 3] >= 128 for f in names[i + 1:]]
+        free = ~np.any(front, axis=0) if front else np.ones((size, size), bool)
+        np.testing.assert_array_equal(frame["uncovered"][n], free)
+        np.testing.assert_array_equal(frame["frame_layers"][n][free], frame["whole_layers"][n][free])
+        assert not frame["frame_layers"][n][~free].any()
     name = max(names, key=lambda n: (~frame["visible"][n] & (layers[n][..., 3] >= 128)).sum())
     inside, seen = layers[name][..., 3] >= 128, frame["visible"][name]
-    assert (inside & ~seen).sum() > 0.3 * inside.sum()  # a layer mostly hidden
+    assert (inside & ~seen).sum() > 0.3 * inside.sum()  # a layer largely (> 30 %) hidden
     truth = frame["gt_maps"][name]
     shown = (frame["frame_layers"][name][..., 3] >= 128).sum()
     base = sp.frame_disagreement(layers, frame, name, truth)
@@ -172,14 +174,18 @@ def test_the_frame_checks_a_cut_layer_only_where_no_layer_in_front_covers_it():
     assert (rendered & whole).sum() / (rendered | whole).sum() < 0.97
     # The bench's other two references: a slide of 2 px at the middle, none at the ends; the best affine
     # map is the truth where the truth is affine (no elastic bend).
-    slide = np.linalg.norm(sp.slid_along_bone(layers, name, bones[name], truth, 2.0)[inside] - truth[inside], axis=1)
-    assert 1.95 <= slide.max() <= 2.0 and slide.min() <= 0.05
+    moved = (sp.slid_along_bone(layers, name, bones[name], truth, 2.0) - truth)[inside]
+    slide = np.linalg.norm(moved, axis=1)
+    assert 1.95 <= slide.max() <= 2.0 + 1e-9 and slide.min() <= 0.05
+    a, b = (np.asarray(p, np.float64) for p in bones[name][:2])
+    tip = truth[int(b[1]), int(b[0])] - truth[int(a[1]), int(a[0])]  # the bone as the truth turns it
+    assert moved[slide.argmax()] @ tip / (slide.max() * np.linalg.norm(tip)) >= 0.99
     rigid = sp.hard_frame(layers, bones, atts, seed=103, elastic_px=0.0, skeleton_noise=0.0,
                           joint_count=len(puppet["joint_names"]), hidden=True)
     np.testing.assert_allclose(sp.best_affine_map(layers, rigid, name)[inside], rigid["gt_maps"][name][inside], atol=1e-3)
 
 
-# The issue's settings scaled to a 384² canvas (seconds per frame): S_o off by up to 32 px at 1024² is 12 px
+# The hard settings scaled to a 384² canvas (seconds per frame): S_o off by up to 32 px at 1024² is 12 px
 # here; parts still moved 24 px apart, 5 px elastic bends. 1024² figures: scripts/bench_registration_truth.
 HARD_SIZE = 384
 PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
@@ -187,7 +193,9 @@ PEPPER = os.path.join(SHARED_DATA, "style", "pepper_puppet")
 
 def _hard_scores(puppet_parts, tmp_path, seeds, registration=None, **frame_kw):
     """Analyse hard frames as `toonsynth analyze` does; per frame: mean EPE of P_d + P_r, the best
-    per-layer affine fit's, the worst layer's EPE, min IoU (P_d + P_r forward-rendered) and mean S_p error."""
+    per-layer affine fit's, the worst layer's EPE (and over the pixels the frame shows: seen_worst), min IoU
+    (P_d + P_r forward-rendered; against the whole true layer, and over the frame pixels no layer in front
+    covers: uncovered_iou) and mean S_p error."""
     layers, bones, atts, puppet = puppet_parts
     puppet_file.save_puppet(str(tmp_path / "puppet"), puppet)
     an = analysis.Analyzer(str(tmp_path / "puppet"), registration=dict({"max_iterations": 20}, **(registration or {})))
@@ -210,10 +218,10 @@ def _hard_scores(puppet_parts, tmp_path, seeds, registration=None, **frame_kw):
     return rows
 
 
-def _assert_within(rows, epe, ratio, worst, iou, joints):
+def _assert_within(rows, epe, ratio, worst, iou, joints, iou_key="iou"):
     for row in rows:
         assert row["epe"] <= epe and row["epe"] <= ratio * row["affine"]
-        assert row["worst"] <= worst and row["iou"] >= iou and row["joints"] <= joints
+        assert row["worst"] <= worst and row[iou_key] >= iou and row["joints"] <= joints
 
 
 def test_hard_truth_skeleton_off_by_a_lot(tmp_path):
@@ -245,15 +253,13 @@ def test_hard_truth_with_hidden_parts_where_the_frame_shows_them(hidden_rows):
     front covers (the outline the frame shows; under the front a cut part's shape is not in the frame).
     Measured: EPE 0.43 / 0.55 px, 0.54 / 0.45 of the best affine fit, worst layer 0.68 / 1.86 px, IoU
     there 0.990 / 0.987, S_p 0.30 / 0.43 px."""
-    _assert_within(hidden_rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.0, joints=0.6)
-    for row in hidden_rows:
-        assert row["uncovered_iou"] >= 0.97
+    _assert_within(hidden_rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6, iou_key="uncovered_iou")
 
 
 @pytest.mark.xfail(strict=True, reason="hidden parts' shape under the layers in front: IoU min against the whole "
-                                       "true layer 0.977 / 0.952 at 384² (0.990 / 0.987 where the layer could show); "
-                                       "worst layer 3.15 px at 1024², a thigh 71 % hidden")
+                                       "true layer 0.977 / 0.952 at 384² (0.990 / 0.987 where the layer could show)")
 def test_hard_truth_with_hidden_parts(hidden_rows):
-    """The goal's bars as with parts painted whole, IoU against the whole true layer: what a cut part's
-    shape is under the layers in front is not in the frame (docs/puppet.md)."""
+    """The goal's bars as with parts painted whole, IoU against the whole true layer. What a cut part's
+    shape is under the layers in front is not in the frame (docs/puppet.md), so this is expected to fail
+    until the frames carry it; strict, so a pass (a change in the scoring or the generator) is seen."""
     _assert_within(hidden_rows, epe=0.6, ratio=0.6, worst=2.5, iou=0.97, joints=0.6)

@@ -463,20 +463,25 @@ def score_analysis(layers, frame, result, meshes, names):
         for key, r in (("iou_pd", meshes[l].render(layers[n], result["deformed"][l], size, size)[..., 3] >= 0.5),
                        ("iou", rendered)):
             out[key][n] = (r & truth).sum() / max(1, (r | truth).sum())
-        free = frame["uncovered"][n]
-        out["iou_uncovered"][n] = (rendered & truth & free).sum() / max(1, ((rendered | truth) & free).sum())
+        uncovered = frame["uncovered"][n]
+        either = ((rendered | truth) & uncovered).sum()  # 0: the layer is hidden whole and none is drawn there
+        out["iou_uncovered"][n] = (rendered & truth & uncovered).sum() / either if either else 1.0
     known = np.isfinite(frame["gt_joints"][:, 0])
     out["joint_errors"] = np.linalg.norm(np.asarray(result["stylized_joints"])[known] - frame["gt_joints"][known], axis=1)
     return out
+
+
+def _homogeneous(mask):
+    """The pixel centres of a mask's pixels as rows [x, y, 1]."""
+    ys, xs = np.nonzero(mask)
+    return np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
 
 
 def _affine_fit(layers, name, full_map):
     """The least-squares affine map (3 x 2: [x, y, 1] @ coef) of the layer's pixels (alpha >= 0.5) onto
     where full_map takes them."""
     inside = layers[name][..., 3] >= 128
-    ys, xs = np.nonzero(inside)
-    x = np.stack([xs + 0.5, ys + 0.5, np.ones(len(xs))], -1)
-    coef, *_ = np.linalg.lstsq(x, full_map[inside].astype(np.float64), rcond=None)
+    coef, *_ = np.linalg.lstsq(_homogeneous(inside), full_map[inside].astype(np.float64), rcond=None)
     return coef
 
 
@@ -487,8 +492,7 @@ def best_affine_map(layers, frame, name):
     coef = _affine_fit(layers, name, frame["gt_maps"][name])
     out = np.full(frame["gt_maps"][name].shape, np.nan)
     box = np.isfinite(frame["gt_maps"][name]).all(-1)
-    by, bx = np.nonzero(box)
-    out[by, bx] = np.stack([bx + 0.5, by + 0.5, np.ones(len(bx))], -1) @ coef
+    out[box] = _homogeneous(box) @ coef
     return out
 
 
@@ -503,8 +507,8 @@ def best_affine_epe(layers, frame, names):
 
 def slid_along_bone(layers, name, bone, full_map, amount):
     """A template -> frame map with the layer's middle slid `amount` px along its bone (a, b) as the map
-    turns it, nothing at the layer's two ends (a half sine along the bone): the move the paint of a flat
-    part does not show."""
+    turns it, nothing at the layer's two ends (a half sine along the bone): a move the paint of a flat
+    part shows only at its outline's ends and bends."""
     inside = layers[name][..., 3] >= 128
     a, b = (np.asarray(p, np.float64) for p in bone[:2])
     axis = (b - a) / np.linalg.norm(b - a)
