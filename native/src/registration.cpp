@@ -658,8 +658,8 @@ void stretch_from_outline(const cv::Mat& ta, cv::Rect rt, const AlphaView& fm, c
   constexpr double kStep = 0.02;
   constexpr int kSteps = 10;
   std::vector<double> rho(2 * kSteps + 1);
-  std::vector<Affine> fits(rho.size());
-  for (int i = 0; i <= 2 * kSteps; ++i) rho[i] = fit_at(1 + (i - kSteps) * kStep, fm, fits[i]);
+  Affine grid_fit;  // only the peak's fit is kept, refitted below
+  for (int i = 0; i <= 2 * kSteps; ++i) rho[i] = fit_at(1 + (i - kSteps) * kStep, fm, grid_fit);
   const int top = static_cast<int>(std::max_element(rho.begin(), rho.end()) - rho.begin());
   // A clear peak: a tenth or more of the rigid fit's misfit removed, and the range's two ends below the
   // peak by half its own misfit (an end hidden whole: the correlation climbs to a plateau instead).
